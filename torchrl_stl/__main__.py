@@ -1,0 +1,3 @@
+from torchrl_stl.recipes.cli import main
+
+raise SystemExit(main())

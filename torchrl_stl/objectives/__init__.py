@@ -1,0 +1,5 @@
+"""TorchRL loss modules."""
+
+from .stl import STLRobustnessLoss
+
+__all__ = ["STLRobustnessLoss"]

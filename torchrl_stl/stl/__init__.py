@@ -1,0 +1,39 @@
+"""Signal Temporal Logic: formula trees, a string parser, batched hard and smooth robustness.
+
+Examples:
+    >>> import torch
+    >>> from torchrl_stl.stl import parse
+    >>> phi = parse("F[0,2] G[0,5] (red > 0.9)", signals=("black", "red", "white", "yellow"))
+    >>> z = torch.zeros(3, 25, 4)
+    >>> z[..., 1] = 0.95
+    >>> phi.robustness(z)
+    tensor([0.0500, 0.0500, 0.0500])
+"""
+
+from .ast import (
+    Always,
+    And,
+    Const,
+    Eventually,
+    F,
+    Formula,
+    G,
+    Implies,
+    Interval,
+    Not,
+    Or,
+    Predicate,
+    Signal,
+    U,
+    Until,
+    false,
+    true,
+)
+from .parser import STLSyntaxError, parse
+from .robustness import evaluate, soft_max, soft_min
+
+__all__ = [
+    "Always", "And", "Const", "Eventually", "F", "Formula", "G", "Implies", "Interval", "Not",
+    "Or", "Predicate", "Signal", "U", "Until", "false", "true", "STLSyntaxError", "parse",
+    "evaluate", "soft_max", "soft_min",
+]
