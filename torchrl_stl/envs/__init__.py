@@ -1,0 +1,12 @@
+"""Environments: ZoneEnv (pure torch), its gymnasium front-end, and (later) SkillEnv, VFS world model.
+
+Importing this module registers ``gymnasium.make("torchrl_stl/Zones-v0")``; without importing it
+first, ``gymnasium.make("torchrl_stl.envs:torchrl_stl/Zones-v0")`` does the import itself.
+"""
+
+from .zones import ZONE_COLORS, ZoneConstants, ZoneEnv, pseudo_lidar, yaw_rate
+from .zones_gym import ZonesGymEnv, register_gymnasium
+
+register_gymnasium()
+
+__all__ = ["ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "pseudo_lidar", "yaw_rate"]

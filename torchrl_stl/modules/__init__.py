@@ -1,0 +1,5 @@
+"""Policies, value functions, dynamics models and planners."""
+
+from .scripted import ScriptedZoneController
+
+__all__ = ["ScriptedZoneController"]

@@ -1,0 +1,109 @@
+"""Pictures: the zones arena (layout, robot, trails coloured by segment)."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["plot_zones", "figure_to_rgb", "COLOR_HEX"]
+
+COLOR_HEX = {
+    "black": "#1f1f1f", "red": "#d62728", "white": "#b0b0b0", "yellow": "#e6b800", "green": "#2ca02c",
+    "blue": "#1f77b4", "grey": "#7f7f7f", "gray": "#7f7f7f",
+}
+
+
+def _np(x):
+    try:
+        import torch
+
+        if isinstance(x, torch.Tensor):
+            return x.detach().cpu().numpy()
+    except ImportError:  # pragma: no cover
+        pass
+    return np.asarray(x)
+
+
+def plot_zones(
+    zone_pos,
+    robot_pos=None,
+    robot_heading=None,
+    *,
+    colors: Sequence[str] = ("black", "red", "white", "yellow"),
+    trail=None,
+    segments: Sequence[tuple[int, int, str]] | None = None,
+    zone_radius: float = 0.25,
+    metric_radius: float | None = None,
+    title: str | None = None,
+    ax=None,
+):
+    """Top-down figure of one zones layout.
+
+    Args:
+        zone_pos: ``[C, Z, 2]`` zone centres, colour-major in the order of ``colors``.
+        robot_pos, robot_heading: ``[2]`` and scalar; drawn as a disc with a heading arrow.
+        trail: optional ``[T, 2]`` robot positions.
+        segments: optional ``(start, stop, colour)`` index ranges of ``trail`` drawn in that colour
+            (e.g. one per executed skill); without it the trail is drawn in dark blue.
+        metric_radius: also outline each zone at this radius (dashed), e.g. the original
+            evaluation's effective 0.5.
+        ax: draw into this axes instead of a new figure.
+
+    Returns:
+        The matplotlib figure.
+    """
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    zones = _np(zone_pos)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(4.2, 4.2))
+    else:
+        fig = ax.figure
+    ax.add_patch(Rectangle((-2.4, -2.4), 4.8, 4.8, fill=False, lw=2.5, color="#555555"))
+    for ci, name in enumerate(colors):
+        col = COLOR_HEX.get(name, name)
+        for z in zones[ci]:
+            ax.add_patch(Circle(tuple(z), zone_radius, color=col, alpha=0.85, ec="#333333", lw=0.6))
+            if metric_radius:
+                ax.add_patch(Circle(tuple(z), metric_radius, fill=False, ls="--", lw=0.7, color=col))
+    if trail is not None:
+        tr = _np(trail)
+        if segments:
+            for start, stop, name in segments:
+                seg = tr[start : stop + 1]
+                ax.plot(seg[:, 0], seg[:, 1], "-", lw=1.8, color=COLOR_HEX.get(name, name))
+        else:
+            ax.plot(tr[:, 0], tr[:, 1], "-", lw=1.5, color="#1f3b8f")
+    if robot_pos is not None:
+        p = _np(robot_pos).reshape(2)
+        ax.add_patch(Circle(tuple(p), 0.1, color="#1f3b8f", zorder=5))
+        if robot_heading is not None:
+            th = float(_np(robot_heading))
+            ax.annotate("", xy=(p[0] + 0.45 * math.cos(th), p[1] + 0.45 * math.sin(th)), xytext=tuple(p),
+                        arrowprops=dict(arrowstyle="->", lw=1.8, color="#1f3b8f"), zorder=6)
+    ax.set_xlim(-2.5, 2.5)
+    ax.set_ylim(-2.5, 2.5)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
+def figure_to_rgb(fig, close: bool = True) -> np.ndarray:
+    """Renders a matplotlib figure to an ``[H, W, 3]`` uint8 array."""
+    import matplotlib.pyplot as plt
+
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    if close:
+        plt.close(fig)
+    return rgb
