@@ -74,3 +74,13 @@ def test_demo_runs_small(tmp_path, capsys):
 
         phi = parse(r["formula"], signals=("black", "red", "white", "yellow"))
         assert phi.robustness(torch.tensor(r["trajectory"])).item() == pytest.approx(r["best_robustness"], abs=1e-5)
+
+
+def test_zones_picture(tmp_path, capsys):
+    out = tmp_path / "z.png"
+    code, text, _ = run(capsys, "zones-picture", "--seed", "3", "--until-reached", "--steps-per-goal", "400",
+                        "--out", str(out))
+    assert code == 0 and out.stat().st_size > 5_000
+    assert text.count("reached after") == 3
+    code, _, err = run(capsys, "zones-picture", "--goals", "red,blue", "--out", str(out))
+    assert code == 2 and "unknown colours" in err

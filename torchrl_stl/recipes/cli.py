@@ -112,9 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 
+    from . import zones_picture
     from .demo import add_demo_parser
 
     add_demo_parser(sub)
+    zones_picture.add_parser(sub)
     return p
 
 
