@@ -183,10 +183,10 @@ def test_partial_reset_touches_only_masked_envs():
     td.set("_reset", mask)
     after = env.reset(td)
     keep = ~mask.squeeze(-1)
-    for key in ("robot_pos", "robot_heading", "robot_vel", "zone_pos", "observation", "goal", "step_count"):
+    for key in ("robot_pos", "robot_heading", "robot_vel", "zone_pos", "observation", "goal", "elapsed_steps"):
         assert torch.equal(after[key][keep], before[key][keep]), key
         assert not torch.equal(after[key][~keep], before[key][~keep]) or key == "robot_vel", key
-    assert (after["step_count"][~keep] == 0).all()
+    assert (after["elapsed_steps"][~keep] == 0).all()
 
 
 def test_same_seed_same_episode():

@@ -4,9 +4,10 @@ Importing this module registers ``gymnasium.make("torchrl_stl/Zones-v0")``; with
 first, ``gymnasium.make("torchrl_stl.envs:torchrl_stl/Zones-v0")`` does the import itself.
 """
 
+from .skill_env import SkillEnv
 from .zones import ZONE_COLORS, ZoneConstants, ZoneEnv, pseudo_lidar, yaw_rate
 from .zones_gym import ZonesGymEnv, register_gymnasium
 
 register_gymnasium()
 
-__all__ = ["ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "pseudo_lidar", "yaw_rate"]
+__all__ = ["SkillEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "pseudo_lidar", "yaw_rate"]

@@ -123,7 +123,7 @@ class ZoneEnv(EnvBase):
         * ``"inside"`` ``[*B, C]`` bool: robot centre within ``zone_radius`` of a zone of the colour.
         * ``"robot_pos"`` ``[*B, 2]``, ``"robot_heading"`` ``[*B]`` (rad, in [0, 2pi)),
           ``"robot_vel"`` ``[*B, 2]`` (world frame), ``"zone_pos"`` ``[*B, C, Z, 2]``,
-          ``"step_count"`` ``[*B]`` (long).
+          ``"elapsed_steps"`` ``[*B]`` (long).
         * ``"action"`` ``[*B, 2]`` in [-1, 1]: forward force, yaw command.
         * ``"reward"``, ``"done"``, ``"terminated"`` (goal reached), ``"truncated"`` (time
           limit), each ``[*B, 1]``.
@@ -189,7 +189,7 @@ class ZoneEnv(EnvBase):
             robot_heading=Bounded(0.0, 2 * math.pi, shape=B, dtype=torch.float32, device=dev),
             robot_vel=Unbounded(shape=(*B, 2), dtype=torch.float32, device=dev),
             zone_pos=Bounded(-C.zone_init, C.zone_init, shape=(*B, nc, nz, 2), dtype=torch.float32, device=dev),
-            step_count=Unbounded(shape=B, dtype=torch.int64, device=dev),
+            elapsed_steps=Unbounded(shape=B, dtype=torch.int64, device=dev),
             shape=B,
             device=dev,
         )
@@ -301,7 +301,7 @@ class ZoneEnv(EnvBase):
             "robot_heading": torch.remainder(heading.to(torch.float32), 2 * math.pi),
             "robot_vel": torch.zeros(n, 2, device=self.device),
             "zone_pos": zones,
-            "step_count": torch.zeros(n, dtype=torch.int64, device=self.device),
+            "elapsed_steps": torch.zeros(n, dtype=torch.int64, device=self.device),
         }
         if self.goal_conditioned:
             state["goal"] = g_goal.to(torch.float32) if g_goal is not None else self._draw_goal(n)
@@ -363,13 +363,13 @@ class ZoneEnv(EnvBase):
         def body(v):
             return torch.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
 
-        steps = tensordict["step_count"] + 1
+        steps = tensordict["elapsed_steps"] + 1
         state = {
             "robot_pos": new_pos,
             "robot_heading": new_theta,
             "robot_vel": new_vel,
             "zone_pos": tensordict["zone_pos"],
-            "step_count": steps,
+            "elapsed_steps": steps,
         }
         state.update(self._observe(state, body((new_vel - vel) / C.dt), body(new_vel), w))
         if self.goal_conditioned:

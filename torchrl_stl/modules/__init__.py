@@ -1,5 +1,6 @@
 """Policies, value functions, dynamics models and planners."""
 
 from .scripted import ScriptedZoneController
+from .skills import SkillCheckpointError, SkillLibrary
 
-__all__ = ["ScriptedZoneController"]
+__all__ = ["ScriptedZoneController", "SkillCheckpointError", "SkillLibrary"]

@@ -1,0 +1,156 @@
+"""SkillEnv: the paper's high-level environment. One step runs one skill for tau low-level steps."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["SkillEnv"]
+
+_DONE_KEYS = ("reward", "done", "terminated", "truncated")
+
+
+class SkillEnv(EnvBase):
+    """High-level env over a low-level env and a :class:`~torchrl_stl.modules.SkillLibrary`.
+
+    The action picks a skill (one-hot over ``k``); the step runs that skill's deterministic
+    policy for ``tau`` low-level steps (no reset when the goal is reached) and observes the VFS
+    ``"vfs" = [V_1, ..., V_k]`` of the final low-level observation, next to the low-level state
+    keys. The low-level trajectory of the step is recorded under ``("low_level", key)`` with shape
+    ``[*B, tau, ...]`` for every key of ``record`` (by default ``"robot_pos"`` and ``"inside"``),
+    so metrics and plots can be computed after an episode.
+
+    Args:
+        env: the low-level env, without a goal of its own and without a time limit (e.g.
+            ``ZoneEnv([B], goal=None, max_steps=None)``).
+        skills: the skill library (its ``names`` are the skills).
+
+    Keyword Args:
+        tau: low-level steps per high-level step (the paper: 100).
+        max_steps: high-level time limit (truncation); ``None`` for none.
+        record: low-level keys recorded at every low-level step.
+        vfs_key: where the VFS is written.
+
+    Examples:
+        >>> from torchrl_stl.envs import ZoneEnv
+        >>> from torchrl_stl.modules import SkillLibrary
+        >>> low = ZoneEnv([2], goal=None, max_steps=None, seed=0)
+        >>> env = SkillEnv(low, SkillLibrary(low.colors, low.obs_dim), tau=10)
+        >>> td = env.rollout(3)
+        >>> td["next", "vfs"].shape, td["next", "low_level", "robot_pos"].shape
+        (torch.Size([2, 3, 4]), torch.Size([2, 3, 10, 2]))
+    """
+
+    batch_locked = False
+    _supports_set_state = True
+
+    def __init__(
+        self,
+        env: EnvBase,
+        skills,
+        *,
+        tau: int = 100,
+        max_steps: int | None = None,
+        record: Sequence[str] = ("robot_pos", "inside"),
+        vfs_key: str = "vfs",
+    ):
+        if getattr(env, "goal_conditioned", False):
+            raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
+                             "the skills supply the goals")
+        if tau < 1:
+            raise ValueError(f"tau must be >= 1, got {tau}")
+        super().__init__(device=env.device, batch_size=env.batch_size)
+        self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
+        self.record, self.vfs_key = tuple(record), vfs_key
+        if hasattr(skills, "check_env"):
+            skills.check_env(env)
+        self._low_state_keys = [k for k in env.state_spec.keys(True, True)]
+        self._low_obs_keys = [k for k in env.observation_spec.keys(True, True)]
+        self._make_specs()
+
+    @property
+    def k(self) -> int:
+        return self.skills.k
+
+    def _make_specs(self) -> None:
+        B, dev = self.batch_size, self.device
+        low_obs = self.env.observation_spec.clone()
+        obs = Composite(shape=B, device=dev)
+        for key in self._low_obs_keys:
+            obs[key] = low_obs[key]
+        obs[self.vfs_key] = Bounded(0.0, 1.0, shape=(*B, self.k), dtype=torch.float32, device=dev)
+        obs["skill_step"] = Unbounded(shape=B, dtype=torch.int64, device=dev)
+        rec = Composite(shape=(*B, self.tau), device=dev)
+        for key in self.record:
+            src = low_obs[key]
+            rec[key] = src.clone().unsqueeze(len(B)).expand(*B, self.tau, *src.shape[len(B):])
+        obs["low_level"] = rec
+        self.observation_spec = obs
+        state = Composite(shape=B, device=dev)
+        for key in self._low_state_keys:
+            state[key] = self.env.state_spec[key].clone()
+        state["skill_step"] = Unbounded(shape=B, dtype=torch.int64, device=dev)
+        self.state_spec = state
+        self.action_spec = OneHot(self.k, shape=(*B, self.k), dtype=torch.int64, device=dev)
+        self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
+            shape=B, device=dev,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.env.set_seed(seed)
+
+    def _resolve_set_state(self, set_state, tensordict, select_reset_only):
+        return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
+
+    def _vfs(self, obs: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.skills.values(obs)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        low_in = None
+        if tensordict is not None:
+            keys = [k for k in (*self._low_state_keys, "_reset") if k in tensordict.keys(True, True)]
+            low_in = tensordict.select(*keys)
+        low = self.env._reset(low_in, **kwargs) if low_in is not None else self.env._reset(None, **kwargs)
+        out = low.select(*self._low_obs_keys, "done", "terminated", "truncated", strict=False)
+        out.set(self.vfs_key, self._vfs(low["observation"]))
+        out.set("skill_step", torch.zeros(low.batch_size, dtype=torch.int64, device=self.device))
+        rec = {key: low[key].unsqueeze(low.batch_dims).expand(*low.batch_size, self.tau, *low[key].shape[low.batch_dims:])
+               .clone() for key in self.record}
+        out.set("low_level", TensorDict(rec, batch_size=[*low.batch_size, self.tau]))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        goal = tensordict["action"].to(torch.float32)
+        low = tensordict.select(*self._low_state_keys, *[k for k in self._low_obs_keys if k not in self._low_state_keys],
+                                strict=False)
+        trail = {key: [] for key in self.record}
+        with torch.no_grad():
+            for _ in range(self.tau):
+                low["action"] = self.skills.act(low["observation"], goal)
+                low = self.env._step(low)
+                for key in self.record:
+                    trail[key].append(low[key])
+        out = low.select(*self._low_obs_keys)
+        bdims = low.batch_dims
+        out.set("low_level", TensorDict({key: torch.stack(v, bdims) for key, v in trail.items()},
+                                        batch_size=[*low.batch_size, self.tau]))
+        out.set(self.vfs_key, self._vfs(low["observation"]))
+        steps = tensordict["skill_step"] + 1
+        out.set("skill_step", steps)
+        shape = (*low.batch_size, 1)
+        truncated = (steps >= self.max_steps)[..., None] if self.max_steps else torch.zeros(shape, dtype=torch.bool,
+                                                                                              device=self.device)
+        out.set("reward", torch.zeros(shape, device=self.device))
+        out.set("terminated", torch.zeros(shape, dtype=torch.bool, device=self.device))
+        out.set("truncated", truncated)
+        out.set("done", truncated.clone())
+        return out

@@ -1,0 +1,244 @@
+"""Goal-reaching skills and their value functions: the SkillLibrary.
+
+A library of ``k`` skills (one per goal) shares one goal-conditioned actor and one
+goal-conditioned critic, the goal entering as a one-hot appended to the observation (what the
+paper's own code did). Skill ``i`` is ``pi(obs, e_i)`` and its value ``V(obs, e_i)``; the VFS of an
+observation is the vector ``[V(obs, e_1), ..., V(obs, e_k)]`` clamped to ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+from typing import Any, Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.envs import ExplorationType
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+__all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit"]
+
+_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+
+
+class SkillCheckpointError(ValueError):
+    """A missing, corrupt or incompatible skill checkpoint."""
+
+
+def git_commit() -> str | None:
+    """The current git commit of the package's checkout, if any."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class StateIndependentScale(nn.Module):
+    """``loc -> (loc, scale)`` with a learned, state-independent ``scale = exp(log_std)``."""
+
+    def __init__(self, dim: int, init_log_std: float = 0.0, min_scale: float = 1e-4):
+        super().__init__()
+        self.log_std = nn.Parameter(torch.full((dim,), float(init_log_std)))
+        self.min_scale = min_scale
+
+    def forward(self, loc: torch.Tensor):
+        return loc, self.log_std.exp().clamp_min(self.min_scale).expand_as(loc)
+
+
+class GoalConditioned(nn.Module):
+    """``net(cat([observation, goal], -1))``: a goal-conditioned wrapper for a plain network."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor):
+        return self.net(torch.cat([observation, goal.to(observation.dtype)], -1))
+
+
+class SkillLibrary(nn.Module):
+    """``k`` goal-reaching skills: policies ``pi_i(obs)`` and values ``V_i(obs)``.
+
+    Args:
+        names: skill names, one per goal (for ZoneEnv: the goal colours).
+        obs_dim: size of the flat ``"observation"``.
+
+    Keyword Args:
+        action_dim: action size (actions live in ``[-1, 1]``).
+        hidden: hidden widths of the actor and of the critic MLPs.
+        activation: ``"tanh"``, ``"relu"``, ``"elu"`` or ``"silu"``.
+        observation_key, goal_key, action_key: tensordict keys of the TorchRL modules.
+        meta: free-form metadata stored in the manifest (env config, observation layout, ...).
+
+    Examples:
+        >>> lib = SkillLibrary(["black", "red", "white", "yellow"], obs_dim=45)
+        >>> obs = torch.zeros(8, 45)
+        >>> lib.values(obs).shape               # the VFS: one value per skill
+        torch.Size([8, 4])
+        >>> lib.act(obs, torch.tensor([1] * 8)).shape   # deterministic action of skill "red"
+        torch.Size([8, 2])
+    """
+
+    def __init__(
+        self,
+        names: Sequence[str],
+        obs_dim: int,
+        *,
+        action_dim: int = 2,
+        hidden: Sequence[int] = (256, 256),
+        activation: str = "tanh",
+        observation_key="observation",
+        goal_key="goal",
+        action_key="action",
+        meta: dict | None = None,
+    ):
+        super().__init__()
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+        self.names = tuple(names)
+        if len(self.names) < 1 or len(set(self.names)) != len(self.names):
+            raise ValueError(f"skill names must be distinct and non-empty, got {self.names}")
+        self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
+        self.hidden, self.activation = tuple(int(h) for h in hidden), activation
+        self.keys = {"observation": observation_key, "goal": goal_key, "action": action_key}
+        self.meta = dict(meta or {})
+        act = _ACTIVATIONS[activation]
+        k = self.k
+        actor_mlp = MLP(in_features=self.obs_dim + k, out_features=self.action_dim, num_cells=list(self.hidden),
+                        activation_class=act)
+        critic_mlp = MLP(in_features=self.obs_dim + k, out_features=1, num_cells=list(self.hidden),
+                         activation_class=act)
+        for mlp, last_gain in ((actor_mlp, 0.01), (critic_mlp, 1.0)):
+            linears = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
+            for i, layer in enumerate(linears):
+                nn.init.orthogonal_(layer.weight, last_gain if i == len(linears) - 1 else 2**0.5)
+                nn.init.zeros_(layer.bias)
+        self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)))
+        self.critic_net = GoalConditioned(critic_mlp)
+
+    # ----- sizes --------------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown skill {name!r}; skills: {', '.join(self.names)}") from None
+
+    def one_hot(self, skill: torch.Tensor) -> torch.Tensor:
+        """``[*B]`` skill indices -> ``[*B, k]`` float one-hot."""
+        return torch.nn.functional.one_hot(skill.long(), self.k).float()
+
+    # ----- direct tensor API --------------------------------------------------------------------
+    def _check_obs(self, obs: torch.Tensor) -> None:
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation has {obs.shape[-1]} features, the skills expect {self.obs_dim}")
+
+    def values(self, obs: torch.Tensor, *, clamp: bool = True) -> torch.Tensor:
+        """The VFS: ``[*B, obs_dim] -> [*B, k]`` values of every skill (clamped to [0, 1])."""
+        self._check_obs(obs)
+        eye = torch.eye(self.k, dtype=obs.dtype, device=obs.device)
+        o = obs.unsqueeze(-2).expand(*obs.shape[:-1], self.k, self.obs_dim)
+        g = eye.expand(*obs.shape[:-1], self.k, self.k)
+        v = self.critic_net(o, g).squeeze(-1)
+        return v.clamp(0.0, 1.0) if clamp else v
+
+    def value(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Value of the goal given as a ``[*B, k]`` one-hot: ``[*B]`` (unclamped)."""
+        self._check_obs(obs)
+        return self.critic_net(obs, goal).squeeze(-1)
+
+    def act(self, obs: torch.Tensor, skill: torch.Tensor, *, deterministic: bool = True) -> torch.Tensor:
+        """Action of skill ``skill`` (``[*B]`` indices or ``[*B, k]`` one-hot): ``[*B, action_dim]``."""
+        self._check_obs(obs)
+        goal = skill if skill.shape[-1:] == (self.k,) and skill.dim() == obs.dim() else self.one_hot(skill)
+        loc, scale = self.actor_net(obs, goal.to(obs.dtype))
+        if deterministic:
+            return torch.tanh(loc)
+        return TanhNormal(loc, scale, low=-1.0, high=1.0, tanh_loc=False).sample()
+
+    # ----- TorchRL modules ----------------------------------------------------------------------
+    def make_actor(self, spec=None) -> ProbabilisticActor:
+        """A ``ProbabilisticActor`` (TanhNormal on [-1, 1]) over ``(observation, goal) -> action``,
+        sharing this library's parameters; writes ``action_log_prob``."""
+        if spec is None:
+            spec = Bounded(-1.0, 1.0, shape=(self.action_dim,))
+        module = TensorDictModule(self.actor_net, in_keys=[self.keys["observation"], self.keys["goal"]],
+                                  out_keys=["loc", "scale"])
+        return ProbabilisticActor(
+            module, in_keys=["loc", "scale"], out_keys=[self.keys["action"]], spec=spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": -1.0, "high": 1.0, "tanh_loc": False},
+            return_log_prob=True, default_interaction_type=ExplorationType.RANDOM,
+        )
+
+    def make_critic(self) -> ValueOperator:
+        """A ``ValueOperator`` over ``(observation, goal) -> state_value`` sharing the parameters."""
+        return ValueOperator(self.critic_net, in_keys=[self.keys["observation"], self.keys["goal"]])
+
+    # ----- persistence --------------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        return {"names": list(self.names), "obs_dim": self.obs_dim, "action_dim": self.action_dim,
+                "hidden": list(self.hidden), "activation": self.activation}
+
+    def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
+        """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
+                 for k, v in self.state_dict().items()}
+        torch.save({"config": self.config(), "state_dict": state}, d / "skills.pt")
+        man = {"kind": "torchrl_stl.SkillLibrary", "k": self.k, **self.config(), "meta": self.meta,
+               "git_commit": git_commit()}
+        man.update(manifest or {})
+        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | Path, *, env=None, map_location="cpu") -> "SkillLibrary":
+        """Loads a saved library; with ``env`` (a ZoneEnv-like env), checks it fits its observations.
+
+        Raises:
+            SkillCheckpointError: missing files, or a library incompatible with ``env``.
+        """
+        d = Path(directory)
+        ckpt, man = d / "skills.pt", d / "manifest.json"
+        if not ckpt.exists() or not man.exists():
+            raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
+        manifest = json.loads(man.read_text())
+        data = torch.load(ckpt, map_location=map_location, weights_only=True)
+        cfg = data["config"]
+        lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
+                  activation=cfg["activation"], meta=manifest.get("meta"))
+        state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
+        lib.load_state_dict(state)
+        lib.manifest = manifest
+        if env is not None:
+            lib.check_env(env)
+        return lib
+
+    def check_env(self, env) -> None:
+        """Raises :class:`SkillCheckpointError` unless ``env``'s observations and goals fit."""
+        obs_dim = env.observation_spec["observation"].shape[-1]
+        problems = []
+        if obs_dim != self.obs_dim:
+            problems.append(f"observation size {obs_dim} != {self.obs_dim}")
+        colors = getattr(env, "colors", None)
+        if colors is not None and tuple(colors) != self.names:
+            problems.append(f"goals {tuple(colors)} != skills {self.names}")
+        layout = self.meta.get("observation_layout")
+        if layout and hasattr(env, "num_bins"):
+            here = {"num_bins": env.num_bins, "agent_dim": env.agent_dim}
+            for key, val in here.items():
+                if key in layout and layout[key] != val:
+                    problems.append(f"{key} {val} != {layout[key]}")
+        if problems:
+            raise SkillCheckpointError("skill checkpoint does not fit this env: " + "; ".join(problems))

@@ -1,0 +1,256 @@
+"""Recipe: train the ZoneEnv goal-reaching skills with TorchRL's PPO pieces.
+
+One goal-conditioned actor/critic (the SkillLibrary) on a batched ZoneEnv with a random goal
+colour per episode; sparse reward 1 on entering a zone of the goal colour (terminal), time-out
+as truncation (bootstrapped by GAE). Checkpoints every few batches and resumes after a kill.
+
+    torchrl-stl train-skills --out runs/skills            # full run
+    torchrl-stl train-skills --out runs/skills --resume   # continue after an interruption
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+__all__ = ["SkillTrainConfig", "train_skills", "load_config"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SkillTrainConfig:
+    """PPO skill training configuration (fields mirror the pieces they configure).
+
+    Attributes:
+        num_envs: parallel ZoneEnvs in the collector.
+        rollout: steps per env per batch (``frames_per_batch = num_envs * rollout``).
+        total_frames: environment steps to train for.
+        max_steps: training episode time limit (truncation).
+        gamma: discount; V ~ gamma ** (steps to reach), so it fixes what a value threshold means.
+        lmbda: GAE lambda.
+        lr: Adam learning rate (linearly annealed to 0 when ``anneal_lr``).
+        epochs: PPO epochs per batch.
+        minibatch: PPO minibatch size.
+        clip: PPO clip epsilon.
+        entropy: entropy bonus coefficient.
+        critic_coeff: critic loss weight.
+        max_grad_norm: gradient clipping.
+        hidden: hidden widths of actor and critic.
+        activation: activation of actor and critic.
+        anneal_lr: anneal the learning rate linearly.
+        eval_every: batches between deterministic evaluations (0: never).
+        eval_episodes: episodes per skill per evaluation.
+        eval_max_steps: low-level steps an evaluation episode may take.
+        checkpoint_every: batches between checkpoints.
+        seed: seed of env, networks and sampling.
+        threads: torch intra-op threads.
+        logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
+        env: extra ZoneEnv keyword arguments (num_bins, colors, yaw_model, ...).
+    """
+
+    num_envs: int = 1024
+    rollout: int = 64
+    total_frames: int = 20_000_000
+    max_steps: int = 500
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    lr: float = 3e-4
+    epochs: int = 4
+    minibatch: int = 8192
+    clip: float = 0.2
+    entropy: float = 1e-3
+    critic_coeff: float = 0.5
+    max_grad_norm: float = 0.5
+    hidden: tuple = (256, 256)
+    activation: str = "tanh"
+    anneal_lr: bool = True
+    eval_every: int = 10
+    eval_episodes: int = 256
+    eval_max_steps: int = 500
+    checkpoint_every: int = 5
+    seed: int = 0
+    threads: int = 2
+    logger: str = "csv"
+    env: dict = field(default_factory=dict)
+
+
+def load_config(path: str | None, **overrides) -> SkillTrainConfig:
+    """A config from a JSON file (any subset of fields) plus keyword overrides."""
+    data = json.loads(Path(path).read_text()) if path else {}
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    names = {f.name for f in dataclasses.fields(SkillTrainConfig)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown skill training options {unknown}; known: {sorted(names)}")
+    if "hidden" in data:
+        data["hidden"] = tuple(data["hidden"])
+    return SkillTrainConfig(**data)
+
+
+def _rng_state(env) -> dict:
+    return {"torch": torch.get_rng_state(), "env": env.rng.get_state()}
+
+
+def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> dict:
+    """Trains the skills; returns the final metrics. Writes to ``out``:
+    ``checkpoint.pt`` (resumable), ``skills/`` (the library with its manifest), ``logs/``."""
+    from tensordict import TensorDict
+    from torchrl.collectors import Collector
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+    from tqdm.auto import tqdm
+
+    from ..envs import ZoneEnv
+    from ..modules.skills import SkillLibrary
+    from .evaluate_skills import evaluate_skills
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    env_kwargs = dict(cfg.env)
+    env = ZoneEnv([cfg.num_envs], goal="random", max_steps=cfg.max_steps, seed=cfg.seed, **env_kwargs)
+    meta = {
+        "env": env_kwargs,
+        "observation_layout": {"obs_dim": env.obs_dim, "agent_dim": env.agent_dim, "num_bins": env.num_bins,
+                               "colors": list(env.colors), "goal": "one-hot appended, colour order"},
+        "gamma": cfg.gamma,
+    }
+    lib = SkillLibrary(env.colors, env.obs_dim, hidden=cfg.hidden, activation=cfg.activation, meta=meta)
+    actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
+    optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
+    frames_per_batch = cfg.num_envs * cfg.rollout
+    n_batches = max(1, cfg.total_frames // frames_per_batch)
+    state = {"batch": 0, "frames": 0, "wall_s": 0.0, "history": []}
+    ckpt_path = out / "checkpoint.pt"
+    if resume and ckpt_path.exists():
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        lib.load_state_dict(ck["model"])
+        optim.load_state_dict(ck["optim"])
+        state = ck["state"]
+        torch.set_rng_state(ck["rng"]["torch"])
+        env.rng.set_state(ck["rng"]["env"])
+        log.info("resumed from %s at batch %d (%d frames)", ckpt_path, state["batch"], state["frames"])
+    elif resume:
+        log.info("no checkpoint in %s; starting fresh", out)
+    remaining = n_batches - state["batch"]
+    if remaining <= 0:
+        log.info("training already complete")
+        return state["history"][-1] if state["history"] else {}
+
+    collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
+                          auto_register_policy_transforms=False)
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+    loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
+                          critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
+    logger = None
+    if cfg.logger:
+        from torchrl.record.loggers import get_logger
+
+        logger = get_logger(cfg.logger, logger_name=str(out / "logs"), experiment_name="skills")
+
+    def save_checkpoint():
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save({"model": lib.state_dict(), "optim": optim.state_dict(), "state": state,
+                    "rng": _rng_state(env), "config": dataclasses.asdict(cfg)}, tmp)
+        tmp.replace(ckpt_path)
+
+    def save_library(metrics: dict):
+        lib.save(out / "skills", manifest={
+            "recipe": "torchrl_stl.recipes.train_skills", "command": "torchrl-stl train-skills",
+            "training_config": dataclasses.asdict(cfg), "frames": state["frames"],
+            "training_wall_s": state["wall_s"], "metrics": metrics,
+        })
+
+    bar = tqdm(total=n_batches, initial=state["batch"], desc="skills", unit="batch", disable=not progress,
+               dynamic_ncols=True)
+    last_eval: dict = state["history"][-1] if state["history"] else {}
+    t_start = time.perf_counter() - state["wall_s"]
+    for data in collector:
+        b = state["batch"]
+        if cfg.anneal_lr:
+            for group in optim.param_groups:
+                group["lr"] = cfg.lr * (1 - b / n_batches)
+        with torch.no_grad():
+            gae(data)
+        flat = data.reshape(-1)
+        stats = []
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(flat.shape[0])
+            for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
+                mb = flat[perm[i : i + cfg.minibatch]]
+                losses = loss_fn(mb)
+                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(lib.parameters(), cfg.max_grad_norm)
+                optim.step()
+                stats.append(losses.detach())
+        stats = torch.stack(stats).mean()
+        done = data["next", "done"]
+        ended = int(done.sum())
+        train_sr = float(data["next", "terminated"].sum()) / max(ended, 1)
+        state["batch"] = b + 1
+        state["frames"] += data.numel()
+        state["wall_s"] = time.perf_counter() - t_start
+        row = {"batch": state["batch"], "frames": state["frames"], "wall_s": state["wall_s"], "train_success": train_sr,
+               "episodes_ended": ended, "loss_objective": float(stats["loss_objective"]),
+               "loss_critic": float(stats["loss_critic"]), "entropy": float(stats.get("entropy", torch.tensor(0.0)))}
+        final = state["batch"] == n_batches
+        if (cfg.eval_every and state["batch"] % cfg.eval_every == 0) or final:
+            lib.eval()
+            ev = evaluate_skills(lib, episodes=cfg.eval_episodes, max_steps=cfg.eval_max_steps,
+                                 seed=10_000 + state["batch"], env_kwargs=env_kwargs)
+            lib.train()
+            for name, r in ev["skills"].items():
+                row[f"eval_success_{name}"] = r["success_rate"]
+            row["eval_success_min"] = min(r["success_rate"] for r in ev["skills"].values())
+            last_eval = row
+        state["history"].append(row)
+        if logger is not None:
+            for key, val in row.items():
+                if isinstance(val, (int, float)):
+                    logger.log_scalar(key, val, step=state["frames"])
+        bar.set_postfix(train_sr=f"{train_sr:.2f}", eval_min=f"{last_eval.get('eval_success_min', float('nan')):.2f}",
+                        fps=f"{state['frames'] / max(state['wall_s'], 1e-9):.0f}")
+        bar.update(1)
+        if state["batch"] % cfg.checkpoint_every == 0 or final:
+            save_checkpoint()
+            save_library({k: v for k, v in last_eval.items() if k.startswith("eval_")})
+    bar.close()
+    collector.shutdown()
+    return state["history"][-1]
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train-skills", help="train the ZoneEnv goal-reaching skills (PPO)")
+    p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
+    p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--total-frames", type=int)
+    p.add_argument("--num-envs", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
+
+    def _run(args):
+        from .cli import UserError
+
+        try:
+            cfg = load_config(args.config, total_frames=args.total_frames, num_envs=args.num_envs, seed=args.seed,
+                              logger=args.logger)
+        except (ValueError, OSError, json.JSONDecodeError) as e:
+            raise UserError(str(e)) from None
+        final = train_skills(cfg, args.out, resume=args.resume)
+        print(json.dumps({k: v for k, v in final.items() if k.startswith(("eval_", "train_", "frames", "wall"))},
+                         indent=2))
+        print(f"skills: {Path(args.out) / 'skills'}")
+        return 0
+
+    p.set_defaults(func=_run)

@@ -1,0 +1,5 @@
+"""TorchRL transforms."""
+
+from .vfs import VFSTransform
+
+__all__ = ["VFSTransform"]
