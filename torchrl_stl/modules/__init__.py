@@ -1,6 +1,7 @@
 """Policies, value functions, dynamics models and planners."""
 
+from .dynamics import DynamicsCheckpointError, VFSDynamics, VFSDynamicsNet
 from .scripted import ScriptedZoneController
 from .skills import SkillCheckpointError, SkillLibrary
 
-__all__ = ["ScriptedZoneController", "SkillCheckpointError", "SkillLibrary"]
+__all__ = ["DynamicsCheckpointError", "VFSDynamics", "VFSDynamicsNet", "ScriptedZoneController", "SkillCheckpointError", "SkillLibrary"]

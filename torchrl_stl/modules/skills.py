@@ -52,14 +52,31 @@ class StateIndependentScale(nn.Module):
 
 
 class GoalConditioned(nn.Module):
-    """``net(cat([observation, goal], -1))``: a goal-conditioned wrapper for a plain network."""
+    """``net(cat([observation, goal, selected], -1))``: a goal-conditioned wrapper for a plain network.
 
-    def __init__(self, net: nn.Module):
+    With ``select = (offset, groups, size)``, the observation slice ``[offset:]`` is read as
+    ``groups`` blocks of ``size`` features (ZoneEnv: one lidar per colour) and the block of the goal
+    (the goal-weighted sum of the blocks) is appended, so the network does not have to learn the
+    goal's multiplicative gating of its inputs itself.
+    """
+
+    def __init__(self, net: nn.Module, select: tuple[int, int, int] | None = None):
         super().__init__()
         self.net = net
+        self.select = tuple(select) if select is not None else None
+
+    @staticmethod
+    def extra_features(select) -> int:
+        return 0 if select is None else int(select[2])
 
     def forward(self, observation: torch.Tensor, goal: torch.Tensor):
-        return self.net(torch.cat([observation, goal.to(observation.dtype)], -1))
+        goal = goal.to(observation.dtype)
+        parts = [observation, goal]
+        if self.select is not None:
+            off, groups, size = self.select
+            blocks = observation[..., off : off + groups * size].unflatten(-1, (groups, size))
+            parts.append((blocks * goal[..., None]).sum(-2))
+        return self.net(torch.cat(parts, -1))
 
 
 class SkillLibrary(nn.Module):
@@ -73,6 +90,9 @@ class SkillLibrary(nn.Module):
         action_dim: action size (actions live in ``[-1, 1]``).
         hidden: hidden widths of the actor and of the critic MLPs.
         activation: ``"tanh"``, ``"relu"``, ``"elu"`` or ``"silu"``.
+        goal_select: ``(offset, groups, size)``: also feed the goal's block of the observation
+            (ZoneEnv: ``(agent_dim, num_colors, num_bins)``, the goal colour's lidar); ``None`` to
+            feed only the observation and the goal one-hot.
         observation_key, goal_key, action_key: tensordict keys of the TorchRL modules.
         meta: free-form metadata stored in the manifest (env config, observation layout, ...).
 
@@ -93,6 +113,7 @@ class SkillLibrary(nn.Module):
         action_dim: int = 2,
         hidden: Sequence[int] = (256, 256),
         activation: str = "tanh",
+        goal_select: tuple[int, int, int] | None = None,
         observation_key="observation",
         goal_key="goal",
         action_key="action",
@@ -106,21 +127,26 @@ class SkillLibrary(nn.Module):
             raise ValueError(f"skill names must be distinct and non-empty, got {self.names}")
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
         self.hidden, self.activation = tuple(int(h) for h in hidden), activation
+        self.goal_select = tuple(int(v) for v in goal_select) if goal_select is not None else None
+        if self.goal_select is not None and len(self.goal_select) != 3:
+            raise ValueError("goal_select must be (offset, groups, size)")
+        if self.goal_select is not None and self.goal_select[1] != len(names):
+            raise ValueError(f"goal_select has {self.goal_select[1]} groups for {len(names)} skills")
         self.keys = {"observation": observation_key, "goal": goal_key, "action": action_key}
         self.meta = dict(meta or {})
         act = _ACTIVATIONS[activation]
-        k = self.k
-        actor_mlp = MLP(in_features=self.obs_dim + k, out_features=self.action_dim, num_cells=list(self.hidden),
+        n_in = self.obs_dim + self.k + GoalConditioned.extra_features(self.goal_select)
+        actor_mlp = MLP(in_features=n_in, out_features=self.action_dim, num_cells=list(self.hidden),
                         activation_class=act)
-        critic_mlp = MLP(in_features=self.obs_dim + k, out_features=1, num_cells=list(self.hidden),
-                         activation_class=act)
+        critic_mlp = MLP(in_features=n_in, out_features=1, num_cells=list(self.hidden), activation_class=act)
         for mlp, last_gain in ((actor_mlp, 0.01), (critic_mlp, 1.0)):
             linears = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
             for i, layer in enumerate(linears):
                 nn.init.orthogonal_(layer.weight, last_gain if i == len(linears) - 1 else 2**0.5)
                 nn.init.zeros_(layer.bias)
-        self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)))
-        self.critic_net = GoalConditioned(critic_mlp)
+        self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)),
+                                         self.goal_select)
+        self.critic_net = GoalConditioned(critic_mlp, self.goal_select)
 
     # ----- sizes --------------------------------------------------------------------------------
     @property
@@ -187,7 +213,8 @@ class SkillLibrary(nn.Module):
     # ----- persistence --------------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
         return {"names": list(self.names), "obs_dim": self.obs_dim, "action_dim": self.action_dim,
-                "hidden": list(self.hidden), "activation": self.activation}
+                "hidden": list(self.hidden), "activation": self.activation,
+                "goal_select": list(self.goal_select) if self.goal_select else None}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
@@ -217,7 +244,7 @@ class SkillLibrary(nn.Module):
         data = torch.load(ckpt, map_location=map_location, weights_only=True)
         cfg = data["config"]
         lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
-                  activation=cfg["activation"], meta=manifest.get("meta"))
+                  activation=cfg["activation"], goal_select=cfg.get("goal_select"), meta=manifest.get("meta"))
         state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
         lib.load_state_dict(state)
         lib.manifest = manifest

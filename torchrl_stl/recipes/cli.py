@@ -112,13 +112,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 
-    from . import skills_cli, train_skills, zones_picture
+    from . import collect, skills_cli, train_dynamics, train_skills, zones_picture
     from .demo import add_demo_parser
 
     add_demo_parser(sub)
     zones_picture.add_parser(sub)
     train_skills.add_parser(sub)
     skills_cli.add_parsers(sub)
+    collect.add_parser(sub)
+    train_dynamics.add_parsers(sub)
     return p
 
 

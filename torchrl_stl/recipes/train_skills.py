@@ -44,6 +44,7 @@ class SkillTrainConfig:
         max_grad_norm: gradient clipping.
         hidden: hidden widths of actor and critic.
         activation: activation of actor and critic.
+        goal_lidar: also feed the goal colour's lidar to the networks (SkillLibrary ``goal_select``).
         anneal_lr: anneal the learning rate linearly.
         eval_every: batches between deterministic evaluations (0: never).
         eval_episodes: episodes per skill per evaluation.
@@ -70,6 +71,7 @@ class SkillTrainConfig:
     max_grad_norm: float = 0.5
     hidden: tuple = (256, 256)
     activation: str = "tanh"
+    goal_lidar: bool = True
     anneal_lr: bool = True
     eval_every: int = 10
     eval_episodes: int = 256
@@ -123,7 +125,9 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
                                "colors": list(env.colors), "goal": "one-hot appended, colour order"},
         "gamma": cfg.gamma,
     }
-    lib = SkillLibrary(env.colors, env.obs_dim, hidden=cfg.hidden, activation=cfg.activation, meta=meta)
+    select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
+    lib = SkillLibrary(env.colors, env.obs_dim, hidden=cfg.hidden, activation=cfg.activation, goal_select=select,
+                       meta=meta)
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
     frames_per_batch = cfg.num_envs * cfg.rollout

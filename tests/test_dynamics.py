@@ -1,0 +1,123 @@
+"""VFSDynamics, its training recipe, and VFSWorldModelEnv."""
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_stl.envs import VFSWorldModelEnv
+from torchrl_stl.modules import DynamicsCheckpointError, VFSDynamics
+from torchrl_stl.recipes.collect import _write_buffer
+from torchrl_stl.recipes.train_dynamics import (
+    DynamicsTrainConfig, MeanChangeBaseline, evaluate_dynamics, train_dynamics,
+)
+
+
+def synthetic_map(z, skill):
+    """A known VFS map: the active skill's value rises, the others decay, with a coupling."""
+    hot = torch.nn.functional.one_hot(skill, z.shape[-1]).float()
+    rise = z + 0.6 * (1 - z)
+    decay = 0.7 * z + 0.1 * z.roll(1, -1)
+    return (hot * rise + (1 - hot) * decay).clamp(0, 1)
+
+
+def synthetic_dataset(path, n_eps=300, H=8, k=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    z = torch.rand(n_eps, k, generator=g)
+    vfs, sk = [z], []
+    for _ in range(H):
+        s = torch.randint(k, (n_eps,), generator=g)
+        z = synthetic_map(z, s)
+        vfs.append(z)
+        sk.append(s)
+    eps = TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1)}, [n_eps])
+    path.mkdir(parents=True, exist_ok=True)
+    trans = TensorDict({"vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
+                        "action": torch.nn.functional.one_hot(eps["skill"], k), "next": {"vfs": eps["vfs"][:, 1:]}},
+                       [n_eps, H]).reshape(-1)
+    _write_buffer(path / "transitions", trans)
+    _write_buffer(path / "episodes", eps)
+    (path / "meta.json").write_text(json.dumps({"k": k, "skill_names": list("abcd"), "horizon": H, "tau": 1,
+                                                "transitions": n_eps * H, "episodes": n_eps, "calls": []}))
+    return eps
+
+
+@pytest.mark.parametrize("ensemble", [1, 3])
+def test_learns_known_synthetic_map(tmp_path, ensemble):
+    eps = synthetic_dataset(tmp_path / "data")
+    cfg = DynamicsTrainConfig(hidden=(64, 64), ensemble=ensemble, max_epochs=60, patience=60, lr=3e-3, threads=1)
+    metrics = train_dynamics(cfg, tmp_path / "data", tmp_path / "model", progress=False)
+    assert metrics["val_one_step_mse"] < 0.05 * metrics["val_persistence_mse"]
+    model = VFSDynamics.load(tmp_path / "model", k=4)
+    fresh = synthetic_dataset(tmp_path / "fresh", n_eps=50, seed=1)
+    base = MeanChangeBaseline(fresh["vfs"][:, :-1].reshape(-1, 4), fresh["skill"].reshape(-1),
+                              fresh["vfs"][:, 1:].reshape(-1, 4), 4)
+    res = evaluate_dynamics(model, fresh, baseline=base, horizon=8)
+    assert res["one_step"]["model_mse"] < 0.2 * res["one_step"]["mean_change_mse"]
+    assert res["open_loop_8"]["model_mse"] < res["open_loop_8"]["persistence_mse"]
+    assert len(res["open_loop_8"]["model_mse_by_step"]) == 8
+
+
+def test_save_load_round_trip_and_errors(tmp_path):
+    m = VFSDynamics(4, hidden=(16, 16), names=("black", "red", "white", "yellow"))
+    m.save(tmp_path / "m")
+    m2 = VFSDynamics.load(tmp_path / "m")
+    z, a = torch.rand(5, 4), torch.eye(4)[torch.randint(4, (5,))]
+    assert torch.equal(m.net(z, a), m2.net(z, a))
+    m.save(tmp_path / "bf16", dtype=torch.bfloat16)
+    m3 = VFSDynamics.load(tmp_path / "bf16")
+    assert torch.allclose(m.net(z, a), m3.net(z, a), atol=2e-2)
+    assert (tmp_path / "bf16" / "dynamics.pt").stat().st_size < (tmp_path / "m" / "dynamics.pt").stat().st_size
+    with pytest.raises(DynamicsCheckpointError, match="k = 4"):
+        VFSDynamics.load(tmp_path / "m", k=3)
+    with pytest.raises(DynamicsCheckpointError, match="trained for skills"):
+        VFSDynamics.load(tmp_path / "m", names=("a", "b", "c", "d"))
+    with pytest.raises(DynamicsCheckpointError, match="no dynamics checkpoint"):
+        VFSDynamics.load(tmp_path / "missing")
+    with pytest.raises(ValueError, match="k = 4"):
+        m.net(torch.rand(5, 3), a)
+    with pytest.raises(ValueError, match="one-hot"):
+        m.net(z, torch.zeros(5, 3))
+
+
+def test_output_in_range_and_ensemble_members():
+    m = VFSDynamics(4, hidden=(16,), ensemble=5)
+    z, a = torch.rand(7, 4), torch.eye(4)[torch.randint(4, (7,))]
+    members = m.net.members(z, a)
+    assert members.shape == (5, 7, 4) and members.min() >= 0 and members.max() <= 1
+    assert members.std(0).mean() > 0  # independently initialised
+
+
+def test_world_model_env_specs_and_rollout_equals_model_steps():
+    torch.manual_seed(0)
+    m = VFSDynamics(4, hidden=(32, 32))
+    env = VFSWorldModelEnv(m)
+    check_env_specs(env)
+    z0 = torch.rand(6, 4)
+    skills = torch.randint(4, (6, 5))
+    td = env.reset(TensorDict({"vfs": z0}, [6]))
+    i = {"t": 0}
+
+    def policy(td):
+        td["action"] = torch.nn.functional.one_hot(skills[:, i["t"]], 4)
+        i["t"] += 1
+        return td
+
+    roll = env.rollout(5, policy, auto_reset=False, tensordict=td)
+    z = z0
+    for t in range(5):
+        z = m.net(z, torch.nn.functional.one_hot(skills[:, t], 4).float())
+        assert torch.allclose(roll["next", "vfs"][:, t], z, atol=1e-6)
+    assert (roll["next", "reward"] == 0).all() and not roll["next", "done"].any()
+
+
+def test_world_model_env_is_not_batch_locked():
+    env = VFSWorldModelEnv(VFSDynamics(4, hidden=(8,)))
+    assert not env.batch_locked
+    td = env.reset(TensorDict({"vfs": torch.rand(3, 7, 4)}, [3, 7]))
+    td["action"] = torch.nn.functional.one_hot(torch.randint(4, (3, 7)), 4)
+    assert env.step(td)["next", "vfs"].shape == (3, 7, 4)
+    with pytest.raises(ValueError, match="k = 4"):
+        env.reset(TensorDict({"vfs": torch.rand(2, 3)}, [2]))

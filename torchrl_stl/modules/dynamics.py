@@ -1,0 +1,178 @@
+"""VFSDynamics: the learned high-level transition ``Z_{t+1} = f(Z_t, skill)`` in the VFS."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from .skills import git_commit
+
+__all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]
+
+
+class DynamicsCheckpointError(ValueError):
+    """A missing, corrupt or incompatible dynamics checkpoint."""
+
+
+class _EnsembleLinear(nn.Module):
+    """``E`` independent linear layers applied to ``[E, N, in]`` at once."""
+
+    def __init__(self, E: int, fan_in: int, fan_out: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(E, fan_in, fan_out))
+        self.bias = nn.Parameter(torch.empty(E, 1, fan_out))
+        bound = 1 / math.sqrt(fan_in)
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x):
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class VFSDynamicsNet(nn.Module):
+    """MLP ``[vfs, one-hot(skill)] -> next vfs``, optionally an ensemble.
+
+    The network predicts the *change* of the VFS; the prediction is ``clamp(vfs + delta, 0, 1)``
+    (values live in [0, 1]). Training uses the unclamped :meth:`predict_raw` so no gradient is cut.
+
+    Args:
+        k: VFS size (number of skills).
+        hidden: hidden widths (the paper: two layers of 1024, ReLU).
+        ensemble: number of independently initialised members (1: a single MLP).
+    """
+
+    def __init__(self, k: int, hidden: Sequence[int] = (1024, 1024), *, ensemble: int = 1):
+        super().__init__()
+        self.k, self.hidden, self.ensemble = int(k), tuple(int(h) for h in hidden), int(ensemble)
+        sizes = [2 * self.k, *self.hidden, self.k]
+        if self.ensemble == 1:
+            layers: list[nn.Module] = []
+            for i in range(len(sizes) - 1):
+                layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+                if i < len(sizes) - 2:
+                    layers.append(nn.ReLU())
+            self.net = nn.Sequential(*layers)
+        else:
+            self.layers = nn.ModuleList(_EnsembleLinear(self.ensemble, sizes[i], sizes[i + 1])
+                                        for i in range(len(sizes) - 1))
+
+    def _inputs(self, vfs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        if vfs.shape[-1] != self.k:
+            raise ValueError(f"vfs has {vfs.shape[-1]} entries on its last dim, the model expects k = {self.k}")
+        if skill.shape[-1] != self.k:
+            raise ValueError(f"skill must be a one-hot over k = {self.k} skills (last dim), got shape "
+                             f"{tuple(skill.shape)}")
+        return torch.cat([vfs, skill.to(vfs.dtype)], -1)
+
+    def members_raw(self, vfs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """Unclamped predictions of every member: ``[E, *B, k]``."""
+        x = self._inputs(vfs, skill)
+        if self.ensemble == 1:
+            return (vfs + self.net(x)).unsqueeze(0)
+        lead = x.shape[:-1]
+        h = x.reshape(1, -1, x.shape[-1]).expand(self.ensemble, -1, -1)
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.layers) - 1:
+                h = torch.relu(h)
+        return vfs.unsqueeze(0) + h.reshape(self.ensemble, *lead, self.k)
+
+    def predict_raw(self, vfs, skill):
+        """Unclamped mean prediction ``[*B, k]`` (for training)."""
+        return self.members_raw(vfs, skill).mean(0)
+
+    def forward(self, vfs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """Next VFS ``[*B, k]`` in [0, 1] (ensemble mean)."""
+        return self.predict_raw(vfs, skill).clamp(0.0, 1.0)
+
+    def members(self, vfs, skill) -> torch.Tensor:
+        """Clamped predictions of every member ``[E, *B, k]`` (their spread is the model's doubt)."""
+        return self.members_raw(vfs, skill).clamp(0.0, 1.0)
+
+
+class VFSDynamics(TensorDictModule):
+    """The VFS dynamics as a TensorDictModule: reads ``in_keys = [vfs, skill one-hot]`` and writes
+    the predicted next VFS to ``out_keys`` (default ``["vfs"]``, in place, as a world model does).
+
+    Args:
+        k: VFS size.
+        hidden: hidden widths.
+
+    Keyword Args:
+        ensemble: ensemble members.
+        in_keys: ``[vfs_key, skill_key]``.
+        out_keys: ``[next_vfs_key]``.
+        names: optional skill names (stored in the manifest, checked on load).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> f = VFSDynamics(4, hidden=(64, 64))
+        >>> td = TensorDict({"vfs": torch.rand(8, 4), "action": torch.eye(4)[torch.randint(4, (8,))]}, [8])
+        >>> f(td)["vfs"].shape
+        torch.Size([8, 4])
+    """
+
+    def __init__(self, k: int, hidden: Sequence[int] = (1024, 1024), *, ensemble: int = 1,
+                 in_keys=("vfs", "action"), out_keys=("vfs",), names: Sequence[str] | None = None):
+        net = VFSDynamicsNet(k, hidden, ensemble=ensemble)
+        super().__init__(net, in_keys=list(in_keys), out_keys=list(out_keys))
+        self.names = tuple(names) if names is not None else None
+        if self.names is not None and len(self.names) != k:
+            raise ValueError(f"{len(self.names)} names for k = {k} skills")
+        self.manifest: dict = {}
+
+    @property
+    def net(self) -> VFSDynamicsNet:
+        return self.module
+
+    @property
+    def k(self) -> int:
+        return self.module.k
+
+    def config(self) -> dict:
+        return {"k": self.k, "hidden": list(self.net.hidden), "ensemble": self.net.ensemble,
+                "names": list(self.names) if self.names else None,
+                "in_keys": [str(k) for k in self.in_keys], "out_keys": [str(k) for k in self.out_keys]}
+
+    def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
+        """Writes ``dynamics.pt`` (optionally cast to ``dtype``, e.g. bfloat16) and ``manifest.json``."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
+                 for k, v in self.net.state_dict().items()}
+        torch.save({"config": self.config(), "state_dict": state}, d / "dynamics.pt")
+        man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit(),
+               "stored_dtype": str(dtype or torch.float32)}
+        man.update(manifest or {})
+        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | Path, *, k: int | None = None, names: Sequence[str] | None = None,
+             map_location="cpu", **keys) -> "VFSDynamics":
+        """Loads a saved model (weights cast to float32); checks ``k`` / skill ``names`` if given.
+
+        Raises:
+            DynamicsCheckpointError: missing files, or a model for another VFS.
+        """
+        d = Path(directory)
+        if not (d / "dynamics.pt").exists() or not (d / "manifest.json").exists():
+            raise DynamicsCheckpointError(f"no dynamics checkpoint in {d} (expected dynamics.pt and manifest.json)")
+        data = torch.load(d / "dynamics.pt", map_location=map_location, weights_only=True)
+        cfg = data["config"]
+        if k is not None and cfg["k"] != k:
+            raise DynamicsCheckpointError(f"dynamics model in {d} is for k = {cfg['k']} skills, not {k}")
+        if names is not None and cfg.get("names") and tuple(cfg["names"]) != tuple(names):
+            raise DynamicsCheckpointError(f"dynamics model in {d} was trained for skills {cfg['names']}, "
+                                          f"not {list(names)}")
+        model = cls(cfg["k"], cfg["hidden"], ensemble=cfg["ensemble"], names=cfg.get("names"),
+                    in_keys=keys.get("in_keys", cfg["in_keys"]), out_keys=keys.get("out_keys", cfg["out_keys"]))
+        model.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()})
+        model.manifest = json.loads((d / "manifest.json").read_text())
+        return model
