@@ -1,0 +1,198 @@
+"""Skill-sequence planners over a VFS model env: the search is separate from the objective.
+
+A planner draws candidate skill sequences, rolls them out in the model env (in chunks, under
+``no_grad``, optionally in bfloat16), scores every whole predicted trajectory ``Z_0 .. Z_H`` with
+an objective (STL robustness by default) and keeps the best. Random shooting, categorical CEM and
+MPPI differ only in how they update their sampling distribution (:meth:`search`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.modules.planners import MPCPlannerBase
+
+__all__ = ["SkillSequencePlanner", "Plan", "PlanningError"]
+
+
+class PlanningError(ValueError):
+    """A planning request that cannot be served (formula longer than the plan, wrong shapes...)."""
+
+
+@dataclass
+class Plan:
+    """A planned skill sequence.
+
+    Attributes:
+        skills: ``[*B, H]`` skill indices.
+        robustness: ``[*B]`` objective value of the predicted trajectory (with the prefix if any).
+        trajectory: ``[*B, H + 1, k]`` predicted VFS from the current one.
+        evaluations: candidate trajectories scored.
+        time_s: wall time of the search.
+    """
+
+    skills: torch.Tensor
+    robustness: torch.Tensor
+    trajectory: torch.Tensor
+    evaluations: int
+    time_s: float
+
+    def names(self, skill_names, index: int = 0) -> list[str]:
+        seq = self.skills.reshape(-1, self.skills.shape[-1])[index]
+        return [skill_names[i] for i in seq.tolist()]
+
+
+class SkillSequencePlanner(MPCPlannerBase):
+    """Base class: shared rollout, scoring, chunking, dtype, seeding and warm start.
+
+    Args:
+        env: a model env over the VFS (:class:`~torchrl_stl.envs.VFSWorldModelEnv`), not batch-locked.
+        objective: ``traj [*, T, k] -> score [*]`` (e.g. :class:`STLObjective`); higher is better.
+
+    Keyword Args:
+        horizon: high-level steps planned (the paper: 24).
+        num_candidates: sequences scored per plan (split over iterations by CEM / MPPI).
+        chunk_size: candidates rolled out at once (bounds memory).
+        dtype: ``None`` (float32) or ``torch.bfloat16`` (autocast of the model).
+        seed: seed of the planner's generator.
+        warm_start: seed the search with the previous plan shifted by one step (same batch shape).
+        vfs_key, action_key: keys read and written by :meth:`forward`.
+    """
+
+    def __init__(self, env, objective, *, horizon: int = 24, num_candidates: int = 10_000, chunk_size: int = 10_000,
+                 dtype: torch.dtype | None = None, seed: int = 0, warm_start: bool = True,
+                 vfs_key: str = "vfs", action_key: str = "action"):
+        super().__init__(env, action_key=action_key)
+        if horizon < 1:
+            raise PlanningError(f"horizon must be >= 1, got {horizon}")
+        self.objective, self.horizon = objective, int(horizon)
+        self.num_candidates, self.chunk_size = int(num_candidates), int(chunk_size)
+        self.dtype, self.warm_start, self.vfs_key = dtype, warm_start, vfs_key
+        self.k = env.action_spec.shape[-1]
+        self.generator = torch.Generator(device=env.device)
+        self.generator.manual_seed(int(seed))
+        self._previous: torch.Tensor | None = None
+        self._check_horizon(self.horizon)
+
+    # ----- checks -------------------------------------------------------------------------------
+    def _check_horizon(self, steps: int) -> None:
+        need = getattr(self.objective, "horizon", 0)
+        if need is not None and need > steps:
+            raise PlanningError(
+                f"the objective needs {need} high-level steps ({self.objective}), the plan covers {steps}; "
+                f"raise the planning horizon or shorten the formula's intervals")
+
+    def reset(self) -> None:
+        """Forgets the previous plan (warm start)."""
+        self._previous = None
+
+    # ----- rollout and scoring ------------------------------------------------------------------
+    @torch.no_grad()
+    def rollout(self, z0: torch.Tensor, seqs: torch.Tensor) -> torch.Tensor:
+        """Predicted trajectories: ``z0 [B, k]``, ``seqs [B, N, H]`` -> ``[B, N, H + 1, k]`` (float32)."""
+        B, N, H = seqs.shape
+        td = self.env.reset(TensorDict({self.vfs_key: z0[:, None].expand(B, N, self.k).contiguous()}, [B, N]))
+        traj = [td[self.vfs_key]]
+        ctx = torch.autocast(z0.device.type, dtype=self.dtype) if self.dtype is not None else _null()
+        with ctx:
+            for t in range(H):
+                td["action"] = torch.nn.functional.one_hot(seqs[..., t], self.k)
+                td = self.env.step(td)["next"]
+                traj.append(td[self.vfs_key])
+        return torch.stack(traj, -2).float()
+
+    @torch.no_grad()
+    def score(self, z0: torch.Tensor, seqs: torch.Tensor, prefix: torch.Tensor | None = None):
+        """Objective of every candidate, in chunks: ``[B, N]`` (and the trajectories of the best)."""
+        B, N, H = seqs.shape
+        scores = torch.empty(B, N)
+        for i in range(0, N, self.chunk_size):
+            traj = self.rollout(z0, seqs[:, i : i + self.chunk_size])
+            scores[:, i : i + self.chunk_size] = self.objective(self._with_prefix(traj, prefix))
+        return scores
+
+    @staticmethod
+    def _with_prefix(traj: torch.Tensor, prefix: torch.Tensor | None) -> torch.Tensor:
+        # prefix [B, P, k] ends with the current VFS, which is traj[..., 0, :]
+        if prefix is None or prefix.shape[-2] <= 1:
+            return traj
+        B, N, _, k = traj.shape
+        pre = prefix[:, None, :-1].expand(B, N, prefix.shape[-2] - 1, k)
+        return torch.cat([pre.to(traj.dtype), traj], -2)
+
+    def sample_uniform(self, B: int, N: int, H: int) -> torch.Tensor:
+        return torch.randint(self.k, (B, N, H), generator=self.generator, device=self.env.device)
+
+    def warm_candidates(self, B: int, H: int) -> torch.Tensor | None:
+        """The previous plan shifted by one step (last step repeated), ``[B, 1, H]``, if usable."""
+        prev = self._previous
+        if not self.warm_start or prev is None or prev.shape[0] != B or prev.shape[1] < 2:
+            return None
+        shifted = torch.cat([prev[:, 1:], prev[:, -1:]], 1)
+        if shifted.shape[1] >= H:
+            shifted = shifted[:, :H]
+        else:
+            shifted = torch.cat([shifted, shifted[:, -1:].expand(B, H - shifted.shape[1])], 1)
+        return shifted[:, None]
+
+    # ----- the search (subclasses) --------------------------------------------------------------
+    def search(self, z0: torch.Tensor, H: int, prefix: torch.Tensor | None):
+        """Returns ``(best_seqs [B, H], best_scores [B], evaluations)``."""
+        raise NotImplementedError
+
+    # ----- public API ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def plan(self, vfs: torch.Tensor | TensorDictBase, *, prefix: torch.Tensor | None = None,
+             horizon: int | None = None) -> Plan:
+        """Plans from the current VFS.
+
+        Args:
+            vfs: ``[*B, k]`` current VFS (or a tensordict holding it under ``vfs_key``).
+            prefix: ``[*B, P, k]`` realised VFS so far, ending with the current one (closed loop):
+                the objective scores ``prefix + predicted suffix``.
+            horizon: steps to plan (default: the planner's; closed loop shrinks it).
+
+        Returns:
+            A :class:`Plan`.
+        """
+        z0 = vfs.get(self.vfs_key) if isinstance(vfs, TensorDictBase) else vfs
+        if z0.shape[-1] != self.k:
+            raise PlanningError(f"vfs has {z0.shape[-1]} entries, the model has k = {self.k} skills")
+        batch = z0.shape[:-1]
+        z0 = z0.reshape(-1, self.k).float()
+        H = self.horizon if horizon is None else int(horizon)
+        P = 0
+        if prefix is not None:
+            prefix = prefix.reshape(-1, prefix.shape[-2], self.k).float()
+            P = prefix.shape[-2] - 1
+        self._check_horizon(H + P)
+        t0 = time.perf_counter()
+        seqs, scores, evals = self.search(z0, H, prefix)
+        traj = self.rollout(z0, seqs[:, None])[:, 0]
+        self._previous = seqs.clone()
+        return Plan(skills=seqs.reshape(*batch, H), robustness=scores.reshape(batch),
+                    trajectory=traj.reshape(*batch, H + 1, self.k), evaluations=evals,
+                    time_s=time.perf_counter() - t0)
+
+    def planning(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """MPCPlannerBase hook: the first skill of a full-horizon plan, one-hot ``[*B, k]``."""
+        plan = self.plan(tensordict)
+        return torch.nn.functional.one_hot(plan.skills[..., 0], self.k)
+
+
+class _null:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def top_candidates(scores: torch.Tensor, seqs: torch.Tensor, m: int):
+    """The ``m`` best sequences per batch row: ``([B, m, H], [B, m])``."""
+    s, idx = scores.nan_to_num(-math.inf).topk(m, dim=1)
+    return seqs.gather(1, idx[..., None].expand(-1, -1, seqs.shape[-1])), s

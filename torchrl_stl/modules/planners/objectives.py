@@ -1,0 +1,92 @@
+"""Trajectory objectives for the planners: score whole predicted VFS trajectories ``[*, T, k]``."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+
+from ...stl import Formula, parse
+
+__all__ = ["STLObjective", "ReferenceMSEObjective", "reference_trajectory"]
+
+
+class STLObjective:
+    """``traj [*, T, k] -> robustness [*]`` of an STL formula (hard by default).
+
+    Args:
+        formula: formula tree or text.
+        signals: channel names (the skill names), needed for text or an unbound formula.
+
+    Keyword Args:
+        approx, temperature: as in :meth:`Formula.robustness`.
+    """
+
+    def __init__(self, formula: Formula | str, signals: Sequence[str] | None = None, *, approx: str = "hard",
+                 temperature: float = 10.0):
+        if isinstance(formula, str):
+            formula = parse(formula, signals=signals)
+        elif signals is not None:
+            formula = formula.bind(signals)
+        self.formula, self.approx, self.temperature = formula, approx, temperature
+
+    @property
+    def horizon(self):
+        """High-level steps the trajectory must cover (``T - 1``)."""
+        return self.formula.horizon
+
+    def __call__(self, traj: torch.Tensor) -> torch.Tensor:
+        return self.formula.robustness(traj, approx=self.approx, temperature=self.temperature)
+
+    def __repr__(self) -> str:
+        return f"STLObjective({self.formula})"
+
+
+class ReferenceMSEObjective:
+    """The VFS baseline's objective: ``-MSE`` between the trajectory and a reference, over the
+    entries where ``mask`` is true (the "relevant non-zero entries" of the paper's baseline).
+
+    Args:
+        reference: ``[T, k]`` target VFS trajectory (``T = horizon + 1``).
+        mask: ``[T, k]`` bool; default: ``reference != 0``.
+    """
+
+    def __init__(self, reference: torch.Tensor, mask: torch.Tensor | None = None):
+        self.reference = torch.as_tensor(reference, dtype=torch.float32)
+        self.mask = (self.reference != 0) if mask is None else torch.as_tensor(mask, dtype=torch.bool)
+        if self.mask.sum() == 0:
+            raise ValueError("the reference mask selects no entry")
+
+    @property
+    def horizon(self) -> int:
+        return self.reference.shape[0] - 1
+
+    def __call__(self, traj: torch.Tensor) -> torch.Tensor:
+        T = self.reference.shape[0]
+        if traj.shape[-2] < T:
+            raise ValueError(f"trajectory has {traj.shape[-2]} steps, the reference {T}")
+        ref = self.reference.to(traj.device, traj.dtype)
+        m = self.mask.to(traj.device)
+        err = ((traj[..., -T:, :] - ref) ** 2) * m
+        return -err.sum((-1, -2)) / m.sum()
+
+
+def reference_trajectory(reach: Sequence[int], horizon: int, k: int, *, level: float = 0.9,
+                         segments: Sequence[tuple[int, int]] | None = None) -> torch.Tensor:
+    """A reference VFS trajectory for "reach ``reach[0]``, then ``reach[1]``, ...".
+
+    Entry ``reach[s]`` is ``level`` over segment ``s``; other entries are 0 (and so masked out).
+    Segments default to equal splits of the steps ``1 .. horizon``.
+
+    Returns:
+        ``[horizon + 1, k]``.
+    """
+    ref = torch.zeros(horizon + 1, k)
+    n = len(reach)
+    if segments is None:
+        bounds = [round(1 + i * horizon / n) for i in range(n + 1)]
+        segments = [(bounds[i], bounds[i + 1] - 1) for i in range(n)]
+        segments[-1] = (segments[-1][0], horizon)
+    for goal, (a, b) in zip(reach, segments):
+        ref[a : b + 1, goal] = level
+    return ref
