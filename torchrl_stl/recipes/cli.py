@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 
-    from . import collect, skills_cli, train_dynamics, train_skills, zones_picture
+    from . import collect, evaluate, skills_cli, train_dynamics, train_skills, zones_picture
     from .demo import add_demo_parser
 
     add_demo_parser(sub)
@@ -121,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     skills_cli.add_parsers(sub)
     collect.add_parser(sub)
     train_dynamics.add_parsers(sub)
+    evaluate.add_parser(sub)
     return p
 
 

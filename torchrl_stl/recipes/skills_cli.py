@@ -5,22 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .loading import load_skills
+
 __all__ = ["add_parsers", "load_skills", "value_grid", "plot_value_maps"]
-
-
-def load_skills(path: str | None):
-    """Loads a skill library (the shipped one when ``path`` is None); user errors become UserError."""
-    from ..assets import default_skills_path
-    from ..modules.skills import SkillCheckpointError, SkillLibrary
-    from .cli import UserError
-
-    p = Path(path) if path else default_skills_path()
-    if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
-        p = p / "skills"  # a run folder of train-skills
-    try:
-        return SkillLibrary.load(p)
-    except SkillCheckpointError as e:
-        raise UserError(str(e)) from None
 
 
 def value_grid(skills, zone_pos, *, resolution: int = 60, heading: float = 0.0, env_kwargs: dict | None = None):

@@ -47,8 +47,9 @@ class ReferenceMSEObjective:
     entries where ``mask`` is true (the "relevant non-zero entries" of the paper's baseline).
 
     Args:
-        reference: ``[T, k]`` target VFS trajectory (``T = horizon + 1``).
-        mask: ``[T, k]`` bool; default: ``reference != 0``.
+        reference: ``[T, k]`` target VFS trajectory (``T = horizon + 1``), or ``[B, T, k]``: one
+            reference per batch row of the planner (trajectories ``[B, N, T, k]``).
+        mask: bool, same shape; default: ``reference != 0``.
     """
 
     def __init__(self, reference: torch.Tensor, mask: torch.Tensor | None = None):
@@ -59,16 +60,18 @@ class ReferenceMSEObjective:
 
     @property
     def horizon(self) -> int:
-        return self.reference.shape[0] - 1
+        return self.reference.shape[-2] - 1
 
     def __call__(self, traj: torch.Tensor) -> torch.Tensor:
-        T = self.reference.shape[0]
+        T = self.reference.shape[-2]
         if traj.shape[-2] < T:
             raise ValueError(f"trajectory has {traj.shape[-2]} steps, the reference {T}")
         ref = self.reference.to(traj.device, traj.dtype)
         m = self.mask.to(traj.device)
+        if ref.dim() == 3 and traj.dim() == 4:  # per-row references
+            ref, m = ref[:, None], m[:, None]
         err = ((traj[..., -T:, :] - ref) ** 2) * m
-        return -err.sum((-1, -2)) / m.sum()
+        return -err.sum((-1, -2)) / m.sum((-1, -2)).clamp_min(1)
 
 
 def reference_trajectory(reach: Sequence[int], horizon: int, k: int, *, level: float = 0.9,

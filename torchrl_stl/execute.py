@@ -1,0 +1,90 @@
+"""Running plans in the real (low-level) environment: open loop (the paper) and closed loop."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+__all__ = ["EpisodeBatch", "run_episodes"]
+
+
+@dataclass
+class EpisodeBatch:
+    """What happened in a batch of executed episodes.
+
+    Attributes:
+        skills: ``[B, H]`` executed skill indices.
+        vfs: ``[B, H + 1, k]`` realised VFS at the high-level steps.
+        predicted_vfs: ``[B, H + 1, k]`` the first plan's predicted VFS trajectory.
+        predicted_robustness: ``[B]`` objective of the first plan.
+        robot_pos: ``[B, H * tau + 1, 2]`` low-level trail (start included).
+        inside: ``[B, H * tau, C]`` low-level inside flags (the env's physical radius).
+        zone_pos, start_heading: the layouts, for plots and metrics.
+        plan_time_s: ``[n_plans]`` wall time of every planning call (each covers the whole batch).
+        evaluations: candidate trajectories scored per episode.
+    """
+
+    skills: torch.Tensor
+    vfs: torch.Tensor
+    predicted_vfs: torch.Tensor
+    predicted_robustness: torch.Tensor
+    robot_pos: torch.Tensor
+    inside: torch.Tensor
+    zone_pos: torch.Tensor
+    start_heading: torch.Tensor
+    plan_time_s: list = field(default_factory=list)
+    evaluations: int = 0
+
+    @property
+    def tau(self) -> int:
+        return self.inside.shape[1] // self.skills.shape[1]
+
+
+@torch.no_grad()
+def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False, tensordict=None,
+                 progress=None) -> EpisodeBatch:
+    """Plans and executes one episode per env of ``skill_env``'s batch.
+
+    Open loop: one plan from ``Z(s_0)``, each skill run for ``tau`` low-level steps. Closed loop:
+    after every high-level step re-plan from the real VFS, scoring the realised prefix followed
+    by the predicted suffix over the remaining (shrinking) horizon; execute the first skill.
+
+    Args:
+        skill_env: a :class:`~torchrl_stl.envs.SkillEnv` (its batch = the episodes).
+        planner: a :class:`~torchrl_stl.modules.planners.SkillSequencePlanner` whose objective
+            fits the batch.
+        horizon: high-level steps.
+        tensordict: optional reset tensordict (fixed layouts, with ``set_state=True`` semantics).
+        progress: optional callable ``(t, horizon)`` called after each high-level step.
+    """
+    td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
+    k = skill_env.k
+    zone_pos, heading = td["zone_pos"].clone(), td["robot_heading"].clone()
+    realised, trail, inside, executed, times = [td["vfs"]], [td["robot_pos"][:, None]], [], [], []
+    planner.reset()
+    first = None
+    for t in range(horizon):
+        if closed_loop or t == 0:
+            prefix = torch.stack(realised, 1) if closed_loop else None
+            t0 = time.perf_counter()
+            plan = planner.plan(td["vfs"], prefix=prefix, horizon=horizon - t)
+            times.append(time.perf_counter() - t0)
+            first = first or plan
+            seq = plan.skills
+        skill = seq[:, 0] if closed_loop else seq[:, t]
+        td["action"] = torch.nn.functional.one_hot(skill, k)
+        td = skill_env.step(td)["next"]
+        realised.append(td["vfs"])
+        trail.append(td["low_level", "robot_pos"])
+        inside.append(td["low_level", "inside"])
+        executed.append(skill)
+        if progress is not None:
+            progress(t + 1, horizon)
+    return EpisodeBatch(
+        skills=torch.stack(executed, 1), vfs=torch.stack(realised, 1), predicted_vfs=first.trajectory,
+        predicted_robustness=first.robustness, robot_pos=torch.cat(trail, 1), inside=torch.cat(inside, 1),
+        zone_pos=zone_pos, start_heading=heading, plan_time_s=times,
+        evaluations=first.evaluations * (horizon if closed_loop else 1),
+    )

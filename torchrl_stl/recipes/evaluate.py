@@ -1,0 +1,204 @@
+"""Recipe: the paper's Table II / Table I experiments (``torchrl-stl evaluate``).
+
+Every episode draws a fresh random layout and random distinct colours for the roles i, j, k of
+the task template (seeded), plans with the chosen planner on the learned VFS dynamics, executes
+the skills in the real ZoneEnv (open or closed loop) and scores SR, strict SR, NoC and the
+realised robustness. Episodes run in batches: one planning call plans every episode of a batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+
+import torch
+
+__all__ = ["EvaluateConfig", "evaluate", "make_planner"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluateConfig:
+    """Options of an evaluation.
+
+    Attributes:
+        task: ``phi1``, ``phi2``, ``phi3`` or a template over roles i, j, k.
+        episodes: episodes (random layouts and colours).
+        planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, or ``vfs`` (the paper's VFS
+            baseline: random shooting on the MSE to a reference trajectory).
+        candidates: candidate sequences per plan (the paper: 10,000).
+        iterations: CEM / MPPI refits (the candidates are split over them).
+        horizon: high-level steps (the paper: 24).
+        tau: low-level steps per skill (the paper: 100).
+        closed_loop: re-plan after every high-level step.
+        eps_reach, eps_avoid: predicate thresholds.
+        metric_radius: radius of the SR / NoC contact test (0.25 physical; 0.5 as the original code).
+        seed: seed of layouts, colours and planners.
+        batch: episodes per planning batch.
+        dtype: ``float32`` or ``bfloat16`` model inference.
+        chunk_rows: rows (episodes x candidates) rolled out at once.
+        skills, dynamics: asset folders (default: the shipped ones).
+    """
+
+    task: str = "phi1"
+    episodes: int = 100
+    planner: str = "rs"
+    candidates: int = 10_000
+    iterations: int = 4
+    horizon: int = 24
+    tau: int = 100
+    closed_loop: bool = False
+    eps_reach: float = 0.9
+    eps_avoid: float = 0.2
+    metric_radius: float = 0.25
+    seed: int = 0
+    batch: int = 100
+    dtype: str = "bfloat16"
+    chunk_rows: int = 200_000
+    skills: str | None = None
+    dynamics: str | None = None
+
+
+def make_planner(name: str, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
+                 dtype: torch.dtype | None = None, chunk_size: int = 10_000):
+    """A planner by name (``rs``, ``cem``, ``mppi``; ``vfs`` is random shooting)."""
+    from ..modules.planners import PLANNERS
+
+    key = "rs" if name == "vfs" else name
+    if key not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r}; choose from rs, cem, mppi, vfs")
+    kwargs = dict(horizon=horizon, num_candidates=candidates, seed=seed, dtype=dtype, chunk_size=chunk_size)
+    if key in ("cem", "mppi"):
+        kwargs["iterations"] = iterations
+    return PLANNERS[key](env, objective, **kwargs)
+
+
+def _reference_for(template, assign, horizon, k, level):
+    from ..modules.planners import ReferenceMSEObjective, reference_trajectory
+    from ..tasks import ROLES
+
+    refs = torch.stack([reference_trajectory([int(a[ROLES.index(r)]) for r in template.reach], horizon, k,
+                                             level=level) for a in assign])
+    return ReferenceMSEObjective(refs)
+
+
+def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
+    """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``)."""
+    from tqdm.auto import tqdm
+
+    from ..envs import SkillEnv, VFSWorldModelEnv, ZoneEnv
+    from ..metrics import episode_metrics, inside_zones, mean_ci
+    from ..tasks import ROLES, RoleSTLObjective, make_task
+    from .evaluate_skills import wilson_interval
+    from .loading import load_dynamics, load_skills
+    from ..execute import run_episodes
+
+    torch.set_num_threads(1)
+    skills = load_skills(cfg.skills)
+    dynamics = load_dynamics(cfg.dynamics, skills=skills)
+    template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
+    k = skills.k
+    dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
+    g = torch.Generator().manual_seed(cfg.seed)
+    per, times, evals = [], [], 0
+    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
+               unit="episode", disable=not progress)
+    t_start = time.perf_counter()
+    for b0 in range(0, cfg.episodes, cfg.batch):
+        B = min(cfg.batch, cfg.episodes - b0)
+        assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
+        low = ZoneEnv([B], goal=None, max_steps=None, seed=cfg.seed * 100_003 + b0, **skills.meta.get("env", {}))
+        senv = SkillEnv(low, skills, tau=cfg.tau)
+        stl = RoleSTLObjective(template.formula, assign)
+        objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if cfg.planner == "vfs" else stl
+        planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
+                               horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0, dtype=dtype,
+                               chunk_size=max(1, cfg.chunk_rows // B))
+        ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+        inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
+        reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
+        avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+        reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
+        m = episode_metrics(inside, reach, avoid)
+        realised = stl(ep.vfs[:, None])[:, 0]
+        predicted = stl(ep.predicted_vfs[:, None])[:, 0]
+        for i in range(B):
+            per.append({"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
+                        "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
+                        "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
+                        "predicted_robustness": float(predicted[i]),
+                        "skills": [skills.names[s] for s in ep.skills[i].tolist()]})
+        times.extend(ep.plan_time_s)
+        evals += ep.evaluations * B
+        bar.update(B)
+    bar.close()
+    n = len(per)
+    succ = sum(p["success"] for p in per)
+    strict = sum(p["strict_success"] for p in per)
+    noc = mean_ci([p["noc"] for p in per])
+    rr = mean_ci([p["realised_robustness"] for p in per])
+    pr = mean_ci([p["predicted_robustness"] for p in per])
+    wall = time.perf_counter() - t_start
+    return {
+        "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
+        "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
+        "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
+        "noc_mean": noc[0], "noc_ci95": [noc[1], noc[2]],
+        "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
+        "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
+        "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
+        "evaluations_per_episode": evals / n, "wall_s": wall,
+        "config": dataclasses.asdict(cfg), "per_episode": per,
+    }
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
+    p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "vfs"])
+    p.add_argument("--candidates", type=int, default=EvaluateConfig.candidates)
+    p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
+    p.add_argument("--horizon", type=int, default=EvaluateConfig.horizon)
+    p.add_argument("--tau", type=int, default=EvaluateConfig.tau)
+    p.add_argument("--closed-loop", action="store_true")
+    p.add_argument("--eps-reach", type=float, default=EvaluateConfig.eps_reach)
+    p.add_argument("--eps-avoid", type=float, default=EvaluateConfig.eps_avoid)
+    p.add_argument("--metric-radius", type=float, default=EvaluateConfig.metric_radius)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=int, default=EvaluateConfig.batch)
+    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--skills")
+    p.add_argument("--dynamics")
+    p.add_argument("--json")
+
+    def _run(args):
+        from ..modules.planners import PlanningError
+        from ..stl import STLSyntaxError
+        from .cli import UserError, _write_json
+
+        cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
+                             iterations=args.iterations, horizon=args.horizon, tau=args.tau,
+                             closed_loop=args.closed_loop, eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
+                             metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
+                             skills=args.skills, dynamics=args.dynamics)
+        try:
+            res = evaluate(cfg)
+        except (STLSyntaxError, PlanningError) as e:
+            raise UserError(str(e)) from None
+        lo, hi = res["success_rate_ci95"]
+        print(f"{res['task']} ({res['formula']}), planner {res['planner']}"
+              f"{' closed loop' if res['closed_loop'] else ' open loop'}, {res['episodes']} episodes")
+        print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
+              f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
+        print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "
+              f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
+              f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
+        _write_json(args.json, res)
+        return 0
+
+    p.set_defaults(func=_run)

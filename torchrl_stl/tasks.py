@@ -1,0 +1,104 @@
+"""The paper's task templates (phi_1, phi_2, phi_3) and templated objectives.
+
+A template is a formula over *role* channels ``i``, ``j``, ``k``; an episode binds the roles to
+distinct colours. Planning many episodes at once uses :class:`RoleSTLObjective`, which picks each
+batch row's channels before scoring, so one formula serves every binding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .stl import Formula, Predicate, parse
+
+__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES"]
+
+ROLES = ("i", "j", "k")
+TASK_NAMES = ("phi1", "phi2", "phi3")
+
+
+@dataclass(frozen=True)
+class TaskTemplate:
+    """A formula over roles, with the roles that must be reached (in order) and avoided."""
+
+    name: str
+    formula: Formula
+    reach: tuple[str, ...]
+    avoid: tuple[str, ...]
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        return tuple(r for r in ROLES if r in self.formula.channels)
+
+    def instantiate(self, colors: tuple[str, ...], binding: dict[str, int]) -> Formula:
+        """The formula over colour names for one binding ``{role: colour index}``."""
+        text = str(self.formula)
+        for role in self.roles:
+            text = _replace_channel(text, role, f"__{colors[binding[role]]}")
+        return parse(text.replace("__", ""), signals=colors)
+
+
+def _replace_channel(text: str, name: str, new: str) -> str:
+    import re
+
+    return re.sub(rf"\b{name}\b", new, text)
+
+
+def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid: float = 0.2) -> TaskTemplate:
+    """``phi1`` / ``phi2`` / ``phi3`` of the paper, or a custom template over roles i, j, k.
+
+    Time bounds (the paper leaves them open): ``t1 = T // 2`` for phi2, ``t1 = T // 3`` and
+    ``t2 = 2T // 3`` for phi3. For a custom template, roles in ``>`` predicates are reached (in
+    order of first appearance) and roles in ``<`` predicates avoided.
+    """
+    T, er, ea = horizon, eps_reach, eps_avoid
+    texts = {
+        "phi1": (f"F[0,{T}] (i > {er}) & G[0,{T}] (j < {ea})", ("i",), ("j",)),
+        "phi2": (f"F[0,{T // 2}] (i > {er}) & F[{T // 2},{T}] (j > {er}) & G[0,{T}] (k < {ea})", ("i", "j"), ("k",)),
+        "phi3": (f"F[0,{T // 3}] (i > {er}) & F[{T // 3},{2 * T // 3}] (j > {er}) & F[{2 * T // 3},{T}] (k > {er})",
+                 ("i", "j", "k"), ()),
+    }
+    if name in texts:
+        text, reach, avoid = texts[name]
+        return TaskTemplate(name, parse(text, signals=ROLES), reach, avoid)
+    phi = parse(name, signals=ROLES)
+    reach, avoid = [], []
+    for node in phi.walk():
+        if isinstance(node, Predicate):
+            (reach if node.greater else avoid).append(node.channel)
+    reach = tuple(dict.fromkeys(reach))
+    avoid = tuple(r for r in dict.fromkeys(avoid) if r not in reach)
+    return TaskTemplate("custom", phi, reach, avoid)
+
+
+class RoleSTLObjective:
+    """Scores ``traj [B, N, T, k]`` with a role formula, row ``b`` binding role ``r`` to channel
+    ``assignment[b, r]``.
+
+    Args:
+        formula: formula over the roles ``i, j, k``.
+        assignment: ``[B, 3]`` channel index of each role (unused roles may hold anything).
+    """
+
+    def __init__(self, formula: Formula, assignment: torch.Tensor, *, approx: str = "hard", temperature: float = 10.0):
+        if assignment.dim() != 2 or assignment.shape[1] != len(ROLES):
+            raise ValueError(f"assignment must be [B, {len(ROLES)}], got {tuple(assignment.shape)}")
+        self.formula = formula.bind(ROLES)
+        self.assignment = assignment.long()
+        self.approx, self.temperature = approx, temperature
+
+    @property
+    def horizon(self):
+        return self.formula.horizon
+
+    def __call__(self, traj: torch.Tensor) -> torch.Tensor:
+        B, m = self.assignment.shape
+        if traj.shape[0] != B:
+            raise ValueError(f"trajectory batch {traj.shape[0]} != {B} role assignments")
+        idx = self.assignment.view(B, *([1] * (traj.dim() - 2)), m).expand(*traj.shape[:-1], m)
+        return self.formula.robustness(traj.gather(-1, idx), approx=self.approx, temperature=self.temperature)
+
+    def __repr__(self) -> str:
+        return f"RoleSTLObjective({self.formula})"
