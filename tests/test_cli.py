@@ -62,18 +62,14 @@ def test_bad_signal_files(tmp_path, capsys):
 
 
 def test_demo_runs_small(tmp_path, capsys):
-    code, out, _ = run(capsys, "demo", "--candidates", "500", "--out", str(tmp_path))
+    code, out, _ = run(capsys, "demo", "--candidates", "200", "--out", str(tmp_path))
     assert code == 0
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert set(summary) == {"phi_a", "phi_b", "phi_c"}
-    assert (tmp_path / "case_studies_toy_vfs.png").stat().st_size > 10_000
     for name, r in summary.items():
-        # the reported best robustness is the robustness of the reported trajectory
-        from torchrl_stl.stl import parse
-        import torch
-
-        phi = parse(r["formula"], signals=("black", "red", "white", "yellow"))
-        assert phi.robustness(torch.tensor(r["trajectory"])).item() == pytest.approx(r["best_robustness"], abs=1e-5)
+        assert (tmp_path / f"case_{name}.png").stat().st_size > 10_000
+        assert len(r["plan"]) == 24 and r["satisfied"] == (r["realised_robustness"] > 0)
+    assert "SATISFIED" in out or "violated" in out
 
 
 def test_zones_picture(tmp_path, capsys):

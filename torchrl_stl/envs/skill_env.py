@@ -34,6 +34,10 @@ class SkillEnv(EnvBase):
         max_steps: high-level time limit (truncation); ``None`` for none.
         record: low-level keys recorded at every low-level step.
         vfs_key: where the VFS is written.
+        on_reach: ``"continue"`` (the paper: the skill's policy keeps running after its goal is
+            reached) or ``"hold"`` (the option terminates at its goal: while the robot is inside a
+            zone of the active skill's goal, the low-level env's ``brake_action`` replaces the
+            policy, so the robot stops there until the next high-level step).
 
     Examples:
         >>> from torchrl_stl.envs import ZoneEnv
@@ -57,15 +61,20 @@ class SkillEnv(EnvBase):
         max_steps: int | None = None,
         record: Sequence[str] = ("robot_pos", "inside"),
         vfs_key: str = "vfs",
+        on_reach: str = "continue",
     ):
         if getattr(env, "goal_conditioned", False):
             raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
                              "the skills supply the goals")
+        if on_reach not in ("continue", "hold"):
+            raise ValueError(f"on_reach must be 'continue' or 'hold', got {on_reach!r}")
+        if on_reach == "hold" and not hasattr(env, "brake_action"):
+            raise ValueError("on_reach='hold' needs a low-level env with a brake_action(tensordict) method")
         if tau < 1:
             raise ValueError(f"tau must be >= 1, got {tau}")
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
-        self.record, self.vfs_key = tuple(record), vfs_key
+        self.record, self.vfs_key, self.on_reach = tuple(record), vfs_key, on_reach
         if hasattr(skills, "check_env"):
             skills.check_env(env)
         self._low_state_keys = [k for k in env.state_spec.keys(True, True)]
@@ -135,7 +144,11 @@ class SkillEnv(EnvBase):
         trail = {key: [] for key in self.record}
         with torch.no_grad():
             for _ in range(self.tau):
-                low["action"] = self.skills.act(low["observation"], goal)
+                action = self.skills.act(low["observation"], goal)
+                if self.on_reach == "hold":
+                    at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)
+                    action = torch.where(at_goal, self.env.brake_action(low), action)
+                low["action"] = action
                 low = self.env._step(low)
                 for key in self.record:
                     trail[key].append(low[key])

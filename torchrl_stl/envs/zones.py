@@ -387,6 +387,14 @@ class ZoneEnv(EnvBase):
         state.update(reward=reward, terminated=reached, truncated=truncated, done=reached | truncated)
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
 
+    def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """An action that stops the robot where it is: full reverse force while the forward speed
+        exceeds 0.3 m/s, proportional below, no turning (``[*B, 2]``)."""
+        vel, th = tensordict["robot_vel"], tensordict["robot_heading"]
+        v_fwd = vel[..., 0] * torch.cos(th) + vel[..., 1] * torch.sin(th)
+        a0 = -C.force_sat * (v_fwd / 0.3).clamp(-1.0, 1.0)
+        return torch.stack([a0, torch.zeros_like(a0)], -1)
+
     # ----- rendering ----------------------------------------------------------------------------
     def render(self, tensordict: TensorDictBase, *, index: int = 0, trail=None, mode: str = "rgb_array"):
         """Top-down picture of env ``index`` of ``tensordict``: an RGB array (``[H, W, 3]`` uint8)

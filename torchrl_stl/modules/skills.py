@@ -248,6 +248,7 @@ class SkillLibrary(nn.Module):
         state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
         lib.load_state_dict(state)
         lib.manifest = manifest
+        lib.manifest_path = str(man)
         if env is not None:
             lib.check_env(env)
         return lib

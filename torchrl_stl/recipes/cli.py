@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 
-    from . import collect, evaluate, skills_cli, train_dynamics, train_skills, zones_picture
+    from . import collect, evaluate, plan, skills_cli, train_dynamics, train_skills, zones_picture
     from .demo import add_demo_parser
 
     add_demo_parser(sub)
@@ -122,6 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_parser(sub)
     train_dynamics.add_parsers(sub)
     evaluate.add_parser(sub)
+    plan.add_parser(sub)
     return p
 
 

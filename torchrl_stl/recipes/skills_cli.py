@@ -81,6 +81,8 @@ def add_parsers(sub) -> None:
     e.add_argument("--max-steps", type=int, default=500)
     e.add_argument("--seed", type=int, default=12345)
     e.add_argument("--json", help="write the result as JSON")
+    e.add_argument("--update-manifest", action="store_true",
+                   help="record the result under 'evaluation' in the skill folder's manifest.json")
 
     def _eval(args):
         import time
@@ -101,6 +103,14 @@ def add_parsers(sub) -> None:
             ms = f"{r['mean_steps']:.1f}" if r["mean_steps"] is not None else "-"
             print(f"{name:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11}")
         _write_json(args.json, res)
+        if args.update_manifest:
+            import sys
+
+            man_path = Path(lib.manifest_path)
+            man = json.loads(man_path.read_text())
+            man["evaluation"] = {**res, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
+            man_path.write_text(json.dumps(man, indent=2) + "\n")
+            print(f"manifest updated: {man_path}")
         return 0
 
     e.set_defaults(func=_eval)

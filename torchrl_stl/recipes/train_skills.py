@@ -49,6 +49,8 @@ class SkillTrainConfig:
         eval_every: batches between deterministic evaluations (0: never).
         eval_episodes: episodes per skill per evaluation.
         eval_max_steps: low-level steps an evaluation episode may take.
+        early_stop_success: stop once the worst skill's evaluation success reaches this on two
+            evaluations in a row (``None``: train for ``total_frames``).
         checkpoint_every: batches between checkpoints.
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
@@ -76,6 +78,7 @@ class SkillTrainConfig:
     eval_every: int = 10
     eval_episodes: int = 256
     eval_max_steps: int = 500
+    early_stop_success: float | None = None
     checkpoint_every: int = 5
     seed: int = 0
     threads: int = 2
@@ -145,9 +148,37 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     elif resume:
         log.info("no checkpoint in %s; starting fresh", out)
     remaining = n_batches - state["batch"]
-    if remaining <= 0:
-        log.info("training already complete")
-        return state["history"][-1] if state["history"] else {}
+
+    def evaluate_now() -> dict:
+        lib.eval()
+        ev = evaluate_skills(lib, episodes=cfg.eval_episodes, max_steps=cfg.eval_max_steps,
+                             seed=10_000 + state["batch"], env_kwargs=env_kwargs)
+        lib.train()
+        row = {f"eval_success_{name}": r["success_rate"] for name, r in ev["skills"].items()}
+        row["eval_success_min"] = min(row.values())
+        return row
+
+    def save_checkpoint():
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save({"model": lib.state_dict(), "optim": optim.state_dict(), "state": state,
+                    "rng": _rng_state(env), "config": dataclasses.asdict(cfg)}, tmp)
+        tmp.replace(ckpt_path)
+
+    def save_library(metrics: dict, stopped: str):
+        lib.save(out / "skills", manifest={
+            "recipe": "torchrl_stl.recipes.train_skills", "command": "torchrl-stl train-skills",
+            "training_config": dataclasses.asdict(cfg), "frames": state["frames"], "batches": state["batch"],
+            "training_wall_s": state["wall_s"], "stopped": stopped, "metrics": metrics,
+        })
+
+    if remaining <= 0 or state.get("stopped"):
+        # nothing left to train (e.g. resumed with a smaller budget): finalise what is there
+        metrics = evaluate_now()
+        state["stopped"] = state.get("stopped") or f"budget of {cfg.total_frames} frames reached"
+        save_checkpoint()
+        save_library(metrics, state["stopped"])
+        log.info("training complete (%s)", state["stopped"])
+        return {**metrics, "frames": state["frames"], "wall_s": state["wall_s"]}
 
     collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
                           auto_register_policy_transforms=False)
@@ -160,22 +191,9 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 
         logger = get_logger(cfg.logger, logger_name=str(out / "logs"), experiment_name="skills")
 
-    def save_checkpoint():
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save({"model": lib.state_dict(), "optim": optim.state_dict(), "state": state,
-                    "rng": _rng_state(env), "config": dataclasses.asdict(cfg)}, tmp)
-        tmp.replace(ckpt_path)
-
-    def save_library(metrics: dict):
-        lib.save(out / "skills", manifest={
-            "recipe": "torchrl_stl.recipes.train_skills", "command": "torchrl-stl train-skills",
-            "training_config": dataclasses.asdict(cfg), "frames": state["frames"],
-            "training_wall_s": state["wall_s"], "metrics": metrics,
-        })
-
     bar = tqdm(total=n_batches, initial=state["batch"], desc="skills", unit="batch", disable=not progress,
                dynamic_ncols=True)
-    last_eval: dict = state["history"][-1] if state["history"] else {}
+    last_eval = next((r for r in reversed(state["history"]) if "eval_success_min" in r), {})
     t_start = time.perf_counter() - state["wall_s"]
     for data in collector:
         b = state["batch"]
@@ -189,8 +207,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         for _ in range(cfg.epochs):
             perm = torch.randperm(flat.shape[0])
             for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
-                mb = flat[perm[i : i + cfg.minibatch]]
-                losses = loss_fn(mb)
+                losses = loss_fn(flat[perm[i : i + cfg.minibatch]])
                 total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
                 optim.zero_grad(set_to_none=True)
                 total.backward()
@@ -198,8 +215,8 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
                 optim.step()
                 stats.append(losses.detach())
         stats = torch.stack(stats).mean()
-        done = data["next", "done"]
-        ended = int(done.sum())
+        ended = int(data["next", "done"].sum())
+        # fraction of the episodes that ended in this batch by reaching (biased high early on)
         train_sr = float(data["next", "terminated"].sum()) / max(ended, 1)
         state["batch"] = b + 1
         state["frames"] += data.numel()
@@ -209,14 +226,13 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
                "loss_critic": float(stats["loss_critic"]), "entropy": float(stats.get("entropy", torch.tensor(0.0)))}
         final = state["batch"] == n_batches
         if (cfg.eval_every and state["batch"] % cfg.eval_every == 0) or final:
-            lib.eval()
-            ev = evaluate_skills(lib, episodes=cfg.eval_episodes, max_steps=cfg.eval_max_steps,
-                                 seed=10_000 + state["batch"], env_kwargs=env_kwargs)
-            lib.train()
-            for name, r in ev["skills"].items():
-                row[f"eval_success_{name}"] = r["success_rate"]
-            row["eval_success_min"] = min(r["success_rate"] for r in ev["skills"].values())
+            prev_min = last_eval.get("eval_success_min")
+            row.update(evaluate_now())
             last_eval = row
+            thr = cfg.early_stop_success
+            if thr is not None and prev_min is not None and min(prev_min, row["eval_success_min"]) >= thr:
+                state["stopped"] = f"early stop: worst skill success >= {thr} on two evaluations in a row"
+                final = True
         state["history"].append(row)
         if logger is not None:
             for key, val in row.items():
@@ -225,9 +241,14 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         bar.set_postfix(train_sr=f"{train_sr:.2f}", eval_min=f"{last_eval.get('eval_success_min', float('nan')):.2f}",
                         fps=f"{state['frames'] / max(state['wall_s'], 1e-9):.0f}")
         bar.update(1)
+        if final:
+            state["stopped"] = state.get("stopped") or f"budget of {cfg.total_frames} frames reached"
         if state["batch"] % cfg.checkpoint_every == 0 or final:
             save_checkpoint()
-            save_library({k: v for k, v in last_eval.items() if k.startswith("eval_")})
+            save_library({k: v for k, v in last_eval.items() if k.startswith("eval_")},
+                         state.get("stopped") or "in progress")
+        if final:
+            break
     bar.close()
     collector.shutdown()
     return state["history"][-1]
@@ -242,13 +263,15 @@ def add_parser(sub) -> None:
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
+    p.add_argument("--early-stop-success", type=float,
+                   help="stop when the worst skill's eval success reaches this twice in a row")
 
     def _run(args):
         from .cli import UserError
 
         try:
             cfg = load_config(args.config, total_frames=args.total_frames, num_envs=args.num_envs, seed=args.seed,
-                              logger=args.logger)
+                              logger=args.logger, early_stop_success=args.early_stop_success)
         except (ValueError, OSError, json.JSONDecodeError) as e:
             raise UserError(str(e)) from None
         final = train_skills(cfg, args.out, resume=args.resume)

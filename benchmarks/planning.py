@@ -1,0 +1,135 @@
+"""Planning speed and quality.
+
+1. Latency of one plan in the paper's setting (random shooting, 10,000 candidates, horizon 24) in
+   float32 and bfloat16, next to the bare cost of the same number of dynamics forward passes
+   (the planner's overhead: rollout bookkeeping, TorchRL env steps, robustness).
+2. Best robustness found against model evaluations for random shooting, categorical CEM and
+   MPPI on the same start states (real start VFS from random ZoneEnv layouts), phi_1..phi_3.
+
+    python benchmarks/planning.py --json docs/bench_planning.json --plot docs/planning_budget.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from torchrl_stl.envs import VFSWorldModelEnv, ZoneEnv  # noqa: E402
+from torchrl_stl.modules.planners import PLANNERS  # noqa: E402
+from torchrl_stl.recipes.loading import load_dynamics, load_skills  # noqa: E402
+from torchrl_stl.tasks import RoleSTLObjective, make_task  # noqa: E402
+
+
+def bare_forward(net, n_rows: int, H: int, dtype, chunk: int) -> float:
+    z = torch.rand(chunk, net.k)
+    a = torch.nn.functional.one_hot(torch.randint(net.k, (chunk,)), net.k).float()
+    ctx = torch.autocast("cpu", dtype=dtype) if dtype is not None else torch.no_grad()
+    t0 = time.perf_counter()
+    with torch.no_grad(), ctx:
+        for _ in range(0, n_rows, chunk):
+            x = z
+            for _ in range(H):
+                x = net(x, a)
+    return time.perf_counter() - t0
+
+
+def latency(dynamics, repeats: int, candidates: int, H: int) -> list[dict]:
+    rows = []
+    task = make_task("phi1", horizon=H)
+    for name, dtype in (("float32", None), ("bfloat16", torch.bfloat16)):
+        obj = RoleSTLObjective(task.formula, torch.tensor([[1, 3, 0]]))
+        planner = PLANNERS["rs"](VFSWorldModelEnv(dynamics), obj, horizon=H, num_candidates=candidates,
+                                 chunk_size=candidates, dtype=dtype, warm_start=False)
+        z0 = torch.rand(1, dynamics.k)
+        planner.plan(z0)
+        plan_t = statistics.median([planner.plan(z0).time_s for _ in range(repeats)])
+        bare_t = statistics.median([bare_forward(dynamics.net, candidates, H, dtype, candidates) for _ in range(repeats)])
+        rows.append({"dtype": name, "candidates": candidates, "horizon": H, "plan_s": plan_t, "bare_forward_s": bare_t,
+                     "overhead": plan_t / bare_t - 1})
+    return rows
+
+
+def budget_curves(skills, dynamics, budgets, n_starts: int, H: int, seed: int, dtype) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    env = ZoneEnv([n_starts], goal=None, seed=seed, **skills.meta.get("env", {}))
+    z0 = skills.values(env.reset()["observation"]).detach()
+    assign = torch.stack([torch.randperm(skills.k, generator=g)[:3] for _ in range(n_starts)])
+    out = {}
+    for task_name in ("phi1", "phi2", "phi3"):
+        task = make_task(task_name, horizon=H)
+        obj = RoleSTLObjective(task.formula, assign)
+        out[task_name] = {}
+        for pname in ("rs", "cem", "mppi"):
+            vals = []
+            for n in budgets:
+                kwargs = dict(horizon=H, num_candidates=n, seed=seed, dtype=dtype, chunk_size=max(1, 200_000 // n_starts))
+                if pname != "rs":
+                    kwargs["iterations"] = 4
+                planner = PLANNERS[pname](VFSWorldModelEnv(dynamics), obj, **kwargs)
+                vals.append(float(planner.plan(z0).robustness.mean()))
+            out[task_name][pname] = vals
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--skills")
+    p.add_argument("--dynamics")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--candidates", type=int, default=10_000)
+    p.add_argument("--horizon", type=int, default=24)
+    p.add_argument("--budgets", type=int, nargs="+", default=[250, 1000, 4000, 10_000])
+    p.add_argument("--starts", type=int, default=32)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json")
+    p.add_argument("--plot")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    skills = load_skills(a.skills)
+    dynamics = load_dynamics(a.dynamics, skills=skills)
+    lat = latency(dynamics, a.repeats, a.candidates, a.horizon)
+    print(f"Plan latency, random shooting, {a.candidates} candidates x horizon {a.horizon}, dynamics "
+          f"{dynamics.net.hidden}, 1 thread (median of {a.repeats})")
+    for r in lat:
+        print(f"  {r['dtype']:>8}: plan {r['plan_s']:.3f} s, bare forward passes {r['bare_forward_s']:.3f} s, "
+              f"overhead {100 * r['overhead']:+.1f}%")
+    curves = budget_curves(skills, dynamics, a.budgets, a.starts, a.horizon, a.seed, torch.bfloat16)
+    print(f"\nMean best predicted robustness over {a.starts} start states vs candidates per plan")
+    print(f"{'task':>5} {'planner':>7} " + " ".join(f"{b:>8}" for b in a.budgets))
+    for task, per in curves.items():
+        for pname, vals in per.items():
+            print(f"{task:>5} {pname:>7} " + " ".join(f"{v:+8.3f}" for v in vals))
+    res = {"latency": lat, "budget_curves": {"budgets": a.budgets, "starts": a.starts, **curves},
+           "dynamics_hidden": list(dynamics.net.hidden)}
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=2) + "\n")
+    if a.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+        for ax, (task, per) in zip(axes, curves.items()):
+            for pname, vals in per.items():
+                ax.plot(a.budgets, vals, "-o", label=pname)
+            ax.set_xscale("log")
+            ax.set_title(task)
+            ax.set_xlabel("candidate trajectories per plan")
+        axes[0].set_ylabel("mean best predicted robustness")
+        axes[0].legend()
+        fig.tight_layout()
+        fig.savefig(a.plot, dpi=110)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

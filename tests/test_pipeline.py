@@ -1,0 +1,94 @@
+"""The planning pipeline end to end on the shipped assets: evaluate, plan, closed loop, errors."""
+
+import json
+
+import pytest
+import torch
+
+from torchrl_stl.metrics import episode_metrics, inside_zones, visited_in_order
+from torchrl_stl.recipes.cli import main
+from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+from torchrl_stl.tasks import RoleSTLObjective, make_task
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize("task, planner, closed", [("phi1", "rs", False), ("phi2", "cem", True),
+                                                   ("phi3", "mppi", False), ("phi2", "vfs", False)])
+def test_evaluate_tiny(task, planner, closed):
+    cfg = EvaluateConfig(task=task, episodes=3, planner=planner, candidates=64, iterations=2, tau=10,
+                         closed_loop=closed, batch=2, seed=1)
+    res = evaluate(cfg, progress=False)
+    for key in ("success_rate", "strict_success_rate", "noc_mean", "episodes", "planner", "task"):
+        assert key in res
+    assert res["episodes"] == 3 and len(res["per_episode"]) == 3
+    assert 0 <= res["strict_success_rate"] <= res["success_rate"] <= 1
+    for ep in res["per_episode"]:
+        assert len(set(ep["colors"].values())) == 3 and len(ep["skills"]) == 24
+
+
+def test_evaluate_is_seeded():
+    cfg = EvaluateConfig(task="phi1", episodes=2, candidates=32, tau=5, batch=2, seed=4)
+    a, b = evaluate(cfg, progress=False), evaluate(cfg, progress=False)
+    assert a["per_episode"] == b["per_episode"]
+
+
+def test_evaluate_cli_json(tmp_path, capsys):
+    js = tmp_path / "e.json"
+    code, out, _ = run(capsys, "evaluate", "--task", "phi3", "--episodes", "2", "--candidates", "32", "--tau", "5",
+                       "--json", str(js))
+    assert code == 0 and "SR" in out
+    data = json.loads(js.read_text())
+    assert data["task"] == "phi3" and data["episodes"] == 2
+
+
+def test_plan_cli_and_plot(tmp_path, capsys):
+    png, js = tmp_path / "p.png", tmp_path / "p.json"
+    code, out, _ = run(capsys, "plan", "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))", "--candidates", "200",
+                       "--tau", "20", "--closed-loop", "--plot", str(png), "--json", str(js))
+    assert code == 0 and "plan" in out and png.stat().st_size > 10_000
+    data = json.loads(js.read_text())
+    assert len(data["plan"]) == 24 and data["satisfied"] == (data["realised_robustness"] > 0)
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["plan", "F[0,3] (red > 0.9"], "bad formula"),
+    (["plan", "F[0,30] (red > 0.9)"], "needs 30 high-level steps"),
+    (["plan", "F[0,3] (blue > 0.9)"], "unknown channel 'blue'"),
+    (["plan", "F[0,3] (red > 0.9)", "--horizon", "2"], "needs 3 high-level steps"),
+    (["evaluate", "--task", "F[0,3] (i > 0.9", "--episodes", "1"], "expected ')'"),
+    (["plan", "F[0,3] (red > 0.9)", "--skills", "/nonexistent"], "no skill checkpoint"),
+])
+def test_plan_errors_are_one_line(capsys, argv, fragment):
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and fragment in err and err.count("\n") == 1
+
+
+def test_metrics_against_hand_cases():
+    inside = torch.zeros(1, 6, 3, dtype=torch.bool)
+    inside[0, 1, 2] = inside[0, 3, 0] = inside[0, 4, 1] = True  # visits: c2 at 1, c0 at 3, c1 at 4
+    assert visited_in_order(inside, torch.tensor([[2, 0, 1]])).item()
+    assert not visited_in_order(inside, torch.tensor([[0, 2]])).item()
+    assert visited_in_order(inside, torch.tensor([[0, 1, -1]])).item()
+    m = episode_metrics(inside, torch.tensor([[2]]), torch.tensor([[0]]))
+    assert m["success"].item() and m["noc"].item() == 1 and not m["strict_success"].item()
+    pos = torch.tensor([[[0.0, 0.0], [0.3, 0.0]]])
+    zones = torch.tensor([[[[0.0, 0.2], [5.0, 5.0]]]])  # one colour, two zones
+    assert inside_zones(pos, zones, 0.25)[0, :, 0].tolist() == [True, False]
+    assert inside_zones(pos, zones, 0.5)[0, :, 0].tolist() == [True, True]
+
+
+def test_role_objective_matches_instantiated_formula():
+    task = make_task("phi2", horizon=6)
+    colors = ("black", "red", "white", "yellow")
+    assign = torch.tensor([[1, 3, 0], [2, 0, 1]])
+    traj = torch.rand(2, 5, 7, 4)
+    scores = RoleSTLObjective(task.formula, assign)(traj)
+    for b in range(2):
+        phi = task.instantiate(colors, {"i": int(assign[b, 0]), "j": int(assign[b, 1]), "k": int(assign[b, 2])})
+        assert torch.allclose(scores[b], phi.robustness(traj[b]))
+    assert make_task("F[0,3] (j > 0.9) & G[0,3] (i < 0.2)").reach == ("j",)

@@ -1,0 +1,154 @@
+"""Recipe: ``torchrl-stl plan "<formula>"``: plan a skill sequence for a formula and run it.
+
+On the shipped assets by default: a random ZoneEnv layout (``--seed``), the formula over the colour
+channels, a planner on the learned VFS dynamics, execution in the real env (open loop, or closed
+loop with ``--closed-loop``), and a picture in the style of the paper's Fig. 4.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+__all__ = ["PlanConfig", "plan_and_run", "plot_episode"]
+
+
+@dataclass
+class PlanConfig:
+    """Options of ``plan`` (see :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` for the shared ones)."""
+
+    formula: str = "F[0,2] G[0,5] (red > 0.9)"
+    planner: str = "cem"
+    candidates: int = 10_000
+    iterations: int = 4
+    horizon: int = 24
+    tau: int = 100
+    closed_loop: bool = False
+    seed: int = 0
+    dtype: str = "bfloat16"
+    metric_radius: float = 0.25
+    skills: str | None = None
+    dynamics: str | None = None
+
+
+def plan_and_run(cfg: PlanConfig) -> dict:
+    """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch)."""
+    from ..envs import SkillEnv, VFSWorldModelEnv, ZoneEnv
+    from ..execute import run_episodes
+    from ..metrics import inside_zones
+    from ..modules.planners import STLObjective
+    from ..stl import parse
+    from .evaluate import make_planner
+    from .loading import load_dynamics, load_skills
+
+    torch.set_num_threads(1)
+    skills = load_skills(cfg.skills)
+    dynamics = load_dynamics(cfg.dynamics, skills=skills)
+    phi = parse(cfg.formula, signals=skills.names)
+    objective = STLObjective(phi)
+    dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
+    planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
+                           horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype)
+    low = ZoneEnv([1], goal=None, max_steps=None, seed=cfg.seed, **skills.meta.get("env", {}))
+    ep = run_episodes(SkillEnv(low, skills, tau=cfg.tau), planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+    inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)[0]  # [T, C]
+    first_visit = {}
+    for c, name in enumerate(skills.names):
+        hits = inside[:, c].nonzero()
+        first_visit[name] = int(hits[0]) + 1 if hits.numel() else None
+    realised = float(phi.robustness(ep.vfs[0]))
+    return {
+        "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
+        "plan": [skills.names[i] for i in ep.skills[0].tolist()],
+        "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
+        "realised_robustness": realised, "satisfied": realised > 0,
+        "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
+        "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
+        "episode": ep, "skill_names": skills.names,
+    }
+
+
+def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title: str | None = None) -> Path:
+    """The paper's Fig. 4 style: the arena, one trail segment per executed skill (in its colour),
+    the start arrow; and below, the realised VFS against the predicted one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..viz import COLOR_HEX, plot_zones
+
+    ep, names = res["episode"], res["skill_names"]
+    H = ep.skills.shape[1] if steps is None else min(steps, ep.skills.shape[1])
+    tau = ep.tau
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(4.6, 7.2), gridspec_kw={"height_ratios": [4.6, 2.2]})
+    segs = [(t * tau, (t + 1) * tau, names[int(s)]) for t, s in enumerate(ep.skills[0, :H].tolist())]
+    start = ep.robot_pos[0, 0]
+    plot_zones(ep.zone_pos[0], start, ep.start_heading[0], colors=names, trail=ep.robot_pos[0, : H * tau + 1],
+               segments=segs, ax=ax, title=title or res["formula"])
+    for c, name in enumerate(names):
+        col = COLOR_HEX.get(name, name)
+        ax2.plot(range(H + 1), ep.vfs[0, : H + 1, c].numpy(), "-o", ms=2.5, color=col, label=name)
+        ax2.plot(range(H + 1), ep.predicted_vfs[0, : H + 1, c].numpy(), "--", lw=0.9, color=col)
+    ax2.axhline(0.9, ls=":", lw=0.8, color="green")
+    ax2.axhline(0.2, ls=":", lw=0.8, color="purple")
+    ax2.set_xlabel("high-level step (solid: realised VFS, dashed: predicted)", fontsize=8)
+    ax2.set_ylim(0, 1.02)
+    ax2.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, 1.25))
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it in ZoneEnv")
+    p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
+    p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi"])
+    p.add_argument("--candidates", type=int, default=PlanConfig.candidates)
+    p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
+    p.add_argument("--horizon", type=int, default=PlanConfig.horizon)
+    p.add_argument("--tau", type=int, default=PlanConfig.tau)
+    p.add_argument("--closed-loop", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--skills")
+    p.add_argument("--dynamics")
+    p.add_argument("--plot", help="write a Fig. 4 style picture here")
+    p.add_argument("--json")
+
+    def _run(args):
+        from ..modules.planners import PlanningError
+        from ..stl import STLSyntaxError
+        from .cli import UserError, _write_json
+
+        cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
+                         iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
+                         seed=args.seed, dtype=args.dtype, skills=args.skills, dynamics=args.dynamics)
+        try:
+            res = plan_and_run(cfg)
+        except STLSyntaxError as e:
+            raise UserError(f"bad formula: {e}") from None
+        except PlanningError as e:
+            raise UserError(str(e)) from None
+        print(f"formula    {res['formula']}   (needs {res['needed_steps']} of {cfg.horizon} steps)")
+        shown = res["plan"][: max(1, int(min(res["needed_steps"], cfg.horizon)) if res["needed_steps"] != float("inf")
+                                  else cfg.horizon)]
+        print(f"plan       {' -> '.join(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
+              f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
+        print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
+              f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
+        visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
+            ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
+        print(f"visits     {visits or 'none'} (low-level steps; zone radius {cfg.metric_radius})")
+        if args.plot:
+            steps = None if res["needed_steps"] == float("inf") else int(min(res["needed_steps"], cfg.horizon))
+            print(f"picture    {plot_episode(res, args.plot, steps=steps)}")
+        _write_json(args.json, {k: v for k, v in res.items() if k not in ("episode", "skill_names")})
+        return 0
+
+    p.set_defaults(func=_run)
