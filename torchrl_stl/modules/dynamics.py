@@ -147,9 +147,9 @@ class VFSDynamics(TensorDictModule):
         state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
                  for k, v in self.net.state_dict().items()}
         torch.save({"config": self.config(), "state_dict": state}, d / "dynamics.pt")
-        man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit(),
-               "stored_dtype": str(dtype or torch.float32)}
+        man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit()}
         man.update(manifest or {})
+        man["stored_dtype"] = str(dtype or torch.float32)
         (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
         return d
 
@@ -175,4 +175,5 @@ class VFSDynamics(TensorDictModule):
                     in_keys=keys.get("in_keys", cfg["in_keys"]), out_keys=keys.get("out_keys", cfg["out_keys"]))
         model.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()})
         model.manifest = json.loads((d / "manifest.json").read_text())
+        model.manifest_path = str(d / "manifest.json")
         return model

@@ -220,6 +220,8 @@ def add_parsers(sub) -> None:
     e.add_argument("--seed", type=int, default=987)
     e.add_argument("--skills", help="skill folder (default: the shipped asset)")
     e.add_argument("--json")
+    e.add_argument("--update-manifest", action="store_true",
+                   help="record the result under 'evaluation' in the model folder's manifest.json")
 
     def _eval(args):
         import tempfile
@@ -252,6 +254,13 @@ def add_parsers(sub) -> None:
                   f"mean-change {r['mean_change_mse']:.5f}")
         print(f"({res['episodes']} fresh episodes)")
         _write_json(args.json, res)
+        if args.update_manifest:
+            import sys
+
+            man = json.loads(Path(model.manifest_path).read_text())
+            man["evaluation"] = {**res, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
+            Path(model.manifest_path).write_text(json.dumps(man, indent=2) + "\n")
+            print(f"manifest updated: {model.manifest_path}")
         return 0
 
     e.set_defaults(func=_eval)

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The paper's experiments on the shipped assets; each run writes docs/results/<name>.json.
+#   benchmarks/run_experiments.sh table2      # Table II: STLSP (rs, 10,000, open loop) and the VFS baseline
+#   benchmarks/run_experiments.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
+#   benchmarks/run_experiments.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+OUT=docs/results
+mkdir -p "$OUT"
+EP=${EPISODES:-100}
+SMALL=torchrl_stl/assets/zones/dynamics_256
+run() { local name=$1; shift; [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
+        echo "== $name"; OMP_NUM_THREADS=1 $PY -m torchrl_stl evaluate --episodes "$EP" "$@" --json "$OUT/$name.json.tmp" \
+        && mv "$OUT/$name.json.tmp" "$OUT/$name.json"; }
+case "${1:-all}" in
+  table2|all)
+    for t in phi1 phi2 phi3; do
+      run "t2_stlsp_rs_${t}" --task $t --planner rs --candidates 10000
+      run "t2_vfs_${t}" --task $t --planner vfs --candidates 10000
+    done ;;&
+  beyond|all)
+    for t in phi1 phi2 phi3; do
+      run "small_rs_${t}" --task $t --planner rs --candidates 10000 --dynamics $SMALL
+      run "small_cem_${t}" --task $t --planner cem --candidates 10000 --dynamics $SMALL
+      run "small_mppi_${t}" --task $t --planner mppi --candidates 10000 --dynamics $SMALL
+      run "small_cem_closed_${t}" --task $t --planner cem --candidates 4000 --closed-loop --dynamics $SMALL
+    done ;;&
+  table1|all)
+    for er in 0.7 0.8 0.9; do for ea in 0.1 0.2 0.3; do
+      run "t1_rs_er${er}_ea${ea}" --task phi1 --planner rs --candidates 10000 --eps-reach $er --eps-avoid $ea --dynamics $SMALL
+    done; done ;;
+esac
