@@ -82,7 +82,9 @@ def budget_curves(skills, dynamics, budgets, n_starts: int, H: int, seed: int, d
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--skills")
-    p.add_argument("--dynamics")
+    p.add_argument("--dynamics", help="model for the latency table (default: the shipped 2 x 1024)")
+    p.add_argument("--curve-dynamics", default="torchrl_stl/assets/zones/dynamics_256",
+                   help="model for the budget curves (default: the shipped 2 x 256)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--candidates", type=int, default=10_000)
     p.add_argument("--horizon", type=int, default=24)
@@ -101,14 +103,16 @@ def main(argv=None) -> int:
     for r in lat:
         print(f"  {r['dtype']:>8}: plan {r['plan_s']:.3f} s, bare forward passes {r['bare_forward_s']:.3f} s, "
               f"overhead {100 * r['overhead']:+.1f}%")
-    curves = budget_curves(skills, dynamics, a.budgets, a.starts, a.horizon, a.seed, torch.bfloat16)
-    print(f"\nMean best predicted robustness over {a.starts} start states vs candidates per plan")
+    curve_dyn = load_dynamics(a.curve_dynamics, skills=skills)
+    curves = budget_curves(skills, curve_dyn, a.budgets, a.starts, a.horizon, a.seed, torch.bfloat16)
+    print(f"\nMean best predicted robustness over {a.starts} start states vs candidates per plan "
+          f"(dynamics {curve_dyn.net.hidden})")
     print(f"{'task':>5} {'planner':>7} " + " ".join(f"{b:>8}" for b in a.budgets))
     for task, per in curves.items():
         for pname, vals in per.items():
             print(f"{task:>5} {pname:>7} " + " ".join(f"{v:+8.3f}" for v in vals))
     res = {"latency": lat, "budget_curves": {"budgets": a.budgets, "starts": a.starts, **curves},
-           "dynamics_hidden": list(dynamics.net.hidden)}
+           "dynamics_hidden": list(dynamics.net.hidden), "curve_dynamics_hidden": list(curve_dyn.net.hidden)}
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")
     if a.plot:

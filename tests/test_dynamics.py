@@ -121,3 +121,27 @@ def test_world_model_env_is_not_batch_locked():
     assert env.step(td)["next", "vfs"].shape == (3, 7, 4)
     with pytest.raises(ValueError, match="k = 4"):
         env.reset(TensorDict({"vfs": torch.rand(2, 3)}, [2]))
+
+
+@pytest.mark.parametrize("name", ["dynamics", "dynamics_256"])
+def test_shipped_dynamics_meet_their_manifest(tmp_path, name):
+    from torchrl_stl.assets import asset_path, default_skills_path
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+
+    path = asset_path("zones", name)
+    man = json.loads((path / "manifest.json").read_text())
+    skills = SkillLibrary.load(default_skills_path())
+    model = VFSDynamics.load(path, k=skills.k, names=skills.names)
+    collect(CollectConfig(transitions=80 * 24, num_envs=80, seed=4321), tmp_path / "fresh", progress=False)
+    _, fresh, _ = load_dataset(tmp_path / "fresh")
+    half = fresh.shape[0] // 2
+    fit = fresh[:half]
+    base = MeanChangeBaseline(fit["vfs"][:, :-1].reshape(-1, 4), fit["skill"].reshape(-1),
+                              fit["vfs"][:, 1:].reshape(-1, 4), 4)
+    res = evaluate_dynamics(model, fresh[half:], baseline=base, horizon=24)
+    claimed = man["evaluation"]
+    assert res["one_step"]["model_mse"] <= 0.5 * res["one_step"]["persistence_mse"]
+    assert res["open_loop_24"]["model_mse"] < res["open_loop_24"]["persistence_mse"]
+    assert res["one_step"]["model_mse"] < 1.5 * claimed["one_step"]["model_mse"]
+    assert man["data"]["transitions"] >= 40_000

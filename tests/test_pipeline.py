@@ -92,3 +92,10 @@ def test_role_objective_matches_instantiated_formula():
         phi = task.instantiate(colors, {"i": int(assign[b, 0]), "j": int(assign[b, 1]), "k": int(assign[b, 2])})
         assert torch.allclose(scores[b], phi.robustness(traj[b]))
     assert make_task("F[0,3] (j > 0.9) & G[0,3] (i < 0.2)").reach == ("j",)
+
+
+def test_plan_unbounded_formula(tmp_path, capsys):
+    js = tmp_path / "u.json"
+    code, out, _ = run(capsys, "plan", "F (red > 0.9) & G (white < 0.5)", "--candidates", "64", "--tau", "5",
+                       "--horizon", "6", "--json", str(js))
+    assert code == 0 and json.loads(js.read_text())["needed_steps"] == "inf"

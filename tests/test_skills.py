@@ -102,3 +102,18 @@ def test_tiny_training_run_beats_random_policy(tmp_path):
     assert again["frames"] == final["frames"]
     lib = SkillLibrary.load(tmp_path / "run" / "skills", env=ZoneEnv([1]))
     assert lib.manifest["frames"] == final["frames"]
+
+
+def test_training_resumes_after_interruption(tmp_path):
+    """A run stopped after 2 batches continues from its checkpoint to the full budget."""
+    base = dict(num_envs=64, rollout=16, minibatch=512, hidden=(16, 16), eval_every=0, eval_episodes=8,
+                eval_max_steps=50, checkpoint_every=1, threads=1, logger="csv")
+    per_batch = 64 * 16
+    first = train_skills(SkillTrainConfig(total_frames=2 * per_batch, **base), tmp_path / "run", progress=False)
+    assert first["frames"] == 2 * per_batch
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert ck["state"]["batch"] == 2
+    second = train_skills(SkillTrainConfig(total_frames=4 * per_batch, **base), tmp_path / "run", resume=True,
+                          progress=False)
+    assert second["frames"] == 4 * per_batch and second["batch"] == 4
+    assert (tmp_path / "run" / "logs").exists()

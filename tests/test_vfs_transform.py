@@ -1,5 +1,7 @@
 """VFSTransform battery: no env / env / compose / batched / replay buffer."""
 
+import functools
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -62,7 +64,7 @@ def test_compose(skills):
 
 
 def test_batched_parallel_env(skills):
-    penv = ParallelEnv(2, lambda: ZoneEnv([], seed=0), mp_start_method="fork")
+    penv = ParallelEnv(2, functools.partial(ZoneEnv, [], seed=0), mp_start_method="fork")
     try:
         env = TransformedEnv(penv, VFSTransform(skills))
         check_env_specs(env)

@@ -61,7 +61,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         t0 = time.perf_counter()
         res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
                                       closed_loop=cfg.closed_loop, seed=cfg.seed + n))
-        steps = int(res["needed_steps"])
+        steps = max(1, int(min(res["needed_steps"], 24)))
         plan = res["plan"][: steps]
         print(f"{name}: {words}\n  {res['formula']}")
         print(f"  plan {' -> '.join(plan)}")

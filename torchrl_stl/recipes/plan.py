@@ -135,9 +135,10 @@ def add_parser(sub) -> None:
             raise UserError(f"bad formula: {e}") from None
         except PlanningError as e:
             raise UserError(str(e)) from None
-        print(f"formula    {res['formula']}   (needs {res['needed_steps']} of {cfg.horizon} steps)")
-        shown = res["plan"][: max(1, int(min(res["needed_steps"], cfg.horizon)) if res["needed_steps"] != float("inf")
-                                  else cfg.horizon)]
+        need = res["needed_steps"]
+        steps = cfg.horizon if need == float("inf") else int(min(need, cfg.horizon))
+        print(f"formula    {res['formula']}   (needs {need} of {cfg.horizon} steps)")
+        shown = res["plan"][: max(1, steps)]
         print(f"plan       {' -> '.join(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
               f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
         print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
@@ -146,9 +147,10 @@ def add_parser(sub) -> None:
             ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
         print(f"visits     {visits or 'none'} (low-level steps; zone radius {cfg.metric_radius})")
         if args.plot:
-            steps = None if res["needed_steps"] == float("inf") else int(min(res["needed_steps"], cfg.horizon))
-            print(f"picture    {plot_episode(res, args.plot, steps=steps)}")
-        _write_json(args.json, {k: v for k, v in res.items() if k not in ("episode", "skill_names")})
+            print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
+        out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
+        out["needed_steps"] = "inf" if need == float("inf") else need
+        _write_json(args.json, out)
         return 0
 
     p.set_defaults(func=_run)

@@ -233,7 +233,6 @@ def add_parsers(sub) -> None:
 
         try:
             model = VFSDynamics.load(args.model or default_dynamics_path())
-            fit = None
             if args.data:
                 _, fit_eps, _ = load_dataset(args.data)
             with tempfile.TemporaryDirectory() as tmp:

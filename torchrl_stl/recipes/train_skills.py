@@ -171,7 +171,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
             "training_wall_s": state["wall_s"], "stopped": stopped, "metrics": metrics,
         })
 
-    if remaining <= 0 or state.get("stopped"):
+    if remaining <= 0:
         # nothing left to train (e.g. resumed with a smaller budget): finalise what is there
         metrics = evaluate_now()
         state["stopped"] = state.get("stopped") or f"budget of {cfg.total_frames} frames reached"
@@ -179,6 +179,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         save_library(metrics, state["stopped"])
         log.info("training complete (%s)", state["stopped"])
         return {**metrics, "frames": state["frames"], "wall_s": state["wall_s"]}
+    state.pop("stopped", None)  # a larger budget continues a finished run
 
     collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
                           auto_register_policy_transforms=False)

@@ -81,7 +81,8 @@ class SkillSequencePlanner(MPCPlannerBase):
     # ----- checks -------------------------------------------------------------------------------
     def _check_horizon(self, steps: int) -> None:
         need = getattr(self.objective, "horizon", 0)
-        if need is not None and need > steps:
+        # unbounded operators are fine: their windows are clipped at the end of the plan
+        if need is not None and not math.isinf(need) and need > steps:
             raise PlanningError(
                 f"the objective needs {need} high-level steps ({self.objective}), the plan covers {steps}; "
                 f"raise the planning horizon or shorten the formula's intervals")
