@@ -30,16 +30,17 @@ def fmt_ci(lo, hi, digits=2):
 
 def row(label, d, paper=None):
     if d is None:
-        return f"| {label} | (not run) | | | | | |"
+        return f"| {label} | (not run) | | | | | | |"
     p = "" if paper is None else f"{paper[0]:.2f} / {'-' if paper[1] is None else f'{paper[1]:.1f}'}"
     return (f"| {label} | {d['success_rate']:.2f} {fmt_ci(*d['success_rate_ci95'])} | {d['strict_success_rate']:.2f} | "
             f"{d['noc_mean']:.1f} {fmt_ci(*d['noc_ci95'], digits=1)} | {d['realised_robustness_mean']:+.3f} | "
+            f"{d['realised_satisfaction_rate']:.2f} | "
             f"{d['planning_time_s_per_episode']:.2f} | {p} |")
 
 
 def main() -> int:
-    head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | plan s / episode | paper SR / NoC |\n"
-            "|---|---|---:|---|---:|---:|---|")
+    head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | "
+            "plan s / episode | paper SR / NoC |\n|---|---|---:|---|---:|---:|---:|---|")
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")
     print(head)
     for t in ("phi1", "phi2", "phi3"):

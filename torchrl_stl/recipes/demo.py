@@ -66,7 +66,10 @@ def run_demo(cfg: DemoConfig) -> dict:
         print(f"{name}: {words}\n  {res['formula']}")
         print(f"  plan {' -> '.join(plan)}")
         print(f"  robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}"
-              f" -> {'SATISFIED' if res['satisfied'] else 'violated'} ({time.perf_counter() - t0:.1f} s)")
+              f" -> {'SATISFIED' if res['satisfied'] else 'violated'} on the realised VFS "
+              f"({time.perf_counter() - t0:.1f} s)")
+        visits = sorted(((s, n) for n, s in res["first_visit_step"].items() if s))
+        print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
         entry = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
         if cfg.plot:
             path = plot_episode(res, out / f"case_{name}.png", steps=steps, title=f"{name}: {res['formula']}")

@@ -88,7 +88,10 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     segs = [(t * tau, (t + 1) * tau, names[int(s)]) for t, s in enumerate(ep.skills[0, :H].tolist())]
     start = ep.robot_pos[0, 0]
     plot_zones(ep.zone_pos[0], start, ep.start_heading[0], colors=names, trail=ep.robot_pos[0, : H * tau + 1],
-               segments=segs, ax=ax, title=title or res["formula"])
+               segments=segs, ax=ax)
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.wrap(title or res["formula"], 58)), fontsize=8)
     for c, name in enumerate(names):
         col = COLOR_HEX.get(name, name)
         ax2.plot(range(H + 1), ep.vfs[0, : H + 1, c].numpy(), "-o", ms=2.5, color=col, label=name)
