@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the brute-force reference lives with the tests
 sys.path.insert(1, str(ROOT))
 
+from rtamt_bridge import rtamt_spec  # noqa: E402
 from torchrl_stl.stl import parse  # noqa: E402
 
 SIGNALS = ("black", "red", "white", "yellow")
@@ -48,39 +49,9 @@ def median_time(fn, repeats: int, warmup: int = 2) -> float:
     return statistics.median(ts)
 
 
-def to_rtamt(phi) -> str:
-    from torchrl_stl.stl import Always, And, Eventually, Implies, Not, Or, Predicate, Until
-
-    def iv(i):
-        return f"[{i.lo}:{i.hi}]"
-
-    if isinstance(phi, Predicate):
-        return f"({phi.channel} {'>=' if phi.greater else '<='} {phi.threshold})"
-    if isinstance(phi, Not):
-        return f"(not {to_rtamt(phi.child)})"
-    if isinstance(phi, (And, Or)):
-        return "(" + (" and " if isinstance(phi, And) else " or ").join(map(to_rtamt, phi.args)) + ")"
-    if isinstance(phi, Implies):
-        return f"({to_rtamt(phi.lhs)} implies {to_rtamt(phi.rhs)})"
-    if isinstance(phi, Eventually):
-        return f"(eventually{iv(phi.interval)} {to_rtamt(phi.child)})"
-    if isinstance(phi, Always):
-        return f"(always{iv(phi.interval)} {to_rtamt(phi.child)})"
-    if isinstance(phi, Until):
-        a, b = to_rtamt(phi.lhs), to_rtamt(phi.rhs)
-        return f"({a} until{iv(phi.interval)} ({a} and {b}))"
-    raise TypeError(type(phi))
-
-
 def rtamt_per_trace(phi, z, n: int) -> float:
     """Median seconds per trace of rtamt's offline discrete-time monitor (spec parsed once)."""
-    import rtamt
-
-    spec = rtamt.StlDiscreteTimeSpecification()
-    for s in SIGNALS:
-        spec.declare_var(s, "float")
-    spec.spec = to_rtamt(phi)
-    spec.parse()
+    spec = rtamt_spec(phi, SIGNALS)
     T = z.shape[1]
     ts = []
     for b in range(n):

@@ -8,6 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rtamt_bridge import rtamt_spec
 from stl_reference import rho, rho_trace
 from strategies import SIGNALS, formulas, intervals, predicates, signals_batch
 from torchrl_stl.stl import Always, Eventually, Until, parse
@@ -90,43 +91,9 @@ def test_paper_formulas_hand_checked():
     assert phi_a.robustness(z).item() == pytest.approx(0.05)
 
 
-RTAMT_OPS = {">": ">=", ">=": ">=", "<": "<=", "<=": "<="}
-
-
-def to_rtamt(phi):
-    """Our formula -> rtamt discrete-time syntax; non-strict until a U b as rtamt's a U (a & b)."""
-    from torchrl_stl.stl import And, Implies, Not, Or, Predicate
-
-    def iv(i):
-        return f"[{i.lo}:{i.hi}]"
-
-    if isinstance(phi, Predicate):
-        return f"({phi.channel} {RTAMT_OPS[phi.op]} {phi.threshold})"
-    if isinstance(phi, Not):
-        return f"(not {to_rtamt(phi.child)})"
-    if isinstance(phi, And):
-        return "(" + " and ".join(map(to_rtamt, phi.args)) + ")"
-    if isinstance(phi, Or):
-        return "(" + " or ".join(map(to_rtamt, phi.args)) + ")"
-    if isinstance(phi, Implies):
-        return f"({to_rtamt(phi.lhs)} implies {to_rtamt(phi.rhs)})"
-    if isinstance(phi, Eventually):
-        return f"(eventually{iv(phi.interval)} {to_rtamt(phi.child)})"
-    if isinstance(phi, Always):
-        return f"(always{iv(phi.interval)} {to_rtamt(phi.child)})"
-    if isinstance(phi, Until):
-        a, b = to_rtamt(phi.lhs), to_rtamt(phi.rhs)
-        return f"({a} until{iv(phi.interval)} ({a} and {b}))"
-    raise TypeError(type(phi))
-
-
 def rtamt_robustness(phi, trace):
-    rtamt = pytest.importorskip("rtamt")
-    spec = rtamt.StlDiscreteTimeSpecification()
-    for name in SIGNALS:
-        spec.declare_var(name, "float")
-    spec.spec = to_rtamt(phi)
-    spec.parse()
+    pytest.importorskip("rtamt")
+    spec = rtamt_spec(phi, SIGNALS)
     data = {"time": list(range(len(trace)))}
     for i, name in enumerate(SIGNALS):
         data[name] = [row[i] for row in trace]

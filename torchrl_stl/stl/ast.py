@@ -455,12 +455,13 @@ def _add_horizon(a, b):
 
 
 @dataclass(frozen=True)
-class Eventually(Formula):
-    """``F[a,b] child``: max of the child over the window [t+a, min(t+b, T-1)] (-inf if empty)."""
+class _Windowed(Formula):
+    """A unary temporal operator over the window [t+a, min(t+b, T-1)] (base of F and G)."""
 
     child: Formula
     interval: Interval = Interval()
     _prec = _PREC_UNARY
+    _symbol = "?"
 
     def children(self):
         return (self.child,)
@@ -470,36 +471,24 @@ class Eventually(Formula):
         return _add_horizon(self.interval.hi, self.child.horizon)
 
     def _map_predicates(self, fn):
-        return Eventually(self.child._map_predicates(fn), self.interval)
+        return type(self)(self.child._map_predicates(fn), self.interval)
 
     def _text(self):
-        iv = _interval_text(self.interval)
-        return f"F{iv} {_unary_operand(self.child)}"
-
+        return f"{self._symbol}{_interval_text(self.interval)} {_unary_operand(self.child)}"
 
 
 @dataclass(frozen=True)
-class Always(Formula):
+class Eventually(_Windowed):
+    """``F[a,b] child``: max of the child over the window [t+a, min(t+b, T-1)] (-inf if empty)."""
+
+    _symbol = "F"
+
+
+@dataclass(frozen=True)
+class Always(_Windowed):
     """``G[a,b] child``: min of the child over the window [t+a, min(t+b, T-1)] (+inf if empty)."""
 
-    child: Formula
-    interval: Interval = Interval()
-    _prec = _PREC_UNARY
-
-    def children(self):
-        return (self.child,)
-
-    @property
-    def horizon(self):
-        return _add_horizon(self.interval.hi, self.child.horizon)
-
-    def _map_predicates(self, fn):
-        return Always(self.child._map_predicates(fn), self.interval)
-
-    def _text(self):
-        iv = _interval_text(self.interval)
-        return f"G{iv} {_unary_operand(self.child)}"
-
+    _symbol = "G"
 
 
 @dataclass(frozen=True)
