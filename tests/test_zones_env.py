@@ -251,3 +251,21 @@ def test_gymnasium_interface_and_render():
     assert img.ndim == 3 and img.shape[-1] == 3 and img.dtype == np.uint8
     obs, info = env.reset(options={"robot_pos": [0.0, 0.0], "robot_heading": 0.0})
     assert np.allclose(info["robot_pos"], 0.0)
+
+
+def test_stay_reward_mode_rewards_every_step_inside_without_terminating():
+    env = ZoneEnv([1], goal="red", seed=0, max_steps=None, goal_reward="stay", stay_reward=0.02)
+    zp = torch.full((1, 4, 2, 2), -1.9)
+    zp[0, 1, 0] = torch.tensor([0.3, 0.0])
+    td = fixed(env, [0.0, 0.0], 0.0, zone_pos=zp)
+    rewards = []
+    for _ in range(40):
+        td["action"] = torch.tensor([[0.02, 0.0]])  # creep forward into and through the zone
+        nxt = env.step(td)["next"]
+        assert not nxt["terminated"].item()
+        rewards.append(nxt["reward"].item())
+        td = nxt
+    inside = [r > 0 for r in rewards]
+    assert any(inside) and all(r in (0.0, pytest.approx(0.02)) for r in rewards)
+    with pytest.raises(ValueError, match="goal_reward"):
+        ZoneEnv(goal_reward="linger")

@@ -109,6 +109,11 @@ class ZoneEnv(EnvBase):
             entering a zone of the goal colour, which terminates the episode.
         max_steps: time limit (truncation, not termination); ``None`` for none.
         step_penalty: subtracted from the reward on every step that does not reach the goal.
+        goal_reward: ``"reach"`` (reward 1 on entering a goal zone, terminal: the paper) or
+            ``"stay"`` (reward ``stay_reward`` on every step inside a goal zone, no termination;
+            with ``stay_reward = 1 - gamma`` the value is the discounted fraction of time spent
+            at the goal, in [0, 1]).
+        stay_reward: per-step reward inside the goal in ``"stay"`` mode.
         yaw_model: ``"table"`` (measured yaw-rate table) or ``"linear"`` (``w = 3 a1``).
         magnetometer: append ``(-0.5 sin th, -0.5 cos th)`` to the agent state.
         lidar_gain: exponential lidar gain.
@@ -152,6 +157,8 @@ class ZoneEnv(EnvBase):
         goal: str | None = None,
         max_steps: int | None = 1000,
         step_penalty: float = 0.0,
+        goal_reward: Literal["reach", "stay"] = "reach",
+        stay_reward: float = 0.02,
         yaw_model: Literal["table", "linear"] = "table",
         magnetometer: bool = False,
         lidar_gain: float = 1.0,
@@ -168,6 +175,9 @@ class ZoneEnv(EnvBase):
             raise ValueError("num_bins must be >= 3")
         self.num_bins, self.zones_per_color = int(num_bins), int(zones_per_color)
         self.goal, self.max_steps, self.step_penalty = goal, max_steps, float(step_penalty)
+        if goal_reward not in ("reach", "stay"):
+            raise ValueError(f"goal_reward must be 'reach' or 'stay', got {goal_reward!r}")
+        self.goal_reward, self.stay_reward = goal_reward, float(stay_reward)
         self.yaw_model, self.magnetometer, self.lidar_gain = yaw_model, bool(magnetometer), float(lidar_gain)
         self.num_colors = len(self.colors)
         self.agent_dim = 7 if magnetometer else 5
@@ -375,8 +385,13 @@ class ZoneEnv(EnvBase):
         if self.goal_conditioned:
             goal = tensordict["goal"]
             state["goal"] = goal
-            reached = (state["inside"] & (goal > 0.5)).any(-1, keepdim=True)
-            reward = reached.to(torch.float32) - self.step_penalty * (~reached).to(torch.float32)
+            at_goal = (state["inside"] & (goal > 0.5)).any(-1, keepdim=True)
+            if self.goal_reward == "reach":
+                reached = at_goal
+                reward = at_goal.to(torch.float32) - self.step_penalty * (~at_goal).to(torch.float32)
+            else:  # no termination: a reward on every step inside (scaled so V stays in [0, 1])
+                reached = torch.zeros_like(at_goal)
+                reward = self.stay_reward * at_goal.to(torch.float32) - self.step_penalty * (~at_goal).to(torch.float32)
         else:
             reached = torch.zeros((*steps.shape, 1), dtype=torch.bool, device=self.device)
             reward = torch.zeros((*steps.shape, 1), device=self.device)
