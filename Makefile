@@ -4,8 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip --disable-pip-version-check -q
 STAMP  := $(VENV)/.installed
+MS_STAMP := $(VENV)/.installed-maniskill
 
-.PHONY: demo test test-slow bench clean setup
+.PHONY: demo test test-slow bench clean setup maniskill
 
 setup: $(STAMP)
 
@@ -15,14 +16,22 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) install -c constraints.txt -e ".[test]"
 	touch $(STAMP)
 
+# The optional ManiSkill3 extra, and the Vulkan driver SAPIEN needs (system packages, root + apt).
+$(MS_STAMP): $(STAMP)
+	bash .ci/install-vulkan.sh
+	$(PIP) install -c constraints.txt -e ".[test,maniskill]"
+	touch $(MS_STAMP)
+
+maniskill: $(MS_STAMP)
+
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
 
-test: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q
+test: $(STAMP) $(MS_STAMP)
+	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q
 
-test-slow: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -m slow
+test-slow: $(STAMP) $(MS_STAMP)
+	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -m slow
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json

@@ -1,0 +1,255 @@
+"""ManiSkill3 push-to-zones: the paper's manipulation experiment (optional: ``torchrl-stl[maniskill]``).
+
+``PushCubeToZones-v1``: a Panda arm pushes a cube on a table; four coloured, collision-free discs
+(red, green, yellow, blue) lie on the table at random, separated places. ``evaluate()`` reports
+``in_zone`` (bool ``[num_envs, 4]``: the cube's centre within a disc) and the disc positions.
+
+:class:`ManiSkillZonesEnv` is a native TorchRL env over it, with the keys of
+:class:`~torchrl_stl.envs.ZoneEnv` (``observation``, ``goal``, ``inside``, positions). Nothing here is
+imported by ``import torchrl_stl``; importing this module needs ManiSkill and a Vulkan driver
+(see shared/docs/maniskill-notes.md and the Makefile's ``vulkan`` step).
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["ZONE_COLORS", "ENV_ID", "register", "make_maniskill_env", "ManiSkillZonesEnv"]
+
+ZONE_COLORS = ("red", "green", "yellow", "blue")
+_RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
+         "blue": (0.15, 0.35, 0.85, 1)}
+ENV_ID = "PushCubeToZones-v1"
+ZONE_RADIUS = 0.05
+_REGISTERED = False
+
+
+def register() -> None:
+    """Defines and registers ``PushCubeToZones-v1`` with ManiSkill (idempotent)."""
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+    import mani_skill.envs  # noqa: F401  (registers the stock tasks)
+    import numpy as np
+    import sapien
+    from mani_skill.envs.tasks.tabletop.push_cube import PushCubeEnv
+    from mani_skill.utils.building import actors
+    from mani_skill.utils.registration import register_env
+    from mani_skill.utils.structs import Pose
+    from transforms3d.euler import euler2quat
+
+    @register_env(ENV_ID, max_episode_steps=100)
+    class PushCubeToZonesEnv(PushCubeEnv):
+        """PushCube with four coloured target discs instead of one goal region."""
+
+        zone_radius = ZONE_RADIUS
+        zone_sep = 2 * ZONE_RADIUS + 0.03  # discs never overlap
+        cube_clear = ZONE_RADIUS + 0.04  # the cube never starts in (or touching) a disc
+        zone_extent = (0.16, 0.2)  # disc centres in [-0.16, 0.16] x [-0.2, 0.2]
+
+        def _load_scene(self, options: dict):
+            super()._load_scene(options)  # table, cube, and PushCube's own target (hidden below)
+            self.zones = [
+                actors.build_cylinder(self.scene, radius=self.zone_radius, half_length=1e-4,
+                                      color=np.array(_RGBA[c]), name=f"zone_{c}", body_type="kinematic",
+                                      add_collision=False, initial_pose=sapien.Pose(p=[0, 0, 1e-3]))
+                for c in ZONE_COLORS
+            ]
+
+        def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+            super()._initialize_episode(env_idx, options)
+            with torch.device(self.device):
+                b = len(env_idx)
+                hidden = torch.zeros(b, 3)
+                hidden[:, 2] = -1.0  # PushCube's single target is not part of this task
+                self.goal_region.set_pose(Pose.create_from_pq(p=hidden))
+                cube = self.obj.pose.p[env_idx, :2]
+                ex = torch.tensor(self.zone_extent)
+                placed = torch.zeros(b, len(ZONE_COLORS), 2)
+                for j in range(len(ZONE_COLORS)):
+                    for _ in range(200):
+                        cand = (torch.rand(b, 64, 2) * 2 - 1) * ex
+                        ok = (cand - cube[:, None]).norm(dim=-1) >= self.cube_clear
+                        if j:
+                            ok &= (torch.cdist(cand, placed[:, :j]) >= self.zone_sep).all(-1)
+                        if bool(ok.any(-1).all()):
+                            break
+                    first = ok.to(torch.int8).argmax(-1)
+                    placed[:, j] = cand[torch.arange(b), first]
+                q = euler2quat(0, np.pi / 2, 0)
+                for j, zone in enumerate(self.zones):
+                    xyz = torch.zeros(b, 3)
+                    xyz[:, :2] = placed[:, j]
+                    xyz[:, 2] = 1e-3
+                    zone.set_pose(Pose.create_from_pq(p=xyz, q=q))
+
+        def zone_positions(self) -> torch.Tensor:
+            return torch.stack([z.pose.p[..., :2] for z in self.zones], 1)  # [N, 4, 2]
+
+        def evaluate(self):
+            zp = self.zone_positions()
+            d = (self.obj.pose.p[:, None, :2] - zp).norm(dim=-1)
+            on_table = self.obj.pose.p[..., 2] < self.cube_half_size + 5e-3
+            return {"in_zone": (d < self.zone_radius) & on_table[:, None], "zone_dist": d}
+
+        def _get_obs_extra(self, info: dict):
+            obs = dict(tcp_pose=self.agent.tcp.pose.raw_pose)
+            if self.obs_mode_struct.use_state:
+                obs.update(obj_pose=self.obj.pose.raw_pose, zone_pos=self.zone_positions().flatten(1))
+            return obs
+
+        def compute_dense_reward(self, obs, action, info):
+            return torch.zeros(self.num_envs, device=self.device)
+
+        def compute_normalized_dense_reward(self, obs, action, info):
+            return self.compute_dense_reward(obs, action, info)
+
+    _REGISTERED = True
+
+
+def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_pos", sim_backend: str | None = None,
+                       obs_mode: str = "state", **kwargs):
+    """The raw ManiSkill ``PushCubeToZones-v1`` env (CPU backend: ``num_envs`` must be 1)."""
+    import gymnasium as gym
+
+    register()
+    if sim_backend is None:
+        sim_backend = "physx_cuda" if torch.cuda.is_available() and num_envs > 1 else "physx_cpu"
+    return gym.make(ENV_ID, num_envs=num_envs, obs_mode=obs_mode, control_mode=control_mode,
+                    sim_backend=sim_backend, render_mode=None, **kwargs)
+
+
+class ManiSkillZonesEnv(EnvBase):
+    """TorchRL env over ``PushCubeToZones-v1``, batch ``[num_envs]``, keys mirroring ZoneEnv's.
+
+    Keys: ``"observation"`` (ManiSkill's flat state observation), ``"goal"`` (one-hot ``[N, 4]``,
+    goal-conditioned modes), ``"inside"`` (the cube in each disc), ``"cube_pos"`` ``[N, 2]``,
+    ``"zone_pos"`` ``[N, 4, 1, 2]`` (one zone per colour, ZoneEnv's layout), ``"tcp_pos"`` ``[N, 3]``,
+    ``"reward"`` (1 when the cube enters the goal disc, terminal), ``"done"``, ``"terminated"``,
+    ``"truncated"`` (ManiSkill's time limit).
+
+    Args:
+        num_envs: parallel envs of the ManiSkill env itself (1 on the CPU backend).
+
+    Keyword Args:
+        goal: ``None``, ``"random"`` or a colour name, as in ZoneEnv.
+        seed: reset seed.
+        (others go to :func:`make_maniskill_env`).
+    """
+
+    def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, **kwargs):
+        self._env = make_maniskill_env(num_envs, **kwargs)
+        self.raw = self._env.unwrapped
+        device = self.raw.device
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.colors = ZONE_COLORS
+        if goal is not None and goal != "random" and goal not in self.colors:
+            raise ValueError(f"goal must be None, 'random' or one of {self.colors}, got {goal!r}")
+        self.goal, self._seed = goal, seed
+        self._gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
+        obs, _ = self._env.reset(seed=seed)
+        self.obs_dim = obs.shape[-1]
+        B, C = self.batch_size, len(self.colors)
+        spec = Composite(
+            observation=Unbounded(shape=(*B, self.obs_dim), dtype=torch.float32, device=device),
+            inside=Categorical(2, shape=(*B, C), dtype=torch.bool, device=device),
+            cube_pos=Unbounded(shape=(*B, 2), dtype=torch.float32, device=device),
+            zone_pos=Unbounded(shape=(*B, C, 1, 2), dtype=torch.float32, device=device),
+            tcp_pos=Unbounded(shape=(*B, 3), dtype=torch.float32, device=device),
+            shape=B, device=device,
+        )
+        if goal is not None:
+            spec["goal"] = OneHot(C, shape=(*B, C), dtype=torch.float32, device=device)
+        self.observation_spec = spec
+        act = self._env.action_space
+        self.action_spec = Bounded(float(act.low.min()), float(act.high.max()), shape=(*B, act.shape[-1]),
+                                   dtype=torch.float32, device=device)
+        self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=device)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
+            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
+            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
+            shape=B, device=device,
+        )
+        self._goal = self._draw_goal(num_envs)
+
+    @property
+    def goal_conditioned(self) -> bool:
+        return self.goal is not None
+
+    def _draw_goal(self, n: int) -> torch.Tensor:
+        C = len(self.colors)
+        if self.goal == "random":
+            g = torch.randint(C, (n,), generator=self._gen)
+        else:
+            g = torch.full((n,), self.colors.index(self.goal) if self.goal else 0)
+        return torch.nn.functional.one_hot(g, C).float().to(self.device)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._seed = seed
+        if seed is not None:
+            self._gen.manual_seed(int(seed))
+
+    def _observe(self, obs, info) -> dict:
+        raw = self.raw
+        out = {
+            "observation": obs.to(torch.float32).reshape(*self.batch_size, -1),
+            "inside": info["in_zone"].reshape(*self.batch_size, -1),
+            "cube_pos": raw.obj.pose.p[..., :2].reshape(*self.batch_size, 2),
+            "zone_pos": raw.zone_positions().reshape(*self.batch_size, len(self.colors), 1, 2),
+            "tcp_pos": raw.agent.tcp.pose.p.reshape(*self.batch_size, 3),
+        }
+        if self.goal_conditioned:
+            out["goal"] = self._goal.clone()
+        return out
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(-1)
+        if mask is None or bool(mask.all()):
+            seed = None
+            if self._seed is not None:
+                seed, self._seed = self._seed, None  # seed the first reset only: later ones continue the stream
+            obs, info = self._env.reset(seed=seed)
+            self._goal = self._draw_goal(self.batch_size[0])
+        else:
+            idx = mask.nonzero().squeeze(-1)
+            obs, info = self._env.reset(options={"env_idx": idx})
+            self._goal[idx] = self._draw_goal(idx.numel())
+        info = self.raw.evaluate()
+        done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        return TensorDict({**self._observe(obs, info), "done": done, "terminated": done.clone(),
+                           "truncated": done.clone()}, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict["action"].reshape(*self.batch_size, -1)
+        obs, _, _, truncated, info = self._env.step(action)
+        out = self._observe(obs, info)
+        B = self.batch_size
+        if self.goal_conditioned:
+            reached = (out["inside"] & (self._goal > 0.5)).any(-1, keepdim=True)
+        else:
+            reached = torch.zeros((*B, 1), dtype=torch.bool, device=self.device)
+        trunc = torch.as_tensor(truncated, device=self.device).reshape(*B, 1) & ~reached
+        out.update(reward=reached.float(), terminated=reached, truncated=trunc, done=reached | trunc)
+        return TensorDict(out, batch_size=B, device=self.device)
+
+    def place_cube(self, xy: torch.Tensor) -> None:
+        """Moves the cube to ``xy`` ``[N, 2]`` (tests and demos)."""
+        from mani_skill.utils.structs import Pose
+
+        p = self.raw.obj.pose.p.clone()
+        p[:, :2] = xy.to(p.device)
+        self.raw.obj.set_pose(Pose.create_from_pq(p=p, q=self.raw.obj.pose.q))
+
+    def close(self, *, raise_if_closed: bool = True):
+        if not getattr(self, "is_closed", False):
+            self._env.close()
+        super().close(raise_if_closed=raise_if_closed)
