@@ -67,3 +67,26 @@ def test_short_episode_and_truncation(env):
     roll = env.rollout(20, break_when_any_done=False)
     assert roll.shape == (1, 20) and roll["next", "observation"].shape[-1] == env.obs_dim
     assert roll["next", "reward"].shape == (1, 20, 1)
+
+
+def test_library_pieces_serve_unchanged():
+    """VFSTransform and SkillEnv work over the ManiSkill env as over ZoneEnv (untrained skills)."""
+    from torchrl.envs import TransformedEnv
+    from torchrl.envs.utils import check_env_specs
+
+    from torchrl_stl.envs import SkillEnv
+    from torchrl_stl.envs.maniskill import ZONE_COLORS, ManiSkillZonesEnv
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.transforms import VFSTransform
+
+    low = ManiSkillZonesEnv(1, goal=None, seed=1)
+    try:
+        lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=low.action_spec.shape[-1], hidden=(16, 16))
+        check_env_specs(TransformedEnv(low, VFSTransform(lib)))
+        env = SkillEnv(low, lib, tau=4, record=("cube_pos", "inside"))
+        check_env_specs(env)
+        roll = env.rollout(2)
+        assert roll["next", "vfs"].shape == (1, 2, 4)
+        assert roll["next", "low_level", "cube_pos"].shape == (1, 2, 4, 2)
+    finally:
+        low.close()
