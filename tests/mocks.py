@@ -1,6 +1,5 @@
 """Shared test doubles."""
 
-import torch
 from tensordict.nn import TensorDictModuleBase
 
 

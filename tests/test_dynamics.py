@@ -46,7 +46,7 @@ def synthetic_dataset(path, n_eps=300, H=8, k=4, seed=0):
 
 @pytest.mark.parametrize("ensemble", [1, 3])
 def test_learns_known_synthetic_map(tmp_path, ensemble):
-    eps = synthetic_dataset(tmp_path / "data")
+    synthetic_dataset(tmp_path / "data")
     cfg = DynamicsTrainConfig(hidden=(64, 64), ensemble=ensemble, max_epochs=60, patience=60, lr=3e-3, threads=1)
     metrics = train_dynamics(cfg, tmp_path / "data", tmp_path / "model", progress=False)
     assert metrics["val_one_step_mse"] < 0.05 * metrics["val_persistence_mse"]

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from rtamt_bridge import rtamt_spec
 from stl_reference import rho, rho_trace
-from strategies import SIGNALS, formulas, intervals, predicates, signals_batch
-from torchrl_stl.stl import Always, Eventually, Until, parse
+from strategies import SIGNALS, formulas, signals_batch
+from torchrl_stl.stl import parse
 from torchrl_stl.stl.robustness import window_max, window_min
 
 

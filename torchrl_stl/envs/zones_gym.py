@@ -7,7 +7,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from .zones import ZONE_COLORS, ZoneEnv
+from .zones import ZoneEnv
 
 __all__ = ["ZonesGymEnv", "register_gymnasium", "GYM_ID"]
 

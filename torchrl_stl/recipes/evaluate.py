@@ -9,7 +9,6 @@ realised robustness. Episodes run in batches: one planning call plans every epis
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass

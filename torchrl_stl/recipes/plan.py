@@ -7,7 +7,6 @@ loop with ``--closed-loop``), and a picture in the style of the paper's Fig. 4.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -106,7 +106,6 @@ def _rng_state(env) -> dict:
 def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> dict:
     """Trains the skills; returns the final metrics. Writes to ``out``:
     ``checkpoint.pt`` (resumable), ``skills/`` (the library with its manifest), ``logs/``."""
-    from tensordict import TensorDict
     from torchrl.collectors import Collector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
