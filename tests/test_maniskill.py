@@ -90,3 +90,16 @@ def test_library_pieces_serve_unchanged():
         assert roll["next", "low_level", "cube_pos"].shape == (1, 2, 4, 2)
     finally:
         low.close()
+
+
+def test_tiny_push_skill_training_smoke_run(tmp_path):
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig, train_skills
+
+    cfg = SkillTrainConfig(env_name="maniskill", num_envs=1, rollout=32, total_frames=64, minibatch=32,
+                           max_steps=50, hidden=(16, 16), eval_every=0, eval_episodes=1, eval_max_steps=5,
+                           checkpoint_every=1, threads=1, logger="")
+    final = train_skills(cfg, tmp_path / "run", progress=False)
+    assert final["frames"] == 64 and "eval_success_min" in final
+    lib = SkillLibrary.load(tmp_path / "run" / "skills")
+    assert lib.names == ("red", "green", "yellow", "blue") and lib.meta["env_name"] == "maniskill"

@@ -143,6 +143,8 @@ class ManiSkillZonesEnv(EnvBase):
         (others go to :func:`make_maniskill_env`).
     """
 
+    _supports_set_state = True
+
     def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, **kwargs):
         self._env = make_maniskill_env(num_envs, **kwargs)
         self.raw = self._env.unwrapped
@@ -152,7 +154,7 @@ class ManiSkillZonesEnv(EnvBase):
         if goal is not None and goal != "random" and goal not in self.colors:
             raise ValueError(f"goal must be None, 'random' or one of {self.colors}, got {goal!r}")
         self.goal, self._seed = goal, seed
-        self._gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
+        self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
         obs, _ = self._env.reset(seed=seed)
         self.obs_dim = obs.shape[-1]
         B, C = self.batch_size, len(self.colors)
@@ -186,7 +188,7 @@ class ManiSkillZonesEnv(EnvBase):
     def _draw_goal(self, n: int) -> torch.Tensor:
         C = len(self.colors)
         if self.goal == "random":
-            g = torch.randint(C, (n,), generator=self._gen)
+            g = torch.randint(C, (n,), generator=self.rng)
         else:
             g = torch.full((n,), self.colors.index(self.goal) if self.goal else 0)
         return torch.nn.functional.one_hot(g, C).float().to(self.device)
@@ -194,7 +196,7 @@ class ManiSkillZonesEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self._seed = seed
         if seed is not None:
-            self._gen.manual_seed(int(seed))
+            self.rng.manual_seed(int(seed))
 
     def _observe(self, obs, info) -> dict:
         raw = self.raw
@@ -209,7 +211,12 @@ class ManiSkillZonesEnv(EnvBase):
             out["goal"] = self._goal.clone()
         return out
 
+    def _resolve_set_state(self, set_state, tensordict, select_reset_only):
+        return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        """Resets (all envs, or the ``"_reset"`` mask); with ``set_state=True`` a ``"goal"`` in the
+        tensordict is kept (the layout is always drawn by ManiSkill)."""
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1)
@@ -223,6 +230,8 @@ class ManiSkillZonesEnv(EnvBase):
             idx = mask.nonzero().squeeze(-1)
             obs, info = self._env.reset(options={"env_idx": idx})
             self._goal[idx] = self._draw_goal(idx.numel())
+        if kwargs.get("set_state") and tensordict is not None and "goal" in tensordict.keys() and self.goal_conditioned:
+            self._goal = tensordict.get("goal").reshape(*self.batch_size, -1).float().to(self.device)
         info = self.raw.evaluate()
         done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
         return TensorDict({**self._observe(obs, info), "done": done, "terminated": done.clone(),

@@ -30,6 +30,7 @@ def evaluate_skills(
     seed: int = 12345,
     env_kwargs: dict | None = None,
     batch: int = 4096,
+    env_name: str | None = None,
 ) -> dict:
     """Runs each skill's deterministic policy from ``episodes`` random layouts.
 
@@ -40,17 +41,20 @@ def evaluate_skills(
         ``{"skills": {name: {"success_rate", "ci95", "mean_steps", "episodes"}}, "max_steps", "seed"}``;
         ``mean_steps`` is over successful episodes.
     """
-    from ..envs import ZoneEnv
+    from ..envs.registry import make_goal_env
 
     env_kwargs = dict(env_kwargs or skills.meta.get("env", {}))
-    env_kwargs.update(goal="random", max_steps=None)
+    env_name = env_name or skills.meta.get("env_name", "zones")
+    if env_name == "maniskill":
+        batch = 1  # the CPU simulation backend runs one env per process
     k = skills.k
     goals_all = torch.arange(k).repeat_interleave(episodes)
     steps_all = torch.full((k * episodes,), -1, dtype=torch.long)
     for start in range(0, k * episodes, batch):
         goals = goals_all[start : start + batch]
         n = goals.numel()
-        env = ZoneEnv([n], seed=seed + start, **env_kwargs)
+        env = make_goal_env(env_name, n, goal="random", max_steps=None if env_name == "zones" else max_steps + 1,
+                            seed=seed + start, **env_kwargs)
         skills.check_env(env)
         goal = torch.nn.functional.one_hot(goals, k).float()
         td = env.reset(TensorDict({"goal": goal}, [n]), set_state=True)
@@ -65,6 +69,8 @@ def evaluate_skills(
             if bool(reached.all()):
                 break
         steps_all[start : start + n] = steps
+        if env_name != "zones":
+            env.close()
     out = {}
     for i, name in enumerate(skills.names):
         s = steps_all[goals_all == i]

@@ -55,7 +55,8 @@ class SkillTrainConfig:
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
         logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
-        env: extra ZoneEnv keyword arguments (num_bins, colors, yaw_model, ...).
+        env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
+        env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
     """
 
     num_envs: int = 1024
@@ -83,6 +84,7 @@ class SkillTrainConfig:
     seed: int = 0
     threads: int = 2
     logger: str = "csv"
+    env_name: str = "zones"
     env: dict = field(default_factory=dict)
 
 
@@ -111,7 +113,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     from torchrl.objectives.value import GAE
     from tqdm.auto import tqdm
 
-    from ..envs import ZoneEnv
+    from ..envs.registry import make_goal_env
     from ..modules.skills import SkillLibrary
     from .evaluate_skills import evaluate_skills
 
@@ -120,16 +122,16 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     env_kwargs = dict(cfg.env)
-    env = ZoneEnv([cfg.num_envs], goal="random", max_steps=cfg.max_steps, seed=cfg.seed, **env_kwargs)
-    meta = {
-        "env": env_kwargs,
-        "observation_layout": {"obs_dim": env.obs_dim, "agent_dim": env.agent_dim, "num_bins": env.num_bins,
-                               "colors": list(env.colors), "goal": "one-hot appended, colour order"},
-        "gamma": cfg.gamma,
-    }
-    select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
-    lib = SkillLibrary(env.colors, env.obs_dim, hidden=cfg.hidden, activation=cfg.activation, goal_select=select,
-                       meta=meta)
+    env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
+                        **env_kwargs)
+    layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "goal": "one-hot appended, colour order"}
+    select = None
+    if cfg.env_name == "zones":
+        layout.update(agent_dim=env.agent_dim, num_bins=env.num_bins)
+        select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
+    meta = {"env_name": cfg.env_name, "env": env_kwargs, "observation_layout": layout, "gamma": cfg.gamma}
+    lib = SkillLibrary(env.colors, env.obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
+                       activation=cfg.activation, goal_select=select, meta=meta)
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
     frames_per_batch = cfg.num_envs * cfg.rollout
@@ -151,7 +153,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     def evaluate_now() -> dict:
         lib.eval()
         ev = evaluate_skills(lib, episodes=cfg.eval_episodes, max_steps=cfg.eval_max_steps,
-                             seed=10_000 + state["batch"], env_kwargs=env_kwargs)
+                             seed=10_000 + state["batch"], env_kwargs=env_kwargs, env_name=cfg.env_name)
         lib.train()
         row = {f"eval_success_{name}": r["success_rate"] for name, r in ev["skills"].items()}
         row["eval_success_min"] = min(row.values())
@@ -261,6 +263,7 @@ def add_parser(sub) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--total-frames", type=int)
     p.add_argument("--num-envs", type=int)
+    p.add_argument("--env", dest="env_name", choices=["zones", "maniskill"], help="low-level env (default zones)")
     p.add_argument("--seed", type=int)
     p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
     p.add_argument("--early-stop-success", type=float,
@@ -271,7 +274,8 @@ def add_parser(sub) -> None:
 
         try:
             cfg = load_config(args.config, total_frames=args.total_frames, num_envs=args.num_envs, seed=args.seed,
-                              logger=args.logger, early_stop_success=args.early_stop_success)
+                              logger=args.logger, early_stop_success=args.early_stop_success,
+                              env_name=args.env_name)
         except (ValueError, OSError, json.JSONDecodeError) as e:
             raise UserError(str(e)) from None
         final = train_skills(cfg, args.out, resume=args.resume)
