@@ -145,3 +145,22 @@ def test_shipped_dynamics_meet_their_manifest(tmp_path, name):
     assert res["open_loop_24"]["model_mse"] < res["open_loop_24"]["persistence_mse"]
     assert res["one_step"]["model_mse"] < 1.5 * claimed["one_step"]["model_mse"]
     assert man["data"]["transitions"] >= 40_000
+
+
+def test_collect_reloads_extends_and_samples(tmp_path):
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset, open_buffer
+
+    cfg = CollectConfig(transitions=40, horizon=4, num_envs=5, tau=5, seed=1)
+    collect(cfg, tmp_path / "d", progress=False)
+    meta = collect(cfg, tmp_path / "d", progress=False)  # extends with new seeds
+    assert meta["transitions"] == 80 and meta["episodes"] == 20 and len(meta["calls"]) == 2
+    trans, eps, _ = load_dataset(tmp_path / "d")
+    assert trans.shape == (80,) and eps["vfs"].shape == (20, 5, 4)
+    assert not torch.equal(eps["vfs"][:10], eps["vfs"][10:])  # the second call drew new layouts
+    # transitions are consistent with the episodes they came from
+    e, t = trans["episode"], trans["t"]
+    assert torch.equal(trans["vfs"], eps["vfs"][e, t]) and torch.equal(trans["next", "vfs"], eps["vfs"][e, t + 1])
+    sample = open_buffer(tmp_path / "d" / "transitions", batch_size=16).sample()
+    assert sample["vfs"].shape == (16, 4) and sample["action"].sum(-1).eq(1).all()
+    with pytest.raises(ValueError, match="horizon"):
+        collect(CollectConfig(transitions=8, horizon=2, num_envs=4, tau=5), tmp_path / "d", progress=False)

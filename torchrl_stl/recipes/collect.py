@@ -62,6 +62,7 @@ def open_buffer(path: Path, batch_size: int = 256):
     size = json.loads((path / "storage" / "meta.json").read_text())["shape"][0]
     rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(size), batch_size=batch_size)
     rb.loads(str(path))
+    rb._batch_size = batch_size  # loads() restores the batch size the buffer was dumped with (none)
     return rb
 
 
