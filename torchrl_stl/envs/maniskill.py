@@ -19,6 +19,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from ._specs import done_spec
+
 __all__ = ["ZONE_COLORS", "ENV_ID", "register", "make_maniskill_env", "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
@@ -173,12 +175,7 @@ class ManiSkillZonesEnv(EnvBase):
         self.action_spec = Bounded(float(act.low.min()), float(act.high.max()), shape=(*B, act.shape[-1]),
                                    dtype=torch.float32, device=device)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
-            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device),
-            shape=B, device=device,
-        )
+        self.done_spec = done_spec(B, device)
         self._goal = self._draw_goal(num_envs)
 
     @property

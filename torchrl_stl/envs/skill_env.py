@@ -6,8 +6,10 @@ from typing import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Bounded, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
+
+from ._specs import done_spec
 
 __all__ = ["SkillEnv"]
 
@@ -106,12 +108,7 @@ class SkillEnv(EnvBase):
         self.state_spec = state
         self.action_spec = OneHot(self.k, shape=(*B, self.k), dtype=torch.int64, device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=dev)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            shape=B, device=dev,
-        )
+        self.done_spec = done_spec(B, dev)
 
     def _set_seed(self, seed: int | None) -> None:
         self.env.set_seed(seed)

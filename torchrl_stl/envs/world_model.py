@@ -7,8 +7,10 @@ from typing import Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Bounded, Composite, OneHot, Unbounded
 from torchrl.envs import ModelBasedEnvBase
+
+from ._specs import done_spec
 
 __all__ = ["VFSWorldModelEnv"]
 
@@ -68,12 +70,7 @@ class VFSWorldModelEnv(ModelBasedEnvBase):
         self.state_spec = Composite(vfs=Bounded(0.0, 1.0, shape=(k,), dtype=torch.float32, device=device), shape=())
         self.action_spec = OneHot(k, shape=(k,), dtype=torch.int64, device=device)
         self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(1,), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(1,), dtype=torch.bool, device=device),
-            truncated=Categorical(2, shape=(1,), dtype=torch.bool, device=device),
-            shape=(),
-        )
+        self.done_spec = done_spec((), device)
         self._rng = torch.Generator(device=device)
         self._rng.manual_seed(0)
 

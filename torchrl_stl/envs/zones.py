@@ -16,6 +16,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from ._specs import done_spec
+
 __all__ = ["ZoneEnv", "ZoneConstants", "ZONE_COLORS", "pseudo_lidar", "yaw_rate"]
 
 ZONE_COLORS = ("black", "red", "white", "yellow")
@@ -212,13 +214,7 @@ class ZoneEnv(EnvBase):
         self.state_spec = state
         self.action_spec = Bounded(-1.0, 1.0, shape=(*B, 2), dtype=torch.float32, device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=dev)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=dev),
-            shape=B,
-            device=dev,
-        )
+        self.done_spec = done_spec(B, dev)
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device=self.device)
