@@ -146,7 +146,7 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
-        "noc_mean": noc[0], "noc_ci95": [noc[1], noc[2]],
+        "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
         "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
         "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
