@@ -18,7 +18,9 @@ if [ ! -f "$dst" ]; then
   printf 'Types: deb\nURIs: %s\nSuites: %s-backports\nComponents: main\nSigned-By: %s\n' "$uri" "$codename" "$key" > "$dst"
 fi
 export DEBIAN_FRONTEND=noninteractive
-apt-get update -qq
 codename=$(. /etc/os-release && echo "$VERSION_CODENAME")
-apt-get install -y -qq -t "$codename-backports" mesa-vulkan-drivers libvulkan1 >/dev/null
-echo "vulkan: installed $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers)"
+if apt-get update -qq && apt-get install -y -qq -t "$codename-backports" mesa-vulkan-drivers libvulkan1 >/dev/null; then
+  echo "vulkan: installed $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers)"
+else
+  echo "vulkan: apt could not install Mesa from $codename-backports; ManiSkill tests will be skipped" >&2
+fi
