@@ -11,14 +11,22 @@ if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null; then
 fi
 src=/etc/apt/sources.list.d/debian.sources
 dst=/etc/apt/sources.list.d/torchrl-stl-backports.sources
+codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
 if [ ! -f "$dst" ]; then
-  uri=$(awk '/^URIs:/ {print $2; exit}' "$src")
-  key=$(awk '/^Signed-By:/ {print $2; exit}' "$src")
-  codename=$(. /etc/os-release && echo "$VERSION_CODENAME")
+  if [ -f "$src" ]; then
+    uri=$(awk '/^URIs:/ {print $2; exit}' "$src")
+    key=$(awk '/^Signed-By:/ {print $2; exit}' "$src")
+  elif [ -f /etc/apt/sources.list ]; then
+    uri=$(awk '$1 == "deb" {print ($2 ~ /^\[/ ? $3 : $2); exit}' /etc/apt/sources.list)
+    key=/usr/share/keyrings/debian-archive-keyring.gpg
+  fi
+  if [ -z "${uri:-}" ] || [ -z "$codename" ]; then
+    echo "vulkan: no Debian apt source found to derive a backports entry from; ManiSkill tests will be skipped" >&2
+    exit 0
+  fi
   printf 'Types: deb\nURIs: %s\nSuites: %s-backports\nComponents: main\nSigned-By: %s\n' "$uri" "$codename" "$key" > "$dst"
 fi
 export DEBIAN_FRONTEND=noninteractive
-codename=$(. /etc/os-release && echo "$VERSION_CODENAME")
 if apt-get update -qq && apt-get install -y -qq -t "$codename-backports" mesa-vulkan-drivers libvulkan1 >/dev/null; then
   echo "vulkan: installed $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers)"
 else
