@@ -26,6 +26,16 @@ def _write_json(path: str | None, payload: dict) -> None:
         Path(path).write_text(json.dumps(payload, indent=2) + "\n")
 
 
+def record_evaluation(manifest_path: str | Path, result: dict) -> None:
+    """Stores ``result`` (with the command line that produced it) under ``"evaluation"`` in an
+    asset's manifest.json."""
+    path = Path(manifest_path)
+    man = json.loads(path.read_text())
+    man["evaluation"] = {**result, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
+    path.write_text(json.dumps(man, indent=2) + "\n")
+    print(f"manifest updated: {path}")
+
+
 # ----- formula ----------------------------------------------------------------------------------
 def load_signal(path: str, signals: Sequence[str] | None):
     """Reads a ``[T, k]`` signal from a CSV with a header of channel names, or a ``.npy``."""

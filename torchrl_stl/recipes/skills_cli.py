@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from .loading import load_skills
@@ -104,13 +103,9 @@ def add_parsers(sub) -> None:
             print(f"{name:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11}")
         _write_json(args.json, res)
         if args.update_manifest:
-            import sys
+            from .cli import record_evaluation
 
-            man_path = Path(lib.manifest_path)
-            man = json.loads(man_path.read_text())
-            man["evaluation"] = {**res, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
-            man_path.write_text(json.dumps(man, indent=2) + "\n")
-            print(f"manifest updated: {man_path}")
+            record_evaluation(lib.manifest_path, res)
         return 0
 
     e.set_defaults(func=_eval)

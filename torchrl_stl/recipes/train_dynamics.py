@@ -254,12 +254,9 @@ def add_parsers(sub) -> None:
         print(f"({res['episodes']} fresh episodes)")
         _write_json(args.json, res)
         if args.update_manifest:
-            import sys
+            from .cli import record_evaluation
 
-            man = json.loads(Path(model.manifest_path).read_text())
-            man["evaluation"] = {**res, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
-            Path(model.manifest_path).write_text(json.dumps(man, indent=2) + "\n")
-            print(f"manifest updated: {model.manifest_path}")
+            record_evaluation(model.manifest_path, res)
         return 0
 
     e.set_defaults(func=_eval)
