@@ -67,6 +67,65 @@ def test_short_episode_and_truncation(env):
     roll = env.rollout(20, break_when_any_done=False)
     assert roll.shape == (1, 20) and roll["next", "observation"].shape[-1] == env.obs_dim
     assert roll["next", "reward"].shape == (1, 20, 1)
+    short = _env(goal="random", max_episode_steps=5)
+    try:
+        roll = short.rollout(10, break_when_any_done=True)
+        assert roll.shape[-1] <= 5 and bool(roll["next", "done"][0, -1])
+    finally:
+        short.close()
+
+
+def _env(**kw):
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    return ManiSkillZonesEnv(1, seed=kw.pop("seed", 0), **kw)
+
+
+def test_features_layout_matches_the_simulator(env):
+    """observation = [tcp, cube, cube - tcp, sin/cos 4 yaw, tcp vel, cube vel xy, zone_c - cube (per colour)]."""
+    from torchrl_stl.envs.maniskill import SHARED_DIM
+
+    td = env.reset()
+    for _ in range(3):
+        td["action"] = torch.tensor([[1.0, -0.5]])
+        td = env.step(td)["next"]
+    o = td["observation"][0]
+    raw = env.raw
+    assert env.obs_dim == SHARED_DIM + 8 and env.goal_select == (SHARED_DIM, 4, 2)
+    torch.testing.assert_close(o[0:3], raw.agent.tcp.pose.p[0])
+    torch.testing.assert_close(o[3:6], raw.obj.pose.p[0])
+    torch.testing.assert_close(o[6:9], raw.obj.pose.p[0] - raw.agent.tcp.pose.p[0])
+    assert abs(float(o[9] ** 2 + o[10] ** 2) - 1) < 1e-5
+    zones = td["zone_pos"][0, :, 0]
+    torch.testing.assert_close(o[SHARED_DIM:].view(4, 2), zones - td["cube_pos"][0])
+
+
+def test_planar_control_holds_the_push_height_and_moves_in_the_plane():
+    e = _env(goal=None, seed=2)
+    try:
+        td = e.reset()
+        start = td["tcp_pos"][0].clone()
+        for _ in range(8):
+            td["action"] = torch.tensor([[0.0, -1.0]])  # toward -y
+            td = e.step(td)["next"]
+        tcp = td["tcp_pos"][0]
+        assert abs(float(tcp[2]) - e.push_height) < 0.01, tcp
+        assert float(start[1] - tcp[1]) > 0.1 and abs(float(tcp[0] - start[0])) < 0.03
+        assert e.action_spec.shape[-1] == 2
+    finally:
+        e.close()
+
+
+def test_cube_never_starts_under_the_gripper():
+    from torchrl_stl.envs.maniskill import TCP_START_XY
+
+    e = _env(goal=None, seed=5)
+    try:
+        for _ in range(20):
+            td = e.reset()
+            assert float((td["cube_pos"][0] - torch.tensor(TCP_START_XY)).norm()) >= 0.07 - 1e-4
+    finally:
+        e.close()
 
 
 def test_library_pieces_serve_unchanged():
@@ -75,15 +134,17 @@ def test_library_pieces_serve_unchanged():
     from torchrl.envs.utils import check_env_specs
 
     from torchrl_stl.envs import SkillEnv
-    from torchrl_stl.envs.maniskill import ZONE_COLORS, ManiSkillZonesEnv
+    from torchrl_stl.envs.maniskill import ZONE_COLORS
     from torchrl_stl.modules import SkillLibrary
     from torchrl_stl.transforms import VFSTransform
 
-    low = ManiSkillZonesEnv(1, goal=None, seed=1)
+    low = _env(goal=None, seed=1, max_episode_steps=0)
     try:
-        lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=low.action_spec.shape[-1], hidden=(16, 16))
+        lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=low.action_spec.shape[-1], hidden=(16, 16),
+                           goal_select=low.goal_select, obs_features=low.shared_dim, goal_onehot=False)
         check_env_specs(TransformedEnv(low, VFSTransform(lib)))
-        env = SkillEnv(low, lib, tau=4, record=("cube_pos", "inside"))
+        env = SkillEnv(low, lib, tau=4, on_reach="hold")
+        assert env.record == ("cube_pos", "inside")  # the env's tracked position by default
         check_env_specs(env)
         roll = env.rollout(2)
         assert roll["next", "vfs"].shape == (1, 2, 4)
@@ -92,14 +153,66 @@ def test_library_pieces_serve_unchanged():
         low.close()
 
 
-def test_tiny_push_skill_training_smoke_run(tmp_path):
-    from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig, train_skills
+def test_episode_store_relabels_with_future_achieved_positions():
+    from torchrl_stl.recipes.train_skills_her import EpisodeStore
 
-    cfg = SkillTrainConfig(env_name="maniskill", num_envs=1, rollout=32, total_frames=64, minibatch=32,
-                           max_steps=50, hidden=(16, 16), eval_every=0, eval_episodes=1, eval_max_steps=5,
-                           checkpoint_every=1, threads=1, logger="")
-    final = train_skills(cfg, tmp_path / "run", progress=False)
-    assert final["frames"] == 64 and "eval_success_min" in final
+    store = EpisodeStore(max_steps=6, obs_dim=24, action_dim=2, capacity=60)
+    for e in range(3):
+        L = 3 + e
+        obs = torch.zeros(L + 1, 24)
+        obs[:, 3] = torch.arange(L + 1) + 100 * e  # cube x encodes (episode, step)
+        obs[:, 4] = e
+        store.add(obs, torch.zeros(L, 2), torch.tensor([-1.0, -1.0]))
+    g = torch.Generator().manual_seed(0)
+    o, a, o2, goal = store.sample(2000, 0.5, g)
+    ep = o[:, 4].long()
+    t = o[:, 3] - 100 * ep
+    torch.testing.assert_close(o2[:, 3], o[:, 3] + 1)  # next step of the same episode
+    her = goal[:, 0] >= 0
+    assert 0.4 < float(her.float().mean()) < 0.6
+    f = goal[her, 0] - 100 * ep[her]
+    assert bool((f >= t[her] + 1).all()) and bool((f <= (3 + ep[her])).all())  # a future step, within the episode
+    assert bool((goal[her, 1] == ep[her].float()).all())
+    assert bool((goal[~her] == -1).all())
+
+
+def test_tiny_push_skill_training_smoke_run_and_resume(tmp_path):
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.train_skills_her import HERTrainConfig, train_skills_her
+
+    cfg = HERTrainConfig(total_frames=120, max_steps=20, warmup=40, batch=16, hidden=(16, 16), eval_every=0,
+                         eval_episodes=1, checkpoint_every=60, logger="")
+    final = train_skills_her(cfg, tmp_path / "run", progress=False)
+    assert final["frames"] >= 120 and "eval_success_min" in final
     lib = SkillLibrary.load(tmp_path / "run" / "skills")
     assert lib.names == ("red", "green", "yellow", "blue") and lib.meta["env_name"] == "maniskill"
+    assert lib.manifest["updates"] > 0 and not lib.goal_onehot
+    more = train_skills_her(HERTrainConfig(**{**cfg.__dict__, "total_frames": 200}), tmp_path / "run",
+                            resume=True, progress=False)
+    assert more["frames"] >= 200
+    assert SkillLibrary.load(tmp_path / "run" / "skills").manifest["updates"] > lib.manifest["updates"]
+
+
+def test_pipeline_runs_one_short_episode(tmp_path):
+    """collect -> train dynamics -> evaluate on ManiSkill with a tiny untrained library."""
+    from torchrl_stl.envs.maniskill import ZONE_COLORS
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.collect import CollectConfig, collect
+    from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+    from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+
+    low = _env(goal=None)
+    lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=2, hidden=(8, 8), goal_select=low.goal_select,
+                       obs_features=low.shared_dim, goal_onehot=False,
+                       meta={"env_name": "maniskill", "env": low.config()})
+    low.close()
+    lib.save(tmp_path / "skills")
+    meta = collect(CollectConfig(transitions=4, horizon=2, tau=3, skills=str(tmp_path / "skills")), tmp_path / "data",
+                   progress=False)
+    assert meta["env_name"] == "maniskill" and meta["on_reach"] == "hold" and meta["transitions"] == 4
+    train_dynamics(DynamicsTrainConfig(max_epochs=2, hidden=(8,), batch_size=4), tmp_path / "data", tmp_path / "dyn",
+                   progress=False)
+    res = evaluate(EvaluateConfig(task="phi1", episodes=2, candidates=16, horizon=2, tau=3, skills=str(tmp_path / "skills"),
+                                  dynamics=str(tmp_path / "dyn")), progress=False)
+    assert res["env"] == "maniskill" and res["episodes"] == 2 and res["config"]["metric_radius"] == 0.05
+    assert len(res["per_episode"][0]["skills"]) == 2

@@ -19,9 +19,10 @@ class EpisodeBatch:
         vfs: ``[B, H + 1, k]`` realised VFS at the high-level steps.
         predicted_vfs: ``[B, H + 1, k]`` the first plan's predicted VFS trajectory.
         predicted_robustness: ``[B]`` objective of the first plan.
-        robot_pos: ``[B, H * tau + 1, 2]`` low-level trail (start included).
+        robot_pos: ``[B, H * tau + 1, 2]`` low-level trail (start included) of the tracked position
+            (the env's ``position_key``: the robot in ZoneEnv, the cube in ManiSkill).
         inside: ``[B, H * tau, C]`` low-level inside flags (the env's physical radius).
-        zone_pos, start_heading: the layouts, for plots and metrics.
+        zone_pos, start_heading: the layouts, for plots and metrics (heading 0 where the env has none).
         plan_time_s: ``[n_plans]`` wall time of every planning call (each covers the whole batch).
         evaluations: candidate trajectories scored per episode.
     """
@@ -61,8 +62,10 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
     """
     td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
     k = skill_env.k
-    zone_pos, heading = td["zone_pos"].clone(), td["robot_heading"].clone()
-    realised, trail, inside, executed, times = [td["vfs"]], [td["robot_pos"][:, None]], [], [], []
+    pos_key = skill_env.position_key_of(skill_env.env)
+    zone_pos = td["zone_pos"].clone()
+    heading = td["robot_heading"].clone() if "robot_heading" in td.keys() else torch.zeros(td.batch_size)
+    realised, trail, inside, executed, times = [td["vfs"]], [td[pos_key][:, None]], [], [], []
     planner.reset()
     first = None
     for t in range(horizon):
@@ -77,7 +80,7 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
         td["action"] = torch.nn.functional.one_hot(skill, k)
         td = skill_env.step(td)["next"]
         realised.append(td["vfs"])
-        trail.append(td["low_level", "robot_pos"])
+        trail.append(td["low_level", pos_key])
         inside.append(td["low_level", "inside"])
         executed.append(skill)
         if progress is not None:

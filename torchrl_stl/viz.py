@@ -38,6 +38,7 @@ def plot_zones(
     metric_radius: float | None = None,
     title: str | None = None,
     ax=None,
+    arena: float = 2.4,
 ):
     """Top-down figure of one zones layout.
 
@@ -50,6 +51,8 @@ def plot_zones(
         metric_radius: also outline each zone at this radius (dashed), e.g. the original
             evaluation's effective 0.5.
         ax: draw into this axes instead of a new figure.
+        arena: half-width of the square drawn as the walls (ZoneEnv 2.4; ManiSkill's table area
+            0.25, with ``zone_radius=0.05`` and the cube as the "robot"); markers scale with it.
 
     Returns:
         The matplotlib figure.
@@ -66,7 +69,8 @@ def plot_zones(
         fig, ax = plt.subplots(figsize=(4.2, 4.2))
     else:
         fig = ax.figure
-    ax.add_patch(Rectangle((-2.4, -2.4), 4.8, 4.8, fill=False, lw=2.5, color="#555555"))
+    sc = arena / 2.4
+    ax.add_patch(Rectangle((-arena, -arena), 2 * arena, 2 * arena, fill=False, lw=2.5, color="#555555"))
     for ci, name in enumerate(colors):
         col = COLOR_HEX.get(name, name)
         for z in zones[ci]:
@@ -83,13 +87,13 @@ def plot_zones(
             ax.plot(tr[:, 0], tr[:, 1], "-", lw=1.5, color="#1f3b8f")
     if robot_pos is not None:
         p = _np(robot_pos).reshape(2)
-        ax.add_patch(Circle(tuple(p), 0.1, color="#1f3b8f", zorder=5))
+        ax.add_patch(Circle(tuple(p), 0.1 * sc, color="#1f3b8f", zorder=5))
         if robot_heading is not None:
             th = float(_np(robot_heading))
-            ax.annotate("", xy=(p[0] + 0.45 * math.cos(th), p[1] + 0.45 * math.sin(th)), xytext=tuple(p),
+            ax.annotate("", xy=(p[0] + 0.45 * sc * math.cos(th), p[1] + 0.45 * sc * math.sin(th)), xytext=tuple(p),
                         arrowprops=dict(arrowstyle="->", lw=1.8, color="#1f3b8f"), zorder=6)
-    ax.set_xlim(-2.5, 2.5)
-    ax.set_ylim(-2.5, 2.5)
+    ax.set_xlim(-arena - 0.1 * sc, arena + 0.1 * sc)
+    ax.set_ylim(-arena - 0.1 * sc, arena + 0.1 * sc)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])

@@ -3,6 +3,8 @@
 ``assets/zones/skills/``: the ZoneEnv skill library (``torchrl-stl train-skills``), with its
 ``manifest.json`` (command, config, seed, git commit, training time, measured metrics).
 ``assets/zones/dynamics/``: the VFS dynamics model (``torchrl-stl train-dynamics``), with its manifest.
+``assets/maniskill/skills/`` and ``assets/maniskill/dynamics/``: the same for PushCubeToZones-v1
+(the push skill from ``torchrl-stl train-skills --env maniskill``).
 """
 
 from __future__ import annotations
@@ -18,11 +20,11 @@ def asset_path(*parts: str) -> Path:
     return ROOT.joinpath(*parts)
 
 
-def default_skills_path() -> Path:
-    """Folder of the shipped ZoneEnv skills."""
-    return asset_path("zones", "skills")
+def default_skills_path(env: str = "zones") -> Path:
+    """Folder of the shipped skills of ``env`` (``"zones"`` or ``"maniskill"``)."""
+    return asset_path(env, "skills")
 
 
-def default_dynamics_path() -> Path:
-    """Folder of the shipped ZoneEnv VFS dynamics model."""
-    return asset_path("zones", "dynamics")
+def default_dynamics_path(env: str = "zones") -> Path:
+    """Folder of the shipped VFS dynamics model of ``env``."""
+    return asset_path(env, "dynamics")

@@ -21,13 +21,15 @@ from torchrl.envs import EnvBase
 
 from ._specs import done_spec
 
-__all__ = ["ZONE_COLORS", "ENV_ID", "register", "make_maniskill_env", "ManiSkillZonesEnv"]
+__all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "register", "make_maniskill_env",
+           "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
 ENV_ID = "PushCubeToZones-v1"
 ZONE_RADIUS = 0.05
+TCP_START_XY = (0.012, 0.038)  # the Panda's rest pose puts the gripper about here, 18 cm up
 _REGISTERED = False
 
 
@@ -54,9 +56,15 @@ def register() -> None:
         zone_sep = 2 * ZONE_RADIUS + 0.03  # discs never overlap
         cube_clear = ZONE_RADIUS + 0.04  # the cube never starts in (or touching) a disc
         zone_extent = (0.16, 0.2)  # disc centres in [-0.16, 0.16] x [-0.2, 0.2]
+        cube_clear_tcp = 0.07  # the gripper starts above (0.01, 0.04): no cube right under it
 
         def _load_scene(self, options: dict):
             super()._load_scene(options)  # table, cube, and PushCube's own target (hidden below)
+            for entity in self.obj._objs:  # PushCube's cube is blue, like a disc: make it white
+                body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+                for shape in body.render_shapes:
+                    for part in getattr(shape, "parts", [shape]):
+                        part.material.set_base_color([0.95, 0.95, 0.95, 1.0])
             self.zones = [
                 actors.build_cylinder(self.scene, radius=self.zone_radius, half_length=1e-4,
                                       color=np.array(_RGBA[c]), name=f"zone_{c}", body_type="kinematic",
@@ -68,6 +76,15 @@ def register() -> None:
             super()._initialize_episode(env_idx, options)
             with torch.device(self.device):
                 b = len(env_idx)
+                # PushCube draws the cube in [-0.1, 0.1]^2; keep it out from under the gripper's start
+                p = self.obj.pose.p[env_idx].clone()
+                start = torch.tensor(TCP_START_XY)
+                for _ in range(100):
+                    bad = (p[:, :2] - start).norm(dim=-1) < self.cube_clear_tcp
+                    if not bool(bad.any()):
+                        break
+                    p[bad, :2] = torch.rand(int(bad.sum()), 2) * 0.2 - 0.1
+                self.obj.set_pose(Pose.create_from_pq(p=p, q=self.obj.pose.q[env_idx]))
                 hidden = torch.zeros(b, 3)
                 hidden[:, 2] = -1.0  # PushCube's single target is not part of this task
                 self.goal_region.set_pose(Pose.create_from_pq(p=hidden))
@@ -90,6 +107,14 @@ def register() -> None:
                     xyz[:, :2] = placed[:, j]
                     xyz[:, 2] = 1e-3
                     zone.set_pose(Pose.create_from_pq(p=xyz, q=q))
+
+        @property
+        def _default_human_render_camera_configs(self):
+            from mani_skill.sensors.camera import CameraConfig
+            from mani_skill.utils import sapien_utils
+
+            pose = sapien_utils.look_at([0.42, 0.0, 0.62], [0.02, 0.0, 0.0])  # the table from above the far edge
+            return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=0.9, near=0.01, far=10)
 
         def zone_positions(self) -> torch.Tensor:
             return torch.stack([z.pose.p[..., :2] for z in self.zones], 1)  # [N, 4, 2]
@@ -116,25 +141,43 @@ def register() -> None:
 
 
 def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_pos", sim_backend: str | None = None,
-                       obs_mode: str = "state", **kwargs):
-    """The raw ManiSkill ``PushCubeToZones-v1`` env (CPU backend: ``num_envs`` must be 1)."""
+                       obs_mode: str = "state", max_episode_steps: int | None = None, **kwargs):
+    """The raw ManiSkill ``PushCubeToZones-v1`` env (CPU backend: ``num_envs`` must be 1).
+
+    ``max_episode_steps=None`` keeps the registered limit (100); ``0`` removes it (SkillEnv)."""
     import gymnasium as gym
 
     register()
     if sim_backend is None:
         sim_backend = "physx_cuda" if torch.cuda.is_available() and num_envs > 1 else "physx_cpu"
+    if sim_backend == "physx_cpu" and num_envs != 1:
+        raise ValueError(f"the ManiSkill CPU backend runs one env per process (num_envs=1), got {num_envs}; "
+                         "use physx_cuda on a GPU, or process-parallel envs (torchrl ParallelEnv)")
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(max_episode_steps) if max_episode_steps > 0 else 10**9
     return gym.make(ENV_ID, num_envs=num_envs, obs_mode=obs_mode, control_mode=control_mode,
                     sim_backend=sim_backend, render_mode=None, **kwargs)
+
+
+# The "features" observation: what a pusher needs, in the table frame (metres, m/s).
+FEATURES = ("tcp_xyz", "cube_xyz", "cube_minus_tcp", "cube_yaw_sincos4", "tcp_vel", "cube_vel_xy")
+SHARED_DIM = 16  # sizes 3 + 3 + 3 + 2 + 3 + 2
+ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
 
 
 class ManiSkillZonesEnv(EnvBase):
     """TorchRL env over ``PushCubeToZones-v1``, batch ``[num_envs]``, keys mirroring ZoneEnv's.
 
-    Keys: ``"observation"`` (ManiSkill's flat state observation), ``"goal"`` (one-hot ``[N, 4]``,
-    goal-conditioned modes), ``"inside"`` (the cube in each disc), ``"cube_pos"`` ``[N, 2]``,
-    ``"zone_pos"`` ``[N, 4, 1, 2]`` (one zone per colour, ZoneEnv's layout), ``"tcp_pos"`` ``[N, 3]``,
-    ``"reward"`` (1 when the cube enters the goal disc, terminal), ``"done"``, ``"terminated"``,
-    ``"truncated"`` (ManiSkill's time limit).
+    Keys: ``"observation"`` (see ``obs``), ``"goal"`` (one-hot ``[N, 4]``, goal-conditioned modes),
+    ``"inside"`` (the cube in each disc), ``"cube_pos"`` ``[N, 2]``, ``"zone_pos"`` ``[N, 4, 1, 2]``
+    (one zone per colour, ZoneEnv's layout), ``"tcp_pos"`` ``[N, 3]``, ``"reward"`` (1 when the cube
+    enters the goal disc, terminal), ``"done"``, ``"terminated"``, ``"truncated"`` (the time limit).
+
+    The action is the end-effector's Cartesian move in ``[-1, 1]`` (times ``action_scale`` x 10 cm
+    per control step, ManiSkill's ``pd_ee_delta_pos``) with the gripper held closed (a pusher):
+    ``control="planar"`` (default) moves ``(dx, dy)`` while a servo holds the gripper at
+    ``push_height`` (it descends there in the first steps of an episode); ``control="xyz"`` moves
+    ``(dx, dy, dz)``.
 
     Args:
         num_envs: parallel envs of the ManiSkill env itself (1 on the CPU backend).
@@ -142,24 +185,42 @@ class ManiSkillZonesEnv(EnvBase):
     Keyword Args:
         goal: ``None``, ``"random"`` or a colour name, as in ZoneEnv.
         seed: reset seed.
+        obs: ``"features"`` (default, 24 values: :data:`FEATURES` (16) then, per colour, the
+            zone centre minus the cube centre (2)) or ``"state"`` (ManiSkill's flat state).
+        action_scale: fraction of the controller's 10 cm range one unit of action moves.
+        control: ``"planar"`` or ``"xyz"``.
+        push_height: gripper (TCP) height of planar control, metres above the table.
+        max_episode_steps: time limit (``None``: the registered 100; ``0``: none).
         (others go to :func:`make_maniskill_env`).
     """
 
     _supports_set_state = True
+    position_key = "cube_pos"  # what the tasks move into the zones
+    zone_radius = ZONE_RADIUS
 
-    def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, **kwargs):
+    def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, obs: str = "features",
+                 action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, **kwargs):
+        if obs not in ("features", "state"):
+            raise ValueError(f"obs must be 'features' or 'state', got {obs!r}")
+        if control not in ("planar", "xyz"):
+            raise ValueError(f"control must be 'planar' or 'xyz', got {control!r}")
+        self.control, self.push_height = control, float(push_height)
         self._env = make_maniskill_env(num_envs, **kwargs)
         self.raw = self._env.unwrapped
         device = self.raw.device
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.colors = ZONE_COLORS
+        self.num_colors = len(self.colors)
         if goal is not None and goal != "random" and goal not in self.colors:
             raise ValueError(f"goal must be None, 'random' or one of {self.colors}, got {goal!r}")
-        self.goal, self._seed = goal, seed
+        self.goal, self._seed, self.obs_mode, self.action_scale = goal, seed, obs, float(action_scale)
         self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        obs, _ = self._env.reset(seed=seed)
-        self.obs_dim = obs.shape[-1]
-        B, C = self.batch_size, len(self.colors)
+        raw_obs, _ = self._env.reset(seed=seed)
+        self.obs_dim = SHARED_DIM + ZONE_BLOCK * self.num_colors if obs == "features" else raw_obs.shape[-1]
+        # goal-position skills read the shared features and the goal's zone block (SkillLibrary)
+        self.goal_select = (SHARED_DIM, self.num_colors, ZONE_BLOCK) if obs == "features" else None
+        self.shared_dim = SHARED_DIM if obs == "features" else None
+        B, C = self.batch_size, self.num_colors
         spec = Composite(
             observation=Unbounded(shape=(*B, self.obs_dim), dtype=torch.float32, device=device),
             inside=Categorical(2, shape=(*B, C), dtype=torch.bool, device=device),
@@ -171,9 +232,8 @@ class ManiSkillZonesEnv(EnvBase):
         if goal is not None:
             spec["goal"] = OneHot(C, shape=(*B, C), dtype=torch.float32, device=device)
         self.observation_spec = spec
-        act = self._env.action_space
-        self.action_spec = Bounded(float(act.low.min()), float(act.high.max()), shape=(*B, act.shape[-1]),
-                                   dtype=torch.float32, device=device)
+        self.action_dim = 2 if control == "planar" else 3
+        self.action_spec = Bounded(-1.0, 1.0, shape=(*B, self.action_dim), dtype=torch.float32, device=device)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=device)
         self.done_spec = done_spec(B, device)
         self._goal = self._draw_goal(num_envs)
@@ -181,6 +241,11 @@ class ManiSkillZonesEnv(EnvBase):
     @property
     def goal_conditioned(self) -> bool:
         return self.goal is not None
+
+    def config(self) -> dict:
+        """Keyword arguments that rebuild this env's observation and action semantics."""
+        return {"obs": self.obs_mode, "action_scale": self.action_scale, "control": self.control,
+                "push_height": self.push_height}
 
     def _draw_goal(self, n: int) -> torch.Tensor:
         C = len(self.colors)
@@ -195,10 +260,21 @@ class ManiSkillZonesEnv(EnvBase):
         if seed is not None:
             self.rng.manual_seed(int(seed))
 
+    def features(self) -> torch.Tensor:
+        """The ``"features"`` observation of the current state, ``[N, 24]``."""
+        raw = self.raw
+        tcp, cube = raw.agent.tcp.pose.p, raw.obj.pose.p
+        q = raw.obj.pose.q  # wxyz; the cube's yaw modulo its 90-degree symmetry
+        yaw = torch.atan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
+        zones = raw.zone_positions() - cube[:, None, :2]
+        return torch.cat([tcp, cube, cube - tcp, torch.sin(4 * yaw)[:, None], torch.cos(4 * yaw)[:, None],
+                          raw.agent.tcp.linear_velocity, raw.obj.linear_velocity[:, :2], zones.flatten(1)], -1)
+
     def _observe(self, obs, info) -> dict:
         raw = self.raw
+        flat = self.features() if self.obs_mode == "features" else obs
         out = {
-            "observation": obs.to(torch.float32).reshape(*self.batch_size, -1),
+            "observation": flat.to(torch.float32).reshape(*self.batch_size, -1),
             "inside": info["in_zone"].reshape(*self.batch_size, -1),
             "cube_pos": raw.obj.pose.p[..., :2].reshape(*self.batch_size, 2),
             "zone_pos": raw.zone_positions().reshape(*self.batch_size, len(self.colors), 1, 2),
@@ -235,8 +311,12 @@ class ManiSkillZonesEnv(EnvBase):
                            "truncated": done.clone()}, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict["action"].reshape(*self.batch_size, -1)
-        obs, _, _, truncated, info = self._env.step(action)
+        move = tensordict["action"].reshape(*self.batch_size, self.action_dim).clamp(-1, 1) * self.action_scale
+        if self.control == "planar":  # servo the height: the delta that lands on push_height, clipped
+            dz = ((self.push_height - self.raw.agent.tcp.pose.p[:, 2:3]) / 0.1).clamp(-1, 1).to(move.device)
+            move = torch.cat([move, dz], -1)
+        grip = torch.full((*self.batch_size, 1), -1.0, device=move.device)  # closed
+        obs, _, _, truncated, info = self._env.step(torch.cat([move, grip], -1))
         out = self._observe(obs, info)
         B = self.batch_size
         if self.goal_conditioned:
@@ -246,6 +326,30 @@ class ManiSkillZonesEnv(EnvBase):
         trunc = torch.as_tensor(truncated, device=self.device).reshape(*B, 1) & ~reached
         out.update(reward=reached.float(), terminated=reached, truncated=trunc, done=reached | trunc)
         return TensorDict(out, batch_size=B, device=self.device)
+
+    def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""
+        return torch.zeros((*self.batch_size, self.action_dim), device=self.device)
+
+    def render_rgb(self, path: str | None = None):
+        """The render camera's view of env 0 (``[H, W, 3]`` uint8); written as PNG to ``path`` if given
+        (then the path is returned). Needs a Vulkan device that renders (Mesa lavapipe does)."""
+        img = self.raw.render_rgb_array()
+        if img is None:
+            raise RuntimeError("ManiSkill returned no render-camera image")
+        img = img[0].cpu().numpy()
+        if path is None:
+            return img
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        from pathlib import Path as _P
+
+        _P(path).parent.mkdir(parents=True, exist_ok=True)
+        plt.imsave(path, img)
+        return path
 
     def place_cube(self, xy: torch.Tensor) -> None:
         """Moves the cube to ``xy`` ``[N, 2]`` (tests and demos)."""

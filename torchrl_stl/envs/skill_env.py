@@ -34,7 +34,8 @@ class SkillEnv(EnvBase):
     Keyword Args:
         tau: low-level steps per high-level step (the paper: 100).
         max_steps: high-level time limit (truncation); ``None`` for none.
-        record: low-level keys recorded at every low-level step.
+        record: low-level keys recorded at every low-level step (default: the env's
+            ``position_key``, ``"robot_pos"`` for ZoneEnv and ``"cube_pos"`` for ManiSkill, and ``"inside"``).
         vfs_key: where the VFS is written.
         on_reach: ``"continue"`` (the paper: the skill's policy keeps running after its goal is
             reached) or ``"hold"`` (the option terminates at its goal: while the robot is inside a
@@ -61,7 +62,7 @@ class SkillEnv(EnvBase):
         *,
         tau: int = 100,
         max_steps: int | None = None,
-        record: Sequence[str] = ("robot_pos", "inside"),
+        record: Sequence[str] | None = None,
         vfs_key: str = "vfs",
         on_reach: str = "continue",
     ):
@@ -76,6 +77,8 @@ class SkillEnv(EnvBase):
             raise ValueError(f"tau must be >= 1, got {tau}")
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
+        if record is None:
+            record = (self.position_key_of(env), "inside")
         self.record, self.vfs_key, self.on_reach = tuple(record), vfs_key, on_reach
         if hasattr(skills, "check_env"):
             skills.check_env(env)
@@ -86,6 +89,11 @@ class SkillEnv(EnvBase):
     @property
     def k(self) -> int:
         return self.skills.k
+
+    @staticmethod
+    def position_key_of(env) -> str:
+        """The low-level key of what the tasks move into the zones (the robot, or the cube)."""
+        return getattr(env, "position_key", "robot_pos")
 
     def _make_specs(self) -> None:
         B, dev = self.batch_size, self.device

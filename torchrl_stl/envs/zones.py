@@ -148,6 +148,8 @@ class ZoneEnv(EnvBase):
 
     batch_locked = False
     _supports_set_state = True
+    position_key = "robot_pos"  # what the tasks move into the zones
+    zone_radius = 0.25
 
     def __init__(
         self,

@@ -57,26 +57,37 @@ class GoalConditioned(nn.Module):
     With ``select = (offset, groups, size)``, the observation slice ``[offset:]`` is read as
     ``groups`` blocks of ``size`` features (ZoneEnv: one lidar per colour) and the block of the goal
     (the goal-weighted sum of the blocks) is appended, so the network does not have to learn the
-    goal's multiplicative gating of its inputs itself.
+    goal's multiplicative gating of its inputs itself. ``obs_features`` keeps only the first
+    features of the observation and ``goal_onehot=False`` drops the one-hot: with both, the network
+    sees ``[shared features, goal block]`` only, a skill conditioned on the goal's *position*
+    (ManiSkill pushing: the goal disc relative to the cube), which hindsight relabeling can train.
     """
 
-    def __init__(self, net: nn.Module, select: tuple[int, int, int] | None = None):
+    def __init__(self, net: nn.Module, select: tuple[int, int, int] | None = None, *, obs_features: int | None = None,
+                 goal_onehot: bool = True):
         super().__init__()
         self.net = net
         self.select = tuple(select) if select is not None else None
+        self.obs_features, self.goal_onehot = obs_features, goal_onehot
 
     @staticmethod
     def extra_features(select) -> int:
         return 0 if select is None else int(select[2])
 
-    def forward(self, observation: torch.Tensor, goal: torch.Tensor):
+    def inputs(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The network's input: ``[observation (or its first features), goal one-hot?, goal block?]``."""
         goal = goal.to(observation.dtype)
-        parts = [observation, goal]
+        parts = [observation if self.obs_features is None else observation[..., : self.obs_features]]
+        if self.goal_onehot:
+            parts.append(goal)
         if self.select is not None:
             off, groups, size = self.select
             blocks = observation[..., off : off + groups * size].unflatten(-1, (groups, size))
             parts.append((blocks * goal[..., None]).sum(-2))
-        return self.net(torch.cat(parts, -1))
+        return torch.cat(parts, -1)
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor):
+        return self.net(self.inputs(observation, goal))
 
 
 class SkillLibrary(nn.Module):
@@ -93,6 +104,9 @@ class SkillLibrary(nn.Module):
         goal_select: ``(offset, groups, size)``: also feed the goal's block of the observation
             (ZoneEnv: ``(agent_dim, num_colors, num_bins)``, the goal colour's lidar); ``None`` to
             feed only the observation and the goal one-hot.
+        obs_features: feed only the first ``obs_features`` observation features (``None``: all).
+        goal_onehot: feed the goal one-hot (``False`` needs ``goal_select``: the goal is then known
+            only through its block, e.g. its position).
         observation_key, goal_key, action_key: tensordict keys of the TorchRL modules.
         meta: free-form metadata stored in the manifest (env config, observation layout, ...).
 
@@ -114,6 +128,8 @@ class SkillLibrary(nn.Module):
         hidden: Sequence[int] = (256, 256),
         activation: str = "tanh",
         goal_select: tuple[int, int, int] | None = None,
+        obs_features: int | None = None,
+        goal_onehot: bool = True,
         observation_key="observation",
         goal_key="goal",
         action_key="action",
@@ -132,10 +148,17 @@ class SkillLibrary(nn.Module):
             raise ValueError("goal_select must be (offset, groups, size)")
         if self.goal_select is not None and self.goal_select[1] != len(names):
             raise ValueError(f"goal_select has {self.goal_select[1]} groups for {len(names)} skills")
+        if not goal_onehot and self.goal_select is None:
+            raise ValueError("goal_onehot=False needs goal_select (the goal must reach the networks somehow)")
+        self.obs_features = int(obs_features) if obs_features is not None else None
+        if self.obs_features is not None and not 0 < self.obs_features <= self.obs_dim:
+            raise ValueError(f"obs_features must be in [1, {self.obs_dim}], got {obs_features}")
+        self.goal_onehot = bool(goal_onehot)
         self.keys = {"observation": observation_key, "goal": goal_key, "action": action_key}
         self.meta = dict(meta or {})
         act = _ACTIVATIONS[activation]
-        n_in = self.obs_dim + self.k + GoalConditioned.extra_features(self.goal_select)
+        n_in = ((self.obs_features or self.obs_dim) + (self.k if self.goal_onehot else 0)
+                + GoalConditioned.extra_features(self.goal_select))
         actor_mlp = MLP(in_features=n_in, out_features=self.action_dim, num_cells=list(self.hidden),
                         activation_class=act)
         critic_mlp = MLP(in_features=n_in, out_features=1, num_cells=list(self.hidden), activation_class=act)
@@ -144,9 +167,10 @@ class SkillLibrary(nn.Module):
             for i, layer in enumerate(linears):
                 nn.init.orthogonal_(layer.weight, last_gain if i == len(linears) - 1 else 2**0.5)
                 nn.init.zeros_(layer.bias)
+        gc = dict(obs_features=self.obs_features, goal_onehot=self.goal_onehot)
         self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)),
-                                         self.goal_select)
-        self.critic_net = GoalConditioned(critic_mlp, self.goal_select)
+                                         self.goal_select, **gc)
+        self.critic_net = GoalConditioned(critic_mlp, self.goal_select, **gc)
 
     # ----- sizes --------------------------------------------------------------------------------
     @property
@@ -214,7 +238,8 @@ class SkillLibrary(nn.Module):
     def config(self) -> dict[str, Any]:
         return {"names": list(self.names), "obs_dim": self.obs_dim, "action_dim": self.action_dim,
                 "hidden": list(self.hidden), "activation": self.activation,
-                "goal_select": list(self.goal_select) if self.goal_select else None}
+                "goal_select": list(self.goal_select) if self.goal_select else None,
+                "obs_features": self.obs_features, "goal_onehot": self.goal_onehot}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
@@ -244,7 +269,9 @@ class SkillLibrary(nn.Module):
         data = torch.load(ckpt, map_location=map_location, weights_only=True)
         cfg = data["config"]
         lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
-                  activation=cfg["activation"], goal_select=cfg.get("goal_select"), meta=manifest.get("meta"))
+                  activation=cfg["activation"], goal_select=cfg.get("goal_select"),
+                  obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
+                  meta=manifest.get("meta"))
         state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
         lib.load_state_dict(state)
         lib.manifest = manifest

@@ -1,13 +1,15 @@
 """Recipe: collect VFS transitions with uniformly random skills (``torchrl-stl collect``).
 
-Runs a batched SkillEnv over random ZoneEnv layouts; every episode executes ``horizon`` random
-skills of ``tau`` low-level steps each. Two on-disk TorchRL replay buffers (memory-mapped) are
+Runs a batched SkillEnv over random layouts of the skills' low-level env (ZoneEnv, or ManiSkill
+one episode at a time); every episode executes ``horizon`` random skills of ``tau`` low-level
+steps each. Two on-disk TorchRL replay buffers (memory-mapped) are
 written under ``out/``:
 
 * ``transitions``: one entry per high-level step: ``vfs`` ``[k]``, ``action`` (one-hot ``[k]``),
   ``skill`` (index), ``("next", "vfs")`` ``[k]``, ``episode`` (index);
 * ``episodes``: one entry per episode: ``vfs`` ``[H+1, k]``, ``skill`` ``[H]``, ``robot_pos``
-  ``[H+1, 2]``, ``zone_pos`` ``[C, Z, 2]`` (for multi-step evaluation and plots).
+  ``[H+1, 2]`` (the tracked position: the robot, or ManiSkill's cube), ``zone_pos`` ``[C, Z, 2]``
+  (for multi-step evaluation and plots).
 
 Re-running with the same ``out`` extends the dataset (new seeds continue the old ones).
 """
@@ -37,8 +39,9 @@ class CollectConfig:
     Attributes:
         transitions: high-level transitions to add (the paper: 40,000).
         horizon: high-level steps per episode.
-        num_envs: parallel envs.
-        tau: low-level steps per skill execution.
+        num_envs: parallel envs (ManiSkill's CPU backend: episodes run one at a time).
+        tau: low-level steps per skill execution (``None``: the env's default).
+        on_reach: SkillEnv ``on_reach`` (``None``: the env's default).
         seed: base seed (batch b of this call uses ``seed + b``).
         skills: skill folder (default: the shipped asset).
         threads: torch threads.
@@ -47,10 +50,12 @@ class CollectConfig:
     transitions: int = 40_000
     horizon: int = 24
     num_envs: int = 500
-    tau: int = 100
+    tau: int | None = None
     seed: int = 0
     skills: str | None = None
     threads: int = 1
+    on_reach: str | None = None
+    env: str = "zones"
 
 
 def open_buffer(path: Path, batch_size: int = 256):
@@ -96,13 +101,15 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     """Collects ``cfg.transitions`` transitions into ``out`` (extending what is there)."""
     from tqdm.auto import tqdm
 
-    from ..envs import SkillEnv, ZoneEnv
-    from .skills_cli import load_skills
+    from .loading import load_skills, make_skill_env, resolve
 
     torch.set_num_threads(cfg.threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    skills = load_skills(cfg.skills)
+    skills = load_skills(cfg.skills, env=cfg.env)
+    env_name = skills.meta.get("env_name", "zones")
+    cfg = dataclasses.replace(cfg, tau=resolve(cfg.tau, skills, "tau"), on_reach=resolve(cfg.on_reach, skills, "on_reach"),
+                              num_envs=cfg.num_envs if env_name == "zones" else 1)
     k = skills.k
     old_trans = old_eps = None
     meta = {"calls": []}
@@ -119,25 +126,29 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     seed0 = cfg.seed + 1000 * len(meta["calls"])
     ep_tds, t0 = [], time.perf_counter()
     bar = tqdm(total=n_eps * cfg.horizon, desc="collect", unit="transition", disable=not progress)
+    env = None
     for b in range(batches):
         B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-        low = ZoneEnv([B], goal=None, max_steps=None, seed=seed0 + b, **skills.meta.get("env", {}))
-        env = SkillEnv(low, skills, tau=cfg.tau)
+        if env is None or env_name == "zones":  # ManiSkill: one simulator, reset per episode
+            env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach)
+        pos_key = env.position_key_of(env.env)
         g = torch.Generator().manual_seed(seed0 + b)
         td = env.reset()
-        vfs, pos, sk = [td["vfs"]], [td["robot_pos"]], []
+        vfs, pos, sk = [td["vfs"]], [td[pos_key]], []
         zone_pos = td["zone_pos"]
         for _ in range(cfg.horizon):
             s = torch.randint(k, (B,), generator=g)
             td["action"] = torch.nn.functional.one_hot(s, k)
             td = env.step(td)["next"]
             vfs.append(td["vfs"])
-            pos.append(td["robot_pos"])
+            pos.append(td[pos_key])
             sk.append(s)
             bar.update(B)
         ep_tds.append(TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
                                   "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B]))
     bar.close()
+    if env_name != "zones":
+        env.env.close()
     eps = torch.cat(ep_tds, 0)
     n, H = eps.shape[0], cfg.horizon
     ep_index = (torch.arange(n) + first_ep)[:, None].expand(n, H)
@@ -152,7 +163,8 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     _write_buffer(out / "transitions", trans)
     _write_buffer(out / "episodes", eps)
     wall = time.perf_counter() - t0
-    meta.update({"k": k, "skill_names": list(skills.names), "horizon": H, "tau": cfg.tau,
+    meta.update({"k": k, "skill_names": list(skills.names), "horizon": H, "tau": cfg.tau, "env_name": env_name,
+                 "on_reach": cfg.on_reach,
                  "transitions": int(trans.shape[0]), "episodes": int(eps.shape[0]),
                  "skills_manifest": {key: skills.manifest.get(key) for key in ("git_commit", "frames", "metrics")}
                  if hasattr(skills, "manifest") else None})
@@ -168,7 +180,8 @@ def add_parser(sub) -> None:
     p.add_argument("--transitions", type=int, default=CollectConfig.transitions)
     p.add_argument("--horizon", type=int, default=CollectConfig.horizon)
     p.add_argument("--num-envs", type=int, default=CollectConfig.num_envs)
-    p.add_argument("--tau", type=int, default=CollectConfig.tau)
+    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped skills (default zones)")
     p.add_argument("--seed", type=int, default=CollectConfig.seed)
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
 
@@ -176,7 +189,7 @@ def add_parser(sub) -> None:
         from .cli import UserError
 
         cfg = CollectConfig(transitions=args.transitions, horizon=args.horizon, num_envs=args.num_envs,
-                            tau=args.tau, seed=args.seed, skills=args.skills)
+                            tau=args.tau, seed=args.seed, skills=args.skills, env=args.env)
         try:
             meta = collect(cfg, args.out)
         except (ValueError, FileNotFoundError) as e:

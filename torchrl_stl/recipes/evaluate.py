@@ -2,7 +2,7 @@
 
 Every episode draws a fresh random layout and random distinct colours for the roles i, j, k of
 the task template (seeded), plans with the chosen planner on the learned VFS dynamics, executes
-the skills in the real ZoneEnv (open or closed loop) and scores SR, strict SR, NoC and the
+the skills in the real low-level env (ZoneEnv or ManiSkill; open or closed loop) and scores SR, strict SR, NoC and the
 realised robustness. Episodes run in batches: one planning call plans every episode of a batch.
 """
 
@@ -31,13 +31,16 @@ class EvaluateConfig:
             baseline: random shooting on the MSE to a reference trajectory).
         candidates: candidate sequences per plan (the paper: 10,000).
         iterations: CEM / MPPI refits (the candidates are split over them).
-        horizon: high-level steps (the paper: 24).
-        tau: low-level steps per skill (the paper: 100).
+        horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
+        tau: low-level steps per skill (``None``: the env's; ZoneEnv 100 as the paper, ManiSkill 50).
         closed_loop: re-plan after every high-level step.
         eps_reach, eps_avoid: predicate thresholds.
-        metric_radius: radius of the SR / NoC contact test (0.25 physical; 0.5 as the original code).
+        metric_radius: radius of the SR / NoC contact test (``None``: the env's physical zone radius,
+            ZoneEnv 0.25 (the original code's effective 0.5 is an option), ManiSkill 0.05).
         seed: seed of layouts, colours and planners.
-        batch: episodes per planning batch.
+        batch: episodes per planning batch (``None``: the env's; ManiSkill's CPU backend runs 1).
+        on_reach: SkillEnv ``on_reach`` (``None``: the env's; ManiSkill holds the cube in the disc).
+        env: whose shipped assets to use when ``skills`` / ``dynamics`` are not given.
         dtype: ``float32`` or ``bfloat16`` model inference.
         chunk_rows: rows (episodes x candidates) rolled out at once.
         skills, dynamics: asset folders (default: the shipped ones).
@@ -48,16 +51,18 @@ class EvaluateConfig:
     planner: str = "rs"
     candidates: int = 10_000
     iterations: int = 4
-    horizon: int = 24
-    tau: int = 100
+    horizon: int | None = None
+    tau: int | None = None
     closed_loop: bool = False
     eps_reach: float = 0.9
     eps_avoid: float = 0.2
-    metric_radius: float = 0.25
+    metric_radius: float | None = None
     seed: int = 0
-    batch: int = 100
+    batch: int | None = None
     dtype: str = "bfloat16"
     chunk_rows: int = 200_000
+    on_reach: str | None = None
+    env: str = "zones"
     skills: str | None = None
     dynamics: str | None = None
 
@@ -89,17 +94,20 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``)."""
     from tqdm.auto import tqdm
 
-    from ..envs import SkillEnv, VFSWorldModelEnv, ZoneEnv
+    from ..envs import VFSWorldModelEnv
+    from ..execute import run_episodes
     from ..metrics import episode_metrics, inside_zones, mean_ci
     from ..tasks import ROLES, RoleSTLObjective, make_task
     from .evaluate_skills import wilson_interval
-    from .loading import load_dynamics, load_skills
-    from ..execute import run_episodes
+    from .loading import load_dynamics, load_skills, make_skill_env, resolve
 
     torch.set_num_threads(1)
-    skills = load_skills(cfg.skills)
+    skills = load_skills(cfg.skills, env=cfg.env)
     dynamics = load_dynamics(cfg.dynamics, skills=skills)
+    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
+                                      for key in ("horizon", "tau", "metric_radius", "batch", "on_reach")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
+    shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
     k = skills.k
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
     g = torch.Generator().manual_seed(cfg.seed)
@@ -110,8 +118,12 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     for b0 in range(0, cfg.episodes, cfg.batch):
         B = min(cfg.batch, cfg.episodes - b0)
         assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
-        low = ZoneEnv([B], goal=None, max_steps=None, seed=cfg.seed * 100_003 + b0, **skills.meta.get("env", {}))
-        senv = SkillEnv(low, skills, tau=cfg.tau)
+        if skills.meta.get("env_name", "zones") == "zones":
+            senv = make_skill_env(skills, B, seed=cfg.seed * 100_003 + b0, tau=cfg.tau, on_reach=cfg.on_reach)
+        else:
+            if shared_env is None:
+                shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, tau=cfg.tau, on_reach=cfg.on_reach)
+            senv = shared_env
         stl = RoleSTLObjective(template.formula, assign)
         objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if cfg.planner == "vfs" else stl
         planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
@@ -135,6 +147,8 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         evals += ep.evaluations * B
         bar.update(B)
     bar.close()
+    if shared_env is not None:
+        shared_env.env.close()
     n = len(per)
     succ = sum(p["success"] for p in per)
     strict = sum(p["strict_success"] for p in per)
@@ -143,6 +157,7 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     pr = mean_ci([p["predicted_robustness"] for p in per])
     wall = time.perf_counter() - t_start
     return {
+        "env": skills.meta.get("env_name", "zones"),
         "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
@@ -162,14 +177,17 @@ def add_parser(sub) -> None:
     p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "vfs"])
     p.add_argument("--candidates", type=int, default=EvaluateConfig.candidates)
     p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
-    p.add_argument("--horizon", type=int, default=EvaluateConfig.horizon)
-    p.add_argument("--tau", type=int, default=EvaluateConfig.tau)
+    p.add_argument("--env", default="zones", choices=["zones", "maniskill"],
+                   help="whose shipped skills and dynamics to use (default zones)")
+    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
     p.add_argument("--closed-loop", action="store_true")
     p.add_argument("--eps-reach", type=float, default=EvaluateConfig.eps_reach)
     p.add_argument("--eps-avoid", type=float, default=EvaluateConfig.eps_avoid)
-    p.add_argument("--metric-radius", type=float, default=EvaluateConfig.metric_radius)
+    p.add_argument("--metric-radius", type=float, help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch", type=int, default=EvaluateConfig.batch)
+    p.add_argument("--batch", type=int, help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
     p.add_argument("--skills")
     p.add_argument("--dynamics")
@@ -184,13 +202,13 @@ def add_parser(sub) -> None:
                              iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                              closed_loop=args.closed_loop, eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                              metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
-                             skills=args.skills, dynamics=args.dynamics)
+                             on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics)
         try:
             res = evaluate(cfg)
         except (STLSyntaxError, PlanningError) as e:
             raise UserError(str(e)) from None
         lo, hi = res["success_rate_ci95"]
-        print(f"{res['task']} ({res['formula']}), planner {res['planner']}"
+        print(f"{res['env']} {res['task']} ({res['formula']}), planner {res['planner']}"
               f"{' closed loop' if res['closed_loop'] else ' open loop'}, {res['episodes']} episodes")
         print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
               f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")

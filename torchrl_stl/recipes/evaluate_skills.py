@@ -50,11 +50,16 @@ def evaluate_skills(
     k = skills.k
     goals_all = torch.arange(k).repeat_interleave(episodes)
     steps_all = torch.full((k * episodes,), -1, dtype=torch.long)
+    reused = None
     for start in range(0, k * episodes, batch):
         goals = goals_all[start : start + batch]
         n = goals.numel()
-        env = make_goal_env(env_name, n, goal="random", max_steps=None if env_name == "zones" else max_steps + 1,
-                            seed=seed + start, **env_kwargs)
+        if env_name == "zones":
+            env = make_goal_env(env_name, n, goal="random", max_steps=None, seed=seed + start, **env_kwargs)
+        else:  # one simulator, reset per episode (building a ManiSkill scene costs far more than a reset)
+            if reused is None:
+                reused = make_goal_env(env_name, n, goal="random", max_steps=max_steps + 1, seed=seed, **env_kwargs)
+            env = reused
         skills.check_env(env)
         goal = torch.nn.functional.one_hot(goals, k).float()
         td = env.reset(TensorDict({"goal": goal}, [n]), set_state=True)
@@ -69,8 +74,8 @@ def evaluate_skills(
             if bool(reached.all()):
                 break
         steps_all[start : start + n] = steps
-        if env_name != "zones":
-            env.close()
+    if reused is not None:
+        reused.close()
     out = {}
     for i, name in enumerate(skills.names):
         s = steps_all[goals_all == i]

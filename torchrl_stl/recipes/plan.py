@@ -1,8 +1,9 @@
 """Recipe: ``torchrl-stl plan "<formula>"``: plan a skill sequence for a formula and run it.
 
-On the shipped assets by default: a random ZoneEnv layout (``--seed``), the formula over the colour
-channels, a planner on the learned VFS dynamics, execution in the real env (open loop, or closed
-loop with ``--closed-loop``), and a picture in the style of the paper's Fig. 4.
+On the shipped assets by default (``--env zones`` or ``--env maniskill``): a random layout
+(``--seed``), the formula over the colour channels, a planner on the learned VFS dynamics,
+execution in the real env (open loop, or closed loop with ``--closed-loop``), and a picture in the
+style of the paper's Fig. 4 (ManiSkill: plus a rendered camera frame with ``--render``).
 """
 
 from __future__ import annotations
@@ -23,36 +24,47 @@ class PlanConfig:
     planner: str = "cem"
     candidates: int = 10_000
     iterations: int = 4
-    horizon: int = 24
-    tau: int = 100
+    horizon: int | None = None
+    tau: int | None = None
     closed_loop: bool = False
     seed: int = 0
     dtype: str = "bfloat16"
-    metric_radius: float = 0.25
+    metric_radius: float | None = None
+    on_reach: str | None = None
+    env: str = "zones"
     skills: str | None = None
     dynamics: str | None = None
+    render: str | None = None  # ManiSkill: write the final camera frame here (PNG)
 
 
 def plan_and_run(cfg: PlanConfig) -> dict:
     """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch)."""
-    from ..envs import SkillEnv, VFSWorldModelEnv, ZoneEnv
+    import dataclasses
+
+    from ..envs import VFSWorldModelEnv
     from ..execute import run_episodes
     from ..metrics import inside_zones
     from ..modules.planners import STLObjective
     from ..stl import parse
     from .evaluate import make_planner
-    from .loading import load_dynamics, load_skills
+    from .loading import load_dynamics, load_skills, make_skill_env, resolve
 
     torch.set_num_threads(1)
-    skills = load_skills(cfg.skills)
+    skills = load_skills(cfg.skills, env=cfg.env)
     dynamics = load_dynamics(cfg.dynamics, skills=skills)
+    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
+                                      for key in ("horizon", "tau", "metric_radius", "on_reach")})
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
     planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
                            horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype)
-    low = ZoneEnv([1], goal=None, max_steps=None, seed=cfg.seed, **skills.meta.get("env", {}))
-    ep = run_episodes(SkillEnv(low, skills, tau=cfg.tau), planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+    senv = make_skill_env(skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach)
+    ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+    rendered = None
+    if cfg.render and hasattr(senv.env, "render_rgb"):
+        rendered = str(senv.env.render_rgb(cfg.render))
+    senv.env.close()
     inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)[0]  # [T, C]
     first_visit = {}
     for c, name in enumerate(skills.names):
@@ -66,6 +78,8 @@ def plan_and_run(cfg: PlanConfig) -> dict:
         "realised_robustness": realised, "satisfied": realised > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
+        "env": skills.meta.get("env_name", "zones"), "horizon": cfg.horizon, "tau": cfg.tau,
+        "metric_radius": cfg.metric_radius, "rendered": rendered,
         "episode": ep, "skill_names": skills.names,
     }
 
@@ -86,8 +100,13 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(4.6, 7.2), gridspec_kw={"height_ratios": [4.6, 2.2]})
     segs = [(t * tau, (t + 1) * tau, names[int(s)]) for t, s in enumerate(ep.skills[0, :H].tolist())]
     start = ep.robot_pos[0, 0]
-    plot_zones(ep.zone_pos[0], start, ep.start_heading[0], colors=names, trail=ep.robot_pos[0, : H * tau + 1],
-               segments=segs, ax=ax)
+    if res.get("env", "zones") == "maniskill":  # the table seen from above; the trail is the cube's
+        geometry = dict(arena=0.25, zone_radius=0.05)
+        heading = None
+    else:
+        geometry, heading = {}, ep.start_heading[0]
+    plot_zones(ep.zone_pos[0], start, heading, colors=names, trail=ep.robot_pos[0, : H * tau + 1],
+               segments=segs, ax=ax, **geometry)
     import textwrap
 
     ax.set_title("\n".join(textwrap.wrap(title or res["formula"], 58)), fontsize=8)
@@ -108,19 +127,23 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it in ZoneEnv")
+    p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
     p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi"])
     p.add_argument("--candidates", type=int, default=PlanConfig.candidates)
     p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
-    p.add_argument("--horizon", type=int, default=PlanConfig.horizon)
-    p.add_argument("--tau", type=int, default=PlanConfig.tau)
+    p.add_argument("--env", default="zones", choices=["zones", "maniskill"],
+                   help="whose shipped skills and dynamics to use (default zones)")
+    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's)")
+    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
     p.add_argument("--closed-loop", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
     p.add_argument("--skills")
     p.add_argument("--dynamics")
     p.add_argument("--plot", help="write a Fig. 4 style picture here")
+    p.add_argument("--render", help="ManiSkill: write the final camera frame here (PNG)")
     p.add_argument("--json")
 
     def _run(args):
@@ -130,7 +153,8 @@ def add_parser(sub) -> None:
 
         cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
-                         seed=args.seed, dtype=args.dtype, skills=args.skills, dynamics=args.dynamics)
+                         seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
+                         dynamics=args.dynamics, render=args.render)
         try:
             res = plan_and_run(cfg)
         except STLSyntaxError as e:
@@ -138,8 +162,9 @@ def add_parser(sub) -> None:
         except PlanningError as e:
             raise UserError(str(e)) from None
         need = res["needed_steps"]
-        steps = cfg.horizon if need == float("inf") else int(min(need, cfg.horizon))
-        print(f"formula    {res['formula']}   (needs {need} of {cfg.horizon} steps)")
+        H = res["horizon"]
+        steps = H if need == float("inf") else int(min(need, H))
+        print(f"formula    {res['formula']}   (needs {need} of {H} steps)")
         shown = res["plan"][: max(1, steps)]
         print(f"plan       {' -> '.join(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
               f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
@@ -147,9 +172,11 @@ def add_parser(sub) -> None:
               f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
         visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
             ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
-        print(f"visits     {visits or 'none'} (low-level steps; zone radius {cfg.metric_radius})")
+        print(f"visits     {visits or 'none'} (low-level steps; zone radius {res['metric_radius']})")
         if args.plot:
             print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
+        if res["rendered"]:
+            print(f"rendered   {res['rendered']}")
         out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
         out["needed_steps"] = "inf" if need == float("inf") else need
         _write_json(args.json, out)

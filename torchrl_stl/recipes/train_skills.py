@@ -257,13 +257,16 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("train-skills", help="train the ZoneEnv goal-reaching skills (PPO)")
+    p = sub.add_parser("train-skills", help="train goal-reaching skills (ZoneEnv: PPO; ManiSkill: TD3 + HER)")
     p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
     p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--total-frames", type=int)
     p.add_argument("--num-envs", type=int)
     p.add_argument("--env", dest="env_name", choices=["zones", "maniskill"], help="low-level env (default zones)")
+    p.add_argument("--algo", choices=["ppo", "her"],
+                   help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
+                        "relabeling, HERTrainConfig; --num-envs does not apply)")
     p.add_argument("--seed", type=int)
     p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
     p.add_argument("--early-stop-success", type=float,
@@ -272,13 +275,22 @@ def add_parser(sub) -> None:
     def _run(args):
         from .cli import UserError
 
+        algo = args.algo or ("her" if args.env_name == "maniskill" else "ppo")
         try:
-            cfg = load_config(args.config, total_frames=args.total_frames, num_envs=args.num_envs, seed=args.seed,
-                              logger=args.logger, early_stop_success=args.early_stop_success,
-                              env_name=args.env_name)
+            if algo == "her":
+                from .train_skills_her import load_her_config, train_skills_her
+
+                cfg = load_her_config(args.config, total_frames=args.total_frames, seed=args.seed, logger=args.logger,
+                                      early_stop_success=args.early_stop_success, env_name=args.env_name)
+                run = train_skills_her
+            else:
+                cfg = load_config(args.config, total_frames=args.total_frames, num_envs=args.num_envs, seed=args.seed,
+                                  logger=args.logger, early_stop_success=args.early_stop_success,
+                                  env_name=args.env_name)
+                run = train_skills
         except (ValueError, OSError, json.JSONDecodeError) as e:
             raise UserError(str(e)) from None
-        final = train_skills(cfg, args.out, resume=args.resume)
+        final = run(cfg, args.out, resume=args.resume)
         print(json.dumps({k: v for k, v in final.items() if k.startswith(("eval_", "train_", "frames", "wall"))},
                          indent=2))
         print(f"skills: {Path(args.out) / 'skills'}")
