@@ -1,7 +1,11 @@
 """Is V a calibrated nearness? Compares each skill's value at random start states with
 gamma ** (steps its deterministic policy then takes to reach), and maps value thresholds to metres.
+Works for the ZoneEnv skills and the ManiSkill push skill (the skills' manifest names the env;
+there the distance is the cube's to the goal disc's edge, "facing" = the gripper behind the cube).
 
     python benchmarks/skill_calibration.py --json docs/bench_skill_calibration.json --plot docs/skill_calibration.png
+    python benchmarks/skill_calibration.py --skills torchrl_stl/assets/maniskill/skills --episodes 50 --max-steps 100 \
+        --json docs/bench_skill_calibration_maniskill.json --plot docs/skill_calibration_maniskill.png
 """
 
 from __future__ import annotations
@@ -22,7 +26,40 @@ from torchrl_stl.recipes.skills_cli import load_skills  # noqa: E402
 
 
 @torch.no_grad()
+def steps_to_push(skills, n: int, max_steps: int, seed: int):
+    """ManiSkill: one simulator, episodes in sequence."""
+    from torchrl_stl.envs.registry import make_goal_env
+
+    k = skills.k
+    env = make_goal_env("maniskill", 1, goal="random", max_steps=max_steps + 1, seed=seed, **skills.meta.get("env", {}))
+    rows = []
+    for i in range(k * n):
+        g = i // n
+        goal = torch.nn.functional.one_hot(torch.tensor([g]), k).float()
+        td = env.reset(TensorDict({"goal": goal}, [1]), set_state=True)
+        v0 = float(skills.value(td["observation"], goal).clamp(0, 1))
+        zone = td["zone_pos"][0, g, 0]
+        cube, tcp = td["cube_pos"][0], td["tcp_pos"][0, :2]
+        dist = float((zone - cube).norm()) - 0.05
+        facing = float(torch.nn.functional.cosine_similarity(cube - tcp, zone - cube, dim=0)) > math.cos(math.pi / 4)
+        steps, reached = max_steps + 1, False
+        for t in range(max_steps):
+            td["action"] = skills.act(td["observation"], goal)
+            td = env.step(td)["next"]
+            if bool((td["inside"] & (goal > 0.5)).any()):
+                steps, reached = t + 1, True
+                break
+        rows.append((g, v0, steps, reached, dist, facing))
+    env.close()
+    cols = list(zip(*rows))
+    return (torch.tensor(cols[0]), torch.tensor(cols[1]), torch.tensor(cols[2]), torch.tensor(cols[3]),
+            torch.tensor(cols[4]), torch.tensor(cols[5]))
+
+
+@torch.no_grad()
 def steps_to_reach(skills, n: int, max_steps: int, seed: int):
+    if skills.meta.get("env_name", "zones") == "maniskill":
+        return steps_to_push(skills, n, max_steps, seed)
     k = skills.k
     goals = torch.arange(k).repeat_interleave(n)
     env = ZoneEnv([k * n], goal="random", max_steps=None, seed=seed, **skills.meta.get("env", {}))
@@ -96,11 +133,13 @@ def main(argv=None) -> int:
         ax.set_ylabel("V(s0)")
         ax.set_title(f"calibration (MAE {res['mae_v_vs_gamma_pow_steps']:.3f})", fontsize=10)
         ax = axes[1]
-        for m, lab in ((facing, "facing the zone"), (~facing, "other headings")):
+        maniskill = skills.meta.get("env_name") == "maniskill"
+        labels = ("gripper behind the cube", "other gripper places") if maniskill else ("facing the zone", "other headings")
+        for m, lab in ((facing, labels[0]), (~facing, labels[1])):
             ax.scatter(dist[m].numpy(), v0[m].numpy(), s=3, alpha=0.3, label=lab)
         for eps in (0.9, 0.2):
             ax.axhline(eps, ls=":", color="k", lw=0.8)
-        ax.set_xlabel("distance to nearest goal zone edge (m)")
+        ax.set_xlabel("cube to goal disc edge (m)" if maniskill else "distance to nearest goal zone edge (m)")
         ax.set_ylabel("V(s0)")
         ax.legend(fontsize=8, markerscale=3)
         fig.tight_layout()

@@ -174,6 +174,13 @@ def test_episode_store_relabels_with_future_achieved_positions():
     assert bool((f >= t[her] + 1).all()) and bool((f <= (3 + ep[her])).all())  # a future step, within the episode
     assert bool((goal[her, 1] == ep[her].float()).all())
     assert bool((goal[~her] == -1).all())
+    # a cube that never moves offers no future goal at a distance: the episode's own goal is kept
+    still = EpisodeStore(max_steps=6, obs_dim=24, action_dim=2, capacity=60)
+    still.add(torch.zeros(5, 24), torch.zeros(4, 2), torch.tensor([-1.0, -1.0]))
+    _, _, _, goal = still.sample(200, 1.0, g, min_distance=0.05)
+    assert bool((goal == -1).all())
+    _, _, _, goal = still.sample(200, 1.0, g, min_distance=0.0)
+    assert bool((goal == 0).all())
 
 
 def test_tiny_push_skill_training_smoke_run_and_resume(tmp_path):
@@ -216,3 +223,27 @@ def test_pipeline_runs_one_short_episode(tmp_path):
                                   dynamics=str(tmp_path / "dyn")), progress=False)
     assert res["env"] == "maniskill" and res["episodes"] == 2 and res["config"]["metric_radius"] == 0.05
     assert len(res["per_episode"][0]["skills"]) == 2
+
+
+def _make_worker(seed):
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    return ManiSkillZonesEnv(1, goal="random", seed=seed)
+
+
+def test_process_parallel_cpu_envs():
+    """On the CPU backend parallelism comes from processes: TorchRL's ParallelEnv over 1-env workers."""
+    from functools import partial
+
+    from torchrl.envs import ParallelEnv
+    from torchrl.envs.utils import check_env_specs
+
+    env = ParallelEnv(2, [partial(_make_worker, 0), partial(_make_worker, 1)])
+    try:
+        check_env_specs(env)
+        roll = env.rollout(5)
+        assert roll.shape == (2, 1, 5)
+        zones = roll["zone_pos"][:, 0, 0]
+        assert not torch.allclose(zones[0], zones[1])  # the workers draw their own layouts
+    finally:
+        env.close()

@@ -8,10 +8,13 @@ ENV_NAMES = ("zones", "maniskill")
 
 # Execution and task defaults per env: low-level steps per skill, plan horizon (high-level steps),
 # the radius of the SR / NoC contact test, episodes per batch (ManiSkill's CPU backend: 1), and
-# what a skill does once its goal is reached (SkillEnv on_reach).
+# what a skill does once its goal is reached (SkillEnv on_reach), and the episode length of a skill
+# evaluation (evaluate-skills).
 ENV_DEFAULTS = {
-    "zones": {"tau": 100, "horizon": 24, "metric_radius": 0.25, "batch": 100, "on_reach": "continue"},
-    "maniskill": {"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold"},
+    "zones": {"tau": 100, "horizon": 24, "metric_radius": 0.25, "batch": 100, "on_reach": "continue",
+              "skill_max_steps": 500},
+    "maniskill": {"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold",
+                  "skill_max_steps": 50},
 }
 
 

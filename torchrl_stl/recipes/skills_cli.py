@@ -75,9 +75,11 @@ def plot_value_maps(skills, *, seed: int = 0, resolution: int = 60, out: str = "
 
 def add_parsers(sub) -> None:
     e = sub.add_parser("evaluate-skills", help="success rate and steps to reach of each skill")
-    e.add_argument("--skills", help="skill folder (default: the shipped asset)")
+    e.add_argument("--skills", help="skill folder (default: the shipped asset of --env)")
+    e.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped skills (default zones)")
     e.add_argument("--episodes", type=int, default=1000)
-    e.add_argument("--max-steps", type=int, default=500)
+    e.add_argument("--max-steps", type=int, help="low-level steps per episode (default: the env's, zones 500, "
+                                                  "maniskill 50 = one skill execution)")
     e.add_argument("--seed", type=int, default=12345)
     e.add_argument("--json", help="write the result as JSON")
     e.add_argument("--update-manifest", action="store_true",
@@ -92,12 +94,15 @@ def add_parsers(sub) -> None:
         from .evaluate_skills import evaluate_skills
 
         torch.set_num_threads(1)
-        lib = load_skills(args.skills)
+        from .loading import resolve
+
+        lib = load_skills(args.skills, env=args.env)
+        max_steps = resolve(args.max_steps, lib, "skill_max_steps")
         t0 = time.perf_counter()
-        res = evaluate_skills(lib, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed)
+        res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed)
         res["eval_wall_s"] = time.perf_counter() - t0
         print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11}   ({args.episodes} episodes, "
-              f"<= {args.max_steps} steps)")
+              f"<= {max_steps} steps)")
         for name, r in res["skills"].items():
             ms = f"{r['mean_steps']:.1f}" if r["mean_steps"] is not None else "-"
             print(f"{name:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11}")

@@ -212,7 +212,8 @@ def add_parsers(sub) -> None:
     t.set_defaults(func=_train)
 
     e = sub.add_parser("evaluate-dynamics", help="one-step and open-loop errors on fresh episodes vs baselines")
-    e.add_argument("--model", help="dynamics folder (default: the shipped asset)")
+    e.add_argument("--model", help="dynamics folder (default: the shipped asset of --env)")
+    e.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped assets (default zones)")
     e.add_argument("--data", help="dataset whose training split fits the mean-change baseline (default: a fresh "
                                    "collection of --fit-episodes)")
     e.add_argument("--episodes", type=int, default=500, help="fresh held-out episodes to collect and score")
@@ -232,12 +233,14 @@ def add_parsers(sub) -> None:
         from .collect import CollectConfig, collect, load_dataset
 
         try:
-            model = VFSDynamics.load(args.model or default_dynamics_path())
+            model = VFSDynamics.load(args.model or default_dynamics_path(args.env))
+            data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
             if args.data:
                 _, fit_eps, _ = load_dataset(args.data)
             with tempfile.TemporaryDirectory() as tmp:
                 cfg = CollectConfig(transitions=(args.episodes + (0 if args.data else args.episodes)) * args.horizon,
-                                    horizon=args.horizon, seed=args.seed, skills=args.skills)
+                                    horizon=args.horizon, seed=args.seed, skills=args.skills, tau=data_tau,
+                                    env=args.env)
                 collect(cfg, tmp)
                 _, fresh, _ = load_dataset(tmp)
             if not args.data:

@@ -51,7 +51,9 @@ class HERTrainConfig:
         her_ratio: fraction of sampled transitions whose goal is relabeled to a later achieved cube position.
         noise: std of the Gaussian exploration noise.
         random_eps: probability of a uniformly random action.
-        action_l2: penalty on the squared (pre-noise) actions, keeps the pusher smooth.
+        action_l2: penalty on the squared (pre-noise) actions, keeps the pusher smooth. Values here
+            live in [0, 1] (HER's own 1.0 was for returns in [-50, 0]): keep it small or the
+            cheapest policy, not moving, wins.
         polyak: target networks' soft update weight (TorchRL SoftUpdate ``tau``).
         policy_delay: critic updates per actor update (TD3).
         hidden: hidden widths of all networks.
@@ -78,7 +80,7 @@ class HERTrainConfig:
     her_ratio: float = 0.8
     noise: float = 0.2
     random_eps: float = 0.2
-    action_l2: float = 0.5
+    action_l2: float = 0.02
     polyak: float = 0.05
     policy_delay: int = 2
     hidden: tuple = (256, 256)
@@ -141,15 +143,30 @@ class EpisodeStore:
         self.length[i], self.goal[i] = L, goal_xy
         self.count += 1
 
-    def sample(self, n: int, her_ratio: float, generator: torch.Generator):
-        """``(obs, action, next_obs, goal_xy)`` of ``n`` transitions."""
+    def sample(self, n: int, her_ratio: float, generator: torch.Generator, *, min_distance: float = 0.0,
+               tries: int = 8):
+        """``(obs, action, next_obs, goal_xy)`` of ``n`` transitions.
+
+        A relabeled goal is a future cube position at least ``min_distance`` from the cube at ``t``
+        (the first of ``tries`` draws that is): a goal the cube is already in is a terminal state
+        the real task never visits, and with a pusher that rarely moves the cube such goals would
+        be nearly all of them (the critic then learns that not pushing succeeds). Rows without
+        such a future keep their episode's goal.
+        """
         e = torch.randint(len(self), (n,), generator=generator)
         L = self.length[e]
         t = (torch.rand(n, generator=generator) * L).long()
-        f = t + 1 + (torch.rand(n, generator=generator) * (L - t)).long()  # in [t+1, L]
         goal = self.goal[e].clone()
         her = torch.rand(n, generator=generator) < her_ratio
-        goal[her] = self.obs[e[her], f[her], 3:5]  # achieved cube position (features layout)
+        eh, th, Lh = e[her], t[her], L[her]
+        f = th[:, None] + 1 + (torch.rand(len(eh), tries, generator=generator) * (Lh - th)[:, None]).long()  # [t+1, L]
+        cand = self.obs[eh[:, None], f, 3:5]  # achieved cube positions (features layout)
+        ok = (cand - self.obs[eh, th, 3:5][:, None]).norm(dim=-1) >= min_distance
+        first = ok.to(torch.int8).argmax(-1)
+        chosen = cand[torch.arange(len(eh)), first]
+        has = ok.any(-1)
+        rows = her.nonzero().squeeze(-1)[has]
+        goal[rows] = chosen[has]
         return self.obs[e, t], self.action[e, t], self.obs[e, t + 1], goal
 
     def state_dict(self) -> dict:
@@ -335,7 +352,7 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
         return row
 
     def update() -> dict:
-        o, a, o2, g = store.sample(cfg.batch, cfg.her_ratio, gen)
+        o, a, o2, g = store.sample(cfg.batch, cfg.her_ratio, gen, min_distance=ZONE_RADIUS)
         obs, onehot = relabel(o, g, shared, block, groups)
         nobs, _ = relabel(o2, g, shared, block, groups)
         hit = ((o2[:, 3:5] - g).norm(dim=-1) < ZONE_RADIUS) & (o2[:, 5] < 0.025)

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The paper's manipulation experiment (Section IV.B) end to end on PushCubeToZones-v1, from a trained
+# push skill to Table-II-style numbers. Each stage skips when its output exists (re-run to resume).
+#   benchmarks/run_maniskill.sh [SKILL_RUN]     # default SKILL_RUN=runs/push (torchrl-stl train-skills --env maniskill)
+# Writes runs/ms_data, runs/ms_dyn, docs/results/ms_*.json, docs/case_studies/maniskill_*.png, and ships
+# the skill and the dynamics to torchrl_stl/assets/maniskill/ (with their manifests).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+export OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1
+RUN=${1:-runs/push}
+A=torchrl_stl/assets/maniskill
+OUT=docs/results
+EP=${EPISODES:-100}
+TR=${TRANSITIONS:-2400}
+mkdir -p "$OUT" "$A" docs/case_studies
+cli() { $PY -m torchrl_stl "$@"; }
+if [ ! -f "$A/skills/skills.pt" ]; then
+  echo "== ship the push skill from $RUN"
+  rm -rf "$A/skills.tmp" && cp -r "$RUN/skills" "$A/skills.tmp"
+  cli evaluate-skills --skills "$A/skills.tmp" --episodes "$EP" --update-manifest --json "$OUT/ms_skills.json"
+  mv "$A/skills.tmp" "$A/skills"
+fi
+[ -f runs/ms_data/meta.json ] || { echo "== collect"; cli collect --env maniskill --out runs/ms_data --transitions "$TR" --horizon 6; }
+if [ ! -f "$A/dynamics/dynamics.pt" ]; then
+  echo "== dynamics"
+  [ -f runs/ms_dyn/manifest.json ] || cli train-dynamics --data runs/ms_data --out runs/ms_dyn --hidden 256,256
+  cli evaluate-dynamics --env maniskill --model runs/ms_dyn --data runs/ms_data --episodes 60 --horizon 6 \
+      --update-manifest --json "$OUT/ms_dynamics.json"
+  rm -rf "$A/dynamics" && cp -r runs/ms_dyn "$A/dynamics"
+fi
+run() { local name=$1; shift; [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
+        echo "== $name"; cli evaluate --env maniskill --episodes "$EP" "$@" --json "$OUT/$name.json.tmp" \
+        && mv "$OUT/$name.json.tmp" "$OUT/$name.json"; }
+for t in phi1 phi2 phi3; do
+  run "ms_stlsp_rs_${t}" --task $t --planner rs --candidates 10000
+  run "ms_cem_closed_${t}" --task $t --planner cem --candidates 4000 --closed-loop
+done
+[ -f docs/case_studies/maniskill_phi2.png ] || cli plan --env maniskill --closed-loop --seed 3 \
+    "F[0,3] (red > 0.9) & F[3,6] (blue > 0.9) & G[0,6] (green < 0.2)" \
+    --plot docs/case_studies/maniskill_phi2.png --render docs/case_studies/maniskill_phi2_render.png \
+    --json "$OUT/ms_plan_example.json"
