@@ -8,8 +8,8 @@ import torch
 from mocks import SyntheticDynamics
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
-    CategoricalCEMPlanner, MPPIPlanner, PlanningError, RandomShootingPlanner, ReferenceMSEObjective, STLObjective,
-    reference_trajectory,
+    CategoricalCEMPlanner, ExhaustivePlanner, MPPIPlanner, PlanningError, RandomShootingPlanner,
+    ReferenceMSEObjective, STLObjective, all_sequences, reference_trajectory,
 )
 
 SIG3 = ("a", "b", "c")
@@ -34,7 +34,7 @@ TINY = [
 
 
 @pytest.mark.parametrize("text", TINY)
-@pytest.mark.parametrize("cls", [RandomShootingPlanner, CategoricalCEMPlanner, MPPIPlanner])
+@pytest.mark.parametrize("cls", [RandomShootingPlanner, CategoricalCEMPlanner, MPPIPlanner, ExhaustivePlanner])
 def test_finds_exhaustive_optimum(text, cls):
     model = SyntheticDynamics(3)
     obj = STLObjective(text, SIG3)
@@ -130,3 +130,23 @@ def test_bfloat16_planning_agrees():
     p16 = RandomShootingPlanner(VFSWorldModelEnv(model), obj, horizon=4, num_candidates=400, seed=2,
                                 dtype=torch.bfloat16).plan(z0)
     assert abs(p32.robustness.item() - p16.robustness.item()) < 0.05
+
+
+def test_all_sequences_enumerates_each_once():
+    seqs = all_sequences(3, 4)
+    assert seqs.shape == (81, 4)
+    assert seqs.tolist() == [list(t) for t in itertools.product(range(3), repeat=4)]
+
+
+def test_exhaustive_planner_closed_loop_and_limits():
+    model = SyntheticDynamics(3)
+    obj = STLObjective(TINY[0], SIG3)
+    planner = ExhaustivePlanner(VFSWorldModelEnv(model), obj, horizon=5)
+    z0 = torch.tensor([[0.2, 0.5, 0.1], [0.6, 0.1, 0.3]])
+    plan = planner.plan(z0)
+    assert plan.evaluations == 3**5 and plan.skills.shape == (2, 5)
+    for b in range(2):  # each row is its own exact optimum
+        best, _ = exhaustive(model, obj, z0[b], 5, 3)
+        assert plan.robustness[b].item() == pytest.approx(best, abs=1e-6)
+    with pytest.raises(PlanningError, match="sequences"):
+        ExhaustivePlanner(VFSWorldModelEnv(model), obj, horizon=5, max_sequences=100)

@@ -27,8 +27,9 @@ class EvaluateConfig:
     Attributes:
         task: ``phi1``, ``phi2``, ``phi3`` or a template over roles i, j, k.
         episodes: episodes (random layouts and colours).
-        planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, or ``vfs`` (the paper's VFS
-            baseline: random shooting on the MSE to a reference trajectory).
+        planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, ``exhaustive`` (all ``k ** H``
+            sequences: small horizons only), or ``vfs`` (the paper's VFS baseline: random shooting on
+            the MSE to a reference trajectory).
         candidates: candidate sequences per plan (the paper: 10,000).
         iterations: CEM / MPPI refits (the candidates are split over them).
         horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
@@ -69,12 +70,12 @@ class EvaluateConfig:
 
 def make_planner(name: str, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
                  dtype: torch.dtype | None = None, chunk_size: int = 10_000):
-    """A planner by name (``rs``, ``cem``, ``mppi``; ``vfs`` is random shooting)."""
+    """A planner by name (``rs``, ``cem``, ``mppi``, ``exhaustive``; ``vfs`` is random shooting)."""
     from ..modules.planners import PLANNERS
 
     key = "rs" if name == "vfs" else name
     if key not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; choose from rs, cem, mppi, vfs")
+        raise ValueError(f"unknown planner {name!r}; choose from rs, cem, mppi, exhaustive, vfs")
     kwargs = dict(horizon=horizon, num_candidates=candidates, seed=seed, dtype=dtype, chunk_size=chunk_size)
     if key in ("cem", "mppi"):
         kwargs["iterations"] = iterations
@@ -174,7 +175,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "vfs"])
+    p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "exhaustive", "vfs"])
     p.add_argument("--candidates", type=int, default=EvaluateConfig.candidates)
     p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
     p.add_argument("--env", default="zones", choices=["zones", "maniskill"],

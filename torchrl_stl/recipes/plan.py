@@ -129,7 +129,7 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 def add_parser(sub) -> None:
     p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi"])
+    p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi", "exhaustive"])
     p.add_argument("--candidates", type=int, default=PlanConfig.candidates)
     p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
     p.add_argument("--env", default="zones", choices=["zones", "maniskill"],
