@@ -113,7 +113,7 @@ def register() -> None:
             from mani_skill.sensors.camera import CameraConfig
             from mani_skill.utils import sapien_utils
 
-            pose = sapien_utils.look_at([0.42, 0.0, 0.62], [0.02, 0.0, 0.0])  # the table from above the far edge
+            pose = sapien_utils.look_at([0.3, 0.22, 0.5], [-0.02, 0.0, 0.0])  # the table from above, opposite the arm
             return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=0.9, near=0.01, far=10)
 
         def zone_positions(self) -> torch.Tensor:
