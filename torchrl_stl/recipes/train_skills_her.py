@@ -56,6 +56,9 @@ class HERTrainConfig:
             cheapest policy, not moving, wins.
         polyak: target networks' soft update weight (TorchRL SoftUpdate ``tau``).
         policy_delay: critic updates per actor update (TD3).
+        inside_fraction: extra share of each V batch with the cube already inside the goal disc,
+            target 1 (the VFS meaning of "at the goal"; such states are terminal, so the critics
+            never see them and V would be extrapolated there).
         hidden: hidden widths of all networks.
         activation: activation of all networks.
         capacity: transitions the episode store keeps (oldest episodes dropped).
@@ -83,6 +86,7 @@ class HERTrainConfig:
     action_l2: float = 0.02
     polyak: float = 0.05
     policy_delay: int = 2
+    inside_fraction: float = 0.25
     hidden: tuple = (256, 256)
     activation: str = "relu"
     capacity: int = 1_000_000
@@ -212,6 +216,7 @@ class _TD3(nn.Module):
 
         act = _ACTIVATIONS[cfg.activation]
         self.lib, self.cfg = lib, cfg
+        self.inside, self.block = None, None  # set by train_skills_her: disc radius, goal-block slice
         self.q1 = _QNet(lib.critic_net.inputs, n_in, action_dim, cfg.hidden, act)
         self.q2 = _QNet(lib.critic_net.inputs, n_in, action_dim, cfg.hidden, act)
         self.actor_target = copy.deepcopy(lib.actor_net).requires_grad_(False)
@@ -249,11 +254,21 @@ class _TD3(nn.Module):
                     for p, pt in zip(net.parameters(), tgt.parameters()):
                         pt.lerp_(p, cfg.polyak)
             row["loss_actor"] = float(la.detach())
-        # the VFS critic: V(s, g) <- min_i Q_i(s, pi(s, g), g), the value of the deterministic skill
+        # the VFS critic: V(s, g) <- min_i Q_i(s, pi(s, g), g), the value of the deterministic skill,
+        # and V = 1 where the cube already is in the goal disc
         with torch.no_grad():
             pa = pa.detach()
             target = torch.minimum(self.q1(obs, goal, pa), self.q2(obs, goal, pa)).clamp(0.0, 1.0)
-        lv = (self.lib.critic_net(obs, goal).squeeze(-1) - target).square().mean()
+        v_obs, v_goal = obs, goal
+        m = int(round(cfg.inside_fraction * obs.shape[0]))
+        if m and self.inside is not None:
+            ins = obs[:m].clone()
+            ang = torch.rand(m, generator=generator) * 2 * torch.pi
+            rad = self.inside * torch.rand(m, generator=generator).sqrt()
+            ins[:, self.block] = torch.stack([rad * torch.cos(ang), rad * torch.sin(ang)], -1)
+            v_obs, v_goal = torch.cat([obs, ins]), torch.cat([goal, goal[:m]])
+            target = torch.cat([target, torch.ones(m)])
+        lv = (self.lib.critic_net(v_obs, v_goal).squeeze(-1) - target).square().mean()
         self.opt_v.zero_grad(set_to_none=True)
         lv.backward()
         self.opt_v.step()
@@ -310,6 +325,7 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
                        goal_select=env.goal_select, obs_features=shared, goal_onehot=False, meta=meta)
     n_in = shared + block
     td3 = _TD3(lib, n_in, A, cfg)
+    td3.inside, td3.block = 0.9 * ZONE_RADIUS, slice(shared, shared + 2)  # relabel() puts the goal in block 0
     store = EpisodeStore(cfg.max_steps, env.obs_dim, A, cfg.capacity)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
     state = {"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []}
