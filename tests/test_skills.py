@@ -85,7 +85,7 @@ def test_incompatible_checkpoints_are_clear_errors(tmp_path):
         SkillLibrary.load(tmp_path / "nothing")
     with pytest.raises(ValueError, match="45"):
         SkillLibrary(COLORS, obs_dim=45).values(torch.zeros(2, 40))
-    with pytest.raises(ValueError, match="unknown skill training options"):
+    with pytest.raises(ValueError, match="unknown SkillTrainConfig options"):
         load_config(None, gama=0.9)
 
 

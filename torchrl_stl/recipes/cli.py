@@ -153,3 +153,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
+
+
+def config_from_json(cls, path: str | None, **overrides):
+    """A dataclass config ``cls`` from a JSON file (any subset of fields) plus non-``None`` keyword
+    overrides; unknown fields are a ``ValueError`` listing the known ones; lists become tuples
+    where the field's default is a tuple (e.g. ``hidden``)."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    data = json.loads(Path(path).read_text()) if path else {}
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} options {unknown}; known: {sorted(fields)}")
+    for key, val in data.items():
+        if isinstance(val, list) and isinstance(fields[key].default, tuple):
+            data[key] = tuple(val)
+    return cls(**data)

@@ -90,15 +90,9 @@ class SkillTrainConfig:
 
 def load_config(path: str | None, **overrides) -> SkillTrainConfig:
     """A config from a JSON file (any subset of fields) plus keyword overrides."""
-    data = json.loads(Path(path).read_text()) if path else {}
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    names = {f.name for f in dataclasses.fields(SkillTrainConfig)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"unknown skill training options {unknown}; known: {sorted(names)}")
-    if "hidden" in data:
-        data["hidden"] = tuple(data["hidden"])
-    return SkillTrainConfig(**data)
+    from .cli import config_from_json
+
+    return config_from_json(SkillTrainConfig, path, **overrides)
 
 
 def _rng_state(env) -> dict:

@@ -22,7 +22,6 @@ continues after a kill.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -103,15 +102,9 @@ class HERTrainConfig:
 
 def load_her_config(path: str | None, **overrides) -> HERTrainConfig:
     """A config from a JSON file (any subset of fields) plus keyword overrides."""
-    data = json.loads(Path(path).read_text()) if path else {}
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    names = {f.name for f in dataclasses.fields(HERTrainConfig)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"unknown skill training options {unknown}; known: {sorted(names)}")
-    if "hidden" in data:
-        data["hidden"] = tuple(data["hidden"])
-    return HERTrainConfig(**data)
+    from .cli import config_from_json
+
+    return config_from_json(HERTrainConfig, path, **overrides)
 
 
 class EpisodeStore:
