@@ -247,3 +247,22 @@ def test_process_parallel_cpu_envs():
         assert not torch.allclose(zones[0], zones[1])  # the workers draw their own layouts
     finally:
         env.close()
+
+
+def test_rgb_pixels_show_the_discs():
+    from torchrl.envs.utils import check_env_specs
+
+    e = _env(goal="random", pixels=True)
+    try:
+        check_env_specs(e)
+        img = e.reset()["pixels"][0]
+        assert img.shape == (128, 128, 3) and img.dtype == torch.uint8
+        from torchrl_stl.envs.maniskill import _RGBA
+
+        seen = 0
+        for rgba in _RGBA.values():  # pixels near each disc's colour (one may hide under the arm)
+            ref = torch.tensor(rgba[:3]) * 255
+            seen += int((((img.float() - ref).abs() < 60).all(-1)).sum()) > 10
+        assert seen >= 3
+    finally:
+        e.close()

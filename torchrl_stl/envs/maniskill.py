@@ -109,6 +109,14 @@ def register() -> None:
                     zone.set_pose(Pose.create_from_pq(p=xyz, q=q))
 
         @property
+        def _default_sensor_configs(self):  # the policy camera sees the whole disc area (128 x 128)
+            from mani_skill.sensors.camera import CameraConfig
+            from mani_skill.utils import sapien_utils
+
+            pose = sapien_utils.look_at([0.3, 0.22, 0.5], [-0.02, 0.0, 0.0])
+            return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=0.9, near=0.01, far=10)]
+
+        @property
         def _default_human_render_camera_configs(self):
             from mani_skill.sensors.camera import CameraConfig
             from mani_skill.utils import sapien_utils
@@ -188,6 +196,8 @@ class ManiSkillZonesEnv(EnvBase):
         obs: ``"features"`` (default, 24 values: :data:`FEATURES` (16) then, per colour, the
             zone centre minus the cube centre (2)) or ``"state"`` (ManiSkill's flat state).
         action_scale: fraction of the controller's 10 cm range one unit of action moves.
+        pixels: also observe ``"pixels"`` (the 128 x 128 RGB base camera, uint8; ManiSkill's
+            ``obs_mode="rgb"``; about 20 steps/s with Mesa's CPU Vulkan here).
         control: ``"planar"`` or ``"xyz"``.
         push_height: gripper (TCP) height of planar control, metres above the table.
         max_episode_steps: time limit (``None``: the registered 100; ``0``: none).
@@ -199,9 +209,15 @@ class ManiSkillZonesEnv(EnvBase):
     zone_radius = ZONE_RADIUS
 
     def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, obs: str = "features",
-                 action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, **kwargs):
+                 action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, pixels: bool = False,
+                 **kwargs):
         if obs not in ("features", "state"):
             raise ValueError(f"obs must be 'features' or 'state', got {obs!r}")
+        if pixels:
+            if obs != "features":
+                raise ValueError("pixels=True renders the camera instead of ManiSkill's state vector: use obs='features'")
+            kwargs["obs_mode"] = "rgb"
+        self.pixels = bool(pixels)
         if control not in ("planar", "xyz"):
             raise ValueError(f"control must be 'planar' or 'xyz', got {control!r}")
         self.control, self.push_height = control, float(push_height)
@@ -231,6 +247,9 @@ class ManiSkillZonesEnv(EnvBase):
         )
         if goal is not None:
             spec["goal"] = OneHot(C, shape=(*B, C), dtype=torch.float32, device=device)
+        if self.pixels:
+            shape = raw_obs["sensor_data"]["base_camera"]["rgb"].shape[1:]
+            spec["pixels"] = Bounded(0, 255, shape=(*B, *shape), dtype=torch.uint8, device=device)
         self.observation_spec = spec
         self.action_dim = 2 if control == "planar" else 3
         self.action_spec = Bounded(-1.0, 1.0, shape=(*B, self.action_dim), dtype=torch.float32, device=device)
@@ -282,7 +301,13 @@ class ManiSkillZonesEnv(EnvBase):
         }
         if self.goal_conditioned:
             out["goal"] = self._goal.clone()
+        if self.pixels:
+            out["pixels"] = obs["sensor_data"]["base_camera"]["rgb"].reshape(*self.batch_size, *self._pixel_shape)
         return out
+
+    @property
+    def _pixel_shape(self):
+        return self.observation_spec["pixels"].shape[len(self.batch_size):]
 
     def _resolve_set_state(self, set_state, tensordict, select_reset_only):
         return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)

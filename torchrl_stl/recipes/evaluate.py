@@ -35,7 +35,8 @@ class EvaluateConfig:
         horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
         tau: low-level steps per skill (``None``: the env's; ZoneEnv 100 as the paper, ManiSkill 50).
         closed_loop: re-plan after every high-level step.
-        eps_reach, eps_avoid: predicate thresholds.
+        eps_reach, eps_avoid: predicate thresholds (``None``: the env's; ZoneEnv 0.9 / 0.2 as the paper,
+            ManiSkill 0.9 / 0.7).
         metric_radius: radius of the SR / NoC contact test (``None``: the env's physical zone radius,
             ZoneEnv 0.25 (the original code's effective 0.5 is an option), ManiSkill 0.05).
         seed: seed of layouts, colours and planners.
@@ -55,8 +56,8 @@ class EvaluateConfig:
     horizon: int | None = None
     tau: int | None = None
     closed_loop: bool = False
-    eps_reach: float = 0.9
-    eps_avoid: float = 0.2
+    eps_reach: float | None = None
+    eps_avoid: float | None = None
     metric_radius: float | None = None
     seed: int = 0
     batch: int | None = None
@@ -106,7 +107,8 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     skills = load_skills(cfg.skills, env=cfg.env)
     dynamics = load_dynamics(cfg.dynamics, skills=skills)
     cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
-                                      for key in ("horizon", "tau", "metric_radius", "batch", "on_reach")})
+                                      for key in ("horizon", "tau", "metric_radius", "batch", "on_reach",
+                                                  "eps_reach", "eps_avoid")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
     shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
     k = skills.k
@@ -184,8 +186,8 @@ def add_parser(sub) -> None:
     p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
     p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
     p.add_argument("--closed-loop", action="store_true")
-    p.add_argument("--eps-reach", type=float, default=EvaluateConfig.eps_reach)
-    p.add_argument("--eps-avoid", type=float, default=EvaluateConfig.eps_avoid)
+    p.add_argument("--eps-reach", type=float, help="reach threshold (default: the env's, 0.9)")
+    p.add_argument("--eps-avoid", type=float, help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
     p.add_argument("--metric-radius", type=float, help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=int, help="episodes per planning batch (default: the env's)")
