@@ -266,3 +266,20 @@ def test_rgb_pixels_show_the_discs():
         assert seen >= 3
     finally:
         e.close()
+
+
+def test_shipped_push_skill_meets_its_manifest():
+    from torchrl_stl.assets import default_skills_path
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+
+    lib = SkillLibrary.load(default_skills_path("maniskill"))
+    man = lib.manifest
+    assert man["recipe"] == "torchrl_stl.recipes.train_skills_her" and man["git_commit"] and man["frames"] > 0
+    claimed = man["evaluation"]
+    assert all(r["episodes"] >= 100 and r["success_rate"] >= 0.9 for r in claimed["skills"].values())
+    res = evaluate_skills(lib, episodes=10, max_steps=claimed["max_steps"], seed=2024)["skills"]
+    pooled = sum(r["success_rate"] for r in res.values()) / len(res)
+    claim = sum(r["success_rate"] for r in claimed["skills"].values()) / len(res)
+    assert pooled >= claim - 0.15, (res, claim)  # 40 episodes: about 3 standard errors at 0.9
+

@@ -196,9 +196,9 @@ class _TD3(nn.Module):
     """TD3 (twin critics, target policy smoothing, delayed actor and targets) on the library's actor,
     with the library's critic ``V`` regressed on ``min Q(s, pi(s))``.
 
-    Written on plain tensors: on two CPU cores TorchRL's ``TD3Loss`` (vmap over the critics, tensordict
-    plumbing) cost 15 ms per update against ~4 ms here, and updates dominate the wall time next to
-    the simulator.
+    Written on plain tensors, with fused Adam: 5.9 ms per update at batch 128 on one CPU thread
+    (a first version on TorchRL's ``TD3Loss`` took about 15 ms at batch 256 with unfused Adam;
+    docs/RESULTS.md), so the updates cost about what the simulator does.
     """
 
     def __init__(self, lib, n_in: int, action_dim: int, cfg: HERTrainConfig):
