@@ -283,3 +283,24 @@ def test_shipped_push_skill_meets_its_manifest():
     claim = sum(r["success_rate"] for r in claimed["skills"].values()) / len(res)
     assert pooled >= claim - 0.15, (res, claim)  # 40 episodes: about 3 standard errors at 0.9
 
+
+
+def test_shipped_push_dynamics_meet_their_manifest(tmp_path):
+    from torchrl_stl.assets import asset_path, default_skills_path
+    from torchrl_stl.modules import SkillLibrary, VFSDynamics
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, evaluate_dynamics
+
+    skills = SkillLibrary.load(default_skills_path("maniskill"))
+    model = VFSDynamics.load(asset_path("maniskill", "dynamics"), k=skills.k, names=skills.names)
+    claimed = model.manifest["evaluation"]
+    tau = model.manifest["data"]["tau"]
+    collect(CollectConfig(transitions=12 * 6, horizon=6, tau=tau, seed=4321, env="maniskill"), tmp_path / "fresh",
+            progress=False)
+    _, fresh, _ = load_dataset(tmp_path / "fresh")
+    fit, test = fresh[:6], fresh[6:]
+    base = MeanChangeBaseline(fit["vfs"][:, :-1].reshape(-1, 4), fit["skill"].reshape(-1),
+                              fit["vfs"][:, 1:].reshape(-1, 4), 4)
+    res = evaluate_dynamics(model, test, baseline=base, horizon=6)
+    assert res["one_step"]["model_mse"] < res["one_step"]["persistence_mse"]
+    assert res["one_step"]["model_mse"] < 2.0 * claimed["one_step"]["model_mse"]
