@@ -35,8 +35,12 @@ run() { local name=$1; shift; [ -f "$OUT/$name.json" ] && { echo "skip $name (ex
 for t in phi1 phi2 phi3; do
   run "ms_stlsp_rs_${t}" --task $t --planner rs --candidates 10000
   run "ms_cem_closed_${t}" --task $t --planner cem --candidates 4000 --closed-loop
+  run "ms_exhaustive_closed_${t}" --task $t --planner exhaustive --closed-loop
+done
+for t in phi1 phi2; do  # the paper's avoid threshold 0.2 (violated at most starts here; see docs/RESULTS.md)
+  run "ms_stlsp_rs_${t}_ea0.2" --task $t --planner rs --candidates 10000 --eps-avoid 0.2
 done
 [ -f docs/case_studies/maniskill_phi2.png ] || cli plan --env maniskill --closed-loop --seed 3 \
-    "F[0,3] (red > 0.9) & F[3,6] (blue > 0.9) & G[0,6] (green < 0.2)" \
+    "F[0,3] (red > 0.9) & F[3,6] (blue > 0.9) & G[0,6] (green < 0.7)" \
     --plot docs/case_studies/maniskill_phi2.png --render docs/case_studies/maniskill_phi2_render.png \
     --json "$OUT/ms_plan_example.json"

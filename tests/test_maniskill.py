@@ -304,3 +304,16 @@ def test_shipped_push_dynamics_meet_their_manifest(tmp_path):
     res = evaluate_dynamics(model, test, baseline=base, horizon=6)
     assert res["one_step"]["model_mse"] < res["one_step"]["persistence_mse"]
     assert res["one_step"]["model_mse"] < 2.0 * claimed["one_step"]["model_mse"]
+
+
+def test_set_goal_retargets_the_reward_without_a_reset():
+    e = _env(goal="random", seed=9)
+    try:
+        td = e.reset()
+        e.place_cube(td["zone_pos"][:, 2, 0])
+        for c, expect in ((2, True), (0, False)):
+            e.set_goal(torch.nn.functional.one_hot(torch.tensor([c]), 4).float())
+            out = e.step(td.clone().set("action", torch.zeros(1, 2)))["next"]
+            assert bool(out["terminated"][0, 0]) is expect and bool(out["inside"][0, 2])
+    finally:
+        e.close()

@@ -352,6 +352,12 @@ class ManiSkillZonesEnv(EnvBase):
         out.update(reward=reached.float(), terminated=reached, truncated=trunc, done=reached | trunc)
         return TensorDict(out, batch_size=B, device=self.device)
 
+    def set_goal(self, goal: torch.Tensor) -> None:
+        """Changes the goal (one-hot ``[N, 4]``) without touching the scene: the next skill of a chain."""
+        if not self.goal_conditioned:
+            raise RuntimeError("set_goal needs a goal-conditioned env (goal='random' or a colour)")
+        self._goal = goal.reshape(*self.batch_size, -1).float().to(self.device).clone()
+
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""
         return torch.zeros((*self.batch_size, self.action_dim), device=self.device)

@@ -55,6 +55,9 @@ class HERTrainConfig:
             cheapest policy, not moving, wins.
         polyak: target networks' soft update weight (TorchRL SoftUpdate ``tau``).
         policy_delay: critic updates per actor update (TD3).
+        chain_prob: probability that an episode continues from where the previous one ended, with a
+            new goal (a disc the cube is not in), as skills run in a SkillEnv: one after another.
+        max_chain: episodes in a row without a reset at most.
         inside_fraction: extra share of each V batch with the cube already inside the goal disc,
             target 1 (the VFS meaning of "at the goal"; such states are terminal, so the critics
             never see them and V would be extrapolated there).
@@ -86,6 +89,8 @@ class HERTrainConfig:
     polyak: float = 0.05
     policy_delay: int = 2
     inside_fraction: float = 0.25
+    chain_prob: float = 0.5
+    max_chain: int = 3
     hidden: tuple = (256, 256)
     activation: str = "relu"
     capacity: int = 1_000_000
@@ -305,7 +310,8 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     env_kwargs = dict(cfg.env)
-    env = make_goal_env(cfg.env_name, 1, goal="random", max_steps=cfg.max_steps, seed=cfg.seed, **env_kwargs)
+    # no time limit of the env's own: episodes are cut at max_steps here, and chained episodes continue the scene
+    env = make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **env_kwargs)
     if getattr(env, "goal_select", None) is None:
         raise ValueError(f"{cfg.env_name}: hindsight training needs an env with goal-position blocks "
                          "(ManiSkillZonesEnv(obs='features'))")
@@ -380,9 +386,17 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
     t_start = time.perf_counter() - state["wall_s"]
     next_ckpt = (state["frames"] // cfg.checkpoint_every + 1) * cfg.checkpoint_every
     next_eval = (state["frames"] // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
-    debt, stats, stopped = 0.0, [], None
+    debt, stats, stopped, last, chain = 0.0, [], None, None, 0
     while state["frames"] < cfg.total_frames and stopped is None:
-        td = env.reset()
+        if last is not None and chain < cfg.max_chain and float(torch.rand((), generator=gen)) < cfg.chain_prob:
+            free = (~last["inside"][0]).float()  # the next goal: a disc the cube is not in
+            new = torch.multinomial(free, 1, generator=gen)
+            goal = torch.nn.functional.one_hot(new, len(env.colors)).float()
+            env.set_goal(goal)
+            td = last.select("observation", "inside", "cube_pos", "zone_pos", "tcp_pos").set("goal", goal)
+            chain += 1
+        else:
+            td, chain = env.reset(), 0
         goal_xy = (td["zone_pos"][0, :, 0] * td["goal"][0][:, None]).sum(0)
         obs_l, act_l, success = [td["observation"][0]], [], False
         for _ in range(cfg.max_steps):
@@ -405,6 +419,7 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
             if bool(td["done"].any()):
                 success = bool(td["terminated"].any())
                 break
+        last = td
         store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy)
         state["episodes"] += 1
         state["recent"] = (state["recent"] + [float(success)])[-100:]
