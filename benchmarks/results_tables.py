@@ -1,6 +1,8 @@
-"""Markdown tables of docs/results/*.json (written by benchmarks/run_experiments.sh).
+"""Markdown tables of docs/results/*.json (written by benchmarks/run_experiments.sh and
+benchmarks/run_maniskill.sh).
 
     python benchmarks/results_tables.py > /tmp/tables.md
+    python benchmarks/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
 """
 
 from __future__ import annotations
@@ -38,7 +40,26 @@ def row(label, d, paper=None):
             f"{d['planning_time_s_per_episode']:.2f} | {p} |")
 
 
+PAPER_MS = {"phi1": 0.65, "phi2": 0.33, "phi3": 0.18}  # Section IV.B: SR of STLSP on ManiSkill
+
+
+def maniskill(prefix: str = "ms_") -> int:
+    head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | "
+            "plan s / episode | paper SR |\n|---|---|---:|---|---:|---:|---:|---|")
+    print(head)
+    for t in ("phi1", "phi2", "phi3"):
+        for name, label in (("stlsp_rs", "rs, open, 10k (paper setting)"), ("cem_closed", "cem, closed, 4k/plan"),
+                            ("exhaustive_closed", "exhaustive, closed"), ("stlsp_rs", "rs, open, eps_avoid 0.2")):
+            suffix = "_ea0.2" if "0.2" in label else ""
+            if suffix and t == "phi3":
+                continue
+            print(row(f"{t} {label}", load(f"{prefix}{name}_{t}{suffix}"), (PAPER_MS[t], None)))
+    return 0
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "maniskill":
+        return maniskill(*sys.argv[2:3])
     head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | "
             "plan s / episode | paper SR / NoC |\n|---|---|---:|---|---:|---:|---:|---|")
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")

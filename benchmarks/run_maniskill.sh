@@ -2,6 +2,7 @@
 # The paper's manipulation experiment (Section IV.B) end to end on PushCubeToZones-v1, from a trained
 # push skill to Table-II-style numbers. Each stage skips when its output exists (re-run to resume).
 #   benchmarks/run_maniskill.sh [SKILL_RUN]     # default SKILL_RUN=runs/push (torchrl-stl train-skills --env maniskill)
+#   STAGE=data benchmarks/run_maniskill.sh      # only ship skill + dynamics; then run two copies to use 2 cores
 # Writes runs/ms_data, runs/ms_dyn, docs/results/ms_*.json, docs/case_studies/maniskill_*.png, and ships
 # the skill and the dynamics to torchrl_stl/assets/maniskill/ (with their manifests).
 set -euo pipefail
@@ -29,9 +30,16 @@ if [ ! -f "$A/dynamics/dynamics.pt" ]; then
       --update-manifest --json "$OUT/ms_dynamics.json"
   rm -rf "$A/dynamics" && cp -r runs/ms_dyn "$A/dynamics"
 fi
-run() { local name=$1; shift; [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
-        echo "== $name"; cli evaluate --env maniskill --episodes "$EP" "$@" --json "$OUT/$name.json.tmp" \
-        && mv "$OUT/$name.json.tmp" "$OUT/$name.json"; }
+run() {  # one evaluation row; a .tmp marks a row in progress, so two copies of this script can share the rows
+  local name=$1; shift
+  [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
+  [ -f "$OUT/$name.json.tmp" ] && { echo "skip $name (in progress elsewhere; delete a stale .tmp)"; return; }
+  echo "== $name"; touch "$OUT/$name.json.tmp"
+  if cli evaluate --env maniskill --episodes "$EP" "$@" --json "$OUT/$name.json.tmp"; then
+    mv "$OUT/$name.json.tmp" "$OUT/$name.json"
+  else rm -f "$OUT/$name.json.tmp"; return 1; fi
+}
+[ "${STAGE:-all}" = data ] && exit 0  # STAGE=data: stop once the assets are shipped
 for t in phi1 phi2 phi3; do
   run "ms_stlsp_rs_${t}" --task $t --planner rs --candidates 10000
   run "ms_cem_closed_${t}" --task $t --planner cem --candidates 4000 --closed-loop

@@ -61,6 +61,11 @@ def test_layouts_are_separated_and_keys_mirror_zone_env(env):
         assert (zp - td["cube_pos"][0]).norm(dim=-1).min() >= ZONE_RADIUS
         for key in ("observation", "goal", "inside", "zone_pos"):
             assert key in td.keys()
+        # everything within the gripper's reach at pushing height (x <= 0.13): discs x <= 0.08, cube x <= 0.06
+        box = env.raw.zone_box
+        assert bool(((zp[:, 0] >= box[0]) & (zp[:, 0] <= box[1]) & (zp[:, 1] >= box[2]) & (zp[:, 1] <= box[3])).all())
+        c, cb = td["cube_pos"][0], env.raw.cube_box
+        assert cb[0] <= float(c[0]) <= cb[1] and cb[2] <= float(c[1]) <= cb[3]
 
 
 def test_short_episode_and_truncation(env):

@@ -55,7 +55,11 @@ def register() -> None:
         zone_radius = ZONE_RADIUS
         zone_sep = 2 * ZONE_RADIUS + 0.03  # discs never overlap
         cube_clear = ZONE_RADIUS + 0.04  # the cube never starts in (or touching) a disc
-        zone_extent = (0.16, 0.2)  # disc centres in [-0.16, 0.16] x [-0.2, 0.2]
+        # Boxes (x_min, x_max, y_min, y_max) in the table frame, the robot base at x = -0.615. At the
+        # pushing height the gripper reaches x ~ 0.13 at most, so discs and cube stay where the
+        # gripper can get to every side of the cube: disc centres x <= 0.08, cube start x <= 0.06.
+        zone_box = (-0.24, 0.08, -0.2, 0.2)
+        cube_box = (-0.16, 0.06, -0.1, 0.1)
         cube_clear_tcp = 0.07  # the gripper starts above (0.01, 0.04): no cube right under it
 
         def _load_scene(self, options: dict):
@@ -76,24 +80,26 @@ def register() -> None:
             super()._initialize_episode(env_idx, options)
             with torch.device(self.device):
                 b = len(env_idx)
-                # PushCube draws the cube in [-0.1, 0.1]^2; keep it out from under the gripper's start
+                # the cube in cube_box (PushCube's own draw is replaced), not right under the gripper
                 p = self.obj.pose.p[env_idx].clone()
                 start = torch.tensor(TCP_START_XY)
+                lo, hi = torch.tensor(self.cube_box[0::2]), torch.tensor(self.cube_box[1::2])
+                bad = torch.ones(b, dtype=torch.bool)
                 for _ in range(100):
+                    p[bad, :2] = lo + torch.rand(int(bad.sum()), 2) * (hi - lo)
                     bad = (p[:, :2] - start).norm(dim=-1) < self.cube_clear_tcp
                     if not bool(bad.any()):
                         break
-                    p[bad, :2] = torch.rand(int(bad.sum()), 2) * 0.2 - 0.1
                 self.obj.set_pose(Pose.create_from_pq(p=p, q=self.obj.pose.q[env_idx]))
                 hidden = torch.zeros(b, 3)
                 hidden[:, 2] = -1.0  # PushCube's single target is not part of this task
                 self.goal_region.set_pose(Pose.create_from_pq(p=hidden))
                 cube = self.obj.pose.p[env_idx, :2]
-                ex = torch.tensor(self.zone_extent)
+                zlo, zhi = torch.tensor(self.zone_box[0::2]), torch.tensor(self.zone_box[1::2])
                 placed = torch.zeros(b, len(ZONE_COLORS), 2)
                 for j in range(len(ZONE_COLORS)):
                     for _ in range(200):
-                        cand = (torch.rand(b, 64, 2) * 2 - 1) * ex
+                        cand = zlo + torch.rand(b, 64, 2) * (zhi - zlo)
                         ok = (cand - cube[:, None]).norm(dim=-1) >= self.cube_clear
                         if j:
                             ok &= (torch.cdist(cand, placed[:, :j]) >= self.zone_sep).all(-1)
