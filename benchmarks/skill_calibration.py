@@ -116,6 +116,8 @@ def main(argv=None) -> int:
                 row[f"count_{name}"] = int(m.sum())
         thr[str(eps)] = row
     res["thresholds"] = thr
+    # how often a predicate V_j < eps already holds at an episode start (a random disc's value there)
+    res["start_fraction_below"] = {str(eps): float((v0 < eps).float().mean()) for eps in (0.2, 0.3, 0.5, 0.7)}
     print(json.dumps(res, indent=2))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")

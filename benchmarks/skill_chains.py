@@ -1,0 +1,58 @@
+"""Skills run one after another, as a plan executes them: the success of the 1st, 2nd and 3rd skill
+of random chains of distinct goals in a SkillEnv (ManiSkill: tau 50, the cube held once in its disc).
+
+    python benchmarks/skill_chains.py --skills torchrl_stl/assets/maniskill/skills --chains 100 \\
+        --json docs/bench_skill_chains_maniskill.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
+from torchrl_stl.recipes.evaluate_skills import wilson_interval  # noqa: E402
+
+
+@torch.no_grad()
+def chains(skills, n: int, length: int, seed: int, tau: int | None) -> dict:
+    env = make_skill_env(skills, 1, seed=seed, tau=tau)
+    g = torch.Generator().manual_seed(seed)
+    hits = torch.zeros(length)
+    for _ in range(n):
+        td = env.reset()
+        for pos, s in enumerate(torch.randperm(skills.k, generator=g)[:length]):
+            td["action"] = torch.nn.functional.one_hot(s, skills.k)[None]
+            td = env.step(td)["next"]
+            hits[pos] += float(td["low_level", "inside"][0, :, s].any())
+    env.env.close()
+    return {f"skill_{i + 1}": {"success_rate": float(hits[i]) / n, "ci95": list(wilson_interval(int(hits[i]), n))}
+            for i in range(length)} | {"chains": n, "tau": env.tau, "on_reach": env.on_reach, "seed": seed}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--skills")
+    p.add_argument("--env", default="maniskill", choices=["zones", "maniskill"])
+    p.add_argument("--chains", type=int, default=100)
+    p.add_argument("--length", type=int, default=3)
+    p.add_argument("--tau", type=int)
+    p.add_argument("--seed", type=int, default=123)
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    res = chains(load_skills(a.skills, env=a.env), a.chains, a.length, a.seed, a.tau)
+    print(json.dumps(res, indent=2))
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
