@@ -322,3 +322,21 @@ def test_set_goal_retargets_the_reward_without_a_reset():
             assert bool(out["terminated"][0, 0]) is expect and bool(out["inside"][0, 2])
     finally:
         e.close()
+
+
+def test_layout_streams_follow_the_env_seed_not_the_global_rng():
+    def layouts(seed, scramble):
+        e = _env(goal="random", seed=seed)
+        try:
+            out = []
+            for _ in range(3):
+                torch.manual_seed(scramble)  # whatever the process did with the global RNG
+                td = e.reset()
+                out.append(torch.cat([td["zone_pos"].flatten(), td["cube_pos"].flatten(), td["goal"].flatten()]))
+            return torch.stack(out)
+        finally:
+            e.close()
+
+    a, b, c = layouts(4, 0), layouts(4, 99), layouts(5, 0)
+    torch.testing.assert_close(a, b)
+    assert not torch.allclose(a, c)

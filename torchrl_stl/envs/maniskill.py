@@ -324,15 +324,18 @@ class ManiSkillZonesEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1)
+        # every reset is seeded from this env's generator: ManiSkill then draws the layout under a
+        # forked torch RNG, so episodes follow the env seed and not the process's global RNG
+        if self._seed is not None:
+            self.rng.manual_seed(int(self._seed))
+            self._seed = None
+        seed = int(torch.randint(2**31 - 1, (1,), generator=self.rng))
         if mask is None or bool(mask.all()):
-            seed = None
-            if self._seed is not None:
-                seed, self._seed = self._seed, None  # seed the first reset only: later ones continue the stream
             obs, info = self._env.reset(seed=seed)
             self._goal = self._draw_goal(self.batch_size[0])
         else:
             idx = mask.nonzero().squeeze(-1)
-            obs, info = self._env.reset(options={"env_idx": idx})
+            obs, info = self._env.reset(seed=seed, options={"env_idx": idx})
             self._goal[idx] = self._draw_goal(idx.numel())
         if kwargs.get("set_state") and tensordict is not None and "goal" in tensordict.keys() and self.goal_conditioned:
             self._goal = tensordict.get("goal").reshape(*self.batch_size, -1).float().to(self.device)
