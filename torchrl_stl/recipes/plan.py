@@ -101,10 +101,13 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     segs = [(t * tau, (t + 1) * tau, names[int(s)]) for t, s in enumerate(ep.skills[0, :H].tolist())]
     start = ep.robot_pos[0, 0]
     if res.get("env", "zones") == "maniskill":  # the table seen from above; the trail is the cube's
-        geometry = dict(arena=0.25, zone_radius=0.05)
+        geometry = dict(arena=0.3, zone_radius=0.05)
         heading = None
     else:
         geometry, heading = {}, ep.start_heading[0]
+    from ..envs.registry import env_defaults
+
+    eps = env_defaults(res.get("env", "zones"))
     plot_zones(ep.zone_pos[0], start, heading, colors=names, trail=ep.robot_pos[0, : H * tau + 1],
                segments=segs, ax=ax, **geometry)
     import textwrap
@@ -114,8 +117,8 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
         col = COLOR_HEX.get(name, name)
         ax2.plot(range(H + 1), ep.vfs[0, : H + 1, c].numpy(), "-o", ms=2.5, color=col, label=name)
         ax2.plot(range(H + 1), ep.predicted_vfs[0, : H + 1, c].numpy(), "--", lw=0.9, color=col)
-    ax2.axhline(0.9, ls=":", lw=0.8, color="green")
-    ax2.axhline(0.2, ls=":", lw=0.8, color="purple")
+    ax2.axhline(eps["eps_reach"], ls=":", lw=0.8, color="green")
+    ax2.axhline(eps["eps_avoid"], ls=":", lw=0.8, color="purple")
     ax2.set_xlabel("high-level step (solid: realised VFS, dashed: predicted)", fontsize=8)
     ax2.set_ylim(0, 1.02)
     ax2.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, 1.25))
