@@ -31,7 +31,7 @@ def env_defaults(name: str) -> dict:
 def make_goal_env(name: str, batch: int, *, goal, max_steps: int | None, seed: int, **kwargs):
     """A batched low-level env: ``ZoneEnv([batch], ...)`` or ``ManiSkillZonesEnv(batch, ...)``.
 
-    ``max_steps`` is the time limit (ManiSkill: its ``max_episode_steps``; ``None`` keeps its own).
+    ``max_steps`` is the time limit (ManiSkill: its ``max_episode_steps``; ``None`` keeps its own, ``0`` none).
     """
     if name == "zones":
         from .zones import ZoneEnv

@@ -1,4 +1,4 @@
-"""Recipe: goal-position skills with TorchRL's TD3 loss and hindsight relabeling (ManiSkill pushing).
+"""Recipe: goal-position skills with TD3 and hindsight relabeling (ManiSkill pushing).
 
 Where one environment step is expensive (ManiSkill on the CPU: one simulated env per process, a
 few hundred steps per second) on-policy PPO is out of reach; an off-policy learner reuses every
