@@ -23,7 +23,7 @@ class SkillEnv(EnvBase):
     policy for ``tau`` low-level steps (no reset when the goal is reached) and observes the VFS
     ``"vfs" = [V_1, ..., V_k]`` of the final low-level observation, next to the low-level state
     keys. The low-level trajectory of the step is recorded under ``("low_level", key)`` with shape
-    ``[*B, tau, ...]`` for every key of ``record`` (by default ``"robot_pos"`` and ``"inside"``),
+    ``[*B, tau, ...]`` for every key of ``record`` (by default the tracked position and ``"inside"``),
     so metrics and plots can be computed after an episode.
 
     Args:
