@@ -136,7 +136,7 @@ def register() -> None:
         def evaluate(self):
             zp = self.zone_positions()
             d = (self.obj.pose.p[:, None, :2] - zp).norm(dim=-1)
-            on_table = self.obj.pose.p[..., 2] < self.cube_half_size + 5e-3
+            on_table = self.obj.pose.p[..., 2] < ON_TABLE_Z
             return {"in_zone": (d < self.zone_radius) & on_table[:, None], "zone_dist": d}
 
         def _get_obs_extra(self, info: dict):
@@ -176,6 +176,8 @@ def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_po
 # The "features" observation: what a pusher needs, in the table frame (metres, m/s).
 FEATURES = ("tcp_xyz", "cube_xyz", "cube_minus_tcp", "cube_yaw_sincos4", "tcp_vel", "cube_vel_xy")
 SHARED_DIM = 16  # sizes 3 + 3 + 3 + 2 + 3 + 2
+CUBE_XY, CUBE_Z = slice(3, 5), 5  # where the cube's position sits in the features
+ON_TABLE_Z = 0.02 + 5e-3  # cube centre height below which it counts as on the table (in_zone)
 ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
 
 

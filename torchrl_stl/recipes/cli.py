@@ -173,3 +173,19 @@ def config_from_json(cls, path: str | None, **overrides):
         if isinstance(val, list) and isinstance(fields[key].default, tuple):
             data[key] = tuple(val)
     return cls(**data)
+
+
+def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
+    """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default zones."""
+    from ..envs.registry import ENV_NAMES
+
+    kwargs.setdefault("default", "zones")
+    p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default {kwargs['default'] or 'zones'})", **kwargs)
+
+
+def add_execution_arguments(p) -> None:
+    """``--env``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's ENV_DEFAULTS)."""
+    add_env_argument(p)
+    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")

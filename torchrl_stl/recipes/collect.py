@@ -175,13 +175,15 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
 
 
 def add_parser(sub) -> None:
+    from .cli import add_env_argument
+
     p = sub.add_parser("collect", help="collect VFS transitions with random skills (replay buffer on disk)")
     p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
     p.add_argument("--transitions", type=int, default=CollectConfig.transitions)
     p.add_argument("--horizon", type=int, default=CollectConfig.horizon)
     p.add_argument("--num-envs", type=int, default=CollectConfig.num_envs)
     p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    p.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped skills (default zones)")
+    add_env_argument(p, "whose shipped skills")
     p.add_argument("--seed", type=int, default=CollectConfig.seed)
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
 

@@ -174,17 +174,15 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
 
 
 def add_parser(sub) -> None:
+    from .cli import add_execution_arguments
+
     p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "exhaustive", "vfs"])
     p.add_argument("--candidates", type=int, default=EvaluateConfig.candidates)
     p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
-    p.add_argument("--env", default="zones", choices=["zones", "maniskill"],
-                   help="whose shipped skills and dynamics to use (default zones)")
-    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
-    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
+    add_execution_arguments(p)
     p.add_argument("--closed-loop", action="store_true")
     p.add_argument("--eps-reach", type=float, help="reach threshold (default: the env's, 0.9)")
     p.add_argument("--eps-avoid", type=float, help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")

@@ -130,16 +130,14 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 
 
 def add_parser(sub) -> None:
+    from .cli import add_execution_arguments
+
     p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
     p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi", "exhaustive"])
     p.add_argument("--candidates", type=int, default=PlanConfig.candidates)
     p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
-    p.add_argument("--env", default="zones", choices=["zones", "maniskill"],
-                   help="whose shipped skills and dynamics to use (default zones)")
-    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
-    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's)")
-    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
+    add_execution_arguments(p)
     p.add_argument("--closed-loop", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])

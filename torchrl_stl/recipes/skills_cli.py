@@ -74,9 +74,11 @@ def plot_value_maps(skills, *, seed: int = 0, resolution: int = 60, out: str = "
 
 
 def add_parsers(sub) -> None:
+    from .cli import add_env_argument
+
     e = sub.add_parser("evaluate-skills", help="success rate and steps to reach of each skill")
     e.add_argument("--skills", help="skill folder (default: the shipped asset of --env)")
-    e.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped skills (default zones)")
+    add_env_argument(e, "whose shipped skills")
     e.add_argument("--episodes", type=int, default=1000)
     e.add_argument("--max-steps", type=int, help="low-level steps per episode (default: the env's, zones 500, "
                                                   "maniskill 50 = one skill execution)")

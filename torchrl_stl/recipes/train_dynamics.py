@@ -180,6 +180,8 @@ def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, h
 
 
 def add_parsers(sub) -> None:
+    from .cli import add_env_argument
+
     t = sub.add_parser("train-dynamics", help="train the VFS dynamics model on a collected dataset")
     t.add_argument("--data", default="runs/data")
     t.add_argument("--out", default="runs/dynamics")
@@ -213,7 +215,7 @@ def add_parsers(sub) -> None:
 
     e = sub.add_parser("evaluate-dynamics", help="one-step and open-loop errors on fresh episodes vs baselines")
     e.add_argument("--model", help="dynamics folder (default: the shipped asset of --env)")
-    e.add_argument("--env", default="zones", choices=["zones", "maniskill"], help="whose shipped assets (default zones)")
+    add_env_argument(e, "whose shipped assets")
     e.add_argument("--data", help="dataset whose training split fits the mean-change baseline (default: a fresh "
                                    "collection of --fit-episodes)")
     e.add_argument("--episodes", type=int, default=500, help="fresh held-out episodes to collect and score")

@@ -251,13 +251,15 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 
 
 def add_parser(sub) -> None:
+    from .cli import add_env_argument
+
     p = sub.add_parser("train-skills", help="train goal-reaching skills (ZoneEnv: PPO; ManiSkill: TD3 + HER)")
     p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
     p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--total-frames", type=int)
     p.add_argument("--num-envs", type=int)
-    p.add_argument("--env", dest="env_name", choices=["zones", "maniskill"], help="low-level env (default zones)")
+    add_env_argument(p, "low-level env", dest="env_name", default=None)
     p.add_argument("--algo", choices=["ppo", "her"],
                    help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
                         "relabeling, HERTrainConfig; --num-envs does not apply)")

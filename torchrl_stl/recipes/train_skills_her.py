@@ -30,6 +30,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from ..envs.maniskill import CUBE_XY, CUBE_Z
+
 __all__ = ["HERTrainConfig", "train_skills_her", "EpisodeStore", "load_her_config"]
 
 log = logging.getLogger(__name__)
@@ -162,8 +164,8 @@ class EpisodeStore:
         her = torch.rand(n, generator=generator) < her_ratio
         eh, th, Lh = e[her], t[her], L[her]
         f = th[:, None] + 1 + (torch.rand(len(eh), tries, generator=generator) * (Lh - th)[:, None]).long()  # [t+1, L]
-        cand = self.obs[eh[:, None], f, 3:5]  # achieved cube positions (features layout)
-        ok = (cand - self.obs[eh, th, 3:5][:, None]).norm(dim=-1) >= min_distance
+        cand = self.obs[eh[:, None], f, CUBE_XY]  # achieved cube positions
+        ok = (cand - self.obs[eh, th, CUBE_XY][:, None]).norm(dim=-1) >= min_distance
         first = ok.to(torch.int8).argmax(-1)
         chosen = cand[torch.arange(len(eh)), first]
         has = ok.any(-1)
@@ -286,7 +288,7 @@ class _TD3(nn.Module):
 
 def relabel(obs: torch.Tensor, goal_xy: torch.Tensor, shared: int, block: int, groups: int):
     """``(observation, goal one-hot)`` whose goal block 0 is ``goal_xy`` minus the cube position."""
-    rel = goal_xy - obs[:, 3:5]
+    rel = goal_xy - obs[:, CUBE_XY]
     out = torch.zeros(obs.shape[0], shared + block * groups)
     out[:, :shared] = obs[:, :shared]
     out[:, shared : shared + 2] = rel
@@ -300,7 +302,7 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
     ``skills/`` (the library with its manifest) and ``logs/`` to ``out``."""
     from tqdm.auto import tqdm
 
-    from ..envs.maniskill import ZONE_RADIUS
+    from ..envs.maniskill import ON_TABLE_Z, ZONE_RADIUS
     from ..envs.registry import make_goal_env
     from ..modules.skills import SkillLibrary
     from .evaluate_skills import evaluate_skills
@@ -370,7 +372,7 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
         o, a, o2, g = store.sample(cfg.batch, cfg.her_ratio, gen, min_distance=ZONE_RADIUS)
         obs, onehot = relabel(o, g, shared, block, groups)
         nobs, _ = relabel(o2, g, shared, block, groups)
-        hit = ((o2[:, 3:5] - g).norm(dim=-1) < ZONE_RADIUS) & (o2[:, 5] < 0.025)
+        hit = ((o2[:, CUBE_XY] - g).norm(dim=-1) < ZONE_RADIUS) & (o2[:, CUBE_Z] < ON_TABLE_Z)
         state["updates"] += 1
         return td3.update(obs, onehot, a, nobs, hit.float(), actor_turn=state["updates"] % cfg.policy_delay == 0,
                           generator=gen)
