@@ -2,8 +2,12 @@
 
 Every episode draws a fresh random layout and random distinct colours for the roles i, j, k of
 the task template (seeded), plans with the chosen planner on the learned VFS dynamics, executes
-the skills in the real low-level env (ZoneEnv or ManiSkill; open or closed loop) and scores SR, strict SR, NoC and the
-realised robustness. Episodes run in batches: one planning call plans every episode of a batch.
+the skills in the real low-level env (ZoneEnv or ManiSkill; open or closed loop) and scores SR, strict SR, NoC, the
+realised robustness, and the ground-truth task success (the formula on the physical low-level trace,
+:func:`torchrl_stl.metrics.task_success`). Episodes run in batches: one planning call plans every episode of a batch.
+
+``--trajectories PATH`` keeps the physical traces (:data:`TRAJECTORY_KEYS`) for re-scoring, e.g. at
+another zone radius (:func:`trajectories_task_success`).
 """
 
 from __future__ import annotations
@@ -12,12 +16,19 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
 
 import torch
 
-__all__ = ["EvaluateConfig", "evaluate", "make_planner"]
+__all__ = ["EvaluateConfig", "evaluate", "make_planner", "TRAJECTORY_KEYS", "check_output_file",
+           "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
-log = logging.getLogger(__name__)
+# The keys of a --trajectories file (torch.save of a dict).
+TRAJECTORY_KEYS = ("robot_pos", "zone_pos", "colors", "roles", "tau", "horizon", "radius", "task", "formula")
+
+METRICS_LEGEND = ("SR = reach zones entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
+                  "in avoid zones; task success = the formula on the physical trace (reach: inside, avoid: outside)")
 
 
 @dataclass
@@ -46,6 +57,8 @@ class EvaluateConfig:
         dtype: ``float32`` or ``bfloat16`` model inference.
         chunk_rows: rows (episodes x candidates) rolled out at once.
         skills, dynamics: asset folders (default: the shipped ones).
+        trajectories: write the physical traces here (``torch.save``, keys :data:`TRAJECTORY_KEYS`);
+            the folder must exist (checked before the run).
     """
 
     task: str = "phi1"
@@ -67,6 +80,97 @@ class EvaluateConfig:
     env: str = "zones"
     skills: str | None = None
     dynamics: str | None = None
+    trajectories: str | None = None
+
+
+def check_output_file(path: str | None, *, option: str = "--trajectories") -> None:
+    """Raises :class:`~torchrl_stl.recipes.cli.UserError` unless ``path`` can be written: its folder
+    exists and it is not itself a folder (``None`` passes)."""
+    from .cli import UserError
+
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{option} {path}: is a folder; give a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UserError(f"{option} {path}: folder {parent} does not exist")
+
+
+def save_trajectories(path: str | Path, *, robot_pos: torch.Tensor, zone_pos: torch.Tensor, colors: Sequence[str],
+                      roles: torch.Tensor, tau: int, horizon: int, radius: float, task: str, formula: str) -> Path:
+    """Writes the physical traces of a batch of episodes (``torch.save`` of a dict of :data:`TRAJECTORY_KEYS`).
+
+    Args:
+        robot_pos: ``[E, H * tau + 1, 2]`` tracked positions, start included (the cube in ManiSkill).
+        zone_pos: ``[E, C, Z, 2]`` zone centres.
+        colors: the ``C`` colour names.
+        roles: ``[E, 3]`` colour index bound to roles ``i, j, k`` (``-1``: the role is not used).
+        tau, horizon: low-level steps per skill, high-level steps.
+        radius: the zone radius of the metrics.
+        task, formula: the task name and the formula (template) text.
+
+    Returns:
+        The path.
+    """
+    E = robot_pos.shape[0]
+    if robot_pos.shape != (E, horizon * tau + 1, 2):
+        raise ValueError(f"robot_pos must be [E, H * tau + 1, 2] = [{E}, {horizon * tau + 1}, 2], "
+                         f"got {tuple(robot_pos.shape)}")
+    if zone_pos.shape[:2] != (E, len(colors)) or roles.shape != (E, 3):
+        raise ValueError(f"zone_pos {tuple(zone_pos.shape)} / roles {tuple(roles.shape)} do not match E = {E}, "
+                         f"C = {len(colors)}")
+    data = {"robot_pos": robot_pos.detach().cpu().float(), "zone_pos": zone_pos.detach().cpu().float(),
+            "colors": [str(c) for c in colors], "roles": roles.detach().cpu().long(), "tau": int(tau),
+            "horizon": int(horizon), "radius": float(radius), "task": str(task), "formula": str(formula)}
+    torch.save(data, path)
+    return Path(path)
+
+
+def load_trajectories(path: str | Path) -> dict:
+    """Reads a ``--trajectories`` file (see :func:`save_trajectories`); checks its keys."""
+    data = torch.load(path, weights_only=True)
+    missing = [k for k in TRAJECTORY_KEYS if k not in data]
+    if missing:
+        raise ValueError(f"{path}: not a trajectories file (missing {missing})")
+    return data
+
+
+def trajectories_task_success(data: dict, *, radius: float | None = None) -> dict:
+    """Ground-truth task success of a ``--trajectories`` record, re-scored at ``radius``.
+
+    Args:
+        data: the dict of :func:`load_trajectories`.
+        radius: zone radius (``None``: the record's).
+
+    Returns:
+        ``{"task_success": [E] bool, "physical_robustness": [E], "task_success_rate": float, "radius": float}``.
+
+    Examples:
+        >>> data = {"robot_pos": torch.tensor([[[0.6, 0.0], [0.3, 0.0], [0.1, 0.0]]]),
+        ...         "zone_pos": torch.tensor([[[[0.0, 0.0]], [[0.0, 5.0]]]]), "colors": ["red", "blue"],
+        ...         "roles": torch.tensor([[-1, -1, -1]]), "tau": 1, "horizon": 2, "radius": 0.05,
+        ...         "task": "F[0,2] (red > 0.9)", "formula": "F[0,2] (red > 0.9)"}
+        >>> trajectories_task_success(data)["task_success_rate"], trajectories_task_success(data, radius=0.25)["task_success_rate"]
+        (0.0, 1.0)
+    """
+    from ..metrics import physical_robustness
+    from ..stl import parse
+    from ..tasks import ROLES
+
+    r = float(data["radius"] if radius is None else radius)
+    roles = torch.as_tensor(data["roles"], dtype=torch.long)
+    if (roles >= 0).any():  # a role template
+        phi = parse(data["formula"], signals=ROLES)
+        rho = physical_robustness(phi, data["robot_pos"], data["zone_pos"], tau=int(data["tau"]), radius=r,
+                                  roles=roles)
+    else:
+        phi = parse(data["formula"], signals=tuple(data["colors"]))
+        rho = physical_robustness(phi, data["robot_pos"], data["zone_pos"], tau=int(data["tau"]), radius=r)
+    ok = rho > 0
+    return {"task_success": ok, "physical_robustness": rho,
+            "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan"), "radius": r}
 
 
 def make_planner(name: str, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
@@ -98,11 +202,13 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
 
     from ..envs import VFSWorldModelEnv
     from ..execute import run_episodes
-    from ..metrics import episode_metrics, inside_zones, mean_ci
+    from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
+                           verdict_confusion)
     from ..tasks import ROLES, RoleSTLObjective, make_task
     from .evaluate_skills import wilson_interval
     from .loading import load_dynamics, load_skills, make_skill_env, resolve
 
+    check_output_file(cfg.trajectories)  # before the long run
     torch.set_num_threads(1)
     skills = load_skills(cfg.skills, env=cfg.env)
     dynamics = load_dynamics(cfg.dynamics, skills=skills)
@@ -115,6 +221,8 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
     g = torch.Generator().manual_seed(cfg.seed)
     per, times, evals = [], [], 0
+    kept = {"robot_pos": [], "zone_pos": [], "roles": []}
+    unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
                unit="episode", disable=not progress)
     t_start = time.perf_counter()
@@ -140,11 +248,20 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         m = episode_metrics(inside, reach, avoid)
         realised = stl(ep.vfs[:, None])[:, 0]
         predicted = stl(ep.predicted_vfs[:, None])[:, 0]
+        roles = assign.clone()
+        roles[:, unused] = -1
+        physical = physical_robustness(template.formula, ep.robot_pos, ep.zone_pos, tau=cfg.tau,
+                                       radius=cfg.metric_radius, roles=roles)
+        if cfg.trajectories:
+            kept["robot_pos"].append(ep.robot_pos)
+            kept["zone_pos"].append(ep.zone_pos)
+            kept["roles"].append(roles)
         for i in range(B):
             per.append({"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
                         "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
                         "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
                         "predicted_robustness": float(predicted[i]),
+                        "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
                         "skills": [skills.names[s] for s in ep.skills[i].tolist()]})
         times.extend(ep.plan_time_s)
         evals += ep.evaluations * B
@@ -159,6 +276,14 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     rr = mean_ci([p["realised_robustness"] for p in per])
     pr = mean_ci([p["predicted_robustness"] for p in per])
     wall = time.perf_counter() - t_start
+    task_ok = torch.tensor([p["task_success"] for p in per], dtype=torch.bool)
+    n_ok = int(task_ok.sum())
+    predicted_rho = [p["predicted_robustness"] for p in per]
+    realised_rho = [p["realised_robustness"] for p in per]
+    if cfg.trajectories:
+        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
+                          colors=skills.names, roles=torch.cat(kept["roles"]), tau=cfg.tau, horizon=cfg.horizon,
+                          radius=cfg.metric_radius, task=cfg.task, formula=str(template.formula))
     return {
         "env": skills.meta.get("env_name", "zones"),
         "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
@@ -167,6 +292,12 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
         "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
         "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
+        "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
+        "task_success_radius": cfg.metric_radius,
+        "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
+        "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
+        "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
+        "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
         "evaluations_per_episode": evals / n, "wall_s": wall,
         "config": dataclasses.asdict(cfg), "per_episode": per,
@@ -193,6 +324,8 @@ def add_parser(sub) -> None:
     p.add_argument("--skills")
     p.add_argument("--dynamics")
     p.add_argument("--json")
+    p.add_argument("--trajectories", metavar="PATH",
+                   help="write the physical traces (torch.save dict: robot_pos, zone_pos, roles, ...) here")
 
     def _run(args):
         from ..modules.planners import PlanningError
@@ -203,7 +336,8 @@ def add_parser(sub) -> None:
                              iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                              closed_loop=args.closed_loop, eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                              metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
-                             on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics)
+                             on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
+                             trajectories=args.trajectories)
         try:
             res = evaluate(cfg)
         except (STLSyntaxError, PlanningError) as e:
@@ -216,6 +350,13 @@ def add_parser(sub) -> None:
         print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "
               f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
               f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
+        tlo, thi = res["task_success_rate_ci95"]
+        print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the physical trace, "
+              f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted {res['verdict_agreement']:.2f}, "
+              f"realised VFS {res['realised_verdict_agreement']:.2f}")
+        print(f"  ({METRICS_LEGEND})")
+        if args.trajectories:
+            print(f"  trajectories {args.trajectories}")
         _write_json(args.json, res)
         return 0
 

@@ -3,7 +3,9 @@
 On the shipped assets by default (``--env zones`` or ``--env maniskill``): a random layout
 (``--seed``), the formula over the colour channels, a planner on the learned VFS dynamics,
 execution in the real env (open loop, or closed loop with ``--closed-loop``), and a picture in the
-style of the paper's Fig. 4 (ManiSkill: plus a rendered camera frame with ``--render``).
+style of the paper's Fig. 4 (ManiSkill: plus a rendered camera frame with ``--render``). Beside
+the verdict on the VFS it reports the ground truth: the formula on the physical low-level trace
+(:func:`torchrl_stl.metrics.task_success`); ``--trajectories PATH`` keeps that trace.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class PlanConfig:
     skills: str | None = None
     dynamics: str | None = None
     render: str | None = None  # ManiSkill: write the final camera frame here (PNG)
+    trajectories: str | None = None  # write the physical trace here (evaluate's format, E = 1, roles -1)
 
 
 def plan_and_run(cfg: PlanConfig) -> dict:
@@ -43,12 +46,13 @@ def plan_and_run(cfg: PlanConfig) -> dict:
 
     from ..envs import VFSWorldModelEnv
     from ..execute import run_episodes
-    from ..metrics import inside_zones
+    from ..metrics import inside_zones, physical_robustness
     from ..modules.planners import STLObjective
     from ..stl import parse
-    from .evaluate import make_planner
+    from .evaluate import check_output_file, make_planner, save_trajectories
     from .loading import load_dynamics, load_skills, make_skill_env, resolve
 
+    check_output_file(cfg.trajectories)  # before the run
     torch.set_num_threads(1)
     skills = load_skills(cfg.skills, env=cfg.env)
     dynamics = load_dynamics(cfg.dynamics, skills=skills)
@@ -71,11 +75,17 @@ def plan_and_run(cfg: PlanConfig) -> dict:
         hits = inside[:, c].nonzero()
         first_visit[name] = int(hits[0]) + 1 if hits.numel() else None
     realised = float(phi.robustness(ep.vfs[0]))
+    physical = float(physical_robustness(phi, ep.robot_pos, ep.zone_pos, tau=cfg.tau, radius=cfg.metric_radius)[0])
+    if cfg.trajectories:
+        save_trajectories(cfg.trajectories, robot_pos=ep.robot_pos, zone_pos=ep.zone_pos, colors=skills.names,
+                          roles=torch.full((1, 3), -1, dtype=torch.long), tau=cfg.tau, horizon=cfg.horizon,
+                          radius=cfg.metric_radius, task=str(phi), formula=str(phi))
     return {
         "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
         "plan": [skills.names[i] for i in ep.skills[0].tolist()],
         "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
         "realised_robustness": realised, "satisfied": realised > 0,
+        "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
         "env": skills.meta.get("env_name", "zones"), "horizon": cfg.horizon, "tau": cfg.tau,
@@ -146,6 +156,8 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", help="write a Fig. 4 style picture here")
     p.add_argument("--render", help="ManiSkill: write the final camera frame here (PNG)")
     p.add_argument("--json")
+    p.add_argument("--trajectories", metavar="PATH",
+                   help="write the physical trace (torch.save dict, the format of evaluate --trajectories) here")
 
     def _run(args):
         from ..modules.planners import PlanningError
@@ -155,7 +167,8 @@ def add_parser(sub) -> None:
         cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
                          seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
-                         dynamics=args.dynamics, render=args.render)
+                         dynamics=args.dynamics, render=args.render,
+                         trajectories=args.trajectories)
         try:
             res = plan_and_run(cfg)
         except STLSyntaxError as e:
@@ -171,6 +184,9 @@ def add_parser(sub) -> None:
               f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
         print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
               f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
+        print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
+              f"(robustness {res['physical_robustness']:+.3f} m; reach = inside a zone, avoid = outside, "
+              f"bounds x tau = {res['tau']})")
         visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
             ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
         print(f"visits     {visits or 'none'} (low-level steps; zone radius {res['metric_radius']})")
@@ -178,6 +194,8 @@ def add_parser(sub) -> None:
             print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
         if res["rendered"]:
             print(f"rendered   {res['rendered']}")
+        if args.trajectories:
+            print(f"trajectory {args.trajectories}")
         out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
         out["needed_steps"] = "inf" if need == float("inf") else need
         _write_json(args.json, out)
