@@ -3,10 +3,18 @@ benchmarks/run_maniskill.sh).
 
     python benchmarks/results_tables.py > /tmp/tables.md
     python benchmarks/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
+    python benchmarks/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
+    python benchmarks/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
+
+"task success" is the ground truth of `evaluate` (the formula on the physical trace, at the run's
+radius), "agreement" the fraction of episodes whose predicted verdict (plan robustness > 0) equals
+it; "-" where a results JSON predates them. With `--trajectories DIR`, each row's
+`DIR/<name>.pt` (`evaluate --trajectories`) is re-scored at every `--radius`.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -30,60 +38,117 @@ def fmt_ci(lo, hi, digits=2):
     return f"[{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def row(label, d, paper=None):
+TRAJ_DIR: Path | None = None  # --trajectories
+RADII: tuple[float, ...] = ()  # --radius, with --trajectories
+
+
+def opt(d, key, fmt="{:.2f}"):
+    """``d[key]`` formatted, or "-" where the JSON lacks it."""
+    return "-" if d is None or d.get(key) is None else fmt.format(d[key])
+
+
+def rescored(name, radius):
+    """Task success of ``TRAJ_DIR/<name>.pt`` at ``radius`` ("-" if there is no such file)."""
+    p = None if TRAJ_DIR is None else TRAJ_DIR / f"{name}.pt"
+    if p is None or not p.exists():
+        return "-"
+    from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+
+    return f"{trajectories_task_success(load_trajectories(p), radius=radius)['task_success_rate']:.2f}"
+
+
+def gt_head():
+    cols = "task success | " + "".join(f"task success r={r:g} | " for r in RADII) + "agreement | "
+    return cols, "---:|" * (2 + len(RADII))
+
+
+def head(last="paper SR / NoC"):
+    cols, align = gt_head()
+    return (f"| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | {cols}"
+            f"plan s / episode | {last} |\n|---|---|---:|---|---:|---:|{align}---:|---|")
+
+
+def row(label, d, paper=None, name=None):
     if d is None:
-        return f"| {label} | (not run) | | | | | | |"
+        return f"| {label} | (not run) |" + " |" * (8 + len(RADII))
     p = "" if paper is None else f"{paper[0]:.2f} / {'-' if paper[1] is None else f'{paper[1]:.1f}'}"
+    gt = f"{opt(d, 'task_success_rate')} | " + "".join(f"{rescored(name, r)} | " for r in RADII)
     return (f"| {label} | {d['success_rate']:.2f} {fmt_ci(*d['success_rate_ci95'])} | {d['strict_success_rate']:.2f} | "
             f"{d['noc_mean']:.1f} {fmt_ci(*d['noc_ci95'], digits=1)} | {d['realised_robustness_mean']:+.3f} | "
-            f"{d['realised_satisfaction_rate']:.2f} | "
+            f"{d['realised_satisfaction_rate']:.2f} | {gt}{opt(d, 'verdict_agreement')} | "
             f"{d['planning_time_s_per_episode']:.2f} | {p} |")
+
+
+def named_row(label, name, paper=None):
+    return row(label, load(name), paper, name)
 
 
 PAPER_MS = {"phi1": 0.65, "phi2": 0.33, "phi3": 0.18}  # Section IV.B: SR of STLSP on ManiSkill
 
 
 def maniskill(prefix: str = "ms_") -> int:
-    head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | "
-            "plan s / episode | paper SR |\n|---|---|---:|---|---:|---:|---:|---|")
-    print(head)
+    print(head("paper SR"))
     for t in ("phi1", "phi2", "phi3"):
         for name, label in (("stlsp_rs", "rs, open, 10k (paper setting)"), ("cem_closed", "cem, closed, 4k/plan"),
                             ("exhaustive_closed", "exhaustive, closed"), ("stlsp_rs", "rs, open, eps_avoid 0.2")):
             suffix = "_ea0.2" if "0.2" in label else ""
             if suffix and t == "phi3":
                 continue
-            print(row(f"{t} {label}", load(f"{prefix}{name}_{t}{suffix}"), (PAPER_MS[t], None)))
+            print(named_row(f"{t} {label}", f"{prefix}{name}_{t}{suffix}", (PAPER_MS[t], None)))
     return 0
 
 
-def main() -> int:
-    if len(sys.argv) > 1 and sys.argv[1] == "maniskill":
-        return maniskill(*sys.argv[2:3])
-    head = ("| run | SR [95% CI] | strict SR | NoC [95% CI] | realised rho | STL satisfied (real VFS) | "
-            "plan s / episode | paper SR / NoC |\n|---|---|---:|---|---:|---:|---:|---|")
+def ground_truth(paths, radii) -> int:
+    """Task success of ``evaluate --trajectories`` files at each radius (a Markdown table)."""
+    from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+
+    print("| file | task | episodes | " + " | ".join(f"task success r={r:g}" for r in radii) + " |")
+    print("|---|---|---:|" + "---:|" * len(radii))
+    for p in paths:
+        data = load_trajectories(p)
+        rates = [trajectories_task_success(data, radius=r)["task_success_rate"] for r in radii]
+        print(f"| {Path(p).name} | {data['task']} | {data['robot_pos'].shape[0]} | "
+              + " | ".join(f"{x:.2f}" for x in rates) + " |")
+    return 0
+
+
+def main(argv=None) -> int:
+    global TRAJ_DIR, RADII
+    ap = argparse.ArgumentParser(description="Markdown tables of docs/results/*.json")
+    ap.add_argument("mode", nargs="?", default="paper", help="paper (default) | maniskill [PREFIX] | gt FILE...")
+    ap.add_argument("args", nargs="*", help="maniskill: the file prefix (ms_); gt: trajectories files")
+    ap.add_argument("--trajectories", metavar="DIR", help="re-score DIR/<name>.pt at each --radius (extra columns)")
+    ap.add_argument("--radius", type=float, nargs="+", help="radii for --trajectories (default 0.5) or gt (0.25 0.5)")
+    a = ap.parse_args(argv)
+    if a.mode == "gt":
+        return ground_truth(a.args, a.radius or [0.25, 0.5])
+    if a.trajectories:
+        TRAJ_DIR, RADII = Path(a.trajectories), tuple(a.radius or [0.5])
+    if a.mode == "maniskill":
+        return maniskill(*a.args[:1])
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")
-    print(head)
+    print(head())
     for t in ("phi1", "phi2", "phi3"):
-        print(row(f"STLSP (rs) {t}", load(f"t2_stlsp_rs_{t}"), PAPER[("rs", t)]))
-        print(row(f"VFS baseline {t}", load(f"t2_vfs_{t}"), PAPER[("vfs", t)]))
+        print(named_row(f"STLSP (rs) {t}", f"t2_stlsp_rs_{t}", PAPER[("rs", t)]))
+        print(named_row(f"VFS baseline {t}", f"t2_vfs_{t}", PAPER[("vfs", t)]))
     print("\n### Beyond the paper (2 x 256 dynamics, 100 episodes per row)\n")
-    print(head)
+    print(head())
     for t in ("phi1", "phi2", "phi3"):
         for name, label in (("small_rs", "rs, open, 10k"), ("small_cem", "cem, open, 10k"),
                             ("small_mppi", "mppi, open, 10k"), ("small_cem_closed", "cem, closed, 4k/plan")):
-            print(row(f"{t} {label}", load(f"{name}_{t}"), PAPER[("rs", t)]))
+            print(named_row(f"{t} {label}", f"{name}_{t}", PAPER[("rs", t)]))
     print("\n### Table I (phi1, random shooting 10k, 2 x 256 dynamics, 100 episodes per cell)\n")
-    print("| eps_reach | eps_avoid | SR | strict SR | NoC | paper SR / NoC (10 episodes) |\n|---:|---:|---:|---:|---:|---|")
+    print("| eps_reach | eps_avoid | SR | strict SR | NoC | task success | agreement | paper SR / NoC (10 episodes) |\n"
+          "|---:|---:|---:|---:|---:|---:|---:|---|")
     for er in (0.7, 0.8, 0.9):
         for ea in (0.3, 0.2, 0.1):
             d = load(f"t1_rs_er{er}_ea{ea}")
             ps, pn = PAPER_T1[(er, ea)]
             if d is None:
-                print(f"| {er} | {ea} | (not run) | | | {ps} / {pn} |")
+                print(f"| {er} | {ea} | (not run) | | | | | {ps} / {pn} |")
             else:
                 print(f"| {er} | {ea} | {d['success_rate']:.2f} | {d['strict_success_rate']:.2f} | {d['noc_mean']:.1f} | "
-                      f"{ps} / {pn} |")
+                      f"{opt(d, 'task_success_rate')} | {opt(d, 'verdict_agreement')} | {ps} / {pn} |")
     return 0
 
 
