@@ -20,7 +20,8 @@ class EpisodeBatch:
         predicted_vfs: ``[B, H + 1, k]`` the first plan's predicted VFS trajectory.
         predicted_robustness: ``[B]`` objective of the first plan.
         robot_pos: ``[B, H * tau + 1, 2]`` low-level trail (start included) of the tracked position
-            (the env's ``position_key``: the robot in ZoneEnv, the cube in ManiSkill).
+            (the env's ``position_key``: the robot in ZoneEnv, the cube in ManiSkill); sample index =
+            low-level step, the physical trace of :func:`torchrl_stl.metrics.task_success`.
         inside: ``[B, H * tau, C]`` low-level inside flags (the env's physical radius).
         zone_pos, start_heading: the layouts, for plots and metrics (heading 0 where the env has none).
         plan_time_s: ``[n_plans]`` wall time of every planning call (each covers the whole batch).
