@@ -13,7 +13,7 @@ from typing import Literal, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from ._specs import done_spec
@@ -116,6 +116,11 @@ class ZoneEnv(EnvBase):
             with ``stay_reward = 1 - gamma`` the value is the discounted fraction of time spent
             at the goal, in [0, 1]).
         stay_reward: per-step reward inside the goal in ``"stay"`` mode.
+        avoid: ``None`` (no avoid set) or ``"random"`` (goal-conditioned modes only): at every reset
+            each colour other than the goal joins the env's avoid set with probability
+            ``avoid_prob``; entering a zone of an avoid colour ends the episode as a failure
+            (reward 0, terminated). The avoid set is the ``"avoid"`` state key.
+        avoid_prob: probability that a non-goal colour is avoided (``avoid="random"``).
         yaw_model: ``"table"`` (measured yaw-rate table) or ``"linear"`` (``w = 3 a1``).
         magnetometer: append ``(-0.5 sin th, -0.5 cos th)`` to the agent state.
         lidar_gain: exponential lidar gain.
@@ -127,16 +132,17 @@ class ZoneEnv(EnvBase):
           velocity (x, y) / 1.5, yaw rate / 3 (plus the magnetometer pair if enabled), then one
           lidar of N bins per colour in colour order (45 values by default).
         * ``"goal"`` ``[*B, C]`` one-hot float (goal-conditioned modes only).
+        * ``"avoid"`` ``[*B, C]`` multi-hot float (``avoid="random"`` only; never the goal).
         * ``"inside"`` ``[*B, C]`` bool: robot centre within ``zone_radius`` of a zone of the colour.
         * ``"robot_pos"`` ``[*B, 2]``, ``"robot_heading"`` ``[*B]`` (rad, in [0, 2pi)),
           ``"robot_vel"`` ``[*B, 2]`` (world frame), ``"zone_pos"`` ``[*B, C, Z, 2]``,
           ``"elapsed_steps"`` ``[*B]`` (long).
         * ``"action"`` ``[*B, 2]`` in [-1, 1]: forward force, yaw command.
-        * ``"reward"``, ``"done"``, ``"terminated"`` (goal reached), ``"truncated"`` (time
-          limit), each ``[*B, 1]``.
+        * ``"reward"``, ``"done"``, ``"terminated"`` (goal reached, or an avoid zone entered),
+          ``"truncated"`` (time limit), each ``[*B, 1]``.
 
     Reset: a fresh layout by the original rejection scheme. ``env.reset(td, set_state=True)``
-    keeps any of ``"robot_pos"``, ``"robot_heading"``, ``"zone_pos"``, ``"goal"`` given in ``td``
+    keeps any of ``"robot_pos"``, ``"robot_heading"``, ``"zone_pos"``, ``"goal"``, ``"avoid"`` given in ``td``
     and samples the rest consistently; a ``"_reset"`` mask resets only the masked envs.
 
     Examples:
@@ -163,6 +169,8 @@ class ZoneEnv(EnvBase):
         step_penalty: float = 0.0,
         goal_reward: Literal["reach", "stay"] = "reach",
         stay_reward: float = 0.02,
+        avoid: Literal["random"] | None = None,
+        avoid_prob: float = 0.5,
         yaw_model: Literal["table", "linear"] = "table",
         magnetometer: bool = False,
         lidar_gain: float = 1.0,
@@ -182,6 +190,13 @@ class ZoneEnv(EnvBase):
         if goal_reward not in ("reach", "stay"):
             raise ValueError(f"goal_reward must be 'reach' or 'stay', got {goal_reward!r}")
         self.goal_reward, self.stay_reward = goal_reward, float(stay_reward)
+        if avoid not in (None, "random"):
+            raise ValueError(f"avoid must be None or 'random', got {avoid!r}")
+        if avoid is not None and goal is None:
+            raise ValueError("avoid='random' needs a goal (goal='random' or a colour)")
+        if not 0.0 <= avoid_prob <= 1.0:
+            raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
+        self.avoid, self.avoid_prob = avoid, float(avoid_prob)
         self.yaw_model, self.magnetometer, self.lidar_gain = yaw_model, bool(magnetometer), float(lidar_gain)
         self.num_colors = len(self.colors)
         self.agent_dim = 7 if magnetometer else 5
@@ -209,6 +224,8 @@ class ZoneEnv(EnvBase):
         )
         if self.goal_conditioned:
             state["goal"] = OneHot(nc, shape=(*B, nc), dtype=torch.float32, device=dev)
+        if self.avoid is not None:
+            state["avoid"] = Binary(nc, shape=(*B, nc), dtype=torch.float32, device=dev)
         obs = state.clone()
         obs["observation"] = Unbounded(shape=(*B, self.obs_dim), dtype=torch.float32, device=dev)
         obs["inside"] = Categorical(2, shape=(*B, nc), dtype=torch.bool, device=dev)
@@ -299,6 +316,7 @@ class ZoneEnv(EnvBase):
             return tensordict.get(key).reshape(flat, *tensordict.get(key).shape[len(shape):])[idx]
 
         g_robot, g_zone, g_head, g_goal = given("robot_pos"), given("zone_pos"), given("robot_heading"), given("goal")
+        g_avoid = given("avoid")
         if g_robot is not None and g_zone is not None:
             robot, zones = g_robot.to(torch.float32), g_zone.to(torch.float32)
         else:
@@ -313,6 +331,8 @@ class ZoneEnv(EnvBase):
         }
         if self.goal_conditioned:
             state["goal"] = g_goal.to(torch.float32) if g_goal is not None else self._draw_goal(n)
+        if self.avoid is not None:
+            state["avoid"] = g_avoid.to(torch.float32) if g_avoid is not None else self._draw_avoid(state["goal"])
         zero = torch.zeros(n, 2, device=self.device)
         state.update(self._observe(state, zero, zero, torch.zeros(n, device=self.device)))
         done = torch.zeros(n, 1, dtype=torch.bool, device=self.device)
@@ -338,6 +358,10 @@ class ZoneEnv(EnvBase):
         else:
             g = torch.full((n,), self.colors.index(self.goal), device=self.device)
         return torch.nn.functional.one_hot(g, self.num_colors).to(torch.float32)
+
+    def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
+        draw = torch.rand(goal.shape, generator=self.rng, device=self.device) < self.avoid_prob
+        return (draw & (goal < 0.5)).to(torch.float32)
 
     def _observe(self, state: dict, acc_body: torch.Tensor, vel_body: torch.Tensor, w: torch.Tensor) -> dict:
         pos, heading, zones = state["robot_pos"], state["robot_heading"], state["zone_pos"]
@@ -390,6 +414,12 @@ class ZoneEnv(EnvBase):
             else:  # no termination: a reward on every step inside (scaled so V stays in [0, 1])
                 reached = torch.zeros_like(at_goal)
                 reward = self.stay_reward * at_goal.to(torch.float32) - self.step_penalty * (~at_goal).to(torch.float32)
+            if self.avoid is not None:
+                avoid = tensordict["avoid"]
+                state["avoid"] = avoid
+                failed = (state["inside"] & (avoid > 0.5)).any(-1, keepdim=True) & ~at_goal
+                reward = torch.where(failed, torch.zeros_like(reward), reward)
+                reached = reached | failed
         else:
             reached = torch.zeros((*steps.shape, 1), dtype=torch.bool, device=self.device)
             reward = torch.zeros((*steps.shape, 1), device=self.device)
@@ -401,12 +431,23 @@ class ZoneEnv(EnvBase):
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """An action that stops the robot where it is: full reverse force while the forward speed
-        exceeds 0.3 m/s, proportional below, no turning (``[*B, 2]``)."""
+        """An action that stops the robot where it is (``[*B, 2]``).
+
+        Reverse force along the heading against the forward speed (full above 0.3 m/s,
+        proportional below), while turning the heading's axis onto the velocity's line so that
+        the reverse force also removes the sideways drift (the point robot can only push along
+        its heading; without the turn, sideways speed decays with the 0.52 s damping alone).
+        """
         vel, th = tensordict["robot_vel"], tensordict["robot_heading"]
-        v_fwd = vel[..., 0] * torch.cos(th) + vel[..., 1] * torch.sin(th)
+        c, s = torch.cos(th), torch.sin(th)
+        v_fwd = vel[..., 0] * c + vel[..., 1] * s
+        v_lat = -vel[..., 0] * s + vel[..., 1] * c
         a0 = -C.force_sat * (v_fwd / 0.3).clamp(-1.0, 1.0)
-        return torch.stack([a0, torch.zeros_like(a0)], -1)
+        # angle of the velocity line in the body frame, folded into (-pi/2, pi/2]
+        psi = torch.atan(v_lat / v_fwd.abs().clamp_min(1e-6)) * torch.where(v_fwd < 0, -1.0, 1.0)
+        moving = vel.norm(dim=-1) > 0.05
+        a1 = torch.where(moving, (6.0 * psi).clamp(-1.0, 1.0), torch.zeros_like(psi))
+        return torch.stack([a0, a1], -1)
 
     # ----- rendering ----------------------------------------------------------------------------
     def render(self, tensordict: TensorDictBase, *, index: int = 0, trail=None, mode: str = "rgb_array"):

@@ -61,33 +61,46 @@ class GoalConditioned(nn.Module):
     features of the observation and ``goal_onehot=False`` drops the one-hot: with both, the network
     sees ``[shared features, goal block]`` only, a skill conditioned on the goal's *position*
     (ManiSkill pushing: the goal disc relative to the cube), which hindsight relabeling can train.
+
+    With ``avoid=True`` the network is also conditioned on an avoid set (a ``[*B, k]`` multi-hot):
+    it sees the multi-hot and, with ``select``, the element-wise max of the avoid colours' blocks
+    (ZoneEnv: one lidar showing every zone to stay out of). An absent avoid set is the empty one.
     """
 
     def __init__(self, net: nn.Module, select: tuple[int, int, int] | None = None, *, obs_features: int | None = None,
-                 goal_onehot: bool = True):
+                 goal_onehot: bool = True, avoid: bool = False):
         super().__init__()
         self.net = net
         self.select = tuple(select) if select is not None else None
-        self.obs_features, self.goal_onehot = obs_features, goal_onehot
+        self.obs_features, self.goal_onehot, self.avoid = obs_features, goal_onehot, bool(avoid)
 
     @staticmethod
-    def extra_features(select) -> int:
-        return 0 if select is None else int(select[2])
+    def extra_features(select, *, avoid: bool = False, k: int = 0) -> int:
+        size = 0 if select is None else int(select[2])
+        return size + ((k + size) if avoid else 0)
 
-    def inputs(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """The network's input: ``[observation (or its first features), goal one-hot?, goal block?]``."""
+    def _blocks(self, observation: torch.Tensor) -> torch.Tensor:
+        off, groups, size = self.select
+        return observation[..., off : off + groups * size].unflatten(-1, (groups, size))
+
+    def inputs(self, observation: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> torch.Tensor:
+        """The network's input: ``[observation (or its first features), goal one-hot?, goal block?,
+        avoid multi-hot?, avoid block?]``."""
         goal = goal.to(observation.dtype)
         parts = [observation if self.obs_features is None else observation[..., : self.obs_features]]
         if self.goal_onehot:
             parts.append(goal)
         if self.select is not None:
-            off, groups, size = self.select
-            blocks = observation[..., off : off + groups * size].unflatten(-1, (groups, size))
-            parts.append((blocks * goal[..., None]).sum(-2))
+            parts.append((self._blocks(observation) * goal[..., None]).sum(-2))
+        if self.avoid:
+            avoid = torch.zeros_like(goal) if avoid is None else avoid.to(observation.dtype).expand_as(goal)
+            parts.append(avoid)
+            if self.select is not None:
+                parts.append((self._blocks(observation) * avoid[..., None]).amax(-2))
         return torch.cat(parts, -1)
 
-    def forward(self, observation: torch.Tensor, goal: torch.Tensor):
-        return self.net(self.inputs(observation, goal))
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor | None = None):
+        return self.net(self.inputs(observation, goal, avoid))
 
 
 class SkillLibrary(nn.Module):
@@ -107,6 +120,13 @@ class SkillLibrary(nn.Module):
         obs_features: feed only the first ``obs_features`` observation features (``None``: all).
         goal_onehot: feed the goal one-hot (``False`` needs ``goal_select``: the goal is then known
             only through its block, e.g. its position).
+        avoid_conditioned: the skills are reach-avoid options: the networks also read an avoid set
+            (``[*B, k]`` multi-hot under ``avoid_key``; see :class:`GoalConditioned`). The VFS
+            (:meth:`values`) stays the plain reach values: the empty avoid set.
+        inside_threshold: with ``goal_select``, the value is exactly 1 where the goal's block
+            reaches this level (ZoneEnv: ``exp(-lidar_gain * zone_radius)``, i.e. the robot is
+            inside a zone of the goal colour): the sparse reach value of a state that satisfies
+            the goal, which the critic never sees in training (reaching is terminal).
         observation_key, goal_key, action_key: tensordict keys of the TorchRL modules.
         meta: free-form metadata stored in the manifest (env config, observation layout, ...).
 
@@ -130,8 +150,11 @@ class SkillLibrary(nn.Module):
         goal_select: tuple[int, int, int] | None = None,
         obs_features: int | None = None,
         goal_onehot: bool = True,
+        avoid_conditioned: bool = False,
+        inside_threshold: float | None = None,
         observation_key="observation",
         goal_key="goal",
+        avoid_key="avoid",
         action_key="action",
         meta: dict | None = None,
     ):
@@ -154,11 +177,15 @@ class SkillLibrary(nn.Module):
         if self.obs_features is not None and not 0 < self.obs_features <= self.obs_dim:
             raise ValueError(f"obs_features must be in [1, {self.obs_dim}], got {obs_features}")
         self.goal_onehot = bool(goal_onehot)
-        self.keys = {"observation": observation_key, "goal": goal_key, "action": action_key}
+        self.avoid_conditioned = bool(avoid_conditioned)
+        if inside_threshold is not None and self.goal_select is None:
+            raise ValueError("inside_threshold needs goal_select (it reads the goal's block)")
+        self.inside_threshold = float(inside_threshold) if inside_threshold is not None else None
+        self.keys = {"observation": observation_key, "goal": goal_key, "avoid": avoid_key, "action": action_key}
         self.meta = dict(meta or {})
         act = _ACTIVATIONS[activation]
         n_in = ((self.obs_features or self.obs_dim) + (self.k if self.goal_onehot else 0)
-                + GoalConditioned.extra_features(self.goal_select))
+                + GoalConditioned.extra_features(self.goal_select, avoid=self.avoid_conditioned, k=self.k))
         actor_mlp = MLP(in_features=n_in, out_features=self.action_dim, num_cells=list(self.hidden),
                         activation_class=act)
         critic_mlp = MLP(in_features=n_in, out_features=1, num_cells=list(self.hidden), activation_class=act)
@@ -167,7 +194,7 @@ class SkillLibrary(nn.Module):
             for i, layer in enumerate(linears):
                 nn.init.orthogonal_(layer.weight, last_gain if i == len(linears) - 1 else 2**0.5)
                 nn.init.zeros_(layer.bias)
-        gc = dict(obs_features=self.obs_features, goal_onehot=self.goal_onehot)
+        gc = dict(obs_features=self.obs_features, goal_onehot=self.goal_onehot, avoid=self.avoid_conditioned)
         self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)),
                                          self.goal_select, **gc)
         self.critic_net = GoalConditioned(critic_mlp, self.goal_select, **gc)
@@ -192,25 +219,46 @@ class SkillLibrary(nn.Module):
         if obs.shape[-1] != self.obs_dim:
             raise ValueError(f"observation has {obs.shape[-1]} features, the skills expect {self.obs_dim}")
 
+    def at_goal(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """``[*B]`` bool: the goal's block reaches ``inside_threshold`` (all false without one)."""
+        if self.inside_threshold is None:
+            return torch.zeros(obs.shape[:-1], dtype=torch.bool, device=obs.device)
+        block = (self.critic_net._blocks(obs) * goal.to(obs.dtype)[..., None]).sum(-2)
+        return block.amax(-1) >= self.inside_threshold
+
     def values(self, obs: torch.Tensor, *, clamp: bool = True) -> torch.Tensor:
-        """The VFS: ``[*B, obs_dim] -> [*B, k]`` values of every skill (clamped to [0, 1])."""
+        """The VFS: ``[*B, obs_dim] -> [*B, k]`` reach values of every skill (clamped to [0, 1];
+        1 at the goal with ``inside_threshold``)."""
         self._check_obs(obs)
         eye = torch.eye(self.k, dtype=obs.dtype, device=obs.device)
         o = obs.unsqueeze(-2).expand(*obs.shape[:-1], self.k, self.obs_dim)
         g = eye.expand(*obs.shape[:-1], self.k, self.k)
         v = self.critic_net(o, g).squeeze(-1)
+        v = torch.where(self.at_goal(o, g), torch.ones_like(v), v)
         return v.clamp(0.0, 1.0) if clamp else v
 
-    def value(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """Value of the goal given as a ``[*B, k]`` one-hot: ``[*B]`` (unclamped)."""
+    def value(self, obs: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> torch.Tensor:
+        """Value of the goal given as a ``[*B, k]`` one-hot (and an avoid multi-hot): ``[*B]``
+        (unclamped; 1 at the goal with ``inside_threshold``)."""
         self._check_obs(obs)
-        return self.critic_net(obs, goal).squeeze(-1)
+        v = self.critic_net(obs, goal, self._avoid(avoid)).squeeze(-1)
+        return torch.where(self.at_goal(obs, goal), torch.ones_like(v), v)
 
-    def act(self, obs: torch.Tensor, skill: torch.Tensor, *, deterministic: bool = True) -> torch.Tensor:
-        """Action of skill ``skill`` (``[*B]`` indices or ``[*B, k]`` one-hot): ``[*B, action_dim]``."""
+    def _avoid(self, avoid: torch.Tensor | None) -> torch.Tensor | None:
+        if avoid is not None and not self.avoid_conditioned:
+            if bool((avoid > 0.5).any()):
+                raise ValueError("these skills are not avoid-conditioned; an avoid set needs reach-avoid skills "
+                                 "(SkillLibrary(avoid_conditioned=True))")
+            return None
+        return avoid
+
+    def act(self, obs: torch.Tensor, skill: torch.Tensor, avoid: torch.Tensor | None = None, *,
+            deterministic: bool = True) -> torch.Tensor:
+        """Action of skill ``skill`` (``[*B]`` indices or ``[*B, k]`` one-hot), optionally avoiding
+        the colours of ``avoid`` (``[*B, k]`` multi-hot; reach-avoid skills only): ``[*B, action_dim]``."""
         self._check_obs(obs)
         goal = skill if skill.shape[-1:] == (self.k,) and skill.dim() == obs.dim() else self.one_hot(skill)
-        loc, scale = self.actor_net(obs, goal.to(obs.dtype))
+        loc, scale = self.actor_net(obs, goal.to(obs.dtype), self._avoid(avoid))
         if deterministic:
             return torch.tanh(loc)
         return TanhNormal(loc, scale, low=-1.0, high=1.0, tanh_loc=False).sample()
@@ -221,8 +269,7 @@ class SkillLibrary(nn.Module):
         sharing this library's parameters; writes ``action_log_prob``."""
         if spec is None:
             spec = Bounded(-1.0, 1.0, shape=(self.action_dim,))
-        module = TensorDictModule(self.actor_net, in_keys=[self.keys["observation"], self.keys["goal"]],
-                                  out_keys=["loc", "scale"])
+        module = TensorDictModule(self.actor_net, in_keys=self._in_keys(), out_keys=["loc", "scale"])
         return ProbabilisticActor(
             module, in_keys=["loc", "scale"], out_keys=[self.keys["action"]], spec=spec,
             distribution_class=TanhNormal,
@@ -232,14 +279,41 @@ class SkillLibrary(nn.Module):
 
     def make_critic(self) -> ValueOperator:
         """A ``ValueOperator`` over ``(observation, goal) -> state_value`` sharing the parameters."""
-        return ValueOperator(self.critic_net, in_keys=[self.keys["observation"], self.keys["goal"]])
+        return ValueOperator(self.critic_net, in_keys=self._in_keys())
+
+    def _in_keys(self) -> list:
+        keys = [self.keys["observation"], self.keys["goal"]]
+        return keys + [self.keys["avoid"]] if self.avoid_conditioned else keys
+
+    def init_from(self, other: "SkillLibrary") -> None:
+        """Copies ``other``'s weights into this library (a warm start), for a library that only
+        appends inputs (e.g. reach skills -> reach-avoid options): parameters of equal shape are
+        copied; an input layer that is wider here gets ``other``'s weights in its first columns
+        and zeros in the new ones, so the new library starts out acting exactly like ``other``.
+
+        Raises:
+            ValueError: the architectures differ otherwise.
+        """
+        mine, theirs = self.state_dict(), other.state_dict()
+        if set(mine) != set(theirs):
+            raise ValueError("cannot warm-start: the two libraries have different parameters")
+        for name, src in theirs.items():
+            dst = mine[name]
+            if dst.shape == src.shape:
+                dst.copy_(src)
+            elif dst.dim() == 2 and dst.shape[0] == src.shape[0] and dst.shape[1] > src.shape[1]:
+                dst.zero_()
+                dst[:, : src.shape[1]] = src
+            else:
+                raise ValueError(f"cannot warm-start {name}: shape {tuple(src.shape)} -> {tuple(dst.shape)}")
 
     # ----- persistence --------------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
         return {"names": list(self.names), "obs_dim": self.obs_dim, "action_dim": self.action_dim,
                 "hidden": list(self.hidden), "activation": self.activation,
                 "goal_select": list(self.goal_select) if self.goal_select else None,
-                "obs_features": self.obs_features, "goal_onehot": self.goal_onehot}
+                "obs_features": self.obs_features, "goal_onehot": self.goal_onehot,
+                "avoid_conditioned": self.avoid_conditioned, "inside_threshold": self.inside_threshold}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
@@ -271,7 +345,8 @@ class SkillLibrary(nn.Module):
         lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
                   activation=cfg["activation"], goal_select=cfg.get("goal_select"),
                   obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
-                  meta=manifest.get("meta"))
+                  avoid_conditioned=cfg.get("avoid_conditioned", False),
+                  inside_threshold=cfg.get("inside_threshold"), meta=manifest.get("meta"))
         state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
         lib.load_state_dict(state)
         lib.manifest = manifest

@@ -31,15 +31,18 @@ def evaluate_skills(
     env_kwargs: dict | None = None,
     batch: int = 4096,
     env_name: str | None = None,
+    avoid_prob: float = 0.0,
 ) -> dict:
     """Runs each skill's deterministic policy from ``episodes`` random layouts.
 
     An episode succeeds when the robot enters a zone of the skill's colour within ``max_steps``
-    low-level steps.
+    low-level steps. With ``avoid_prob > 0`` (reach-avoid skills), every other colour is avoided
+    with that probability per episode, and an episode that enters an avoid zone first fails.
 
     Returns:
-        ``{"skills": {name: {"success_rate", "ci95", "mean_steps", "episodes"}}, "max_steps", "seed"}``;
-        ``mean_steps`` is over successful episodes.
+        ``{"skills": {name: {"success_rate", "ci95", "mean_steps", "episodes", "violation_rate"}},
+        "max_steps", "seed", "avoid_prob"}``; ``mean_steps`` is over successful episodes;
+        ``violation_rate`` is the fraction of episodes that entered an avoid zone.
     """
     from ..envs.registry import make_goal_env
 
@@ -50,6 +53,10 @@ def evaluate_skills(
     k = skills.k
     goals_all = torch.arange(k).repeat_interleave(episodes)
     steps_all = torch.full((k * episodes,), -1, dtype=torch.long)
+    violated_all = torch.zeros(k * episodes, dtype=torch.bool)
+    gen = torch.Generator().manual_seed(seed)
+    avoid_all = (torch.rand(k * episodes, k, generator=gen) < avoid_prob) & (
+        torch.nn.functional.one_hot(goals_all, k) == 0)
     reused = None
     for start in range(0, k * episodes, batch):
         goals = goals_all[start : start + batch]
@@ -62,18 +69,23 @@ def evaluate_skills(
             env = reused
         skills.check_env(env)
         goal = torch.nn.functional.one_hot(goals, k).float()
+        avoid = avoid_all[start : start + n]
         td = env.reset(TensorDict({"goal": goal}, [n]), set_state=True)
         reached = torch.zeros(n, dtype=torch.bool)
+        violated = torch.zeros(n, dtype=torch.bool)
         steps = torch.full((n,), -1, dtype=torch.long)
+        av = avoid.float() if avoid_prob > 0 and getattr(skills, "avoid_conditioned", False) else None
         for t in range(max_steps):
-            td["action"] = skills.act(td["observation"], td["goal"])
+            td["action"] = skills.act(td["observation"], td["goal"], av)
             td = env.step(td)["next"]
-            hit = (td["inside"] & (goal > 0.5)).any(-1) & ~reached
+            violated |= (td["inside"] & avoid).any(-1) & ~reached
+            hit = (td["inside"] & (goal > 0.5)).any(-1) & ~reached & ~violated
             steps[hit] = t + 1
             reached |= hit
-            if bool(reached.all()):
+            if bool((reached | violated).all()):
                 break
         steps_all[start : start + n] = steps
+        violated_all[start : start + n] = violated
     if reused is not None:
         reused.close()
     out = {}
@@ -86,5 +98,6 @@ def evaluate_skills(
             "ci95": list(wilson_interval(succ, episodes)),
             "mean_steps": float(s[ok].float().mean()) if succ else None,
             "episodes": episodes,
+            "violation_rate": float(violated_all[goals_all == i].float().mean()),
         }
-    return {"skills": out, "max_steps": max_steps, "seed": seed}
+    return {"skills": out, "max_steps": max_steps, "seed": seed, "avoid_prob": avoid_prob}

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +56,13 @@ class SkillTrainConfig:
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
         logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
+        avoid_prob: ``> 0`` trains reach-avoid options (ZoneEnv ``avoid="random"``): each non-goal
+            colour is avoided with this probability per episode, entering one ends the episode as
+            a failure, and the networks read the avoid set (``SkillLibrary(avoid_conditioned=True)``).
+        inside_value: the library's value is 1 inside a goal zone (``SkillLibrary(inside_threshold=...)``,
+            from the lidar), so ``V_i > eps_reach`` at a sample means "in a zone of colour i".
+        init_from: a skills folder (or run folder) to warm-start from: its weights, with zeros for
+            the inputs it lacks (``SkillLibrary.init_from``); the networks' sizes must match.
         env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
         env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
     """
@@ -84,6 +92,9 @@ class SkillTrainConfig:
     seed: int = 0
     threads: int = 2
     logger: str = "csv"
+    avoid_prob: float = 0.0
+    inside_value: bool = False
+    init_from: str | None = None
     env_name: str = "zones"
     env: dict = field(default_factory=dict)
 
@@ -116,16 +127,29 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     env_kwargs = dict(cfg.env)
+    train_kwargs = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
     env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
-                        **env_kwargs)
+                        **env_kwargs, **train_kwargs)
     layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "goal": "one-hot appended, colour order"}
     select = None
     if cfg.env_name == "zones":
         layout.update(agent_dim=env.agent_dim, num_bins=env.num_bins)
         select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
     meta = {"env_name": cfg.env_name, "env": env_kwargs, "observation_layout": layout, "gamma": cfg.gamma}
+    if cfg.avoid_prob > 0:
+        layout["avoid"] = "multi-hot appended, then the max of the avoid colours' lidars"
+    inside = None
+    if cfg.inside_value:
+        if select is None:
+            raise ValueError("inside_value needs the goal lidar (goal_lidar=True, env 'zones')")
+        inside = math.exp(-env.lidar_gain * env.zone_radius)
     lib = SkillLibrary(env.colors, env.obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
-                       activation=cfg.activation, goal_select=select, meta=meta)
+                       activation=cfg.activation, goal_select=select, avoid_conditioned=cfg.avoid_prob > 0,
+                       inside_threshold=inside, meta=meta)
+    if cfg.init_from and not (resume and (out / "checkpoint.pt").exists()):
+        from .loading import load_skills
+
+        lib.init_from(load_skills(cfg.init_from))
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
     frames_per_batch = cfg.num_envs * cfg.rollout
@@ -147,7 +171,8 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     def evaluate_now() -> dict:
         lib.eval()
         ev = evaluate_skills(lib, episodes=cfg.eval_episodes, max_steps=cfg.eval_max_steps,
-                             seed=10_000 + state["batch"], env_kwargs=env_kwargs, env_name=cfg.env_name)
+                             seed=10_000 + state["batch"], env_kwargs=env_kwargs, env_name=cfg.env_name,
+                             avoid_prob=cfg.avoid_prob)
         lib.train()
         row = {f"eval_success_{name}": r["success_rate"] for name, r in ev["skills"].items()}
         row["eval_success_min"] = min(row.values())
@@ -213,7 +238,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         stats = torch.stack(stats).mean()
         ended = int(data["next", "done"].sum())
         # fraction of the episodes that ended in this batch by reaching (biased high early on)
-        train_sr = float(data["next", "terminated"].sum()) / max(ended, 1)
+        train_sr = float((data["next", "terminated"] & (data["next", "reward"] > 0)).sum()) / max(ended, 1)
         state["batch"] = b + 1
         state["frames"] += data.numel()
         state["wall_s"] = time.perf_counter() - t_start
