@@ -8,11 +8,22 @@ Channel binding: a :class:`Predicate` names a channel (``"red"``); to evaluate i
 know the channel order of the signal. :func:`~torchrl_stl.stl.parse` with ``signals=`` binds every
 predicate; builder formulas are bound with :meth:`Formula.bind` (or ``signals=`` at evaluation).
 Binding does not change equality: two formulas are equal when they read the same channel names.
+
+Deep formulas: nothing here recurses in Python over the depth of a tree. Every node computes its
+hash, :attr:`~Formula.horizon` and :attr:`~Formula.min_samples` from its children's when it is
+built (children always exist first, so that is O(1) per node); equality, ``str``, ``repr``,
+:meth:`~Formula.walk`, :meth:`~Formula.bind`, pickling and the evaluators of
+:mod:`torchrl_stl.stl.robustness` walk the tree with explicit stacks. A formula 10,000 (or
+100,000) levels deep, from :func:`~torchrl_stl.stl.parse` or built in Python, works like a small
+one: there is no depth limit, only memory and time linear in the size of the tree. (Shared
+sub-trees are visited once per occurrence, except by :meth:`~Formula.bind`.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import operator
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Iterator, Literal, Sequence
 
@@ -89,7 +100,9 @@ class Formula:
     """Base class of STL formula nodes.
 
     Formulas compose with ``&`` (and), ``|`` (or), ``~`` (not) and :meth:`implies`; temporal
-    operators come from :data:`F`, :data:`G` and :data:`U`.
+    operators come from :data:`F`, :data:`G` and :data:`U`. Every operation on a tree (equality,
+    hashing, printing, :meth:`walk`, :meth:`bind`, evaluation) is iterative, so trees of any depth
+    work (see the module docstring).
 
     Examples:
         >>> from torchrl_stl.stl import Signal, F, G
@@ -102,16 +115,54 @@ class Formula:
     """
 
     _prec: int = _PREC_ATOM
+    # Set once by _finish() when the node is built: structural hash, horizon, min_samples - 1.
+    _hash: int
+    _horizon: int | float
+    _reach: int
+
+    # ----- construction -------------------------------------------------------------------------
+    def _finish(self, *, checked: bool = False) -> None:
+        """Checks the children (unless ``checked``) and caches the synthesised attributes: O(1)
+        Python work per node, whatever its depth (the children are already built)."""
+        cs = self.children()
+        if not checked:
+            for c in cs:
+                if not isinstance(c, Formula):
+                    raise TypeError(
+                        f"{type(self).__name__} operands must be STL formulas, got {type(c).__name__}"
+                    )
+        object.__setattr__(self, "_hash", hash((type(self).__name__, self._key(), tuple(map(_HASH, cs)))))
+        object.__setattr__(self, "_horizon", self._own_horizon(cs))
+        object.__setattr__(self, "_reach", self._own_reach(cs))
+
+    def _key(self) -> tuple:
+        """The node's own fields (not its children) that take part in equality."""
+        return ()
+
+    def _own_horizon(self, cs: tuple["Formula", ...]) -> int | float:
+        return max(map(_HORIZON, cs), default=0)
+
+    def _own_reach(self, cs: tuple["Formula", ...]) -> int:
+        return max(map(_REACH, cs), default=0)
+
+    def _with_children(self, cs: tuple["Formula", ...]) -> "Formula":
+        """The same node over new children."""
+        return self
 
     # ----- structure ----------------------------------------------------------------------------
     def children(self) -> tuple["Formula", ...]:
+        """Direct sub-formulas, in order (empty for leaves)."""
         return ()
 
     def walk(self) -> Iterator["Formula"]:
-        """Yields every node, parents before children."""
-        yield self
-        for c in self.children():
-            yield from c.walk()
+        """Yields every node, parents before children (depth-first, left to right)."""
+        stack: list[Formula] = [self]
+        while stack:
+            node = stack.pop()
+            yield node
+            cs = node.children()
+            if cs:
+                stack.extend(reversed(cs))
 
     @property
     def horizon(self) -> int | float:
@@ -119,7 +170,16 @@ class Formula:
 
         A trace needs ``horizon + 1`` samples for no window to be clipped.
         """
-        raise NotImplementedError
+        return self._horizon
+
+    @property
+    def min_samples(self) -> int:
+        """Samples a trace needs so that no window at t = 0 is clipped by its end.
+
+        ``horizon + 1`` for a bounded formula; an unbounded window ``[a, inf]`` counts as
+        ``[a, a]`` (it reads to the end of any trace, but the trace must reach ``t + a``).
+        """
+        return self._reach + 1
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -141,6 +201,12 @@ class Formula:
     def bind(self, signals: Sequence[str]) -> "Formula":
         """Returns the same formula with every predicate bound to the channel order ``signals``.
 
+        Args:
+            signals: channel names in signal order (dim -1 of the traces).
+
+        Returns:
+            The bound formula (equal to this one).
+
         Raises:
             KeyError: a channel is not among ``signals`` (the message lists the known ones).
         """
@@ -150,7 +216,74 @@ class Formula:
         )
 
     def _map_predicates(self, fn) -> "Formula":
-        raise NotImplementedError
+        """The tree with every predicate ``p`` replaced by ``fn(p)``; post-order, explicit stack,
+        each shared sub-tree mapped once."""
+        done: dict[int, Formula] = {}
+        stack: list[tuple[Formula, bool]] = [(self, False)]
+        while stack:
+            node, expanded = stack.pop()
+            key = id(node)
+            if key in done:
+                continue
+            cs = node.children()
+            if not cs:
+                done[key] = fn(node) if isinstance(node, Predicate) else node
+            elif expanded:
+                done[key] = node._with_children(tuple(done[id(c)] for c in cs))
+            else:
+                stack.append((node, True))
+                stack.extend((c, False) for c in cs if id(c) not in done)
+        return done[id(self)]
+
+    # ----- equality, hashing, copying -----------------------------------------------------------
+    def __eq__(self, other) -> bool:
+        if self is other:
+            return True
+        if not isinstance(other, Formula):
+            return NotImplemented
+        stack = [(self, other)]
+        while stack:
+            x, y = stack.pop()
+            if x is y:
+                continue
+            if type(x) is not type(y) or x._hash != y._hash or x._key() != y._key():
+                return False
+            cx, cy = x.children(), y.children()
+            if len(cx) != len(cy):
+                return False
+            stack.extend(zip(cx, cy))
+        return True
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __copy__(self) -> "Formula":
+        return self  # immutable
+
+    def __deepcopy__(self, memo) -> "Formula":
+        return self  # immutable
+
+    def __reduce__(self):
+        # Pickle a flat post-order list, not nested objects (pickle itself recurses).
+        ops = []
+        stack: list[tuple[Formula, bool]] = [(self, False)]
+        while stack:
+            node, expanded = stack.pop()
+            cs = node.children()
+            if expanded or not cs:
+                ops.append((type(node), len(cs), node._fields()))
+            else:
+                stack.append((node, True))
+                stack.extend((c, False) for c in reversed(cs))
+        return (_unflatten, (ops,))
+
+    def _fields(self) -> dict:
+        """Constructor keyword arguments other than the children."""
+        return {}
+
+    @classmethod
+    def _build(cls, cs: list["Formula"], fields: dict) -> "Formula":
+        return cls(*cs, **fields)
 
     # ----- composition --------------------------------------------------------------------------
     def __and__(self, other: "Formula") -> "Formula":
@@ -163,9 +296,11 @@ class Formula:
         return Not(self)
 
     def implies(self, other: "Formula") -> "Formula":
+        """``self -> other``."""
         return Implies(self, _as_formula(other))
 
     def until(self, other: "Formula", interval=None) -> "Formula":
+        """``self U[interval] other`` (``interval``: ``None`` for ``[0, inf]``, or ``(lo, hi)``)."""
         return Until(self, _as_formula(other), Interval.make(interval))
 
     # ----- evaluation ---------------------------------------------------------------------------
@@ -178,6 +313,9 @@ class Formula:
         signals: Sequence[str] | None = None,
     ) -> "torch.Tensor":
         """Robustness at t = 0.
+
+        The signal is not checked for NaN, infinities or a length below :attr:`min_samples`
+        (windows are clipped to the trace); :func:`torchrl_stl.stl.check_signal` does that.
 
         Args:
             signal: ``[*B, T, k]`` trace (time on dim -2, channels on dim -1). Floating dtype and
@@ -208,15 +346,67 @@ class Formula:
         return evaluate(self, signal, approx=approx, temperature=temperature, signals=signals, trace=True)
 
     # ----- printing -----------------------------------------------------------------------------
-    def _fmt(self, min_prec: int) -> str:
-        text = self._text()
-        return f"({text})" if self._prec < min_prec else text
-
-    def _text(self) -> str:
+    def _pieces(self) -> list:
+        """This node's text as strings and ``(child, min_prec)`` pairs (a child whose precedence
+        is below ``min_prec`` prints in parentheses)."""
         raise NotImplementedError
 
     def __str__(self) -> str:
-        return self._text()
+        out: list[str] = []
+        stack: list = [(self, 0)]
+        while stack:
+            item = stack.pop()
+            if isinstance(item, str):
+                out.append(item)
+                continue
+            node, min_prec = item
+            parts = node._pieces()
+            if node._prec < min_prec:
+                parts = ["(", *parts, ")"]
+            stack.extend(reversed(parts))
+        return "".join(out)
+
+    def __repr__(self) -> str:
+        out: list[str] = []
+        stack: list = [self]
+        while stack:
+            item = stack.pop()
+            if isinstance(item, str):
+                out.append(item)
+                continue
+            parts: list = [f"{type(item).__name__}("]
+            for i, f in enumerate(x for x in dataclasses.fields(item) if x.repr):
+                parts.append(f"{', ' if i else ''}{f.name}=")
+                v = getattr(item, f.name)
+                if isinstance(v, Formula):
+                    parts.append(v)
+                elif isinstance(v, tuple) and v and all(isinstance(a, Formula) for a in v):
+                    parts.append("(")
+                    for j, a in enumerate(v):
+                        parts.extend((", ", a) if j else (a,))
+                    parts.append(")")
+                else:
+                    parts.append(repr(v))
+            parts.append(")")
+            stack.extend(reversed(parts))
+        return "".join(out)
+
+
+_HASH = operator.attrgetter("_hash")
+_HORIZON = operator.attrgetter("_horizon")
+_REACH = operator.attrgetter("_reach")
+
+
+def _unflatten(ops) -> Formula:
+    """Rebuilds a tree from :meth:`Formula.__reduce__`'s post-order list."""
+    vals: list[Formula] = []
+    for cls, n, fields in ops:
+        cs = vals[len(vals) - n:] if n else []
+        if n:
+            del vals[len(vals) - n:]
+        vals.append(cls._build(cs, fields))
+    (root,) = vals
+    return root
 
 
 def _as_formula(x) -> Formula:
@@ -230,6 +420,13 @@ def _as_formula(x) -> Formula:
 def resolve_channel(name: str, signals: Sequence[str]) -> str:
     """Maps ``name`` (``red`` or ``V_red``) to an entry of ``signals``.
 
+    Args:
+        name: channel name as written in a formula.
+        signals: known channel names.
+
+    Returns:
+        The matching entry of ``signals``.
+
     Raises:
         KeyError: with the list of known channels.
     """
@@ -242,30 +439,49 @@ def resolve_channel(name: str, signals: Sequence[str]) -> str:
     raise KeyError(f"unknown channel {name!r}; known channels: {', '.join(signals) or '(none)'}")
 
 
+def _operand(child: Formula, prec: int):
+    # Predicates under a unary operator (or right of U) print in parentheses: F[0,2] (red > 0.9).
+    return (child, _PREC_ATOM + 1) if isinstance(child, Predicate) else (child, prec)
+
+
+def _interval_text(iv: Interval) -> str:
+    return "" if (iv.lo == 0 and iv.hi is None) else str(iv)
+
+
+def _reach_of(iv: Interval) -> int:
+    # the last offset a window at t = 0 must reach: hi, or lo for an unbounded window
+    return iv.lo if iv.hi is None else iv.hi
+
+
+def _add_horizon(a, b):
+    return math.inf if (a is None or math.isinf(a) or math.isinf(b)) else a + b
+
+
 # ----- leaves -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Const(Formula):
     """``true`` (robustness +inf) or ``false`` (-inf)."""
 
     value: bool
 
-    @property
-    def horizon(self) -> int:
-        return 0
+    def __post_init__(self) -> None:
+        self._finish()
 
-    def _map_predicates(self, fn) -> Formula:
-        return self
+    def _key(self):
+        return (self.value,)
 
-    def _text(self) -> str:
-        return "true" if self.value else "false"
+    def _fields(self):
+        return {"value": self.value}
 
+    def _pieces(self):
+        return ["true" if self.value else "false"]
 
 
 true = Const(True)
 false = Const(False)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Predicate(Formula):
     """``channel op threshold``; rho = x - c for ``>``/``>=``, c - x for ``<``/``<=``."""
 
@@ -287,25 +503,26 @@ class Predicate(Formula):
                 raise KeyError(
                     f"unknown channel {self.channel!r}; known channels: {', '.join(self.signals)}"
                 )
+        self._finish()
 
     @property
     def index(self) -> int | None:
+        """Position of the channel in the bound order, ``None`` if unbound."""
         return None if self.signals is None else self.signals.index(self.channel)
 
     @property
     def greater(self) -> bool:
+        """``True`` for ``>``/``>=``."""
         return self.op in (">", ">=")
 
-    @property
-    def horizon(self) -> int:
-        return 0
+    def _key(self):
+        return (self.channel, self.op, self.threshold)
 
-    def _map_predicates(self, fn) -> Formula:
-        return fn(self)
+    def _fields(self):
+        return {"channel": self.channel, "op": self.op, "threshold": self.threshold, "signals": self.signals}
 
-    def _text(self) -> str:
-        return f"{self.channel} {self.op} {self.threshold!r}"
-
+    def _pieces(self):
+        return [f"{self.channel} {self.op} {self.threshold!r}"]
 
 
 class Signal:
@@ -331,91 +548,108 @@ class Signal:
 
 
 # ----- boolean connectives ----------------------------------------------------------------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Not(Formula):
+    """``!child``: rho = -rho(child)."""
+
     child: Formula
     _prec = _PREC_UNARY
+
+    def __post_init__(self) -> None:
+        self._finish()
 
     def children(self):
         return (self.child,)
 
+    def _with_children(self, cs):
+        return Not(cs[0])
+
+    def _pieces(self):
+        return ["!", _operand(self.child, _PREC_UNARY)]
+
+
+class _NAry(Formula):
+    """Shared code of And and Or: ``args`` flattened on construction.
+
+    Flattening ``a & (b & (c & ...))`` copies the inner argument tuples, so the per-node work
+    avoids Python loops over them: horizon and reach come from the operands as given (an inner
+    conjunction has cached its own), and the node's hash is computed on first use, once (each
+    operand's hash is computed when the node is built, so that never recurses).
+    """
+
+    args: tuple[Formula, ...]
+    _joiner = "?"
+    _operand_prec = _PREC_ATOM
+
+    def __post_init__(self):
+        if not isinstance(self.args, (tuple, list)):
+            raise TypeError(f"{type(self).__name__} takes a tuple of formulas, got {type(self.args).__name__}")
+        cls = type(self)
+        out: list[Formula] = []
+        horizon, reach = 0, 0
+        for it in self.args:
+            it = _as_formula(it)
+            if type(it) is cls:
+                out.extend(it.args)
+            else:
+                it._hash  # noqa: B018 - computed now, so that computing ours never recurses
+                out.append(it)
+            horizon = max(horizon, it._horizon)
+            reach = max(reach, it._reach)
+        if len(out) < 2:
+            raise ValueError(f"{cls.__name__} needs at least two operands")
+        object.__setattr__(self, "args", tuple(out))
+        object.__setattr__(self, "_horizon", horizon)
+        object.__setattr__(self, "_reach", reach)
+
     @property
-    def horizon(self):
-        return self.child.horizon
+    def _hash(self) -> int:  # type: ignore[override]
+        h = self.__dict__.get("_lazy_hash")
+        if h is None:
+            h = hash((type(self).__name__, (), tuple(map(_HASH, self.args))))
+            object.__setattr__(self, "_lazy_hash", h)
+        return h
 
-    def _map_predicates(self, fn):
-        return Not(self.child._map_predicates(fn))
+    def children(self):
+        return self.args
 
-    def _text(self):
-        return "!" + _unary_operand(self.child)
+    def _with_children(self, cs):
+        return type(self)(tuple(cs))
+
+    @classmethod
+    def _build(cls, cs, fields):
+        return cls(tuple(cs))
+
+    def _pieces(self):
+        parts: list = []
+        for i, a in enumerate(self.args):
+            if i:
+                parts.append(self._joiner)
+            parts.append((a, self._operand_prec))
+        return parts
 
 
-
-def _flatten(cls, items) -> tuple[Formula, ...]:
-    out: list[Formula] = []
-    for it in items:
-        it = _as_formula(it)
-        out.extend(it.args if isinstance(it, cls) else (it,))
-    return tuple(out)
-
-
-@dataclass(frozen=True)
-class And(Formula):
+@dataclass(frozen=True, eq=False, repr=False)
+class And(_NAry):
     """n-ary conjunction (min). Nested conjunctions are flattened on construction."""
 
     args: tuple[Formula, ...]
     _prec = _PREC_AND
-
-    def __post_init__(self):
-        args = _flatten(And, self.args)
-        if len(args) < 2:
-            raise ValueError("And needs at least two operands")
-        object.__setattr__(self, "args", args)
-
-    def children(self):
-        return self.args
-
-    @property
-    def horizon(self):
-        return max(a.horizon for a in self.args)
-
-    def _map_predicates(self, fn):
-        return And(tuple(a._map_predicates(fn) for a in self.args))
-
-    def _text(self):
-        return " & ".join(a._fmt(_PREC_UNTIL) for a in self.args)
+    _joiner = " & "
+    _operand_prec = _PREC_UNTIL
 
 
-
-@dataclass(frozen=True)
-class Or(Formula):
+@dataclass(frozen=True, eq=False, repr=False)
+class Or(_NAry):
     """n-ary disjunction (max). Nested disjunctions are flattened on construction."""
 
     args: tuple[Formula, ...]
     _prec = _PREC_OR
-
-    def __post_init__(self):
-        args = _flatten(Or, self.args)
-        if len(args) < 2:
-            raise ValueError("Or needs at least two operands")
-        object.__setattr__(self, "args", args)
-
-    def children(self):
-        return self.args
-
-    @property
-    def horizon(self):
-        return max(a.horizon for a in self.args)
-
-    def _map_predicates(self, fn):
-        return Or(tuple(a._map_predicates(fn) for a in self.args))
-
-    def _text(self):
-        return " | ".join(a._fmt(_PREC_AND) for a in self.args)
+    _joiner = " | "
+    _operand_prec = _PREC_AND
 
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Implies(Formula):
     """``lhs -> rhs`` = max(-rho(lhs), rho(rhs)); right-associative."""
 
@@ -423,38 +657,21 @@ class Implies(Formula):
     rhs: Formula
     _prec = _PREC_IMPLIES
 
+    def __post_init__(self) -> None:
+        self._finish()
+
     def children(self):
         return (self.lhs, self.rhs)
 
-    @property
-    def horizon(self):
-        return max(self.lhs.horizon, self.rhs.horizon)
+    def _with_children(self, cs):
+        return Implies(cs[0], cs[1])
 
-    def _map_predicates(self, fn):
-        return Implies(self.lhs._map_predicates(fn), self.rhs._map_predicates(fn))
-
-    def _text(self):
-        return f"{self.lhs._fmt(_PREC_OR)} -> {self.rhs._fmt(_PREC_IMPLIES)}"
-
+    def _pieces(self):
+        return [(self.lhs, _PREC_OR), " -> ", (self.rhs, _PREC_IMPLIES)]
 
 
 # ----- temporal operators -----------------------------------------------------------------------
-def _unary_operand(child: Formula) -> str:
-    # Predicates under a unary operator print in parentheses for readability: F[0,2] (red > 0.9).
-    if isinstance(child, Predicate):
-        return f"({child})"
-    return child._fmt(_PREC_UNARY)
-
-
-def _interval_text(iv: Interval) -> str:
-    return "" if (iv.lo == 0 and iv.hi is None) else str(iv)
-
-
-def _add_horizon(a, b):
-    return math.inf if (a is None or math.isinf(a) or math.isinf(b)) else a + b
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class _Windowed(Formula):
     """A unary temporal operator over the window [t+a, min(t+b, T-1)] (base of F and G)."""
 
@@ -463,35 +680,48 @@ class _Windowed(Formula):
     _prec = _PREC_UNARY
     _symbol = "?"
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.interval, Interval):
+            object.__setattr__(self, "interval", Interval.make(self.interval))
+        self._finish()
+
     def children(self):
         return (self.child,)
 
-    @property
-    def horizon(self):
-        return _add_horizon(self.interval.hi, self.child.horizon)
+    def _key(self):
+        return (self.interval,)
 
-    def _map_predicates(self, fn):
-        return type(self)(self.child._map_predicates(fn), self.interval)
+    def _fields(self):
+        return {"interval": self.interval}
 
-    def _text(self):
-        return f"{self._symbol}{_interval_text(self.interval)} {_unary_operand(self.child)}"
+    def _own_horizon(self, cs):
+        return _add_horizon(self.interval.hi, cs[0]._horizon)
+
+    def _own_reach(self, cs):
+        return _reach_of(self.interval) + cs[0]._reach
+
+    def _with_children(self, cs):
+        return type(self)(cs[0], self.interval)
+
+    def _pieces(self):
+        return [f"{self._symbol}{_interval_text(self.interval)} ", _operand(self.child, _PREC_UNARY)]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Eventually(_Windowed):
     """``F[a,b] child``: max of the child over the window [t+a, min(t+b, T-1)] (-inf if empty)."""
 
     _symbol = "F"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Always(_Windowed):
     """``G[a,b] child``: min of the child over the window [t+a, min(t+b, T-1)] (+inf if empty)."""
 
     _symbol = "G"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class Until(Formula):
     """Non-strict bounded until: max over t' in [t+a, min(t+b, T-1)] of
     min(rho(rhs, t'), min over t'' in [t, t'] of rho(lhs, t'')); right-associative."""
@@ -501,21 +731,32 @@ class Until(Formula):
     interval: Interval = Interval()
     _prec = _PREC_UNTIL
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.interval, Interval):
+            object.__setattr__(self, "interval", Interval.make(self.interval))
+        self._finish()
+
     def children(self):
         return (self.lhs, self.rhs)
 
-    @property
-    def horizon(self):
-        return _add_horizon(self.interval.hi, max(self.lhs.horizon, self.rhs.horizon))
+    def _key(self):
+        return (self.interval,)
 
-    def _map_predicates(self, fn):
-        return Until(self.lhs._map_predicates(fn), self.rhs._map_predicates(fn), self.interval)
+    def _fields(self):
+        return {"interval": self.interval}
 
-    def _text(self):
-        iv = _interval_text(self.interval)
-        rhs = f"({self.rhs})" if isinstance(self.rhs, Predicate) else self.rhs._fmt(_PREC_UNTIL)
-        return f"{_unary_operand(self.lhs)} U{iv} {rhs}"
+    def _own_horizon(self, cs):
+        return _add_horizon(self.interval.hi, max(cs[0]._horizon, cs[1]._horizon))
 
+    def _own_reach(self, cs):
+        return _reach_of(self.interval) + max(cs[0]._reach, cs[1]._reach)
+
+    def _with_children(self, cs):
+        return Until(cs[0], cs[1], self.interval)
+
+    def _pieces(self):
+        return [_operand(self.lhs, _PREC_UNARY), f" U{_interval_text(self.interval)} ",
+                _operand(self.rhs, _PREC_UNTIL)]
 
 
 # ----- builders ---------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Recursive-descent parser for the STL syntax of ``shared/docs/stl-semantics.md``.
+"""Parser for the STL syntax of ``shared/docs/stl-semantics.md``.
 
 Grammar (precedence, tightest first: unary ``! F G``, ``U``, ``&``, ``|``, ``->``)::
 
@@ -11,10 +11,17 @@ Grammar (precedence, tightest first: unary ``! F G``, ``U``, ``&``, ``|``, ``->`
              | primary
     primary := 'true' | 'false' | '(' implies ')' | NAME op NUMBER | NUMBER op NAME
     interval:= '[' INT ',' (INT | 'inf') ']'                        omitted: [0, inf]
+
+The parser is an operator-precedence (shunting-yard) loop over explicit operator and operand
+stacks, not recursive descent: nesting depth (``!!!...``, ``((((...``, ``F F F ...``, long
+``U``/``->`` chains) costs memory, never Python recursion, so there is no depth limit. The trees
+it builds are likewise handled without recursion (:mod:`torchrl_stl.stl.ast`). Thresholds must be
+finite and interval bounds at most 18 digits; both are syntax errors otherwise.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from typing import Sequence
@@ -178,47 +185,68 @@ class _Parser:
 
     # -- grammar ---------------------------------------------------------------------------------
     def parse(self) -> Formula:
-        phi = self.implies()
-        if self.tok.kind != "EOF":
-            raise self._error(
-                self.tok.pos, f"expected an operator or end of input, found {self._found()}",
-                expected="an operator or end of input",
-            )
-        return phi
+        """Operator-precedence (shunting-yard) parse of the grammar above with explicit stacks.
 
-    def implies(self) -> Formula:
-        lhs = self.or_()
-        if self._accept("IMPLIES"):
-            return Implies(lhs, self.implies())
-        return lhs
-
-    def or_(self) -> Formula:
-        args = [self.and_()]
-        while self._accept("OR"):
-            args.append(self.and_())
-        return args[0] if len(args) == 1 else Or(tuple(args))
-
-    def and_(self) -> Formula:
-        args = [self.until()]
-        while self._accept("AND"):
-            args.append(self.until())
-        return args[0] if len(args) == 1 else And(tuple(args))
-
-    def until(self) -> Formula:
-        lhs = self.unary()
-        if self._accept("U"):
-            iv = self.interval()
-            return Until(lhs, self.until(), iv)
-        return lhs
-
-    def unary(self) -> Formula:
-        if self._accept("NOT"):
-            return Not(self.unary())
-        for kind, node in (("F", Eventually), ("G", Always)):
-            if self._accept(kind):
-                iv = self.interval()
-                return node(self.unary(), iv)
-        return self.primary()
+        ``ops`` holds pending operators ``[kind, payload, n]`` (``n``: operands of an n-ary
+        ``&``/``|`` so far, minus one) and open parentheses; ``vals`` the finished operands.
+        """
+        ops: list[list] = []
+        vals: list[Formula] = []
+        open_parens = 0
+        while True:
+            # ---- operand position: prefix operators and '(' stack up, then one atom
+            t = self.tok
+            if t.kind == "NOT":
+                self.i += 1
+                ops.append(["NOT", None, 0])
+                continue
+            if t.kind in ("F", "G"):
+                self.i += 1
+                ops.append([t.kind, self.interval(), 0])
+                continue
+            if t.kind == "LPAREN":
+                self.i += 1
+                ops.append(["LPAREN", t, 0])
+                open_parens += 1
+                continue
+            vals.append(self.atom())
+            # ---- operator position: binary operators, ')' and the end
+            while True:
+                t = self.tok
+                prec = _BINARY_PREC.get(t.kind)
+                if prec is not None:
+                    self.i += 1
+                    payload = self.interval() if t.kind == "U" else None
+                    while ops and ops[-1][0] != "LPAREN":
+                        top_prec = _PREC[ops[-1][0]]
+                        if top_prec < prec or (top_prec == prec and t.kind in _RIGHT_ASSOC):
+                            break
+                        if top_prec == prec and ops[-1][0] == t.kind:  # n-ary & or |: one more operand
+                            break
+                        _reduce(ops, vals)
+                    if t.kind in ("AND", "OR") and ops and ops[-1][0] == t.kind:
+                        ops[-1][2] += 1
+                    else:
+                        ops.append([t.kind, payload, 1 if t.kind in ("AND", "OR") else 0])
+                    break
+                if t.kind == "RPAREN" and open_parens:
+                    self.i += 1
+                    while ops[-1][0] != "LPAREN":
+                        _reduce(ops, vals)
+                    ops.pop()
+                    open_parens -= 1
+                    continue
+                if open_parens:
+                    raise self._error(t.pos, f"expected ')', found {self._found()}", expected="')'")
+                if t.kind != "EOF":
+                    raise self._error(
+                        t.pos, f"expected an operator or end of input, found {self._found()}",
+                        expected="an operator or end of input",
+                    )
+                while ops:
+                    _reduce(ops, vals)
+                (phi,) = vals
+                return phi
 
     def interval(self) -> Interval:
         if not self._accept("LBRACK"):
@@ -245,37 +273,44 @@ class _Parser:
         if not re.fullmatch(r"\+?\d+", t.text):
             raise self._error(t.pos, f"interval bounds must be non-negative integers, found {t.text!r}",
                               expected=what)
+        if len(t.text.lstrip("+0")) > _MAX_BOUND_DIGITS:
+            raise self._error(t.pos, f"interval bound {t.text} is too large (at most {_MAX_BOUND_DIGITS} digits)",
+                              expected=what)
         self.i += 1
         return int(t.text)
 
-    def primary(self) -> Formula:
+    def atom(self) -> Formula:
+        """``true``, ``false`` or a predicate (``NAME op NUMBER`` or ``NUMBER op NAME``)."""
         t = self.tok
         if self._accept("TRUE"):
             return Const(True)
         if self._accept("FALSE"):
             return Const(False)
-        if self._accept("LPAREN"):
-            phi = self.implies()
-            self._expect("RPAREN")
-            return phi
         if t.kind == "NAME":
             self.i += 1
             op = self._expect("CMP").text
             num = self._expect("NUMBER")
-            return self._predicate(t, op, float(num.text))
+            return self._predicate(t, op, num)
         if t.kind == "NUMBER":
             self.i += 1
             op = self._expect("CMP").text
             name = self._expect("NAME")
             flipped = {">": "<", ">=": "<=", "<": ">", "<=": ">="}[op]
-            return self._predicate(name, flipped, float(t.text))
+            return self._predicate(name, flipped, t)
         what = "a formula (predicate, 'true', 'false', '(', '!', 'F', 'G')"
         raise self._error(t.pos, f"expected {what}, found {self._found()}", expected=what)
 
-    def _predicate(self, name_tok: _Tok, op: str, value: float) -> Predicate:
+    def _threshold(self, tok: _Tok) -> float:
+        value = float(tok.text)
+        if not math.isfinite(value):
+            raise self._error(tok.pos, f"threshold {tok.text!r} is not a finite number",
+                              expected="a finite number")
+        return value
+
+    def _predicate(self, name_tok: _Tok, op: str, num_tok: _Tok) -> Predicate:
         name = name_tok.text
         if self.signals is None:
-            return Predicate(name, op, value)
+            return Predicate(name, op, self._threshold(num_tok))
         try:
             channel = resolve_channel(name, self.signals)
         except KeyError:
@@ -284,7 +319,31 @@ class _Parser:
                 f"unknown channel {name!r}; known channels: {', '.join(self.signals) or '(none)'}",
                 expected="a known channel name",
             ) from None
-        return Predicate(channel, op, value, signals=self.signals)
+        return Predicate(channel, op, self._threshold(num_tok), signals=self.signals)
+
+
+_PREC = {"IMPLIES": 1, "OR": 2, "AND": 3, "U": 4, "NOT": 5, "F": 5, "G": 5}
+_BINARY_PREC = {k: _PREC[k] for k in ("IMPLIES", "OR", "AND", "U")}
+_RIGHT_ASSOC = ("IMPLIES", "U")
+_MAX_BOUND_DIGITS = 18
+
+
+def _reduce(ops: list[list], vals: list[Formula]) -> None:
+    """Pops the top operator of ``ops`` and replaces its operands on ``vals`` by the node."""
+    kind, payload, n = ops.pop()
+    if kind == "NOT":
+        vals[-1] = Not(vals[-1])
+    elif kind == "F":
+        vals[-1] = Eventually(vals[-1], payload)
+    elif kind == "G":
+        vals[-1] = Always(vals[-1], payload)
+    elif kind in ("AND", "OR"):
+        args = tuple(vals[-n - 1:])
+        del vals[-n - 1:]
+        vals.append(And(args) if kind == "AND" else Or(args))
+    else:
+        rhs = vals.pop()
+        vals[-1] = Until(vals[-1], rhs, payload) if kind == "U" else Implies(vals[-1], rhs)
 
 
 def parse(text: str, signals: Sequence[str] | None = None) -> Formula:

@@ -7,6 +7,9 @@ Every node is evaluated over the whole batch at once on a ``[N, L]`` tensor hold
 Finite-trace convention (shared/docs/stl-semantics.md): the window of a temporal operator at t is
 ``[t+a, min(t+b, T-1)]``; an empty window gives -inf for F and U and +inf for G.
 
+The tree is walked with an explicit stack (post-order), never by Python recursion, so formulas of
+any depth evaluate (see :mod:`torchrl_stl.stl.ast`).
+
 Hard semantics:
     * windowed max/min: a reverse cumulative max when every window reaches the trace end,
       ``unfold(...).amax`` for short windows, and the van Herk / Gil-Werman block algorithm
@@ -155,33 +158,64 @@ class _Evaluator:
             return self.T
         return min(L - 1 + hi, self.T - 1) + 1
 
-    def __call__(self, node: Formula, L: int) -> torch.Tensor:
-        if isinstance(node, Predicate):
-            x = self.z[:, :L, node.index]
-            return x - node.threshold if node.greater else node.threshold - x
-        if isinstance(node, Const):
-            return self.full(L, float("inf") if node.value else float("-inf"))
-        if isinstance(node, Not):
-            return -self(node.child, L)
-        if isinstance(node, And):
-            return self.reduce([self(a, L) for a in node.args], largest=False)
-        if isinstance(node, Or):
-            return self.reduce([self(a, L) for a in node.args], largest=True)
-        if isinstance(node, Implies):
-            return self.reduce([-self(node.lhs, L), self(node.rhs, L)], largest=True)
-        if isinstance(node, (Eventually, Always)):
-            a, b = node.interval.lo, node.interval.hi
-            largest = isinstance(node, Eventually)
-            if a > self.T - 1:
-                return self.full(L, float("-inf") if largest else float("inf"))
-            c = self(node.child, self.child_len(L, b))
-            return self.window(c[:, a:], None if b is None else b - a + 1, L, largest)
-        if isinstance(node, Until):
-            if node.interval.lo > self.T - 1:
-                return self.full(L, float("-inf"))
-            Tp = self.child_len(L, node.interval.hi)
-            return self.until(self(node.lhs, Tp), self(node.rhs, Tp), node.interval.lo, node.interval.hi, L)
-        raise TypeError(f"unknown formula node {type(node).__name__}")
+    def __call__(self, root: Formula, L: int) -> torch.Tensor:
+        """rho of ``root`` at ``t = 0 .. L-1``: ``[N, L]``.
+
+        Iterative post-order over the tree (no Python recursion, any depth): ``todo`` holds
+        ``(node, L, ready)`` frames, ``vals`` the results of finished sub-trees in order.
+        """
+        T = self.T
+        todo: list = [(root, L, False)]
+        vals: list[torch.Tensor] = []
+        push, pop = todo.append, todo.pop
+        while todo:
+            node, L, ready = pop()
+            if isinstance(node, Predicate):
+                x = self.z[:, :L, node.index]
+                vals.append(x - node.threshold if node.greater else node.threshold - x)
+            elif isinstance(node, Const):
+                vals.append(self.full(L, float("inf") if node.value else float("-inf")))
+            elif not ready:
+                if isinstance(node, (Eventually, Always)):
+                    if node.interval.lo > T - 1:  # empty window everywhere: the child is not read
+                        vals.append(self.full(L, float("-inf") if isinstance(node, Eventually) else float("inf")))
+                        continue
+                    push((node, L, True))
+                    push((node.child, self.child_len(L, node.interval.hi), False))
+                elif isinstance(node, Until):
+                    if node.interval.lo > T - 1:
+                        vals.append(self.full(L, float("-inf")))
+                        continue
+                    Tp = self.child_len(L, node.interval.hi)
+                    push((node, L, True))
+                    push((node.rhs, Tp, False))
+                    push((node.lhs, Tp, False))
+                elif isinstance(node, (Not, And, Or, Implies)):
+                    push((node, L, True))
+                    for c in reversed(node.children()):
+                        push((c, L, False))
+                else:
+                    raise TypeError(f"unknown formula node {type(node).__name__}")
+            elif isinstance(node, Not):
+                vals[-1] = -vals[-1]
+            elif isinstance(node, (And, Or)):
+                n = len(node.args)
+                xs = vals[-n:]
+                del vals[-n:]
+                vals.append(self.reduce(xs, largest=isinstance(node, Or)))
+            elif isinstance(node, Implies):
+                rhs = vals.pop()
+                vals[-1] = self.reduce([-vals[-1], rhs], largest=True)
+            elif isinstance(node, (Eventually, Always)):
+                a, b = node.interval.lo, node.interval.hi
+                c = vals.pop()
+                vals.append(self.window(c[:, a:], None if b is None else b - a + 1, L, isinstance(node, Eventually)))
+            else:  # Until
+                r2 = vals.pop()
+                r1 = vals.pop()
+                vals.append(self.until(r1, r2, node.interval.lo, node.interval.hi, L))
+        (out,) = vals
+        return out
 
 
 class _HardEvaluator(_Evaluator):
