@@ -3,10 +3,12 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_stl.envs import SkillEnv, ZoneEnv
-from torchrl_stl.modules import ScriptedZoneController, SkillLibrary
+from torchrl_stl.modules import OptionSet, ScriptedZoneController, SkillLibrary
+from torchrl_stl.transforms import VFSTransform
 
 COLORS = ("black", "red", "white", "yellow")
 
@@ -21,11 +23,12 @@ def skills():
 def test_specs(skills, batch):
     env = SkillEnv(ZoneEnv(batch, goal=None, max_steps=None, seed=0), skills, tau=7, max_steps=4)
     check_env_specs(env)
+    check_env_specs(TransformedEnv(env, VFSTransform(skills)))
 
 
 def test_tau_low_level_steps_match_manual_execution(skills):
     low = ZoneEnv([3], goal=None, max_steps=None, seed=4)
-    env = SkillEnv(low, skills, tau=12)
+    env = TransformedEnv(SkillEnv(low, skills, tau=12), VFSTransform(skills))
     td = env.reset()
     start = td.clone()
     td["action"] = torch.nn.functional.one_hot(torch.tensor([0, 2, 3]), 4)
@@ -49,7 +52,7 @@ def test_tau_low_level_steps_match_manual_execution(skills):
 def test_no_reset_on_reaching_and_truncation(skills):
     # a skill library whose policy is the scripted controller: reaching does not end the step
     class Scripted(SkillLibrary):
-        def act(self, obs, skill, deterministic=True):
+        def act(self, obs, skill, avoid=None, deterministic=True):
             ctrl = ScriptedZoneController()
             return ctrl(TensorDict({"observation": obs, "goal": skill.float()}, obs.shape[:-1]))["action"]
 
@@ -79,3 +82,63 @@ def test_partial_reset(skills):
     assert torch.equal(after["robot_pos"][1:3], before["robot_pos"][1:3])
     assert not torch.equal(after["zone_pos"][0], before["zone_pos"][0])
     assert (after["skill_step"][[0, 3]] == 0).all() and (after["skill_step"][1:3] == 1).all()
+
+
+def test_options_run_the_avoid_conditioned_policy():
+    torch.manual_seed(1)
+    lib = SkillLibrary(COLORS, obs_dim=45, hidden=(32, 32), goal_select=(5, 4, 10), avoid_conditioned=True)
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([3], goal=None, max_steps=None, seed=4)
+    env = SkillEnv(low, lib, tau=6, options=opts)
+    check_env_specs(env)
+    assert env.action_spec.shape == (3, 32) and env.k == 4
+    td = env.reset()
+    start = td.clone()
+    chosen = torch.tensor([opts.index(1, [0, 2]), opts.index(3), opts.index(0, [1, 2, 3])])
+    td["action"] = torch.nn.functional.one_hot(chosen, 32)
+    nxt = env.step(td)["next"]
+    ll = start.select("robot_pos", "robot_heading", "robot_vel", "zone_pos", "elapsed_steps", "observation", "inside")
+    goal = torch.eye(4)[[1, 3, 0]]
+    avoid = torch.tensor([[1.0, 0, 1, 0], [0, 0, 0, 0], [0, 1, 1, 1]])
+    for _ in range(6):
+        ll["action"] = lib.act(ll["observation"], goal, avoid)
+        ll = low.step(ll)["next"]
+    assert torch.allclose(nxt["robot_pos"], ll["robot_pos"])
+
+
+def test_avoid_options_need_avoid_skills_or_a_shield(skills):
+    low = ZoneEnv([2], goal=None, max_steps=None, seed=0)
+    with pytest.raises(ValueError, match="value shield"):
+        SkillEnv(low, skills, options=OptionSet.reach_avoid(COLORS))
+    with pytest.raises(ValueError, match="shield must be"):
+        SkillEnv(low, skills, options=OptionSet.reach_avoid(COLORS), shield=1.5)
+    SkillEnv(low, skills, options=OptionSet.reach_avoid(COLORS), shield=0.85)  # fine
+
+
+def test_shield_retreats_when_an_avoided_value_dominates():
+    """Against the rule computed by hand on the same observations: act with the goal's skill unless
+    an avoided colour's value exceeds max(threshold, the goal's value); then the negated action of
+    that colour's skill."""
+    from torchrl_stl.assets import default_skills_path
+
+    skills = SkillLibrary.load(default_skills_path())
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([64], goal=None, max_steps=None, seed=7)
+    env = SkillEnv(low, skills, tau=1, options=opts, shield=0.3)
+    td = env.reset()
+    option = torch.tensor([opts.index(g, [c for c in range(4) if c != g][: 1 + g % 3]) for g in torch.arange(64) % 4])
+    goal, avoid = opts.goal_onehot(option), opts.avoid_mask(option)
+    obs = td["observation"]
+    got = env._low_action(td, goal, avoid)
+    v = skills.values(obs)
+    retreats = 0
+    for b in range(64):
+        av = [c for c in range(4) if avoid[b, c] > 0]
+        worst = max(av, key=lambda c: float(v[b, c]))
+        if float(v[b, worst]) > max(0.3, float(v[b, int(goal[b].argmax())])):
+            want = -skills.act(obs[b : b + 1], torch.eye(4)[[worst]])[0]
+            retreats += 1
+        else:
+            want = skills.act(obs[b : b + 1], goal[b : b + 1])[0]
+        assert torch.allclose(got[b], want, atol=1e-6), b
+    assert 0 < retreats < 64

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 import torch
 
 from .stl import Formula, Predicate, parse
+from .stl.ast import Always, Implies, Not, Until
 
-__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES"]
+__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid"]
 
 ROLES = ("i", "j", "k")
 TASK_NAMES = ("phi1", "phi2", "phi3")
@@ -38,6 +39,40 @@ class TaskTemplate:
         for role in self.roles:
             text = _replace_channel(text, role, f"__{colors[binding[role]]}")
         return parse(text.replace("__", ""), signals=colors)
+
+
+def implied_avoid(formula: Formula) -> tuple[str, ...]:
+    """The channels a formula says to stay away from: those of upper-bound predicates
+    (``x < c``, or a negated ``x > c``) that must hold over time, i.e. under ``G`` or on the left
+    of ``U``. A reach-avoid option executing the formula can avoid these colours throughout.
+
+    Examples:
+        >>> phi = parse("(yellow < 0.2) U[0,2] (red > 0.9 & G[0,3] !(white > 0.5)) & F (black < 0.1)",
+        ...             signals=("black", "red", "white", "yellow"))
+        >>> implied_avoid(phi)
+        ('white', 'yellow')
+    """
+    found = set()
+    stack = [(formula, True, False)]  # (node, positive polarity, must hold over time)
+    while stack:
+        node, positive, safety = stack.pop()
+        if isinstance(node, Predicate):
+            upper = node.op in ("<", "<=")
+            if safety and upper == positive:
+                found.add(node.channel)
+        elif isinstance(node, Not):
+            stack.append((node.child, not positive, safety))
+        elif isinstance(node, Implies):
+            stack.append((node.lhs, not positive, safety))
+            stack.append((node.rhs, positive, safety))
+        elif isinstance(node, Always):
+            stack.append((node.child, positive, safety or positive))
+        elif isinstance(node, Until):
+            stack.append((node.lhs, positive, safety or positive))
+            stack.append((node.rhs, positive, safety))
+        else:
+            stack.extend((child, positive, safety) for child in node.children())
+    return tuple(sorted(found))
 
 
 def _replace_channel(text: str, name: str, new: str) -> str:

@@ -1,4 +1,4 @@
-"""SkillEnv: the paper's high-level environment. One step runs one skill for tau low-level steps."""
+"""SkillEnv: the option env under the paper's high-level environment. One step runs one option for tau low-level steps."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ from typing import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Composite, OneHot, Unbounded
+from torchrl.data import Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from ..modules.options import OptionSet
 from ._specs import done_spec
 
 __all__ = ["SkillEnv"]
@@ -17,14 +18,19 @@ _DONE_KEYS = ("reward", "done", "terminated", "truncated")
 
 
 class SkillEnv(EnvBase):
-    """High-level env over a low-level env and a :class:`~torchrl_stl.modules.SkillLibrary`.
+    """The option env: one high-level step runs one option of a skill library for ``tau`` low-level steps.
 
-    The action picks a skill (one-hot over ``k``); the step runs that skill's deterministic
-    policy for ``tau`` low-level steps (no reset when the goal is reached) and observes the VFS
-    ``"vfs" = [V_1, ..., V_k]`` of the final low-level observation, next to the low-level state
-    keys. The low-level trajectory of the step is recorded under ``("low_level", key)`` with shape
-    ``[*B, tau, ...]`` for every key of ``record`` (by default the tracked position and ``"inside"``),
-    so metrics and plots can be computed after an episode.
+    The action is a one-hot over the ``options`` (by default the paper's actions, one per skill:
+    "reach colour i"; with reach-avoid skills an :class:`~torchrl_stl.modules.options.OptionSet`
+    of ``(goal, avoid set)`` pairs). The step runs the option's deterministic policy for ``tau``
+    low-level steps (no reset when the goal is reached) and returns the final low-level state and
+    observation. The low-level trajectory of the step is recorded under ``("low_level", key)`` with
+    shape ``[*B, tau, ...]`` for every key of ``record`` (by default the tracked position and
+    ``"inside"``), so metrics and plots can be computed after an episode.
+
+    The VFS is not computed here: the pipeline's high-level env is
+    ``TransformedEnv(SkillEnv(low, skills), VFSTransform(skills))``, which writes ``"vfs"`` on
+    reset and step (:func:`torchrl_stl.recipes.loading.make_skill_env` builds it).
 
     Args:
         env: the low-level env, without a goal of its own and without a time limit (e.g.
@@ -36,17 +42,24 @@ class SkillEnv(EnvBase):
         max_steps: high-level time limit (truncation); ``None`` for none.
         record: low-level keys recorded at every low-level step (default: the env's
             ``position_key``, ``"robot_pos"`` for ZoneEnv and ``"cube_pos"`` for ManiSkill, and ``"inside"``).
-        vfs_key: where the VFS is written.
         on_reach: ``"continue"`` (the paper: the skill's policy keeps running after its goal is
-            reached) or ``"hold"`` (the option terminates at its goal: while the robot is inside a
-            zone of the active skill's goal, the low-level env's ``brake_action`` replaces the
-            policy, so the robot stops there until the next high-level step).
+            reached) or ``"hold"`` (the option ends at its goal: while the robot is inside a zone of
+            the option's goal, the low-level env's ``brake_action`` replaces the policy, so the
+            robot stops there until the next high-level step).
+        options: the high-level actions (default ``OptionSet.reach(skills.names)``). Options with
+            avoid sets need reach-avoid skills (``skills.avoid_conditioned``) or a ``shield``.
+        shield: a value shield for skills that do not avoid by themselves (GCRL-LTL's rule): while
+            the value of an avoided colour exceeds both ``shield`` and the goal's value, the option
+            retreats from that colour (the negated action of its reach skill) instead of acting.
 
     Examples:
+        >>> from torchrl.envs import TransformedEnv
         >>> from torchrl_stl.envs import ZoneEnv
         >>> from torchrl_stl.modules import SkillLibrary
+        >>> from torchrl_stl.transforms import VFSTransform
         >>> low = ZoneEnv([2], goal=None, max_steps=None, seed=0)
-        >>> env = SkillEnv(low, SkillLibrary(low.colors, low.obs_dim), tau=10)
+        >>> skills = SkillLibrary(low.colors, low.obs_dim)
+        >>> env = TransformedEnv(SkillEnv(low, skills, tau=10), VFSTransform(skills))
         >>> td = env.rollout(3)
         >>> td["next", "vfs"].shape, td["next", "low_level", "robot_pos"].shape
         (torch.Size([2, 3, 4]), torch.Size([2, 3, 10, 2]))
@@ -63,8 +76,9 @@ class SkillEnv(EnvBase):
         tau: int = 100,
         max_steps: int | None = None,
         record: Sequence[str] | None = None,
-        vfs_key: str = "vfs",
         on_reach: str = "continue",
+        options: OptionSet | None = None,
+        shield: float | None = None,
     ):
         if getattr(env, "goal_conditioned", False):
             raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
@@ -75,11 +89,22 @@ class SkillEnv(EnvBase):
             raise ValueError("on_reach='hold' needs a low-level env with a brake_action(tensordict) method")
         if tau < 1:
             raise ValueError(f"tau must be >= 1, got {tau}")
+        options = OptionSet.reach(skills.names) if options is None else options
+        if tuple(options.names) != tuple(skills.names):
+            raise ValueError(f"options over {options.names} for skills {tuple(skills.names)}")
+        self.avoid_by = "policy" if getattr(skills, "avoid_conditioned", False) else (
+            "shield" if shield is not None else None)
+        if options.has_avoid and self.avoid_by is None:
+            raise ValueError("these options avoid colours: they need reach-avoid skills "
+                             "(SkillLibrary(avoid_conditioned=True)) or a value shield (shield=...)")
+        if shield is not None and not 0.0 <= shield <= 1.0:
+            raise ValueError(f"shield must be a value threshold in [0, 1], got {shield}")
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
+        self.options, self.shield = options, shield
         if record is None:
             record = (self.position_key_of(env), "inside")
-        self.record, self.vfs_key, self.on_reach = tuple(record), vfs_key, on_reach
+        self.record, self.on_reach = tuple(record), on_reach
         if hasattr(skills, "check_env"):
             skills.check_env(env)
         self._low_state_keys = [k for k in env.state_spec.keys(True, True)]
@@ -88,7 +113,13 @@ class SkillEnv(EnvBase):
 
     @property
     def k(self) -> int:
+        """Number of skills (the VFS size)."""
         return self.skills.k
+
+    @property
+    def num_options(self) -> int:
+        """Number of high-level actions (the action one-hot's size)."""
+        return self.options.n
 
     @staticmethod
     def position_key_of(env) -> str:
@@ -101,7 +132,6 @@ class SkillEnv(EnvBase):
         obs = Composite(shape=B, device=dev)
         for key in self._low_obs_keys:
             obs[key] = low_obs[key]
-        obs[self.vfs_key] = Bounded(0.0, 1.0, shape=(*B, self.k), dtype=torch.float32, device=dev)
         obs["skill_step"] = Unbounded(shape=B, dtype=torch.int64, device=dev)
         rec = Composite(shape=(*B, self.tau), device=dev)
         for key in self.record:
@@ -114,7 +144,8 @@ class SkillEnv(EnvBase):
             state[key] = self.env.state_spec[key].clone()
         state["skill_step"] = Unbounded(shape=B, dtype=torch.int64, device=dev)
         self.state_spec = state
-        self.action_spec = OneHot(self.k, shape=(*B, self.k), dtype=torch.int64, device=dev)
+        n = self.num_options
+        self.action_spec = OneHot(n, shape=(*B, n), dtype=torch.int64, device=dev)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=dev)
         self.done_spec = done_spec(B, dev)
 
@@ -124,10 +155,6 @@ class SkillEnv(EnvBase):
     def _resolve_set_state(self, set_state, tensordict, select_reset_only):
         return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
 
-    def _vfs(self, obs: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            return self.skills.values(obs)
-
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         low_in = None
         if tensordict is not None:
@@ -135,25 +162,38 @@ class SkillEnv(EnvBase):
             low_in = tensordict.select(*keys)
         low = self.env._reset(low_in, **kwargs) if low_in is not None else self.env._reset(None, **kwargs)
         out = low.select(*self._low_obs_keys, "done", "terminated", "truncated", strict=False)
-        out.set(self.vfs_key, self._vfs(low["observation"]))
         out.set("skill_step", torch.zeros(low.batch_size, dtype=torch.int64, device=self.device))
         rec = {key: low[key].unsqueeze(low.batch_dims).expand(*low.batch_size, self.tau, *low[key].shape[low.batch_dims:])
                .clone() for key in self.record}
         out.set("low_level", TensorDict(rec, batch_size=[*low.batch_size, self.tau]))
         return out
 
+    def _low_action(self, low: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor) -> torch.Tensor:
+        """The option's low-level action: its policy, the shield's retreat, or the brake at the goal."""
+        obs = low["observation"]
+        action = self.skills.act(obs, goal, avoid if self.avoid_by == "policy" else None)
+        if self.avoid_by == "shield":
+            v = self.skills.values(obs)
+            threat = torch.where(avoid > 0.5, v, torch.full_like(v, -1.0))
+            worst = threat.argmax(-1)
+            v_goal = (v * goal).sum(-1)
+            unsafe = threat.amax(-1) > torch.clamp(v_goal, min=self.shield)
+            retreat = -self.skills.act(obs, torch.nn.functional.one_hot(worst, self.k).to(obs.dtype))
+            action = torch.where(unsafe[..., None], retreat, action)
+        if self.on_reach == "hold":
+            at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)
+            action = torch.where(at_goal, self.env.brake_action(low), action)
+        return action
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        goal = tensordict["action"].to(torch.float32)
+        option = tensordict["action"].argmax(-1)
+        goal, avoid = self.options.goal_onehot(option), self.options.avoid_mask(option)
         low = tensordict.select(*self._low_state_keys, *[k for k in self._low_obs_keys if k not in self._low_state_keys],
                                 strict=False)
         trail = {key: [] for key in self.record}
         with torch.no_grad():
             for _ in range(self.tau):
-                action = self.skills.act(low["observation"], goal)
-                if self.on_reach == "hold":
-                    at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)
-                    action = torch.where(at_goal, self.env.brake_action(low), action)
-                low["action"] = action
+                low["action"] = self._low_action(low, goal, avoid)
                 low = self.env._step(low)
                 for key in self.record:
                     trail[key].append(low[key])
@@ -161,7 +201,6 @@ class SkillEnv(EnvBase):
         bdims = low.batch_dims
         out.set("low_level", TensorDict({key: torch.stack(v, bdims) for key, v in trail.items()},
                                         batch_size=[*low.batch_size, self.tau]))
-        out.set(self.vfs_key, self._vfs(low["observation"]))
         steps = tensordict["skill_step"] + 1
         out.set("skill_step", steps)
         shape = (*low.batch_size, 1)

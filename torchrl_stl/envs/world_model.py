@@ -34,7 +34,8 @@ class _WithZeroReward(TensorDictModuleBase):
 class VFSWorldModelEnv(ModelBasedEnvBase):
     """A model env whose state is the VFS and whose step is one prediction of a VFS dynamics model.
 
-    Action: a one-hot over the ``k`` skills under ``"action"``. Reward: zero (STL robustness is not
+    Action: a one-hot over the model's high-level actions under ``"action"`` (the ``k`` skills, or
+    the options of ``dynamics.options``). Reward: zero (STL robustness is not
     additive over time; planners score whole trajectories, see :mod:`torchrl_stl.modules.planners`).
     Never done. Not batch-locked: the reset tensordict sets the batch (planners expand the current
     VFS over their candidates).
@@ -68,7 +69,8 @@ class VFSWorldModelEnv(ModelBasedEnvBase):
         self.observation_spec = Composite(vfs=Bounded(0.0, 1.0, shape=(k,), dtype=torch.float32, device=device),
                                           shape=())
         self.state_spec = Composite(vfs=Bounded(0.0, 1.0, shape=(k,), dtype=torch.float32, device=device), shape=())
-        self.action_spec = OneHot(k, shape=(k,), dtype=torch.int64, device=device)
+        n = getattr(dynamics, "n_actions", k)
+        self.action_spec = OneHot(n, shape=(n,), dtype=torch.int64, device=device)
         self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=device)
         self.done_spec = done_spec((), device)
         self._rng = torch.Generator(device=device)

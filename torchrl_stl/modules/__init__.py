@@ -1,6 +1,7 @@
 """Policies, value functions, dynamics models and planners."""
 
 from .dynamics import DynamicsCheckpointError, VFSDynamics, VFSDynamicsNet
+from .options import OptionSet
 from .scripted import ScriptedZoneController
 from .skills import SkillCheckpointError, SkillLibrary
 

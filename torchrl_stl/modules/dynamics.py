@@ -36,7 +36,12 @@ class _EnsembleLinear(nn.Module):
 
 
 class VFSDynamicsNet(nn.Module):
-    """MLP ``[vfs, one-hot(skill)] -> next vfs``, optionally an ensemble.
+    """MLP ``[vfs, features(action)] -> next vfs``, optionally an ensemble.
+
+    The action is a one-hot over ``n`` high-level actions; the network reads it through a fixed
+    ``[n, d]`` feature table (``action @ features``): the identity for the paper's ``k`` skills,
+    or an :class:`~torchrl_stl.modules.options.OptionSet`'s encoding (goal one-hot and avoid
+    multi-hot) for reach-avoid options.
 
     The network predicts the *change* of the VFS; the prediction is ``clamp(vfs + delta, 0, 1)``
     (values live in [0, 1]). Training uses the unclamped :meth:`predict_raw` so no gradient is cut.
@@ -45,12 +50,19 @@ class VFSDynamicsNet(nn.Module):
         k: VFS size (number of skills).
         hidden: hidden widths (the paper: two layers of 1024, ReLU).
         ensemble: number of independently initialised members (1: a single MLP).
+        features: ``[n, d]`` action features (``None``: the identity over ``k`` skills).
     """
 
-    def __init__(self, k: int, hidden: Sequence[int] = (1024, 1024), *, ensemble: int = 1):
+    def __init__(self, k: int, hidden: Sequence[int] = (1024, 1024), *, ensemble: int = 1,
+                 features: torch.Tensor | None = None):
         super().__init__()
         self.k, self.hidden, self.ensemble = int(k), tuple(int(h) for h in hidden), int(ensemble)
-        sizes = [2 * self.k, *self.hidden, self.k]
+        features = torch.eye(self.k) if features is None else torch.as_tensor(features, dtype=torch.float32)
+        if features.dim() != 2:
+            raise ValueError(f"features must be [n, d], got shape {tuple(features.shape)}")
+        self.register_buffer("features", features, persistent=False)
+        self.n_actions, self.feature_dim = features.shape
+        sizes = [self.k + self.feature_dim, *self.hidden, self.k]
         if self.ensemble == 1:
             layers: list[nn.Module] = []
             for i in range(len(sizes) - 1):
@@ -65,10 +77,10 @@ class VFSDynamicsNet(nn.Module):
     def _inputs(self, vfs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
         if vfs.shape[-1] != self.k:
             raise ValueError(f"vfs has {vfs.shape[-1]} entries on its last dim, the model expects k = {self.k}")
-        if skill.shape[-1] != self.k:
-            raise ValueError(f"skill must be a one-hot over k = {self.k} skills (last dim), got shape "
-                             f"{tuple(skill.shape)}")
-        return torch.cat([vfs, skill.to(vfs.dtype)], -1)
+        if skill.shape[-1] != self.n_actions:
+            raise ValueError(f"the action must be a one-hot over the model's {self.n_actions} actions (last dim), "
+                             f"got shape {tuple(skill.shape)}")
+        return torch.cat([vfs, skill.to(vfs.dtype) @ self.features.to(vfs.dtype)], -1)
 
     def members_raw(self, vfs: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
         """Unclamped predictions of every member: ``[E, *B, k]``."""
@@ -97,7 +109,7 @@ class VFSDynamicsNet(nn.Module):
 
 
 class VFSDynamics(TensorDictModule):
-    """The VFS dynamics as a TensorDictModule: reads ``in_keys = [vfs, skill one-hot]`` and writes
+    """The VFS dynamics as a TensorDictModule: reads ``in_keys = [vfs, action one-hot]`` and writes
     the predicted next VFS to ``out_keys`` (default ``["vfs"]``, in place, as a world model does).
 
     Args:
@@ -106,9 +118,14 @@ class VFSDynamics(TensorDictModule):
 
     Keyword Args:
         ensemble: ensemble members.
-        in_keys: ``[vfs_key, skill_key]``.
+        in_keys: ``[vfs_key, action_key]``.
         out_keys: ``[next_vfs_key]``.
         names: optional skill names (stored in the manifest, checked on load).
+        options: the high-level actions (an :class:`~torchrl_stl.modules.options.OptionSet`);
+            ``None``: the paper's ``k`` skills.
+        option_features: how the model reads an option: ``"goal+avoid"`` (the avoid set matters)
+            or ``"goal"`` (only the goal: a reach-skill model driving reach-avoid options, e.g.
+            under a value shield).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -119,13 +136,39 @@ class VFSDynamics(TensorDictModule):
     """
 
     def __init__(self, k: int, hidden: Sequence[int] = (1024, 1024), *, ensemble: int = 1,
-                 in_keys=("vfs", "action"), out_keys=("vfs",), names: Sequence[str] | None = None):
-        net = VFSDynamicsNet(k, hidden, ensemble=ensemble)
+                 in_keys=("vfs", "action"), out_keys=("vfs",), names: Sequence[str] | None = None,
+                 options=None, option_features: str = "goal+avoid"):
+        if options is not None and options.k != k:
+            raise ValueError(f"options over {options.k} skills for k = {k}")
+        self.options, self.option_features = options, option_features
+        features = None if options is None else options.features(option_features)
+        net = VFSDynamicsNet(k, hidden, ensemble=ensemble, features=features)
         super().__init__(net, in_keys=list(in_keys), out_keys=list(out_keys))
         self.names = tuple(names) if names is not None else None
         if self.names is not None and len(self.names) != k:
             raise ValueError(f"{len(self.names)} names for k = {k} skills")
         self.manifest: dict = {}
+
+    def with_options(self, options) -> "VFSDynamics":
+        """A copy of this skill-only model that takes ``options`` (one-hot over ``options.n``) and
+        reads only their goals: a reach-skill model driving reach-avoid options (e.g. under a
+        value shield, which does not change where a skill ends up, only how it gets there).
+
+        Raises:
+            ValueError: the model reads more than the goal (it was trained on avoid sets).
+        """
+        if self.net.feature_dim != self.k or (self.options is not None and self.option_features != "goal"
+                                              and self.options.has_avoid):
+            raise ValueError("only a model that reads the skill alone can drive other options")
+        new = VFSDynamics(self.k, self.net.hidden, ensemble=self.net.ensemble, in_keys=self.in_keys,
+                          out_keys=self.out_keys, names=self.names, options=options, option_features="goal")
+        new.net.load_state_dict(self.net.state_dict())
+        new.manifest = self.manifest
+        return new
+
+    @property
+    def n_actions(self) -> int:
+        return self.net.n_actions
 
     @property
     def net(self) -> VFSDynamicsNet:
@@ -138,6 +181,8 @@ class VFSDynamics(TensorDictModule):
     def config(self) -> dict:
         return {"k": self.k, "hidden": list(self.net.hidden), "ensemble": self.net.ensemble,
                 "names": list(self.names) if self.names else None,
+                "options": self.options.config() if self.options is not None else None,
+                "option_features": self.option_features,
                 "in_keys": [str(k) for k in self.in_keys], "out_keys": [str(k) for k in self.out_keys]}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
@@ -171,8 +216,12 @@ class VFSDynamics(TensorDictModule):
         if names is not None and cfg.get("names") and tuple(cfg["names"]) != tuple(names):
             raise DynamicsCheckpointError(f"dynamics model in {d} was trained for skills {cfg['names']}, "
                                           f"not {list(names)}")
+        from .options import OptionSet
+
+        options = OptionSet.from_config(cfg["options"]) if cfg.get("options") else None
         model = cls(cfg["k"], cfg["hidden"], ensemble=cfg["ensemble"], names=cfg.get("names"),
-                    in_keys=keys.get("in_keys", cfg["in_keys"]), out_keys=keys.get("out_keys", cfg["out_keys"]))
+                    in_keys=keys.get("in_keys", cfg["in_keys"]), out_keys=keys.get("out_keys", cfg["out_keys"]),
+                    options=options, option_features=cfg.get("option_features", "goal+avoid"))
         model.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()})
         model.manifest = json.loads((d / "manifest.json").read_text())
         model.manifest_path = str(d / "manifest.json")

@@ -27,6 +27,9 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from ..modules.options import OptionSet
+from .loading import default_options
+
 __all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer"]
 
 log = logging.getLogger(__name__)
@@ -111,12 +114,16 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     cfg = dataclasses.replace(cfg, tau=resolve(cfg.tau, skills, "tau"), on_reach=resolve(cfg.on_reach, skills, "on_reach"),
                               num_envs=cfg.num_envs if env_name == "zones" else 1)
     k = skills.k
+    options = default_options(skills)
+    n_opt = options.n
     old_trans = old_eps = None
     meta = {"calls": []}
     if (out / "meta.json").exists():
         old_trans, old_eps, meta = load_dataset(out)
         if meta["k"] != k or meta["skill_names"] != list(skills.names):
             raise ValueError(f"{out} holds data for skills {meta['skill_names']}, not {list(skills.names)}")
+        if meta.get("options") and OptionSet.from_config(meta["options"]) != options:
+            raise ValueError(f"{out} holds data over other options than these skills' ({options})")
         if meta["horizon"] != cfg.horizon or meta["tau"] != cfg.tau:
             raise ValueError(f"{out} holds data with horizon {meta['horizon']} and tau {meta['tau']}; "
                              f"extend with the same values")
@@ -130,15 +137,15 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     for b in range(batches):
         B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
         if env is None or env_name == "zones":  # ManiSkill: one simulator, reset per episode
-            env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach)
+            env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
         pos_key = env.position_key_of(env.env)
         g = torch.Generator().manual_seed(seed0 + b)
         td = env.reset()
         vfs, pos, sk = [td["vfs"]], [td[pos_key]], []
         zone_pos = td["zone_pos"]
         for _ in range(cfg.horizon):
-            s = torch.randint(k, (B,), generator=g)
-            td["action"] = torch.nn.functional.one_hot(s, k)
+            s = torch.randint(n_opt, (B,), generator=g)
+            td["action"] = torch.nn.functional.one_hot(s, n_opt)
             td = env.step(td)["next"]
             vfs.append(td["vfs"])
             pos.append(td[pos_key])
@@ -154,7 +161,7 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     ep_index = (torch.arange(n) + first_ep)[:, None].expand(n, H)
     trans = TensorDict({
         "vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
-        "action": torch.nn.functional.one_hot(eps["skill"], k),
+        "action": torch.nn.functional.one_hot(eps["skill"], n_opt),
         "next": {"vfs": eps["vfs"][:, 1:]},
         "episode": ep_index, "t": torch.arange(H).expand(n, H),
     }, [n, H]).reshape(-1)
@@ -163,7 +170,8 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
     _write_buffer(out / "transitions", trans)
     _write_buffer(out / "episodes", eps)
     wall = time.perf_counter() - t0
-    meta.update({"k": k, "skill_names": list(skills.names), "horizon": H, "tau": cfg.tau, "env_name": env_name,
+    meta.update({"k": k, "skill_names": list(skills.names), "options": options.config(),
+                 "horizon": H, "tau": cfg.tau, "env_name": env_name,
                  "on_reach": cfg.on_reach,
                  "transitions": int(trans.shape[0]), "episodes": int(eps.shape[0]),
                  "skills_manifest": {key: skills.manifest.get(key) for key in ("git_commit", "frames", "metrics")}

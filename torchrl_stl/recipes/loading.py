@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["load_skills", "load_dynamics", "make_skill_env", "resolve"]
+__all__ = ["load_skills", "load_dynamics", "make_skill_env", "resolve", "default_options"]
 
 
 def load_skills(path: str | None = None, *, env: str | None = None):
@@ -40,20 +40,43 @@ def load_dynamics(path: str | None = None, *, skills=None, env: str | None = Non
 
 
 def resolve(value, skills, key: str):
-    """``value``, or the default ``key`` of the skills' env (``envs.registry.ENV_DEFAULTS``)."""
+    """``value``; else the skills' own default (``skills.meta["defaults"][key]``, written by the
+    recipe that trained them, e.g. reach-avoid skills hold at the goal); else the default ``key`` of
+    the skills' env (``envs.registry.ENV_DEFAULTS``)."""
     from ..envs.registry import env_defaults
 
-    return env_defaults(skills.meta.get("env_name", "zones"))[key] if value is None else value
+    if value is not None:
+        return value
+    own = skills.meta.get("defaults", {})
+    return own[key] if key in own else env_defaults(skills.meta.get("env_name", "zones"))[key]
+
+
+def default_options(skills):
+    """The options a skill library executes: every ``(goal, avoid set)`` for reach-avoid skills,
+    one per skill otherwise (:class:`~torchrl_stl.modules.options.OptionSet`)."""
+    from ..modules.options import OptionSet
+
+    if getattr(skills, "avoid_conditioned", False):
+        return OptionSet.reach_avoid(skills.names)
+    return OptionSet.reach(skills.names)
 
 
 def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_reach: str | None = None,
-                   max_steps: int | None = None):
-    """The SkillEnv the skills were trained for: their low-level env (``skills.meta["env_name"]``,
-    with its config), no goal and no time limit, recording the tracked position and the zone
-    flags; ``tau`` and ``on_reach`` default to the env's (``ENV_DEFAULTS``)."""
+                   max_steps: int | None = None, options=None, shield: float | None = None):
+    """The high-level env over the skills: ``TransformedEnv(SkillEnv(low, skills), VFSTransform(skills))``
+    on the low-level env the skills were trained for (``skills.meta["env_name"]``, with its config),
+    with no goal and no time limit, recording the tracked position and the zone flags.
+
+    ``tau`` and ``on_reach`` default to the env's (``ENV_DEFAULTS``); ``options`` (default: one per
+    skill) and ``shield`` are passed to :class:`~torchrl_stl.envs.SkillEnv`."""
+    from torchrl.envs import TransformedEnv
+
     from ..envs import SkillEnv
     from ..envs.registry import make_low_env
+    from ..transforms import VFSTransform
 
     low = make_low_env(skills.meta.get("env_name", "zones"), batch, seed=seed, **skills.meta.get("env", {}))
-    return SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
-                    max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"))
+    senv = SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
+                    max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
+                    options=options, shield=shield)
+    return TransformedEnv(senv, VFSTransform(skills))

@@ -19,6 +19,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from ..modules.options import OptionSet
+
 __all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline"]
 
 log = logging.getLogger(__name__)
@@ -56,12 +58,13 @@ class DynamicsTrainConfig:
 
 
 class MeanChangeBaseline:
-    """``Z_t+1 = clamp(Z_t + mean change under skill s)``, fitted on training transitions."""
+    """``Z_t+1 = clamp(Z_t + mean change under action s)``, fitted on training transitions
+    (``n_actions``: the skills, or the options, the data was collected with)."""
 
-    def __init__(self, vfs, skill, next_vfs, k: int):
+    def __init__(self, vfs, skill, next_vfs, n_actions: int):
         delta = next_vfs - vfs
-        self.mean = torch.stack([delta[skill == i].mean(0) if (skill == i).any() else torch.zeros(k)
-                                 for i in range(k)])
+        self.mean = torch.stack([delta[skill == i].mean(0) if (skill == i).any() else torch.zeros(vfs.shape[-1])
+                                 for i in range(n_actions)])
 
     def __call__(self, vfs, skill_onehot):
         return (vfs + skill_onehot.float() @ self.mean).clamp(0, 1)
@@ -90,12 +93,16 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
     torch.manual_seed(cfg.seed)
     _, eps, meta = load_dataset(data)
     k = meta["k"]
+    options = OptionSet.from_config(meta["options"]) if meta.get("options") else None
+    n = options.n if options is not None else k
     tr_idx, va_idx = _split(eps, cfg.val_fraction, cfg.seed)
     x_tr, s_tr, y_tr = _episodes_to_transitions(eps[tr_idx], k)
     x_va, s_va, y_va = _episodes_to_transitions(eps[va_idx], k)
-    a_tr = torch.nn.functional.one_hot(s_tr, k).float()
-    a_va = torch.nn.functional.one_hot(s_va, k).float()
-    model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"])
+    a_tr = torch.nn.functional.one_hot(s_tr, n).float()
+    a_va = torch.nn.functional.one_hot(s_va, n).float()
+    if options is not None and not options.has_avoid:
+        options = None  # the paper's skills: the model reads the skill one-hot itself
+    model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
     net = model.net
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(2, cfg.patience // 3))
@@ -158,7 +165,7 @@ def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, h
     vfs, skill = eps["vfs"], eps["skill"]  # [N, H+1, k], [N, H]
     n, H = skill.shape
     horizon = min(horizon, H)
-    a = torch.nn.functional.one_hot(skill, k).float()
+    a = torch.nn.functional.one_hot(skill, getattr(model, "n_actions", k)).float()
     x, y = vfs[:, :-1], vfs[:, 1:]
     net = model.net if hasattr(model, "net") else model
     one = {"model_mse": float(((net(x, a) - y) ** 2).mean()),
@@ -248,7 +255,7 @@ def add_parsers(sub) -> None:
             if not args.data:
                 fit_eps, fresh = fresh[args.episodes:], fresh[: args.episodes]
             fresh = fresh[: args.episodes]
-            fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.k)
+            fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.n_actions)
         except (DynamicsCheckpointError, FileNotFoundError, ValueError) as err:
             raise UserError(str(err)) from None
         res = evaluate_dynamics(model, fresh, baseline=fit, horizon=args.horizon)

@@ -63,6 +63,9 @@ class SkillTrainConfig:
             from the lidar), so ``V_i > eps_reach`` at a sample means "in a zone of colour i".
         init_from: a skills folder (or run folder) to warm-start from: its weights, with zeros for
             the inputs it lacks (``SkillLibrary.init_from``); the networks' sizes must match.
+        defaults: execution defaults stored with the skills (``meta["defaults"]``; e.g.
+            ``{"on_reach": "hold", "eps_avoid": 0.9}``): ``plan`` / ``evaluate`` / ``collect`` use them
+            in place of the env's (``recipes.loading.resolve``).
         env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
         env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
     """
@@ -95,6 +98,7 @@ class SkillTrainConfig:
     avoid_prob: float = 0.0
     inside_value: bool = False
     init_from: str | None = None
+    defaults: dict = field(default_factory=dict)
     env_name: str = "zones"
     env: dict = field(default_factory=dict)
 
@@ -136,6 +140,8 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         layout.update(agent_dim=env.agent_dim, num_bins=env.num_bins)
         select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
     meta = {"env_name": cfg.env_name, "env": env_kwargs, "observation_layout": layout, "gamma": cfg.gamma}
+    if cfg.defaults:
+        meta["defaults"] = dict(cfg.defaults)
     if cfg.avoid_prob > 0:
         layout["avoid"] = "multi-hot appended, then the max of the avoid colours' lidars"
     inside = None

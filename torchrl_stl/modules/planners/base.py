@@ -8,6 +8,7 @@ MPPI differ only in how they update their sampling distribution (:meth:`search`)
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -28,7 +29,8 @@ class Plan:
     """A planned skill sequence.
 
     Attributes:
-        skills: ``[*B, H]`` skill indices.
+        skills: ``[*B, H]`` the planned high-level actions: skill indices, or option indices when
+            the model env's actions are options (what :class:`~torchrl_stl.envs.SkillEnv` executes).
         robustness: ``[*B]`` objective value of the predicted trajectory (with the prefix if any).
         trajectory: ``[*B, H + 1, k]`` predicted VFS from the current one.
         evaluations: candidate trajectories scored.
@@ -54,6 +56,10 @@ class SkillSequencePlanner(MPCPlannerBase):
         objective: ``traj [*, T, k] -> score [*]`` (e.g. :class:`STLObjective`); higher is better.
 
     Keyword Args:
+        choices: the actions the search may pick, as indices into the model env's actions:
+            ``[m]`` for every batch row, or ``[B, m]`` per row (e.g. for each goal, the option whose
+            avoid set a formula implies); ``None``: every action. The search runs over the ``m``
+            choices (``self.k``); plans are returned as action indices.
         horizon: high-level steps planned (the paper: 24).
         num_candidates: sequences scored per plan (split over iterations by CEM / MPPI).
         chunk_size: candidates rolled out at once (bounds memory).
@@ -65,14 +71,16 @@ class SkillSequencePlanner(MPCPlannerBase):
 
     def __init__(self, env, objective, *, horizon: int = 24, num_candidates: int = 10_000, chunk_size: int = 10_000,
                  dtype: torch.dtype | None = None, seed: int = 0, warm_start: bool = True,
-                 vfs_key: str = "vfs", action_key: str = "action"):
+                 vfs_key: str = "vfs", action_key: str = "action", choices: torch.Tensor | None = None):
         super().__init__(env, action_key=action_key)
         if horizon < 1:
             raise PlanningError(f"horizon must be >= 1, got {horizon}")
         self.objective, self.horizon = objective, int(horizon)
         self.num_candidates, self.chunk_size = int(num_candidates), int(chunk_size)
         self.dtype, self.warm_start, self.vfs_key = dtype, warm_start, vfs_key
-        self.k = env.action_spec.shape[-1]
+        self.n_actions = env.action_spec.shape[-1]
+        self.vfs_dim = env.observation_spec[vfs_key].shape[-1]
+        self.set_choices(choices)
         self.generator = torch.Generator(device=env.device)
         self.generator.manual_seed(int(seed))
         self._previous: torch.Tensor | None = None
@@ -91,17 +99,41 @@ class SkillSequencePlanner(MPCPlannerBase):
         """Forgets the previous plan (warm start)."""
         self._previous = None
 
+    def set_choices(self, choices: torch.Tensor | None) -> None:
+        """Restricts the search to ``choices`` (see the class docstring); ``None``: every action."""
+        if choices is not None:
+            choices = torch.as_tensor(choices, dtype=torch.long, device=self.env.device)
+            if choices.dim() not in (1, 2) or choices.shape[-1] < 1:
+                raise PlanningError(f"choices must be [m] or [B, m] action indices, got shape {tuple(choices.shape)}")
+            if bool(((choices < 0) | (choices >= self.n_actions)).any()):
+                raise PlanningError(f"choices must be action indices in [0, {self.n_actions})")
+        self.choices = choices
+        self.k = self.n_actions if choices is None else int(choices.shape[-1])
+        self._previous = None
+
+    def to_actions(self, seqs: torch.Tensor) -> torch.Tensor:
+        """Choice indices ``[B, N, H]`` (or ``[B, H]``) -> action indices of the model env."""
+        if self.choices is None:
+            return seqs
+        ch = self.choices if self.choices.dim() == 2 else self.choices.expand(seqs.shape[0], -1)
+        if ch.shape[0] != seqs.shape[0]:
+            raise PlanningError(f"choices are given for {ch.shape[0]} batch rows, the plan has {seqs.shape[0]}")
+        flat = seqs.reshape(seqs.shape[0], -1)
+        return ch.gather(1, flat).reshape(seqs.shape)
+
     # ----- rollout and scoring ------------------------------------------------------------------
     @torch.no_grad()
     def rollout(self, z0: torch.Tensor, seqs: torch.Tensor) -> torch.Tensor:
-        """Predicted trajectories: ``z0 [B, k]``, ``seqs [B, N, H]`` -> ``[B, N, H + 1, k]`` (float32)."""
+        """Predicted trajectories: ``z0 [B, k]``, ``seqs [B, N, H]`` (choice indices) -> ``[B, N, H + 1, k]``
+        (float32)."""
         B, N, H = seqs.shape
-        td = self.env.reset(TensorDict({self.vfs_key: z0[:, None].expand(B, N, self.k).contiguous()}, [B, N]))
+        actions = self.to_actions(seqs)
+        td = self.env.reset(TensorDict({self.vfs_key: z0[:, None].expand(B, N, self.vfs_dim).contiguous()}, [B, N]))
         traj = [td[self.vfs_key]]
-        ctx = torch.autocast(z0.device.type, dtype=self.dtype) if self.dtype is not None else _null()
+        ctx = torch.autocast(z0.device.type, dtype=self.dtype) if self.dtype is not None else contextlib.nullcontext()
         with ctx:
             for t in range(H):
-                td["action"] = torch.nn.functional.one_hot(seqs[..., t], self.k)
+                td[self.action_key] = torch.nn.functional.one_hot(actions[..., t], self.n_actions)
                 td = self.env.step(td)["next"]
                 traj.append(td[self.vfs_key])
         return torch.stack(traj, -2).float()
@@ -161,36 +193,28 @@ class SkillSequencePlanner(MPCPlannerBase):
             A :class:`Plan`.
         """
         z0 = vfs.get(self.vfs_key) if isinstance(vfs, TensorDictBase) else vfs
-        if z0.shape[-1] != self.k:
-            raise PlanningError(f"vfs has {z0.shape[-1]} entries, the model has k = {self.k} skills")
+        if z0.shape[-1] != self.vfs_dim:
+            raise PlanningError(f"vfs has {z0.shape[-1]} entries, the model has k = {self.vfs_dim} skills")
         batch = z0.shape[:-1]
-        z0 = z0.reshape(-1, self.k).float()
+        z0 = z0.reshape(-1, self.vfs_dim).float()
         H = self.horizon if horizon is None else int(horizon)
         P = 0
         if prefix is not None:
-            prefix = prefix.reshape(-1, prefix.shape[-2], self.k).float()
+            prefix = prefix.reshape(-1, prefix.shape[-2], self.vfs_dim).float()
             P = prefix.shape[-2] - 1
         self._check_horizon(H + P)
         t0 = time.perf_counter()
         seqs, scores, evals = self.search(z0, H, prefix)
         traj = self.rollout(z0, seqs[:, None])[:, 0]
         self._previous = seqs.clone()
-        return Plan(skills=seqs.reshape(*batch, H), robustness=scores.reshape(batch),
-                    trajectory=traj.reshape(*batch, H + 1, self.k), evaluations=evals,
+        return Plan(skills=self.to_actions(seqs).reshape(*batch, H), robustness=scores.reshape(batch),
+                    trajectory=traj.reshape(*batch, H + 1, self.vfs_dim), evaluations=evals,
                     time_s=time.perf_counter() - t0)
 
     def planning(self, tensordict: TensorDictBase) -> torch.Tensor:
         """MPCPlannerBase hook: the first skill of a full-horizon plan, one-hot ``[*B, k]``."""
         plan = self.plan(tensordict)
-        return torch.nn.functional.one_hot(plan.skills[..., 0], self.k)
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
+        return torch.nn.functional.one_hot(plan.skills[..., 0], self.n_actions)
 
 
 def top_candidates(scores: torch.Tensor, seqs: torch.Tensor, m: int):
