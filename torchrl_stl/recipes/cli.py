@@ -37,47 +37,178 @@ def record_evaluation(manifest_path: str | Path, result: dict) -> None:
 
 
 # ----- formula ----------------------------------------------------------------------------------
+def _shown(path) -> str:
+    """A path for a one-line message."""
+    return str(path).replace("\n", "\\n").replace("\r", "\\r")
+
+
+def _channel_names(text: str, what: str = "--signals") -> tuple[str, ...]:
+    """Comma-separated channel names, checked like :func:`~torchrl_stl.stl.parse` checks them."""
+    from ..stl import check_channel_names
+
+    names = tuple(s.strip() for s in text.split(","))
+    if any(not s for s in names):
+        raise UserError(f"{what}: empty channel name in {text!r}")
+    try:
+        return check_channel_names(names)
+    except ValueError as e:
+        raise UserError(f"{what}: {e}") from None
+
+
 def load_signal(path: str, signals: Sequence[str] | None):
-    """Reads a ``[T, k]`` signal from a CSV with a header of channel names, or a ``.npy``."""
+    """Reads a ``[T, k]`` signal from a CSV with a header of channel names, or a ``.npy``.
+
+    CSV: UTF-8 text (a byte-order mark is accepted), a header row of distinct channel names, then
+    one row of numbers per sample; blank lines are skipped. ``.npy``: a numeric ``[T, k]`` array
+    (loaded with ``allow_pickle=False``); its channels are named by ``signals``.
+
+    Args:
+        path: the file.
+        signals: channel names in signal order; for a CSV they pick (and order) its columns.
+
+    Returns:
+        ``(z, names)``: the ``[T, k]`` float64 tensor and its channel names.
+
+    Raises:
+        UserError: one line naming the file and what is wrong with it (missing, a directory, not
+            UTF-8 or binary, empty, duplicate or missing columns, a non-numeric or non-finite
+            cell, a pickled or wrongly shaped ``.npy``).
+    """
+    import stat
+
     import numpy as np
     import torch
 
-    p = Path(path)
-    if not p.exists():
-        raise UserError(f"signal file not found: {path}")
-    if p.suffix == ".npy":
-        arr = np.load(p)
-        if arr.ndim != 2:
-            raise UserError(f"{path}: expected a [T, k] array, got shape {arr.shape}")
-        if signals is None:
-            raise UserError(f"{path}: a .npy signal has no channel names; pass --signals a,b,...")
-        if arr.shape[1] != len(signals):
-            raise UserError(f"{path}: {arr.shape[1]} columns but {len(signals)} --signals given")
-        return torch.as_tensor(arr, dtype=torch.float64), tuple(signals)
-    lines = [ln for ln in p.read_text().splitlines() if ln.strip()]
-    if not lines:
-        raise UserError(f"{path}: empty file")
-    header = [h.strip() for h in lines[0].split(",")]
+    p, name = Path(path), _shown(path)
     try:
-        rows = [[float(v) for v in ln.split(",")] for ln in lines[1:]]
-    except ValueError as e:
-        raise UserError(f"{path}: non-numeric value ({e})") from None
-    if not rows or any(len(r) != len(header) for r in rows):
-        raise UserError(f"{path}: every row needs {len(header)} values matching the header {header}")
-    z = torch.tensor(rows, dtype=torch.float64)
+        st = p.stat()
+    except FileNotFoundError:
+        raise UserError(f"signal file not found: {name}") from None
+    except OSError as e:
+        raise UserError(f"{name}: cannot read ({_shown(e.strerror or e)})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"{name}: is a directory, not a signal file (a CSV or a .npy)")
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"{name}: not a regular file")
+    if p.suffix.lower() == ".npy":
+        try:
+            with p.open("rb") as fh:
+                magic = fh.read(6)
+        except OSError as e:
+            raise UserError(f"{name}: cannot read ({_shown(e.strerror or e)})") from None
+        if magic[:4] == b"PK\x03\x04":
+            raise UserError(f"{name}: an .npz archive, not a .npy array")
+        if magic != b"\x93NUMPY":
+            raise UserError(f"{name}: not a .npy file (no NumPy header); expected a numeric [T, k] array")
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except ValueError as e:
+            if "pickle" in str(e):
+                raise UserError(f"{name}: the .npy holds pickled Python objects, which are not loaded; "
+                                "save a numeric array") from None
+            raise UserError(f"{name}: not a readable .npy array ({_shown(e)})") from None
+        except (OSError, EOFError) as e:
+            raise UserError(f"{name}: not a readable .npy array ({_shown(e)})") from None
+        if arr.dtype.kind not in "biuf":
+            raise UserError(f"{name}: holds {arr.dtype} values, expected numbers")
+        if arr.ndim != 2:
+            raise UserError(f"{name}: expected a [T, k] array (time, channels), got shape {arr.shape}")
+        if arr.shape[0] == 0 or arr.shape[1] == 0:
+            raise UserError(f"{name}: empty array (shape {arr.shape})")
+        if signals is None:
+            raise UserError(f"{name}: a .npy signal has no channel names; pass --signals a,b,...")
+        if arr.shape[1] != len(signals):
+            raise UserError(f"{name}: {arr.shape[1]} columns but {len(signals)} --signals given")
+        return torch.as_tensor(arr.astype(np.float64)), tuple(signals)
+    return _load_csv(p, name, signals)
+
+
+def _load_csv(p: Path, name: str, signals: Sequence[str] | None):
+    import csv
+    import io
+    import math
+
+    import torch
+
+    from ..stl import check_channel_names
+
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise UserError(f"{name}: cannot read ({_shown(e.strerror or e)})") from None
+    if b"\x00" in data:
+        raise UserError(f"{name}: a binary file, expected a CSV (UTF-8 text with a header of channel names) or a .npy")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise UserError(f"{name}: not UTF-8 text (bad byte at offset {e.start}); expected a CSV with a header "
+                        "of channel names, or a .npy") from None
+    rows: list[tuple[int, list[str]]] = []
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        for cells in reader:
+            cells = [c.strip() for c in cells]
+            if any(cells):
+                rows.append((reader.line_num, cells))
+    except csv.Error as e:
+        raise UserError(f"{name}: line {reader.line_num}: not valid CSV ({_shown(e)})") from None
+    if not rows:
+        raise UserError(f"{name}: empty file (expected a header of channel names, then one row per sample)")
+    header = rows[0][1]
+    for i, h in enumerate(header):
+        if not h:
+            raise UserError(f"{name}: header column {i + 1} has no name")
+    dups = sorted({h for h in header if header.count(h) > 1})
+    if dups:
+        raise UserError(f"{name}: duplicate column names in the header: {', '.join(dups)}")
+    if signals is None:
+        try:
+            check_channel_names(header)
+        except ValueError as e:
+            raise UserError(f"{name}: the header row must name the channels: {e}") from None
+    if len(rows) == 1:
+        raise UserError(f"{name}: no data rows under the header")
+    values = []
+    for line, cells in rows[1:]:
+        if len(cells) != len(header):
+            raise UserError(f"{name}: line {line} has {len(cells)} values, the header has {len(header)} "
+                            f"({', '.join(header)})")
+        row = []
+        for col, cell in zip(header, cells):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise UserError(f"{name}: line {line}, column {col}: {_shown(repr(cell))} is not a number") from None
+            if not math.isfinite(v):
+                raise UserError(f"{name}: line {line}, column {col}: {cell!r} is not a finite number "
+                                "(NaN and inf cannot be scored)")
+            row.append(v)
+        values.append(row)
+    z = torch.tensor(values, dtype=torch.float64)
     if signals is not None:
         missing = [s for s in signals if s not in header]
         if missing:
-            raise UserError(f"{path}: header {header} lacks the channels {missing}")
-        z = z[:, [header.index(s) for s in signals]]
-        return z, tuple(signals)
+            raise UserError(f"{name}: no column for the channels {', '.join(missing)} (header: {', '.join(header)})")
+        return z[:, [header.index(s) for s in signals]], tuple(signals)
     return z, tuple(header)
 
 
 def cmd_formula(args) -> int:
-    from ..stl import STLSyntaxError, parse
+    """``torchrl-stl formula``: parse, print the normal form, optionally score a signal file.
 
-    signals = tuple(s.strip() for s in args.signals.split(",")) if args.signals else None
+    Args:
+        args: the parsed command line (``text``, ``signals``, ``signal``, ``allow_short``, ``json``).
+
+    Returns:
+        0.
+
+    Raises:
+        UserError: a bad formula, channel list or signal file, NaN or inf in the signal, or a
+            signal shorter than the formula needs (without ``--allow-short``).
+    """
+    from ..stl import SignalError, STLSyntaxError, check_signal, parse
+
+    signals = _channel_names(args.signals) if args.signals else None
     z = None
     if args.signal:
         z, signals = load_signal(args.signal, signals)
@@ -85,21 +216,42 @@ def cmd_formula(args) -> int:
         phi = parse(args.text, signals=signals)
     except STLSyntaxError as e:
         raise UserError(f"bad formula: {e}") from None
+    except ValueError as e:
+        raise UserError(f"bad formula: {e}") from None
     horizon = phi.horizon
     out = {"formula": str(phi), "channels": list(phi.channels),
-           "horizon": horizon if horizon != float("inf") else "inf"}
-    print(f"formula   {phi}")
-    print(f"channels  {', '.join(phi.channels) or '(none)'}")
-    need = "unbounded" if horizon == float("inf") else f"needs {horizon + 1} samples"
-    print(f"horizon   {horizon} ({need})")
+           "horizon": horizon if horizon != float("inf") else "inf", "min_samples": phi.min_samples}
+    lines = [f"formula   {phi}", f"channels  {', '.join(phi.channels) or '(none)'}"]
+    n = phi.min_samples
+    need = f"needs {n} sample{'s' if n != 1 else ''}"
+    need = f"unbounded; {need}" if horizon == float("inf") else need
+    lines.append(f"horizon   {horizon} ({need})")
     if z is not None:
+        name = _shown(args.signal)
+        try:
+            check_signal(z, phi, allow_short=args.allow_short, signals=signals)
+        except SignalError as e:
+            if e.kind == "short":
+                raise UserError(
+                    f"{name}: the signal has {e.length} samples but the formula needs {e.needed}; pass "
+                    "--allow-short to score it with windows clipped to the trace (an empty window gives "
+                    "-inf for F and U, +inf for G)"
+                ) from None
+            raise UserError(f"{name}: {e}") from None
         trace = phi.robustness_trace(z)
         rho0 = float(trace[0])
-        print(f"signal    {args.signal}: T = {z.shape[0]}, k = {z.shape[1]}")
-        print(f"rho(t=0)  {rho0:+.6g}  ({'satisfied' if rho0 > 0 else 'violated'})")
-        print("trace     " + " ".join(f"{v:+.4g}" for v in trace.tolist()))
-        out.update(robustness=rho0, trace=trace.tolist(), satisfied=rho0 > 0)
-    _write_json(args.json, out)
+        T = z.shape[0]
+        lines.append(f"signal    {name}: T = {T}, k = {z.shape[1]}")
+        if T < phi.min_samples:
+            lines.append(f"note      T = {T} < {phi.min_samples} samples: windows clipped to the trace (--allow-short)")
+        lines.append(f"rho(t=0)  {rho0:+.6g}  ({'satisfied' if rho0 > 0 else 'violated'})")
+        lines.append("trace     " + " ".join(f"{v:+.4g}" for v in trace.tolist()))
+        out.update(robustness=rho0, trace=trace.tolist(), satisfied=rho0 > 0, clipped=T < phi.min_samples)
+    try:
+        _write_json(args.json, out)
+    except OSError as e:
+        raise UserError(f"--json {_shown(args.json)}: cannot write ({_shown(e.strerror or e)})") from None
+    print("\n".join(lines))
     return 0
 
 
@@ -115,10 +267,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = p.add_subparsers(dest="command", required=True, metavar="<command>")
 
-    f = sub.add_parser("formula", help="parse a formula; score a signal file against it")
+    f = sub.add_parser(
+        "formula", help="parse a formula; score a signal file against it",
+        description="Parse a formula, print its normal form, channels and horizon; with --signal, "
+        "score the signal (robustness at t = 0 and at every t). A signal must hold only finite "
+        "values and at least the samples the formula reads (horizon + 1; an unbounded window "
+        "[a,inf] counts as [a,a]), unless --allow-short. Errors are one line, exit code 2.",
+    )
     f.add_argument("text", help='formula, e.g. "F[0,2] G[0,5] (red > 0.9)"')
     f.add_argument("--signals", help="comma-separated channel names in signal order")
-    f.add_argument("--signal", help="CSV with a header of channel names, or .npy [T, k]")
+    f.add_argument("--signal", help="CSV (UTF-8, a BOM is fine) with a header row of channel names and one row "
+                   "of numbers per sample, or a numeric .npy [T, k] (needs --signals)")
+    f.add_argument("--allow-short", action="store_true",
+                   help="score a signal shorter than the formula needs with the engine's convention: every "
+                   "window clipped to the trace, an empty window gives -inf for F and U and +inf for G")
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 

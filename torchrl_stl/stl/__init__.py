@@ -8,6 +8,10 @@ Examples:
     >>> z[..., 1] = 0.95
     >>> phi.robustness(z)
     tensor([0.0500, 0.0500, 0.0500])
+
+Formulas of any depth parse, print and evaluate: nothing recurses in Python over the depth of a
+tree (see :mod:`torchrl_stl.stl.ast`). :func:`check_signal` rejects NaN, infinities and traces
+shorter than a formula reads before they are scored.
 """
 
 from .ast import (
@@ -29,11 +33,12 @@ from .ast import (
     false,
     true,
 )
-from .parser import STLSyntaxError, parse
+from .checks import SignalError, check_signal
+from .parser import STLSyntaxError, check_channel_names, parse
 from .robustness import evaluate, soft_max, soft_min
 
 __all__ = [
     "Always", "And", "Const", "Eventually", "F", "Formula", "G", "Implies", "Interval", "Not",
     "Or", "Predicate", "Signal", "U", "Until", "false", "true", "STLSyntaxError", "parse",
-    "evaluate", "soft_max", "soft_min",
+    "evaluate", "soft_max", "soft_min", "SignalError", "check_signal", "check_channel_names",
 ]

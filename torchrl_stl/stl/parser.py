@@ -41,7 +41,7 @@ from .ast import (
     resolve_channel,
 )
 
-__all__ = ["parse", "STLSyntaxError"]
+__all__ = ["parse", "STLSyntaxError", "check_channel_names"]
 
 
 class STLSyntaxError(ValueError):
@@ -368,11 +368,27 @@ def parse(text: str, signals: Sequence[str] | None = None) -> Formula:
     """
     if not isinstance(text, str):
         raise TypeError(f"parse expects a string, got {type(text).__name__}")
-    sigs = None if signals is None else tuple(signals)
-    if sigs is not None:
-        bad = [s for s in sigs if not _NAME.fullmatch(s) or s in _KEYWORDS]
-        if bad:
-            raise ValueError(f"invalid channel names (identifiers, not keywords): {bad}")
-        if len(set(sigs)) != len(sigs):
-            raise ValueError(f"duplicate channel names in {sigs}")
+    sigs = None if signals is None else check_channel_names(signals)
     return _Parser(text, sigs).parse()
+
+
+def check_channel_names(names: Sequence[str]) -> tuple[str, ...]:
+    """Checks channel names for :func:`parse`: identifiers, not keywords, no duplicates.
+
+    Args:
+        names: channel names in signal order.
+
+    Returns:
+        The names as a tuple.
+
+    Raises:
+        ValueError: one line listing the offending names.
+    """
+    sigs = tuple(names)
+    bad = [s for s in sigs if not isinstance(s, str) or not _NAME.fullmatch(s) or s in _KEYWORDS]
+    if bad:
+        raise ValueError(f"invalid channel names (identifiers, not keywords): {bad}")
+    dups = sorted({s for s in sigs if sigs.count(s) > 1})
+    if dups:
+        raise ValueError(f"duplicate channel names {dups} in {sigs}")
+    return sigs
