@@ -136,6 +136,8 @@ def _load_csv(p: Path, name: str, signals: Sequence[str] | None):
         data = p.read_bytes()
     except OSError as e:
         raise UserError(f"{name}: cannot read ({_shown(e.strerror or e)})") from None
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise UserError(f"{name}: UTF-16 text; save the CSV as UTF-8")
     if b"\x00" in data:
         raise UserError(f"{name}: a binary file, expected a CSV (UTF-8 text with a header of channel names) or a .npy")
     try:
