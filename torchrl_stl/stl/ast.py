@@ -198,6 +198,17 @@ class Formula:
             return next(iter(sigs))
         return None if sigs else ()
 
+    def _channel_orders(self) -> tuple[bool, tuple[tuple[str, ...], ...]]:
+        """``(some predicate is unbound, the distinct channel orders bound)``; cached (the tree
+        is immutable), so evaluating a formula again does not walk it."""
+        cached = self.__dict__.get("_orders")
+        if cached is None:
+            preds = [n for n in self.walk() if isinstance(n, Predicate)]
+            orders = tuple({p.signals: None for p in preds if p.signals is not None})
+            cached = (any(p.signals is None for p in preds), orders)
+            object.__setattr__(self, "_orders", cached)
+        return cached
+
     def bind(self, signals: Sequence[str]) -> "Formula":
         """Returns the same formula with every predicate bound to the channel order ``signals``.
 

@@ -198,22 +198,26 @@ class _Evaluator:
                     raise TypeError(f"unknown formula node {type(node).__name__}")
             elif isinstance(node, Not):
                 vals[-1] = -vals[-1]
+            # (no tensor is kept in a local: children's results are freed as soon as they are
+            # used, so the allocator reuses their memory as the recursive version did)
             elif isinstance(node, (And, Or)):
                 n = len(node.args)
-                xs = vals[-n:]
+                out = self.reduce(vals[-n:], largest=isinstance(node, Or))
                 del vals[-n:]
-                vals.append(self.reduce(xs, largest=isinstance(node, Or)))
+                vals.append(out)
+                del out
             elif isinstance(node, Implies):
                 rhs = vals.pop()
                 vals[-1] = self.reduce([-vals[-1], rhs], largest=True)
+                del rhs
             elif isinstance(node, (Eventually, Always)):
                 a, b = node.interval.lo, node.interval.hi
-                c = vals.pop()
-                vals.append(self.window(c[:, a:], None if b is None else b - a + 1, L, isinstance(node, Eventually)))
+                vals.append(self.window(vals.pop()[:, a:], None if b is None else b - a + 1, L,
+                                        isinstance(node, Eventually)))
             else:  # Until
                 r2 = vals.pop()
-                r1 = vals.pop()
-                vals.append(self.until(r1, r2, node.interval.lo, node.interval.hi, L))
+                vals[-1] = self.until(vals[-1], r2, node.interval.lo, node.interval.hi, L)
+                del r2
         (out,) = vals
         return out
 
@@ -314,22 +318,21 @@ def evaluate(
         raise ValueError(f"temperature must be > 0, got {temperature}")
     if signals is not None:
         phi = phi.bind(signals)
-    preds = [n for n in phi.walk() if isinstance(n, Predicate)]
+    unbound, orders = phi._channel_orders()
     z = _as_signal(signal)
-    if preds:
-        if any(p.signals is None for p in preds):
-            raise ValueError(
-                f"formula {phi} is not bound to channel names: pass signals=(...) here, or build it "
-                "with parse(text, signals=...) or Formula.bind(...)"
-            )
-        orders = {p.signals for p in preds}
-        if len(orders) > 1:
-            raise ValueError(f"formula mixes channel orders {sorted(orders)}; bind it to one order")
-        k = len(preds[0].signals)
+    if unbound:
+        raise ValueError(
+            f"formula {phi} is not bound to channel names: pass signals=(...) here, or build it "
+            "with parse(text, signals=...) or Formula.bind(...)"
+        )
+    if len(orders) > 1:
+        raise ValueError(f"formula mixes channel orders {sorted(orders)}; bind it to one order")
+    if orders:
+        k = len(orders[0])
         if z.shape[-1] != k:
             raise ValueError(
                 f"signal has {z.shape[-1]} channels on its last dim, the formula expects {k} "
-                f"({', '.join(preds[0].signals)}); signals are shaped [*B, T, k]"
+                f"({', '.join(orders[0])}); signals are shaped [*B, T, k]"
             )
     batch, T = z.shape[:-2], z.shape[-2]
     zf = z.reshape(-1, T, z.shape[-1])
