@@ -96,6 +96,18 @@ def test_physical_formula_rewrites_predicates_and_scales_bounds():
         physical_formula(phi, 0)
 
 
+def test_physical_formula_of_a_very_deep_formula():
+    """No recursion over depth: 20,000 nested operators."""
+    from torchrl_stl.stl import Always, Eventually, Interval, Not, Signal
+
+    phi, want = Signal("red") > 0.9, Signal("red") > 0.0
+    for d in range(20_000):
+        phi = Eventually(phi, Interval(0, 1)) if d % 2 else Not(Always(phi, Interval(1, 2)))
+        want = Eventually(want, Interval(0, 3)) if d % 2 else Not(Always(want, Interval(3, 6)))
+    out = physical_formula(phi, 3)
+    assert out == want and out.horizon == 3 * phi.horizon
+
+
 # ----- windows --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("step, expected", [(9, False), (10, True), (15, True), (20, True), (21, False)])
 def test_entering_at_the_window_edges(step, expected):

@@ -158,24 +158,42 @@ def physical_formula(formula: Formula, tau: int) -> Formula:
     if isinstance(tau, bool) or not isinstance(tau, int) or tau < 1:
         raise ValueError(f"tau must be a positive integer, got {tau!r}")
 
-    def rewrite(node: Formula) -> Formula:
+    def leaf(node: Formula) -> Formula:
         if isinstance(node, Predicate):
             return Predicate(node.channel, ">" if node.greater else "<", 0.0, node.signals)
         if isinstance(node, Const):
             return node
-        if isinstance(node, Not):
-            return Not(rewrite(node.child))
-        if isinstance(node, (And, Or)):
-            return type(node)(tuple(rewrite(a) for a in node.args))
-        if isinstance(node, Implies):
-            return Implies(rewrite(node.lhs), rewrite(node.rhs))
-        if isinstance(node, (Eventually, Always)):
-            return type(node)(rewrite(node.child), _scale_interval(node.interval, tau))
-        if isinstance(node, Until):
-            return Until(rewrite(node.lhs), rewrite(node.rhs), _scale_interval(node.interval, tau))
         raise TypeError(f"physical_formula: unsupported formula node {type(node).__name__}")
 
-    return rewrite(formula)
+    def rebuild(node: Formula, cs: list[Formula]) -> Formula:
+        if isinstance(node, Not):
+            return Not(cs[0])
+        if isinstance(node, (And, Or)):
+            return type(node)(tuple(cs))
+        if isinstance(node, Implies):
+            return Implies(cs[0], cs[1])
+        if isinstance(node, (Eventually, Always)):
+            return type(node)(cs[0], _scale_interval(node.interval, tau))
+        if isinstance(node, Until):
+            return Until(cs[0], cs[1], _scale_interval(node.interval, tau))
+        raise TypeError(f"physical_formula: unsupported formula node {type(node).__name__}")
+
+    # post-order over an explicit stack (no recursion: formulas of any depth), shared sub-trees once
+    done: dict[int, Formula] = {}
+    stack: list[tuple[Formula, bool]] = [(formula, False)]
+    while stack:
+        node, expanded = stack.pop()
+        if id(node) in done:
+            continue
+        cs = node.children()
+        if not cs:
+            done[id(node)] = leaf(node)
+        elif expanded:
+            done[id(node)] = rebuild(node, [done[id(c)] for c in cs])
+        else:
+            stack.append((node, True))
+            stack.extend((c, False) for c in cs if id(c) not in done)
+    return done[id(formula)]
 
 
 def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *, tau: int, radius: float,
