@@ -8,8 +8,8 @@ benchmarks/run_maniskill.sh).
 
 "task success" is the ground truth of `evaluate` (the formula on the physical trace, at the run's
 radius), "agreement" the fraction of episodes whose predicted verdict (plan robustness > 0) equals
-it; "-" where a results JSON predates them. With `--trajectories DIR`, each row's
-`DIR/<name>.pt` (`evaluate --trajectories`) is re-scored at every `--radius`.
+it; "-" where a results JSON predates them. With `--trajectories DIR` the task success gets one
+column per `--radius`: each row's `DIR/<name>.pt` (`evaluate --trajectories`) re-scored.
 """
 
 from __future__ import annotations
@@ -47,19 +47,23 @@ def opt(d, key, fmt="{:.2f}"):
     return "-" if d is None or d.get(key) is None else fmt.format(d[key])
 
 
-def rescored(name, radius):
-    """Task success of ``TRAJ_DIR/<name>.pt`` at ``radius`` ("-" if there is no such file)."""
+def rescored(name, d, radius):
+    """Task success at ``radius``: ``TRAJ_DIR/<name>.pt`` re-scored, else the JSON's own value
+    where it was measured at that radius, else "-"."""
     p = None if TRAJ_DIR is None else TRAJ_DIR / f"{name}.pt"
-    if p is None or not p.exists():
-        return "-"
-    from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+    if p is not None and p.exists():
+        from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
 
-    return f"{trajectories_task_success(load_trajectories(p), radius=radius)['task_success_rate']:.2f}"
+        return f"{trajectories_task_success(load_trajectories(p), radius=radius)['task_success_rate']:.2f}"
+    if d.get("task_success_radius") is not None and abs(d["task_success_radius"] - radius) < 1e-12:
+        return opt(d, "task_success_rate")
+    return "-"
 
 
 def gt_head():
-    cols = "task success | " + "".join(f"task success r={r:g} | " for r in RADII) + "agreement | "
-    return cols, "---:|" * (2 + len(RADII))
+    """The ground-truth columns: one "task success" (at the run's radius), or one per ``--radius``."""
+    names = [f"task success r={r:g}" for r in RADII] or ["task success"]
+    return "".join(f"{c} | " for c in names) + "agreement | ", "---:|" * (1 + max(1, len(RADII)))
 
 
 def head(last="paper SR / NoC"):
@@ -70,9 +74,9 @@ def head(last="paper SR / NoC"):
 
 def row(label, d, paper=None, name=None):
     if d is None:
-        return f"| {label} | (not run) |" + " |" * (8 + len(RADII))
+        return f"| {label} | (not run) |" + " |" * (8 + max(1, len(RADII)))
     p = "" if paper is None else f"{paper[0]:.2f} / {'-' if paper[1] is None else f'{paper[1]:.1f}'}"
-    gt = f"{opt(d, 'task_success_rate')} | " + "".join(f"{rescored(name, r)} | " for r in RADII)
+    gt = "".join(f"{rescored(name, d, r)} | " for r in RADII) if RADII else f"{opt(d, 'task_success_rate')} | "
     return (f"| {label} | {d['success_rate']:.2f} {fmt_ci(*d['success_rate_ci95'])} | {d['strict_success_rate']:.2f} | "
             f"{d['noc_mean']:.1f} {fmt_ci(*d['noc_ci95'], digits=1)} | {d['realised_robustness_mean']:+.3f} | "
             f"{d['realised_satisfaction_rate']:.2f} | {gt}{opt(d, 'verdict_agreement')} | "
