@@ -121,16 +121,13 @@ class Formula:
     _reach: int
 
     # ----- construction -------------------------------------------------------------------------
-    def _finish(self, *, checked: bool = False) -> None:
-        """Checks the children (unless ``checked``) and caches the synthesised attributes: O(1)
-        Python work per node, whatever its depth (the children are already built)."""
+    def _finish(self) -> None:
+        """Checks the children and caches the synthesised attributes: O(1) Python work per node,
+        whatever its depth (the children are already built). And/Or do their own (``_NAry``)."""
         cs = self.children()
-        if not checked:
-            for c in cs:
-                if not isinstance(c, Formula):
-                    raise TypeError(
-                        f"{type(self).__name__} operands must be STL formulas, got {type(c).__name__}"
-                    )
+        for c in cs:
+            if not isinstance(c, Formula):
+                raise TypeError(f"{type(self).__name__} operands must be STL formulas, got {type(c).__name__}")
         object.__setattr__(self, "_hash", hash((type(self).__name__, self._key(), tuple(map(_HASH, cs)))))
         object.__setattr__(self, "_horizon", self._own_horizon(cs))
         object.__setattr__(self, "_reach", self._own_reach(cs))
