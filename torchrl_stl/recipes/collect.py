@@ -1,17 +1,36 @@
 """Recipe: collect VFS transitions with uniformly random skills (``torchrl-stl collect``).
 
 Runs a batched SkillEnv over random layouts of the skills' low-level env (ZoneEnv, or ManiSkill
-one episode at a time); every episode executes ``horizon`` random skills of ``tau`` low-level
-steps each. Two on-disk TorchRL replay buffers (memory-mapped) are
-written under ``out/``:
+one episode at a time); every episode executes ``horizon`` random options (the skills' goals, with
+an avoid set for reach-avoid skills) of ``tau`` low-level steps each. Two on-disk TorchRL replay
+buffers (memory-mapped) are written under ``out/``:
 
-* ``transitions``: one entry per high-level step: ``vfs`` ``[k]``, ``action`` (one-hot ``[k]``),
-  ``skill`` (index), ``("next", "vfs")`` ``[k]``, ``episode`` (index);
+* ``transitions``: one entry per high-level step: ``vfs`` ``[k]``, ``action`` (one-hot over the
+  options), ``skill`` (the option's index), ``("next", "vfs")`` ``[k]``, ``episode`` (index),
+  ``t`` (step);
 * ``episodes``: one entry per episode: ``vfs`` ``[H+1, k]``, ``skill`` ``[H]``, ``robot_pos``
   ``[H+1, 2]`` (the tracked position: the robot, or ManiSkill's cube), ``zone_pos`` ``[C, Z, 2]``
-  (for multi-step evaluation and plots).
+  (for multi-step evaluation and plots);
+* ``meta.json``: what the data is (skills, options, horizon, tau, counts) and one record per call.
 
 Re-running with the same ``out`` extends the dataset (new seeds continue the old ones).
+
+Writing as it goes: each batch of ``num_envs`` episodes is committed as soon as it finishes, so a
+killed run loses at most the batch in flight. While a call runs, ``out/`` also holds
+
+* ``progress.json``: the commit marker (written atomically: a temp file, then ``os.replace``):
+  the call's resolved config, its seeds, the size of the dataset before it (``base_episodes``,
+  ``base_transitions``) and ``batches_done``, the number of committed batches;
+* ``parts/b00000/``, ``parts/b00001/``, ...: one memory-mapped TensorDict of episodes per batch
+  (written as ``bNNNNN.tmp/``, renamed into place, then counted in ``progress.json``);
+* ``run.lock``: the :class:`~torchrl_stl.recipes.runlock.RunLock` of the running process.
+
+When every batch is in, the parts are appended to the two buffers (each written to
+``<name>.tmp/``, swapped in through ``<name>.old/``), ``meta.json`` is replaced, and
+``progress.json`` and ``parts/`` are removed. ``collect --resume`` finishes an interrupted call
+(its own config, up to its requested count); batch ``b`` of a call always uses the seed
+``seed + 1000 * call + b``, so a resumed collection equals an uninterrupted one. Leftovers of a
+killed write (temp and scratch folders, uncommitted parts) are removed with a one-line note.
 """
 
 from __future__ import annotations
@@ -19,10 +38,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import torch
 from tensordict import TensorDict
@@ -30,9 +51,15 @@ from tensordict import TensorDict
 from ..modules.options import OptionSet
 from .loading import default_options
 
-__all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer"]
+__all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection"]
 
 log = logging.getLogger(__name__)
+
+PROGRESS = "progress.json"
+PARTS = "parts"
+BUFFERS = ("transitions", "episodes")
+# the fields of a call that a resumed call must share (``threads`` may differ)
+_CALL_FIELDS = ("transitions", "horizon", "num_envs", "tau", "seed", "skills", "on_reach", "env")
 
 
 @dataclass
@@ -42,12 +69,14 @@ class CollectConfig:
     Attributes:
         transitions: high-level transitions to add (the paper: 40,000).
         horizon: high-level steps per episode.
-        num_envs: parallel envs (ManiSkill's CPU backend: episodes run one at a time).
+        num_envs: parallel envs (ManiSkill's CPU backend: episodes run one at a time); also the
+            episodes of one committed batch.
         tau: low-level steps per skill execution (``None``: the env's default).
         on_reach: SkillEnv ``on_reach`` (``None``: the env's default).
-        seed: base seed (batch b of this call uses ``seed + b``).
+        seed: base seed (batch b of call c into a folder uses ``seed + 1000 * c + b``).
         skills: skill folder (default: the shipped asset).
         threads: torch threads.
+        env: whose shipped skills to use when ``skills`` is not given.
     """
 
     transitions: int = 40_000
@@ -61,10 +90,49 @@ class CollectConfig:
     env: str = "zones"
 
 
+# ----- small file helpers -----------------------------------------------------------------------
+def _write_json_atomic(path: Path, payload: dict) -> None:
+    """Writes ``payload`` to ``path`` through a temp file and ``os.replace`` (never half a file)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(payload, indent=2, default=str) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _rmtree(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+def _buffer_dir(d: Path, name: str) -> Path:
+    """``d/name``, or its ``.old`` copy where a killed swap left only that."""
+    path = d / name
+    old = d / f"{name}.old"
+    if not (path / "buffer_metadata.json").exists() and (old / "buffer_metadata.json").exists():
+        return old
+    return path
+
+
 def open_buffer(path: Path, batch_size: int = 256):
-    """Loads a dumped replay buffer of :func:`collect` (memory-mapped)."""
+    """Loads a dumped replay buffer of :func:`collect` (memory-mapped).
+
+    Args:
+        path: the buffer folder (e.g. ``out/transitions``).
+        batch_size: the sampling batch size.
+
+    Returns:
+        A ``TensorDictReplayBuffer`` over the memory-mapped storage.
+
+    Raises:
+        FileNotFoundError: ``path`` holds no dumped buffer.
+    """
     from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
+    path = Path(path)
     if not (path / "buffer_metadata.json").exists():
         raise FileNotFoundError(f"no replay buffer in {path}")
     size = json.loads((path / "storage" / "meta.json").read_text())["shape"][0]
@@ -74,76 +142,189 @@ def open_buffer(path: Path, batch_size: int = 256):
     return rb
 
 
-def _write_buffer(path: Path, data: TensorDict):
+def _write_buffer(path: Path, data: TensorDict) -> None:
+    """Writes ``data`` as a dumped memmap replay buffer at ``path``, replacing what is there.
+
+    The buffer is built in ``<name>.tmp_scratch/``, dumped to ``<name>.tmp/``, then swapped in
+    (the previous one moves to ``<name>.old/`` until the new one is in place), so a kill at any
+    point leaves either the previous or the new buffer readable (:func:`_buffer_dir`).
+    """
     from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
-    tmp = path.with_name(path.name + ".tmp")
-    rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(data.shape[0], scratch_dir=str(tmp) + "_scratch"))
+    path = Path(path)
+    tmp, scratch, old = (path.with_name(path.name + s) for s in (".tmp", ".tmp_scratch", ".old"))
+    for p in (tmp, scratch):  # leftovers of a killed write would make the memmaps "already exist"
+        _rmtree(p)
+    rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(data.shape[0], scratch_dir=str(scratch)))
     rb.extend(data)
     rb.dumps(str(tmp))
-    if path.exists():
-        shutil.rmtree(path)
+    if (path / "buffer_metadata.json").exists():
+        _rmtree(old)
+        path.replace(old)
+    else:
+        _rmtree(path)
     tmp.replace(path)
-    shutil.rmtree(str(tmp) + "_scratch", ignore_errors=True)
+    _rmtree(old)
+    _rmtree(scratch)
+
+
+def _read_progress(d: Path) -> dict | None:
+    p = d / PROGRESS
+    if not p.exists():
+        return None
+    try:
+        prog = json.loads(p.read_text())
+    except ValueError:
+        raise ValueError(f"{p} is not valid JSON (the commit marker of an interrupted collection); remove "
+                         f"{d} or that file to start over") from None
+    if not isinstance(prog, dict) or "batches_done" not in prog or "config" not in prog:
+        raise ValueError(f"{p} is not a commit marker of `torchrl-stl collect`; remove it to start over")
+    return prog
+
+
+def interrupted_collection(directory: str | Path) -> dict | None:
+    """The commit marker of an interrupted :func:`collect` call in ``directory``, if any.
+
+    Args:
+        directory: a dataset folder.
+
+    Returns:
+        ``None``, or the contents of ``progress.json``: ``config`` (the call's resolved
+        :class:`CollectConfig` fields), ``batches``, ``batches_done``, ``episodes``,
+        ``episodes_done`` and the seeds.
+
+    Raises:
+        ValueError: the marker is unreadable.
+    """
+    return _read_progress(Path(directory))
 
 
 def load_dataset(directory: str | Path) -> tuple[TensorDict, TensorDict, dict]:
-    """``(transitions, episodes, meta)`` of a collected dataset, as in-memory TensorDicts."""
+    """A collected dataset, as in-memory TensorDicts.
+
+    Only what ``meta.json`` counts is returned: the batches of an interrupted call (see the module
+    docstring) are left out, with a warning, until ``collect --resume`` finishes it.
+
+    Args:
+        directory: the dataset folder (``collect --out``).
+
+    Returns:
+        ``(transitions, episodes, meta)``.
+
+    Raises:
+        FileNotFoundError: no (complete) dataset in ``directory``.
+    """
     d = Path(directory)
     meta_path = d / "meta.json"
+    prog = _read_progress(d) if (d / PROGRESS).exists() else None
     if not meta_path.exists():
+        if prog is not None:
+            raise FileNotFoundError(
+                f"no complete dataset in {d}: a collection was interrupted there ({_done_text(prog)}); "
+                f"finish it with `torchrl-stl collect --resume --out {d}`")
         raise FileNotFoundError(f"no collected dataset in {d} (run `torchrl-stl collect --out {d}`)")
     meta = json.loads(meta_path.read_text())
-    trans = open_buffer(d / "transitions")[:].exclude("index").clone()
-    eps = open_buffer(d / "episodes")[:].exclude("index").clone()
-    return trans, eps, meta
+    trans = open_buffer(_buffer_dir(d, "transitions"))[:].exclude("index")
+    eps = open_buffer(_buffer_dir(d, "episodes"))[:].exclude("index")
+    # a killed extension may have swapped in one longer buffer before meta.json: meta's counts rule
+    n_tr, n_ep = meta.get("transitions", trans.shape[0]), meta.get("episodes", eps.shape[0])
+    if trans.shape[0] < n_tr or eps.shape[0] < n_ep:
+        raise FileNotFoundError(f"{d}: the buffers hold fewer rows ({trans.shape[0]} transitions, {eps.shape[0]} "
+                                f"episodes) than meta.json counts ({n_tr}, {n_ep}); the dataset is damaged")
+    if prog is not None and prog.get("call", 0) >= len(meta.get("calls", [])):
+        log.warning("%s: an interrupted collection (%s) is not included; `torchrl-stl collect --resume --out %s` "
+                    "finishes it", d, _done_text(prog), d)
+    return trans[:n_tr].clone(), eps[:n_ep].clone(), meta
 
 
-@torch.no_grad()
-def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> dict:
-    """Collects ``cfg.transitions`` transitions into ``out`` (extending what is there)."""
-    from tqdm.auto import tqdm
+def _done_text(prog: dict) -> str:
+    H = prog["config"]["horizon"]
+    return (f"{prog['episodes_done']} of {prog['episodes']} episodes committed, "
+            f"{prog['episodes_done'] * H} of {prog['episodes'] * H} transitions")
 
-    from .loading import load_skills, make_skill_env, resolve
 
-    torch.set_num_threads(cfg.threads)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    skills = load_skills(cfg.skills, env=cfg.env)
-    env_name = skills.meta.get("env_name", "zones")
-    cfg = dataclasses.replace(cfg, tau=resolve(cfg.tau, skills, "tau"), on_reach=resolve(cfg.on_reach, skills, "on_reach"),
-                              num_envs=cfg.num_envs if env_name == "zones" else 1)
+# ----- recovery ---------------------------------------------------------------------------------
+def _clean_leftovers(out: Path, prog: dict | None, note: Callable[[str], None]) -> None:
+    """Removes what a killed write left in ``out`` (one note naming it); restores a buffer that a
+    killed swap left only as ``<name>.old/``."""
+    removed, restored = [], []
+    for name in BUFFERS:
+        path, old = out / name, out / f"{name}.old"
+        if old.exists():
+            if not (path / "buffer_metadata.json").exists() and (old / "buffer_metadata.json").exists():
+                _rmtree(path)
+                old.replace(path)
+                restored.append(name)
+            else:
+                _rmtree(old)
+                removed.append(old.name + "/")
+        for suffix in (".tmp", ".tmp_scratch"):
+            p = out / f"{name}{suffix}"
+            if p.exists() or p.is_symlink():
+                _rmtree(p)
+                removed.append(p.name + "/")
+    for p in (out / "meta.json.tmp", out / f"{PROGRESS}.tmp"):
+        if p.exists():
+            p.unlink()
+            removed.append(p.name)
+    parts = out / PARTS
+    if parts.is_dir():
+        done = prog["batches_done"] if prog is not None else 0
+        keep = {f"b{b:05d}" for b in range(done)}
+        stray = sorted(p for p in parts.iterdir() if p.name not in keep)
+        for p in stray:
+            _rmtree(p)
+        if stray:
+            removed.append(f"{len(stray)} uncommitted batch{'es' if len(stray) != 1 else ''} in {PARTS}/")
+        if prog is None:
+            _rmtree(parts)
+    if not (out / "meta.json").exists() and prog is None:
+        for name in BUFFERS:  # buffers without meta.json: a first call killed while writing them
+            if (out / name).exists():
+                _rmtree(out / name)
+                removed.append(name + "/")
+    if removed or restored:
+        what = []
+        if removed:
+            what.append("removed " + ", ".join(removed))
+        if restored:
+            what.append("restored the previous " + " and ".join(restored))
+        note(f"cleaned up after a killed write in {out}: {'; '.join(what)}")
+
+
+def _same_call(cfg: CollectConfig, prog: dict) -> None:
+    recorded = prog["config"]
+    diff = [f"{f}={getattr(cfg, f)!r} (recorded {recorded.get(f)!r})" for f in _CALL_FIELDS
+            if recorded.get(f) != getattr(cfg, f)]
+    if diff:
+        raise ValueError(f"--resume: the interrupted collection in its folder was started with other settings: "
+                         f"{', '.join(diff)}; resume with its own settings (leave these options out) or collect "
+                         f"into another folder")
+
+
+def _check_compatible(out: Path, meta: dict, skills, options, cfg: CollectConfig) -> None:
     k = skills.k
-    options = default_options(skills)
-    n_opt = options.n
-    old_trans = old_eps = None
-    meta = {"calls": []}
-    if (out / "meta.json").exists():
-        old_trans, old_eps, meta = load_dataset(out)
-        if meta["k"] != k or meta["skill_names"] != list(skills.names):
-            raise ValueError(f"{out} holds data for skills {meta['skill_names']}, not {list(skills.names)}")
-        if meta.get("options") and OptionSet.from_config(meta["options"]) != options:
-            raise ValueError(f"{out} holds data over other options than these skills' ({options})")
-        if meta["horizon"] != cfg.horizon or meta["tau"] != cfg.tau:
-            raise ValueError(f"{out} holds data with horizon {meta['horizon']} and tau {meta['tau']}; "
-                             f"extend with the same values")
-    n_eps = -(-cfg.transitions // cfg.horizon)
-    first_ep = 0 if old_eps is None else old_eps.shape[0]
-    batches = -(-n_eps // cfg.num_envs)
-    seed0 = cfg.seed + 1000 * len(meta["calls"])
-    ep_tds, t0 = [], time.perf_counter()
-    bar = tqdm(total=n_eps * cfg.horizon, desc="collect", unit="transition", disable=not progress)
-    env = None
-    for b in range(batches):
-        B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-        if env is None or env_name == "zones":  # ManiSkill: one simulator, reset per episode
-            env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
-        pos_key = env.position_key_of(env.env)
-        g = torch.Generator().manual_seed(seed0 + b)
+    if meta["k"] != k or meta["skill_names"] != list(skills.names):
+        raise ValueError(f"{out} holds data for skills {meta['skill_names']}, not {list(skills.names)}")
+    if meta.get("options") and OptionSet.from_config(meta["options"]) != options:
+        raise ValueError(f"{out} holds data over other options than these skills' ({options})")
+    if meta["horizon"] != cfg.horizon or meta["tau"] != cfg.tau:
+        raise ValueError(f"{out} holds data with horizon {meta['horizon']} and tau {meta['tau']}; "
+                         f"extend with the same values")
+
+
+# ----- one batch --------------------------------------------------------------------------------
+def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> TensorDict:
+    """``B`` episodes of ``horizon`` uniformly random options; everything random is drawn from
+    ``seed`` (the env was built or re-seeded with it)."""
+    pos_key = env.position_key_of(env.env)
+    g = torch.Generator().manual_seed(seed)
+    with torch.random.fork_rng(devices=[]):  # nothing may depend on the batches that ran before
+        torch.manual_seed(seed)
         td = env.reset()
         vfs, pos, sk = [td["vfs"]], [td[pos_key]], []
         zone_pos = td["zone_pos"]
-        for _ in range(cfg.horizon):
+        for _ in range(horizon):
             s = torch.randint(n_opt, (B,), generator=g)
             td["action"] = torch.nn.functional.one_hot(s, n_opt)
             td = env.step(td)["next"]
@@ -151,62 +332,239 @@ def collect(cfg: CollectConfig, out: str | Path, *, progress: bool = True) -> di
             pos.append(td[pos_key])
             sk.append(s)
             bar.update(B)
-        ep_tds.append(TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
-                                  "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B]))
-    bar.close()
-    if env_name != "zones":
-        env.env.close()
-    eps = torch.cat(ep_tds, 0)
-    n, H = eps.shape[0], cfg.horizon
-    ep_index = (torch.arange(n) + first_ep)[:, None].expand(n, H)
-    trans = TensorDict({
+    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
+                       "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B])
+
+
+def _commit_batch(out: Path, prog: dict, b: int, eps: TensorDict) -> None:
+    """Commits batch ``b``: its episodes as ``parts/bNNNNN/`` (a memmap TensorDict, written under a
+    temp name and renamed), then ``progress.json`` counting it."""
+    parts = out / PARTS
+    parts.mkdir(exist_ok=True)
+    final, tmp = parts / f"b{b:05d}", parts / f"b{b:05d}.tmp"
+    _rmtree(tmp)
+    _rmtree(final)
+    eps.memmap(prefix=str(tmp))
+    tmp.replace(final)
+    prog["batches_done"] = b + 1
+    prog["episodes_done"] += eps.shape[0]
+    _write_json_atomic(out / PROGRESS, prog)
+
+
+def _load_part(out: Path, b: int) -> TensorDict:
+    return TensorDict.load_memmap(str(out / PARTS / f"b{b:05d}")).clone()
+
+
+def _episodes_to_buffer_rows(eps: TensorDict, first_ep: int, n_opt: int) -> TensorDict:
+    n, H = eps["skill"].shape
+    return TensorDict({
         "vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
         "action": torch.nn.functional.one_hot(eps["skill"], n_opt),
         "next": {"vfs": eps["vfs"][:, 1:]},
-        "episode": ep_index, "t": torch.arange(H).expand(n, H),
+        "episode": (torch.arange(n) + first_ep)[:, None].expand(n, H), "t": torch.arange(H).expand(n, H),
     }, [n, H]).reshape(-1)
-    if old_trans is not None:
-        trans, eps = torch.cat([old_trans, trans], 0), torch.cat([old_eps, eps], 0)
+
+
+def _finalize(out: Path, prog: dict, meta: dict, skills, options) -> dict:
+    """Appends the committed parts to the buffers, writes ``meta.json``, removes the marker."""
+    base_eps, base_tr = prog["base_episodes"], prog["base_transitions"]
+    new_eps = torch.cat([_load_part(out, b) for b in range(prog["batches"])], 0)
+    trans = _episodes_to_buffer_rows(new_eps, base_eps, options.n)
+    eps = new_eps
+    if base_eps:
+        old_trans = open_buffer(_buffer_dir(out, "transitions"))[:].exclude("index")
+        old_eps = open_buffer(_buffer_dir(out, "episodes"))[:].exclude("index")
+        if old_trans.shape[0] < base_tr or old_eps.shape[0] < base_eps:
+            raise ValueError(f"{out}: the buffers hold fewer rows than before this collection; the dataset is "
+                             "damaged")
+        trans = torch.cat([old_trans[:base_tr].clone(), trans], 0)
+        eps = torch.cat([old_eps[:base_eps].clone(), eps], 0)
     _write_buffer(out / "transitions", trans)
     _write_buffer(out / "episodes", eps)
-    wall = time.perf_counter() - t0
-    meta.update({"k": k, "skill_names": list(skills.names), "options": options.config(),
-                 "horizon": H, "tau": cfg.tau, "env_name": env_name,
-                 "on_reach": cfg.on_reach,
+    cfg = prog["config"]
+    meta = dict(meta)
+    meta["calls"] = list(meta.get("calls", []))
+    meta.update({"k": skills.k, "skill_names": list(skills.names), "options": options.config(),
+                 "horizon": cfg["horizon"], "tau": cfg["tau"], "env_name": prog["env_name"],
+                 "on_reach": cfg["on_reach"],
                  "transitions": int(trans.shape[0]), "episodes": int(eps.shape[0]),
                  "skills_manifest": {key: skills.manifest.get(key) for key in ("git_commit", "frames", "metrics")}
                  if hasattr(skills, "manifest") else None})
-    meta["calls"].append({"config": dataclasses.asdict(cfg), "added_transitions": n * H, "wall_s": wall})
-    (out / "meta.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
-    log.info("collected %d transitions in %.1f s", n * H, wall)
+    call = {"config": cfg, "added_transitions": int(new_eps.shape[0] * cfg["horizon"]), "wall_s": prog["wall_s"]}
+    if prog["sessions"] > 1:
+        call["sessions"] = prog["sessions"]  # resumed sessions-1 times
+    meta["calls"].append(call)
+    _write_json_atomic(out / "meta.json", meta)
+    (out / PROGRESS).unlink()
+    _rmtree(out / PARTS)
     return meta
+
+
+# ----- the recipe -------------------------------------------------------------------------------
+@torch.no_grad()
+def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+            note: Callable[[str], None] | None = None) -> dict:
+    """Collects ``cfg.transitions`` transitions into ``out`` (extending what is there), committing
+    each batch of ``cfg.num_envs`` episodes as it finishes (see the module docstring).
+
+    Args:
+        cfg: what to collect.
+        out: the dataset folder (created if missing; locked while this runs).
+        resume: finish the interrupted call in ``out`` (with its own settings: ``cfg`` must agree
+            on every field but ``threads``); with nothing interrupted, an empty ``out`` starts
+            fresh and a complete one is left as it is.
+        progress: show a progress bar.
+        note: receives one-line notes (resuming, starting fresh, leftovers cleaned, a stale lock
+            taken over); default: logged at WARNING.
+
+    Returns:
+        The dataset's ``meta`` (as in ``meta.json``), plus ``"this_run"``: ``added_transitions``
+        (collected by this process), ``wall_s``, ``resumed`` and ``nothing_to_do``.
+
+    Raises:
+        ValueError: ``out`` holds data of other skills, options, horizon or tau; an interrupted
+            call without ``resume``; ``resume`` with other settings than the interrupted call's.
+        RunLockError: another live run is writing ``out``.
+    """
+    from tqdm.auto import tqdm
+
+    from .loading import load_skills, make_skill_env, resolve
+    from .runlock import RunLock
+
+    note = note or log.warning
+    if cfg.transitions < 1 or cfg.horizon < 1 or cfg.num_envs < 1:
+        raise ValueError(f"transitions, horizon and num_envs must be positive (got {cfg.transitions}, "
+                         f"{cfg.horizon}, {cfg.num_envs})")
+    torch.set_num_threads(cfg.threads)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: not a folder")
+    existed = out.is_dir() and any(out.iterdir())
+    with RunLock(out, command="collect", note=note):
+        skills = load_skills(cfg.skills, env=cfg.env)
+        env_name = skills.meta.get("env_name", "zones")
+        cfg = dataclasses.replace(cfg, tau=resolve(cfg.tau, skills, "tau"),
+                                  on_reach=resolve(cfg.on_reach, skills, "on_reach"),
+                                  num_envs=cfg.num_envs if env_name == "zones" else 1)
+        options = default_options(skills)
+        meta = json.loads((out / "meta.json").read_text()) if (out / "meta.json").exists() else {"calls": []}
+        prog = _read_progress(out)
+        if prog is not None and prog.get("call", 0) < len(meta["calls"]):
+            prog = None  # killed after meta.json was written: that call is complete
+            (out / PROGRESS).unlink()
+        _clean_leftovers(out, prog, note)
+        this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog is not None, "nothing_to_do": False}
+        if prog is not None and not resume:
+            raise ValueError(f"{out} holds an interrupted collection ({_done_text(prog)}); finish it with "
+                             f"`torchrl-stl collect --resume --out {out}`, or collect into another folder")
+        if resume and prog is None:
+            if "k" in meta:
+                note(f"--resume: {out} holds a complete dataset ({meta['transitions']} transitions, "
+                     f"{len(meta['calls'])} call(s)) and no interrupted collection; nothing to collect "
+                     f"(run without --resume to add more)")
+                return {**meta, "this_run": {**this_run, "nothing_to_do": True}}
+            note(f"--resume: no collection to resume in {out}{' (empty)' if not existed else ''}; starting fresh")
+        if "k" in meta:
+            _check_compatible(out, meta, skills, options, cfg)
+        if prog is not None:
+            _same_call(cfg, prog)
+            if prog["skill_names"] != list(skills.names) or OptionSet.from_config(prog["options"]) != options:
+                raise ValueError(f"--resume: the interrupted collection in {out} used other skills or options")
+            prog["sessions"] += 1
+            left = prog["episodes"] - prog["episodes_done"]
+            note(f"resuming the collection in {out}: {_done_text(prog)}; "
+                 + (f"collecting the remaining {left} episodes" if left else "writing the dataset"))
+        else:
+            n_eps = -(-cfg.transitions // cfg.horizon)
+            call = len(meta["calls"])
+            prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": env_name,
+                    "skill_names": list(skills.names), "options": options.config(),
+                    "seed0": cfg.seed + 1000 * call, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
+                    "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
+                    "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
+            _write_json_atomic(out / PROGRESS, prog)
+        n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
+        t0, wall0 = time.perf_counter(), prog["wall_s"]
+        bar = tqdm(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
+                   disable=not progress)
+        env = None
+        try:
+            for b in range(prog["batches_done"], prog["batches"]):
+                B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
+                if env is None or env_name == "zones":  # ManiSkill: one simulator, re-seeded per episode
+                    env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach,
+                                         options=options)
+                else:
+                    env.set_seed(seed0 + b)
+                eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
+                prog["wall_s"] = wall0 + time.perf_counter() - t0
+                _commit_batch(out, prog, b, eps)
+                this_run["added_transitions"] += B * H
+        finally:
+            bar.close()
+            if env is not None and env_name != "zones":
+                env.env.close()
+        prog["wall_s"] = wall0 + time.perf_counter() - t0
+        meta = _finalize(out, prog, meta, skills, options)
+        this_run["wall_s"] = time.perf_counter() - t0
+        log.info("collected %d transitions in %.1f s", this_run["added_transitions"], this_run["wall_s"])
+        return {**meta, "this_run": this_run}
 
 
 def add_parser(sub) -> None:
     from .cli import add_env_argument
 
-    p = sub.add_parser("collect", help="collect VFS transitions with random skills (replay buffer on disk)")
+    p = sub.add_parser("collect", help="collect VFS transitions with random skills (replay buffer on disk)",
+                       description="Collect VFS transitions with random options into a dataset folder (extended "
+                       "if it exists). Batches are committed as they finish; after a kill, --resume finishes the "
+                       "interrupted collection with its own settings.")
     p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
-    p.add_argument("--transitions", type=int, default=CollectConfig.transitions)
-    p.add_argument("--horizon", type=int, default=CollectConfig.horizon)
-    p.add_argument("--num-envs", type=int, default=CollectConfig.num_envs)
+    p.add_argument("--resume", action="store_true",
+                   help="finish the collection interrupted in --out (its own settings; starts fresh if there is none)")
+    p.add_argument("--transitions", type=int, help=f"transitions to add (default {CollectConfig.transitions})")
+    p.add_argument("--horizon", type=int, help=f"high-level steps per episode (default {CollectConfig.horizon})")
+    p.add_argument("--num-envs", type=int, help=f"parallel envs = episodes per committed batch "
+                                                f"(default {CollectConfig.num_envs})")
     p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    add_env_argument(p, "whose shipped skills")
-    p.add_argument("--seed", type=int, default=CollectConfig.seed)
+    add_env_argument(p, "whose shipped skills", default=None)
+    p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
+    p.add_argument("--on-reach", choices=["continue", "hold"],
+                   help="what a skill does at its goal (default: the skills' own, else the env's)")
 
     def _run(args):
-        from .cli import UserError
+        import sys
 
-        cfg = CollectConfig(transitions=args.transitions, horizon=args.horizon, num_envs=args.num_envs,
-                            tau=args.tau, seed=args.seed, skills=args.skills, env=args.env)
+        from .cli import UserError, _shown
+        from .runlock import RunLockError
+
+        def note(msg: str) -> None:
+            print(f"torchrl-stl: {msg}", file=sys.stderr)
+
+        given = {"transitions": args.transitions, "horizon": args.horizon, "num_envs": args.num_envs,
+                 "tau": args.tau, "seed": args.seed, "skills": args.skills, "env": args.env,
+                 "on_reach": args.on_reach}
         try:
-            meta = collect(cfg, args.out)
-        except (ValueError, FileNotFoundError) as e:
+            prog = interrupted_collection(args.out) if args.resume and Path(args.out).is_dir() else None
+            recorded = prog["config"] if prog else {}
+            fields = {f: v if v is not None else recorded.get(f, getattr(CollectConfig, f)) for f, v in given.items()}
+            if prog and args.num_envs is None:
+                fields["num_envs"] = recorded["num_envs"]
+            cfg = CollectConfig(**fields)
+            meta = collect(cfg, args.out, resume=args.resume, note=note)
+        except (ValueError, FileNotFoundError, RunLockError) as e:
             raise UserError(str(e)) from None
+        except OSError as e:
+            raise UserError(f"--out {_shown(args.out)}: {_shown(e.strerror or e)}") from None
+        run = meta["this_run"]
+        if run["nothing_to_do"]:
+            print(f"dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes (unchanged)")
+            return 0
         call = meta["calls"][-1]
-        print(f"added {call['added_transitions']} transitions in {call['wall_s']:.1f} s; dataset {args.out}: "
-              f"{meta['transitions']} transitions, {meta['episodes']} episodes")
+        done = f"added {call['added_transitions']} transitions in {call['wall_s']:.1f} s"
+        if run["resumed"]:
+            done += f" (this run: {run['added_transitions']})"
+        print(f"{done}; dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes")
         return 0
 
     p.set_defaults(func=_run)
