@@ -131,9 +131,10 @@ def test_shipped_dynamics_meet_their_manifest(tmp_path, name):
 
     path = asset_path("zones", name)
     man = json.loads((path / "manifest.json").read_text())
-    skills = SkillLibrary.load(default_skills_path())
+    skills = SkillLibrary.load(default_skills_path(paper=True))
     model = VFSDynamics.load(path, k=skills.k, names=skills.names)
-    collect(CollectConfig(transitions=80 * 24, num_envs=80, seed=4321), tmp_path / "fresh", progress=False)
+    collect(CollectConfig(transitions=80 * 24, num_envs=80, seed=4321, skills=str(default_skills_path(paper=True))),
+            tmp_path / "fresh", progress=False)
     _, fresh, _ = load_dataset(tmp_path / "fresh")
     half = fresh.shape[0] // 2
     fit = fresh[:half]

@@ -148,8 +148,10 @@ def test_library_pieces_serve_unchanged():
         lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=low.action_spec.shape[-1], hidden=(16, 16),
                            goal_select=low.goal_select, obs_features=low.shared_dim, goal_onehot=False)
         check_env_specs(TransformedEnv(low, VFSTransform(lib)))
-        env = SkillEnv(low, lib, tau=4, on_reach="hold")
-        assert env.record == ("cube_pos", "inside")  # the env's tracked position by default
+        senv = SkillEnv(low, lib, tau=4, on_reach="hold")
+        assert senv.record == ("cube_pos", "inside")  # the env's tracked position by default
+        check_env_specs(senv)
+        env = TransformedEnv(senv, VFSTransform(lib))
         check_env_specs(env)
         roll = env.rollout(2)
         assert roll["next", "vfs"].shape == (1, 2, 4)

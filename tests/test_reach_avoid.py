@@ -91,7 +91,7 @@ def test_brake_stops_the_robot_including_sideways_drift(vel, heading):
 
 @pytest.fixture(scope="module")
 def shipped():
-    return SkillLibrary.load(default_skills_path())
+    return SkillLibrary.load(default_skills_path(paper=True))
 
 
 def test_warm_start_acts_like_the_source(shipped):

@@ -121,7 +121,7 @@ def test_shield_retreats_when_an_avoided_value_dominates():
     that colour's skill."""
     from torchrl_stl.assets import default_skills_path
 
-    skills = SkillLibrary.load(default_skills_path())
+    skills = SkillLibrary.load(default_skills_path(paper=True))
     opts = OptionSet.reach_avoid(COLORS)
     low = ZoneEnv([64], goal=None, max_steps=None, seed=7)
     env = SkillEnv(low, skills, tau=1, options=opts, shield=0.3)

@@ -18,11 +18,11 @@ COLORS = ("black", "red", "white", "yellow")
 
 @pytest.fixture(scope="module")
 def shipped():
-    return SkillLibrary.load(default_skills_path())
+    return SkillLibrary.load(default_skills_path(paper=True))
 
 
 def test_shipped_skills_meet_their_manifest(shipped):
-    man = json.loads((default_skills_path() / "manifest.json").read_text())
+    man = json.loads((default_skills_path(paper=True) / "manifest.json").read_text())
     assert man["kind"] == "torchrl_stl.SkillLibrary" and man["git_commit"]
     assert man["training_wall_s"] > 0 and man["frames"] > 0 and man["training_config"]["gamma"] == shipped.meta["gamma"]
     claimed = man["evaluation"]["skills"]

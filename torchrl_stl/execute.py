@@ -62,7 +62,7 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
         progress: optional callable ``(t, horizon)`` called after each high-level step.
     """
     td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
-    k = skill_env.k
+    n_actions = skill_env.action_spec.shape[-1]
     pos_key = skill_env.position_key_of(skill_env.env)
     zone_pos = td["zone_pos"].clone()
     heading = td["robot_heading"].clone() if "robot_heading" in td.keys() else torch.zeros(td.batch_size)
@@ -78,7 +78,7 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
             first = first or plan
             seq = plan.skills
         skill = seq[:, 0] if closed_loop else seq[:, t]
-        td["action"] = torch.nn.functional.one_hot(skill, k)
+        td["action"] = torch.nn.functional.one_hot(skill, n_actions)
         td = skill_env.step(td)["next"]
         realised.append(td["vfs"])
         trail.append(td["low_level", pos_key])

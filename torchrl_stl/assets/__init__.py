@@ -1,8 +1,12 @@
 """Pretrained assets shipped with the package, each made by the project's own recipes.
 
-``assets/zones/skills/``: the ZoneEnv skill library (``torchrl-stl train-skills``), with its
-``manifest.json`` (command, config, seed, git commit, training time, measured metrics).
-``assets/zones/dynamics/``: the VFS dynamics model (``torchrl-stl train-dynamics``), with its manifest.
+``assets/zones/reach_avoid/``: the default ZoneEnv skills: reach-avoid options that hold at their
+goal (``torchrl-stl train-skills --config configs/zones_reach_avoid.json``), with their
+``manifest.json`` (command, config, seed, git commit, training time, measured metrics);
+``assets/zones/dynamics_reach_avoid/``: their option-conditioned VFS dynamics (``torchrl-stl
+train-dynamics``).
+``assets/zones/skills/`` and ``assets/zones/dynamics/``: the paper's reach skills and its 2 x 1024
+VFS dynamics model (``--paper``); ``assets/zones/dynamics_256/``: a 2 x 256 model of the same.
 ``assets/maniskill/skills/`` and ``assets/maniskill/dynamics/``: the same for PushCubeToZones-v1
 (the push skill from ``torchrl-stl train-skills --env maniskill``).
 """
@@ -20,11 +24,18 @@ def asset_path(*parts: str) -> Path:
     return ROOT.joinpath(*parts)
 
 
-def default_skills_path(env: str = "zones") -> Path:
-    """Folder of the shipped skills of ``env`` (``"zones"`` or ``"maniskill"``)."""
-    return asset_path(env, "skills")
+# the default (best measured) assets per env; the paper's configuration uses "skills" / "dynamics"
+_DEFAULT = {"zones": ("reach_avoid", "dynamics_reach_avoid")}
 
 
-def default_dynamics_path(env: str = "zones") -> Path:
-    """Folder of the shipped VFS dynamics model of ``env``."""
-    return asset_path(env, "dynamics")
+def default_skills_path(env: str = "zones", *, paper: bool = False) -> Path:
+    """Folder of the shipped skills of ``env`` (``"zones"`` or ``"maniskill"``): the default ones,
+    or with ``paper`` the paper's reach skills."""
+    name = "skills" if paper else _DEFAULT.get(env, ("skills",))[0]
+    return asset_path(env, name)
+
+
+def default_dynamics_path(env: str = "zones", *, paper: bool = False) -> Path:
+    """Folder of the shipped VFS dynamics model of ``env`` (the default one, or the paper's)."""
+    name = "dynamics" if paper else _DEFAULT.get(env, (None, "dynamics"))[1]
+    return asset_path(env, name)

@@ -48,9 +48,10 @@ class SkillEnv(EnvBase):
             robot stops there until the next high-level step).
         options: the high-level actions (default ``OptionSet.reach(skills.names)``). Options with
             avoid sets need reach-avoid skills (``skills.avoid_conditioned``) or a ``shield``.
-        shield: a value shield for skills that do not avoid by themselves (GCRL-LTL's rule): while
-            the value of an avoided colour exceeds both ``shield`` and the goal's value, the option
-            retreats from that colour (the negated action of its reach skill) instead of acting.
+        shield: a value shield (GCRL-LTL's rule), for skills that do not avoid by themselves or as
+            a last resort over reach-avoid skills: while the reach value of an avoided colour
+            exceeds both ``shield`` and the goal's value, the option retreats from that colour (the
+            negated action of its reach skill) instead of acting.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -92,9 +93,8 @@ class SkillEnv(EnvBase):
         options = OptionSet.reach(skills.names) if options is None else options
         if tuple(options.names) != tuple(skills.names):
             raise ValueError(f"options over {options.names} for skills {tuple(skills.names)}")
-        self.avoid_by = "policy" if getattr(skills, "avoid_conditioned", False) else (
-            "shield" if shield is not None else None)
-        if options.has_avoid and self.avoid_by is None:
+        self.avoid_by = "policy" if getattr(skills, "avoid_conditioned", False) else None
+        if options.has_avoid and self.avoid_by is None and shield is None:
             raise ValueError("these options avoid colours: they need reach-avoid skills "
                              "(SkillLibrary(avoid_conditioned=True)) or a value shield (shield=...)")
         if shield is not None and not 0.0 <= shield <= 1.0:
@@ -172,7 +172,7 @@ class SkillEnv(EnvBase):
         """The option's low-level action: its policy, the shield's retreat, or the brake at the goal."""
         obs = low["observation"]
         action = self.skills.act(obs, goal, avoid if self.avoid_by == "policy" else None)
-        if self.avoid_by == "shield":
+        if self.shield is not None:
             v = self.skills.values(obs)
             threat = torch.where(avoid > 0.5, v, torch.full_like(v, -1.0))
             worst = threat.argmax(-1)

@@ -33,48 +33,78 @@ class DemoConfig:
     """Options of the demo.
 
     Attributes:
-        planner: ``cem`` (default), ``mppi`` or ``rs``.
-        candidates: candidate sequences per plan.
-        closed_loop: re-plan after every high-level step.
-        seed: layout seed of the first case (case n uses ``seed + n``).
+        planner: ``cem``, ``mppi`` or ``rs`` (``None``: the default setting's, see
+            :data:`~torchrl_stl.recipes.evaluate.DEFAULT_SETTING`).
+        candidates: candidate sequences per plan (``None``: the setting's).
+        closed_loop: re-plan after every high-level step (``None``: the setting's).
+        paper: the paper's configuration (its reach skills and dynamics, random shooting, open loop).
+        seed: layout seed of the first case (case n, repeat r uses ``seed + n + 100 * r``).
+        seeds: layouts per case; with more than one, the demo reports each case's ground-truth
+            task success rate (the formula on the physical trace) over them.
         out: folder for the figures and ``demo.json``.
-        plot: write the figures.
+        plot: write the figures (of the first layout of each case).
     """
 
-    planner: str = "cem"
-    candidates: int = 10_000
-    closed_loop: bool = True
+    planner: str | None = None
+    candidates: int | None = None
+    closed_loop: bool | None = None
+    paper: bool = False
     seed: int = 0
+    seeds: int = 1
     out: str = "out/demo"
     plot: bool = True
 
 
 def run_demo(cfg: DemoConfig) -> dict:
+    from .evaluate_skills import wilson_interval
     from .plan import PlanConfig, plan_and_run, plot_episode
 
+    if cfg.seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
-    print(f"STLSP on ZoneEnv with the shipped skills and VFS dynamics ({cfg.planner}, "
-          f"{'closed' if cfg.closed_loop else 'open'} loop, {cfg.candidates} candidates per plan)\n")
+    first = True
     for n, (name, (words, text)) in enumerate(CASE_STUDIES.items()):
-        t0 = time.perf_counter()
-        res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
-                                      closed_loop=cfg.closed_loop, seed=cfg.seed + n))
-        steps = max(1, int(min(res["needed_steps"], 24)))
-        plan = res["plan"][: steps]
-        print(f"{name}: {words}\n  {res['formula']}")
-        print(f"  plan {' -> '.join(plan)}")
-        print(f"  robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}"
-              f" -> {'SATISFIED' if res['satisfied'] else 'violated'} on the realised VFS "
-              f"({time.perf_counter() - t0:.1f} s)")
-        visits = sorted(((s, n) for n, s in res["first_visit_step"].items() if s))
-        print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
-        entry = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
-        if cfg.plot:
-            path = plot_episode(res, out / f"case_{name}.png", steps=steps, title=f"{name}: {res['formula']}")
-            entry["figure"] = str(path)
-            print(f"  figure {path}")
+        runs = []
+        for r in range(cfg.seeds):
+            t0 = time.perf_counter()
+            res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
+                                          closed_loop=cfg.closed_loop, paper=cfg.paper, seed=cfg.seed + n + 100 * r))
+            if first:
+                print(f"STLSP on ZoneEnv with the shipped assets ({res['planner']}, "
+                      f"{'closed' if res['closed_loop'] else 'open'} loop, avoid {res['avoid']}"
+                      f"{', paper setting' if cfg.paper else ''})\n")
+                first = False
+            runs.append(res)
+            if r == 0:
+                steps = max(1, int(min(res["needed_steps"], 24)))
+                print(f"{name}: {words}\n  {res['formula']}")
+                print(f"  plan {' -> '.join(res['plan'][: steps])}")
+                print(f"  robustness predicted {res['predicted_robustness']:+.3f} "
+                      f"({'satisfied' if res['predicted_robustness'] > 0 else 'violated'} on the model), realised VFS {res['realised_robustness']:+.3f}; "
+                      f"task {'SUCCESS' if res['task_success'] else 'failed'} on the physical trace "
+                      f"({time.perf_counter() - t0:.1f} s)")
+                visits = sorted(((s, n) for n, s in res["first_visit_step"].items() if s))
+                print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
+                entry = {k: v for k, v in res.items() if k not in ("episode", "skill_names", "goals")}
+                if cfg.plot:
+                    path = plot_episode(res, out / f"case_{name}.png", steps=steps, title=f"{name}: {res['formula']}")
+                    entry["figure"] = str(path)
+                    print(f"  figure {path}")
+        ok = sum(x["task_success"] for x in runs)
+        agree = sum((x["predicted_robustness"] > 0) == x["task_success"] for x in runs)
+        entry["seeds"] = cfg.seeds
+        entry["task_success_rate"] = ok / cfg.seeds
+        entry["task_success_rate_ci95"] = list(wilson_interval(ok, cfg.seeds))
+        entry["verdict_agreement"] = agree / cfg.seeds
+        entry["per_seed"] = [{"seed": cfg.seed + n + 100 * r, "task_success": x["task_success"],
+                              "predicted_robustness": x["predicted_robustness"], "plan": x["plan"]}
+                             for r, x in enumerate(runs)]
+        if cfg.seeds > 1:
+            lo, hi = entry["task_success_rate_ci95"]
+            print(f"  over {cfg.seeds} layouts: task success {ok / cfg.seeds:.2f} [{lo:.2f}, {hi:.2f}], "
+                  f"verdict = outcome in {agree / cfg.seeds:.2f}")
         print()
         summary[name] = entry
     (out / "demo.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -84,16 +114,27 @@ def run_demo(cfg: DemoConfig) -> dict:
 
 def add_demo_parser(sub) -> None:
     d = sub.add_parser("demo", help="the paper's case studies end to end on the shipped assets")
-    d.add_argument("--planner", default=DemoConfig.planner, choices=["rs", "cem", "mppi"])
-    d.add_argument("--candidates", type=int, default=DemoConfig.candidates)
-    d.add_argument("--open-loop", action="store_true", help="plan once, as the paper (default: closed loop)")
+    d.add_argument("--planner", choices=["rs", "cem", "mppi"], help="default: the default setting's (cem)")
+    d.add_argument("--candidates", type=int)
+    loop = d.add_mutually_exclusive_group()
+    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None)
+    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="plan once, as the paper")
+    d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
     d.add_argument("--seed", type=int, default=DemoConfig.seed)
+    d.add_argument("--seeds", type=int, default=DemoConfig.seeds,
+                   help="layouts per case; > 1 reports each case's ground-truth task success rate")
     d.add_argument("--out", default=DemoConfig.out, help="output folder (figures, JSON)")
     d.add_argument("--no-plot", action="store_true")
 
     def _run(args):
-        run_demo(DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=not args.open_loop,
-                            seed=args.seed, out=args.out, plot=not args.no_plot))
+        from .cli import UserError
+
+        try:
+            run_demo(DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=args.closed_loop,
+                                paper=args.paper, seed=args.seed, seeds=args.seeds, out=args.out,
+                                plot=not args.no_plot))
+        except ValueError as e:
+            raise UserError(str(e)) from None
         return 0
 
     d.set_defaults(func=_run)

@@ -40,12 +40,25 @@ class EvaluateConfig:
         episodes: episodes (random layouts and colours).
         planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, ``exhaustive`` (all ``k ** H``
             sequences: small horizons only), or ``vfs`` (the paper's VFS baseline: random shooting on
-            the MSE to a reference trajectory).
-        candidates: candidate sequences per plan (the paper: 10,000).
+            the MSE to a reference trajectory). ``None``: the default setting's (:data:`DEFAULT_SETTING`,
+            or :data:`PAPER_SETTING` with ``paper``).
+        candidates: candidate sequences per plan (the paper: 10,000; ``None``: the setting's).
         iterations: CEM / MPPI refits (the candidates are split over them).
         horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
         tau: low-level steps per skill (``None``: the env's; ZoneEnv 100 as the paper, ManiSkill 50).
-        closed_loop: re-plan after every high-level step.
+        closed_loop: re-plan after every high-level step (``None``: the setting's).
+        avoid: how the options avoid (``recipes.loading.AVOID_MODES``): ``"formula"`` (each goal's
+            option avoids the colours the formula keeps away from), ``"search"`` (the planner
+            searches every (goal, avoid set) option) or ``"none"`` (reach only: the paper).
+            ``None``: the setting's, or ``"none"`` for skills that cannot avoid.
+        shield: a value shield at execution (SkillEnv ``shield``: GCRL-LTL's rule) with this
+            threshold; lets the paper's reach skills execute avoid sets.
+        switch_penalty: the planners' tie-break per change of option (``SkillSequencePlanner``;
+            ``None``: the setting's).
+        sticky: half of the planners' first candidates repeat their previous option with this
+            probability per step (``SkillSequencePlanner``; ``None``: the setting's).
+        paper: the paper's configuration: its reach skills and 2 x 1024 dynamics (unless
+            ``skills`` / ``dynamics`` are given), and :data:`PAPER_SETTING` for the fields left ``None``.
         eps_reach, eps_avoid: predicate thresholds (``None``: the env's; ZoneEnv 0.9 / 0.2 as the paper,
             ManiSkill 0.9 / 0.7).
         metric_radius: radius of the SR / NoC contact test (``None``: the env's physical zone radius,
@@ -63,12 +76,17 @@ class EvaluateConfig:
 
     task: str = "phi1"
     episodes: int = 100
-    planner: str = "rs"
-    candidates: int = 10_000
+    planner: str | None = None
+    candidates: int | None = None
     iterations: int = 4
     horizon: int | None = None
     tau: int | None = None
-    closed_loop: bool = False
+    closed_loop: bool | None = None
+    avoid: str | None = None
+    shield: float | None = None
+    switch_penalty: float | None = None
+    sticky: float | None = None
+    paper: bool = False
     eps_reach: float | None = None
     eps_avoid: float | None = None
     metric_radius: float | None = None
@@ -81,6 +99,20 @@ class EvaluateConfig:
     skills: str | None = None
     dynamics: str | None = None
     trajectories: str | None = None
+
+
+# The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
+# "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
+DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
+                   "sticky": 0.9}
+PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0, "sticky": 0.0}
+
+
+def resolve_setting(cfg):
+    """``cfg`` with its ``None`` planner / candidates / closed_loop / avoid filled from
+    :data:`DEFAULT_SETTING` (or :data:`PAPER_SETTING` with ``cfg.paper``)."""
+    setting = PAPER_SETTING if cfg.paper else DEFAULT_SETTING
+    return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
 
 
 def check_output_file(path: str | None, *, option: str = "--trajectories") -> None:
@@ -174,14 +206,17 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
 
 
 def make_planner(name: str, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
-                 dtype: torch.dtype | None = None, chunk_size: int = 10_000):
-    """A planner by name (``rs``, ``cem``, ``mppi``, ``exhaustive``; ``vfs`` is random shooting)."""
+                 dtype: torch.dtype | None = None, chunk_size: int = 10_000, choices: torch.Tensor | None = None,
+                 switch_penalty: float = 0.0, sticky: float = 0.0):
+    """A planner by name (``rs``, ``cem``, ``mppi``, ``exhaustive``; ``vfs`` is random shooting),
+    searching over ``choices`` (see ``SkillSequencePlanner``)."""
     from ..modules.planners import PLANNERS
 
     key = "rs" if name == "vfs" else name
     if key not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from rs, cem, mppi, exhaustive, vfs")
-    kwargs = dict(horizon=horizon, num_candidates=candidates, seed=seed, dtype=dtype, chunk_size=chunk_size)
+    kwargs = dict(horizon=horizon, num_candidates=candidates, seed=seed, dtype=dtype, chunk_size=chunk_size,
+                  choices=choices, switch_penalty=switch_penalty, sticky=sticky)
     if key in ("cem", "mppi"):
         kwargs["iterations"] = iterations
     return PLANNERS[key](env, objective, **kwargs)
@@ -204,18 +239,21 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     from ..execute import run_episodes
     from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
                            verdict_confusion)
-    from ..tasks import ROLES, RoleSTLObjective, make_task
+    from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
     from .evaluate_skills import wilson_interval
-    from .loading import load_dynamics, load_skills, make_skill_env, resolve
+    from .loading import load_dynamics, load_skills, make_skill_env, option_choices, option_setup, resolve
 
     check_output_file(cfg.trajectories)  # before the long run
     torch.set_num_threads(1)
-    skills = load_skills(cfg.skills, env=cfg.env)
-    dynamics = load_dynamics(cfg.dynamics, skills=skills)
-    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
-                                      for key in ("horizon", "tau", "metric_radius", "batch", "on_reach",
-                                                  "eps_reach", "eps_avoid")})
+    cfg = resolve_setting(cfg)
+    skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
+    dynamics = load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+    options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
+    cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
+                                                        for key in ("horizon", "tau", "metric_radius", "batch",
+                                                                    "on_reach", "eps_reach", "eps_avoid")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
+    avoid_roles = [ROLES.index(r) for r in implied_avoid(template.formula)]
     shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
     k = skills.k
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
@@ -229,17 +267,23 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     for b0 in range(0, cfg.episodes, cfg.batch):
         B = min(cfg.batch, cfg.episodes - b0)
         assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
+        env_kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield)
         if skills.meta.get("env_name", "zones") == "zones":
-            senv = make_skill_env(skills, B, seed=cfg.seed * 100_003 + b0, tau=cfg.tau, on_reach=cfg.on_reach)
+            senv = make_skill_env(skills, B, seed=cfg.seed * 100_003 + b0, **env_kw)
         else:
             if shared_env is None:
-                shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, tau=cfg.tau, on_reach=cfg.on_reach)
+                shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, **env_kw)
             senv = shared_env
+        avoid_mask = torch.zeros(B, k, dtype=torch.bool)
+        for r in avoid_roles:
+            avoid_mask[torch.arange(B), assign[:, r]] = True
         stl = RoleSTLObjective(template.formula, assign)
         objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if cfg.planner == "vfs" else stl
         planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
                                horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0, dtype=dtype,
-                               chunk_size=max(1, cfg.chunk_rows // B))
+                               switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
+                               chunk_size=max(1, cfg.chunk_rows // B),
+                               choices=option_choices(options, avoid_mode, avoid_mask))
         ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
         inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
         reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
@@ -262,7 +306,7 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
                         "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
                         "predicted_robustness": float(predicted[i]),
                         "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
-                        "skills": [skills.names[s] for s in ep.skills[i].tolist()]})
+                        "skills": [options.label(s) for s in ep.skills[i].tolist()]})
         times.extend(ep.plan_time_s)
         evals += ep.evaluations * B
         bar.update(B)
@@ -287,6 +331,7 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     return {
         "env": skills.meta.get("env_name", "zones"),
         "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
+        "avoid": avoid_mode, "shield": cfg.shield, "paper": cfg.paper, "switch_penalty": cfg.switch_penalty,
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
         "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
@@ -304,17 +349,40 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
     }
 
 
+def add_option_arguments(p) -> None:
+    """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield`` and ``--paper`` (plan and evaluate)."""
+    from .loading import AVOID_MODES
+
+    loop = p.add_mutually_exclusive_group()
+    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
+                      help="re-plan after every high-level step")
+    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="execute the first plan")
+    p.add_argument("--avoid", choices=AVOID_MODES,
+                   help="formula: each goal's option avoids what the formula keeps away from (default with "
+                        "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")
+    p.add_argument("--shield", type=float, metavar="V",
+                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's")
+    p.add_argument("--switch-penalty", type=float, metavar="C",
+                   help=f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
+                        "--paper 0)")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, "
+                        "open loop, no avoid sets, eps 0.9 / 0.2")
+
+
 def add_parser(sub) -> None:
     from .cli import add_execution_arguments
 
     p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--planner", default="rs", choices=["rs", "cem", "mppi", "exhaustive", "vfs"])
-    p.add_argument("--candidates", type=int, default=EvaluateConfig.candidates)
+    p.add_argument("--planner", choices=["rs", "cem", "mppi", "exhaustive", "vfs"],
+                   help=f"default {DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--candidates", type=int,
+                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
     p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
     add_execution_arguments(p)
-    p.add_argument("--closed-loop", action="store_true")
+    add_option_arguments(p)
     p.add_argument("--eps-reach", type=float, help="reach threshold (default: the env's, 0.9)")
     p.add_argument("--eps-avoid", type=float, help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
     p.add_argument("--metric-radius", type=float, help="SR / NoC contact radius (default: the env's zone radius)")
@@ -334,7 +402,9 @@ def add_parser(sub) -> None:
 
         cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                              iterations=args.iterations, horizon=args.horizon, tau=args.tau,
-                             closed_loop=args.closed_loop, eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
+                             closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,
+                             switch_penalty=args.switch_penalty,
+                             eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                              metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
                              on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                              trajectories=args.trajectories)
@@ -344,7 +414,9 @@ def add_parser(sub) -> None:
             raise UserError(str(e)) from None
         lo, hi = res["success_rate_ci95"]
         print(f"{res['env']} {res['task']} ({res['formula']}), planner {res['planner']}"
-              f"{' closed loop' if res['closed_loop'] else ' open loop'}, {res['episodes']} episodes")
+              f"{' closed loop' if res['closed_loop'] else ' open loop'}, avoid {res['avoid']}"
+              f"{', shield ' + str(res['shield']) if res['shield'] is not None else ''}"
+              f"{', paper setting' if res['paper'] else ''}, {res['episodes']} episodes")
         print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
               f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
         print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "

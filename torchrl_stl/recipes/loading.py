@@ -4,16 +4,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["load_skills", "load_dynamics", "make_skill_env", "resolve", "default_options"]
+__all__ = ["load_skills", "load_dynamics", "make_skill_env", "resolve", "default_options", "option_setup",
+           "option_choices", "AVOID_MODES"]
+
+# How the high-level actions avoid: "formula" (each goal with the avoid set the formula implies),
+# "search" (the planner searches every (goal, avoid set) option), "none" (reach only: the paper).
+AVOID_MODES = ("formula", "search", "none")
 
 
-def load_skills(path: str | None = None, *, env: str | None = None):
-    """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``."""
+def load_skills(path: str | None = None, *, env: str | None = None, paper: bool = False):
+    """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``
+    (with ``paper``: the paper's reach skills)."""
     from ..assets import default_skills_path
     from ..modules.skills import SkillCheckpointError, SkillLibrary
     from .cli import UserError
 
-    p = Path(path) if path else default_skills_path(env or "zones")
+    p = Path(path) if path else default_skills_path(env or "zones", paper=paper)
     if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
         p = p / "skills"
     try:
@@ -22,9 +28,9 @@ def load_skills(path: str | None = None, *, env: str | None = None):
         raise UserError(str(e)) from None
 
 
-def load_dynamics(path: str | None = None, *, skills=None, env: str | None = None):
-    """A VFS dynamics model: ``path`` or the shipped asset of ``env`` (default: the skills' env);
-    checked against ``skills`` if given."""
+def load_dynamics(path: str | None = None, *, skills=None, env: str | None = None, paper: bool = False):
+    """A VFS dynamics model: ``path`` or the shipped asset of ``env`` (default: the skills' env;
+    with ``paper``: the paper's model); checked against ``skills`` if given."""
     from ..assets import default_dynamics_path
     from ..modules.dynamics import DynamicsCheckpointError, VFSDynamics
     from .cli import UserError
@@ -32,7 +38,7 @@ def load_dynamics(path: str | None = None, *, skills=None, env: str | None = Non
     try:
         if env is None:
             env = skills.meta.get("env_name", "zones") if skills is not None else "zones"
-        return VFSDynamics.load(Path(path) if path else default_dynamics_path(env),
+        return VFSDynamics.load(Path(path) if path else default_dynamics_path(env, paper=paper),
                                 k=None if skills is None else skills.k,
                                 names=None if skills is None else skills.names)
     except DynamicsCheckpointError as e:
@@ -80,3 +86,53 @@ def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_
                     max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
                     options=options, shield=shield)
     return TransformedEnv(senv, VFSTransform(skills))
+
+
+def option_setup(skills, dynamics, *, avoid: str | None = None, shield: float | None = None):
+    """The options the skills execute, the dynamics model over them, and the avoid mode.
+
+    Args:
+        skills: the skill library; reach-avoid skills (or a ``shield``) can execute avoid sets.
+        dynamics: a VFS dynamics model over these options, or a skill-only model (which then
+            reads only each option's goal, :meth:`VFSDynamics.with_options`).
+        avoid: one of :data:`AVOID_MODES` (``None``: ``"formula"`` where the skills can avoid,
+            else ``"none"``).
+        shield: value threshold of SkillEnv's shield (``None``: no shield).
+
+    Returns:
+        ``(options, dynamics, avoid)``.
+    """
+    from ..modules.options import OptionSet
+    from .cli import UserError
+
+    if shield is not None and not 0.0 <= shield <= 1.0:
+        raise UserError(f"--shield is a value threshold in [0, 1], got {shield}")
+    can_avoid = getattr(skills, "avoid_conditioned", False) or shield is not None
+    mode = avoid or ("formula" if can_avoid else "none")
+    if mode not in AVOID_MODES:
+        raise UserError(f"avoid must be one of {', '.join(AVOID_MODES)}, got {mode!r}")
+    if mode != "none" and not can_avoid:
+        raise UserError(f"--avoid {mode} needs reach-avoid skills or a value shield (--shield); "
+                        f"these skills only reach")
+    options = OptionSet.reach_avoid(skills.names) if can_avoid else OptionSet.reach(skills.names)
+    if dynamics.n_actions != options.n:
+        try:
+            dynamics = dynamics.with_options(options)
+        except ValueError:
+            raise UserError(f"the dynamics model takes {dynamics.n_actions} actions, the skills execute "
+                            f"{options.n} options") from None
+    elif dynamics.options is not None and dynamics.options != options:
+        raise UserError("the dynamics model was trained on other options than these skills execute")
+    return options, dynamics, mode
+
+
+def option_choices(options, mode: str, avoid_mask):
+    """The planner's choices (see ``SkillSequencePlanner``) for an avoid mode: ``[B, k]`` option
+    indices (each goal with the rows' avoid set ``avoid_mask [B, k]``, or with none), or ``None``
+    (every option) for ``"search"``."""
+    import torch
+
+    if mode == "search":
+        return None
+    avoid_mask = torch.as_tensor(avoid_mask, dtype=torch.bool)
+    return options.for_avoid(avoid_mask if mode == "formula" else torch.zeros_like(avoid_mask))

@@ -23,12 +23,17 @@ class PlanConfig:
     """Options of ``plan`` (see :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` for the shared ones)."""
 
     formula: str = "F[0,2] G[0,5] (red > 0.9)"
-    planner: str = "cem"
-    candidates: int = 10_000
+    planner: str | None = None
+    candidates: int | None = None
     iterations: int = 4
     horizon: int | None = None
     tau: int | None = None
-    closed_loop: bool = False
+    closed_loop: bool | None = None
+    avoid: str | None = None
+    shield: float | None = None
+    switch_penalty: float | None = None
+    sticky: float | None = None
+    paper: bool = False
     seed: int = 0
     dtype: str = "bfloat16"
     metric_radius: float | None = None
@@ -49,21 +54,28 @@ def plan_and_run(cfg: PlanConfig) -> dict:
     from ..metrics import inside_zones, physical_robustness
     from ..modules.planners import STLObjective
     from ..stl import parse
-    from .evaluate import check_output_file, make_planner, save_trajectories
-    from .loading import load_dynamics, load_skills, make_skill_env, resolve
+    from ..tasks import implied_avoid
+    from .evaluate import check_output_file, make_planner, resolve_setting, save_trajectories
+    from .loading import load_dynamics, load_skills, make_skill_env, option_choices, option_setup, resolve
 
     check_output_file(cfg.trajectories)  # before the run
     torch.set_num_threads(1)
-    skills = load_skills(cfg.skills, env=cfg.env)
-    dynamics = load_dynamics(cfg.dynamics, skills=skills)
-    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
-                                      for key in ("horizon", "tau", "metric_radius", "on_reach")})
+    cfg = resolve_setting(cfg)
+    skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
+    dynamics = load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+    options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
+    cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
+                                                        for key in ("horizon", "tau", "metric_radius", "on_reach")})
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
+    avoid_mask = torch.tensor([[name in implied_avoid(phi) for name in skills.names]])
     planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
-                           horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype)
-    senv = make_skill_env(skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach)
+                           horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype,
+                           switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
+                           choices=option_choices(options, avoid_mode, avoid_mask))
+    senv = make_skill_env(skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options,
+                          shield=cfg.shield)
     ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
     rendered = None
     if cfg.render and hasattr(senv.env, "render_rgb"):
@@ -82,7 +94,8 @@ def plan_and_run(cfg: PlanConfig) -> dict:
                           radius=cfg.metric_radius, task=str(phi), formula=str(phi))
     return {
         "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
-        "plan": [skills.names[i] for i in ep.skills[0].tolist()],
+        "plan": [options.label(i) for i in ep.skills[0].tolist()], "avoid": avoid_mode, "shield": cfg.shield,
+        "paper": cfg.paper,
         "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
@@ -90,7 +103,8 @@ def plan_and_run(cfg: PlanConfig) -> dict:
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
         "env": skills.meta.get("env_name", "zones"), "horizon": cfg.horizon, "tau": cfg.tau,
         "metric_radius": cfg.metric_radius, "rendered": rendered,
-        "episode": ep, "skill_names": skills.names,
+        "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
+                                                             for i in ep.skills[0].tolist()],
     }
 
 
@@ -108,7 +122,8 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     H = ep.skills.shape[1] if steps is None else min(steps, ep.skills.shape[1])
     tau = ep.tau
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(4.6, 7.2), gridspec_kw={"height_ratios": [4.6, 2.2]})
-    segs = [(t * tau, (t + 1) * tau, names[int(s)]) for t, s in enumerate(ep.skills[0, :H].tolist())]
+    goals = res.get("goals") or [names[int(s)] for s in ep.skills[0].tolist()]
+    segs = [(t * tau, (t + 1) * tau, goals[t]) for t in range(H)]
     start = ep.robot_pos[0, 0]
     if res.get("env", "zones") == "maniskill":  # the table seen from above; the trail is the cube's
         geometry = dict(arena=0.3, zone_radius=0.05)
@@ -141,14 +156,17 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 
 def add_parser(sub) -> None:
     from .cli import add_execution_arguments
+    from .evaluate import DEFAULT_SETTING, PAPER_SETTING, add_option_arguments
 
     p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    p.add_argument("--planner", default=PlanConfig.planner, choices=["rs", "cem", "mppi", "exhaustive"])
-    p.add_argument("--candidates", type=int, default=PlanConfig.candidates)
+    p.add_argument("--planner", choices=["rs", "cem", "mppi", "exhaustive"],
+                   help=f"default {DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--candidates", type=int,
+                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
     p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
     add_execution_arguments(p)
-    p.add_argument("--closed-loop", action="store_true")
+    add_option_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
     p.add_argument("--skills")
@@ -166,6 +184,8 @@ def add_parser(sub) -> None:
 
         cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
+                         avoid=args.avoid, shield=args.shield, paper=args.paper,
+                             switch_penalty=args.switch_penalty,
                          seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
                          dynamics=args.dynamics, render=args.render,
                          trajectories=args.trajectories)

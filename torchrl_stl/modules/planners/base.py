@@ -66,18 +66,29 @@ class SkillSequencePlanner(MPCPlannerBase):
         dtype: ``None`` (float32) or ``torch.bfloat16`` (autocast of the model).
         seed: seed of the planner's generator.
         warm_start: seed the search with the previous plan shifted by one step (same batch shape).
+        sticky: with ``> 0``, half of the uniformly drawn candidates are sticky sequences that
+            repeat their previous choice with this probability per step (:meth:`sample_sticky`).
+        switch_penalty: subtracted from a candidate's score per change of action along it: a
+            tie-break for the plateaus of hard robustness (many plans satisfy a formula equally)
+            toward plans that make fewer journeys, each of which risks an avoid contact between
+            the VFS samples. Keep it small against the robustness margins (e.g. 1e-3); the plan's
+            reported robustness is the objective alone.
         vfs_key, action_key: keys read and written by :meth:`forward`.
     """
 
     def __init__(self, env, objective, *, horizon: int = 24, num_candidates: int = 10_000, chunk_size: int = 10_000,
                  dtype: torch.dtype | None = None, seed: int = 0, warm_start: bool = True,
-                 vfs_key: str = "vfs", action_key: str = "action", choices: torch.Tensor | None = None):
+                 vfs_key: str = "vfs", action_key: str = "action", choices: torch.Tensor | None = None,
+                 switch_penalty: float = 0.0, sticky: float = 0.0):
         super().__init__(env, action_key=action_key)
         if horizon < 1:
             raise PlanningError(f"horizon must be >= 1, got {horizon}")
         self.objective, self.horizon = objective, int(horizon)
         self.num_candidates, self.chunk_size = int(num_candidates), int(chunk_size)
         self.dtype, self.warm_start, self.vfs_key = dtype, warm_start, vfs_key
+        self.switch_penalty, self.sticky = float(switch_penalty), float(sticky)
+        if not 0.0 <= self.sticky < 1.0:
+            raise PlanningError(f"sticky must be in [0, 1), got {sticky}")
         self.n_actions = env.action_spec.shape[-1]
         self.vfs_dim = env.observation_spec[vfs_key].shape[-1]
         self.set_choices(choices)
@@ -146,7 +157,14 @@ class SkillSequencePlanner(MPCPlannerBase):
         for i in range(0, N, self.chunk_size):
             traj = self.rollout(z0, seqs[:, i : i + self.chunk_size])
             scores[:, i : i + self.chunk_size] = self.objective(self._with_prefix(traj, prefix))
+        if self.switch_penalty:
+            scores -= self.switch_penalty * self.switches(seqs)
         return scores
+
+    def switches(self, seqs: torch.Tensor) -> torch.Tensor:
+        """``[B, N, H] -> [B, N]``: how often a sequence changes its action (the number of new journeys)."""
+        actions = self.to_actions(seqs)
+        return (actions[..., 1:] != actions[..., :-1]).sum(-1).to(torch.float32)
 
     @staticmethod
     def _with_prefix(traj: torch.Tensor, prefix: torch.Tensor | None) -> torch.Tensor:
@@ -158,7 +176,23 @@ class SkillSequencePlanner(MPCPlannerBase):
         return torch.cat([pre.to(traj.dtype), traj], -2)
 
     def sample_uniform(self, B: int, N: int, H: int) -> torch.Tensor:
-        return torch.randint(self.k, (B, N, H), generator=self.generator, device=self.env.device)
+        """``[B, N, H]`` uniform choices; with ``sticky > 0`` the second half of the candidates
+        are sticky sequences (:meth:`sample_sticky`)."""
+        seqs = torch.randint(self.k, (B, N, H), generator=self.generator, device=self.env.device)
+        if self.sticky > 0 and N > 1:
+            seqs[:, N // 2 :] = self.sample_sticky(B, N - N // 2, H)
+        return seqs
+
+    def sample_sticky(self, B: int, N: int, H: int) -> torch.Tensor:
+        """``[B, N, H]`` sequences that keep their previous choice with probability ``sticky`` at
+        every step (else draw uniformly): few, long segments, as the plans that make few journeys."""
+        fresh = torch.randint(self.k, (B, N, H), generator=self.generator, device=self.env.device)
+        keep = torch.rand((B, N, H), generator=self.generator, device=self.env.device) < self.sticky
+        keep[..., 0] = False
+        # index of the last fresh draw at or before each step
+        steps = torch.arange(H, device=self.env.device).expand(B, N, H)
+        last = torch.where(keep, torch.zeros_like(steps), steps).cummax(-1).values
+        return fresh.gather(-1, last)
 
     def warm_candidates(self, B: int, H: int) -> torch.Tensor | None:
         """The previous plan shifted by one step (last step repeated), ``[B, 1, H]``, if usable."""
@@ -206,6 +240,8 @@ class SkillSequencePlanner(MPCPlannerBase):
         t0 = time.perf_counter()
         seqs, scores, evals = self.search(z0, H, prefix)
         traj = self.rollout(z0, seqs[:, None])[:, 0]
+        if self.switch_penalty:  # report the objective itself, without the tie-break
+            scores = self.objective(self._with_prefix(traj[:, None], prefix))[:, 0]
         self._previous = seqs.clone()
         return Plan(skills=self.to_actions(seqs).reshape(*batch, H), robustness=scores.reshape(batch),
                     trajectory=traj.reshape(*batch, H + 1, self.vfs_dim), evaluations=evals,

@@ -59,6 +59,8 @@ class CategoricalCEMPlanner(SkillSequencePlanner):
             flat = probs.reshape(B * H, self.k)
             seqs = torch.multinomial(flat, n, replacement=True, generator=self.generator)
             seqs = seqs.reshape(B, H, n).transpose(1, 2).contiguous()  # [B, n, H]
+            if it == 0 and self.sticky > 0 and n > 1:
+                seqs[:, n // 2 :] = self.sample_sticky(B, n - n // 2, H)
             if it == 0 and (warm := self.warm_candidates(B, H)) is not None:
                 seqs[:, :1] = warm
             seqs[:, -1] = best_q if it > 0 else seqs[:, -1]  # re-score the incumbent (keeps it an elite)
