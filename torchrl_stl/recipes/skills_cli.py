@@ -83,6 +83,10 @@ def add_parsers(sub) -> None:
     e.add_argument("--max-steps", type=int, help="low-level steps per episode (default: the env's, zones 500, "
                                                   "maniskill 50 = one skill execution)")
     e.add_argument("--seed", type=int, default=12345)
+    e.add_argument("--avoid-prob", type=float,
+                   help="reach-avoid skills: each other colour is avoided with this probability per episode, and "
+                        "entering one fails it (default: 0.5 for reach-avoid skills, 0 otherwise)")
+    e.add_argument("--paper", action="store_true", help="the paper's reach skills (ZoneEnv)")
     e.add_argument("--json", help="write the result as JSON")
     e.add_argument("--update-manifest", action="store_true",
                    help="record the result under 'evaluation' in the skill folder's manifest.json")
@@ -98,16 +102,23 @@ def add_parsers(sub) -> None:
         torch.set_num_threads(1)
         from .loading import resolve
 
-        lib = load_skills(args.skills, env=args.env)
+        from .cli import UserError
+
+        lib = load_skills(args.skills, env=args.env, paper=args.paper)
         max_steps = resolve(args.max_steps, lib, "skill_max_steps")
+        avoid_prob = args.avoid_prob if args.avoid_prob is not None else (
+            0.5 if getattr(lib, "avoid_conditioned", False) else 0.0)
+        if not 0.0 <= avoid_prob <= 1.0:
+            raise UserError(f"--avoid-prob must be in [0, 1], got {avoid_prob}")
         t0 = time.perf_counter()
-        res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed)
+        res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed, avoid_prob=avoid_prob)
         res["eval_wall_s"] = time.perf_counter() - t0
-        print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11}   ({args.episodes} episodes, "
-              f"<= {max_steps} steps)")
+        print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11} {'entered avoid':>14}   "
+              f"({args.episodes} episodes, <= {max_steps} steps, avoid probability {avoid_prob})")
         for name, r in res["skills"].items():
             ms = f"{r['mean_steps']:.1f}" if r["mean_steps"] is not None else "-"
-            print(f"{name:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11}")
+            print(f"{name:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11} "
+                  f"{r['violation_rate']:14.3f}")
         _write_json(args.json, res)
         if args.update_manifest:
             from .cli import record_evaluation
