@@ -244,10 +244,10 @@ def _done_text(prog: dict) -> str:
 
 
 # ----- recovery ---------------------------------------------------------------------------------
-def _clean_leftovers(out: Path, prog: dict | None, note: Callable[[str], None]) -> None:
-    """Removes what a killed write left in ``out`` (one note naming it); restores a buffer that a
-    killed swap left only as ``<name>.old/``."""
-    removed, restored = [], []
+def _clean_leftovers(out: Path, prog: dict | None, note: Callable[[str], None], removed: list[str]) -> None:
+    """Removes what a killed write left in ``out`` and restores a buffer that a killed swap left
+    only as ``<name>.old/``; one note names all of it (with ``removed``: what the caller removed)."""
+    removed, restored = list(removed), []
     for name in BUFFERS:
         path, old = out / name, out / f"{name}.old"
         if old.exists():
@@ -449,10 +449,15 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
         options = default_options(skills)
         meta = json.loads((out / "meta.json").read_text()) if (out / "meta.json").exists() else {"calls": []}
         prog = _read_progress(out)
+        finished = []
         if prog is not None and prog.get("call", 0) < len(meta["calls"]):
-            prog = None  # killed after meta.json was written: that call is complete
+            prog = None  # killed after meta.json was written: that call is complete, only its marker is left
             (out / PROGRESS).unlink()
-        _clean_leftovers(out, prog, note)
+            finished.append(PROGRESS)
+            if (out / PARTS).exists():
+                _rmtree(out / PARTS)
+                finished.append(f"{PARTS}/")
+        _clean_leftovers(out, prog, note, finished)
         this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog is not None, "nothing_to_do": False}
         if prog is not None and not resume:
             raise ValueError(f"{out} holds an interrupted collection ({_done_text(prog)}); finish it with "
