@@ -412,3 +412,51 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
     (half / C.PROGRESS).write_text(json.dumps({"config": {"horizon": 3}, "batches_done": 1, "episodes_done": 4,
                                                "episodes": 16}))
     _one_line_error(capsys, main(["train-dynamics", "--data", str(half), *m]), "interrupted", "--resume")
+
+
+# ----- a real SIGKILL -----------------------------------------------------------------------------
+_SIGKILL_AFTER = """
+import os, signal, sys
+import torch
+from torchrl_stl.recipes import collect as C
+from torchrl_stl.recipes import train_dynamics as TD
+what, n, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+count = [0]
+def die():
+    count[0] += 1
+    if count[0] == n:
+        os.kill(os.getpid(), signal.SIGKILL)
+if what == "collect":
+    real = C._commit_batch
+    def commit(*a, **k):
+        real(*a, **k)
+        die()
+    C._commit_batch = commit
+    C.collect(C.CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5), folder, progress=False)
+else:
+    real = torch.optim.AdamW.step
+    def step(self, *a, **k):
+        die()
+        return real(self, *a, **k)
+    torch.optim.AdamW.step = step
+    TD.train_dynamics(TD.DynamicsTrainConfig(hidden=(16, 16), batch_size=16, max_epochs=6, patience=6, threads=1),
+                      sys.argv[4], folder, progress=False)
+"""
+
+
+def test_sigkilled_runs_resume_to_the_same_results(tmp_path, uninterrupted, dataset, trained):
+    """SIGKILL (no finally, no cleanup): the lock stays behind, the resumed results are the same."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = tmp_path / "d"
+    p = subprocess.run([sys.executable, "-c", _SIGKILL_AFTER, "collect", "3", str(out)], env=env)
+    assert p.returncode == -9 and (out / LOCK_NAME).exists()
+    assert json.loads((out / C.PROGRESS).read_text())["batches_done"] == 3
+    notes = []
+    C.collect(CFG, out, resume=True, progress=False, note=notes.append)
+    assert any("stale lock" in n for n in notes) and _same_dataset(out, uninterrupted / "one")
+    model = tmp_path / "m"
+    p = subprocess.run([sys.executable, "-c", _SIGKILL_AFTER, "train", str(6 * 4 + 2), str(model), str(dataset)],
+                       env=env)
+    assert p.returncode == -9 and torch.load(model / TD.CHECKPOINT, weights_only=True)["state"]["epoch"] == 4
+    metrics = TD.train_dynamics(TINY, dataset, model, resume=True, progress=False, note=notes.append)
+    _assert_same_model(model, trained[0], metrics, trained[1])
