@@ -168,3 +168,31 @@ def test_choices_are_checked():
     p = RandomShootingPlanner(env, obj, horizon=2, num_candidates=10, choices=torch.tensor([[0, 1], [2, 3]]))
     with pytest.raises(PlanningError, match="2 batch rows"):
         p.plan(torch.rand(3, 4))
+
+
+def test_shipped_option_dynamics_meet_their_manifest(tmp_path):
+    """The default dynamics model reads (goal, avoid set) options and keeps its claimed accuracy on
+    fresh episodes of the default skills."""
+    import json
+
+    from torchrl_stl.assets import default_dynamics_path, default_skills_path
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, evaluate_dynamics
+
+    skills = SkillLibrary.load(default_skills_path())
+    model = VFSDynamics.load(default_dynamics_path(), k=skills.k, names=skills.names)
+    man = json.loads((default_dynamics_path() / "manifest.json").read_text())
+    assert model.options == OptionSet.reach_avoid(COLORS) and model.n_actions == 32
+    collect(CollectConfig(transitions=64 * 24, num_envs=64, seed=777), tmp_path / "fresh", progress=False)
+    _, fresh, meta = load_dataset(tmp_path / "fresh")
+    assert OptionSet.from_config(meta["options"]) == model.options
+    half = fresh.shape[0] // 2
+    fit = fresh[:half]
+    base = MeanChangeBaseline(fit["vfs"][:, :-1].reshape(-1, 4), fit["skill"].reshape(-1),
+                              fit["vfs"][:, 1:].reshape(-1, 4), 32)
+    res = evaluate_dynamics(model, fresh[half:], baseline=base, horizon=24)
+    assert res["one_step"]["model_mse"] <= 0.5 * res["one_step"]["persistence_mse"]
+    assert res["open_loop_24"]["model_mse"] < res["open_loop_24"]["persistence_mse"]
+    assert res["one_step"]["model_mse"] < 1.5 * man["evaluation"]["one_step"]["model_mse"]
+    assert man["data"]["transitions"] >= 40_000

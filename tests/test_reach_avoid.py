@@ -154,3 +154,21 @@ def test_evaluate_skills_counts_avoid_violations(shipped):
     for name in COLORS:
         assert avoid["skills"][name]["success_rate"] <= plain["skills"][name]["success_rate"]
         assert avoid["skills"][name]["success_rate"] + avoid["skills"][name]["violation_rate"] <= 1.0 + 1e-9
+
+
+def test_shipped_reach_avoid_skills_meet_their_manifest():
+    """The default ZoneEnv skills: reach-avoid options that hold at their goal, V = 1 inside it,
+    and the success / avoid-violation rates their manifest claims, on a fresh sample."""
+    lib = SkillLibrary.load(default_skills_path())
+    man = lib.manifest
+    assert lib.avoid_conditioned and lib.inside_threshold == pytest.approx(math.exp(-0.25))
+    assert man["meta"]["defaults"]["on_reach"] == "hold"
+    assert man["training_config"]["avoid_prob"] > 0 and man["training_wall_s"] > 0
+    claimed = man["evaluation"]
+    assert claimed["avoid_prob"] > 0
+    res = evaluate_skills(lib, episodes=150, max_steps=500, seed=2025, avoid_prob=claimed["avoid_prob"])["skills"]
+    for name in COLORS:
+        c = claimed["skills"][name]
+        assert c["episodes"] >= 1000 and c["success_rate"] >= 0.95
+        assert res[name]["success_rate"] >= c["success_rate"] - 0.06, (name, res[name], c)
+        assert res[name]["violation_rate"] <= c["violation_rate"] + 0.05, (name, res[name], c)
