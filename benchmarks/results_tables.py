@@ -5,6 +5,7 @@ benchmarks/run_maniskill.sh).
     python benchmarks/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
     python benchmarks/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
     python benchmarks/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
+    python benchmarks/results_tables.py robot --trajectories runs/trajectories     # the ground-truth table
 
 "task success" is the ground truth of `evaluate` (the formula on the physical trace, at the run's
 radius), "agreement" the fraction of episodes whose predicted verdict (plan robustness > 0) equals
@@ -102,6 +103,51 @@ def maniskill(prefix: str = "ms_") -> int:
     return 0
 
 
+ROBOT_ROWS = (  # (file prefix, label): the "robot does what the formula says" table
+    ("gt_default", "default: reach-avoid options, avoid from the formula, cem 4k open"),
+    ("gt_default_closed", "default, closed loop"),
+    ("gt_search", "reach-avoid options, the planner picks avoid sets (search)"),
+    ("gt_reach_only", "reach-avoid skills, no avoid sets (reach only)"),
+    ("gt_shield", "paper's skills + value shield 0.85 (rs 10k, 2x1024)"),
+    ("gt_paper", "paper setting, 2x256 model"),
+    ("t2_stlsp_rs", "paper setting, 2x1024 model (Table II)"),
+)
+
+
+def confusion(d):
+    c = d.get("verdict_confusion")
+    if not c:
+        return "-"
+    return (f"{c['satisfied_success']} / {c['satisfied_failure']} / {c['violated_success']} / "
+            f"{c['violated_failure']}")
+
+
+def robot(traj_dir: Path | None) -> int:
+    """The ground-truth table: task success (r = 0.25, and 0.5 re-scored from the trajectories),
+    strict SR, NoC, the verdict's agreement and confusion matrix, planning time."""
+    print("| task | run | task success r=0.25 [95% CI] | r=0.5 | strict SR | NoC | agreement | "
+          "confusion sat-succ / sat-fail / viol-succ / viol-fail | plan s / episode |")
+    print("|---|---|---|---:|---:|---:|---:|---|---:|")
+    for t in ("phi1", "phi2", "phi3"):
+        for prefix, label in ROBOT_ROWS:
+            name = f"{prefix}_{t}"
+            d = load(name)
+            if d is None:
+                print(f"| {t} | {label} | (not run) | | | | | | |")
+                continue
+            half = "-"
+            p = None if traj_dir is None else traj_dir / f"{name}.pt"
+            if p is not None and p.exists():
+                from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+
+                half = f"{trajectories_task_success(load_trajectories(p), radius=0.5)['task_success_rate']:.2f}"
+            ts = opt(d, "task_success_rate")
+            ci = fmt_ci(*d["task_success_rate_ci95"]) if d.get("task_success_rate_ci95") else ""
+            print(f"| {t} | {label} | {ts} {ci} | {half} | {d['strict_success_rate']:.2f} | {d['noc_mean']:.1f} | "
+                  f"{opt(d, 'verdict_agreement')} | {confusion(d)} | {d['planning_time_s_per_episode']:.2f} |")
+    return 0
+
+
 def ground_truth(paths, radii) -> int:
     """Task success of ``evaluate --trajectories`` files at each radius (a Markdown table)."""
     from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
@@ -119,7 +165,7 @@ def ground_truth(paths, radii) -> int:
 def main(argv=None) -> int:
     global TRAJ_DIR, RADII
     ap = argparse.ArgumentParser(description="Markdown tables of docs/results/*.json")
-    ap.add_argument("mode", nargs="?", default="paper", help="paper (default) | maniskill [PREFIX] | gt FILE...")
+    ap.add_argument("mode", nargs="?", default="paper", help="paper (default) | maniskill [PREFIX] | gt FILE... | robot")
     ap.add_argument("args", nargs="*", help="maniskill: the file prefix (ms_); gt: trajectories files")
     ap.add_argument("--trajectories", metavar="DIR", help="re-score DIR/<name>.pt at each --radius (extra columns)")
     ap.add_argument("--radius", type=float, nargs="+", help="radii for --trajectories (default 0.5) or gt (0.25 0.5)")
@@ -130,6 +176,8 @@ def main(argv=None) -> int:
         TRAJ_DIR, RADII = Path(a.trajectories), tuple(a.radius or [0.5])
     if a.mode == "maniskill":
         return maniskill(*a.args[:1])
+    if a.mode == "robot":
+        return robot(Path(a.trajectories) if a.trajectories else None)
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")
     print(head())
     for t in ("phi1", "phi2", "phi3"):
