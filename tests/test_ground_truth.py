@@ -294,7 +294,8 @@ def test_evaluate_trajectories_round_trip(tmp_path, capsys, task):
     res = json.loads(js.read_text())
     data = load_trajectories(pt)
     assert (data["tau"], data["horizon"], data["radius"], data["task"]) == (5, 3, 0.25, task)
-    assert data["formula"] == res["formula"] == str(make_task(task, horizon=3).formula)
+    eps = {key: res["config"][key] for key in ("eps_reach", "eps_avoid")}  # the skills' defaults
+    assert data["formula"] == res["formula"] == str(make_task(task, horizon=3, **eps).formula)
     assert data["colors"] == list(COLORS)
     used = make_task(task).roles
     for e, p in enumerate(res["per_episode"]):  # roles: the episode's colours, -1 for unused roles
