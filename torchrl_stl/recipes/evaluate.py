@@ -365,6 +365,9 @@ def add_option_arguments(p) -> None:
     p.add_argument("--switch-penalty", type=float, metavar="C",
                    help=f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
                         "--paper 0)")
+    p.add_argument("--sticky", type=float, metavar="P",
+                   help=f"half of the first candidates repeat their previous option with probability P per step "
+                        f"(default {DEFAULT_SETTING['sticky']}, --paper 0)")
     p.add_argument("--paper", action="store_true",
                    help="the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, "
                         "open loop, no avoid sets, eps 0.9 / 0.2")
@@ -403,7 +406,7 @@ def add_parser(sub) -> None:
         cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                              iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                              closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,
-                             switch_penalty=args.switch_penalty,
+                             switch_penalty=args.switch_penalty, sticky=args.sticky,
                              eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                              metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
                              on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,

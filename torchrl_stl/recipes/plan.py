@@ -185,7 +185,7 @@ def add_parser(sub) -> None:
         cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
                          avoid=args.avoid, shield=args.shield, paper=args.paper,
-                             switch_penalty=args.switch_penalty,
+                             switch_penalty=args.switch_penalty, sticky=args.sticky,
                          seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
                          dynamics=args.dynamics, render=args.render,
                          trajectories=args.trajectories)
