@@ -8,7 +8,7 @@ import torch
 from mocks import SyntheticDynamics
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
-    CategoricalCEMPlanner, ExhaustivePlanner, MPPIPlanner, PlanningError, RandomShootingPlanner,
+    CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner, PlanningError, RandomShootingPlanner,
     ReferenceMSEObjective, STLObjective, all_sequences, reference_trajectory,
 )
 
@@ -34,7 +34,7 @@ TINY = [
 
 
 @pytest.mark.parametrize("text", TINY)
-@pytest.mark.parametrize("cls", [RandomShootingPlanner, CategoricalCEMPlanner, MPPIPlanner, ExhaustivePlanner])
+@pytest.mark.parametrize("cls", [RandomShootingPlanner, CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner])
 def test_finds_exhaustive_optimum(text, cls):
     model = SyntheticDynamics(3)
     obj = STLObjective(text, SIG3)
@@ -56,7 +56,7 @@ def test_cem_and_mppi_match_or_beat_random_shooting_at_equal_budget():
     obj = STLObjective(text, sig)
     z0 = torch.rand(24, k, generator=torch.Generator().manual_seed(0)) * 0.4
     res = {}
-    for name, cls in (("rs", RandomShootingPlanner), ("cem", CategoricalCEMPlanner), ("mppi", MPPIPlanner)):
+    for name, cls in (("rs", RandomShootingPlanner), ("cem", CategoricalCEMPlanner), ("mppi", CategoricalMPPIPlanner)):
         planner = cls(VFSWorldModelEnv(model), obj, horizon=H, num_candidates=1000, seed=3)
         res[name] = planner.plan(z0).robustness
     assert res["cem"].mean() >= res["rs"].mean() - 1e-6

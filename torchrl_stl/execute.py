@@ -55,12 +55,19 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
 
     Args:
         skill_env: a :class:`~torchrl_stl.envs.SkillEnv` (its batch = the episodes).
-        planner: a :class:`~torchrl_stl.modules.planners.SkillSequencePlanner` whose objective
-            fits the batch.
+        planner: any :class:`~torchrl_stl.modules.planners.Planner` (``plan(vfs, *, prefix=None,
+            horizon=None) -> Plan`` and ``reset()``; e.g. a ``SkillSequencePlanner``) whose
+            objective fits the batch; anything else is a ``TypeError`` before the env is touched.
         horizon: high-level steps.
         tensordict: optional reset tensordict (fixed layouts, with ``set_state=True`` semantics).
         progress: optional callable ``(t, horizon)`` called after each high-level step.
+
+    Returns:
+        An :class:`EpisodeBatch`.
     """
+    from .modules.planners import check_planner
+
+    check_planner(planner)
     td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
     n_actions = skill_env.action_spec.shape[-1]
     pos_key = skill_env.position_key_of(skill_env.env)

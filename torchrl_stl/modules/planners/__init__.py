@@ -1,20 +1,36 @@
 """Skill-sequence planners over a VFS model env (TorchRL ``MPCPlannerBase`` subclasses).
 
-The search (random shooting, categorical CEM, discrete MPPI, exhaustive) is separate from the objective
-(STL robustness of the whole predicted trajectory; or the VFS baseline's reference MSE).
+The search (random shooting, categorical CEM, categorical MPPI, exhaustive) is separate from the
+objective (STL robustness of the whole predicted trajectory; or the VFS baseline's reference MSE).
+
+The seam: anything implementing :class:`Planner` (``plan(vfs, *, prefix=None, horizon=None) -> Plan``
+and ``reset()``) can execute episodes (:func:`~torchrl_stl.execute.run_episodes`) and run in the
+recipes; :func:`register_planner` makes a factory of one available by name (``make_planner``, the
+CLI's ``--planner``).
 """
+
+import warnings
 
 from .base import Plan, PlanningError, SkillSequencePlanner
 from .cem import CategoricalCEMPlanner
 from .exhaustive import ExhaustivePlanner, all_sequences
-from .mppi import MPPIPlanner
+from .mppi import CategoricalMPPIPlanner
 from .objectives import ReferenceMSEObjective, STLObjective, reference_trajectory
+from .protocol import Planner, RetargetablePlanner, check_planner
 from .random_shooting import RandomShootingPlanner
-
-PLANNERS = {"rs": RandomShootingPlanner, "cem": CategoricalCEMPlanner, "mppi": MPPIPlanner,
-            "exhaustive": ExhaustivePlanner}
+from .registry import PLANNERS, get_planner, planner_factory, planner_names, register_planner
 
 __all__ = [
-    "CategoricalCEMPlanner", "ExhaustivePlanner", "MPPIPlanner", "all_sequences", "Plan", "PlanningError", "PLANNERS", "RandomShootingPlanner",
-    "ReferenceMSEObjective", "STLObjective", "SkillSequencePlanner", "reference_trajectory",
+    "CategoricalCEMPlanner", "CategoricalMPPIPlanner", "ExhaustivePlanner", "all_sequences", "Plan", "Planner",
+    "PlanningError", "PLANNERS", "RandomShootingPlanner", "ReferenceMSEObjective", "RetargetablePlanner",
+    "STLObjective", "SkillSequencePlanner", "check_planner", "get_planner", "planner_factory", "planner_names",
+    "reference_trajectory", "register_planner",
 ]
+
+
+def __getattr__(name: str):
+    if name == "MPPIPlanner":
+        warnings.warn("MPPIPlanner is deprecated (it shadows torchrl.modules.MPPIPlanner); use CategoricalMPPIPlanner",
+                      DeprecationWarning, stacklevel=2)
+        return CategoricalMPPIPlanner
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -73,7 +73,9 @@ class SkillSequencePlanner(MPCPlannerBase):
             toward plans that make fewer journeys, each of which risks an avoid contact between
             the VFS samples. Keep it small against the robustness margins (e.g. 1e-3); the plan's
             reported robustness is the objective alone.
-        vfs_key, action_key: keys read and written by :meth:`forward`.
+        vfs_key: the VFS key, read by :meth:`forward` and in the model env's observations.
+        action_key: the key :meth:`forward` writes the action to (its ``out_keys``); the rollout
+            writes the model env's own action key (``env.action_key``), which the env reads.
     """
 
     def __init__(self, env, objective, *, horizon: int = 24, num_candidates: int = 10_000, chunk_size: int = 10_000,
@@ -81,6 +83,8 @@ class SkillSequencePlanner(MPCPlannerBase):
                  vfs_key: str = "vfs", action_key: str = "action", choices: torch.Tensor | None = None,
                  switch_penalty: float = 0.0, sticky: float = 0.0):
         super().__init__(env, action_key=action_key)
+        # stored here: MPCPlannerBase keeps only out_keys, and a missing attribute would be the env's
+        self.action_key = action_key
         if horizon < 1:
             raise PlanningError(f"horizon must be >= 1, got {horizon}")
         self.objective, self.horizon = objective, int(horizon)
@@ -109,6 +113,18 @@ class SkillSequencePlanner(MPCPlannerBase):
     def reset(self) -> None:
         """Forgets the previous plan (warm start)."""
         self._previous = None
+
+    def set_objective(self, objective, *, choices: torch.Tensor | None = None) -> None:
+        """Plans from now on for ``objective`` over ``choices`` (see the class docstring); forgets
+        the previous plan. What the evaluate recipe calls on a ready planner before every batch.
+
+        Args:
+            objective: ``traj [*, T, k] -> score [*]``; its ``horizon`` is checked against the planner's.
+            choices: ``[m]`` or ``[B, m]`` action indices, or ``None`` (every action).
+        """
+        self.objective = objective
+        self._check_horizon(self.horizon)
+        self.set_choices(choices)
 
     def set_choices(self, choices: torch.Tensor | None) -> None:
         """Restricts the search to ``choices`` (see the class docstring); ``None``: every action."""
@@ -144,7 +160,7 @@ class SkillSequencePlanner(MPCPlannerBase):
         ctx = torch.autocast(z0.device.type, dtype=self.dtype) if self.dtype is not None else contextlib.nullcontext()
         with ctx:
             for t in range(H):
-                td[self.action_key] = torch.nn.functional.one_hot(actions[..., t], self.n_actions)
+                td[self.env.action_key] = torch.nn.functional.one_hot(actions[..., t], self.n_actions)
                 td = self.env.step(td)["next"]
                 traj.append(td[self.vfs_key])
         return torch.stack(traj, -2).float()
@@ -153,7 +169,7 @@ class SkillSequencePlanner(MPCPlannerBase):
     def score(self, z0: torch.Tensor, seqs: torch.Tensor, prefix: torch.Tensor | None = None):
         """Objective of every candidate, in chunks: ``[B, N]`` (and the trajectories of the best)."""
         B, N, H = seqs.shape
-        scores = torch.empty(B, N)
+        scores = torch.empty(B, N, device=self.env.device)
         for i in range(0, N, self.chunk_size):
             traj = self.rollout(z0, seqs[:, i : i + self.chunk_size])
             scores[:, i : i + self.chunk_size] = self.objective(self._with_prefix(traj, prefix))
@@ -230,11 +246,11 @@ class SkillSequencePlanner(MPCPlannerBase):
         if z0.shape[-1] != self.vfs_dim:
             raise PlanningError(f"vfs has {z0.shape[-1]} entries, the model has k = {self.vfs_dim} skills")
         batch = z0.shape[:-1]
-        z0 = z0.reshape(-1, self.vfs_dim).float()
+        z0 = z0.reshape(-1, self.vfs_dim).float().to(self.env.device)
         H = self.horizon if horizon is None else int(horizon)
         P = 0
         if prefix is not None:
-            prefix = prefix.reshape(-1, prefix.shape[-2], self.vfs_dim).float()
+            prefix = prefix.reshape(-1, prefix.shape[-2], self.vfs_dim).float().to(self.env.device)
             P = prefix.shape[-2] - 1
         self._check_horizon(H + P)
         t0 = time.perf_counter()

@@ -34,7 +34,7 @@ class CategoricalCEMPlanner(SkillSequencePlanner):
         self.min_prob, self.warm_prob = float(min_prob), float(warm_prob)
 
     def initial_probs(self, B: int, H: int) -> torch.Tensor:
-        p = torch.full((B, H, self.k), 1.0 / self.k)
+        p = torch.full((B, H, self.k), 1.0 / self.k, device=self.env.device)
         warm = self.warm_candidates(B, H)
         if warm is not None:
             hot = torch.nn.functional.one_hot(warm[:, 0], self.k).float()
@@ -52,8 +52,8 @@ class CategoricalCEMPlanner(SkillSequencePlanner):
         B = z0.shape[0]
         n = max(1, self.num_candidates // self.iterations)
         probs = self.initial_probs(B, H)
-        best_s = torch.full((B,), float("-inf"))
-        best_q = torch.zeros(B, H, dtype=torch.long)
+        best_s = torch.full((B,), float("-inf"), device=self.env.device)
+        best_q = torch.zeros(B, H, dtype=torch.long, device=self.env.device)
         evals = 0
         for it in range(self.iterations):
             flat = probs.reshape(B * H, self.k)
@@ -69,7 +69,7 @@ class CategoricalCEMPlanner(SkillSequencePlanner):
             s, i = scores.nan_to_num(float("-inf")).max(1)
             better = s > best_s
             best_s = torch.where(better, s, best_s)
-            best_q = torch.where(better[:, None], seqs[torch.arange(B), i], best_q)
+            best_q = torch.where(better[:, None], seqs[torch.arange(B, device=seqs.device), i], best_q)
             probs = self.update(probs, seqs, scores)
             probs = probs.clamp_min(self.min_prob)
             probs = probs / probs.sum(-1, keepdim=True)

@@ -47,5 +47,5 @@ class ExhaustivePlanner(SkillSequencePlanner):
         seqs = all_sequences(self.k, H, device=z0.device).expand(B, -1, -1)
         scores = self.score(z0, seqs, prefix)
         best = scores.nan_to_num(float("-inf")).argmax(1)
-        rows = torch.arange(B)
+        rows = torch.arange(B, device=seqs.device)
         return seqs[rows, best], scores[rows, best], seqs.shape[1]

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 
 from .cem import CategoricalCEMPlanner
 
-__all__ = ["MPPIPlanner"]
+__all__ = ["CategoricalMPPIPlanner"]
 
 
-class MPPIPlanner(CategoricalCEMPlanner):
+class CategoricalMPPIPlanner(CategoricalCEMPlanner):
     """Like :class:`CategoricalCEMPlanner`, but the refit weights *every* candidate by
     ``softmax(temperature * (score - max) / spread)``, where ``spread`` is the robust scale (the
     interquartile range) of the iteration's scores, so the temperature is unit-free.
+
+    (Formerly ``MPPIPlanner``, a name that ``torchrl.modules.MPPIPlanner``, the continuous-action
+    MPPI, also has; ``MPPIPlanner`` remains a deprecated alias.)
 
     Keyword Args:
         temperature: inverse temperature of the weighting (higher: greedier).
@@ -28,8 +33,16 @@ class MPPIPlanner(CategoricalCEMPlanner):
         finite = torch.isfinite(s)
         fill = torch.where(finite, s, torch.full_like(s, float("inf"))).amin(1, keepdim=True)
         s = torch.where(finite, s, fill - 1.0)  # -inf candidates weigh (almost) nothing
-        q = torch.quantile(s, torch.tensor([0.25, 0.75]), dim=1)
+        q = torch.quantile(s, torch.tensor([0.25, 0.75], device=s.device), dim=1)
         spread = (q[1] - q[0]).clamp_min(1e-6)[:, None]
         w = torch.softmax(self.temperature * (s - s.amax(1, keepdim=True)) / spread, dim=1)  # [B, N]
         freq = torch.einsum("bn,bnhk->bhk", w, torch.nn.functional.one_hot(seqs, self.k).float())
         return (1 - self.alpha) * probs + self.alpha * freq
+
+
+def __getattr__(name: str):
+    if name == "MPPIPlanner":
+        warnings.warn("MPPIPlanner is deprecated (it shadows torchrl.modules.MPPIPlanner); use CategoricalMPPIPlanner",
+                      DeprecationWarning, stacklevel=2)
+        return CategoricalMPPIPlanner
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,5 +33,5 @@ class RandomShootingPlanner(SkillSequencePlanner):
             seqs[:, :1] = warm
         scores = self.score(z0, seqs, prefix)
         best = scores.nan_to_num(float("-inf")).argmax(1)
-        rows = torch.arange(B)
+        rows = torch.arange(B, device=seqs.device)
         return seqs[rows, best], scores[rows, best], seqs.shape[1]
