@@ -33,8 +33,9 @@ class DemoConfig:
     """Options of the demo.
 
     Attributes:
-        planner: ``cem``, ``mppi`` or ``rs`` (``None``: the default setting's, see
-            :data:`~torchrl_stl.recipes.evaluate.DEFAULT_SETTING`).
+        planner: a registered planner name (``cem``, ``mppi``, ``rs``, ... see
+            :func:`~torchrl_stl.modules.planners.register_planner`; ``None``: the default setting's,
+            see :data:`~torchrl_stl.recipes.evaluate.DEFAULT_SETTING`).
         candidates: candidate sequences per plan (``None``: the setting's).
         closed_loop: re-plan after every high-level step (``None``: the setting's).
         paper: the paper's configuration (its reach skills and dynamics, random shooting, open loop).
@@ -114,7 +115,11 @@ def run_demo(cfg: DemoConfig) -> dict:
 
 def add_demo_parser(sub) -> None:
     d = sub.add_parser("demo", help="the paper's case studies end to end on the shipped assets")
-    d.add_argument("--planner", choices=["rs", "cem", "mppi"], help="default: the default setting's (cem)")
+    from .evaluate import planner_choices
+
+    d.add_argument("--planner", choices=planner_choices(),
+                   help=f"one of the registered planners ({', '.join(planner_choices())}); default: the default "
+                        f"setting's (cem)")
     d.add_argument("--candidates", type=int)
     loop = d.add_mutually_exclusive_group()
     loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None)

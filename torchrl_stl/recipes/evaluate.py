@@ -21,7 +21,7 @@ from typing import Sequence
 
 import torch
 
-__all__ = ["EvaluateConfig", "evaluate", "make_planner", "TRAJECTORY_KEYS", "check_output_file",
+__all__ = ["EvaluateConfig", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS", "check_output_file",
            "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
 # The keys of a --trajectories file (torch.save of a dict).
@@ -39,8 +39,9 @@ class EvaluateConfig:
         task: ``phi1``, ``phi2``, ``phi3`` or a template over roles i, j, k.
         episodes: episodes (random layouts and colours).
         planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, ``exhaustive`` (all ``k ** H``
-            sequences: small horizons only), or ``vfs`` (the paper's VFS baseline: random shooting on
-            the MSE to a reference trajectory). ``None``: the default setting's (:data:`DEFAULT_SETTING`,
+            sequences: small horizons only), a name added with
+            :func:`~torchrl_stl.modules.planners.register_planner`, or ``vfs`` (the paper's VFS
+            baseline: random shooting on the MSE to a reference trajectory). ``None``: the default setting's (:data:`DEFAULT_SETTING`,
             or :data:`PAPER_SETTING` with ``paper``).
         candidates: candidate sequences per plan (the paper: 10,000; ``None``: the setting's).
         iterations: CEM / MPPI refits (the candidates are split over them).
@@ -205,21 +206,82 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
             "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan"), "radius": r}
 
 
-def make_planner(name: str, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
-                 dtype: torch.dtype | None = None, chunk_size: int = 10_000, choices: torch.Tensor | None = None,
-                 switch_penalty: float = 0.0, sticky: float = 0.0):
-    """A planner by name (``rs``, ``cem``, ``mppi``, ``exhaustive``; ``vfs`` is random shooting),
-    searching over ``choices`` (see ``SkillSequencePlanner``)."""
-    from ..modules.planners import PLANNERS
+def planner_choices(*, baseline: bool = False) -> list[str]:
+    """The ``--planner`` choices: the registered planner names
+    (:func:`~torchrl_stl.modules.planners.register_planner`), and ``vfs`` with ``baseline``."""
+    from ..modules.planners import planner_names
 
-    key = "rs" if name == "vfs" else name
-    if key not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; choose from rs, cem, mppi, exhaustive, vfs")
-    kwargs = dict(horizon=horizon, num_candidates=candidates, seed=seed, dtype=dtype, chunk_size=chunk_size,
-                  choices=choices, switch_penalty=switch_penalty, sticky=sticky)
-    if key in ("cem", "mppi"):
-        kwargs["iterations"] = iterations
-    return PLANNERS[key](env, objective, **kwargs)
+    return planner_names() + (["vfs"] if baseline else [])
+
+
+def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
+                 dtype: torch.dtype | None = None, chunk_size: int = 10_000, choices: torch.Tensor | None = None,
+                 switch_penalty: float = 0.0, sticky: float = 0.0, batch: int | None = None):
+    """A planner from a registered name or a factory, searching over ``choices``.
+
+    Args:
+        planner: a registered name (``rs``, ``cem``, ``mppi``, ``exhaustive``, or one added with
+            :func:`~torchrl_stl.modules.planners.register_planner`; ``vfs`` is ``rs``), or a factory
+            ``(env, objective, **options) -> planner`` (a planner class whose ``__init__`` takes them
+            too), called with the options below that its signature names (all with ``**kwargs``).
+        env: the model env.
+        objective: ``traj [B, N, T, k] -> [B, N]``.
+        candidates: passed as ``num_candidates``.
+        horizon, iterations, seed, dtype, chunk_size, choices, switch_penalty, sticky: the planner
+            options (see :class:`~torchrl_stl.modules.planners.SkillSequencePlanner`).
+        batch: episodes planned at once (for factories that want it).
+
+    Returns:
+        The planner (checked against :class:`~torchrl_stl.modules.planners.Planner`).
+    """
+    from ..modules.planners import check_planner, get_planner
+    from ..modules.planners.registry import call_factory
+
+    if isinstance(planner, str):
+        factory = get_planner("rs" if planner == "vfs" else planner)
+    elif callable(planner):
+        factory = planner
+    else:
+        raise TypeError(f"planner must be a registered name or a factory, got {type(planner).__name__}")
+    out = call_factory(factory, env, objective, horizon=horizon, num_candidates=candidates, iterations=iterations,
+                       seed=seed, dtype=dtype, chunk_size=chunk_size, choices=choices,
+                       switch_penalty=switch_penalty, sticky=sticky, batch=batch)
+    check_planner(out)
+    return out
+
+
+def resolve_planner(cfg, planner=None):
+    """What a recipe plans with: ``cfg`` resolved (:func:`resolve_setting`) with its ``planner``
+    field naming it, and either a factory (name or callable) or a ready planner object.
+
+    Args:
+        cfg: an :class:`EvaluateConfig` or :class:`~torchrl_stl.recipes.plan.PlanConfig`.
+        planner: ``None`` (``cfg.planner``); a registered name (replaces ``cfg.planner``); a
+            factory (a callable or a planner class, see :func:`make_planner`), named by its
+            registered name or its ``__name__``; or a ready planner object (a
+            :class:`~torchrl_stl.modules.planners.RetargetablePlanner`), named by its class.
+
+    Returns:
+        ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
+    """
+    from torchrl.modules.planners import MPCPlannerBase
+
+    from ..modules.planners import check_planner, get_planner
+    from ..modules.planners.protocol import implements
+    from ..modules.planners.registry import name_of
+
+    if planner is None or isinstance(planner, str):
+        cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
+        if cfg.planner != "vfs" or not isinstance(cfg, EvaluateConfig):
+            get_planner(cfg.planner)  # unknown names fail before the assets load
+        return cfg, cfg.planner, None
+    if not isinstance(planner, type) and (implements(planner, "plan") or isinstance(planner, MPCPlannerBase)):
+        check_planner(planner, need_set_objective=True)
+        return resolve_setting(dataclasses.replace(cfg, planner=type(planner).__name__)), None, planner
+    if callable(planner):
+        label = name_of(planner) or getattr(planner, "__name__", type(planner).__name__)
+        return resolve_setting(dataclasses.replace(cfg, planner=label)), planner, None
+    raise TypeError(f"planner must be a registered name, a factory or a planner object, got {type(planner).__name__}")
 
 
 def _reference_for(template, assign, horizon, k, level):
@@ -231,8 +293,38 @@ def _reference_for(template, assign, horizon, k, level):
     return ReferenceMSEObjective(refs)
 
 
-def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
-    """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``)."""
+def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, skill_env=None,
+             progress: bool = True) -> dict:
+    """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``).
+
+    With only ``cfg`` this is ``torchrl-stl evaluate``; the keywords swap in objects. Given the
+    same configuration, a registered name, its factory or the loaded skills / dynamics give the
+    same result as the CLI (timings aside).
+
+    Args:
+        cfg: the options.
+        planner: ``None`` (``cfg.planner``); a registered name; a factory, called for every batch
+            of episodes as ``factory(model_env, objective, *, horizon, choices, batch, num_candidates,
+            iterations, seed, dtype, chunk_size, switch_penalty, sticky)`` with the keywords its
+            signature names (a planner class whose ``__init__`` names the ones it uses works as
+            is); or a ready planner object, reused for every batch: since the objective (each
+            episode's role assignment) and the options it may pick change per batch, it must
+            implement :class:`~torchrl_stl.modules.planners.RetargetablePlanner`
+            (``set_objective(objective, *, choices=None)``, called before each batch) and keeps its
+            own seed and budget. The result's ``"planner"`` is the registered name, else the
+            factory's ``__name__`` or the object's class name. The ``vfs`` baseline objective is
+            used only for the name ``vfs``.
+        skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.
+        dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` instead of ``cfg.dynamics``.
+        skill_env: a high-level env (:func:`~torchrl_stl.recipes.loading.make_skill_env`) used for
+            every batch instead of a fresh one per batch: its batch size is the batch (``cfg.episodes``
+            must be a multiple), its ``tau`` / ``on_reach`` fill or must match the config's, its
+            options must be those planned over; layouts come from its own generator. It is not closed.
+        progress: show a progress bar.
+
+    Returns:
+        The summary dict (what ``--json`` writes).
+    """
     from tqdm.auto import tqdm
 
     from ..envs import VFSWorldModelEnv
@@ -241,14 +333,22 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
                            verdict_confusion)
     from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
     from .evaluate_skills import wilson_interval
-    from .loading import load_dynamics, load_skills, make_skill_env, option_choices, option_setup, resolve
+    from .loading import (adopt_skill_env, check_skill_env_options, load_assets, make_skill_env, option_choices,
+                          option_setup, resolve)
 
     check_output_file(cfg.trajectories)  # before the long run
     torch.set_num_threads(1)
-    cfg = resolve_setting(cfg)
-    skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
-    dynamics = load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+    name = cfg.planner if planner is None else planner
+    baseline = isinstance(name, str) and name == "vfs"
+    cfg, factory, ready = resolve_planner(cfg, planner)
+    if skill_env is not None:
+        cfg = adopt_skill_env(cfg, skill_env, keys=("tau", "on_reach", "batch", "shield"))
+        if cfg.episodes % cfg.batch:
+            raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
+    skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
+    if skill_env is not None:
+        check_skill_env_options(skill_env, options)
     cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
                                                         for key in ("horizon", "tau", "metric_radius", "batch",
                                                                     "on_reach", "eps_reach", "eps_avoid")})
@@ -268,7 +368,9 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         B = min(cfg.batch, cfg.episodes - b0)
         assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
         env_kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield)
-        if skills.meta.get("env_name", "zones") == "zones":
+        if skill_env is not None:
+            senv = skill_env
+        elif skills.meta.get("env_name", "zones") == "zones":
             senv = make_skill_env(skills, B, seed=cfg.seed * 100_003 + b0, **env_kw)
         else:
             if shared_env is None:
@@ -278,13 +380,17 @@ def evaluate(cfg: EvaluateConfig, *, progress: bool = True) -> dict:
         for r in avoid_roles:
             avoid_mask[torch.arange(B), assign[:, r]] = True
         stl = RoleSTLObjective(template.formula, assign)
-        objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if cfg.planner == "vfs" else stl
-        planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
-                               horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0, dtype=dtype,
-                               switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
-                               chunk_size=max(1, cfg.chunk_rows // B),
-                               choices=option_choices(options, avoid_mode, avoid_mask))
-        ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+        objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if baseline else stl
+        choices = option_choices(options, avoid_mode, avoid_mask)
+        if ready is not None:
+            ready.set_objective(objective, choices=choices)
+            batch_planner = ready
+        else:
+            batch_planner = make_planner(factory, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
+                                         horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0,
+                                         dtype=dtype, switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
+                                         chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)
+        ep = run_episodes(senv, batch_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
         inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
         reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
         avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
@@ -376,8 +482,11 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--planner", choices=["rs", "cem", "mppi", "exhaustive", "vfs"],
-                   help=f"default {DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    names = planner_choices()
+    p.add_argument("--planner", choices=planner_choices(baseline=True),
+                   help=f"one of the registered planners ({', '.join(names)}) or vfs (the paper's VFS baseline: "
+                        f"rs on the MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} "
+                        f"(--paper: {PAPER_SETTING['planner']})")
     p.add_argument("--candidates", type=int,
                    help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
     p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)

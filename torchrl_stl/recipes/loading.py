@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["load_skills", "load_dynamics", "make_skill_env", "resolve", "default_options", "option_setup",
-           "option_choices", "AVOID_MODES"]
+__all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "resolve", "default_options",
+           "option_setup", "option_choices", "adopt_skill_env", "check_skill_env_options", "AVOID_MODES"]
 
 # How the high-level actions avoid: "formula" (each goal with the avoid set the formula implies),
 # "search" (the planner searches every (goal, avoid set) option), "none" (reach only: the paper).
@@ -43,6 +43,70 @@ def load_dynamics(path: str | None = None, *, skills=None, env: str | None = Non
                                 names=None if skills is None else skills.names)
     except DynamicsCheckpointError as e:
         raise UserError(str(e)) from None
+
+
+def load_assets(cfg, *, skills=None, dynamics=None):
+    """The skills and dynamics of a recipe: the given objects, else loaded from ``cfg.skills`` /
+    ``cfg.dynamics`` (or the shipped assets of ``cfg.env``, the paper's with ``cfg.paper``).
+
+    Args:
+        cfg: a recipe config (``skills``, ``dynamics``, ``env``, ``paper`` fields).
+        skills: a :class:`~torchrl_stl.modules.SkillLibrary`, or ``None``.
+        dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` over the skills (or their options), or ``None``.
+
+    Returns:
+        ``(skills, dynamics)``.
+    """
+    for name, obj in (("skills", skills), ("dynamics", dynamics)):
+        if obj is not None and getattr(cfg, name):
+            raise ValueError(f"give the {name} either as a path (cfg.{name} = {getattr(cfg, name)!r}) or as an object, "
+                             f"not both")
+    if skills is None:
+        skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
+    if dynamics is None:
+        return skills, load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+    if dynamics.k != skills.k:
+        raise ValueError(f"the dynamics model is over k = {dynamics.k} skills, the skill library has {skills.k}")
+    if getattr(dynamics, "names", None) and tuple(dynamics.names) != tuple(skills.names):
+        raise ValueError(f"the dynamics model was trained for skills {list(dynamics.names)}, not {list(skills.names)}")
+    return skills, dynamics
+
+
+def adopt_skill_env(cfg, skill_env, *, keys=("tau", "on_reach")):
+    """``cfg`` with the ``keys`` it leaves ``None`` (of ``tau``, ``on_reach``, ``batch``, ``shield``)
+    taken from a given high-level env; ``ValueError`` where a set one differs from the env's.
+
+    Args:
+        cfg: a recipe config.
+        skill_env: ``TransformedEnv(SkillEnv(...), VFSTransform(...))`` (:func:`make_skill_env`).
+        keys: the config fields to match.
+
+    Returns:
+        The updated config.
+    """
+    import dataclasses
+
+    from ..envs import SkillEnv
+
+    base = getattr(skill_env, "base_env", skill_env)
+    if not isinstance(base, SkillEnv) or "vfs" not in skill_env.observation_spec.keys():
+        raise TypeError("skill_env must be a SkillEnv with a VFSTransform (recipes.loading.make_skill_env), "
+                        f"got {type(skill_env).__name__}")
+    if len(skill_env.batch_size) != 1:
+        raise ValueError(f"skill_env must have one batch dimension, got batch size {tuple(skill_env.batch_size)}")
+    own = {"tau": base.tau, "on_reach": base.on_reach, "batch": int(skill_env.batch_size[0]), "shield": base.shield}
+    for key in keys:
+        if getattr(cfg, key) is not None and getattr(cfg, key) != own[key]:
+            raise ValueError(f"{key} = {getattr(cfg, key)!r} but the given skill_env's is {own[key]!r}")
+    return dataclasses.replace(cfg, **{key: own[key] for key in keys if key != "shield"})
+
+
+def check_skill_env_options(skill_env, options) -> None:
+    """``ValueError`` unless the given high-level env executes ``options`` (what the planner plans over)."""
+    base = getattr(skill_env, "base_env", skill_env)
+    if base.options != options:
+        raise ValueError(f"the given skill_env executes {base.options.n} other options than the recipe plans over "
+                         f"({options.n}); build it with options=recipes.loading.option_setup(...)[0]")
 
 
 def resolve(value, skills, key: str):

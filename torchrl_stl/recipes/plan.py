@@ -45,8 +45,27 @@ class PlanConfig:
     trajectories: str | None = None  # write the physical trace here (evaluate's format, E = 1, roles -1)
 
 
-def plan_and_run(cfg: PlanConfig) -> dict:
-    """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch)."""
+def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> dict:
+    """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch).
+
+    With only ``cfg`` this is ``torchrl-stl plan``; the keywords swap in objects, as in
+    :func:`~torchrl_stl.recipes.evaluate.evaluate`.
+
+    Args:
+        cfg: the options.
+        planner: ``None`` (``cfg.planner``), a registered name, a factory (see
+            :func:`~torchrl_stl.recipes.evaluate.evaluate`; called once, with ``batch=1``), or a
+            ready :class:`~torchrl_stl.modules.planners.RetargetablePlanner` (its
+            ``set_objective(objective, choices=...)`` is called with the formula's objective).
+        skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.
+        dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` instead of ``cfg.dynamics``.
+        skill_env: a high-level env of batch size 1 (:func:`~torchrl_stl.recipes.loading.make_skill_env`)
+            instead of a fresh one seeded with ``cfg.seed``; its ``tau`` / ``on_reach`` fill or must
+            match the config's. It is not closed.
+
+    Returns:
+        The summary dict.
+    """
     import dataclasses
 
     from ..envs import VFSWorldModelEnv
@@ -55,32 +74,44 @@ def plan_and_run(cfg: PlanConfig) -> dict:
     from ..modules.planners import STLObjective
     from ..stl import parse
     from ..tasks import implied_avoid
-    from .evaluate import check_output_file, make_planner, resolve_setting, save_trajectories
-    from .loading import load_dynamics, load_skills, make_skill_env, option_choices, option_setup, resolve
+    from .evaluate import check_output_file, make_planner, resolve_planner, save_trajectories
+    from .loading import (adopt_skill_env, check_skill_env_options, load_assets, make_skill_env, option_choices,
+                          option_setup, resolve)
 
     check_output_file(cfg.trajectories)  # before the run
     torch.set_num_threads(1)
-    cfg = resolve_setting(cfg)
-    skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
-    dynamics = load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+    cfg, factory, ready = resolve_planner(cfg, planner)
+    if skill_env is not None:
+        cfg = adopt_skill_env(cfg, skill_env, keys=("tau", "on_reach", "shield"))
+        if skill_env.batch_size[0] != 1:
+            raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
+    skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
+    if skill_env is not None:
+        check_skill_env_options(skill_env, options)
     cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
                                                         for key in ("horizon", "tau", "metric_radius", "on_reach")})
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
     avoid_mask = torch.tensor([[name in implied_avoid(phi) for name in skills.names]])
-    planner = make_planner(cfg.planner, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
-                           horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype,
-                           switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
-                           choices=option_choices(options, avoid_mode, avoid_mask))
-    senv = make_skill_env(skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options,
-                          shield=cfg.shield)
-    ep = run_episodes(senv, planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+    choices = option_choices(options, avoid_mode, avoid_mask)
+    if ready is not None:
+        ready.set_objective(objective, choices=choices)
+        episode_planner = ready
+    else:
+        episode_planner = make_planner(factory, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
+                                       horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype,
+                                       switch_penalty=cfg.switch_penalty, sticky=cfg.sticky, choices=choices,
+                                       batch=1)
+    senv = skill_env if skill_env is not None else make_skill_env(
+        skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield)
+    ep = run_episodes(senv, episode_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
     rendered = None
     if cfg.render and hasattr(senv.env, "render_rgb"):
         rendered = str(senv.env.render_rgb(cfg.render))
-    senv.env.close()
+    if skill_env is None:
+        senv.env.close()
     inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)[0]  # [T, C]
     first_visit = {}
     for c, name in enumerate(skills.names):
@@ -156,12 +187,13 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 
 def add_parser(sub) -> None:
     from .cli import add_execution_arguments
-    from .evaluate import DEFAULT_SETTING, PAPER_SETTING, add_option_arguments
+    from .evaluate import DEFAULT_SETTING, PAPER_SETTING, add_option_arguments, planner_choices
 
     p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    p.add_argument("--planner", choices=["rs", "cem", "mppi", "exhaustive"],
-                   help=f"default {DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--planner", choices=planner_choices(),
+                   help=f"one of the registered planners ({', '.join(planner_choices())}); default "
+                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
     p.add_argument("--candidates", type=int,
                    help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
     p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
