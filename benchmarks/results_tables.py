@@ -104,11 +104,14 @@ def maniskill(prefix: str = "ms_") -> int:
 
 
 ROBOT_ROWS = (  # (file prefix, label): the "robot does what the formula says" table
-    ("gt_default", "default: reach-avoid options, avoid from the formula, cem 4k open"),
-    ("gt_default_closed", "default, closed loop"),
-    ("gt_search", "reach-avoid options, the planner picks avoid sets (search)"),
-    ("gt_reach_only", "reach-avoid skills, no avoid sets (reach only)"),
-    ("gt_shield", "paper's skills + value shield 0.85 (rs 10k, 2x1024)"),
+    ("gt_default_shield05", "**default**: reach-avoid options, formula's avoid sets, shield 0.5, cem 4k, open"),
+    ("gt_default", "default without the shield"),
+    ("gt_default_closed", "default without the shield, closed loop"),
+    ("gt_search", "default without the shield, the planner picks avoid sets"),
+    ("gt_nosticky", "default without the shield, uniform CEM candidates, no tie-break"),
+    ("gt_reach_only", "reach-avoid skills, no avoid sets, no shield"),
+    ("gt_shield05", "paper's skills + formula's avoid sets by shield 0.5 (rs 10k, 2x256, eps 0.2)"),
+    ("gt_shield", "paper's skills + shield 0.85, GCRL-LTL's number (rs 10k, 2x1024, eps 0.2)"),
     ("gt_paper", "paper setting, 2x256 model"),
     ("t2_stlsp_rs", "paper setting, 2x1024 model (Table II)"),
 )

@@ -3,7 +3,8 @@
 #   benchmarks/run_experiments.sh table2      # Table II: STLSP (rs, 10,000, open loop) and the VFS baseline
 #   benchmarks/run_experiments.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
 #   benchmarks/run_experiments.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
-#   benchmarks/run_experiments.sh robot       # the default setting (reach-avoid options) vs the paper's and the shield
+#   benchmarks/run_experiments.sh robot       # reach-avoid options vs the paper's setting and a value shield
+#   benchmarks/run_issue11_extra.sh           # + the default (options + shield 0.5), shield 0.5 on the paper skills
 # table2 / beyond / table1 run the paper's configuration (--paper: its reach skills and dynamics).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,10 +37,11 @@ case "${1:-all}" in
     done; done ;;&
   robot|all)
     for t in phi1 phi2 phi3; do
-      run "gt_default_${t}" --task $t                                   # the default setting
-      run "gt_default_closed_${t}" --task $t --closed-loop
-      run "gt_search_${t}" --task $t --avoid search                     # the planner picks the avoid sets too
-      run "gt_reach_only_${t}" --task $t --avoid none                   # the new skills without avoid sets
+      # the default setting includes the skills' value shield (0.5) since these rows ran: --shield off
+      run "gt_default_${t}" --task $t --shield off                      # reach-avoid options alone
+      run "gt_default_closed_${t}" --task $t --shield off --closed-loop
+      run "gt_search_${t}" --task $t --shield off --avoid search        # the planner picks the avoid sets too
+      run "gt_reach_only_${t}" --task $t --shield off --avoid none      # the new skills without avoid sets
       run "gt_shield_${t}" --paper --task $t --avoid formula --shield 0.85   # the paper's skills + a value shield
       run "gt_paper_${t}" --paper --task $t --dynamics $SMALL           # the paper's setting (2 x 256 model)
     done ;;

@@ -12,8 +12,9 @@ SMALL=torchrl_stl/assets/zones/dynamics_256
 run() { local name=$1; shift; [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
         echo "== $name"; OMP_NUM_THREADS=1 $PY -m torchrl_stl evaluate --episodes "$EP" "$@" --json "$OUT/$name.json.tmp" \
         --trajectories "$TRAJ/$name.pt" && mv "$OUT/$name.json.tmp" "$OUT/$name.json"; }
-for t in phi1 phi2; do
+for t in phi1 phi2 phi3; do
   run "gt_default_shield05_${t}" --task $t --shield 0.5                          # reach-avoid options + shield
+  [ $t = phi3 ] && continue  # no avoid set: nothing to shield or search
   run "gt_shield05_${t}" --paper --task $t --avoid formula --shield 0.5 --dynamics $SMALL   # paper skills + shield
-  run "gt_nosticky_${t}" --task $t --sticky 0 --switch-penalty 0                 # uniform CEM candidates
+  run "gt_nosticky_${t}" --task $t --shield off --sticky 0 --switch-penalty 0    # uniform CEM candidates, no shield
 done

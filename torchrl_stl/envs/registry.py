@@ -9,14 +9,15 @@ ENV_NAMES = ("zones", "maniskill")
 # Execution and task defaults per env: low-level steps per skill, plan horizon (high-level steps),
 # the radius of the SR / NoC contact test, episodes per batch (ManiSkill's CPU backend: 1), and
 # what a skill does once its goal is reached (SkillEnv on_reach), the episode length of a skill
-# evaluation (evaluate-skills), and the task templates' predicate thresholds.
+# evaluation (evaluate-skills), the task templates' predicate thresholds, and the value shield of
+# execution (None: none). A skill library's own meta["defaults"] override these (recipes.loading.resolve).
 ENV_DEFAULTS = {
-    "zones": {"tau": 100, "horizon": 24, "metric_radius": 0.25, "batch": 100, "on_reach": "continue",
+    "zones": {"tau": 100, "horizon": 24, "metric_radius": 0.25, "batch": 100, "on_reach": "continue", "shield": None,
               "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2},
     # ManiSkill pushes are short (V = 0.2 is ~22 cm from a disc): V_j < 0.2 is false at the start of
     # 92% of episodes, which would leave G(avoid) no say in the plan; V_j < 0.7 (~6 cm, 7 steps from
     # entering) holds at 97% of starts (docs/RESULTS.md)
-    "maniskill": {"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold",
+    "maniskill": {"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold", "shield": None,
                   "skill_max_steps": 50, "eps_reach": 0.9, "eps_avoid": 0.7},
 }
 

@@ -37,7 +37,8 @@ class DemoConfig:
             :func:`~torchrl_stl.modules.planners.register_planner`; ``None``: the default setting's,
             see :data:`~torchrl_stl.recipes.evaluate.DEFAULT_SETTING`).
         candidates: candidate sequences per plan (``None``: the setting's).
-        closed_loop: re-plan after every high-level step (``None``: the setting's).
+        closed_loop: re-plan after every high-level step (``None``: closed loop, which did better on
+            these tight time windows, docs/RESULTS.md; with ``paper`` open loop).
         paper: the paper's configuration (its reach skills and dynamics, random shooting, open loop).
         seed: layout seed of the first case (case n, repeat r uses ``seed + n + 100 * r``).
         seeds: layouts per case; with more than one, the demo reports each case's ground-truth
@@ -70,8 +71,9 @@ def run_demo(cfg: DemoConfig) -> dict:
         runs = []
         for r in range(cfg.seeds):
             t0 = time.perf_counter()
+            closed = cfg.closed_loop if cfg.closed_loop is not None else not cfg.paper
             res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
-                                          closed_loop=cfg.closed_loop, paper=cfg.paper, seed=cfg.seed + n + 100 * r))
+                                          closed_loop=closed, paper=cfg.paper, seed=cfg.seed + n + 100 * r))
             if first:
                 print(f"STLSP on ZoneEnv with the shipped assets ({res['planner']}, "
                       f"{'closed' if res['closed_loop'] else 'open'} loop, avoid {res['avoid']}"
@@ -122,7 +124,8 @@ def add_demo_parser(sub) -> None:
                         f"setting's (cem)")
     d.add_argument("--candidates", type=int)
     loop = d.add_mutually_exclusive_group()
-    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None)
+    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
+                      help="re-plan after every high-level step (the default, except with --paper)")
     loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="plan once, as the paper")
     d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
     d.add_argument("--seed", type=int, default=DemoConfig.seed)

@@ -53,7 +53,8 @@ class EvaluateConfig:
             searches every (goal, avoid set) option) or ``"none"`` (reach only: the paper).
             ``None``: the setting's, or ``"none"`` for skills that cannot avoid.
         shield: a value shield at execution (SkillEnv ``shield``: GCRL-LTL's rule) with this
-            threshold; lets the paper's reach skills execute avoid sets.
+            threshold; lets the paper's reach skills execute avoid sets. ``None``: the skills' own
+            default (the default ZoneEnv skills: 0.5), ``"off"``: none.
         switch_penalty: the planners' tie-break per change of option (``SkillSequencePlanner``;
             ``None``: the setting's).
         sticky: half of the planners' first candidates repeat their previous option with this
@@ -84,7 +85,7 @@ class EvaluateConfig:
     tau: int | None = None
     closed_loop: bool | None = None
     avoid: str | None = None
-    shield: float | None = None
+    shield: float | str | None = None
     switch_penalty: float | None = None
     sticky: float | None = None
     paper: bool = False
@@ -346,6 +347,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         if cfg.episodes % cfg.batch:
             raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
+    cfg = dataclasses.replace(cfg, shield=None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield"))
     options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
     if skill_env is not None:
         check_skill_env_options(skill_env, options)
@@ -455,6 +457,17 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     }
 
 
+def _shield_arg(text: str):
+    if text.strip().lower() == "off":
+        return "off"
+    try:
+        return float(text)
+    except ValueError:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"expected a value threshold in [0, 1] or 'off', got {text!r}") from None
+
+
 def add_option_arguments(p) -> None:
     """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield`` and ``--paper`` (plan and evaluate)."""
     from .loading import AVOID_MODES
@@ -466,8 +479,9 @@ def add_option_arguments(p) -> None:
     p.add_argument("--avoid", choices=AVOID_MODES,
                    help="formula: each goal's option avoids what the formula keeps away from (default with "
                         "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")
-    p.add_argument("--shield", type=float, metavar="V",
-                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's")
+    p.add_argument("--shield", type=_shield_arg, metavar="V|off",
+                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
+                        "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
     p.add_argument("--switch-penalty", type=float, metavar="C",
                    help=f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
                         "--paper 0)")

@@ -30,7 +30,7 @@ class PlanConfig:
     tau: int | None = None
     closed_loop: bool | None = None
     avoid: str | None = None
-    shield: float | None = None
+    shield: float | str | None = None
     switch_penalty: float | None = None
     sticky: float | None = None
     paper: bool = False
@@ -86,6 +86,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         if skill_env.batch_size[0] != 1:
             raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
+    cfg = dataclasses.replace(cfg, shield=None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield"))
     options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
     if skill_env is not None:
         check_skill_env_options(skill_env, options)
