@@ -135,6 +135,8 @@ def robot(traj_dir: Path | None) -> int:
         for prefix, label in ROBOT_ROWS:
             name = f"{prefix}_{t}"
             d = load(name)
+            if d is None and t == "phi3" and prefix in ("gt_nosticky", "gt_shield05"):
+                continue  # phi3 has no avoid set: nothing to shield (not run)
             if d is None:
                 print(f"| {t} | {label} | (not run) | | | | | | |")
                 continue

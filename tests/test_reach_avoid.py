@@ -1,6 +1,7 @@
 """Reach-avoid options: ZoneEnv's avoid sets, the brake that holds at the goal, the avoid-conditioned
 SkillLibrary (warm start, value 1 inside the goal) and the skill evaluation with avoid sets."""
 
+import json
 import math
 
 import pytest
@@ -172,3 +173,43 @@ def test_shipped_reach_avoid_skills_meet_their_manifest():
         assert c["episodes"] >= 1000 and c["success_rate"] >= 0.95
         assert res[name]["success_rate"] >= c["success_rate"] - 0.06, (name, res[name], c)
         assert res[name]["violation_rate"] <= c["violation_rate"] + 0.05, (name, res[name], c)
+
+
+def _evaluate(capsys, tmp_path, *extra):
+    from torchrl_stl.recipes.cli import main
+
+    js = tmp_path / "e.json"
+    code = main(["evaluate", "--task", "phi1", "--episodes", "2", "--candidates", "8", "--horizon", "3", "--tau", "5",
+                 "--json", str(js), *extra])
+    out = capsys.readouterr()
+    return code, out, (json.loads(js.read_text()) if code == 0 else None)
+
+
+def test_default_setting_and_paper_setting(capsys, tmp_path):
+    """The defaults follow the skills: reach-avoid options with their own thresholds and shield;
+    --paper is the paper's configuration; --shield off / V override."""
+    code, _, res = _evaluate(capsys, tmp_path)
+    assert code == 0
+    assert res["avoid"] == "formula" and res["shield"] == 0.5 and not res["paper"]
+    assert res["config"]["eps_avoid"] == 0.9 and res["config"]["on_reach"] == "hold"
+    assert res["planner"] == "cem" and res["config"]["candidates"] == 8
+    for p in res["per_episode"]:  # every option avoids j (but the one whose goal is j itself)
+        j = p["colors"]["j"]
+        assert all(s == j or s.endswith("!{" + j + "}") for s in p["skills"]), p
+    code, _, off = _evaluate(capsys, tmp_path, "--shield", "off")
+    assert code == 0 and off["shield"] is None and off["avoid"] == "formula"
+    code, _, paper = _evaluate(capsys, tmp_path, "--paper")
+    assert code == 0 and paper["paper"] and paper["avoid"] == "none" and paper["shield"] is None
+    assert paper["planner"] == "rs" and paper["config"]["eps_avoid"] == 0.2 and paper["config"]["on_reach"] == "continue"
+    assert all("!{" not in s for p in paper["per_episode"] for s in p["skills"])
+    code, _, shielded = _evaluate(capsys, tmp_path, "--paper", "--avoid", "formula", "--shield", "0.5")
+    assert code == 0 and shielded["shield"] == 0.5 and shielded["avoid"] == "formula"
+
+
+@pytest.mark.parametrize("extra,message", [
+    (("--shield", "1.5"), "--shield is a value threshold"),
+    (("--paper", "--avoid", "formula"), "needs reach-avoid skills or a value shield"),
+])
+def test_option_errors_are_one_line(capsys, tmp_path, extra, message):
+    code, out, _ = _evaluate(capsys, tmp_path, *extra)
+    assert code == 2 and message in out.err and len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err

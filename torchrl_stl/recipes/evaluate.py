@@ -334,8 +334,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
                            verdict_confusion)
     from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
     from .evaluate_skills import wilson_interval
-    from .loading import (adopt_skill_env, check_skill_env_options, load_assets, make_skill_env, option_choices,
-                          option_setup, resolve)
+    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
     check_output_file(cfg.trajectories)  # before the long run
     torch.set_num_threads(1)
@@ -347,11 +346,9 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         if cfg.episodes % cfg.batch:
             raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
-    cfg = dataclasses.replace(cfg, shield=None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield"))
-    options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
-    if skill_env is not None:
-        check_skill_env_options(skill_env, options)
-    cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
+    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
+    avoid_mode = cfg.avoid
+    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
                                                         for key in ("horizon", "tau", "metric_radius", "batch",
                                                                     "on_reach", "eps_reach", "eps_avoid")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)

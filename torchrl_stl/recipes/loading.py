@@ -96,9 +96,33 @@ def adopt_skill_env(cfg, skill_env, *, keys=("tau", "on_reach")):
         raise ValueError(f"skill_env must have one batch dimension, got batch size {tuple(skill_env.batch_size)}")
     own = {"tau": base.tau, "on_reach": base.on_reach, "batch": int(skill_env.batch_size[0]), "shield": base.shield}
     for key in keys:
-        if getattr(cfg, key) is not None and getattr(cfg, key) != own[key]:
-            raise ValueError(f"{key} = {getattr(cfg, key)!r} but the given skill_env's is {own[key]!r}")
+        given = getattr(cfg, key)
+        if key == "shield" and given == "off":
+            given = own[key] if own[key] is None else given
+        if given is not None and given != own[key]:
+            raise ValueError(f"{key} = {given!r} but the given skill_env's is {own[key]!r}")
     return dataclasses.replace(cfg, **{key: own[key] for key in keys if key != "shield"})
+
+
+def execution_options(cfg, skills, dynamics, *, skill_env=None):
+    """The value shield, options, dynamics over them and avoid mode of a ``plan`` / ``evaluate`` run.
+
+    The shield is the given ``skill_env``'s, else ``cfg.shield`` (``"off"``: none; ``None``: the
+    skills' own default, :func:`resolve`); then :func:`option_setup`.
+
+    Returns:
+        ``(cfg, options, dynamics)`` with ``cfg.shield`` and ``cfg.avoid`` resolved.
+    """
+    import dataclasses
+
+    if skill_env is not None:
+        shield = getattr(skill_env, "base_env", skill_env).shield
+    else:
+        shield = None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield")
+    options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=shield)
+    if skill_env is not None:
+        check_skill_env_options(skill_env, options)
+    return dataclasses.replace(cfg, shield=shield, avoid=avoid_mode), options, dynamics
 
 
 def check_skill_env_options(skill_env, options) -> None:

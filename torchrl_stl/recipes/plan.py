@@ -75,8 +75,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     from ..stl import parse
     from ..tasks import implied_avoid
     from .evaluate import check_output_file, make_planner, resolve_planner, save_trajectories
-    from .loading import (adopt_skill_env, check_skill_env_options, load_assets, make_skill_env, option_choices,
-                          option_setup, resolve)
+    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
     check_output_file(cfg.trajectories)  # before the run
     torch.set_num_threads(1)
@@ -86,11 +85,9 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         if skill_env.batch_size[0] != 1:
             raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
-    cfg = dataclasses.replace(cfg, shield=None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield"))
-    options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=cfg.shield)
-    if skill_env is not None:
-        check_skill_env_options(skill_env, options)
-    cfg = dataclasses.replace(cfg, avoid=avoid_mode, **{key: resolve(getattr(cfg, key), skills, key)
+    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
+    avoid_mode = cfg.avoid
+    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
                                                         for key in ("horizon", "tau", "metric_radius", "on_reach")})
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
