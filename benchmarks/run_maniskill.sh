@@ -35,7 +35,8 @@ run() {  # one evaluation row; a .tmp marks a row in progress, so two copies of 
   [ -f "$OUT/$name.json" ] && { echo "skip $name (exists)"; return; }
   [ -f "$OUT/$name.json.tmp" ] && { echo "skip $name (in progress elsewhere; delete a stale .tmp)"; return; }
   echo "== $name"; touch "$OUT/$name.json.tmp"
-  if cli evaluate --env maniskill --episodes "$EP" "$@" --json "$OUT/$name.json.tmp"; then
+  # --paper: these rows predate the default setting (sticky candidates, switch tie-break)
+  if cli evaluate --env maniskill --paper --episodes "$EP" "$@" --json "$OUT/$name.json.tmp"; then
     mv "$OUT/$name.json.tmp" "$OUT/$name.json"
   else rm -f "$OUT/$name.json.tmp"; return 1; fi
 }
