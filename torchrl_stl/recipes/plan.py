@@ -230,7 +230,14 @@ def add_parser(sub) -> None:
         steps = H if need == float("inf") else int(min(need, H))
         print(f"formula    {res['formula']}   (needs {need} of {H} steps)")
         shown = res["plan"][: max(1, steps)]
-        print(f"plan       {' -> '.join(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
+        runs = []  # consecutive repeats as "option (xN)"
+        for label in shown:
+            if runs and runs[-1][0] == label:
+                runs[-1][1] += 1
+            else:
+                runs.append([label, 1])
+        text = " -> ".join(f"{label} (x{n})" if n > 1 else label for label, n in runs)
+        print(f"plan       {text}{' ...' if len(shown) < len(res['plan']) else ''}  "
               f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
         print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
               f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
