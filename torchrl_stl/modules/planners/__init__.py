@@ -9,8 +9,6 @@ recipes; :func:`register_planner` makes a factory of one available by name (``ma
 CLI's ``--planner``).
 """
 
-import warnings
-
 from .base import Plan, PlanningError, SkillSequencePlanner
 from .cem import CategoricalCEMPlanner
 from .exhaustive import ExhaustivePlanner, all_sequences
@@ -29,8 +27,8 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    if name == "MPPIPlanner":
-        warnings.warn("MPPIPlanner is deprecated (it shadows torchrl.modules.MPPIPlanner); use CategoricalMPPIPlanner",
-                      DeprecationWarning, stacklevel=2)
-        return CategoricalMPPIPlanner
+    if name == "MPPIPlanner":  # the deprecated alias: mppi.py warns
+        from . import mppi
+
+        return mppi.__getattr__(name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
