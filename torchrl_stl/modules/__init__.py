@@ -5,4 +5,5 @@ from .options import OptionSet
 from .scripted import ScriptedZoneController
 from .skills import SkillCheckpointError, SkillLibrary
 
-__all__ = ["DynamicsCheckpointError", "VFSDynamics", "VFSDynamicsNet", "ScriptedZoneController", "SkillCheckpointError", "SkillLibrary"]
+__all__ = ["DynamicsCheckpointError", "OptionSet", "VFSDynamics", "VFSDynamicsNet", "ScriptedZoneController",
+           "SkillCheckpointError", "SkillLibrary"]

@@ -40,6 +40,7 @@ class DemoConfig:
         closed_loop: re-plan after every high-level step (``None``: closed loop, which did better on
             these tight time windows, docs/RESULTS.md; with ``paper`` open loop).
         paper: the paper's configuration (its reach skills and dynamics, random shooting, open loop).
+        avoid: how the options avoid (``formula``, ``search``, ``none``; ``None``: the setting's).
         seed: layout seed of the first case (case n, repeat r uses ``seed + n + 100 * r``).
         seeds: layouts per case; with more than one, the demo reports each case's ground-truth
             task success rate (the formula on the physical trace) over them.
@@ -51,6 +52,7 @@ class DemoConfig:
     candidates: int | None = None
     closed_loop: bool | None = None
     paper: bool = False
+    avoid: str | None = None
     seed: int = 0
     seeds: int = 1
     out: str = "out/demo"
@@ -73,7 +75,8 @@ def run_demo(cfg: DemoConfig) -> dict:
             t0 = time.perf_counter()
             closed = cfg.closed_loop if cfg.closed_loop is not None else not cfg.paper
             res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
-                                          closed_loop=closed, paper=cfg.paper, seed=cfg.seed + n + 100 * r))
+                                          closed_loop=closed, paper=cfg.paper, avoid=cfg.avoid,
+                                          seed=cfg.seed + n + 100 * r))
             if first:
                 print(f"STLSP on ZoneEnv with the shipped assets ({res['planner']}, "
                       f"{'closed' if res['closed_loop'] else 'open'} loop, avoid {res['avoid']}"
@@ -128,6 +131,7 @@ def add_demo_parser(sub) -> None:
                       help="re-plan after every high-level step (the default, except with --paper)")
     loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="plan once, as the paper")
     d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
+    d.add_argument("--avoid", choices=["formula", "search", "none"], help="how the options avoid (see evaluate --help)")
     d.add_argument("--seed", type=int, default=DemoConfig.seed)
     d.add_argument("--seeds", type=int, default=DemoConfig.seeds,
                    help="layouts per case; > 1 reports each case's ground-truth task success rate")
@@ -139,7 +143,7 @@ def add_demo_parser(sub) -> None:
 
         try:
             run_demo(DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=args.closed_loop,
-                                paper=args.paper, seed=args.seed, seeds=args.seeds, out=args.out,
+                                paper=args.paper, avoid=args.avoid, seed=args.seed, seeds=args.seeds, out=args.out,
                                 plot=not args.no_plot))
         except ValueError as e:
             raise UserError(str(e)) from None

@@ -13,7 +13,6 @@ another zone radius (:func:`trajectories_task_success`).
 from __future__ import annotations
 
 import dataclasses
-import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
