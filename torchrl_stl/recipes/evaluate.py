@@ -20,7 +20,7 @@ from typing import Sequence
 
 import torch
 
-__all__ = ["EvaluateConfig", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS", "check_output_file",
+__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS", "check_output_file",
            "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
 # The keys of a --trajectories file (torch.save of a dict).
@@ -31,7 +31,32 @@ METRICS_LEGEND = ("SR = reach zones entered in order, avoid contacts allowed; st
 
 
 @dataclass
-class EvaluateConfig:
+class PlanningOptions:
+    """The options ``plan`` and ``evaluate`` share (each is documented on :class:`EvaluateConfig`)."""
+
+    planner: str | None = None
+    candidates: int | None = None
+    iterations: int = 4
+    horizon: int | None = None
+    tau: int | None = None
+    closed_loop: bool | None = None
+    avoid: str | None = None
+    shield: float | str | None = None
+    switch_penalty: float | None = None
+    sticky: float | None = None
+    paper: bool = False
+    seed: int = 0
+    dtype: str = "bfloat16"
+    metric_radius: float | None = None
+    on_reach: str | None = None
+    env: str = "zones"
+    skills: str | None = None
+    dynamics: str | None = None
+    trajectories: str | None = None
+
+
+@dataclass
+class EvaluateConfig(PlanningOptions):
     """Options of an evaluation.
 
     Attributes:
@@ -77,29 +102,10 @@ class EvaluateConfig:
 
     task: str = "phi1"
     episodes: int = 100
-    planner: str | None = None
-    candidates: int | None = None
-    iterations: int = 4
-    horizon: int | None = None
-    tau: int | None = None
-    closed_loop: bool | None = None
-    avoid: str | None = None
-    shield: float | str | None = None
-    switch_penalty: float | None = None
-    sticky: float | None = None
-    paper: bool = False
     eps_reach: float | None = None
     eps_avoid: float | None = None
-    metric_radius: float | None = None
-    seed: int = 0
     batch: int | None = None
-    dtype: str = "bfloat16"
     chunk_rows: int = 200_000
-    on_reach: str | None = None
-    env: str = "zones"
-    skills: str | None = None
-    dynamics: str | None = None
-    trajectories: str | None = None
 
 
 # The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,

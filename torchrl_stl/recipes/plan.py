@@ -15,34 +15,20 @@ from pathlib import Path
 
 import torch
 
+from .evaluate import PlanningOptions
+
 __all__ = ["PlanConfig", "plan_and_run", "plot_episode"]
 
 
 @dataclass
-class PlanConfig:
-    """Options of ``plan`` (see :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` for the shared ones)."""
+class PlanConfig(PlanningOptions):
+    """Options of ``plan``: the formula, a ManiSkill render path, and the options it shares with
+    ``evaluate`` (:class:`~torchrl_stl.recipes.evaluate.PlanningOptions`, documented on
+    :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig`; ``trajectories`` writes the one episode
+    in evaluate's format, E = 1, roles -1)."""
 
     formula: str = "F[0,2] G[0,5] (red > 0.9)"
-    planner: str | None = None
-    candidates: int | None = None
-    iterations: int = 4
-    horizon: int | None = None
-    tau: int | None = None
-    closed_loop: bool | None = None
-    avoid: str | None = None
-    shield: float | str | None = None
-    switch_penalty: float | None = None
-    sticky: float | None = None
-    paper: bool = False
-    seed: int = 0
-    dtype: str = "bfloat16"
-    metric_radius: float | None = None
-    on_reach: str | None = None
-    env: str = "zones"
-    skills: str | None = None
-    dynamics: str | None = None
     render: str | None = None  # ManiSkill: write the final camera frame here (PNG)
-    trajectories: str | None = None  # write the physical trace here (evaluate's format, E = 1, roles -1)
 
 
 def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> dict:
