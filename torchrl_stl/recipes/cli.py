@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -258,10 +259,70 @@ def cmd_formula(args) -> int:
 
 
 # ----- parser -----------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str):  # noqa: D102 (argparse hook)
+        sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+        sys.exit(2)
+
+
+def count(minimum: int = 1, maximum: int | None = None):
+    """An argparse type: an integer in ``[minimum, maximum]``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+def number(low: float | None = None, high: float | None = None, *, open_low: bool = False, open_high: bool = False):
+    """An argparse type: a finite float within the given bounds (closed unless ``open_*``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        bad = not math.isfinite(value)
+        bad |= low is not None and (value <= low if open_low else value < low)
+        bad |= high is not None and (value >= high if open_high else value > high)
+        if bad:
+            lo = "-inf" if low is None else f"{low:g}"
+            hi = "inf" if high is None else f"{high:g}"
+            raise argparse.ArgumentTypeError(
+                f"must be in {'(' if open_low else '['}{lo}, {hi}{')' if open_high else ']'}, got {text}")
+        return value
+
+    return parse
+
+
+def check_output_path(path: str | None, *, option: str, suffixes: Sequence[str] | None = None) -> None:
+    """Raises :class:`UserError` before any long work unless ``path`` can be written: its folder
+    exists, it is not a folder, and its suffix is one of ``suffixes`` (if given); ``None`` passes."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{option} {path}: is a folder; give a file name")
+    if not p.parent.exists():
+        raise UserError(f"{option} {path}: the folder {p.parent} does not exist")
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise UserError(f"{option} {path}: unsupported file type {p.suffix or '(none)'}; use one of "
+                        f"{', '.join(suffixes)}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="torchrl-stl",
         description="Plan Signal Temporal Logic tasks in a Value Function Space (TorchRL).",
     )
@@ -350,6 +411,7 @@ def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", 
 def add_execution_arguments(p) -> None:
     """``--env``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's ENV_DEFAULTS)."""
     add_env_argument(p)
-    p.add_argument("--horizon", type=int, help="high-level steps (default: the env's, zones 24, maniskill 6)")
-    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--horizon", type=count(1, 10_000), help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    p.add_argument("--tau", type=count(1, 100_000),
+                   help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
     p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")

@@ -472,6 +472,7 @@ def _shield_arg(text: str):
 
 def add_option_arguments(p) -> None:
     """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield`` and ``--paper`` (plan and evaluate)."""
+    from .cli import number
     from .loading import AVOID_MODES
 
     loop = p.add_mutually_exclusive_group()
@@ -484,10 +485,10 @@ def add_option_arguments(p) -> None:
     p.add_argument("--shield", type=_shield_arg, metavar="V|off",
                    help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
                         "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
-    p.add_argument("--switch-penalty", type=float, metavar="C",
+    p.add_argument("--switch-penalty", type=number(0.0, None), metavar="C",
                    help=f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
                         "--paper 0)")
-    p.add_argument("--sticky", type=float, metavar="P",
+    p.add_argument("--sticky", type=number(0.0, 1.0, open_high=True), metavar="P",
                    help=f"half of the first candidates repeat their previous option with probability P per step "
                         f"(default {DEFAULT_SETTING['sticky']}, --paper 0)")
     p.add_argument("--paper", action="store_true",
@@ -496,26 +497,26 @@ def add_option_arguments(p) -> None:
 
 
 def add_parser(sub) -> None:
-    from .cli import add_execution_arguments
+    from .cli import add_execution_arguments, count, number
 
     p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=count(1, 1_000_000), default=100)
     names = planner_choices()
     p.add_argument("--planner", choices=planner_choices(baseline=True),
                    help=f"one of the registered planners ({', '.join(names)}) or vfs (the paper's VFS baseline: "
                         f"rs on the MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} "
                         f"(--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=int,
+    p.add_argument("--candidates", type=count(1, 10_000_000),
                    help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=int, default=EvaluateConfig.iterations)
+    p.add_argument("--iterations", type=count(1, 1000), default=EvaluateConfig.iterations)
     add_execution_arguments(p)
     add_option_arguments(p)
-    p.add_argument("--eps-reach", type=float, help="reach threshold (default: the env's, 0.9)")
-    p.add_argument("--eps-avoid", type=float, help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
-    p.add_argument("--metric-radius", type=float, help="SR / NoC contact radius (default: the env's zone radius)")
+    p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
+    p.add_argument("--eps-avoid", type=number(0.0, 1.0), help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
+    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True), help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch", type=int, help="episodes per planning batch (default: the env's)")
+    p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
     p.add_argument("--skills")
     p.add_argument("--dynamics")
@@ -526,8 +527,9 @@ def add_parser(sub) -> None:
     def _run(args):
         from ..modules.planners import PlanningError
         from ..stl import STLSyntaxError
-        from .cli import UserError, _write_json
+        from .cli import UserError, _write_json, check_output_path
 
+        check_output_path(args.json, option="--json")  # before the run
         cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                              iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                              closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,

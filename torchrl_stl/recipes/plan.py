@@ -170,7 +170,7 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
 
 
 def add_parser(sub) -> None:
-    from .cli import add_execution_arguments
+    from .cli import add_execution_arguments, count
     from .evaluate import DEFAULT_SETTING, PAPER_SETTING, add_option_arguments, planner_choices
 
     p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
@@ -178,9 +178,9 @@ def add_parser(sub) -> None:
     p.add_argument("--planner", choices=planner_choices(),
                    help=f"one of the registered planners ({', '.join(planner_choices())}); default "
                         f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=int,
+    p.add_argument("--candidates", type=count(1, 10_000_000),
                    help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=int, default=PlanConfig.iterations)
+    p.add_argument("--iterations", type=count(1, 1000), default=PlanConfig.iterations)
     add_execution_arguments(p)
     add_option_arguments(p)
     p.add_argument("--seed", type=int, default=0)
@@ -196,12 +196,15 @@ def add_parser(sub) -> None:
     def _run(args):
         from ..modules.planners import PlanningError
         from ..stl import STLSyntaxError
-        from .cli import UserError, _write_json
+        from .cli import UserError, _write_json, check_output_path
 
+        check_output_path(args.json, option="--json")  # before the run
+        check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
+        check_output_path(args.render, option="--render", suffixes=(".png",))
         cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
                          avoid=args.avoid, shield=args.shield, paper=args.paper,
-                             switch_penalty=args.switch_penalty, sticky=args.sticky,
+                         switch_penalty=args.switch_penalty, sticky=args.sticky,
                          seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
                          dynamics=args.dynamics, render=args.render,
                          trajectories=args.trajectories)
