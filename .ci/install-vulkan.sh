@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Mesa 25 Vulkan (lavapipe) from bookworm-backports: SAPIEN / ManiSkill need a Vulkan device even
-# for state observations, and Debian 12's own Mesa 22 is rejected (shared/docs/maniskill-notes.md).
+# for state observations, and Debian 12's own Mesa 22 is rejected (docs/maniskill-notes.md).
 # Idempotent; needs root and apt. The backports source is derived from the existing Debian entry.
 set -euo pipefail
 if dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | grep -q bpo; then

@@ -1,4 +1,4 @@
-"""Independent brute-force STL semantics, written literally from shared/docs/stl-semantics.md.
+"""Independent brute-force STL semantics, written literally from docs/stl-semantics.md.
 
 Plain Python over lists; no torch, no shared code with the library beyond reading the formula
 tree's public fields.

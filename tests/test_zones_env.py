@@ -1,4 +1,4 @@
-"""ZoneEnv against the constants of shared/docs/zones-env.md and independent references."""
+"""ZoneEnv against the constants of docs/zones-env.md and independent references."""
 
 import math
 

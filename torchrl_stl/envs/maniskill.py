@@ -7,7 +7,7 @@
 :class:`ManiSkillZonesEnv` is a native TorchRL env over it, with the keys of
 :class:`~torchrl_stl.envs.ZoneEnv` (``observation``, ``goal``, ``inside``, positions). Nothing here is
 imported by ``import torchrl_stl``; importing this module needs ManiSkill and a Vulkan driver
-(see shared/docs/maniskill-notes.md and the Makefile's ``vulkan`` step).
+(see docs/maniskill-notes.md and the Makefile's ``vulkan`` step).
 """
 
 from __future__ import annotations

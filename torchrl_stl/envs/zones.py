@@ -1,6 +1,6 @@
 """ZoneEnv: the Safety Gym "zones" navigation benchmark as a batched, pure-PyTorch TorchRL env.
 
-Faithful, constant by constant, to ``shared/docs/zones-env.md`` (the Point robot of Safety Gym with
+Faithful, constant by constant, to ``docs/zones-env.md`` (the Point robot of Safety Gym with
 its pseudo-lidar over coloured zones). All state lives in the tensordict, so stepping is a pure
 function of ``(state, action)`` and runs on any device and any batch shape.
 """

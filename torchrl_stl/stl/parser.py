@@ -1,4 +1,4 @@
-"""Parser for the STL syntax of ``shared/docs/stl-semantics.md``.
+"""Parser for the STL syntax of ``docs/stl-semantics.md``.
 
 Grammar (precedence, tightest first: unary ``! F G``, ``U``, ``&``, ``|``, ``->``)::
 

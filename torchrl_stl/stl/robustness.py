@@ -4,7 +4,7 @@ Every node is evaluated over the whole batch at once on a ``[N, L]`` tensor hold
 ``t = 0 .. L-1``; a node asks its children only for the prefix of the trace it needs, so
 ``robustness`` (L = 1 at the root) reads ``horizon + 1`` samples at most.
 
-Finite-trace convention (shared/docs/stl-semantics.md): the window of a temporal operator at t is
+Finite-trace convention (docs/stl-semantics.md): the window of a temporal operator at t is
 ``[t+a, min(t+b, T-1)]``; an empty window gives -inf for F and U and +inf for G.
 
 The tree is walked with an explicit stack (post-order), never by Python recursion, so formulas of
