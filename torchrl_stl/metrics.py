@@ -13,19 +13,7 @@ from typing import Sequence
 
 import torch
 
-from .stl.ast import (
-    Always,
-    And,
-    Const,
-    Eventually,
-    Formula,
-    Implies,
-    Interval,
-    Not,
-    Or,
-    Predicate,
-    Until,
-)
+from .stl.ast import Formula, Interval, Predicate
 
 __all__ = ["inside_zones", "visited_in_order", "steps_inside", "episode_metrics", "mean_ci",
            "physical_signal", "physical_formula", "physical_robustness", "task_success",
@@ -126,10 +114,6 @@ def physical_signal(pos: torch.Tensor, zone_pos: torch.Tensor, radius: float) ->
     return torch.where(inside, margin.clamp(min=tiny), margin.clamp(max=-tiny))
 
 
-def _scale_interval(iv: Interval, tau: int) -> Interval:
-    return Interval(iv.lo * tau, None if iv.hi is None else iv.hi * tau)
-
-
 def physical_formula(formula: Formula, tau: int) -> Formula:
     """The formula as a statement about zones on the low-level trace (of :func:`physical_signal`).
 
@@ -157,43 +141,8 @@ def physical_formula(formula: Formula, tau: int) -> Formula:
     """
     if isinstance(tau, bool) or not isinstance(tau, int) or tau < 1:
         raise ValueError(f"tau must be a positive integer, got {tau!r}")
-
-    def leaf(node: Formula) -> Formula:
-        if isinstance(node, Predicate):
-            return Predicate(node.channel, ">" if node.greater else "<", 0.0, node.signals)
-        if isinstance(node, Const):
-            return node
-        raise TypeError(f"physical_formula: unsupported formula node {type(node).__name__}")
-
-    def rebuild(node: Formula, cs: list[Formula]) -> Formula:
-        if isinstance(node, Not):
-            return Not(cs[0])
-        if isinstance(node, (And, Or)):
-            return type(node)(tuple(cs))
-        if isinstance(node, Implies):
-            return Implies(cs[0], cs[1])
-        if isinstance(node, (Eventually, Always)):
-            return type(node)(cs[0], _scale_interval(node.interval, tau))
-        if isinstance(node, Until):
-            return Until(cs[0], cs[1], _scale_interval(node.interval, tau))
-        raise TypeError(f"physical_formula: unsupported formula node {type(node).__name__}")
-
-    # post-order over an explicit stack (no recursion: formulas of any depth), shared sub-trees once
-    done: dict[int, Formula] = {}
-    stack: list[tuple[Formula, bool]] = [(formula, False)]
-    while stack:
-        node, expanded = stack.pop()
-        if id(node) in done:
-            continue
-        cs = node.children()
-        if not cs:
-            done[id(node)] = leaf(node)
-        elif expanded:
-            done[id(node)] = rebuild(node, [done[id(c)] for c in cs])
-        else:
-            stack.append((node, True))
-            stack.extend((c, False) for c in cs if id(c) not in done)
-    return done[id(formula)]
+    return formula.map_tree(predicate=lambda p: Predicate(p.channel, ">" if p.greater else "<", 0.0, p.signals),
+                            interval=lambda iv: Interval(iv.lo * tau, None if iv.hi is None else iv.hi * tau))
 
 
 def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *, tau: int, radius: float,
@@ -223,7 +172,7 @@ def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Ten
         >>> physical_robustness(phi, pos, zones, tau=2, radius=0.25)
         tensor([0.1500])
     """
-    from .tasks import ROLES
+    from .tasks import ROLES, RoleSTLObjective
 
     sig = physical_signal(pos, zone_pos, radius)  # [E, T, C]
     phys = physical_formula(formula, tau)
@@ -233,14 +182,12 @@ def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Ten
     E, C = sig.shape[0], sig.shape[-1]
     if roles.shape != (E, len(ROLES)):
         raise ValueError(f"roles must be [E, {len(ROLES)}] = [{E}, {len(ROLES)}], got {tuple(roles.shape)}")
-    phys = phys.bind(ROLES)
-    for r in phys.channels:
+    for r in phys.bind(ROLES).channels:
         col = roles[:, ROLES.index(r)]
         if (col < 0).any() or (col >= C).any():
             raise ValueError(f"role {r!r} is read by the formula but bound to a colour outside 0..{C - 1} "
                              f"in some episode")
-    idx = roles.clamp(0, C - 1)[:, None, :].expand(E, sig.shape[1], len(ROLES))
-    return phys.robustness(sig.gather(-1, idx))
+    return RoleSTLObjective(phys, roles.clamp(0, C - 1))(sig)  # unused roles (-1) read any colour
 
 
 def task_success(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *, tau: int, radius: float,

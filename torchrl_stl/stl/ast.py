@@ -219,13 +219,20 @@ class Formula:
             KeyError: a channel is not among ``signals`` (the message lists the known ones).
         """
         signals = tuple(signals)
-        return self._map_predicates(
-            lambda p: replace(p, channel=resolve_channel(p.channel, signals), signals=signals)
+        return self.map_tree(
+            predicate=lambda p: replace(p, channel=resolve_channel(p.channel, signals), signals=signals)
         )
 
-    def _map_predicates(self, fn) -> "Formula":
-        """The tree with every predicate ``p`` replaced by ``fn(p)``; post-order, explicit stack,
-        each shared sub-tree mapped once."""
+    def map_tree(self, *, predicate=None, interval=None) -> "Formula":
+        """The tree with every predicate ``p`` replaced by ``predicate(p)`` and every temporal
+        operator's interval ``iv`` by ``interval(iv)`` (either may be ``None``: unchanged).
+        Post-order over an explicit stack (formulas of any depth), each shared sub-tree mapped once.
+
+        Examples:
+            >>> from torchrl_stl.stl import parse
+            >>> str(parse("F[0,2] (a > 0.9)").map_tree(interval=lambda iv: Interval(iv.lo, iv.hi * 10)))
+            'F[0,20] (a > 0.9)'
+        """
         done: dict[int, Formula] = {}
         stack: list[tuple[Formula, bool]] = [(self, False)]
         while stack:
@@ -235,9 +242,12 @@ class Formula:
                 continue
             cs = node.children()
             if not cs:
-                done[key] = fn(node) if isinstance(node, Predicate) else node
+                done[key] = predicate(node) if predicate is not None and isinstance(node, Predicate) else node
             elif expanded:
-                done[key] = node._with_children(tuple(done[id(c)] for c in cs))
+                new = node._with_children(tuple(done[id(c)] for c in cs))
+                if interval is not None and isinstance(new, (_Windowed, Until)):
+                    new = replace(new, interval=interval(new.interval))
+                done[key] = new
             else:
                 stack.append((node, True))
                 stack.extend((c, False) for c in cs if id(c) not in done)
