@@ -93,8 +93,8 @@ class SkillEnv(EnvBase):
         options = OptionSet.reach(skills.names) if options is None else options
         if tuple(options.names) != tuple(skills.names):
             raise ValueError(f"options over {options.names} for skills {tuple(skills.names)}")
-        self.avoid_by = "policy" if getattr(skills, "avoid_conditioned", False) else None
-        if options.has_avoid and self.avoid_by is None and shield is None:
+        self._policy_avoids = bool(getattr(skills, "avoid_conditioned", False))
+        if options.has_avoid and not self._policy_avoids and shield is None:
             raise ValueError("these options avoid colours: they need reach-avoid skills "
                              "(SkillLibrary(avoid_conditioned=True)) or a value shield (shield=...)")
         if shield is not None and not 0.0 <= shield <= 1.0:
@@ -171,7 +171,7 @@ class SkillEnv(EnvBase):
     def _low_action(self, low: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor) -> torch.Tensor:
         """The option's low-level action: its policy, the shield's retreat, or the brake at the goal."""
         obs = low["observation"]
-        action = self.skills.act(obs, goal, avoid if self.avoid_by == "policy" else None)
+        action = self.skills.act(obs, goal, avoid if self._policy_avoids else None)
         if self.shield is not None:
             v = self.skills.values(obs)
             threat = torch.where(avoid > 0.5, v, torch.full_like(v, -1.0))

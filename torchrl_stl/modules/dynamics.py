@@ -157,8 +157,7 @@ class VFSDynamics(TensorDictModule):
         Raises:
             ValueError: the model reads more than the goal (it was trained on avoid sets).
         """
-        if self.net.feature_dim != self.k or (self.options is not None and self.option_features != "goal"
-                                              and self.options.has_avoid):
+        if self.net.feature_dim != self.k:  # it reads more than the goal one-hot
             raise ValueError("only a model that reads the skill alone can drive other options")
         new = VFSDynamics(self.k, self.net.hidden, ensemble=self.net.ensemble, in_keys=self.in_keys,
                           out_keys=self.out_keys, names=self.names, options=options, option_features="goal")
