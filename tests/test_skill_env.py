@@ -115,15 +115,20 @@ def test_avoid_options_need_avoid_skills_or_a_shield(skills):
     SkillEnv(low, skills, options=OptionSet.reach_avoid(COLORS), shield=0.85)  # fine
 
 
-def test_shield_retreats_when_an_avoided_value_dominates():
+class _NoRetreatZoneEnv(ZoneEnv):
+    retreat_action = None  # an env without a safe action of its own
+
+
+@pytest.mark.parametrize("env_cls", [ZoneEnv, _NoRetreatZoneEnv])
+def test_shield_retreats_when_an_avoided_value_dominates(env_cls):
     """Against the rule computed by hand on the same observations: act with the goal's skill unless
-    an avoided colour's value exceeds max(threshold, the goal's value); then the negated action of
-    that colour's skill."""
+    an avoided colour's value exceeds max(threshold, the goal's value); then retreat from that
+    colour: the env's retreat action (ZoneEnv), else the negated action of that colour's skill."""
     from torchrl_stl.assets import default_skills_path
 
     skills = SkillLibrary.load(default_skills_path(paper=True))
     opts = OptionSet.reach_avoid(COLORS)
-    low = ZoneEnv([64], goal=None, max_steps=None, seed=7)
+    low = env_cls([64], goal=None, max_steps=None, seed=7)
     env = SkillEnv(low, skills, tau=1, options=opts, shield=0.3)
     td = env.reset()
     option = torch.tensor([opts.index(g, [c for c in range(4) if c != g][: 1 + g % 3]) for g in torch.arange(64) % 4])
@@ -136,7 +141,10 @@ def test_shield_retreats_when_an_avoided_value_dominates():
         av = [c for c in range(4) if avoid[b, c] > 0]
         worst = max(av, key=lambda c: float(v[b, c]))
         if float(v[b, worst]) > max(0.3, float(v[b, int(goal[b].argmax())])):
-            want = -skills.act(obs[b : b + 1], torch.eye(4)[[worst]])[0]
+            if env_cls is ZoneEnv:
+                want = low.retreat_action(td[b : b + 1], torch.eye(4)[[worst]])[0]
+            else:
+                want = -skills.act(obs[b : b + 1], torch.eye(4)[[worst]])[0]
             retreats += 1
         else:
             want = skills.act(obs[b : b + 1], goal[b : b + 1])[0]

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import torch
 
 from .stl import Formula, Predicate, parse
-from .stl.ast import Always, Implies, Not, Until
+from .stl.ast import Always, Eventually, Implies, Not, Until
 
-__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid"]
+__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid", "AvoidScopes",
+           "avoid_scopes"]
 
 ROLES = ("i", "j", "k")
 TASK_NAMES = ("phi1", "phi2", "phi3")
@@ -67,12 +68,130 @@ def implied_avoid(formula: Formula) -> tuple[str, ...]:
             stack.append((node.rhs, positive, safety))
         elif isinstance(node, Always):
             stack.append((node.child, positive, safety or positive))
+        elif isinstance(node, Eventually):  # a negated F is a G
+            stack.append((node.child, positive, safety or not positive))
         elif isinstance(node, Until):
             stack.append((node.lhs, positive, safety or positive))
             stack.append((node.rhs, positive, safety))
         else:
             stack.extend((child, positive, safety) for child in node.children())
     return tuple(sorted(found))
+
+
+@dataclass(frozen=True)
+class AvoidScopes:
+    """Which colours a formula keeps away from while each goal is pursued (:func:`avoid_scopes`).
+
+    Attributes:
+        union: every channel the formula says to stay away from at some time (:func:`implied_avoid`).
+        per_goal: for each channel the formula says to reach, the channels to avoid on the way there.
+        avoid_only: channels that are avoided and never to be reached: an option heading for one of
+            them is a detour towards a zone the task forbids.
+    """
+
+    union: tuple[str, ...]
+    per_goal: dict
+    avoid_only: tuple[str, ...]
+
+    def for_goal(self, goal: str) -> tuple[str, ...]:
+        """The avoid set of an option heading for ``goal`` (the union for a goal the formula does
+        not ask for: such an option is a waypoint, taken while any constraint may be active)."""
+        return tuple(c for c in self.per_goal.get(goal, self.union) if c != goal)
+
+
+_MAX_SCOPED_NODES = 4096  # past this many nodes the scoped analysis gives way to the union (same safety)
+
+
+def avoid_scopes(formula: Formula) -> AvoidScopes:
+    """The avoid sets a formula implies, per goal: what :func:`implied_avoid` finds, scoped in time.
+
+    A constraint (an upper-bound predicate under ``G``, or on the left of ``U``) binds the pursuit
+    of a goal unless the formula's structure orders that pursuit outside the constraint's time:
+
+    - *before it starts*: every occurrence of the goal is an atom of a temporal operator's body
+      that encloses the constraint (``F (red & G !white)``: red is reached when the ``G`` begins);
+    - *after it ends*: the constraint is the left side of an ``U`` and every occurrence of the goal
+      lies under a temporal operator inside that ``U``'s right side (``!yellow U (red & F black)``:
+      black is pursued once red has released the until).
+
+    Everything else is conservative: occurrences under a negation, in a disjunction's other
+    branch, or ordered only by time bounds bind the goal to every constraint it may overlap.
+
+    Examples:
+        >>> phi = parse("(yellow < 0.2) U[0,2] (red > 0.9 & ((white < 0.2) U[0,2] (black > 0.9)))",
+        ...             signals=("black", "red", "white", "yellow"))
+        >>> s = avoid_scopes(phi)
+        >>> s.for_goal("red"), s.for_goal("black"), s.avoid_only
+        (('yellow',), ('white',), ('white', 'yellow'))
+        >>> avoid_scopes(parse("F[0,24] (i > 0.9) & G[0,24] (j < 0.9)")).per_goal
+        {'i': ('j',)}
+    """
+    union = implied_avoid(formula)
+    reach: dict[str, list] = {}        # goal -> [(body id, released untils), ...] per occurrence
+    constraints: list = []             # (channel, enclosing bodies, until id or None)
+    # stack entries: node, positive, safety scope (None | ("G",) | ("U", id)), bodies chain,
+    # body of the nearest temporal ancestor, untils whose right side encloses the node, released untils
+    stack = [(formula, True, None, (), None, (), frozenset())]
+    fresh = iter(range(1, 1 << 62))
+    visited = 0
+    while stack:
+        node, positive, scope, bodies, body, in_rhs, released = stack.pop()
+        visited += 1
+        if visited > _MAX_SCOPED_NODES:
+            return AvoidScopes(union, {}, _avoid_only(union, formula))
+        if isinstance(node, Predicate):
+            if node.greater == positive:
+                reach.setdefault(node.channel, []).append((body if positive else None, released if positive else frozenset()))
+            elif scope is not None:
+                constraints.append((node.channel, bodies if positive else (), scope[1] if positive and scope[0] == "U" else None))
+        elif isinstance(node, Not):
+            stack.append((node.child, not positive, scope, (), None, (), frozenset()))
+        elif isinstance(node, Implies):
+            stack.append((node.lhs, not positive, scope, (), None, (), frozenset()))
+            stack.append((node.rhs, positive, scope, bodies, body, in_rhs, released))
+        elif isinstance(node, (Always, Eventually)):
+            b = next(fresh)
+            now_released = released | frozenset(in_rhs)
+            child_scope = ("G",) if isinstance(node, Always) and positive else scope
+            if isinstance(node, Eventually) and not positive:
+                child_scope = ("G",)
+            stack.append((node.child, positive, child_scope, bodies + (b,), b, (), now_released))
+        elif isinstance(node, Until):
+            b_lhs, b_rhs, u = next(fresh), next(fresh), next(fresh)
+            now_released = released | frozenset(in_rhs)
+            lhs_scope = ("U", u) if positive else scope
+            stack.append((node.lhs, positive, lhs_scope, bodies + (b_lhs,), b_lhs, (), now_released))
+            stack.append((node.rhs, positive, scope, bodies + (b_rhs,), b_rhs, (u,), now_released))
+        else:
+            stack.extend((child, positive, scope, bodies, body, in_rhs, released) for child in node.children())
+    union = tuple(sorted({channel for channel, _, _ in constraints}))
+    per_goal = {}
+    for goal, occurrences in reach.items():
+        bound = []
+        for channel, enclosing, until in constraints:
+            exempt = all((b is not None and b in enclosing) or (until is not None and until in rel)
+                         for b, rel in occurrences)
+            if not exempt and channel != goal and channel not in bound:
+                bound.append(channel)
+        per_goal[goal] = tuple(sorted(bound))
+    return AvoidScopes(union, per_goal, _avoid_only(union, formula, reach))
+
+
+def _avoid_only(union, formula, reach=None) -> tuple[str, ...]:
+    if reach is None:
+        reach = {}
+        stack = [(formula, True)]
+        while stack:
+            node, positive = stack.pop()
+            if isinstance(node, Predicate):
+                if node.greater == positive:
+                    reach[node.channel] = True
+            else:
+                flip = isinstance(node, Not)
+                for i, child in enumerate(node.children()):
+                    lhs_of_implies = isinstance(node, Implies) and i == 0
+                    stack.append((child, positive != (flip or lhs_of_implies)))
+    return tuple(c for c in union if c not in reach)
 
 
 def _replace_channel(text: str, name: str, new: str) -> str:

@@ -50,8 +50,10 @@ class SkillEnv(EnvBase):
             avoid sets need reach-avoid skills (``skills.avoid_conditioned``) or a ``shield``.
         shield: a value shield (GCRL-LTL's rule), for skills that do not avoid by themselves or as
             a last resort over reach-avoid skills: while the reach value of an avoided colour
-            exceeds both ``shield`` and the goal's value, the option retreats from that colour (the
-            negated action of its reach skill) instead of acting.
+            exceeds both ``shield`` and the goal's value, the option retreats from that colour instead
+            of acting: the low-level env's ``retreat_action(tensordict, colors)`` where it has one
+            (ZoneEnv: straight away from the nearest zone of the colour), else the negated action of
+            the colour's reach skill.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -178,7 +180,11 @@ class SkillEnv(EnvBase):
             worst = threat.argmax(-1)
             v_goal = (v * goal).sum(-1)
             unsafe = threat.amax(-1) > torch.clamp(v_goal, min=self.shield)
-            retreat = -self.skills.act(obs, torch.nn.functional.one_hot(worst, self.k).to(obs.dtype))
+            worst = torch.nn.functional.one_hot(worst, self.k).to(obs.dtype)
+            if getattr(self.env, "retreat_action", None) is not None:
+                retreat = self.env.retreat_action(low, worst)
+            else:
+                retreat = -self.skills.act(obs, worst)
             action = torch.where(unsafe[..., None], retreat, action)
         if self.on_reach == "hold":
             at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)

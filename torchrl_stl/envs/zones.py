@@ -449,6 +449,28 @@ class ZoneEnv(EnvBase):
         a1 = torch.where(moving, (6.0 * psi).clamp(-1.0, 1.0), torch.zeros_like(psi))
         return torch.stack([a0, a1], -1)
 
+    def retreat_action(self, tensordict: TensorDictBase, colors: torch.Tensor) -> torch.Tensor:
+        """An action that moves the robot straight away from the nearest zone of ``colors`` (``[*B, 2]``).
+
+        ``colors`` is a ``[*B, C]`` mask of the colours to get away from (rows without any get a
+        zero action). The point robot pushes along its heading only, so it pushes forward when the
+        escape direction is ahead of it and backward when it is behind, turning the heading's axis
+        onto the escape line. The execution's value shield uses it as its safe action.
+        """
+        pos, th, zones = tensordict["robot_pos"], tensordict["robot_heading"], tensordict["zone_pos"]
+        colors = torch.as_tensor(colors, device=pos.device) > 0.5
+        dist = (pos[..., None, None, :] - zones).norm(dim=-1)                          # [*B, C, Z]
+        dist = torch.where(colors[..., None], dist, torch.full_like(dist, float("inf")))
+        flat = dist.flatten(-2).argmin(-1)                                               # [*B]
+        nearest = zones.flatten(-3, -2).gather(-2, flat[..., None, None].expand(*flat.shape, 1, 2))[..., 0, :]
+        away = pos - nearest
+        phi = torch.remainder(torch.atan2(away[..., 1], away[..., 0]) - th + math.pi, 2 * math.pi) - math.pi
+        ahead = phi.abs() <= math.pi / 2
+        turn = torch.where(ahead, phi, torch.remainder(phi, 2 * math.pi) - math.pi)   # fold onto the back
+        a0 = torch.where(ahead, C.force_sat, -C.force_sat) * torch.ones_like(phi)
+        action = torch.stack([a0, (6.0 * turn).clamp(-1.0, 1.0)], -1)
+        return torch.where(colors.any(-1, keepdim=True), action, torch.zeros_like(action))
+
     # ----- rendering ----------------------------------------------------------------------------
     def render(self, tensordict: TensorDictBase, *, index: int = 0, trail=None, mode: str = "rgb_array"):
         """Top-down picture of env ``index`` of ``tensordict``: an RGB array (``[H, W, 3]`` uint8)

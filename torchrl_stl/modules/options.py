@@ -121,6 +121,29 @@ class OptionSet:
                 out[b, g] = self.index(g, avoid[b] & ~eye[g])
         return out
 
+    def for_goals(self, avoid: torch.Tensor, allowed: torch.Tensor | None = None) -> torch.Tensor:
+        """For each row, the option of every allowed goal with that goal's own avoid set.
+
+        Args:
+            avoid: ``[B, k, k]`` bool: row ``b``, goal ``g``: the colours to stay out of on the way
+                to ``g`` (the goal itself is dropped).
+            allowed: ``[B, k]`` bool: the goals a row may head for (default: all). Every row must
+                allow the same number ``m`` of goals.
+
+        Returns:
+            ``[B, m]`` long option indices, the allowed goals in colour order.
+        """
+        avoid = torch.as_tensor(avoid, dtype=torch.bool).reshape(-1, self.k, self.k)
+        B = avoid.shape[0]
+        allowed = (torch.ones(B, self.k, dtype=torch.bool) if allowed is None
+                   else torch.as_tensor(allowed, dtype=torch.bool).reshape(B, self.k))
+        m = allowed.sum(-1)
+        if bool((m != m[0]).any()) or int(m[0]) == 0:
+            raise ValueError(f"every row must allow the same, non-zero number of goals, got {m.tolist()}")
+        eye = torch.eye(self.k, dtype=torch.bool)
+        return torch.tensor([[self.index(g, avoid[b, g] & ~eye[g]) for g in range(self.k) if allowed[b, g]]
+                             for b in range(B)], dtype=torch.long)
+
     # ----- encodings ----------------------------------------------------------------------------
     def goal_onehot(self, option: torch.Tensor) -> torch.Tensor:
         """``[*B]`` option indices -> ``[*B, k]`` float goal one-hot."""

@@ -13,19 +13,32 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["DemoConfig", "run_demo", "CASE_STUDIES"]
+__all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]
 
 CASE_STUDIES = {
-    "phi_a": ("reach red within 2 steps and stay for 5", "F[0,2] G[0,5] (red > 0.9)"),
+    "phi_a": ("reach red within 2 steps and stay for 5", "F[0,2] G[0,5] (red > {er})"),
     "phi_b": (
         "avoid yellow until red (within 2), then avoid white until black (within 2)",
-        "(yellow < 0.2) U[0,2] (red > 0.9 & ((white < 0.2) U[0,2] (black > 0.9)))",
+        "(yellow < {ea}) U[0,2] (red > {er} & ((white < {ea}) U[0,2] (black > {er})))",
     ),
     "phi_c": (
         "red within 3, then black within 3, then yellow within 4",
-        "F[0,3] (red > 0.9 & F[0,3] (black > 0.9 & F[0,4] (yellow > 0.9)))",
+        "F[0,3] (red > {er} & F[0,3] (black > {er} & F[0,4] (yellow > {er})))",
     ),
 }
+"""The paper's case studies: ``(words, formula)`` with the thresholds as ``{er}`` (reach) and
+``{ea}`` (avoid). The paper writes 0.9 and 0.2, calibrated for its skills; :func:`case_formula`
+fills in the thresholds of the skills that run them, as the phi1-3 templates do."""
+
+
+def case_formula(name: str, *, eps_reach: float, eps_avoid: float) -> str:
+    """The formula of case study ``name`` with the given thresholds.
+
+    Examples:
+        >>> case_formula("phi_a", eps_reach=0.9, eps_avoid=0.2)
+        'F[0,2] G[0,5] (red > 0.9)'
+    """
+    return CASE_STUDIES[name][1].format(er=eps_reach, ea=eps_avoid)
 
 
 @dataclass
@@ -61,6 +74,7 @@ class DemoConfig:
 
 def run_demo(cfg: DemoConfig) -> dict:
     from .evaluate_skills import wilson_interval
+    from .loading import load_skills, resolve
     from .plan import PlanConfig, plan_and_run, plot_episode
 
     if cfg.seeds < 1:
@@ -69,14 +83,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
     first = True
-    for n, (name, (words, text)) in enumerate(CASE_STUDIES.items()):
+    skills = load_skills(paper=cfg.paper)
+    eps = dict(eps_reach=resolve(None, skills, "eps_reach"), eps_avoid=resolve(None, skills, "eps_avoid"))
+    for n, (name, (words, _)) in enumerate(CASE_STUDIES.items()):
+        text = case_formula(name, **eps)
         runs = []
         for r in range(cfg.seeds):
             t0 = time.perf_counter()
             closed = cfg.closed_loop if cfg.closed_loop is not None else not cfg.paper
             res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
                                           closed_loop=closed, paper=cfg.paper, avoid=cfg.avoid,
-                                          seed=cfg.seed + n + 100 * r))
+                                          seed=cfg.seed + n + 100 * r), skills=skills)
             if first:
                 print(f"STLSP on ZoneEnv with the shipped assets ({res['planner']}, "
                       f"{'closed' if res['closed_loop'] else 'open'} loop, avoid {res['avoid']}"

@@ -1,0 +1,154 @@
+"""Scoped avoid sets (which colours each goal's option stays out of), the planner choices built from
+them, and the shield's safe action. Expected values are written out by hand from the formulas."""
+
+import math
+
+import pytest
+import torch
+
+from torchrl_stl.envs import ZoneEnv
+from torchrl_stl.modules import OptionSet
+from torchrl_stl.recipes.loading import goal_avoid_masks, option_choices
+from torchrl_stl.stl import parse
+from torchrl_stl.tasks import ROLES, avoid_scopes, implied_avoid, make_task
+
+COLORS = ("black", "red", "white", "yellow")
+
+# formula -> (avoid set per reached goal, avoid-only colours), derived by reading each formula
+SCOPES = [
+    # the paper's phi_b: yellow binds the way to red, white the way to black (after red released yellow)
+    ("(yellow < 0.2) U[0,2] (red > 0.9 & ((white < 0.2) U[0,2] (black > 0.9)))",
+     {"red": ("yellow",), "black": ("white",)}, ("white", "yellow")),
+    # a G over the whole horizon binds every goal
+    ("F[0,12] (red > 0.9) & F[12,24] (black > 0.9) & G[0,24] (white < 0.9)",
+     {"red": ("white",), "black": ("white",)}, ("white",)),
+    # the G starts when red is reached: the way to red is free
+    ("F (red > 0.9 & G[0,5] (white < 0.5))", {"red": ()}, ("white",)),
+    # ... unless red is also wanted elsewhere, where nothing orders it before the G
+    ("F (red > 0.9 & G[0,5] (white < 0.5)) & F[0,3] (red > 0.9)", {"red": ("white",)}, ("white",)),
+    # a negated F is a G
+    ("!F (red > 0.5) & F (black > 0.9)", {"black": ("red",)}, ("red",)),
+    # a disjunction's other branch is not ordered by the until: conservative
+    ("(yellow < 0.2) U (red > 0.9) | F (black > 0.9)", {"red": ("yellow",), "black": ("yellow",)}, ("yellow",)),
+    # the until's left side binds goals nested after its release only through its right side
+    ("(white < 0.5) U (red > 0.9 & F (black > 0.9)) & F (yellow > 0.9)",
+     {"red": ("white",), "black": (), "yellow": ("white",)}, ("white",)),
+    # reach only
+    ("F[0,3] (red > 0.9 & F[0,3] (black > 0.9 & F[0,4] (yellow > 0.9)))",
+     {"red": (), "black": (), "yellow": ()}, ()),
+    # a colour both avoided (until red) and reached (later) is not avoid-only
+    ("(black < 0.2) U (red > 0.9 & F (black > 0.9))", {"red": ("black",), "black": ()}, ()),
+]
+
+
+@pytest.mark.parametrize("text,per_goal,avoid_only", SCOPES)
+def test_avoid_scopes_match_hand_derived_sets(text, per_goal, avoid_only):
+    phi = parse(text, signals=COLORS)
+    s = avoid_scopes(phi)
+    assert s.per_goal == per_goal
+    assert s.avoid_only == avoid_only
+    assert s.union == implied_avoid(phi)
+    for goal, bound in per_goal.items():
+        assert set(bound) <= set(s.union)
+    # a goal the formula does not ask for is a waypoint: every constraint applies (minus itself)
+    for c in COLORS:
+        if c not in per_goal:
+            assert s.for_goal(c) == tuple(x for x in s.union if x != c)
+
+
+def test_deep_formulas_fall_back_to_the_union():
+    text = " & ".join(f"F[0,{n}] (red > 0.9)" for n in range(1, 3000)) + " & G (white < 0.5)"
+    s = avoid_scopes(parse(text, signals=COLORS))
+    assert s.union == ("white",) and s.for_goal("red") == ("white",)
+
+
+def test_for_goals_gives_each_goal_its_own_avoid_set():
+    opts = OptionSet.reach_avoid(COLORS)
+    avoid = torch.zeros(2, 4, 4, dtype=torch.bool)
+    avoid[0, 1, 3] = True           # row 0: red avoids yellow
+    avoid[0, 0, [2, 0]] = True      # black avoids white (and itself, which is dropped)
+    avoid[1, :, 1] = True           # row 1: everything avoids red
+    allowed = torch.tensor([[True, True, False, True], [True, False, True, True]])
+    table = opts.for_goals(avoid, allowed)
+    assert table.shape == (2, 3)
+    assert [opts.label(int(o)) for o in table[0]] == ["black !{white}", "red !{yellow}", "yellow"]
+    assert [opts.label(int(o)) for o in table[1]] == ["black !{red}", "white !{red}", "yellow !{red}"]
+    with pytest.raises(ValueError, match="same, non-zero number"):
+        opts.for_goals(avoid, torch.tensor([[True, True, False, True], [True, True, True, True]]))
+
+
+def test_role_masks_and_choices_for_phi1():
+    """phi1 = F i & G !j: every goal avoids j, and j itself is not a goal."""
+    opts = OptionSet.reach_avoid(COLORS)
+    template = make_task("phi1", eps_avoid=0.9)
+    assign = torch.tensor([[2, 0, 1], [3, 1, 0]])  # (i, j, k): white/black/red, yellow/red/black
+    avoid, allowed = goal_avoid_masks(avoid_scopes(template.formula), ROLES, assign, 4)
+    assert allowed.tolist() == [[False, True, True, True], [True, False, True, True]]
+    choices = option_choices(opts, "formula", avoid, allowed=allowed)
+    assert [opts.label(int(o)) for o in choices[0]] == ["red !{black}", "white !{black}", "yellow !{black}"]
+    assert [opts.label(int(o)) for o in choices[1]] == ["black !{red}", "white !{red}", "yellow !{red}"]
+    # "none" keeps every goal and drops the avoid sets; "search" leaves the planner all options
+    assert [opts.label(int(o)) for o in option_choices(opts, "none", avoid, allowed=allowed)[0]] == list(COLORS)
+    assert option_choices(opts, "search", avoid, allowed=allowed) is None
+
+
+def test_role_masks_scope_phi_b_per_goal():
+    opts = OptionSet.reach_avoid(COLORS)
+    phi = parse("(yellow < 0.9) U[0,2] (red > 0.9 & ((white < 0.9) U[0,2] (black > 0.9)))", signals=COLORS)
+    avoid, allowed = goal_avoid_masks(avoid_scopes(phi), COLORS)
+    labels = [opts.label(int(o)) for o in option_choices(opts, "formula", avoid, allowed=allowed)[0]]
+    assert labels == ["black !{white}", "red !{yellow}"]
+
+
+def test_nothing_allowed_keeps_every_goal():
+    phi = parse("G (black < 0.5) & G (red < 0.5) & G (white < 0.5) & G (yellow < 0.5)", signals=COLORS)
+    avoid, allowed = goal_avoid_masks(avoid_scopes(phi), COLORS)
+    assert bool(allowed.all())
+
+
+def test_retreat_action_moves_away_from_the_nearest_zone_of_the_colour():
+    """Robots placed 0.3-0.6 m from a zone's centre (where the shield acts), with any heading and a
+    random velocity: 30 retreat steps end farther from the colour's zones than they started, or
+    against a wall."""
+    env = ZoneEnv([512], goal=None, max_steps=None, seed=3)
+    td = env.reset()
+    g = torch.Generator().manual_seed(0)
+    td["robot_vel"] = (torch.rand(512, 2, generator=g) - 0.5) * 1.0
+    colour = torch.randint(0, 4, (512,), generator=g)
+    mask = torch.nn.functional.one_hot(colour, 4).float()
+    angle = torch.rand(512, generator=g) * 2 * math.pi
+    radius = 0.3 + 0.3 * torch.rand(512, generator=g)
+    centre = td["zone_pos"][torch.arange(512), colour, 0]
+    td["robot_pos"] = (centre + radius[:, None] * torch.stack([angle.cos(), angle.sin()], -1)).clamp(-2.3, 2.3)
+
+    def nearest(td):
+        zones = td["zone_pos"][torch.arange(512), colour]             # [B, Z, 2]
+        return (td["robot_pos"][:, None] - zones).norm(dim=-1).amin(-1)
+
+    d0 = nearest(td)
+    for _ in range(30):
+        td["action"] = env.retreat_action(td, mask)
+        td = env.step(td)["next"]
+    at_wall = (td["robot_pos"].abs() >= 2.29).any(-1)
+    assert float(((nearest(td) > d0) | at_wall).float().mean()) >= 0.99
+    # no colour, no push
+    none = env.retreat_action(td, torch.zeros(512, 4))
+    assert torch.equal(none, torch.zeros(512, 2))
+
+
+@pytest.mark.parametrize("heading,push", [(0.0, -1.0), (math.pi, 1.0), (math.pi / 2, None)])
+def test_retreat_action_pushes_along_the_escape_line(heading, push):
+    """Zone straight ahead on +x: facing it the robot backs off, facing away it pushes forward;
+    sideways it turns."""
+    env = ZoneEnv([1], goal=None, max_steps=None, seed=0)
+    td = env.reset()
+    td["robot_pos"] = torch.tensor([[0.0, 0.0]])
+    zones = torch.full_like(td["zone_pos"], 5.0)
+    zones[0, 0, 0] = torch.tensor([1.0, 0.0])
+    td["zone_pos"] = zones
+    td["robot_heading"] = torch.tensor([heading])
+    a = env.retreat_action(td, torch.tensor([[1.0, 0, 0, 0]]))[0]
+    if push is None:
+        assert abs(float(a[1])) == pytest.approx(1.0)
+    else:
+        assert float(a[0]) == pytest.approx(push * 0.05) and abs(float(a[1])) < 1e-5
