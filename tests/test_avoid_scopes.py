@@ -8,7 +8,7 @@ import torch
 
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.modules import OptionSet
-from torchrl_stl.recipes.loading import goal_avoid_masks, option_choices
+from torchrl_stl.recipes.loading import option_choices
 from torchrl_stl.stl import parse
 from torchrl_stl.tasks import ROLES, avoid_scopes, implied_avoid, make_task
 
@@ -82,28 +82,29 @@ def test_role_masks_and_choices_for_phi1():
     opts = OptionSet.reach_avoid(COLORS)
     template = make_task("phi1", eps_avoid=0.9)
     assign = torch.tensor([[2, 0, 1], [3, 1, 0]])  # (i, j, k): white/black/red, yellow/red/black
-    avoid, allowed = goal_avoid_masks(avoid_scopes(template.formula), ROLES, assign, 4)
+    avoid, allowed = avoid_scopes(template.formula).masks(ROLES, assignment=assign, k=4)
     assert allowed.tolist() == [[False, True, True, True], [True, False, True, True]]
-    choices = option_choices(opts, "formula", avoid, allowed=allowed)
+    assert avoid[0, 1].tolist() == [True, False, False, False] and avoid[1, 3].tolist() == [False, True, False, False]
+    choices = option_choices(opts, "formula", template.formula, assignment=assign)
     assert [opts.label(int(o)) for o in choices[0]] == ["red !{black}", "white !{black}", "yellow !{black}"]
     assert [opts.label(int(o)) for o in choices[1]] == ["black !{red}", "white !{red}", "yellow !{red}"]
     # "none" keeps every goal and drops the avoid sets; "search" leaves the planner all options
-    assert [opts.label(int(o)) for o in option_choices(opts, "none", avoid, allowed=allowed)[0]] == list(COLORS)
-    assert option_choices(opts, "search", avoid, allowed=allowed) is None
+    none = option_choices(opts, "none", template.formula, assignment=assign)
+    assert none.shape == (2, 4) and [opts.label(int(o)) for o in none[1]] == list(COLORS)
+    assert option_choices(opts, "search", template.formula, assignment=assign) is None
 
 
-def test_role_masks_scope_phi_b_per_goal():
+def test_for_formula_scopes_phi_b_per_goal():
     opts = OptionSet.reach_avoid(COLORS)
     phi = parse("(yellow < 0.9) U[0,2] (red > 0.9 & ((white < 0.9) U[0,2] (black > 0.9)))", signals=COLORS)
-    avoid, allowed = goal_avoid_masks(avoid_scopes(phi), COLORS)
-    labels = [opts.label(int(o)) for o in option_choices(opts, "formula", avoid, allowed=allowed)[0]]
+    labels = [opts.label(int(o)) for o in opts.for_formula(phi)[0]]
     assert labels == ["black !{white}", "red !{yellow}"]
 
 
 def test_nothing_allowed_keeps_every_goal():
     phi = parse("G (black < 0.5) & G (red < 0.5) & G (white < 0.5) & G (yellow < 0.5)", signals=COLORS)
-    avoid, allowed = goal_avoid_masks(avoid_scopes(phi), COLORS)
-    assert bool(allowed.all())
+    avoid, allowed = avoid_scopes(phi).masks(COLORS)
+    assert bool(allowed.all()) and avoid.shape == (1, 4, 4)
 
 
 def test_retreat_action_moves_away_from_the_nearest_zone_of_the_colour():

@@ -98,6 +98,41 @@ class AvoidScopes:
         not ask for: such an option is a waypoint, taken while any constraint may be active)."""
         return tuple(c for c in self.per_goal.get(goal, self.union) if c != goal)
 
+    def masks(self, channels, *, assignment: torch.Tensor | None = None, k: int | None = None):
+        """Per-goal avoid masks and the allowed goals, over ``k`` colours.
+
+        Args:
+            channels: the formula's channel names (the colours, or the roles ``i, j, k``).
+            assignment: ``[B, len(channels)]`` colour index of each channel (roles); ``None``:
+                the channels are the colours themselves (one row).
+            k: number of colours (default ``len(channels)``).
+
+        Returns:
+            ``(avoid [B, k, k] bool, allowed [B, k] bool)``: row ``b``, goal ``g``: the colours to
+            stay out of on the way to ``g``. A goal is not allowed when the formula only ever keeps
+            the robot away from it (a detour into a forbidden colour), unless no goal would be left.
+            Colours bound to no channel are waypoints: every constraint applies.
+        """
+        channels = tuple(channels)
+        if assignment is None:
+            assignment = torch.arange(len(channels))[None]
+        assignment = torch.as_tensor(assignment, dtype=torch.long)
+        k = len(channels) if k is None else int(k)
+        B = assignment.shape[0]
+        avoid = torch.zeros(B, k, k, dtype=torch.bool)
+        allowed = torch.ones(B, k, dtype=torch.bool)
+        for b in range(B):
+            colour = {name: int(assignment[b, r]) for r, name in enumerate(channels)}
+            avoid[b, :, [colour[c] for c in self.union]] = True
+            for name, c in colour.items():
+                avoid[b, c] = False
+                avoid[b, c, [colour[a] for a in self.for_goal(name)]] = True
+            for name in self.avoid_only:
+                allowed[b, colour[name]] = False
+        if not bool(allowed.any(-1).all()):
+            allowed[:] = True
+        return avoid, allowed
+
 
 _MAX_SCOPED_NODES = 4096  # past this many nodes the scoped analysis gives way to the union (same safety)
 

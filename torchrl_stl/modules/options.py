@@ -5,7 +5,7 @@ action is an option ``(goal, avoid set)``: run the skill of ``goal`` while stayi
 zone of the avoid colours. An :class:`OptionSet` enumerates the options a :class:`SkillEnv`
 accepts (its action is a one-hot over them), a dynamics model is conditioned on (through
 :meth:`OptionSet.features`) and a planner searches over (all of them, or for each goal the one
-whose avoid set a formula implies: :meth:`OptionSet.for_avoid`).
+whose avoid set a formula implies: :meth:`OptionSet.for_formula`).
 """
 
 from __future__ import annotations
@@ -143,6 +143,33 @@ class OptionSet:
         eye = torch.eye(self.k, dtype=torch.bool)
         return torch.tensor([[self.index(g, avoid[b, g] & ~eye[g]) for g in range(self.k) if allowed[b, g]]
                              for b in range(B)], dtype=torch.long)
+
+    def for_formula(self, formula, *, channels: Sequence[str] | None = None,
+                    assignment: torch.Tensor | None = None) -> torch.Tensor:
+        """The options a formula lets a planner pick: every goal it may head for, each with the
+        avoid set the formula scopes to that goal (:func:`torchrl_stl.tasks.avoid_scopes`).
+
+        Args:
+            formula: a formula over ``channels`` (a :class:`~torchrl_stl.stl.Formula`).
+            channels: its channel names (default: the option set's colours).
+            assignment: ``[B, len(channels)]`` colour index of each channel, for role formulas
+                (``None``: the channels are the colours, one row).
+
+        Returns:
+            ``[B, m]`` option indices (see :meth:`for_goals`).
+
+        Examples:
+            >>> from torchrl_stl.stl import parse
+            >>> opts = OptionSet.reach_avoid(["black", "red", "white", "yellow"])
+            >>> phi = parse("F[0,10] (red > 0.9) & G[0,24] (white < 0.9)", signals=opts.names)
+            >>> [opts.label(int(o)) for o in opts.for_formula(phi)[0]]
+            ['black !{white}', 'red !{white}', 'yellow !{white}']
+        """
+        from ..tasks import avoid_scopes
+
+        avoid, allowed = avoid_scopes(formula).masks(self.names if channels is None else channels,
+                                                     assignment=assignment, k=self.k)
+        return self.for_goals(avoid, allowed)
 
     # ----- encodings ----------------------------------------------------------------------------
     def goal_onehot(self, option: torch.Tensor) -> torch.Tensor:

@@ -337,10 +337,9 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     from ..execute import run_episodes
     from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
                            verdict_confusion)
-    from ..tasks import ROLES, RoleSTLObjective, avoid_scopes, make_task
+    from ..tasks import ROLES, RoleSTLObjective, make_task
     from .evaluate_skills import wilson_interval
-    from .loading import (adopt_skill_env, execution_options, goal_avoid_masks, load_assets, make_skill_env,
-                          option_choices, resolve)
+    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
     check_output_file(cfg.trajectories)  # before the long run
     torch.set_num_threads(1)
@@ -358,7 +357,6 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
                                                         for key in ("horizon", "tau", "metric_radius", "batch",
                                                                     "on_reach", "eps_reach", "eps_avoid")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    scopes = avoid_scopes(template.formula)
     shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
     k = skills.k
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
@@ -381,10 +379,9 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
             if shared_env is None:
                 shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, **env_kw)
             senv = shared_env
-        avoid_mask, allowed = goal_avoid_masks(scopes, ROLES, assign, k)
         stl = RoleSTLObjective(template.formula, assign)
         objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if baseline else stl
-        choices = option_choices(options, avoid_mode, avoid_mask, allowed=allowed)
+        choices = option_choices(options, avoid_mode, template.formula, assignment=assign)
         if ready is not None:
             ready.set_objective(objective, choices=choices)
             batch_planner = ready

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "resolve", "default_options",
-           "option_setup", "option_choices", "goal_avoid_masks", "adopt_skill_env", "check_skill_env_options", "AVOID_MODES"]
+           "option_setup", "option_choices", "adopt_skill_env", "check_skill_env_options", "AVOID_MODES"]
 
 # How the high-level actions avoid: "formula" (each goal with the avoid set the formula implies),
 # "search" (the planner searches every (goal, avoid set) option), "none" (reach only: the paper).
@@ -214,61 +214,20 @@ def option_setup(skills, dynamics, *, avoid: str | None = None, shield: float | 
     return options, dynamics, mode
 
 
-def option_choices(options, mode: str, avoid_mask, *, allowed=None):
+def option_choices(options, mode: str, formula, *, assignment=None):
     """The planner's choices (see ``SkillSequencePlanner``) for an avoid mode: ``[B, m]`` option
     indices, or ``None`` (every option) for ``"search"``.
 
-    ``avoid_mask`` is ``[B, k]`` (one avoid set per row, for every goal) or ``[B, k, k]`` (per goal:
-    :func:`goal_avoid_masks`); ``allowed`` ``[B, k]`` the goals a row may head for (default all).
-    Mode ``"none"`` keeps the goals and drops the avoid sets."""
+    ``"formula"``: :meth:`OptionSet.for_formula` (each goal with the avoid set the formula scopes
+    to it; ``assignment [B, 3]`` binds a role formula's ``i, j, k`` to colours); ``"none"``: every
+    goal, nothing avoided (one row per assignment)."""
     import torch
+
+    from ..tasks import ROLES
 
     if mode == "search":
         return None
-    avoid_mask = torch.as_tensor(avoid_mask, dtype=torch.bool)
-    if avoid_mask.dim() == 2:
-        avoid_mask = avoid_mask[:, None, :].expand(-1, options.k, -1)
-    if mode != "formula":
-        avoid_mask, allowed = torch.zeros_like(avoid_mask), None
-    return options.for_goals(avoid_mask, allowed)
-
-
-def goal_avoid_masks(scopes, channels, assignment=None, k: int | None = None):
-    """Per-goal avoid masks and allowed goals from :func:`~torchrl_stl.tasks.avoid_scopes`.
-
-    Args:
-        scopes: the formula's :class:`~torchrl_stl.tasks.AvoidScopes`, over ``channels``.
-        channels: the formula's channel names (the colours, or the roles ``i, j, k``).
-        assignment: ``[B, len(channels)]`` colour index of each channel (roles); ``None``: the
-            channels are the ``k`` colours themselves (one row).
-        k: number of colours (with ``assignment``).
-
-    Returns:
-        ``(avoid [B, k, k] bool, allowed [B, k] bool)``: a goal is not allowed when the formula only
-        ever keeps the robot away from it (a detour into a forbidden colour), unless that would
-        leave no goal at all.
-    """
-    import torch
-
-    if assignment is None:
-        assignment = torch.arange(len(channels))[None]
-        k = len(channels)
-    assignment = torch.as_tensor(assignment, dtype=torch.long)
-    B = assignment.shape[0]
-    avoid = torch.zeros(B, k, k, dtype=torch.bool)
-    allowed = torch.ones(B, k, dtype=torch.bool)
-    for b in range(B):
-        colour = {name: int(assignment[b, r]) for r, name in enumerate(channels)}
-        bound = {colour[c] for c in scopes.union}
-        for g in range(k):  # goals outside the formula are waypoints: the union applies
-            avoid[b, g, list(bound)] = True
-        for name, c in colour.items():
-            avoid[b, c] = False
-            avoid[b, c, [colour[a] for a in scopes.for_goal(name)]] = True
-        for name in scopes.avoid_only:
-            allowed[b, colour[name]] = False
-    if not bool(allowed.any(-1).all()):
-        allowed[:] = True
-    return avoid, allowed
-
-
+    if mode == "formula":
+        return options.for_formula(formula, channels=None if assignment is None else ROLES, assignment=assignment)
+    rows = 1 if assignment is None else len(assignment)
+    return torch.stack([torch.tensor([options.index(g) for g in range(options.k)])] * rows)

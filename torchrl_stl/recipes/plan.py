@@ -59,10 +59,8 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     from ..metrics import inside_zones, physical_robustness
     from ..modules.planners import STLObjective
     from ..stl import parse
-    from ..tasks import avoid_scopes
     from .evaluate import check_output_file, make_planner, resolve_planner, save_trajectories
-    from .loading import (adopt_skill_env, execution_options, goal_avoid_masks, load_assets, make_skill_env,
-                          option_choices, resolve)
+    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
     check_output_file(cfg.trajectories)  # before the run
     torch.set_num_threads(1)
@@ -79,8 +77,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
-    avoid_mask, allowed = goal_avoid_masks(avoid_scopes(phi), skills.names)
-    choices = option_choices(options, avoid_mode, avoid_mask, allowed=allowed)
+    choices = option_choices(options, avoid_mode, phi)
     if ready is not None:
         ready.set_objective(objective, choices=choices)
         episode_planner = ready
