@@ -66,10 +66,15 @@ def test_demo_runs_small(tmp_path, capsys):
     assert code == 0
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert set(summary) == {"phi_a", "phi_b", "phi_c"}
+    blocks = out.split("\n\n")
     for name, r in summary.items():
         assert (tmp_path / f"case_{name}.png").stat().st_size > 10_000
-        assert len(r["plan"]) == 24 and r["satisfied"] == (r["realised_robustness"] > 0)
-    assert "SATISFIED" in out or "violated" in out
+        assert len(r["plan"]) == 24
+        # each case's printed verdicts are the ones its JSON records
+        block = next(b for b in blocks if b.startswith(f"{name}:"))
+        model = "satisfied on the model" if r["predicted_robustness"] > 0 else "violated on the model"
+        task = "task SUCCESS" if r["task_success"] else "task failed"
+        assert model in block and task in block and f"realised VFS {r['realised_robustness']:+.3f}" in block
 
 
 def test_zones_picture(tmp_path, capsys):

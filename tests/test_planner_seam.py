@@ -95,7 +95,8 @@ def test_ready_planner_object_is_retargeted_per_batch():
     greedy.set_objective = lambda obj, *, choices=None: (calls.append(choices.shape), set_objective(obj, choices=choices))
     res = evaluate(EvaluateConfig(**TINY), planner=greedy, skills=skills, progress=False)
     assert res["planner"] == "GreedyPlanner" and len(res["per_episode"]) == 3
-    assert calls == [(2, 4), (1, 4)] and greedy.resets == 2  # one per batch: 2 + 1 episodes, 4 goals each
+    # one per batch: 2 + 1 episodes; phi1's choices are its 3 goals other than the avoided j
+    assert calls == [(2, 3), (1, 3)] and greedy.resets == 2
 
     class NoRetarget:
         def plan(self, vfs, *, prefix=None, horizon=None): ...
