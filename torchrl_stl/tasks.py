@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .stl import Formula, Predicate, parse
+from .stl import Formula, Predicate, STLRobustnessModule, parse
 from .stl.ast import Always, Implies, Not, Until
 
 __all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid"]
@@ -108,32 +108,25 @@ def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid
     return TaskTemplate("custom", phi, reach, avoid)
 
 
-class RoleSTLObjective:
+class RoleSTLObjective(STLRobustnessModule):
     """Scores ``traj [B, N, T, k]`` with a role formula, row ``b`` binding role ``r`` to channel
-    ``assignment[b, r]``.
+    ``assignment[b, r]``: the scoring core (:class:`~torchrl_stl.stl.STLRobustnessModule`) with
+    ``channels=assignment``.
 
     Args:
         formula: formula over the roles ``i, j, k``.
         assignment: ``[B, 3]`` channel index of each role (unused roles may hold anything).
+
+    Keyword Args:
+        approx, temperature: as in :class:`~torchrl_stl.stl.STLRobustnessModule`.
     """
 
     def __init__(self, formula: Formula, assignment: torch.Tensor, *, approx: str = "hard", temperature: float = 10.0):
         if assignment.dim() != 2 or assignment.shape[1] != len(ROLES):
             raise ValueError(f"assignment must be [B, {len(ROLES)}], got {tuple(assignment.shape)}")
-        self.formula = formula.bind(ROLES)
-        self.assignment = assignment.long()
-        self.approx, self.temperature = approx, temperature
+        super().__init__(formula.bind(ROLES), approx=approx, temperature=temperature, channels=assignment)
 
     @property
-    def horizon(self):
-        return self.formula.horizon
-
-    def __call__(self, traj: torch.Tensor) -> torch.Tensor:
-        B, m = self.assignment.shape
-        if traj.shape[0] != B:
-            raise ValueError(f"trajectory batch {traj.shape[0]} != {B} role assignments")
-        idx = self.assignment.view(B, *([1] * (traj.dim() - 2)), m).expand(*traj.shape[:-1], m)
-        return self.formula.robustness(traj.gather(-1, idx), approx=self.approx, temperature=self.temperature)
-
-    def __repr__(self) -> str:
-        return f"RoleSTLObjective({self.formula})"
+    def assignment(self) -> torch.Tensor:
+        """``[B, 3]`` channel index of each role."""
+        return self.channels

@@ -35,10 +35,11 @@ from .ast import (
 )
 from .checks import SignalError, check_signal
 from .parser import STLSyntaxError, check_channel_names, parse
+from .module import STLRobustnessModule
 from .robustness import evaluate, soft_max, soft_min
 
 __all__ = [
     "Always", "And", "Const", "Eventually", "F", "Formula", "G", "Implies", "Interval", "Not",
     "Or", "Predicate", "Signal", "U", "Until", "false", "true", "STLSyntaxError", "parse",
-    "evaluate", "soft_max", "soft_min", "SignalError", "check_signal", "check_channel_names",
+    "evaluate", "STLRobustnessModule", "soft_max", "soft_min", "SignalError", "check_signal", "check_channel_names",
 ]

@@ -6,40 +6,27 @@ from typing import Sequence
 
 import torch
 
-from ...stl import Formula, parse
+from ...stl import STLRobustnessModule
 
 __all__ = ["STLObjective", "ReferenceMSEObjective", "reference_trajectory"]
 
 
-class STLObjective:
-    """``traj [*, T, k] -> robustness [*]`` of an STL formula (hard by default).
+class STLObjective(STLRobustnessModule):
+    """``traj [*, T, k] -> robustness [*]`` of an STL formula (hard by default): the scoring core
+    (:class:`~torchrl_stl.stl.STLRobustnessModule`) under the name the planners use.
 
     Args:
         formula: formula tree or text.
         signals: channel names (the skill names), needed for text or an unbound formula.
 
     Keyword Args:
-        approx, temperature: as in :meth:`Formula.robustness`.
+        approx, temperature, channels: as in :class:`~torchrl_stl.stl.STLRobustnessModule`.
+
+    Examples:
+        >>> obj = STLObjective("F[0,1] (red > 0.9)", signals=("red", "blue"))
+        >>> obj(torch.tensor([[[0.5, 0.0], [0.95, 0.0]]]))
+        tensor([0.0500])
     """
-
-    def __init__(self, formula: Formula | str, signals: Sequence[str] | None = None, *, approx: str = "hard",
-                 temperature: float = 10.0):
-        if isinstance(formula, str):
-            formula = parse(formula, signals=signals)
-        elif signals is not None:
-            formula = formula.bind(signals)
-        self.formula, self.approx, self.temperature = formula, approx, temperature
-
-    @property
-    def horizon(self):
-        """High-level steps the trajectory must cover (``T - 1``)."""
-        return self.formula.horizon
-
-    def __call__(self, traj: torch.Tensor) -> torch.Tensor:
-        return self.formula.robustness(traj, approx=self.approx, temperature=self.temperature)
-
-    def __repr__(self) -> str:
-        return f"STLObjective({self.formula})"
 
 
 class ReferenceMSEObjective:
