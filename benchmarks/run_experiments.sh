@@ -4,6 +4,7 @@
 #   benchmarks/run_experiments.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
 #   benchmarks/run_experiments.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
 #   benchmarks/run_experiments.sh robot       # reach-avoid options vs the paper's setting and a value shield
+#   benchmarks/run_experiments.sh grad        # the default setting with the gradient planner (--planner grad)
 #   benchmarks/run_issue11_extra.sh           # + the default (options + shield 0.5), shield 0.5 on the paper skills
 # table2 / beyond / table1 run the paper's configuration (--paper: its reach skills and dynamics).
 set -euo pipefail
@@ -44,5 +45,9 @@ case "${1:-all}" in
       run "gt_reach_only_${t}" --task $t --shield off --avoid none      # the new skills without avoid sets
       run "gt_shield_${t}" --paper --task $t --avoid formula --shield 0.85   # the paper's skills + a value shield
       run "gt_paper_${t}" --paper --task $t --dynamics $SMALL           # the paper's setting (2 x 256 model)
+    done ;;&
+  grad|all)
+    for t in phi1 phi2 phi3; do
+      run "gt_grad_${t}" --task $t --planner grad                       # the default setting, gradient planner
     done ;;
 esac

@@ -87,7 +87,8 @@ class SkillSequencePlanner(MPCPlannerBase):
         self.action_key = action_key
         if horizon < 1:
             raise PlanningError(f"horizon must be >= 1, got {horizon}")
-        self.objective, self.horizon = objective, int(horizon)
+        self._store_objective(objective)
+        self.horizon = int(horizon)
         self.num_candidates, self.chunk_size = int(num_candidates), int(chunk_size)
         self.dtype, self.warm_start, self.vfs_key = dtype, warm_start, vfs_key
         self.switch_penalty, self.sticky = float(switch_penalty), float(sticky)
@@ -122,9 +123,15 @@ class SkillSequencePlanner(MPCPlannerBase):
             objective: ``traj [*, T, k] -> score [*]``; its ``horizon`` is checked against the planner's.
             choices: ``[m]`` or ``[B, m]`` action indices, or ``None`` (every action).
         """
-        self.objective = objective
+        self._store_objective(objective)
         self._check_horizon(self.horizon)
         self.set_choices(choices)
+
+    def _store_objective(self, objective) -> None:
+        # a plain attribute, not a child module: objectives may be modules (the STL scoring core) or
+        # plain callables, and one replaces the other in set_objective
+        self._modules.pop("objective", None)
+        object.__setattr__(self, "objective", objective)
 
     def set_choices(self, choices: torch.Tensor | None) -> None:
         """Restricts the search to ``choices`` (see the class docstring); ``None``: every action."""
@@ -153,14 +160,21 @@ class SkillSequencePlanner(MPCPlannerBase):
     def rollout(self, z0: torch.Tensor, seqs: torch.Tensor) -> torch.Tensor:
         """Predicted trajectories: ``z0 [B, k]``, ``seqs [B, N, H]`` (choice indices) -> ``[B, N, H + 1, k]``
         (float32)."""
-        B, N, H = seqs.shape
         actions = self.to_actions(seqs)
+        return self.rollout_actions(z0, lambda t: torch.nn.functional.one_hot(actions[..., t], self.n_actions),
+                                    seqs.shape)
+
+    def rollout_actions(self, z0: torch.Tensor, action_at, shape) -> torch.Tensor:
+        """The model env's rollout from ``z0 [B, k]`` for the actions ``action_at(t) [B, N, n]``
+        (one-hot, or relaxed: any weights over the ``n`` actions), ``shape = (B, N, H)``:
+        ``[B, N, H + 1, k]`` (float32). Differentiable where grad mode is on (the gradient planner)."""
+        B, N, H = shape
         td = self.env.reset(TensorDict({self.vfs_key: z0[:, None].expand(B, N, self.vfs_dim).contiguous()}, [B, N]))
         traj = [td[self.vfs_key]]
         ctx = torch.autocast(z0.device.type, dtype=self.dtype) if self.dtype is not None else contextlib.nullcontext()
         with ctx:
             for t in range(H):
-                td[self.env.action_key] = torch.nn.functional.one_hot(actions[..., t], self.n_actions)
+                td[self.env.action_key] = action_at(t)
                 td = self.env.step(td)["next"]
                 traj.append(td[self.vfs_key])
         return torch.stack(traj, -2).float()

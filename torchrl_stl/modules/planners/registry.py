@@ -117,6 +117,7 @@ def call_factory(factory: Callable, env, objective, **options):
 def _register_builtins() -> None:
     from .cem import CategoricalCEMPlanner
     from .exhaustive import ExhaustivePlanner
+    from .gradient import GradientPlanner
     from .mppi import CategoricalMPPIPlanner
     from .random_shooting import RandomShootingPlanner
 
@@ -124,6 +125,7 @@ def _register_builtins() -> None:
     register_planner("cem", planner_factory(CategoricalCEMPlanner))
     register_planner("mppi", planner_factory(CategoricalMPPIPlanner))
     register_planner("exhaustive", planner_factory(ExhaustivePlanner, ignore=("batch", "iterations")))
+    register_planner("grad", planner_factory(GradientPlanner, ignore=("batch", "iterations")))
 
 
 _register_builtins()
