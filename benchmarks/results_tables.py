@@ -105,6 +105,7 @@ def maniskill(prefix: str = "ms_") -> int:
 
 ROBOT_ROWS = (  # (file prefix, label): the "robot does what the formula says" table
     ("gt_default_shield05", "**default**: reach-avoid options, formula's avoid sets, shield 0.5, cem 4k, open"),
+    ("gt_grad", "default with the gradient planner (--planner grad: 100 restarts x 10 Adam steps)"),
     ("gt_default", "default without the shield"),
     ("gt_default_closed", "default without the shield, closed loop"),
     ("gt_search", "default without the shield, the planner picks avoid sets"),

@@ -63,7 +63,7 @@ class EvaluateConfig(PlanningOptions):
         task: ``phi1``, ``phi2``, ``phi3`` or a template over roles i, j, k.
         episodes: episodes (random layouts and colours).
         planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, ``exhaustive`` (all ``k ** H``
-            sequences: small horizons only), a name added with
+            sequences: small horizons only), ``grad`` (gradient ascent on relaxed sequences), a name added with
             :func:`~torchrl_stl.modules.planners.register_planner`, or ``vfs`` (the paper's VFS
             baseline: random shooting on the MSE to a reference trajectory). ``None``: the default setting's (:data:`DEFAULT_SETTING`,
             or :data:`PAPER_SETTING` with ``paper``).
