@@ -32,7 +32,7 @@ from torchrl_stl.envs import VFSWorldModelEnv, ZoneEnv  # noqa: E402
 from torchrl_stl.modules.planners import PLANNERS  # noqa: E402
 from torchrl_stl.recipes.evaluate import DEFAULT_SETTING  # noqa: E402
 from torchrl_stl.recipes.loading import load_dynamics, load_skills, option_choices, option_setup, resolve  # noqa: E402
-from torchrl_stl.tasks import ROLES, RoleSTLObjective, implied_avoid, make_task  # noqa: E402
+from torchrl_stl.tasks import RoleSTLObjective, make_task  # noqa: E402
 
 
 def bare_forward(net, n_rows: int, H: int, dtype, chunk: int) -> float:
@@ -88,17 +88,16 @@ def budget_curves(skills, dynamics, budgets, n_starts: int, H: int, seed: int, d
 
 def default_problem(skills, options, avoid_mode, task_name: str, n_starts: int, H: int, seed: int):
     """Start VFS of ``n_starts`` random layouts, random role colours, the role objective and the
-    option choices of the default setting (the formula's avoid sets), as ``evaluate`` builds them."""
+    option choices of the default setting (the avoid sets the formula scopes to each goal), as
+    ``evaluate`` builds them."""
     g = torch.Generator().manual_seed(seed)
     env = ZoneEnv([n_starts], goal=None, seed=seed, **skills.meta.get("env", {}))
     z0 = skills.values(env.reset()["observation"]).detach()
     assign = torch.stack([torch.randperm(skills.k, generator=g)[:3] for _ in range(n_starts)])
     task = make_task(task_name, horizon=H, eps_reach=resolve(None, skills, "eps_reach"),
                      eps_avoid=resolve(None, skills, "eps_avoid"))
-    mask = torch.zeros(n_starts, skills.k, dtype=torch.bool)
-    for r in implied_avoid(task.formula):
-        mask[torch.arange(n_starts), assign[:, ROLES.index(r)]] = True
-    return z0, RoleSTLObjective(task.formula, assign), option_choices(options, avoid_mode, mask)
+    return z0, RoleSTLObjective(task.formula, assign), option_choices(options, avoid_mode, task.formula,
+                                                                      assignment=assign)
 
 
 def grad_vs_cem(skills, budgets, n_starts: int, seeds, H: int, iterations: int, dynamics=None) -> dict:
