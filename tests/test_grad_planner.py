@@ -7,15 +7,22 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tensordict import TensorDict
-
 from mocks import SyntheticDynamics
 from stl_reference import rho
 from strategies import SIGNALS, formulas, signals_batch
+from tensordict import TensorDict
+
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
-    PLANNERS, CategoricalCEMPlanner, ExhaustivePlanner, GradientPlanner, PlanningError, RandomShootingPlanner,
-    ReferenceMSEObjective, STLObjective, planner_names,
+    PLANNERS,
+    CategoricalCEMPlanner,
+    ExhaustivePlanner,
+    GradientPlanner,
+    PlanningError,
+    RandomShootingPlanner,
+    ReferenceMSEObjective,
+    STLObjective,
+    planner_names,
 )
 from torchrl_stl.objectives import STLRobustnessLoss
 from torchrl_stl.recipes.cli import main

@@ -8,7 +8,8 @@ templates (:class:`~torchrl_stl.tasks.RoleSTLObjective`) and the loss
 
 from __future__ import annotations
 
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -91,7 +92,7 @@ class STLRobustnessModule(TensorDictModuleBase):
         """High-level steps the signal must cover (``T - 1``; ``math.inf`` if unbounded)."""
         return self.formula.horizon
 
-    def with_approx(self, approx: Approx, temperature: float | None = None) -> "STLRobustnessModule":
+    def with_approx(self, approx: Approx, temperature: float | None = None) -> STLRobustnessModule:
         """The same formula, channel binding and keys under other semantics (e.g. the smooth one
         of a gradient-based planner, next to the hard one it is judged by).
 

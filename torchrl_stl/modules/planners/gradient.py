@@ -171,7 +171,7 @@ class GradientPlanner(SkillSequencePlanner):
             with torch.enable_grad():
                 w = self.relax(logits)
                 act = w @ hot  # [B, R, H, n]
-                traj = self._with_prefix(self.rollout_actions(z0, lambda t: act[:, :, t], (B, R, H)), prefix)
+                traj = self._with_prefix(self.rollout_actions(z0, lambda t, a=act: a[:, :, t], (B, R, H)), prefix)
                 loss = self.loss_module(TensorDict({key: traj}, [B, R]))["loss_stl"]
                 if self.switch_penalty:
                     loss = loss + self.switch_penalty * self.expected_switches(w)
