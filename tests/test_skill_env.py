@@ -150,3 +150,28 @@ def test_shield_retreats_when_an_avoided_value_dominates(env_cls):
             want = skills.act(obs[b : b + 1], goal[b : b + 1])[0]
         assert torch.allclose(got[b], want, atol=1e-6), b
     assert 0 < retreats < 64
+
+
+def test_shield_gets_the_robot_out_of_an_avoided_zone_whatever_the_values():
+    """Inside an avoided zone the shield retreats even when no value exceeds its threshold
+    (values that dip under it inside would hand the robot back to a policy that pushes it in)."""
+    from torchrl_stl.assets import default_skills_path
+
+    skills = SkillLibrary.load(default_skills_path(paper=True))
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([8], goal=None, max_steps=None, seed=3)
+    env = SkillEnv(low, skills, tau=1, options=opts, shield=1.0)  # no value ever exceeds 1
+    td = env.reset()
+    colour = torch.arange(8) % 4
+    inside_at = td["zone_pos"][torch.arange(8), colour, 0] + 0.1
+    td = env.reset(td.select("zone_pos").set("robot_pos", inside_at), set_state=True)
+    assert bool(td["inside"][torch.arange(8), colour].all())
+    goal = (colour + 1) % 4
+    option = torch.tensor([opts.index(int(g), [int(c)]) for g, c in zip(goal, colour)])
+    got = env._low_action(td, opts.goal_onehot(option), opts.avoid_mask(option))
+    want = low.retreat_action(td, torch.nn.functional.one_hot(colour, 4))
+    assert torch.allclose(got, want)
+    # outside every avoided zone the same shield leaves the policy alone
+    free = env.reset()
+    got = env._low_action(free, opts.goal_onehot(option), opts.avoid_mask(option))
+    assert torch.allclose(got, skills.act(free["observation"], opts.goal_onehot(option)), atol=1e-6)

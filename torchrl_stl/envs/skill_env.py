@@ -50,7 +50,8 @@ class SkillEnv(EnvBase):
             avoid sets need reach-avoid skills (``skills.avoid_conditioned``) or a ``shield``.
         shield: a value shield (GCRL-LTL's rule), for skills that do not avoid by themselves or as
             a last resort over reach-avoid skills: while the reach value of an avoided colour
-            exceeds both ``shield`` and the goal's value, the option retreats from that colour instead
+            exceeds both ``shield`` and the goal's value, or the robot is inside a zone of an avoided
+            colour, the option retreats from that colour instead
             of acting: the low-level env's ``retreat_action(tensordict, colors)`` where it has one
             (ZoneEnv: straight away from the nearest zone of the colour), else the negated action of
             the colour's reach skill.
@@ -177,10 +178,14 @@ class SkillEnv(EnvBase):
         if self.shield is not None:
             v = self.skills.values(obs)
             threat = torch.where(avoid > 0.5, v, torch.full_like(v, -1.0))
-            worst = threat.argmax(-1)
             v_goal = (v * goal).sum(-1)
             unsafe = threat.amax(-1) > torch.clamp(v_goal, min=self.shield)
-            worst = torch.nn.functional.one_hot(worst, self.k).to(obs.dtype)
+            # inside an avoided zone the robot always gets out, whatever the values say (values
+            # that dip under the threshold inside would otherwise hand the robot back to a policy
+            # that pushes it in again)
+            trapped = low["inside"] & (avoid > 0.5) if "inside" in low.keys() else torch.zeros_like(avoid, dtype=torch.bool)
+            unsafe = unsafe | trapped.any(-1)
+            worst = torch.nn.functional.one_hot((threat + 2.0 * trapped).argmax(-1), self.k).to(obs.dtype)
             if getattr(self.env, "retreat_action", None) is not None:
                 retreat = self.env.retreat_action(low, worst)
             else:
