@@ -17,9 +17,8 @@ import os
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
-from torchrl.envs import EnvBase
-
 from ._specs import done_spec
+from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "register", "make_maniskill_env",
            "ManiSkillZonesEnv"]
@@ -100,13 +99,10 @@ def register() -> None:
                 for j in range(len(ZONE_COLORS)):
                     for _ in range(200):
                         cand = zlo + torch.rand(b, 64, 2) * (zhi - zlo)
-                        ok = (cand - cube[:, None]).norm(dim=-1) >= self.cube_clear
-                        if j:
-                            ok &= (torch.cdist(cand, placed[:, :j]) >= self.zone_sep).all(-1)
-                        if bool(ok.any(-1).all()):
+                        chosen, found = first_clear(cand, cube, self.cube_clear, placed[:, :j], self.zone_sep)
+                        if bool(found.all()):
                             break
-                    first = ok.to(torch.int8).argmax(-1)
-                    placed[:, j] = cand[torch.arange(b), first]
+                    placed[:, j] = chosen
                 q = euler2quat(0, np.pi / 2, 0)
                 for j, zone in enumerate(self.zones):
                     xyz = torch.zeros(b, 3)
@@ -181,7 +177,7 @@ ON_TABLE_Z = 0.02 + 5e-3  # cube centre height below which it counts as on the t
 ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
 
 
-class ManiSkillZonesEnv(EnvBase):
+class ManiSkillZonesEnv(ZoneTaskEnv):
     """TorchRL env over ``PushCubeToZones-v1``, batch ``[num_envs]``, keys mirroring ZoneEnv's.
 
     Keys: ``"observation"`` (see ``obs``), ``"goal"`` (one-hot ``[N, 4]``, goal-conditioned modes),
@@ -233,11 +229,8 @@ class ManiSkillZonesEnv(EnvBase):
         self.raw = self._env.unwrapped
         device = self.raw.device
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.colors = ZONE_COLORS
-        self.num_colors = len(self.colors)
-        if goal is not None and goal != "random" and goal not in self.colors:
-            raise ValueError(f"goal must be None, 'random' or one of {self.colors}, got {goal!r}")
-        self.goal, self._seed, self.obs_mode, self.action_scale = goal, seed, obs, float(action_scale)
+        self._init_goal(goal, ZONE_COLORS)
+        self._seed, self.obs_mode, self.action_scale = seed, obs, float(action_scale)
         self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
         raw_obs, _ = self._env.reset(seed=seed)
         self.obs_dim = SHARED_DIM + ZONE_BLOCK * self.num_colors if obs == "features" else raw_obs.shape[-1]
@@ -265,22 +258,10 @@ class ManiSkillZonesEnv(EnvBase):
         self.done_spec = done_spec(B, device)
         self._goal = self._draw_goal(num_envs)
 
-    @property
-    def goal_conditioned(self) -> bool:
-        return self.goal is not None
-
     def config(self) -> dict:
         """Keyword arguments that rebuild this env's observation and action semantics."""
         return {"obs": self.obs_mode, "action_scale": self.action_scale, "control": self.control,
                 "push_height": self.push_height}
-
-    def _draw_goal(self, n: int) -> torch.Tensor:
-        C = len(self.colors)
-        if self.goal == "random":
-            g = torch.randint(C, (n,), generator=self.rng)
-        else:
-            g = torch.full((n,), self.colors.index(self.goal) if self.goal else 0)
-        return torch.nn.functional.one_hot(g, C).float().to(self.device)
 
     def _set_seed(self, seed: int | None) -> None:
         self._seed = seed
@@ -356,11 +337,10 @@ class ManiSkillZonesEnv(EnvBase):
         out = self._observe(obs, info)
         B = self.batch_size
         if self.goal_conditioned:
-            reached = (out["inside"] & (self._goal > 0.5)).any(-1, keepdim=True)
+            reached = goal_outcome(out["inside"], self._goal)
         else:
             reached = torch.zeros((*B, 1), dtype=torch.bool, device=self.device)
-        trunc = torch.as_tensor(truncated, device=self.device).reshape(*B, 1) & ~reached
-        out.update(reward=reached.float(), terminated=reached, truncated=trunc, done=reached | trunc)
+        out.update(self._outcome(reached, reached.float(), torch.as_tensor(truncated, device=self.device).reshape(*B, 1)))
         return TensorDict(out, batch_size=B, device=self.device)
 
     def set_goal(self, goal: torch.Tensor) -> None:

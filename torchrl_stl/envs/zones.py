@@ -14,9 +14,8 @@ from typing import Literal, Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
-from torchrl.envs import EnvBase
-
 from ._specs import done_spec
+from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
 __all__ = ["ZoneEnv", "ZoneConstants", "ZONE_COLORS", "pseudo_lidar", "yaw_rate"]
 
@@ -96,7 +95,7 @@ def pseudo_lidar(
     return hit.amax(-2)
 
 
-class ZoneEnv(EnvBase):
+class ZoneEnv(ZoneTaskEnv):
     """The zones navigation benchmark (Point robot, coloured zones, pseudo-lidar), batched.
 
     Args:
@@ -155,7 +154,7 @@ class ZoneEnv(EnvBase):
     batch_locked = False
     _supports_set_state = True
     position_key = "robot_pos"  # what the tasks move into the zones
-    zone_radius = 0.25
+    zone_radius = C.zone_radius
 
     def __init__(
         self,
@@ -178,15 +177,13 @@ class ZoneEnv(EnvBase):
         seed: int | None = None,
     ):
         super().__init__(device=device, batch_size=torch.Size(batch_size))
-        self.colors = tuple(colors)
-        if goal is not None and goal != "random" and goal not in self.colors:
-            raise ValueError(f"goal must be None, 'random' or one of {self.colors}, got {goal!r}")
+        self._init_goal(goal, colors)
         if yaw_model not in ("table", "linear"):
             raise ValueError(f"yaw_model must be 'table' or 'linear', got {yaw_model!r}")
         if num_bins < 3:
             raise ValueError("num_bins must be >= 3")
         self.num_bins, self.zones_per_color = int(num_bins), int(zones_per_color)
-        self.goal, self.max_steps, self.step_penalty = goal, max_steps, float(step_penalty)
+        self.max_steps, self.step_penalty = max_steps, float(step_penalty)
         if goal_reward not in ("reach", "stay"):
             raise ValueError(f"goal_reward must be 'reach' or 'stay', got {goal_reward!r}")
         self.goal_reward, self.stay_reward = goal_reward, float(stay_reward)
@@ -198,7 +195,6 @@ class ZoneEnv(EnvBase):
             raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
         self.avoid, self.avoid_prob = avoid, float(avoid_prob)
         self.yaw_model, self.magnetometer, self.lidar_gain = yaw_model, bool(magnetometer), float(lidar_gain)
-        self.num_colors = len(self.colors)
         self.agent_dim = 7 if magnetometer else 5
         self.obs_dim = self.agent_dim + self.num_colors * self.num_bins
         self._obs_scale = torch.tensor(C.obs_scale, device=self.device)
@@ -206,10 +202,6 @@ class ZoneEnv(EnvBase):
         self._set_seed(seed)
 
     # ----- specs --------------------------------------------------------------------------------
-    @property
-    def goal_conditioned(self) -> bool:
-        return self.goal is not None
-
     def _make_specs(self) -> None:
         B, dev = self.batch_size, self.device
         nc, nz = self.num_colors, self.zones_per_color
@@ -275,12 +267,8 @@ class ZoneEnv(EnvBase):
                 failed = torch.zeros(m, dtype=torch.bool, device=self.device)
                 for j in range(nc * nz):
                     cand = self._uniform((m, K, 2), C.zone_init)
-                    ok = (cand - r[:, None]).norm(dim=-1) >= C.robot_sep
-                    if j:
-                        ok &= (torch.cdist(cand, placed[:, :j]) >= C.zone_sep).all(-1)
-                    first = ok.to(torch.int8).argmax(-1)
-                    placed[:, j] = cand[torch.arange(m), first]
-                    failed |= ~ok.any(-1)
+                    placed[:, j], found = first_clear(cand, r, C.robot_sep, placed[:, :j], C.zone_sep)
+                    failed |= ~found
                 out_z[todo] = placed
                 if robot is None:
                     out_r[todo] = r
@@ -352,13 +340,6 @@ class ZoneEnv(EnvBase):
         out = TensorDict(state, batch_size=[flat], device=self.device)
         return out.reshape(shape)
 
-    def _draw_goal(self, n: int) -> torch.Tensor:
-        if self.goal == "random":
-            g = torch.randint(self.num_colors, (n,), generator=self.rng, device=self.device)
-        else:
-            g = torch.full((n,), self.colors.index(self.goal), device=self.device)
-        return torch.nn.functional.one_hot(g, self.num_colors).to(torch.float32)
-
     def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
         draw = torch.rand(goal.shape, generator=self.rng, device=self.device) < self.avoid_prob
         return (draw & (goal < 0.5)).to(torch.float32)
@@ -407,7 +388,7 @@ class ZoneEnv(EnvBase):
         if self.goal_conditioned:
             goal = tensordict["goal"]
             state["goal"] = goal
-            at_goal = (state["inside"] & (goal > 0.5)).any(-1, keepdim=True)
+            at_goal = goal_outcome(state["inside"], goal)
             if self.goal_reward == "reach":
                 reached = at_goal
                 reward = at_goal.to(torch.float32) - self.step_penalty * (~at_goal).to(torch.float32)
@@ -423,11 +404,8 @@ class ZoneEnv(EnvBase):
         else:
             reached = torch.zeros((*steps.shape, 1), dtype=torch.bool, device=self.device)
             reward = torch.zeros((*steps.shape, 1), device=self.device)
-        if self.max_steps is None:
-            truncated = torch.zeros_like(reached)
-        else:
-            truncated = (steps >= self.max_steps)[..., None] & ~reached
-        state.update(reward=reward, terminated=reached, truncated=truncated, done=reached | truncated)
+        time_out = torch.zeros_like(reached) if self.max_steps is None else (steps >= self.max_steps)[..., None]
+        state.update(self._outcome(reached, reward, time_out))
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:

@@ -1,0 +1,104 @@
+"""What the zone-task envs share: goal colours, the reach outcome, and the layout sampler's test.
+
+:class:`ZoneTaskEnv` is the base of :class:`~torchrl_stl.envs.ZoneEnv` and
+:class:`~torchrl_stl.envs.maniskill.ManiSkillZonesEnv`: a robot (or a cube) that is ``"inside"``
+zones of named colours, a goal colour (``None``, ``"random"`` per episode or a fixed name), reward
+1 and termination on entering a zone of the goal colour, truncation at a time limit.
+:func:`first_clear` is the candidate test of both layout rejection samplers.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torchrl.envs import EnvBase
+
+__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear"]
+
+
+def check_goal(goal: str | None, colors: Sequence[str]) -> None:
+    """``ValueError`` unless ``goal`` is ``None``, ``"random"`` or one of ``colors``."""
+    if goal is not None and goal != "random" and goal not in colors:
+        raise ValueError(f"goal must be None, 'random' or one of {tuple(colors)}, got {goal!r}")
+
+
+def goal_outcome(inside: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """Whether the tracked body is in a zone of the goal colour.
+
+    Args:
+        inside: ``[*B, C]`` bool, in a zone of each colour.
+        goal: ``[*B, C]`` one-hot goal colour.
+
+    Returns:
+        ``[*B, 1]`` bool.
+
+    Examples:
+        >>> goal_outcome(torch.tensor([[True, False]]), torch.tensor([[0.0, 1.0]]))
+        tensor([[False]])
+    """
+    return (inside & (goal > 0.5)).any(-1, keepdim=True)
+
+
+def first_clear(cand: torch.Tensor, anchor: torch.Tensor, anchor_sep: float, placed: torch.Tensor | None,
+                sep: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first candidate position at least ``anchor_sep`` from ``anchor`` and ``sep`` from every
+    position ``placed`` so far: one round of a layout rejection sampler.
+
+    Args:
+        cand: ``[b, K, 2]`` candidate positions per row.
+        anchor: ``[b, 2]`` (the robot, or the cube).
+        anchor_sep: the least distance to the anchor.
+        placed: ``[b, j, 2]`` positions already placed, or ``None`` (none yet).
+        sep: the least distance between placed positions.
+
+    Returns:
+        ``(chosen [b, 2], found [b])``: where no candidate is clear, ``chosen`` is the first one and
+        ``found`` is ``False``.
+    """
+    ok = (cand - anchor[:, None]).norm(dim=-1) >= anchor_sep
+    if placed is not None and placed.shape[1]:
+        ok &= (torch.cdist(cand, placed) >= sep).all(-1)
+    first = ok.to(torch.int8).argmax(-1)
+    return cand[torch.arange(cand.shape[0]), first], ok.any(-1)
+
+
+class ZoneTaskEnv(EnvBase):
+    """Base of the zone-task envs: colours, a goal colour, and the outcome of a step.
+
+    A subclass sets ``colors`` (and calls :meth:`_init_goal`), keeps a ``torch.Generator`` ``rng``
+    for the goal draws, and builds its step from :meth:`_outcome`.
+
+    Attributes:
+        position_key: the state key of the body the tasks move into the zones.
+        zone_radius: the zones' radius (metres).
+    """
+
+    position_key = "robot_pos"
+    zone_radius = 0.25
+
+    def _init_goal(self, goal: str | None, colors: Sequence[str]) -> None:
+        check_goal(goal, colors)
+        self.colors = tuple(colors)
+        self.num_colors = len(self.colors)
+        self.goal = goal
+
+    @property
+    def goal_conditioned(self) -> bool:
+        """Whether the env has a goal colour (reward and termination on reaching it)."""
+        return self.goal is not None
+
+    def _draw_goal(self, n: int) -> torch.Tensor:
+        """``n`` one-hot goals ``[n, C]`` (float32, on the env's device): drawn from ``rng`` for
+        ``goal="random"``, else the fixed colour (colour 0 without a goal)."""
+        if self.goal == "random":
+            g = torch.randint(self.num_colors, (n,), generator=self.rng, device=self.rng.device)
+        else:
+            g = torch.full((n,), self.colors.index(self.goal) if self.goal else 0, device=self.rng.device)
+        return torch.nn.functional.one_hot(g, self.num_colors).to(device=self.device, dtype=torch.float32)
+
+    def _outcome(self, reached: torch.Tensor, reward: torch.Tensor, time_out: torch.Tensor) -> dict:
+        """The step's ``reward``, ``terminated`` (``reached``), ``truncated`` (``time_out`` unless
+        reached) and ``done``, each ``[*B, 1]``."""
+        truncated = time_out & ~reached
+        return {"reward": reward, "terminated": reached, "truncated": truncated, "done": reached | truncated}
