@@ -22,7 +22,7 @@ from tensordict import TensorDict
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchrl_stl.envs import ZoneEnv  # noqa: E402
-from torchrl_stl.recipes.skills_cli import load_skills  # noqa: E402
+from torchrl_stl.recipes.loading import load_skills  # noqa: E402
 
 
 @torch.no_grad()

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 
 
 def run(capsys, *argv):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 
 FORMULA = "F[0,3] (red > 0.9)"
 CASES = [

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from strategies import formulas
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 
 # name -> (files to create {name: bytes | callable(path)}, argv (with {d} = the folder), fragment of the message)
 CASES = {
@@ -149,7 +149,7 @@ def test_deep_formulas_through_the_cli(text, tmp_path, capsys):
 
 
 def run_cli(*argv):
-    code = "import sys; from torchrl_stl.recipes.cli import main; sys.exit(main())"
+    code = "import sys; from torchrl_stl.cli import main; sys.exit(main())"
     return subprocess.run([sys.executable, "-c", code, "formula", *argv],
                           capture_output=True, text=True, timeout=300)
 

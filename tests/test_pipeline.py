@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from torchrl_stl.metrics import episode_metrics, inside_zones, visited_in_order
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 from torchrl_stl.tasks import RoleSTLObjective, make_task
 

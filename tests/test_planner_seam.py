@@ -14,7 +14,7 @@ from torchrl_stl.modules.planners import (
     PLANNERS, CategoricalMPPIPlanner, Plan, Planner, RandomShootingPlanner, STLObjective, check_planner,
     planner_names, register_planner,
 )
-from torchrl_stl.recipes.cli import build_parser, main
+from torchrl_stl.cli import build_parser, main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate, make_planner
 from torchrl_stl.recipes.loading import load_dynamics, load_skills, make_skill_env, option_setup
 

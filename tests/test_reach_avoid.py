@@ -176,7 +176,7 @@ def test_shipped_reach_avoid_skills_meet_their_manifest():
 
 
 def _evaluate(capsys, tmp_path, *extra):
-    from torchrl_stl.recipes.cli import main
+    from torchrl_stl.cli import main
 
     js = tmp_path / "e.json"
     code = main(["evaluate", "--task", "phi1", "--episodes", "2", "--candidates", "8", "--horizon", "3", "--tau", "5",

@@ -1,4 +1,4 @@
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

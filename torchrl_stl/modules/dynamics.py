@@ -11,12 +11,14 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from ..errors import UserError
+
 from .skills import git_commit
 
 __all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]
 
 
-class DynamicsCheckpointError(ValueError):
+class DynamicsCheckpointError(UserError, ValueError):
     """A missing, corrupt or incompatible dynamics checkpoint."""
 
 

@@ -20,12 +20,14 @@ from torchrl.data import Bounded
 from torchrl.envs import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from ..errors import UserError
+
 __all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit"]
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
 
-class SkillCheckpointError(ValueError):
+class SkillCheckpointError(UserError, ValueError):
     """A missing, corrupt or incompatible skill checkpoint."""
 
 

@@ -47,9 +47,13 @@ from typing import Callable
 
 import torch
 from tensordict import TensorDict
+from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
+from tqdm.auto import tqdm
 
+from ..envs.registry import spec_of
 from ..modules.options import OptionSet
-from .loading import default_options
+from .loading import default_options, load_skills, make_skill_env, resolve_defaults
+from .runlock import RunLock
 
 __all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection"]
 
@@ -130,8 +134,6 @@ def open_buffer(path: Path, batch_size: int = 256):
     Raises:
         FileNotFoundError: ``path`` holds no dumped buffer.
     """
-    from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
-
     path = Path(path)
     if not (path / "buffer_metadata.json").exists():
         raise FileNotFoundError(f"no replay buffer in {path}")
@@ -149,8 +151,6 @@ def _write_buffer(path: Path, data: TensorDict) -> None:
     (the previous one moves to ``<name>.old/`` until the new one is in place), so a kill at any
     point leaves either the previous or the new buffer readable (:func:`_buffer_dir`).
     """
-    from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
-
     path = Path(path)
     tmp, scratch, old = (path.with_name(path.name + s) for s in (".tmp", ".tmp_scratch", ".old"))
     for p in (tmp, scratch):  # leftovers of a killed write would make the memmaps "already exist"
@@ -426,150 +426,103 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
             call without ``resume``; ``resume`` with other settings than the interrupted call's.
         RunLockError: another live run is writing ``out``.
     """
-    from tqdm.auto import tqdm
-
-    from .loading import load_skills, make_skill_env, resolve
-    from .runlock import RunLock
-
     note = note or log.warning
     if cfg.transitions < 1 or cfg.horizon < 1 or cfg.num_envs < 1:
         raise ValueError(f"transitions, horizon and num_envs must be positive (got {cfg.transitions}, "
                          f"{cfg.horizon}, {cfg.num_envs})")
-    torch.set_num_threads(cfg.threads)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: not a folder")
     existed = out.is_dir() and any(out.iterdir())
     with RunLock(out, command="collect", note=note):
         skills = load_skills(cfg.skills, env=cfg.env)
-        env_name = skills.meta.get("env_name", "zones")
-        cfg = dataclasses.replace(cfg, tau=resolve(cfg.tau, skills, "tau"),
-                                  on_reach=resolve(cfg.on_reach, skills, "on_reach"),
-                                  num_envs=cfg.num_envs if env_name == "zones" else 1)
+        spec = spec_of(skills)
+        cfg = dataclasses.replace(resolve_defaults(cfg, skills, ("tau", "on_reach")),
+                                  num_envs=1 if spec.one_simulator else cfg.num_envs)
         options = default_options(skills)
         meta = json.loads((out / "meta.json").read_text()) if (out / "meta.json").exists() else {"calls": []}
-        prog = _read_progress(out)
-        finished = []
-        if prog is not None and prog.get("call", 0) < len(meta["calls"]):
-            prog = None  # killed after meta.json was written: that call is complete, only its marker is left
-            (out / PROGRESS).unlink()
-            finished.append(PROGRESS)
-            if (out / PARTS).exists():
-                _rmtree(out / PARTS)
-                finished.append(f"{PARTS}/")
-        _clean_leftovers(out, prog, note, finished)
-        this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog is not None, "nothing_to_do": False}
-        if prog is not None and not resume:
-            raise ValueError(f"{out} holds an interrupted collection ({_done_text(prog)}); finish it with "
-                             f"`torchrl-stl collect --resume --out {out}`, or collect into another folder")
-        if resume and prog is None:
-            if "k" in meta:
-                note(f"--resume: {out} holds a complete dataset ({meta['transitions']} transitions, "
-                     f"{len(meta['calls'])} call(s)) and no interrupted collection; nothing to collect "
-                     f"(run without --resume to add more)")
-                return {**meta, "this_run": {**this_run, "nothing_to_do": True}}
-            note(f"--resume: no collection to resume in {out}{' (empty)' if not existed else ''}; starting fresh")
-        if "k" in meta:
-            _check_compatible(out, meta, skills, options, cfg)
-        if prog is not None:
-            _same_call(cfg, prog)
-            if prog["skill_names"] != list(skills.names) or OptionSet.from_config(prog["options"]) != options:
-                raise ValueError(f"--resume: the interrupted collection in {out} used other skills or options")
-            prog["sessions"] += 1
-            left = prog["episodes"] - prog["episodes_done"]
-            note(f"resuming the collection in {out}: {_done_text(prog)}; "
-                 + (f"collecting the remaining {left} episodes" if left else "writing the dataset"))
-        else:
-            n_eps = -(-cfg.transitions // cfg.horizon)
-            call = len(meta["calls"])
-            prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": env_name,
-                    "skill_names": list(skills.names), "options": options.config(),
-                    "seed0": cfg.seed + 1000 * call, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
-                    "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
-                    "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
-            _write_json_atomic(out / PROGRESS, prog)
-        n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
-        t0, wall0 = time.perf_counter(), prog["wall_s"]
-        bar = tqdm(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
-                   disable=not progress)
-        env = None
-        try:
-            for b in range(prog["batches_done"], prog["batches"]):
-                B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-                if env is None or env_name == "zones":  # ManiSkill: one simulator, re-seeded per episode
-                    env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach,
-                                         options=options)
-                else:
-                    env.set_seed(seed0 + b)
-                eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
-                prog["wall_s"] = wall0 + time.perf_counter() - t0
-                _commit_batch(out, prog, b, eps)
-                this_run["added_transitions"] += B * H
-        finally:
-            bar.close()
-            if env is not None and env_name != "zones":
-                env.env.close()
-        prog["wall_s"] = wall0 + time.perf_counter() - t0
+        prog = _open_call(out, cfg, meta, skills, options, resume=resume, existed=existed, note=note)
+        if prog is None:  # nothing to do
+            return {**meta, "this_run": {"added_transitions": 0, "wall_s": 0.0, "resumed": False,
+                                         "nothing_to_do": True}}
+        this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog["sessions"] > 1, "nothing_to_do": False}
+        t0 = time.perf_counter()
+        this_run["added_transitions"] = _run_batches(out, prog, cfg, skills, options, progress=progress)
         meta = _finalize(out, prog, meta, skills, options)
         this_run["wall_s"] = time.perf_counter() - t0
         log.info("collected %d transitions in %.1f s", this_run["added_transitions"], this_run["wall_s"])
         return {**meta, "this_run": this_run}
 
 
-def add_parser(sub) -> None:
-    from .cli import add_env_argument
+def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, resume: bool, existed: bool,
+               note: Callable[[str], None]) -> dict | None:
+    """The commit marker of the call to run: the interrupted one (with ``resume``) or a new one
+    (written to ``progress.json``); ``None`` when ``resume`` finds a complete dataset and nothing
+    interrupted. Cleans what killed writes left first."""
+    prog = _read_progress(out)
+    finished = []
+    if prog is not None and prog.get("call", 0) < len(meta["calls"]):
+        prog = None  # killed after meta.json was written: that call is complete, only its marker is left
+        (out / PROGRESS).unlink()
+        finished.append(PROGRESS)
+        if (out / PARTS).exists():
+            _rmtree(out / PARTS)
+            finished.append(f"{PARTS}/")
+    _clean_leftovers(out, prog, note, finished)
+    if prog is not None and not resume:
+        raise ValueError(f"{out} holds an interrupted collection ({_done_text(prog)}); finish it with "
+                         f"`torchrl-stl collect --resume --out {out}`, or collect into another folder")
+    if resume and prog is None:
+        if "k" in meta:
+            note(f"--resume: {out} holds a complete dataset ({meta['transitions']} transitions, "
+                 f"{len(meta['calls'])} call(s)) and no interrupted collection; nothing to collect "
+                 f"(run without --resume to add more)")
+            return None
+        note(f"--resume: no collection to resume in {out}{' (empty)' if not existed else ''}; starting fresh")
+    if "k" in meta:
+        _check_compatible(out, meta, skills, options, cfg)
+    if prog is not None:
+        _same_call(cfg, prog)
+        if prog["skill_names"] != list(skills.names) or OptionSet.from_config(prog["options"]) != options:
+            raise ValueError(f"--resume: the interrupted collection in {out} used other skills or options")
+        prog["sessions"] += 1
+        left = prog["episodes"] - prog["episodes_done"]
+        note(f"resuming the collection in {out}: {_done_text(prog)}; "
+             + (f"collecting the remaining {left} episodes" if left else "writing the dataset"))
+        return prog
+    n_eps = -(-cfg.transitions // cfg.horizon)
+    call = len(meta["calls"])
+    prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": spec_of(skills).name,
+            "skill_names": list(skills.names), "options": options.config(),
+            "seed0": cfg.seed + 1000 * call, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
+            "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
+            "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
+    _write_json_atomic(out / PROGRESS, prog)
+    return prog
 
-    p = sub.add_parser("collect", help="collect VFS transitions with random skills (replay buffer on disk)",
-                       description="Collect VFS transitions with random options into a dataset folder (extended "
-                       "if it exists). Batches are committed as they finish; after a kill, --resume finishes the "
-                       "interrupted collection with its own settings.")
-    p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
-    p.add_argument("--resume", action="store_true",
-                   help="finish the collection interrupted in --out (its own settings; starts fresh if there is none)")
-    p.add_argument("--transitions", type=int, help=f"transitions to add (default {CollectConfig.transitions})")
-    p.add_argument("--horizon", type=int, help=f"high-level steps per episode (default {CollectConfig.horizon})")
-    p.add_argument("--num-envs", type=int, help=f"parallel envs = episodes per committed batch "
-                                                f"(default {CollectConfig.num_envs})")
-    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    add_env_argument(p, "whose shipped skills", default=None)
-    p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
-    p.add_argument("--skills", help="skill folder (default: the shipped asset)")
-    p.add_argument("--on-reach", choices=["continue", "hold"],
-                   help="what a skill does at its goal (default: the skills' own, else the env's)")
 
-    def _run(args):
-        import sys
-
-        from .cli import UserError, _shown
-        from .runlock import RunLockError
-
-        def note(msg: str) -> None:
-            print(f"torchrl-stl: {msg}", file=sys.stderr)
-
-        given = {"transitions": args.transitions, "horizon": args.horizon, "num_envs": args.num_envs,
-                 "tau": args.tau, "seed": args.seed, "skills": args.skills, "env": args.env,
-                 "on_reach": args.on_reach}
-        try:
-            prog = interrupted_collection(args.out) if args.resume and Path(args.out).is_dir() else None
-            recorded = prog["config"] if prog else {}
-            fields = {f: v if v is not None else recorded.get(f, getattr(CollectConfig, f)) for f, v in given.items()}
-            if prog and args.num_envs is None:
-                fields["num_envs"] = recorded["num_envs"]
-            cfg = CollectConfig(**fields)
-            meta = collect(cfg, args.out, resume=args.resume, note=note)
-        except (ValueError, FileNotFoundError, RunLockError) as e:
-            raise UserError(str(e)) from None
-        except OSError as e:
-            raise UserError(f"--out {_shown(args.out)}: {_shown(e.strerror or e)}") from None
-        run = meta["this_run"]
-        if run["nothing_to_do"]:
-            print(f"dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes (unchanged)")
-            return 0
-        call = meta["calls"][-1]
-        done = f"added {call['added_transitions']} transitions in {call['wall_s']:.1f} s"
-        if run["resumed"]:
-            done += f" (this run: {run['added_transitions']})"
-        print(f"{done}; dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes")
-        return 0
-
-    p.set_defaults(func=_run)
+def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, progress: bool) -> int:
+    """Runs and commits the call's remaining batches; returns the transitions added."""
+    n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
+    one_simulator = spec_of(skills).one_simulator
+    t0, wall0 = time.perf_counter(), prog["wall_s"]
+    bar = tqdm(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
+               disable=not progress)
+    env, added = None, 0
+    try:
+        for b in range(prog["batches_done"], prog["batches"]):
+            B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
+            if env is None or not one_simulator:  # ManiSkill: one simulator, re-seeded per episode
+                env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
+            else:
+                env.set_seed(seed0 + b)
+            eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
+            prog["wall_s"] = wall0 + time.perf_counter() - t0
+            _commit_batch(out, prog, b, eps)
+            added += B * H
+    finally:
+        bar.close()
+        if env is not None and one_simulator:
+            env.env.close()
+    prog["wall_s"] = wall0 + time.perf_counter() - t0
+    return added

@@ -12,6 +12,10 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
+
+from .evaluate_skills import wilson_interval
+from .plan import PlanConfig, plan_and_run, plot_episode
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES"]
 
@@ -59,94 +63,51 @@ class DemoConfig:
     plot: bool = True
 
 
-def run_demo(cfg: DemoConfig) -> dict:
-    from .evaluate_skills import wilson_interval
-    from .plan import PlanConfig, plan_and_run, plot_episode
+def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | None = None) -> dict:
+    """Plans and runs each case study of :data:`CASE_STUDIES` on ``cfg.seeds`` layouts.
 
+    Args:
+        cfg: the options.
+        on_case: called after each case as ``on_case(name, words, entry)`` (the command line prints
+            it); ``entry`` is the case's record below.
+
+    Returns:
+        ``{case name: entry}`` (also written to ``cfg.out/demo.json``): the first layout's plan
+        summary (:func:`~torchrl_stl.recipes.plan.plan_and_run` without the raw episode), its
+        ``figure`` (with ``cfg.plot``) and ``wall_s``, and over the layouts ``task_success_rate``
+        (with its 95% interval), ``verdict_agreement`` and ``per_seed``.
+    """
     if cfg.seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    closed = cfg.closed_loop if cfg.closed_loop is not None else not cfg.paper
     summary = {}
-    first = True
     for n, (name, (words, text)) in enumerate(CASE_STUDIES.items()):
         runs = []
         for r in range(cfg.seeds):
             t0 = time.perf_counter()
-            closed = cfg.closed_loop if cfg.closed_loop is not None else not cfg.paper
-            res = plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
-                                          closed_loop=closed, paper=cfg.paper, avoid=cfg.avoid,
-                                          seed=cfg.seed + n + 100 * r))
-            if first:
-                print(f"STLSP on ZoneEnv with the shipped assets ({res['planner']}, "
-                      f"{'closed' if res['closed_loop'] else 'open'} loop, avoid {res['avoid']}"
-                      f"{', paper setting' if cfg.paper else ''})\n")
-                first = False
-            runs.append(res)
+            runs.append(plan_and_run(PlanConfig(formula=text, planner=cfg.planner, candidates=cfg.candidates,
+                                                 closed_loop=closed, paper=cfg.paper, avoid=cfg.avoid,
+                                                 seed=cfg.seed + n + 100 * r)))
             if r == 0:
-                steps = max(1, int(min(res["needed_steps"], 24)))
-                print(f"{name}: {words}\n  {res['formula']}")
-                print(f"  plan {' -> '.join(res['plan'][: steps])}")
-                print(f"  robustness predicted {res['predicted_robustness']:+.3f} "
-                      f"({'satisfied' if res['predicted_robustness'] > 0 else 'violated'} on the model), realised VFS {res['realised_robustness']:+.3f}; "
-                      f"task {'SUCCESS' if res['task_success'] else 'failed'} on the physical trace "
-                      f"({time.perf_counter() - t0:.1f} s)")
-                visits = sorted(((s, n) for n, s in res["first_visit_step"].items() if s))
-                print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
-                entry = {k: v for k, v in res.items() if k not in ("episode", "skill_names", "goals")}
-                if cfg.plot:
-                    path = plot_episode(res, out / f"case_{name}.png", steps=steps, title=f"{name}: {res['formula']}")
-                    entry["figure"] = str(path)
-                    print(f"  figure {path}")
+                wall = time.perf_counter() - t0
+        res = runs[0]
+        entry = {k: v for k, v in res.items() if k not in ("episode", "skill_names", "goals")}
+        entry["wall_s"] = wall
+        if cfg.plot:
+            steps = max(1, int(min(res["needed_steps"], 24)))
+            entry["figure"] = str(plot_episode(res, out / f"case_{name}.png", steps=steps,
+                                               title=f"{name}: {res['formula']}"))
         ok = sum(x["task_success"] for x in runs)
-        agree = sum((x["predicted_robustness"] > 0) == x["task_success"] for x in runs)
-        entry["seeds"] = cfg.seeds
-        entry["task_success_rate"] = ok / cfg.seeds
-        entry["task_success_rate_ci95"] = list(wilson_interval(ok, cfg.seeds))
-        entry["verdict_agreement"] = agree / cfg.seeds
-        entry["per_seed"] = [{"seed": cfg.seed + n + 100 * r, "task_success": x["task_success"],
-                              "predicted_robustness": x["predicted_robustness"], "plan": x["plan"]}
-                             for r, x in enumerate(runs)]
-        if cfg.seeds > 1:
-            lo, hi = entry["task_success_rate_ci95"]
-            print(f"  over {cfg.seeds} layouts: task success {ok / cfg.seeds:.2f} [{lo:.2f}, {hi:.2f}], "
-                  f"verdict = outcome in {agree / cfg.seeds:.2f}")
-        print()
+        entry.update(seeds=cfg.seeds, task_success_rate=ok / cfg.seeds,
+                     task_success_rate_ci95=list(wilson_interval(ok, cfg.seeds)),
+                     verdict_agreement=sum((x["predicted_robustness"] > 0) == x["task_success"] for x in runs) / cfg.seeds,
+                     per_seed=[{"seed": cfg.seed + n + 100 * r, "task_success": x["task_success"],
+                                "predicted_robustness": x["predicted_robustness"], "plan": x["plan"]}
+                               for r, x in enumerate(runs)])
+        if on_case is not None:
+            on_case(name, words, entry)
         summary[name] = entry
     (out / "demo.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    print(f"summary: {out / 'demo.json'}")
     return summary
-
-
-def add_demo_parser(sub) -> None:
-    d = sub.add_parser("demo", help="the paper's case studies end to end on the shipped assets")
-    from .evaluate import planner_choices
-
-    d.add_argument("--planner", choices=planner_choices(),
-                   help=f"one of the registered planners ({', '.join(planner_choices())}); default: the default "
-                        f"setting's (cem)")
-    d.add_argument("--candidates", type=int)
-    loop = d.add_mutually_exclusive_group()
-    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
-                      help="re-plan after every high-level step (the default, except with --paper)")
-    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="plan once, as the paper")
-    d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
-    d.add_argument("--avoid", choices=["formula", "search", "none"], help="how the options avoid (see evaluate --help)")
-    d.add_argument("--seed", type=int, default=DemoConfig.seed)
-    d.add_argument("--seeds", type=int, default=DemoConfig.seeds,
-                   help="layouts per case; > 1 reports each case's ground-truth task success rate")
-    d.add_argument("--out", default=DemoConfig.out, help="output folder (figures, JSON)")
-    d.add_argument("--no-plot", action="store_true")
-
-    def _run(args):
-        from .cli import UserError
-
-        try:
-            run_demo(DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=args.closed_loop,
-                                paper=args.paper, avoid=args.avoid, seed=args.seed, seeds=args.seeds, out=args.out,
-                                plot=not args.no_plot))
-        except ValueError as e:
-            raise UserError(str(e)) from None
-        return 0
-
-    d.set_defaults(func=_run)

@@ -19,8 +19,25 @@ from pathlib import Path
 from typing import Sequence
 
 import torch
+from torchrl.modules.planners import MPCPlannerBase
+from tqdm.auto import tqdm
 
-__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS", "check_output_file",
+from ..envs import VFSWorldModelEnv
+from ..envs.registry import spec_of
+from ..execute import run_episodes
+from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
+                       verdict_confusion)
+from ..modules.planners import (ReferenceMSEObjective, check_planner, get_planner, planner_names,
+                                reference_trajectory)
+from ..modules.planners.protocol import implements
+from ..modules.planners.registry import call_factory, name_of
+from ..stl import parse
+from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
+from .common import check_output_path
+from .evaluate_skills import wilson_interval
+from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
+
+__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS",
            "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
 # The keys of a --trajectories file (torch.save of a dict).
@@ -122,21 +139,6 @@ def resolve_setting(cfg):
     return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
 
 
-def check_output_file(path: str | None, *, option: str = "--trajectories") -> None:
-    """Raises :class:`~torchrl_stl.recipes.cli.UserError` unless ``path`` can be written: its folder
-    exists and it is not itself a folder (``None`` passes)."""
-    from .cli import UserError
-
-    if path is None:
-        return
-    p = Path(path)
-    if p.is_dir():
-        raise UserError(f"{option} {path}: is a folder; give a file name")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise UserError(f"{option} {path}: folder {parent} does not exist")
-
-
 def save_trajectories(path: str | Path, *, robot_pos: torch.Tensor, zone_pos: torch.Tensor, colors: Sequence[str],
                       roles: torch.Tensor, tau: int, horizon: int, radius: float, task: str, formula: str) -> Path:
     """Writes the physical traces of a batch of episodes (``torch.save`` of a dict of :data:`TRAJECTORY_KEYS`).
@@ -194,10 +196,6 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
         >>> trajectories_task_success(data)["task_success_rate"], trajectories_task_success(data, radius=0.25)["task_success_rate"]
         (0.0, 1.0)
     """
-    from ..metrics import physical_robustness
-    from ..stl import parse
-    from ..tasks import ROLES
-
     r = float(data["radius"] if radius is None else radius)
     roles = torch.as_tensor(data["roles"], dtype=torch.long)
     if (roles >= 0).any():  # a role template
@@ -215,8 +213,6 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
 def planner_choices(*, baseline: bool = False) -> list[str]:
     """The ``--planner`` choices: the registered planner names
     (:func:`~torchrl_stl.modules.planners.register_planner`), and ``vfs`` with ``baseline``."""
-    from ..modules.planners import planner_names
-
     return planner_names() + (["vfs"] if baseline else [])
 
 
@@ -240,9 +236,6 @@ def make_planner(planner, env, objective, *, candidates: int, horizon: int, iter
     Returns:
         The planner (checked against :class:`~torchrl_stl.modules.planners.Planner`).
     """
-    from ..modules.planners import check_planner, get_planner
-    from ..modules.planners.registry import call_factory
-
     if isinstance(planner, str):
         factory = get_planner("rs" if planner == "vfs" else planner)
     elif callable(planner):
@@ -270,12 +263,6 @@ def resolve_planner(cfg, planner=None):
     Returns:
         ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
     """
-    from torchrl.modules.planners import MPCPlannerBase
-
-    from ..modules.planners import check_planner, get_planner
-    from ..modules.planners.protocol import implements
-    from ..modules.planners.registry import name_of
-
     if planner is None or isinstance(planner, str):
         cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
         if cfg.planner != "vfs" or not isinstance(cfg, EvaluateConfig):
@@ -291,9 +278,6 @@ def resolve_planner(cfg, planner=None):
 
 
 def _reference_for(template, assign, horizon, k, level):
-    from ..modules.planners import ReferenceMSEObjective, reference_trajectory
-    from ..tasks import ROLES
-
     refs = torch.stack([reference_trajectory([int(a[ROLES.index(r)]) for r in template.reach], horizon, k,
                                              level=level) for a in assign])
     return ReferenceMSEObjective(refs)
@@ -331,18 +315,86 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     Returns:
         The summary dict (what ``--json`` writes).
     """
-    from tqdm.auto import tqdm
+    run = _prepare(cfg, planner, skills, dynamics, skill_env)
+    cfg, skills = run.cfg, run.skills
+    g = torch.Generator().manual_seed(cfg.seed)
+    per, times, evals, kept = [], [], 0, []
+    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
+               unit="episode", disable=not progress)
+    t_start = time.perf_counter()
+    for b0 in range(0, cfg.episodes, cfg.batch):
+        B = min(cfg.batch, cfg.episodes - b0)
+        assign = torch.stack([torch.randperm(skills.k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
+        senv = run.env_for(B, b0, skill_env)
+        stl = RoleSTLObjective(run.template.formula, assign)
+        batch_planner = run.planner_for(assign, stl, B, b0)
+        ep = run_episodes(senv, batch_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+        records, roles = _score_batch(run, ep, assign, stl)
+        per.extend(records)
+        kept.append((ep.robot_pos, ep.zone_pos, roles))
+        times.extend(ep.plan_time_s)
+        evals += ep.evaluations * B
+        bar.update(B)
+    bar.close()
+    if run.shared_env is not None:
+        run.shared_env.env.close()
+    wall = time.perf_counter() - t_start
+    if cfg.trajectories:
+        robot_pos, zone_pos, roles = (torch.cat(parts) for parts in zip(*kept))
+        save_trajectories(cfg.trajectories, robot_pos=robot_pos, zone_pos=zone_pos, colors=skills.names, roles=roles,
+                          tau=cfg.tau, horizon=cfg.horizon, radius=cfg.metric_radius, task=cfg.task,
+                          formula=str(run.template.formula))
+    return _summary(run, per, times=times, evaluations=evals, wall=wall)
 
-    from ..envs import VFSWorldModelEnv
-    from ..execute import run_episodes
-    from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
-                           verdict_confusion)
-    from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
-    from .evaluate_skills import wilson_interval
-    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
-    check_output_file(cfg.trajectories)  # before the long run
-    torch.set_num_threads(1)
+@dataclass
+class _Evaluation:
+    """What :func:`evaluate` resolves once: the config, the assets, the task and how to plan."""
+
+    cfg: EvaluateConfig
+    skills: object
+    dynamics: object
+    options: object
+    template: object
+    factory: object
+    ready: object
+    baseline: bool
+    shared_env: object = None
+
+    def env_for(self, B: int, b0: int, skill_env=None):
+        """The high-level env of the batch starting at episode ``b0``: the given one, a fresh one, or
+        the one simulator every batch shares (:attr:`~torchrl_stl.envs.registry.EnvSpec.one_simulator`)."""
+        cfg = self.cfg
+        if skill_env is not None:
+            return skill_env
+        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield)
+        if not spec_of(self.skills).one_simulator:
+            return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
+        if self.shared_env is None:
+            self.shared_env = make_skill_env(self.skills, B, seed=cfg.seed * 100_003, **kw)
+        return self.shared_env
+
+    def planner_for(self, assign: torch.Tensor, stl, B: int, b0: int):
+        """The batch's planner: the ready one retargeted, or a new one from the factory."""
+        cfg, k = self.cfg, self.skills.k
+        avoid_mask = torch.zeros(B, k, dtype=torch.bool)
+        for r in [ROLES.index(r) for r in implied_avoid(self.template.formula)]:
+            avoid_mask[torch.arange(B), assign[:, r]] = True
+        objective = _reference_for(self.template, assign, cfg.horizon, k, cfg.eps_reach) if self.baseline else stl
+        choices = option_choices(self.options, cfg.avoid, avoid_mask)
+        if self.ready is not None:
+            self.ready.set_objective(objective, choices=choices)
+            return self.ready
+        dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
+        return make_planner(self.factory, VFSWorldModelEnv(self.dynamics), objective, candidates=cfg.candidates,
+                            horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0, dtype=dtype,
+                            switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
+                            chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)
+
+
+def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Evaluation:
+    """Resolves the config (setting, skill env, assets, options, the skills' defaults) and the task."""
+    check_output_path(cfg.trajectories, option="--trajectories")  # before the long run
     name = cfg.planner if planner is None else planner
     baseline = isinstance(name, str) and name == "vfs"
     cfg, factory, ready = resolve_planner(cfg, planner)
@@ -352,96 +404,51 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
             raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
-    avoid_mode = cfg.avoid
-    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
-                                                        for key in ("horizon", "tau", "metric_radius", "batch",
-                                                                    "on_reach", "eps_reach", "eps_avoid")})
+    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "batch", "on_reach", "eps_reach",
+                                         "eps_avoid"))
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    avoid_roles = [ROLES.index(r) for r in implied_avoid(template.formula)]
-    shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
-    k = skills.k
-    dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
-    g = torch.Generator().manual_seed(cfg.seed)
-    per, times, evals = [], [], 0
-    kept = {"robot_pos": [], "zone_pos": [], "roles": []}
-    unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
-    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
-               unit="episode", disable=not progress)
-    t_start = time.perf_counter()
-    for b0 in range(0, cfg.episodes, cfg.batch):
-        B = min(cfg.batch, cfg.episodes - b0)
-        assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
-        env_kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield)
-        if skill_env is not None:
-            senv = skill_env
-        elif skills.meta.get("env_name", "zones") == "zones":
-            senv = make_skill_env(skills, B, seed=cfg.seed * 100_003 + b0, **env_kw)
-        else:
-            if shared_env is None:
-                shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, **env_kw)
-            senv = shared_env
-        avoid_mask = torch.zeros(B, k, dtype=torch.bool)
-        for r in avoid_roles:
-            avoid_mask[torch.arange(B), assign[:, r]] = True
-        stl = RoleSTLObjective(template.formula, assign)
-        objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if baseline else stl
-        choices = option_choices(options, avoid_mode, avoid_mask)
-        if ready is not None:
-            ready.set_objective(objective, choices=choices)
-            batch_planner = ready
-        else:
-            batch_planner = make_planner(factory, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
-                                         horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0,
-                                         dtype=dtype, switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
-                                         chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)
-        ep = run_episodes(senv, batch_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
-        inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
-        reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
-        avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
-        reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
-        m = episode_metrics(inside, reach, avoid)
-        realised = stl(ep.vfs[:, None])[:, 0]
-        predicted = stl(ep.predicted_vfs[:, None])[:, 0]
-        roles = assign.clone()
-        roles[:, unused] = -1
-        physical = physical_robustness(template.formula, ep.robot_pos, ep.zone_pos, tau=cfg.tau,
-                                       radius=cfg.metric_radius, roles=roles)
-        if cfg.trajectories:
-            kept["robot_pos"].append(ep.robot_pos)
-            kept["zone_pos"].append(ep.zone_pos)
-            kept["roles"].append(roles)
-        for i in range(B):
-            per.append({"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
-                        "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
-                        "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
-                        "predicted_robustness": float(predicted[i]),
-                        "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
-                        "skills": [options.label(s) for s in ep.skills[i].tolist()]})
-        times.extend(ep.plan_time_s)
-        evals += ep.evaluations * B
-        bar.update(B)
-    bar.close()
-    if shared_env is not None:
-        shared_env.env.close()
-    n = len(per)
+    return _Evaluation(cfg, skills, dynamics, options, template, factory, ready, baseline)
+
+
+def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[dict], torch.Tensor]:
+    """The per-episode records of a batch, and its ``[B, 3]`` role colours (``-1``: role unused)."""
+    cfg, template, skills = run.cfg, run.template, run.skills
+    B = assign.shape[0]
+    inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
+    reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
+    avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+    reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
+    m = episode_metrics(inside, reach, avoid)
+    realised = stl(ep.vfs[:, None])[:, 0]
+    predicted = stl(ep.predicted_vfs[:, None])[:, 0]
+    roles = assign.clone()
+    roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
+    physical = physical_robustness(template.formula, ep.robot_pos, ep.zone_pos, tau=cfg.tau,
+                                   radius=cfg.metric_radius, roles=roles)
+    return [{"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
+             "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
+             "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
+             "predicted_robustness": float(predicted[i]),
+             "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
+             "skills": [run.options.label(s) for s in ep.skills[i].tolist()]} for i in range(B)], roles
+
+
+def _summary(run: _Evaluation, per: list[dict], *, times: list[float], evaluations: int, wall: float) -> dict:
+    """The evaluation's summary (what ``--json`` writes) from the per-episode records."""
+    cfg, n = run.cfg, len(per)
     succ = sum(p["success"] for p in per)
     strict = sum(p["strict_success"] for p in per)
     noc = mean_ci([p["noc"] for p in per])
     rr = mean_ci([p["realised_robustness"] for p in per])
     pr = mean_ci([p["predicted_robustness"] for p in per])
-    wall = time.perf_counter() - t_start
     task_ok = torch.tensor([p["task_success"] for p in per], dtype=torch.bool)
     n_ok = int(task_ok.sum())
     predicted_rho = [p["predicted_robustness"] for p in per]
     realised_rho = [p["realised_robustness"] for p in per]
-    if cfg.trajectories:
-        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
-                          colors=skills.names, roles=torch.cat(kept["roles"]), tau=cfg.tau, horizon=cfg.horizon,
-                          radius=cfg.metric_radius, task=cfg.task, formula=str(template.formula))
     return {
-        "env": skills.meta.get("env_name", "zones"),
-        "task": cfg.task, "formula": str(template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
-        "avoid": avoid_mode, "shield": cfg.shield, "paper": cfg.paper, "switch_penalty": cfg.switch_penalty,
+        "env": spec_of(run.skills).name,
+        "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
+        "avoid": cfg.avoid, "shield": cfg.shield, "paper": cfg.paper, "switch_penalty": cfg.switch_penalty,
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
         "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
@@ -454,112 +461,6 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
         "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
-        "evaluations_per_episode": evals / n, "wall_s": wall,
+        "evaluations_per_episode": evaluations / n, "wall_s": wall,
         "config": dataclasses.asdict(cfg), "per_episode": per,
     }
-
-
-def _shield_arg(text: str):
-    if text.strip().lower() == "off":
-        return "off"
-    try:
-        return float(text)
-    except ValueError:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"expected a value threshold in [0, 1] or 'off', got {text!r}") from None
-
-
-def add_option_arguments(p) -> None:
-    """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield`` and ``--paper`` (plan and evaluate)."""
-    from .cli import number
-    from .loading import AVOID_MODES
-
-    loop = p.add_mutually_exclusive_group()
-    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
-                      help="re-plan after every high-level step")
-    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help="execute the first plan")
-    p.add_argument("--avoid", choices=AVOID_MODES,
-                   help="formula: each goal's option avoids what the formula keeps away from (default with "
-                        "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")
-    p.add_argument("--shield", type=_shield_arg, metavar="V|off",
-                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
-                        "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
-    p.add_argument("--switch-penalty", type=number(0.0, None), metavar="C",
-                   help=f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
-                        "--paper 0)")
-    p.add_argument("--sticky", type=number(0.0, 1.0, open_high=True), metavar="P",
-                   help=f"half of the first candidates repeat their previous option with probability P per step "
-                        f"(default {DEFAULT_SETTING['sticky']}, --paper 0)")
-    p.add_argument("--paper", action="store_true",
-                   help="the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, "
-                        "open loop, no avoid sets, eps 0.9 / 0.2")
-
-
-def add_parser(sub) -> None:
-    from .cli import add_execution_arguments, count, number
-
-    p = sub.add_parser("evaluate", help="the paper's experiments: SR / strict SR / NoC over random episodes")
-    p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
-    p.add_argument("--episodes", type=count(1, 1_000_000), default=100)
-    names = planner_choices()
-    p.add_argument("--planner", choices=planner_choices(baseline=True),
-                   help=f"one of the registered planners ({', '.join(names)}) or vfs (the paper's VFS baseline: "
-                        f"rs on the MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} "
-                        f"(--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=count(1, 10_000_000),
-                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=count(1, 1000), default=EvaluateConfig.iterations)
-    add_execution_arguments(p)
-    add_option_arguments(p)
-    p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
-    p.add_argument("--eps-avoid", type=number(0.0, 1.0), help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
-    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True), help="SR / NoC contact radius (default: the env's zone radius)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
-    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
-    p.add_argument("--skills")
-    p.add_argument("--dynamics")
-    p.add_argument("--json")
-    p.add_argument("--trajectories", metavar="PATH",
-                   help="write the physical traces (torch.save dict: robot_pos, zone_pos, roles, ...) here")
-
-    def _run(args):
-        from ..modules.planners import PlanningError
-        from ..stl import STLSyntaxError
-        from .cli import UserError, _write_json, check_output_path
-
-        check_output_path(args.json, option="--json")  # before the run
-        cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
-                             iterations=args.iterations, horizon=args.horizon, tau=args.tau,
-                             closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,
-                             switch_penalty=args.switch_penalty, sticky=args.sticky,
-                             eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
-                             metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
-                             on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
-                             trajectories=args.trajectories)
-        try:
-            res = evaluate(cfg)
-        except (STLSyntaxError, PlanningError) as e:
-            raise UserError(str(e)) from None
-        lo, hi = res["success_rate_ci95"]
-        print(f"{res['env']} {res['task']} ({res['formula']}), planner {res['planner']}"
-              f"{' closed loop' if res['closed_loop'] else ' open loop'}, avoid {res['avoid']}"
-              f"{', shield ' + str(res['shield']) if res['shield'] is not None else ''}"
-              f"{', paper setting' if res['paper'] else ''}, {res['episodes']} episodes")
-        print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
-              f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
-        print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "
-              f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
-              f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
-        tlo, thi = res["task_success_rate_ci95"]
-        print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the physical trace, "
-              f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted {res['verdict_agreement']:.2f}, "
-              f"realised VFS {res['realised_verdict_agreement']:.2f}")
-        print(f"  ({METRICS_LEGEND})")
-        if args.trajectories:
-            print(f"  trajectories {args.trajectories}")
-        _write_json(args.json, res)
-        return 0
-
-    p.set_defaults(func=_run)

@@ -2,10 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
-__all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "resolve", "default_options",
-           "option_setup", "option_choices", "adopt_skill_env", "check_skill_env_options", "AVOID_MODES"]
+import torch
+from torchrl.envs import TransformedEnv
+
+from ..assets import default_dynamics_path, default_skills_path
+from ..envs import SkillEnv
+from ..envs.registry import spec_of
+from ..errors import OptionError
+from ..modules.dynamics import VFSDynamics
+from ..modules.options import OptionSet
+from ..modules.skills import SkillLibrary
+from ..transforms import VFSTransform
+
+__all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "resolve", "resolve_defaults",
+           "default_options", "option_setup", "option_choices", "adopt_skill_env", "check_skill_env_options",
+           "AVOID_MODES"]
 
 # How the high-level actions avoid: "formula" (each goal with the avoid set the formula implies),
 # "search" (the planner searches every (goal, avoid set) option), "none" (reach only: the paper).
@@ -14,35 +28,30 @@ AVOID_MODES = ("formula", "search", "none")
 
 def load_skills(path: str | None = None, *, env: str | None = None, paper: bool = False):
     """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``
-    (with ``paper``: the paper's reach skills)."""
-    from ..assets import default_skills_path
-    from ..modules.skills import SkillCheckpointError, SkillLibrary
-    from .cli import UserError
+    (with ``paper``: the paper's reach skills).
 
+    Raises:
+        SkillCheckpointError: (a :class:`~torchrl_stl.errors.UserError`) a missing, corrupt or
+            incompatible checkpoint.
+    """
     p = Path(path) if path else default_skills_path(env or "zones", paper=paper)
     if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
         p = p / "skills"
-    try:
-        return SkillLibrary.load(p)
-    except SkillCheckpointError as e:
-        raise UserError(str(e)) from None
+    return SkillLibrary.load(p)
 
 
 def load_dynamics(path: str | None = None, *, skills=None, env: str | None = None, paper: bool = False):
     """A VFS dynamics model: ``path`` or the shipped asset of ``env`` (default: the skills' env;
-    with ``paper``: the paper's model); checked against ``skills`` if given."""
-    from ..assets import default_dynamics_path
-    from ..modules.dynamics import DynamicsCheckpointError, VFSDynamics
-    from .cli import UserError
+    with ``paper``: the paper's model); checked against ``skills`` if given.
 
-    try:
-        if env is None:
-            env = skills.meta.get("env_name", "zones") if skills is not None else "zones"
-        return VFSDynamics.load(Path(path) if path else default_dynamics_path(env, paper=paper),
-                                k=None if skills is None else skills.k,
-                                names=None if skills is None else skills.names)
-    except DynamicsCheckpointError as e:
-        raise UserError(str(e)) from None
+    Raises:
+        DynamicsCheckpointError: (a :class:`~torchrl_stl.errors.UserError`) a missing, corrupt or
+            mismatched checkpoint.
+    """
+    if env is None:
+        env = spec_of(skills).name if skills is not None else "zones"
+    return VFSDynamics.load(Path(path) if path else default_dynamics_path(env, paper=paper),
+                            k=None if skills is None else skills.k, names=None if skills is None else skills.names)
 
 
 def load_assets(cfg, *, skills=None, dynamics=None):
@@ -84,10 +93,6 @@ def adopt_skill_env(cfg, skill_env, *, keys=("tau", "on_reach")):
     Returns:
         The updated config.
     """
-    import dataclasses
-
-    from ..envs import SkillEnv
-
     base = getattr(skill_env, "base_env", skill_env)
     if not isinstance(base, SkillEnv) or "vfs" not in skill_env.observation_spec.keys():
         raise TypeError("skill_env must be a SkillEnv with a VFSTransform (recipes.loading.make_skill_env), "
@@ -113,8 +118,6 @@ def execution_options(cfg, skills, dynamics, *, skill_env=None):
     Returns:
         ``(cfg, options, dynamics)`` with ``cfg.shield`` and ``cfg.avoid`` resolved.
     """
-    import dataclasses
-
     if skill_env is not None:
         shield = getattr(skill_env, "base_env", skill_env).shield
     else:
@@ -134,22 +137,22 @@ def check_skill_env_options(skill_env, options) -> None:
 
 
 def resolve(value, skills, key: str):
-    """``value``; else the skills' own default (``skills.meta["defaults"][key]``, written by the
-    recipe that trained them, e.g. reach-avoid skills hold at the goal); else the default ``key`` of
-    the skills' env (``envs.registry.ENV_DEFAULTS``)."""
-    from ..envs.registry import env_defaults
+    """``value``; else the skills' default ``key`` (:meth:`~torchrl_stl.envs.registry.EnvSpec.defaults_for`:
+    the skills' own ``meta["defaults"]``, written by the recipe that trained them, e.g. reach-avoid
+    skills hold at the goal; else their env's)."""
+    return value if value is not None else spec_of(skills).defaults_for(skills)[key]
 
-    if value is not None:
-        return value
-    own = skills.meta.get("defaults", {})
-    return own[key] if key in own else env_defaults(skills.meta.get("env_name", "zones"))[key]
+
+def resolve_defaults(cfg, skills, keys):
+    """``cfg`` with its ``None`` fields among ``keys`` filled from the skills' defaults (one lookup,
+    :meth:`~torchrl_stl.envs.registry.EnvSpec.defaults_for`)."""
+    defaults = spec_of(skills).defaults_for(skills)
+    return dataclasses.replace(cfg, **{key: defaults[key] for key in keys if getattr(cfg, key) is None})
 
 
 def default_options(skills):
     """The options a skill library executes: every ``(goal, avoid set)`` for reach-avoid skills,
     one per skill otherwise (:class:`~torchrl_stl.modules.options.OptionSet`)."""
-    from ..modules.options import OptionSet
-
     if getattr(skills, "avoid_conditioned", False):
         return OptionSet.reach_avoid(skills.names)
     return OptionSet.reach(skills.names)
@@ -161,15 +164,9 @@ def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_
     on the low-level env the skills were trained for (``skills.meta["env_name"]``, with its config),
     with no goal and no time limit, recording the tracked position and the zone flags.
 
-    ``tau`` and ``on_reach`` default to the env's (``ENV_DEFAULTS``); ``options`` (default: one per
+    ``tau`` and ``on_reach`` default to the skills' (:func:`resolve`); ``options`` (default: one per
     skill) and ``shield`` are passed to :class:`~torchrl_stl.envs.SkillEnv`."""
-    from torchrl.envs import TransformedEnv
-
-    from ..envs import SkillEnv
-    from ..envs.registry import make_low_env
-    from ..transforms import VFSTransform
-
-    low = make_low_env(skills.meta.get("env_name", "zones"), batch, seed=seed, **skills.meta.get("env", {}))
+    low = spec_of(skills).make_low(batch, seed=seed, **skills.meta.get("env", {}))
     senv = SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
                     max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
                     options=options, shield=shield)
@@ -189,28 +186,29 @@ def option_setup(skills, dynamics, *, avoid: str | None = None, shield: float | 
 
     Returns:
         ``(options, dynamics, avoid)``.
-    """
-    from ..modules.options import OptionSet
-    from .cli import UserError
 
+    Raises:
+        OptionError: a shield outside ``[0, 1]``, an unknown avoid mode, avoid sets the skills cannot
+            execute, or a dynamics model over other options.
+    """
     if shield is not None and not 0.0 <= shield <= 1.0:
-        raise UserError(f"--shield is a value threshold in [0, 1], got {shield}")
+        raise OptionError(f"--shield is a value threshold in [0, 1], got {shield}")
     can_avoid = getattr(skills, "avoid_conditioned", False) or shield is not None
     mode = avoid or ("formula" if can_avoid else "none")
     if mode not in AVOID_MODES:
-        raise UserError(f"avoid must be one of {', '.join(AVOID_MODES)}, got {mode!r}")
+        raise OptionError(f"avoid must be one of {', '.join(AVOID_MODES)}, got {mode!r}")
     if mode != "none" and not can_avoid:
-        raise UserError(f"--avoid {mode} needs reach-avoid skills or a value shield (--shield); "
+        raise OptionError(f"--avoid {mode} needs reach-avoid skills or a value shield (--shield); "
                         f"these skills only reach")
     options = OptionSet.reach_avoid(skills.names) if can_avoid else OptionSet.reach(skills.names)
     if dynamics.n_actions != options.n:
         try:
             dynamics = dynamics.with_options(options)
         except ValueError:
-            raise UserError(f"the dynamics model takes {dynamics.n_actions} actions, the skills execute "
+            raise OptionError(f"the dynamics model takes {dynamics.n_actions} actions, the skills execute "
                             f"{options.n} options") from None
     elif dynamics.options is not None and dynamics.options != options:
-        raise UserError("the dynamics model was trained on other options than these skills execute")
+        raise OptionError("the dynamics model was trained on other options than these skills execute")
     return options, dynamics, mode
 
 
@@ -218,8 +216,6 @@ def option_choices(options, mode: str, avoid_mask):
     """The planner's choices (see ``SkillSequencePlanner``) for an avoid mode: ``[B, k]`` option
     indices (each goal with the rows' avoid set ``avoid_mask [B, k]``, or with none), or ``None``
     (every option) for ``"search"``."""
-    import torch
-
     if mode == "search":
         return None
     avoid_mask = torch.as_tensor(avoid_mask, dtype=torch.bool)

@@ -10,12 +10,24 @@ the verdict on the VFS it reports the ground truth: the formula on the physical 
 
 from __future__ import annotations
 
+import dataclasses
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
-from .evaluate import PlanningOptions
+from ..envs import VFSWorldModelEnv
+from ..envs.registry import env_spec, spec_of
+from ..execute import run_episodes
+from ..metrics import inside_zones, physical_robustness
+from ..modules.planners import STLObjective
+from ..stl import parse
+from ..tasks import implied_avoid
+from .common import check_output_path
+from .evaluate import PlanningOptions, make_planner, resolve_planner, save_trajectories
+from ..viz import COLOR_HEX, plot_zones
+from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
 
 __all__ = ["PlanConfig", "plan_and_run", "plot_episode"]
 
@@ -52,19 +64,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     Returns:
         The summary dict.
     """
-    import dataclasses
-
-    from ..envs import VFSWorldModelEnv
-    from ..execute import run_episodes
-    from ..metrics import inside_zones, physical_robustness
-    from ..modules.planners import STLObjective
-    from ..stl import parse
-    from ..tasks import implied_avoid
-    from .evaluate import check_output_file, make_planner, resolve_planner, save_trajectories
-    from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
-
-    check_output_file(cfg.trajectories)  # before the run
-    torch.set_num_threads(1)
+    check_output_path(cfg.trajectories, option="--trajectories")  # before the run
     cfg, factory, ready = resolve_planner(cfg, planner)
     if skill_env is not None:
         cfg = adopt_skill_env(cfg, skill_env, keys=("tau", "on_reach", "shield"))
@@ -73,8 +73,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
     avoid_mode = cfg.avoid
-    cfg = dataclasses.replace(cfg, **{key: resolve(getattr(cfg, key), skills, key)
-                                                        for key in ("horizon", "tau", "metric_radius", "on_reach")})
+    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "on_reach"))
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
@@ -97,10 +96,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     if skill_env is None:
         senv.env.close()
     inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)[0]  # [T, C]
-    first_visit = {}
-    for c, name in enumerate(skills.names):
-        hits = inside[:, c].nonzero()
-        first_visit[name] = int(hits[0]) + 1 if hits.numel() else None
+    first_visit = {name: _first(inside[:, c]) for c, name in enumerate(skills.names)}
     realised = float(phi.robustness(ep.vfs[0]))
     physical = float(physical_robustness(phi, ep.robot_pos, ep.zone_pos, tau=cfg.tau, radius=cfg.metric_radius)[0])
     if cfg.trajectories:
@@ -116,22 +112,26 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
-        "env": skills.meta.get("env_name", "zones"), "horizon": cfg.horizon, "tau": cfg.tau,
+        "env": spec_of(skills).name, "horizon": cfg.horizon, "tau": cfg.tau,
         "metric_radius": cfg.metric_radius, "rendered": rendered,
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
                                                              for i in ep.skills[0].tolist()],
     }
 
 
+def _first(hits: torch.Tensor) -> int | None:
+    """The 1-based index of the first ``True`` of ``hits [T]``, or ``None``."""
+    idx = hits.nonzero()
+    return int(idx[0]) + 1 if idx.numel() else None
+
+
 def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title: str | None = None) -> Path:
     """The paper's Fig. 4 style: the arena, one trail segment per executed skill (in its colour),
     the start arrow; and below, the realised VFS against the predicted one."""
-    import matplotlib
+    import matplotlib  # optional: only pictures need it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..viz import COLOR_HEX, plot_zones
 
     ep, names = res["episode"], res["skill_names"]
     H = ep.skills.shape[1] if steps is None else min(steps, ep.skills.shape[1])
@@ -139,19 +139,11 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(4.6, 7.2), gridspec_kw={"height_ratios": [4.6, 2.2]})
     goals = res.get("goals") or [names[int(s)] for s in ep.skills[0].tolist()]
     segs = [(t * tau, (t + 1) * tau, goals[t]) for t in range(H)]
-    start = ep.robot_pos[0, 0]
-    if res.get("env", "zones") == "maniskill":  # the table seen from above; the trail is the cube's
-        geometry = dict(arena=0.3, zone_radius=0.05)
-        heading = None
-    else:
-        geometry, heading = {}, ep.start_heading[0]
-    from ..envs.registry import env_defaults
-
-    eps = env_defaults(res.get("env", "zones"))
-    plot_zones(ep.zone_pos[0], start, heading, colors=names, trail=ep.robot_pos[0, : H * tau + 1],
-               segments=segs, ax=ax, **geometry)
-    import textwrap
-
+    spec = env_spec(res.get("env", "zones"))  # ManiSkill: the table seen from above; the trail is the cube's
+    heading = ep.start_heading[0] if spec.heading else None
+    eps = spec.defaults
+    plot_zones(ep.zone_pos[0], ep.robot_pos[0, 0], heading, colors=names, trail=ep.robot_pos[0, : H * tau + 1],
+               segments=segs, ax=ax, **spec.plot_geometry())
     ax.set_title("\n".join(textwrap.wrap(title or res["formula"], 58)), fontsize=8)
     for c, name in enumerate(names):
         col = COLOR_HEX.get(name, name)
@@ -167,84 +159,3 @@ def plot_episode(res: dict, path: str | Path, *, steps: int | None = None, title
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
-
-
-def add_parser(sub) -> None:
-    from .cli import add_execution_arguments, count
-    from .evaluate import DEFAULT_SETTING, PAPER_SETTING, add_option_arguments, planner_choices
-
-    p = sub.add_parser("plan", help="plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)")
-    p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    p.add_argument("--planner", choices=planner_choices(),
-                   help=f"one of the registered planners ({', '.join(planner_choices())}); default "
-                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=count(1, 10_000_000),
-                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=count(1, 1000), default=PlanConfig.iterations)
-    add_execution_arguments(p)
-    add_option_arguments(p)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
-    p.add_argument("--skills")
-    p.add_argument("--dynamics")
-    p.add_argument("--plot", help="write a Fig. 4 style picture here")
-    p.add_argument("--render", help="ManiSkill: write the final camera frame here (PNG)")
-    p.add_argument("--json")
-    p.add_argument("--trajectories", metavar="PATH",
-                   help="write the physical trace (torch.save dict, the format of evaluate --trajectories) here")
-
-    def _run(args):
-        from ..modules.planners import PlanningError
-        from ..stl import STLSyntaxError
-        from .cli import UserError, _write_json, check_output_path
-
-        check_output_path(args.json, option="--json")  # before the run
-        check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
-        check_output_path(args.render, option="--render", suffixes=(".png",))
-        cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
-                         iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
-                         avoid=args.avoid, shield=args.shield, paper=args.paper,
-                         switch_penalty=args.switch_penalty, sticky=args.sticky,
-                         seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
-                         dynamics=args.dynamics, render=args.render,
-                         trajectories=args.trajectories)
-        try:
-            res = plan_and_run(cfg)
-        except STLSyntaxError as e:
-            raise UserError(f"bad formula: {e}") from None
-        except PlanningError as e:
-            raise UserError(str(e)) from None
-        need = res["needed_steps"]
-        H = res["horizon"]
-        steps = H if need == float("inf") else int(min(need, H))
-        print(f"formula    {res['formula']}   (needs {need} of {H} steps)")
-        shown = res["plan"][: max(1, steps)]
-        runs = []  # consecutive repeats as "option (xN)"
-        for label in shown:
-            if runs and runs[-1][0] == label:
-                runs[-1][1] += 1
-            else:
-                runs.append([label, 1])
-        text = " -> ".join(f"{label} (x{n})" if n > 1 else label for label, n in runs)
-        print(f"plan       {text}{' ...' if len(shown) < len(res['plan']) else ''}  "
-              f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
-        print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
-              f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
-        print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
-              f"(robustness {res['physical_robustness']:+.3f} m; reach = inside a zone, avoid = outside, "
-              f"bounds x tau = {res['tau']})")
-        visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
-            ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
-        print(f"visits     {visits or 'none'} (low-level steps; zone radius {res['metric_radius']})")
-        if args.plot:
-            print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
-        if res["rendered"]:
-            print(f"rendered   {res['rendered']}")
-        if args.trajectories:
-            print(f"trajectory {args.trajectories}")
-        out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
-        out["needed_steps"] = "inf" if need == float("inf") else need
-        _write_json(args.json, out)
-        return 0
-
-    p.set_defaults(func=_run)

@@ -10,8 +10,11 @@ per-skill mean-change baseline (Z_t+1 = clamp(Z_t + mean change of that skill)).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
+import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,9 +23,16 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 
-from ..modules.options import OptionSet
+from tqdm.auto import tqdm
 
-__all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT"]
+from ..assets import default_dynamics_path
+from ..modules.dynamics import VFSDynamics
+from ..modules.options import OptionSet
+from .collect import CollectConfig, collect, load_dataset
+from .runlock import RunLock
+
+__all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT",
+           "evaluate_dynamics_on_fresh_episodes"]
 
 log = logging.getLogger(__name__)
 
@@ -96,8 +106,6 @@ def _episodes_to_transitions(eps: TensorDict, k: int):
 
 def _data_identity(eps: TensorDict, meta: dict) -> dict:
     """What a checkpoint records of its dataset: counts, skills, and a digest of the episodes."""
-    import hashlib
-
     h = hashlib.sha1()
     for key in ("vfs", "skill"):
         h.update(eps[key].contiguous().numpy().tobytes())
@@ -107,8 +115,6 @@ def _data_identity(eps: TensorDict, meta: dict) -> dict:
 
 def _save_checkpoint(path: Path, payload: dict) -> None:
     """``torch.save`` to a temp file, then ``os.replace``: a kill never leaves half a checkpoint."""
-    import os
-
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
         torch.save(payload, fh)
@@ -169,12 +175,6 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         FileNotFoundError: no dataset in ``data``.
         RunLockError: another live run is writing ``out``.
     """
-    from tqdm.auto import tqdm
-
-    from ..modules.dynamics import VFSDynamics
-    from .collect import load_dataset
-    from .runlock import RunLock
-
     note = note or log.warning
     if cfg.max_epochs < 1 or cfg.batch_size < 1 or cfg.checkpoint_every < 1 or cfg.patience < 1:
         raise ValueError("max_epochs, batch_size, patience and checkpoint_every must be positive")
@@ -188,35 +188,69 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         raise ValueError(f"--out {out}: not a folder")
     _, eps, meta = load_dataset(data)  # before taking the lock: a missing dataset creates no folder
     with RunLock(out, command="train-dynamics", note=note):
-        torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
-        k = meta["k"]
+        t = _Training(cfg, eps, meta, out)
+        t.resume_or_start(resume, note)
+        bar = tqdm(total=cfg.max_epochs, initial=min(t.state["epoch"], cfg.max_epochs), desc="dynamics",
+                   unit="epoch", disable=not progress)
+        t0, wall0 = time.perf_counter(), t.state["wall_s"]
+        paused = False
+        while t.state["epoch"] < cfg.max_epochs and not t.patience_out():
+            if cfg.stop_after_epochs is not None and t.state["epoch"] >= cfg.stop_after_epochs:
+                paused = True
+                break
+            row = t.epoch()
+            bar.update(1)
+            bar.set_postfix(train=f"{row['train_mse']:.5f}", val=f"{row['val_mse']:.5f}")
+            t.state["wall_s"] = wall0 + time.perf_counter() - t0
+            if t.state["epoch"] % cfg.checkpoint_every == 0:
+                t.save_checkpoint()
+        bar.close()
+        t.state["wall_s"] = wall0 + time.perf_counter() - t0
+        t.save_checkpoint()  # the last weights (not the best): a larger budget continues from here
+        if paused:
+            log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], t.ckpt_path)
+            return {"paused": True, "epochs_run": t.state["epoch"], "best_epoch": t.state["best_epoch"],
+                    "val_one_step_mse": t.state["best"], "checkpoint": str(t.ckpt_path)}
+        return t.save_best(data)
+
+
+class _Training:
+    """The state of one :func:`train_dynamics` run: data split, model, optimiser, checkpoint."""
+
+    def __init__(self, cfg: DynamicsTrainConfig, eps: TensorDict, meta: dict, out: Path):
+        self.cfg, self.meta, self.out, self.ckpt_path = cfg, meta, out, out / CHECKPOINT
+        k = self.k = meta["k"]
         options = OptionSet.from_config(meta["options"]) if meta.get("options") else None
         n = options.n if options is not None else k
         tr_idx, va_idx = _split(eps, cfg.val_fraction, cfg.seed)
-        x_tr, s_tr, y_tr = _episodes_to_transitions(eps[tr_idx], k)
-        x_va, s_va, y_va = _episodes_to_transitions(eps[va_idx], k)
-        a_tr = torch.nn.functional.one_hot(s_tr, n).float()
-        a_va = torch.nn.functional.one_hot(s_va, n).float()
+        self.x_tr, s_tr, self.y_tr = _episodes_to_transitions(eps[tr_idx], k)
+        self.x_va, s_va, self.y_va = _episodes_to_transitions(eps[va_idx], k)
+        self.a_tr = torch.nn.functional.one_hot(s_tr, n).float()
+        self.a_va = torch.nn.functional.one_hot(s_va, n).float()
         if options is not None and not options.has_avoid:
             options = None  # the paper's skills: the model reads the skill one-hot itself
-        model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
-        net = model.net
-        opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(2, cfg.patience // 3))
-        g = torch.Generator().manual_seed(cfg.seed)
-        data_id = _data_identity(eps, meta)
-        state = {"epoch": 0, "best": float("inf"), "best_epoch": -1, "best_state": None, "history": [],
-                 "wall_s": 0.0}
-        ckpt_path = out / CHECKPOINT
-        if resume and ckpt_path.exists():
-            ck = _load_checkpoint(ckpt_path, cfg, data_id)
-            net.load_state_dict(ck["model"])
-            opt.load_state_dict(ck["optim"])
-            sched.load_state_dict(ck["sched"])
-            state = ck["state"]
+        self.model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
+        self.net = self.model.net
+        self.opt = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, factor=0.5,
+                                                                patience=max(2, cfg.patience // 3))
+        self.g = torch.Generator().manual_seed(cfg.seed)
+        self.data_id = _data_identity(eps, meta)
+        self.state = {"epoch": 0, "best": float("inf"), "best_epoch": -1, "best_state": None, "history": [],
+                      "wall_s": 0.0}
+
+    def resume_or_start(self, resume: bool, note: Callable[[str], None]) -> None:
+        """Loads the checkpoint with ``resume`` (saying so), or notes why training starts fresh."""
+        cfg, out = self.cfg, self.out
+        if resume and self.ckpt_path.exists():
+            ck = _load_checkpoint(self.ckpt_path, cfg, self.data_id)
+            self.net.load_state_dict(ck["model"])
+            self.opt.load_state_dict(ck["optim"])
+            self.sched.load_state_dict(ck["sched"])
+            self.state = state = ck["state"]
             torch.set_rng_state(ck["rng"]["torch"])
-            g.set_state(ck["rng"]["minibatch"])
+            self.g.set_state(ck["rng"]["minibatch"])
             threads = ck["config"].get("threads")
             note(f"resuming the training in {out} after epoch {state['epoch']} (best held-out MSE "
                  f"{state['best']:.6g} at epoch {state['best_epoch']})"
@@ -224,75 +258,61 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
                     f"uninterrupted run" if threads != cfg.threads else ""))
         elif resume:
             note(f"--resume: no checkpoint in {out}; starting fresh")
-        elif ckpt_path.exists():
+        elif self.ckpt_path.exists():
             note(f"{out} holds a checkpoint; training from scratch (pass --resume to continue it)")
 
-        def save_checkpoint():
-            _save_checkpoint(ckpt_path, {
-                "format": _CHECKPOINT_FORMAT, "model": net.state_dict(), "optim": opt.state_dict(),
-                "sched": sched.state_dict(), "state": state,
-                "rng": {"torch": torch.get_rng_state(), "minibatch": g.get_state()},
-                "config": dataclasses.asdict(cfg), "data": data_id})
+    def patience_out(self) -> bool:
+        state = self.state
+        return bool(state["history"]) and state["epoch"] - state["best_epoch"] >= self.cfg.patience
 
-        E = cfg.ensemble
-        bar = tqdm(total=cfg.max_epochs, initial=min(state["epoch"], cfg.max_epochs), desc="dynamics", unit="epoch",
-                   disable=not progress)
-        t0, wall0 = time.perf_counter(), state["wall_s"]
-        paused = False
-        while True:
-            epoch = state["epoch"]
-            if epoch >= cfg.max_epochs or (state["history"] and epoch - state["best_epoch"] >= cfg.patience):
-                break
-            if cfg.stop_after_epochs is not None and epoch >= cfg.stop_after_epochs:
-                paused = True
-                break
-            net.train()
-            perm = torch.randperm(x_tr.shape[0], generator=g)
-            tot = 0.0
-            for i in range(0, x_tr.shape[0], cfg.batch_size):
-                idx = perm[i : i + cfg.batch_size]
-                if E == 1:
-                    pred = net.predict_raw(x_tr[idx], a_tr[idx])
-                    loss = ((pred - y_tr[idx]) ** 2).sum(-1).mean()
-                else:  # every member on its own bootstrap-free shuffle of the same batch
-                    pred = net.members_raw(x_tr[idx], a_tr[idx])
-                    loss = ((pred - y_tr[idx]) ** 2).sum(-1).mean() * E
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                tot += float(loss.detach()) * idx.numel()
-            net.eval()
-            with torch.no_grad():
-                val = float(((net(x_va, a_va) - y_va) ** 2).mean())
-            train_mse = tot / x_tr.shape[0] / k / max(E, 1)
-            sched.step(val)
-            state["epoch"] = epoch + 1
-            state["history"].append({"epoch": epoch + 1, "train_mse": train_mse, "val_mse": val})
-            bar.update(1)
-            bar.set_postfix(train=f"{train_mse:.5f}", val=f"{val:.5f}")
-            if val < state["best"] - 1e-7:
-                state["best"], state["best_epoch"] = val, epoch + 1
-                state["best_state"] = {key: v.clone() for key, v in net.state_dict().items()}
-            state["wall_s"] = wall0 + time.perf_counter() - t0
-            if state["epoch"] % cfg.checkpoint_every == 0:
-                save_checkpoint()
-        bar.close()
-        state["wall_s"] = wall0 + time.perf_counter() - t0
-        save_checkpoint()  # the last weights (not the best): a larger budget continues from here
-        if paused:
-            log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", state["epoch"], ckpt_path)
-            return {"paused": True, "epochs_run": state["epoch"], "best_epoch": state["best_epoch"],
-                    "val_one_step_mse": state["best"], "checkpoint": str(ckpt_path)}
+    def save_checkpoint(self) -> None:
+        _save_checkpoint(self.ckpt_path, {
+            "format": _CHECKPOINT_FORMAT, "model": self.net.state_dict(), "optim": self.opt.state_dict(),
+            "sched": self.sched.state_dict(), "state": self.state,
+            "rng": {"torch": torch.get_rng_state(), "minibatch": self.g.get_state()},
+            "config": dataclasses.asdict(self.cfg), "data": self.data_id})
+
+    def epoch(self) -> dict:
+        """One pass over the training transitions, then the held-out MSE; returns the history row."""
+        cfg, net, E, state = self.cfg, self.net, self.cfg.ensemble, self.state
+        x_tr, a_tr, y_tr = self.x_tr, self.a_tr, self.y_tr
+        net.train()
+        perm = torch.randperm(x_tr.shape[0], generator=self.g)
+        tot = 0.0
+        for i in range(0, x_tr.shape[0], cfg.batch_size):
+            idx = perm[i : i + cfg.batch_size]
+            if E == 1:
+                loss = ((net.predict_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]) ** 2).sum(-1).mean()
+            else:  # every member on its own bootstrap-free shuffle of the same batch
+                loss = ((net.members_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]) ** 2).sum(-1).mean() * E
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt.step()
+            tot += float(loss.detach()) * idx.numel()
+        net.eval()
+        with torch.no_grad():
+            val = float(((net(self.x_va, self.a_va) - self.y_va) ** 2).mean())
+        self.sched.step(val)
+        state["epoch"] += 1
+        row = {"epoch": state["epoch"], "train_mse": tot / x_tr.shape[0] / self.k / max(E, 1), "val_mse": val}
+        state["history"].append(row)
+        if val < state["best"] - 1e-7:
+            state["best"], state["best_epoch"] = val, state["epoch"]
+            state["best_state"] = {key: v.clone() for key, v in net.state_dict().items()}
+        return row
+
+    def save_best(self, data) -> dict:
+        """Saves the best model (manifest, history) to the run folder; returns its metrics."""
+        cfg, state, meta, out = self.cfg, self.state, self.meta, self.out
         if state["best_state"] is None:
             raise ValueError(f"the held-out MSE was never finite in {state['epoch']} epochs (NaN or inf in {data}?)")
-        net.load_state_dict(state["best_state"])
-        persistence = float(((x_va - y_va) ** 2).mean())
-        metrics = {"val_one_step_mse": state["best"], "val_persistence_mse": persistence,
+        self.net.load_state_dict(state["best_state"])
+        metrics = {"val_one_step_mse": state["best"], "val_persistence_mse": float(((self.x_va - self.y_va) ** 2).mean()),
                    "best_epoch": state["best_epoch"], "epochs_run": len(state["history"]),
-                   "train_transitions": int(x_tr.shape[0]), "val_transitions": int(x_va.shape[0]),
+                   "train_transitions": int(self.x_tr.shape[0]), "val_transitions": int(self.x_va.shape[0]),
                    "train_wall_s": state["wall_s"]}
         dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.save_dtype]
-        model.save(out, dtype=dtype, manifest={
+        self.model.save(out, dtype=dtype, manifest={
             "recipe": "torchrl_stl.recipes.train_dynamics", "command": "torchrl-stl train-dynamics",
             "training_config": dataclasses.asdict(cfg), "data": {"path": str(data), **{key: meta.get(key) for key in (
                 "transitions", "episodes", "horizon", "tau", "skill_names")}},
@@ -333,120 +353,37 @@ def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, h
     return {"one_step": one, f"open_loop_{horizon}": open_loop, "episodes": n, "horizon": horizon}
 
 
-def add_parsers(sub) -> None:
-    from .cli import add_env_argument
+def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str = "zones", data=None,
+                                        episodes: int = 500, horizon: int = 24, seed: int = 987,
+                                        skills: str | None = None):
+    """``torchrl-stl evaluate-dynamics``: :func:`evaluate_dynamics` on freshly collected episodes.
 
-    t = sub.add_parser("train-dynamics", help="train the VFS dynamics model on a collected dataset",
-                       description="Train the VFS dynamics model on a collected dataset. OUT/checkpoint.pt is "
-                       "written every epoch; after a kill, --resume continues it (bit-identical to an "
-                       "uninterrupted run).")
-    t.add_argument("--data", default="runs/data")
-    t.add_argument("--out", default="runs/dynamics")
-    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt (starts fresh if there is none)")
-    t.add_argument("--config", help="JSON with DynamicsTrainConfig fields")
-    t.add_argument("--hidden", help="comma-separated hidden widths, e.g. 1024,1024")
-    t.add_argument("--ensemble", type=int)
-    t.add_argument("--max-epochs", type=int)
-    t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
+    Args:
+        model: the dynamics folder (``None``: the shipped asset of ``env``).
+        env: whose shipped assets to use.
+        data: a dataset folder whose episodes fit the mean-change baseline (``None``: as many more
+            fresh episodes).
+        episodes: fresh held-out episodes to collect and score (with the model's ``tau``).
+        horizon: high-level steps per episode, and of the open-loop test.
+        seed: the collection's seed.
+        skills: the skill folder (``None``: the shipped asset).
 
-    def _train(args):
-        import sys
+    Returns:
+        ``(model, result)``: the loaded :class:`~torchrl_stl.modules.VFSDynamics` and the result of
+        :func:`evaluate_dynamics`.
 
-        from .cli import UserError, _shown
-        from .runlock import RunLockError
-
-        def note(msg: str) -> None:
-            print(f"torchrl-stl: {msg}", file=sys.stderr)
-
-        try:
-            data = {}
-            if args.config:
-                try:
-                    data = json.loads(Path(args.config).read_text())
-                except json.JSONDecodeError as e:
-                    raise ValueError(f"--config {_shown(args.config)}: not valid JSON ({e})") from None
-                except OSError as e:
-                    raise ValueError(f"--config {_shown(args.config)}: cannot read ({_shown(e.strerror or e)})") from None
-            if not isinstance(data, dict):
-                raise ValueError(f"--config {args.config}: expected a JSON object of DynamicsTrainConfig fields")
-            if args.hidden:
-                try:
-                    data["hidden"] = [int(h) for h in args.hidden.split(",")]
-                except ValueError:
-                    raise ValueError(f"--hidden: expected comma-separated integers, got {args.hidden!r}") from None
-            for key in ("ensemble", "max_epochs", "seed"):
-                if getattr(args, key) is not None:
-                    data[key] = getattr(args, key)
-            if "hidden" in data:
-                data["hidden"] = tuple(data["hidden"])
-            known = {f.name for f in dataclasses.fields(DynamicsTrainConfig)}
-            unknown = sorted(set(data) - known)
-            if unknown:
-                raise ValueError(f"unknown DynamicsTrainConfig options {unknown}; known: {sorted(known)}")
-            cfg = DynamicsTrainConfig(**data)
-            metrics = train_dynamics(cfg, args.data, args.out, resume=args.resume, note=note)
-        except (TypeError, ValueError, FileNotFoundError, RunLockError) as e:
-            raise UserError(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
-        except OSError as e:
-            raise UserError(f"{_shown(e.filename or args.out)}: {_shown(e.strerror or e)}") from None
-        print(json.dumps(metrics, indent=2))
-        if metrics.get("paused"):
-            print(f"paused after {metrics['epochs_run']} epochs; checkpoint: {metrics['checkpoint']} (--resume continues)")
-        else:
-            print(f"model: {args.out}")
-        return 0
-
-    t.set_defaults(func=_train)
-
-    e = sub.add_parser("evaluate-dynamics", help="one-step and open-loop errors on fresh episodes vs baselines")
-    e.add_argument("--model", help="dynamics folder (default: the shipped asset of --env)")
-    add_env_argument(e, "whose shipped assets")
-    e.add_argument("--data", help="dataset whose training split fits the mean-change baseline (default: a fresh "
-                                   "collection of --fit-episodes)")
-    e.add_argument("--episodes", type=int, default=500, help="fresh held-out episodes to collect and score")
-    e.add_argument("--horizon", type=int, default=24)
-    e.add_argument("--seed", type=int, default=987)
-    e.add_argument("--skills", help="skill folder (default: the shipped asset)")
-    e.add_argument("--json")
-    e.add_argument("--update-manifest", action="store_true",
-                   help="record the result under 'evaluation' in the model folder's manifest.json")
-
-    def _eval(args):
-        import tempfile
-
-        from ..assets import default_dynamics_path
-        from ..modules.dynamics import DynamicsCheckpointError, VFSDynamics
-        from .cli import UserError, _write_json
-        from .collect import CollectConfig, collect, load_dataset
-
-        try:
-            model = VFSDynamics.load(args.model or default_dynamics_path(args.env))
-            data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
-            if args.data:
-                _, fit_eps, _ = load_dataset(args.data)
-            with tempfile.TemporaryDirectory() as tmp:
-                cfg = CollectConfig(transitions=(args.episodes + (0 if args.data else args.episodes)) * args.horizon,
-                                    horizon=args.horizon, seed=args.seed, skills=args.skills, tau=data_tau,
-                                    env=args.env)
-                collect(cfg, tmp)
-                _, fresh, _ = load_dataset(tmp)
-            if not args.data:
-                fit_eps, fresh = fresh[args.episodes:], fresh[: args.episodes]
-            fresh = fresh[: args.episodes]
-            fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.n_actions)
-        except (DynamicsCheckpointError, FileNotFoundError, ValueError) as err:
-            raise UserError(str(err)) from None
-        res = evaluate_dynamics(model, fresh, baseline=fit, horizon=args.horizon)
-        for name in ("one_step", f"open_loop_{res['horizon']}"):
-            r = res[name]
-            print(f"{name:>12}: model {r['model_mse']:.5f}   persistence {r['persistence_mse']:.5f}   "
-                  f"mean-change {r['mean_change_mse']:.5f}")
-        print(f"({res['episodes']} fresh episodes)")
-        _write_json(args.json, res)
-        if args.update_manifest:
-            from .cli import record_evaluation
-
-            record_evaluation(model.manifest_path, res)
-        return 0
-
-    e.set_defaults(func=_eval)
+    Raises:
+        DynamicsCheckpointError, FileNotFoundError, ValueError: a bad model or dataset.
+    """
+    model = VFSDynamics.load(model or default_dynamics_path(env))
+    data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
+    if data:
+        _, fit_eps, _ = load_dataset(data)
+    with tempfile.TemporaryDirectory() as tmp:
+        collect(CollectConfig(transitions=(episodes + (0 if data else episodes)) * horizon, horizon=horizon, seed=seed,
+                              skills=skills, tau=data_tau, env=env), tmp, progress=False)
+        _, fresh, _ = load_dataset(tmp)
+    if not data:
+        fit_eps, fresh = fresh[episodes:], fresh[:episodes]
+    fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.n_actions)
+    return model, evaluate_dynamics(model, fresh[:episodes], baseline=fit, horizon=horizon)

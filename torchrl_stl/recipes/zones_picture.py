@@ -6,6 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
+
+from ..envs import ZONE_COLORS, ZoneEnv
+from ..modules import ScriptedZoneController
+from ..viz import plot_zones
+
 __all__ = ["ZonesPictureConfig", "zones_picture"]
 
 
@@ -29,12 +35,14 @@ class ZonesPictureConfig:
 
 
 def zones_picture(cfg: ZonesPictureConfig) -> dict:
-    import torch
+    """Draws the layout of ``cfg.seed`` and the controller's trail to ``cfg.out``.
 
-    from ..envs import ZONE_COLORS, ZoneEnv
-    from ..modules import ScriptedZoneController
-    from ..viz import plot_zones
+    Returns:
+        ``{"out": path, "visits": [{"goal", "reached_at_step"}], "steps": low-level steps}``.
 
+    Raises:
+        ValueError: an unknown colour in ``cfg.goals``.
+    """
     env = ZoneEnv([], goal=None, max_steps=None, seed=cfg.seed)
     bad = [g for g in cfg.goals if g not in env.colors]
     if bad:
@@ -62,32 +70,7 @@ def zones_picture(cfg: ZonesPictureConfig) -> dict:
                      trail=trail_t, segments=segments, title=title)
     Path(cfg.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(cfg.out, dpi=120, bbox_inches="tight")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # optional: only pictures need it
 
     plt.close(fig)
     return {"out": cfg.out, "visits": visited, "steps": len(trail) - 1}
-
-
-def add_parser(sub) -> None:
-    p = sub.add_parser("zones-picture", help="draw a random layout and a scripted controller's trail")
-    p.add_argument("--goals", default="red,yellow,black", help="comma-separated colours to visit in order")
-    p.add_argument("--steps-per-goal", type=int, default=100)
-    p.add_argument("--until-reached", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=ZonesPictureConfig.out)
-
-    def _run(args):
-        from .cli import UserError
-
-        try:
-            res = zones_picture(ZonesPictureConfig(goals=args.goals.split(","), steps_per_goal=args.steps_per_goal,
-                                                   until_reached=args.until_reached, seed=args.seed, out=args.out))
-        except ValueError as e:
-            raise UserError(str(e)) from None
-        for v in res["visits"]:
-            at = v["reached_at_step"]
-            print(f"{v['goal']:>7}: {'reached after ' + str(at) + ' steps' if at else 'not reached'}")
-        print(f"picture: {res['out']}")
-        return 0
-
-    p.set_defaults(func=_run)

@@ -34,11 +34,12 @@ from .ast import (
     true,
 )
 from .checks import SignalError, check_signal
+from .files import load_signal
 from .parser import STLSyntaxError, check_channel_names, parse
 from .robustness import evaluate, soft_max, soft_min
 
 __all__ = [
     "Always", "And", "Const", "Eventually", "F", "Formula", "G", "Implies", "Interval", "Not",
     "Or", "Predicate", "Signal", "U", "Until", "false", "true", "STLSyntaxError", "parse",
-    "evaluate", "soft_max", "soft_min", "SignalError", "check_signal", "check_channel_names",
+    "evaluate", "soft_max", "soft_min", "SignalError", "check_signal", "check_channel_names", "load_signal",
 ]

@@ -1,0 +1,3 @@
+from torchrl_stl.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,136 @@
+"""Argument types and the option groups several commands share; the printing helpers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..envs.registry import ENV_NAMES
+from ..errors import UserError, one_line
+from ..recipes.loading import AVOID_MODES
+
+__all__ = ["count", "number", "add_env_argument", "add_execution_arguments", "add_loop_arguments",
+           "add_option_arguments", "record_evaluation", "note", "read_json_config"]
+
+
+def count(minimum: int = 1, maximum: int | None = None):
+    """An argparse type: an integer in ``[minimum, maximum]``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+def number(low: float | None = None, high: float | None = None, *, open_low: bool = False, open_high: bool = False):
+    """An argparse type: a finite float within the given bounds (closed unless ``open_*``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        bad = not math.isfinite(value)
+        bad |= low is not None and (value <= low if open_low else value < low)
+        bad |= high is not None and (value >= high if open_high else value > high)
+        if bad:
+            lo = "-inf" if low is None else f"{low:g}"
+            hi = "inf" if high is None else f"{high:g}"
+            raise argparse.ArgumentTypeError(
+                f"must be in {'(' if open_low else '['}{lo}, {hi}{')' if open_high else ']'}, got {text}")
+        return value
+
+    return parse
+
+
+def shield(text: str):
+    """An argparse type: a value threshold (a float) or ``"off"``."""
+    if text.strip().lower() == "off":
+        return "off"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a value threshold in [0, 1] or 'off', got {text!r}") from None
+
+
+def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
+    """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default zones."""
+    kwargs.setdefault("default", "zones")
+    p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default {kwargs['default'] or 'zones'})", **kwargs)
+
+
+def add_execution_arguments(p) -> None:
+    """``--env``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's spec)."""
+    add_env_argument(p)
+    p.add_argument("--horizon", type=count(1, 10_000), help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    p.add_argument("--tau", type=count(1, 100_000),
+                   help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
+
+
+def add_loop_arguments(p, *, closed_help: str, open_help: str) -> None:
+    """``--closed-loop`` / ``--open-loop`` into ``closed_loop`` (default ``None``)."""
+    loop = p.add_mutually_exclusive_group()
+    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None, help=closed_help)
+    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help=open_help)
+
+
+def add_option_arguments(p, setting: dict) -> None:
+    """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield``, ``--switch-penalty``, ``--sticky``
+    and ``--paper`` (plan and evaluate); ``setting``: the defaults the help names."""
+    add_loop_arguments(p, closed_help="re-plan after every high-level step", open_help="execute the first plan")
+    p.add_argument("--avoid", choices=AVOID_MODES,
+                   help="formula: each goal's option avoids what the formula keeps away from (default with "
+                        "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")
+    p.add_argument("--shield", type=shield, metavar="V|off",
+                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
+                        "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
+    p.add_argument("--switch-penalty", type=number(0.0, None), metavar="C",
+                   help=f"planner tie-break: score minus C per change of option (default {setting['switch_penalty']}, "
+                        "--paper 0)")
+    p.add_argument("--sticky", type=number(0.0, 1.0, open_high=True), metavar="P",
+                   help=f"half of the first candidates repeat their previous option with probability P per step "
+                        f"(default {setting['sticky']}, --paper 0)")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, "
+                        "open loop, no avoid sets, eps 0.9 / 0.2")
+
+
+def record_evaluation(manifest_path: str | Path, result: dict) -> None:
+    """Stores ``result`` (with the command line that produced it) under ``"evaluation"`` in an
+    asset's manifest.json, and says so."""
+    path = Path(manifest_path)
+    man = json.loads(path.read_text())
+    man["evaluation"] = {**result, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
+    path.write_text(json.dumps(man, indent=2) + "\n")
+    print(f"manifest updated: {path}")
+
+
+def note(msg: str) -> None:
+    """A recipe's one-line note (resuming, a stale lock taken over, ...) on stderr."""
+    print(f"torchrl-stl: {msg}", file=sys.stderr)
+
+
+def read_json_config(path: str | None, what: str) -> dict:
+    """The JSON object in ``--config PATH`` (``{}`` without one); ``UserError`` where it is not one."""
+    if not path:
+        return {}
+    try:
+        data = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise UserError(f"--config {one_line(path)}: not valid JSON ({e})") from None
+    except OSError as e:
+        raise UserError(f"--config {one_line(path)}: cannot read ({one_line(e.strerror or e)})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"--config {path}: expected a JSON object of {what} fields")
+    return data

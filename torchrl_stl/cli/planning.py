@@ -1,0 +1,226 @@
+"""``torchrl-stl evaluate``, ``plan`` and ``demo``: plan skill sequences for formulas and run them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from ..errors import UserError
+from ..modules.planners import PlanningError
+from ..recipes.common import check_output_path, write_json
+from ..recipes.demo import DemoConfig, run_demo
+from ..recipes.evaluate import DEFAULT_SETTING, METRICS_LEGEND, PAPER_SETTING, EvaluateConfig, evaluate, planner_choices
+from ..recipes.loading import AVOID_MODES
+from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
+from ..stl import STLSyntaxError
+from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, count, number
+
+__all__ = ["PARSERS"]
+
+
+# ----- evaluate ---------------------------------------------------------------------------------
+def add_evaluate(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text)
+    p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
+    p.add_argument("--episodes", type=count(1, 1_000_000), default=100)
+    names = planner_choices()
+    p.add_argument("--planner", choices=planner_choices(baseline=True),
+                   help=f"one of the registered planners ({', '.join(names)}) or vfs (the paper's VFS baseline: "
+                        f"rs on the MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} "
+                        f"(--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--candidates", type=count(1, 10_000_000),
+                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
+    p.add_argument("--iterations", type=count(1, 1000), default=EvaluateConfig.iterations)
+    add_execution_arguments(p)
+    add_option_arguments(p, DEFAULT_SETTING)
+    p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
+    p.add_argument("--eps-avoid", type=number(0.0, 1.0), help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
+    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True), help="SR / NoC contact radius (default: the env's zone radius)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
+    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--skills")
+    p.add_argument("--dynamics")
+    p.add_argument("--json")
+    p.add_argument("--trajectories", metavar="PATH",
+                   help="write the physical traces (torch.save dict: robot_pos, zone_pos, roles, ...) here")
+    p.set_defaults(func=run_evaluate)
+
+
+def run_evaluate(args) -> int:
+    check_output_path(args.json, option="--json")  # before the run
+    cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
+                         iterations=args.iterations, horizon=args.horizon, tau=args.tau,
+                         closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,
+                         switch_penalty=args.switch_penalty, sticky=args.sticky,
+                         eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
+                         metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
+                         on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
+                         trajectories=args.trajectories)
+    torch.set_num_threads(1)
+    try:
+        res = evaluate(cfg)
+    except (STLSyntaxError, PlanningError) as e:
+        raise UserError(str(e)) from None
+    lo, hi = res["success_rate_ci95"]
+    print(f"{res['env']} {res['task']} ({res['formula']}), planner {res['planner']}"
+          f"{' closed loop' if res['closed_loop'] else ' open loop'}, avoid {res['avoid']}"
+          f"{', shield ' + str(res['shield']) if res['shield'] is not None else ''}"
+          f"{', paper setting' if res['paper'] else ''}, {res['episodes']} episodes")
+    print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
+          f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
+    print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "
+          f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
+          f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
+    tlo, thi = res["task_success_rate_ci95"]
+    print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the physical trace, "
+          f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted {res['verdict_agreement']:.2f}, "
+          f"realised VFS {res['realised_verdict_agreement']:.2f}")
+    print(f"  ({METRICS_LEGEND})")
+    if args.trajectories:
+        print(f"  trajectories {args.trajectories}")
+    write_json(args.json, res)
+    return 0
+
+
+# ----- plan -------------------------------------------------------------------------------------
+def add_plan(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text)
+    p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
+    p.add_argument("--planner", choices=planner_choices(),
+                   help=f"one of the registered planners ({', '.join(planner_choices())}); default "
+                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--candidates", type=count(1, 10_000_000),
+                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
+    p.add_argument("--iterations", type=count(1, 1000), default=PlanConfig.iterations)
+    add_execution_arguments(p)
+    add_option_arguments(p, DEFAULT_SETTING)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--skills")
+    p.add_argument("--dynamics")
+    p.add_argument("--plot", help="write a Fig. 4 style picture here")
+    p.add_argument("--render", help="ManiSkill: write the final camera frame here (PNG)")
+    p.add_argument("--json")
+    p.add_argument("--trajectories", metavar="PATH",
+                   help="write the physical trace (torch.save dict, the format of evaluate --trajectories) here")
+    p.set_defaults(func=run_plan)
+
+
+def _runs(labels) -> str:
+    """Consecutive repeats as ``option (xN)``, joined by arrows."""
+    runs = []
+    for label in labels:
+        if runs and runs[-1][0] == label:
+            runs[-1][1] += 1
+        else:
+            runs.append([label, 1])
+    return " -> ".join(f"{label} (x{n})" if n > 1 else label for label, n in runs)
+
+
+def run_plan(args) -> int:
+    check_output_path(args.json, option="--json")  # before the run
+    check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
+    check_output_path(args.render, option="--render", suffixes=(".png",))
+    cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
+                     iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
+                     avoid=args.avoid, shield=args.shield, paper=args.paper,
+                     switch_penalty=args.switch_penalty, sticky=args.sticky,
+                     seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
+                     dynamics=args.dynamics, render=args.render, trajectories=args.trajectories)
+    torch.set_num_threads(1)
+    try:
+        res = plan_and_run(cfg)
+    except STLSyntaxError as e:
+        raise UserError(f"bad formula: {e}") from None
+    except PlanningError as e:
+        raise UserError(str(e)) from None
+    need, H = res["needed_steps"], res["horizon"]
+    steps = H if need == float("inf") else int(min(need, H))
+    print(f"formula    {res['formula']}   (needs {need} of {H} steps)")
+    shown = res["plan"][: max(1, steps)]
+    print(f"plan       {_runs(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
+          f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
+    print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
+          f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
+    print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
+          f"(robustness {res['physical_robustness']:+.3f} m; reach = inside a zone, avoid = outside, "
+          f"bounds x tau = {res['tau']})")
+    visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
+        ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
+    print(f"visits     {visits or 'none'} (low-level steps; zone radius {res['metric_radius']})")
+    if args.plot:
+        print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
+    if res["rendered"]:
+        print(f"rendered   {res['rendered']}")
+    if args.trajectories:
+        print(f"trajectory {args.trajectories}")
+    out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
+    out["needed_steps"] = "inf" if need == float("inf") else need
+    write_json(args.json, out)
+    return 0
+
+
+# ----- demo -------------------------------------------------------------------------------------
+def add_demo(sub, name: str, help_text: str) -> None:
+    d = sub.add_parser(name, help=help_text)
+    d.add_argument("--planner", choices=planner_choices(),
+                   help=f"one of the registered planners ({', '.join(planner_choices())}); default: the default "
+                        f"setting's (cem)")
+    d.add_argument("--candidates", type=int)
+    add_loop_arguments(d, closed_help="re-plan after every high-level step (the default, except with --paper)",
+                       open_help="plan once, as the paper")
+    d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
+    d.add_argument("--avoid", choices=AVOID_MODES, help="how the options avoid (see evaluate --help)")
+    d.add_argument("--seed", type=int, default=DemoConfig.seed)
+    d.add_argument("--seeds", type=int, default=DemoConfig.seeds,
+                   help="layouts per case; > 1 reports each case's ground-truth task success rate")
+    d.add_argument("--out", default=DemoConfig.out, help="output folder (figures, JSON)")
+    d.add_argument("--no-plot", action="store_true")
+    d.set_defaults(func=run_demo_command)
+
+
+def _print_case(name: str, words: str, entry: dict, *, first: bool, paper: bool) -> None:
+    """The lines of one case study (``entry``: the case's record in ``demo.json``)."""
+    if first:
+        print(f"STLSP on ZoneEnv with the shipped assets ({entry['planner']}, "
+              f"{'closed' if entry['closed_loop'] else 'open'} loop, avoid {entry['avoid']}"
+              f"{', paper setting' if paper else ''})\n")
+    steps = max(1, int(min(entry["needed_steps"], 24)))
+    print(f"{name}: {words}\n  {entry['formula']}")
+    print(f"  plan {' -> '.join(entry['plan'][: steps])}")
+    print(f"  robustness predicted {entry['predicted_robustness']:+.3f} "
+          f"({'satisfied' if entry['predicted_robustness'] > 0 else 'violated'} on the model), realised VFS "
+          f"{entry['realised_robustness']:+.3f}; task {'SUCCESS' if entry['task_success'] else 'failed'} on the "
+          f"physical trace ({entry['wall_s']:.1f} s)")
+    visits = sorted(((s, n) for n, s in entry["first_visit_step"].items() if s))
+    print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
+    if "figure" in entry:
+        print(f"  figure {entry['figure']}")
+    if entry["seeds"] > 1:
+        lo, hi = entry["task_success_rate_ci95"]
+        print(f"  over {entry['seeds']} layouts: task success {entry['task_success_rate']:.2f} [{lo:.2f}, {hi:.2f}], "
+              f"verdict = outcome in {entry['verdict_agreement']:.2f}")
+    print()
+
+
+def run_demo_command(args) -> int:
+    cfg = DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=args.closed_loop, paper=args.paper,
+                     avoid=args.avoid, seed=args.seed, seeds=args.seeds, out=args.out, plot=not args.no_plot)
+    printed = []
+
+    def on_case(name: str, words: str, entry: dict) -> None:
+        _print_case(name, words, entry, first=not printed, paper=cfg.paper)
+        printed.append(name)
+
+    torch.set_num_threads(1)
+    try:
+        run_demo(cfg, on_case=on_case)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    print(f"summary: {Path(cfg.out) / 'demo.json'}")
+    return 0
+
+
+PARSERS = {"evaluate": add_evaluate, "plan": add_plan, "demo": add_demo}

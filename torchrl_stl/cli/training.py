@@ -1,0 +1,199 @@
+"""``torchrl-stl train-skills``, ``collect``, ``train-dynamics`` and ``evaluate-dynamics``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+
+from ..errors import UserError, one_line
+from ..recipes.collect import CollectConfig, collect, interrupted_collection
+from ..recipes.common import write_json
+from ..recipes.runlock import RunLockError
+from ..recipes.train_dynamics import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
+from ..recipes.train_skills import load_config, train_skills
+from ..recipes.train_skills_her import load_her_config, train_skills_her
+from .args import add_env_argument, note, read_json_config, record_evaluation
+
+__all__ = ["PARSERS"]
+
+
+# ----- train-skills -----------------------------------------------------------------------------
+def add_train_skills(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text)
+    p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
+    p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--total-frames", type=int)
+    p.add_argument("--num-envs", type=int)
+    add_env_argument(p, "low-level env", dest="env_name", default=None)
+    p.add_argument("--algo", choices=["ppo", "her"],
+                   help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
+                        "relabeling, HERTrainConfig; --num-envs does not apply)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
+    p.add_argument("--early-stop-success", type=float,
+                   help="stop when the worst skill's eval success reaches this twice in a row")
+    p.set_defaults(func=run_train_skills)
+
+
+def run_train_skills(args) -> int:
+    algo = args.algo or ("her" if args.env_name == "maniskill" else "ppo")
+    common = dict(total_frames=args.total_frames, seed=args.seed, logger=args.logger,
+                  early_stop_success=args.early_stop_success, env_name=args.env_name)
+    try:
+        if algo == "her":
+            cfg, run = load_her_config(args.config, **common), train_skills_her
+        else:
+            cfg, run = load_config(args.config, num_envs=args.num_envs, **common), train_skills
+    except (ValueError, OSError, json.JSONDecodeError) as e:
+        raise UserError(str(e)) from None
+    torch.set_num_threads(cfg.threads)
+    final = run(cfg, args.out, resume=args.resume)
+    print(json.dumps({k: v for k, v in final.items() if k.startswith(("eval_", "train_", "frames", "wall"))}, indent=2))
+    print(f"skills: {Path(args.out) / 'skills'}")
+    return 0
+
+
+# ----- collect ----------------------------------------------------------------------------------
+def add_collect(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text,
+                       description="Collect VFS transitions with random options into a dataset folder (extended "
+                       "if it exists). Batches are committed as they finish; after a kill, --resume finishes the "
+                       "interrupted collection with its own settings.")
+    p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
+    p.add_argument("--resume", action="store_true",
+                   help="finish the collection interrupted in --out (its own settings; starts fresh if there is none)")
+    p.add_argument("--transitions", type=int, help=f"transitions to add (default {CollectConfig.transitions})")
+    p.add_argument("--horizon", type=int, help=f"high-level steps per episode (default {CollectConfig.horizon})")
+    p.add_argument("--num-envs", type=int, help=f"parallel envs = episodes per committed batch "
+                                                f"(default {CollectConfig.num_envs})")
+    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    add_env_argument(p, "whose shipped skills", default=None)
+    p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
+    p.add_argument("--skills", help="skill folder (default: the shipped asset)")
+    p.add_argument("--on-reach", choices=["continue", "hold"],
+                   help="what a skill does at its goal (default: the skills' own, else the env's)")
+    p.set_defaults(func=run_collect)
+
+
+def run_collect(args) -> int:
+    given = {"transitions": args.transitions, "horizon": args.horizon, "num_envs": args.num_envs,
+             "tau": args.tau, "seed": args.seed, "skills": args.skills, "env": args.env, "on_reach": args.on_reach}
+    try:
+        prog = interrupted_collection(args.out) if args.resume and Path(args.out).is_dir() else None
+        recorded = prog["config"] if prog else {}
+        fields = {f: v if v is not None else recorded.get(f, getattr(CollectConfig, f)) for f, v in given.items()}
+        if prog and args.num_envs is None:
+            fields["num_envs"] = recorded["num_envs"]
+        cfg = CollectConfig(**fields)
+        torch.set_num_threads(cfg.threads)
+        meta = collect(cfg, args.out, resume=args.resume, note=note)
+    except (ValueError, FileNotFoundError, RunLockError) as e:
+        raise UserError(str(e)) from None
+    except OSError as e:
+        raise UserError(f"--out {one_line(args.out)}: {one_line(e.strerror or e)}") from None
+    run = meta["this_run"]
+    if run["nothing_to_do"]:
+        print(f"dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes (unchanged)")
+        return 0
+    call = meta["calls"][-1]
+    done = f"added {call['added_transitions']} transitions in {call['wall_s']:.1f} s"
+    if run["resumed"]:
+        done += f" (this run: {run['added_transitions']})"
+    print(f"{done}; dataset {args.out}: {meta['transitions']} transitions, {meta['episodes']} episodes")
+    return 0
+
+
+# ----- train-dynamics / evaluate-dynamics -------------------------------------------------------
+def add_train_dynamics(sub, name: str, help_text: str) -> None:
+    t = sub.add_parser(name, help=help_text,
+                       description="Train the VFS dynamics model on a collected dataset. OUT/checkpoint.pt is "
+                       "written every epoch; after a kill, --resume continues it (bit-identical to an "
+                       "uninterrupted run).")
+    t.add_argument("--data", default="runs/data")
+    t.add_argument("--out", default="runs/dynamics")
+    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt (starts fresh if there is none)")
+    t.add_argument("--config", help="JSON with DynamicsTrainConfig fields")
+    t.add_argument("--hidden", help="comma-separated hidden widths, e.g. 1024,1024")
+    t.add_argument("--ensemble", type=int)
+    t.add_argument("--max-epochs", type=int)
+    t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
+    t.set_defaults(func=run_train_dynamics)
+
+
+def _dynamics_config(args) -> DynamicsTrainConfig:
+    data = read_json_config(args.config, "DynamicsTrainConfig")
+    if args.hidden:
+        try:
+            data["hidden"] = [int(h) for h in args.hidden.split(",")]
+        except ValueError:
+            raise UserError(f"--hidden: expected comma-separated integers, got {args.hidden!r}") from None
+    data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed") if getattr(args, key) is not None})
+    if "hidden" in data:
+        data["hidden"] = tuple(data["hidden"])
+    known = {f.name for f in dataclasses.fields(DynamicsTrainConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise UserError(f"unknown DynamicsTrainConfig options {unknown}; known: {sorted(known)}")
+    try:
+        return DynamicsTrainConfig(**data)
+    except TypeError as e:
+        raise UserError(str(e)) from None
+
+
+def run_train_dynamics(args) -> int:
+    cfg = _dynamics_config(args)
+    torch.set_num_threads(cfg.threads)
+    try:
+        metrics = train_dynamics(cfg, args.data, args.out, resume=args.resume, note=note)
+    except (TypeError, ValueError, FileNotFoundError, RunLockError) as e:
+        raise UserError(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
+    except OSError as e:
+        raise UserError(f"{one_line(e.filename or args.out)}: {one_line(e.strerror or e)}") from None
+    print(json.dumps(metrics, indent=2))
+    if metrics.get("paused"):
+        print(f"paused after {metrics['epochs_run']} epochs; checkpoint: {metrics['checkpoint']} (--resume continues)")
+    else:
+        print(f"model: {args.out}")
+    return 0
+
+
+def add_evaluate_dynamics(sub, name: str, help_text: str) -> None:
+    e = sub.add_parser(name, help=help_text)
+    e.add_argument("--model", help="dynamics folder (default: the shipped asset of --env)")
+    add_env_argument(e, "whose shipped assets")
+    e.add_argument("--data", help="dataset whose training split fits the mean-change baseline (default: a fresh "
+                                   "collection of --fit-episodes)")
+    e.add_argument("--episodes", type=int, default=500, help="fresh held-out episodes to collect and score")
+    e.add_argument("--horizon", type=int, default=24)
+    e.add_argument("--seed", type=int, default=987)
+    e.add_argument("--skills", help="skill folder (default: the shipped asset)")
+    e.add_argument("--json")
+    e.add_argument("--update-manifest", action="store_true",
+                   help="record the result under 'evaluation' in the model folder's manifest.json")
+    e.set_defaults(func=run_evaluate_dynamics)
+
+
+def run_evaluate_dynamics(args) -> int:
+    try:
+        model, res = evaluate_dynamics_on_fresh_episodes(args.model, env=args.env, data=args.data,
+                                                         episodes=args.episodes, horizon=args.horizon, seed=args.seed,
+                                                         skills=args.skills)
+    except (FileNotFoundError, ValueError) as err:
+        raise UserError(str(err)) from None
+    for part in ("one_step", f"open_loop_{res['horizon']}"):
+        r = res[part]
+        print(f"{part:>12}: model {r['model_mse']:.5f}   persistence {r['persistence_mse']:.5f}   "
+              f"mean-change {r['mean_change_mse']:.5f}")
+    print(f"({res['episodes']} fresh episodes)")
+    write_json(args.json, res)
+    if args.update_manifest:
+        record_evaluation(model.manifest_path, res)
+    return 0
+
+
+PARSERS = {"train-skills": add_train_skills, "collect": add_collect, "train-dynamics": add_train_dynamics,
+           "evaluate-dynamics": add_evaluate_dynamics}

@@ -1,0 +1,86 @@
+"""Stores of whole episodes for the training recipes (hindsight relabeling)."""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["EpisodeStore"]
+
+
+class EpisodeStore:
+    """Whole episodes for hindsight relabeling: ``obs [E, T+1, D]``, ``action [E, T, A]``, lengths.
+
+    ``sample`` draws an episode (uniformly), a step ``t`` and, with probability ``her_ratio``, a
+    goal from the achieved positions at steps ``t+1 .. L`` of the same episode (``"future"``).
+
+    Args:
+        max_steps: the longest episode ``T``.
+        obs_dim, action_dim: sizes.
+        capacity: transitions kept (a ring of ``capacity // T`` episodes).
+        achieved: the observation columns of the achieved position (ManiSkill's features: the cube's x, y).
+
+    Examples:
+        >>> store = EpisodeStore(3, obs_dim=4, action_dim=1, capacity=30, achieved=slice(0, 2))
+        >>> store.add(torch.arange(16.0).reshape(4, 4), torch.zeros(3, 1), torch.tensor([9.0, 9.0]))
+        >>> o, a, o2, g = store.sample(5, 1.0, torch.Generator().manual_seed(0))
+        >>> bool(((o2 - o)[:, 0] == 4).all()), g.shape
+        (True, torch.Size([5, 2]))
+    """
+
+    def __init__(self, max_steps: int, obs_dim: int, action_dim: int, capacity: int, *, achieved: slice):
+        self.achieved = achieved
+        self.T = int(max_steps)
+        self.E = max(1, capacity // self.T)
+        self.obs = torch.zeros(self.E, self.T + 1, obs_dim)
+        self.action = torch.zeros(self.E, self.T, action_dim)
+        self.length = torch.zeros(self.E, dtype=torch.long)
+        self.goal = torch.zeros(self.E, 2)
+        self.count = 0  # episodes ever added
+
+    def __len__(self) -> int:
+        return min(self.count, self.E)
+
+    def add(self, obs: torch.Tensor, action: torch.Tensor, goal_xy: torch.Tensor) -> None:
+        """One episode: ``obs [L+1, D]``, ``action [L, A]``, the original goal position ``[2]``."""
+        L = action.shape[0]
+        i = self.count % self.E
+        self.obs[i, : L + 1] = obs
+        self.action[i, :L] = action
+        self.length[i], self.goal[i] = L, goal_xy
+        self.count += 1
+
+    def sample(self, n: int, her_ratio: float, generator: torch.Generator, *, min_distance: float = 0.0,
+               tries: int = 8):
+        """``(obs, action, next_obs, goal_xy)`` of ``n`` transitions.
+
+        A relabeled goal is a future cube position at least ``min_distance`` from the cube at ``t``
+        (the first of ``tries`` draws that is): a goal the cube is already in is a terminal state
+        the real task never visits, and with a pusher that rarely moves the cube such goals would
+        be nearly all of them (the critic then learns that not pushing succeeds). Rows without
+        such a future keep their episode's goal.
+        """
+        e = torch.randint(len(self), (n,), generator=generator)
+        L = self.length[e]
+        t = (torch.rand(n, generator=generator) * L).long()
+        goal = self.goal[e].clone()
+        her = torch.rand(n, generator=generator) < her_ratio
+        eh, th, Lh = e[her], t[her], L[her]
+        f = th[:, None] + 1 + (torch.rand(len(eh), tries, generator=generator) * (Lh - th)[:, None]).long()  # [t+1, L]
+        cand = self.obs[eh[:, None], f, self.achieved]  # achieved positions
+        ok = (cand - self.obs[eh, th, self.achieved][:, None]).norm(dim=-1) >= min_distance
+        first = ok.to(torch.int8).argmax(-1)
+        chosen = cand[torch.arange(len(eh)), first]
+        has = ok.any(-1)
+        rows = her.nonzero().squeeze(-1)[has]
+        goal[rows] = chosen[has]
+        return self.obs[e, t], self.action[e, t], self.obs[e, t + 1], goal
+
+    def state_dict(self) -> dict:
+        n = len(self)
+        return {"obs": self.obs[:n].clone(), "action": self.action[:n].clone(), "length": self.length[:n].clone(),
+                "goal": self.goal[:n].clone(), "count": self.count}
+
+    def load_state_dict(self, sd: dict) -> None:
+        n = sd["length"].shape[0]
+        self.obs[:n], self.action[:n], self.length[:n], self.goal[:n] = sd["obs"], sd["action"], sd["length"], sd["goal"]
+        self.count = sd["count"]

@@ -1,0 +1,143 @@
+"""What the skill-training recipes share: the run folder, resume, checkpoints, the library save,
+logging, evaluation and early stopping (:class:`SkillTrainingRun`).
+
+A training loop (PPO in :mod:`~torchrl_stl.recipes.train_skills`, TD3 + HER in
+:mod:`~torchrl_stl.recipes.train_skills_her`) builds its env, library and learner, hands the
+stateful parts to a :class:`SkillTrainingRun`, and calls it at its checkpoints and evaluations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import torch
+from torchrl.record.loggers import get_logger
+
+from .evaluate_skills import evaluate_skills
+
+__all__ = ["SkillTrainingRun", "CHECKPOINT"]
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT = "checkpoint.pt"
+
+
+class SkillTrainingRun:
+    """One skill-training run in a folder: ``checkpoint.pt`` (resumable), ``skills/`` (the library
+    with its manifest) and ``logs/``.
+
+    Args:
+        out: the run folder (created).
+        cfg: the training config (a dataclass; stored in the checkpoint and the manifest). Its
+            ``logger``, ``early_stop_success``, ``eval_episodes``, ``env``, ``env_name`` fields are read.
+        lib: the :class:`~torchrl_stl.modules.SkillLibrary` being trained.
+        parts: the stateful pieces to checkpoint, by name (anything with ``state_dict`` /
+            ``load_state_dict``: the library, optimisers, a replay store).
+        generators: ``torch.Generator`` s to checkpoint, by name (the global torch RNG is always kept).
+        state: the loop's counters and history (``frames``, ``wall_s``, ``history``, ...), replaced
+            by the checkpoint's on resume.
+        recipe, command: what the manifest names as the producer.
+        eval_kwargs: further keyword arguments of :func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills`.
+    """
+
+    def __init__(self, out: str | Path, cfg, lib, *, parts: Mapping[str, Any], generators: Mapping[str, torch.Generator],
+                 state: dict, recipe: str, command: str, eval_kwargs: dict | None = None):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.cfg, self.lib, self.parts, self.generators = cfg, lib, dict(parts), dict(generators)
+        self.state, self.recipe, self.command = state, recipe, command
+        self.eval_kwargs = dict(eval_kwargs or {})
+        self.ckpt_path = self.out / CHECKPOINT
+        self.logger = get_logger(cfg.logger, logger_name=str(self.out / "logs"), experiment_name="skills") \
+            if cfg.logger else None
+        self._t0 = time.perf_counter()
+
+    # ----- resume and checkpoints ---------------------------------------------------------------
+    def resume(self, resume: bool) -> bool:
+        """With ``resume`` and a checkpoint in the folder, restores every part, the state and the
+        RNGs from it; returns whether it did."""
+        if resume and self.ckpt_path.exists():
+            ck = torch.load(self.ckpt_path, map_location="cpu", weights_only=False)
+            for name, part in self.parts.items():
+                part.load_state_dict(ck["parts"][name])
+            self.state = ck["state"]
+            torch.set_rng_state(ck["rng"]["torch"])
+            for name, gen in self.generators.items():
+                gen.set_state(ck["rng"][name])
+            log.info("resumed from %s at %d frames", self.ckpt_path, self.state["frames"])
+            return True
+        if resume:
+            log.info("no checkpoint in %s; starting fresh", self.out)
+        return False
+
+    def start_clock(self) -> None:
+        """Counts ``state["wall_s"]`` on from the checkpoint's."""
+        self._t0 = time.perf_counter() - self.state["wall_s"]
+
+    def tick(self) -> float:
+        """Updates and returns ``state["wall_s"]``."""
+        self.state["wall_s"] = time.perf_counter() - self._t0
+        return self.state["wall_s"]
+
+    def save_checkpoint(self) -> None:
+        """Writes ``checkpoint.pt`` atomically (a temp file, then a rename)."""
+        tmp = self.ckpt_path.with_suffix(".tmp")
+        rng = {"torch": torch.get_rng_state(), **{name: g.get_state() for name, g in self.generators.items()}}
+        torch.save({"parts": {name: part.state_dict() for name, part in self.parts.items()}, "state": self.state,
+                    "rng": rng, "config": dataclasses.asdict(self.cfg)}, tmp)
+        tmp.replace(self.ckpt_path)
+
+    def save_library(self, stopped: str, *, metrics: dict | None = None, **counts) -> None:
+        """Saves the library to ``skills/`` with a manifest: the recipe, config, ``counts`` (e.g.
+        ``frames``, ``batches``), wall time, why it stopped and the ``eval_`` numbers of ``metrics``
+        (default: the last evaluation)."""
+        metrics = self.last_eval() if metrics is None else metrics
+        self.lib.save(self.out / "skills", manifest={
+            "recipe": self.recipe, "command": self.command, "training_config": dataclasses.asdict(self.cfg),
+            **counts, "training_wall_s": self.state["wall_s"], "stopped": stopped,
+            "metrics": {k: v for k, v in metrics.items() if k.startswith("eval_")},
+        })
+
+    def save(self, stopped: str, *, metrics: dict | None = None, **counts) -> None:
+        """:meth:`save_checkpoint` and :meth:`save_library`."""
+        self.save_checkpoint()
+        self.save_library(stopped, metrics=metrics, **counts)
+
+    # ----- evaluation, early stop, logging ------------------------------------------------------
+    def evaluate(self, seed: int) -> dict:
+        """Each skill's deterministic success rate (``eval_success_<name>``), their minimum and mean."""
+        self.lib.eval()
+        ev = evaluate_skills(self.lib, episodes=self.cfg.eval_episodes, seed=seed, env_kwargs=dict(self.cfg.env),
+                             env_name=self.cfg.env_name, **self.eval_kwargs)
+        self.lib.train()
+        row = {f"eval_success_{name}": r["success_rate"] for name, r in ev["skills"].items()}
+        rates = list(row.values())
+        row.update(eval_success_min=min(rates), eval_success_mean=sum(rates) / len(rates))
+        return row
+
+    def last_eval(self) -> dict:
+        """The last history row with an evaluation (``{}`` if none)."""
+        return next((r for r in reversed(self.state["history"]) if "eval_success_min" in r), {})
+
+    def early_stop(self, previous: dict, row: dict) -> str | None:
+        """Why to stop, if the worst skill reached ``cfg.early_stop_success`` in ``previous`` and
+        ``row`` (two evaluations in a row); else ``None``."""
+        thr, prev = self.cfg.early_stop_success, previous.get("eval_success_min")
+        if thr is not None and prev is not None and min(prev, row["eval_success_min"]) >= thr:
+            return f"early stop: worst skill success >= {thr} on two evaluations in a row"
+        return None
+
+    def log(self, row: dict, step: int) -> None:
+        """Logs the numbers of ``row`` at ``step`` (``cfg.logger``: a TorchRL logger backend, or ``""``)."""
+        if self.logger is None:
+            return
+        for key, val in row.items():
+            if isinstance(val, (int, float)):
+                self.logger.log_scalar(key, val, step=step)
+
+    def budget_reached(self) -> str:
+        return f"budget of {self.cfg.total_frames} frames reached"
