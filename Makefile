@@ -6,7 +6,7 @@ PIP    := $(PY) -m pip --disable-pip-version-check -q
 STAMP  := $(VENV)/.installed
 MS_STAMP := $(VENV)/.installed-maniskill
 
-.PHONY: demo test test-slow bench clean setup maniskill
+.PHONY: demo lint test test-slow bench clean setup maniskill
 
 setup: $(STAMP)
 
@@ -27,7 +27,11 @@ maniskill: $(MS_STAMP)
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
 
-test: $(STAMP) $(MS_STAMP)
+# ruff (its rules are in pyproject.toml); `make test` runs it first
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint $(STAMP) $(MS_STAMP)
 	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q
 
 test-slow: $(STAMP) $(MS_STAMP)

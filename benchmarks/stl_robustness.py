@@ -22,8 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the brute-force reference lives with the tests
 sys.path.insert(1, str(ROOT))
 
-from rtamt_bridge import rtamt_spec  # noqa: E402
 from torchrl_stl.stl import parse  # noqa: E402
+
+from rtamt_bridge import rtamt_spec  # noqa: E402
 
 SIGNALS = ("black", "red", "white", "yellow")
 ER, EA, T_BAR = 0.9, 0.2, 24

@@ -61,15 +61,19 @@ def test_bad_signal_files(tmp_path, capsys):
     assert code == 2 and "--signals" in err
 
 
+@pytest.mark.slow
 def test_demo_runs_small(tmp_path, capsys):
     code, out, _ = run(capsys, "demo", "--candidates", "200", "--out", str(tmp_path))
     assert code == 0
     summary = json.loads((tmp_path / "demo.json").read_text())
     assert set(summary) == {"phi_a", "phi_b", "phi_c"}
     for name, r in summary.items():
-        assert (tmp_path / f"case_{name}.png").stat().st_size > 10_000
-        assert len(r["plan"]) == 24 and r["satisfied"] == (r["realised_robustness"] > 0)
-    assert "SATISFIED" in out or "violated" in out
+        assert (tmp_path / f"case_{name}.png").stat().st_size > 10_000 and len(r["plan"]) == 24
+        # what is printed is what demo.json holds
+        steps = int(min(r["needed_steps"], 24))
+        assert f"{name}: " in out and f"  plan {' -> '.join(r['plan'][:steps])}\n" in out
+        assert f"task {'SUCCESS' if r['task_success'] else 'failed'} on the physical trace" in out
+        assert f"robustness predicted {r['predicted_robustness']:+.3f}" in out
 
 
 def test_zones_picture(tmp_path, capsys):

@@ -11,7 +11,10 @@ from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules import DynamicsCheckpointError, VFSDynamics
 from torchrl_stl.recipes.collect import _write_buffer
 from torchrl_stl.recipes.train_dynamics import (
-    DynamicsTrainConfig, MeanChangeBaseline, evaluate_dynamics, train_dynamics,
+    DynamicsTrainConfig,
+    MeanChangeBaseline,
+    evaluate_dynamics,
+    train_dynamics,
 )
 
 

@@ -13,8 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from strategies import formulas
 from torchrl_stl.cli import main
+
+from strategies import formulas
 
 # name -> (files to create {name: bytes | callable(path)}, argv (with {d} = the folder), fragment of the message)
 CASES = {

@@ -12,9 +12,16 @@ import os
 import pytest
 import torch
 
-from torchrl_stl.metrics import (inside_zones, physical_formula, physical_robustness, physical_signal,
-                                 task_success, verdict_agreement, verdict_confusion)
 from torchrl_stl.cli import main
+from torchrl_stl.metrics import (
+    inside_zones,
+    physical_formula,
+    physical_robustness,
+    physical_signal,
+    task_success,
+    verdict_agreement,
+    verdict_confusion,
+)
 from torchrl_stl.recipes.evaluate import TRAJECTORY_KEYS, load_trajectories, trajectories_task_success
 from torchrl_stl.stl import parse
 from torchrl_stl.tasks import ROLES, make_task

@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchrl_stl.cli import main
 from torchrl_stl.recipes import collect as C
 from torchrl_stl.recipes import train_dynamics as TD
-from torchrl_stl.cli import main
 from torchrl_stl.recipes.runlock import LOCK_NAME, RunLock, RunLockError
 
 CFG = C.CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5)  # 16 episodes in 4 batches

@@ -190,6 +190,7 @@ def test_episode_store_relabels_with_future_achieved_positions():
     assert bool((goal == 0).all())
 
 
+@pytest.mark.slow
 def test_tiny_push_skill_training_smoke_run_and_resume(tmp_path):
     from torchrl_stl.modules import SkillLibrary
     from torchrl_stl.recipes.train_skills_her import HERTrainConfig, train_skills_her
@@ -238,6 +239,7 @@ def _make_worker(seed):
     return ManiSkillZonesEnv(1, goal="random", seed=seed)
 
 
+@pytest.mark.slow
 def test_process_parallel_cpu_envs():
     """On the CPU backend parallelism comes from processes: TorchRL's ParallelEnv over 1-env workers."""
     from functools import partial
@@ -292,6 +294,7 @@ def test_shipped_push_skill_meets_its_manifest():
 
 
 
+@pytest.mark.slow
 def test_shipped_push_dynamics_meet_their_manifest(tmp_path):
     from torchrl_stl.assets import asset_path, default_skills_path
     from torchrl_stl.modules import SkillLibrary, VFSDynamics

@@ -10,8 +10,13 @@ from tensordict.nn import TensorDictModuleBase
 
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules import OptionSet, VFSDynamics
-from torchrl_stl.modules.planners import (CategoricalCEMPlanner, ExhaustivePlanner, PlanningError,
-                                          RandomShootingPlanner, STLObjective)
+from torchrl_stl.modules.planners import (
+    CategoricalCEMPlanner,
+    ExhaustivePlanner,
+    PlanningError,
+    RandomShootingPlanner,
+    STLObjective,
+)
 
 COLORS = ("black", "red", "white", "yellow")
 

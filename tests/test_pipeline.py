@@ -5,10 +5,26 @@ import json
 import pytest
 import torch
 
-from torchrl_stl.metrics import episode_metrics, inside_zones, visited_in_order
 from torchrl_stl.cli import main
+from torchrl_stl.metrics import episode_metrics, inside_zones, visited_in_order
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 from torchrl_stl.tasks import RoleSTLObjective, make_task
+
+
+def _inside(pos, zones, radius: float) -> list[list[bool]]:
+    """``inside[t][c]``: position ``t`` within ``radius`` of a zone of colour ``c`` (plain Python)."""
+    return [[any(((x - zx) ** 2 + (y - zy) ** 2) ** 0.5 <= radius for zx, zy in colour) for colour in zones]
+            for x, y in pos]
+
+
+def _reference_metrics(inside, reach: list[int], avoid: list[int]) -> tuple[bool, int]:
+    """SR and NoC by their definitions: the reach colours entered one after the other (one per
+    step at most), and the steps inside any avoid colour."""
+    done = 0
+    for row in inside:
+        if done < len(reach) and row[reach[done]]:
+            done += 1
+    return done == len(reach), sum(any(row[c] for c in avoid) for row in inside)
 
 
 def run(capsys, *argv):
@@ -19,16 +35,24 @@ def run(capsys, *argv):
 
 @pytest.mark.parametrize("task, planner, closed", [("phi1", "rs", False), ("phi2", "cem", True),
                                                    ("phi3", "mppi", False), ("phi2", "vfs", False)])
-def test_evaluate_tiny(task, planner, closed):
+def test_evaluate_tiny(task, planner, closed, tmp_path):
     cfg = EvaluateConfig(task=task, episodes=3, planner=planner, candidates=64, iterations=2, tau=10,
-                         closed_loop=closed, batch=2, seed=1)
+                         closed_loop=closed, batch=2, seed=1, trajectories=str(tmp_path / "t.pt"))
     res = evaluate(cfg, progress=False)
-    for key in ("success_rate", "strict_success_rate", "noc_mean", "episodes", "planner", "task"):
-        assert key in res
     assert res["episodes"] == 3 and len(res["per_episode"]) == 3
-    assert 0 <= res["strict_success_rate"] <= res["success_rate"] <= 1
-    for ep in res["per_episode"]:
+    # every episode's SR / NoC against the definitions on the recorded physical trace
+    traj, template = torch.load(tmp_path / "t.pt", weights_only=True), make_task(task)
+    names = traj["colors"]
+    for e, ep in enumerate(res["per_episode"]):
         assert len(set(ep["colors"].values())) == 3 and len(ep["skills"]) == 24
+        inside = _inside(traj["robot_pos"][e, 1:].tolist(), traj["zone_pos"][e].tolist(), res["task_success_radius"])
+        success, noc = _reference_metrics(inside, [names.index(ep["colors"][r]) for r in template.reach],
+                                          [names.index(ep["colors"][r]) for r in template.avoid])
+        assert (ep["success"], ep["noc"], ep["strict_success"]) == (success, noc, success and noc == 0)
+    per = res["per_episode"]
+    assert res["success_rate"] == sum(ep["success"] for ep in per) / 3
+    assert res["strict_success_rate"] == sum(ep["strict_success"] for ep in per) / 3
+    assert res["noc_mean"] == pytest.approx(sum(ep["noc"] for ep in per) / 3)
 
 
 def test_evaluate_is_seeded():
@@ -47,12 +71,21 @@ def test_evaluate_cli_json(tmp_path, capsys):
 
 
 def test_plan_cli_and_plot(tmp_path, capsys):
-    png, js = tmp_path / "p.png", tmp_path / "p.json"
+    png, js, tr = tmp_path / "p.png", tmp_path / "p.json", tmp_path / "p.pt"
     code, out, _ = run(capsys, "plan", "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))", "--candidates", "200",
-                       "--tau", "20", "--closed-loop", "--plot", str(png), "--json", str(js))
+                       "--tau", "20", "--closed-loop", "--plot", str(png), "--json", str(js), "--trajectories", str(tr))
     assert code == 0 and "plan" in out and png.stat().st_size > 10_000
     data = json.loads(js.read_text())
-    assert len(data["plan"]) == 24 and data["satisfied"] == (data["realised_robustness"] > 0)
+    assert len(data["plan"]) == 24
+    # the ground truth by hand: red within 3 x 20 low-level steps, then black within 60 more
+    traj = torch.load(tr, weights_only=True)
+    red, black = traj["colors"].index("red"), traj["colors"].index("black")
+    inside = _inside(traj["robot_pos"][0].tolist(), traj["zone_pos"][0].tolist(), data["metric_radius"])
+    ok = any(inside[t1][red] and any(inside[t2][black] for t2 in range(t1, t1 + 61)) for t1 in range(61))
+    assert data["task_success"] == ok
+    assert f"task       {'SUCCESS' if ok else 'failed'}" in out
+    first = {c: next((t for t, row in enumerate(inside[1:], 1) if row[i]), None) for i, c in enumerate(traj["colors"])}
+    assert data["first_visit_step"] == first
 
 
 @pytest.mark.parametrize("argv, fragment", [

@@ -7,16 +7,24 @@ import torch
 from tensordict import TensorDict
 from torchrl.modules.planners import MPCPlannerBase
 
-from mocks import SyntheticDynamics
+from torchrl_stl.cli import build_parser, main
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.execute import run_episodes
 from torchrl_stl.modules.planners import (
-    PLANNERS, CategoricalMPPIPlanner, Plan, Planner, RandomShootingPlanner, STLObjective, check_planner,
-    planner_names, register_planner,
+    PLANNERS,
+    CategoricalMPPIPlanner,
+    Plan,
+    Planner,
+    RandomShootingPlanner,
+    STLObjective,
+    check_planner,
+    planner_names,
+    register_planner,
 )
-from torchrl_stl.cli import build_parser, main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate, make_planner
 from torchrl_stl.recipes.loading import load_dynamics, load_skills, make_skill_env, option_setup
+
+from mocks import SyntheticDynamics
 
 TINY = dict(task="phi1", episodes=3, horizon=3, tau=5, batch=2, seed=0)
 TIMINGS = ("planning_time_s_per_episode", "wall_s")
@@ -82,7 +90,7 @@ def test_own_planner_class_runs_through_evaluate():
     assert set(res) == set(ref) and res["planner"] == "GreedyPlanner" and res["config"]["planner"] == "GreedyPlanner"
     assert res["episodes"] == 3 and len(res["per_episode"]) == 3
     assert all(len(ep["skills"]) == 3 for ep in res["per_episode"])
-    assert 0 <= res["strict_success_rate"] <= res["success_rate"] <= 1
+    assert res["success_rate"] == sum(ep["success"] for ep in res["per_episode"]) / 3
     json.dumps(res)  # JSON-able as the CLI writes it
 
 

@@ -5,12 +5,20 @@ import itertools
 import pytest
 import torch
 
-from mocks import SyntheticDynamics
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
-    CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner, PlanningError, RandomShootingPlanner,
-    ReferenceMSEObjective, STLObjective, all_sequences, reference_trajectory,
+    CategoricalCEMPlanner,
+    CategoricalMPPIPlanner,
+    ExhaustivePlanner,
+    PlanningError,
+    RandomShootingPlanner,
+    ReferenceMSEObjective,
+    STLObjective,
+    all_sequences,
+    reference_trajectory,
 )
+
+from mocks import SyntheticDynamics
 
 SIG3 = ("a", "b", "c")
 

@@ -89,6 +89,7 @@ def test_incompatible_checkpoints_are_clear_errors(tmp_path):
         load_config(None, gama=0.9)
 
 
+@pytest.mark.slow
 def test_tiny_training_run_beats_random_policy(tmp_path):
     cfg = SkillTrainConfig(num_envs=256, rollout=32, total_frames=900_000, minibatch=2048, hidden=(64, 64),
                            eval_every=0, eval_episodes=100, checkpoint_every=40, threads=1, logger="", lr=1e-3)

@@ -12,8 +12,9 @@ import sys
 import pytest
 import torch
 
-from stl_reference import rho as reference_rho
 from torchrl_stl.stl import And, F, G, Not, Or, Signal, parse
+
+from stl_reference import rho as reference_rho
 
 S = ("red", "blue")
 DEEP = 10_000
@@ -54,6 +55,7 @@ def chains(n):
 CASES = {**nested(DEEP), **chains(CHAIN)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_deep_and_long_formulas_parse_print_and_compare(name):
     text, horizon = CASES[name]
@@ -97,6 +99,7 @@ def test_deep_until_and_implies_match_the_definition():
             assert phi.robustness(z)[b].item() == pytest.approx(reference_rho(phi, z[b].tolist(), 0))
 
 
+@pytest.mark.slow
 def test_builder_api_deep_trees():
     red, blue = Signal("red"), Signal("blue")
     phi = red > 0.5

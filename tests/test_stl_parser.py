@@ -6,11 +6,26 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from strategies import SIGNALS, formulas
 from torchrl_stl.stl import (
-    Always, And, Const, Eventually, F, G, Implies, Interval, Not, Or, Predicate, Signal,
-    STLSyntaxError, U, Until, parse,
+    Always,
+    And,
+    Const,
+    Eventually,
+    F,
+    G,
+    Implies,
+    Interval,
+    Not,
+    Or,
+    Predicate,
+    Signal,
+    STLSyntaxError,
+    U,
+    Until,
+    parse,
 )
+
+from strategies import SIGNALS, formulas
 
 ZONES = ("black", "red", "white", "yellow")
 PAPER = {

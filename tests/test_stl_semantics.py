@@ -8,11 +8,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from torchrl_stl.stl import parse
+from torchrl_stl.stl.robustness import window_max, window_min
+
 from rtamt_bridge import rtamt_spec
 from stl_reference import rho, rho_trace
 from strategies import SIGNALS, formulas, signals_batch
-from torchrl_stl.stl import parse
-from torchrl_stl.stl.robustness import window_max, window_min
 
 
 def assert_matches(actual, expected):

@@ -8,9 +8,10 @@ import torch
 from hypothesis import given, settings
 from tensordict import TensorDict
 
-from strategies import formulas, signals_batch
 from torchrl_stl.objectives import STLRobustnessLoss
 from torchrl_stl.stl import parse, soft_max
+
+from strategies import formulas, signals_batch
 
 
 @pytest.mark.parametrize("mode", ["logsumexp", "softmax"])

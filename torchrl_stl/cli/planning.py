@@ -35,8 +35,10 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     add_execution_arguments(p)
     add_option_arguments(p, DEFAULT_SETTING)
     p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
-    p.add_argument("--eps-avoid", type=number(0.0, 1.0), help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
-    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True), help="SR / NoC contact radius (default: the env's zone radius)")
+    p.add_argument("--eps-avoid", type=number(0.0, 1.0),
+                   help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
+    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True),
+                   help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
@@ -75,7 +77,8 @@ def run_evaluate(args) -> int:
           f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
     tlo, thi = res["task_success_rate_ci95"]
     print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the physical trace, "
-          f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted {res['verdict_agreement']:.2f}, "
+          f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted "
+          f"{res['verdict_agreement']:.2f}, "
           f"realised VFS {res['realised_verdict_agreement']:.2f}")
     print(f"  ({METRICS_LEGEND})")
     if args.trajectories:

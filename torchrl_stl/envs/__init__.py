@@ -12,5 +12,5 @@ from .zones_gym import ZonesGymEnv, register_gymnasium
 
 register_gymnasium()
 
-__all__ = ["SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv", "pseudo_lidar",
-           "yaw_rate"]
+__all__ = ["SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv",
+           "pseudo_lidar", "yaw_rate"]

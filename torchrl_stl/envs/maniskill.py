@@ -17,6 +17,7 @@ import os
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
@@ -365,9 +366,9 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
         from pathlib import Path as _P
+
+        import matplotlib.pyplot as plt
 
         _P(path).parent.mkdir(parents=True, exist_ok=True)
         plt.imsave(path, img)

@@ -14,6 +14,7 @@ from typing import Literal, Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
+
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 

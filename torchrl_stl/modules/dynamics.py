@@ -12,7 +12,6 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from ..errors import UserError
-
 from .skills import git_commit
 
 __all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]

@@ -25,10 +25,8 @@ from tqdm.auto import tqdm
 from ..envs import VFSWorldModelEnv
 from ..envs.registry import spec_of
 from ..execute import run_episodes
-from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
-                       verdict_confusion)
-from ..modules.planners import (ReferenceMSEObjective, check_planner, get_planner, planner_names,
-                                reference_trajectory)
+from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
+from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import call_factory, name_of
 from ..stl import parse
@@ -37,8 +35,8 @@ from .common import check_output_path
 from .evaluate_skills import wilson_interval
 from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
 
-__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner", "TRAJECTORY_KEYS",
-           "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
+__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
+           "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
 # The keys of a --trajectories file (torch.save of a dict).
 TRAJECTORY_KEYS = ("robot_pos", "zone_pos", "colors", "roles", "tau", "horizon", "radius", "task", "formula")
@@ -82,8 +80,8 @@ class EvaluateConfig(PlanningOptions):
         planner: ``rs`` (the paper's random shooting), ``cem``, ``mppi``, ``exhaustive`` (all ``k ** H``
             sequences: small horizons only), a name added with
             :func:`~torchrl_stl.modules.planners.register_planner`, or ``vfs`` (the paper's VFS
-            baseline: random shooting on the MSE to a reference trajectory). ``None``: the default setting's (:data:`DEFAULT_SETTING`,
-            or :data:`PAPER_SETTING` with ``paper``).
+            baseline: random shooting on the MSE to a reference trajectory). ``None``: the default
+            setting's (:data:`DEFAULT_SETTING`, or :data:`PAPER_SETTING` with ``paper``).
         candidates: candidate sequences per plan (the paper: 10,000; ``None``: the setting's).
         iterations: CEM / MPPI refits (the candidates are split over them).
         horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
@@ -129,7 +127,8 @@ class EvaluateConfig(PlanningOptions):
 # "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
 DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
                    "sticky": 0.9}
-PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0, "sticky": 0.0}
+PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
+                 "sticky": 0.0}
 
 
 def resolve_setting(cfg):
@@ -193,8 +192,10 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
         ...         "zone_pos": torch.tensor([[[[0.0, 0.0]], [[0.0, 5.0]]]]), "colors": ["red", "blue"],
         ...         "roles": torch.tensor([[-1, -1, -1]]), "tau": 1, "horizon": 2, "radius": 0.05,
         ...         "task": "F[0,2] (red > 0.9)", "formula": "F[0,2] (red > 0.9)"}
-        >>> trajectories_task_success(data)["task_success_rate"], trajectories_task_success(data, radius=0.25)["task_success_rate"]
-        (0.0, 1.0)
+        >>> trajectories_task_success(data)["task_success_rate"]
+        0.0
+        >>> trajectories_task_success(data, radius=0.25)["task_success_rate"]
+        1.0
     """
     r = float(data["radius"] if radius is None else radius)
     roles = torch.as_tensor(data["roles"], dtype=torch.long)

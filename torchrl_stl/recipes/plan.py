@@ -10,7 +10,6 @@ the verdict on the VFS it reports the ground truth: the formula on the physical 
 
 from __future__ import annotations
 
-import dataclasses
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,9 +23,9 @@ from ..metrics import inside_zones, physical_robustness
 from ..modules.planners import STLObjective
 from ..stl import parse
 from ..tasks import implied_avoid
+from ..viz import COLOR_HEX, plot_zones
 from .common import check_output_path
 from .evaluate import PlanningOptions, make_planner, resolve_planner, save_trajectories
-from ..viz import COLOR_HEX, plot_zones
 from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
 
 __all__ = ["PlanConfig", "plan_and_run", "plot_episode"]

@@ -22,7 +22,6 @@ from typing import Callable
 
 import torch
 from tensordict import TensorDict
-
 from tqdm.auto import tqdm
 
 from ..assets import default_dynamics_path

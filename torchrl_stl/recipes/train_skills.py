@@ -108,7 +108,8 @@ class SkillTrainConfig:
 
 
 def load_config(path: str | None, **overrides) -> SkillTrainConfig:
-    """A config from a JSON file (any subset of fields) plus keyword overrides (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
+    """A config from a JSON file (any subset of fields) plus keyword overrides
+    (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
     return config_from_json(SkillTrainConfig, path, **overrides)
 
 

@@ -109,7 +109,8 @@ class HERTrainConfig:
 
 
 def load_her_config(path: str | None, **overrides) -> HERTrainConfig:
-    """A config from a JSON file (any subset of fields) plus keyword overrides (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
+    """A config from a JSON file (any subset of fields) plus keyword overrides
+    (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
     return config_from_json(HERTrainConfig, path, **overrides)
 
 
@@ -131,7 +132,7 @@ def _setup(cfg: HERTrainConfig):
     if getattr(env, "goal_select", None) is None:
         raise ValueError(f"{cfg.env_name}: hindsight training needs an env with goal-position blocks "
                          "(ManiSkillZonesEnv(obs='features'))")
-    shared, (_, groups, block) = env.shared_dim, env.goal_select
+    shared, block = env.shared_dim, env.goal_select[2]
     A = env.action_spec.shape[-1]
     layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "shared_dim": shared,
               "goal": "goal disc centre minus cube centre (block of the goal colour)"}

@@ -13,7 +13,7 @@ Examples:
     >>> check_signal(torch.full((3, 1), 0.1), phi)
     Traceback (most recent call last):
         ...
-    torchrl_stl.stl.checks.SignalError: the signal has 3 samples but the formula needs 11 (horizon 10 + 1); pass allow_short=True to score it with windows clipped to the trace
+    torchrl_stl.stl.checks.SignalError: the signal has 3 samples but the formula needs 11 (horizon 10 + 1); ...
 """
 
 from __future__ import annotations

@@ -1,0 +1,109 @@
+"""The package's shape: imports run one way (no cycle; the library never imports the CLI), and
+recipe functions stay short enough to read."""
+
+import ast
+from pathlib import Path
+
+import torchrl_stl
+
+ROOT = Path(torchrl_stl.__file__).parent
+MAX_RECIPE_FUNCTION_LINES = 80
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _module_imports(path: Path) -> set[str]:
+    """The ``torchrl_stl`` modules ``path`` imports at module level (not inside functions)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("torchrl_stl")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = ".".join(base[: len(base) - node.level + 1])
+                mod = f"{base}.{node.module}" if node.module else base
+            else:
+                mod = node.module or ""
+            if mod.startswith("torchrl_stl"):
+                out.add(mod)
+                out |= {f"{mod}.{a.name}" for a in node.names}  # `from pkg import module`
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    files = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    return {name: {m for m in _module_imports(p) if m in files and m != name} for name, p in files.items()}
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        state[node] = "done"
+        stack.pop()
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set(), "c": {"a", "b"}}) is None
+
+
+def test_module_level_imports_have_no_cycle():
+    graph = _graph()
+    assert "torchrl_stl.recipes.evaluate" in graph["torchrl_stl.cli.planning"]  # the parser sees relative imports
+    assert _cycle(graph) is None
+
+
+def test_only_the_cli_imports_the_cli():
+    """cli -> recipes -> library: no module outside torchrl_stl.cli (and the ``python -m torchrl_stl``
+    entry point) imports it, not even inside a function."""
+    for path in ROOT.rglob("*.py"):
+        name = _module_name(path)
+        if name.startswith("torchrl_stl.cli") or name == "torchrl_stl.__main__":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                target = node.module or ""
+                assert not (node.level and target.startswith("cli")), f"{name} imports the CLI"
+                assert not target.startswith("torchrl_stl.cli"), f"{name} imports the CLI"
+                if node.level == 2 and target == "" and any(a.name == "cli" for a in node.names):
+                    raise AssertionError(f"{name} imports the CLI")
+
+
+def test_recipe_functions_are_short():
+    long = []
+    for path in sorted((ROOT / "recipes").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_RECIPE_FUNCTION_LINES:
+                    long.append(f"{path.name}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, f"recipe functions over {MAX_RECIPE_FUNCTION_LINES} lines: {long}"
+
+
+def test_recipes_neither_print_nor_set_threads():
+    for path in sorted((ROOT / "recipes").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call):
+                f = node.func
+                name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else ""
+                assert name not in ("print", "set_num_threads"), f"{path.name}:{node.lineno} calls {name}"
