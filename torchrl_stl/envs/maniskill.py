@@ -202,7 +202,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             zone centre minus the cube centre (2)) or ``"state"`` (ManiSkill's flat state).
         action_scale: fraction of the controller's 10 cm range one unit of action moves.
         pixels: also observe ``"pixels"`` (the 128 x 128 RGB base camera, uint8; ManiSkill's
-            ``obs_mode="rgb"``; about 20 steps/s with Mesa's CPU Vulkan here).
+            ``obs_mode="rgb"``; slow with a CPU Vulkan driver, see docs/RESULTS.md, ManiSkill).
         control: ``"planar"`` or ``"xyz"``.
         push_height: gripper (TCP) height of planar control, metres above the table.
         max_episode_steps: time limit (``None``: the registered 100; ``0``: none).
