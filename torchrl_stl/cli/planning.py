@@ -10,7 +10,15 @@ from ..errors import UserError
 from ..modules.planners import PlanningError
 from ..recipes.common import check_output_path, write_json
 from ..recipes.demo import DemoConfig, run_demo
-from ..recipes.evaluate import DEFAULT_SETTING, METRICS_LEGEND, PAPER_SETTING, EvaluateConfig, evaluate, planner_choices
+from ..recipes.evaluate import (
+    DEFAULT_SETTING,
+    METRICS_LEGEND,
+    PAPER_SETTING,
+    EvaluateConfig,
+    PlanningOptions,
+    evaluate,
+    planner_choices,
+)
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
 from ..stl import STLSyntaxError
@@ -19,21 +27,27 @@ from .args import add_execution_arguments, add_loop_arguments, add_option_argume
 __all__ = ["PARSERS"]
 
 
+def add_planning_arguments(p, *, baseline: bool) -> None:
+    """What ``plan`` and ``evaluate`` share: the planner and its budget, how plans run, the options
+    (``baseline``: ``vfs``, the paper's VFS baseline, is a ``--planner`` choice too)."""
+    names = planner_choices()
+    vfs = " or vfs (the paper's VFS baseline: rs on the MSE to a reference VFS trajectory)" if baseline else ""
+    p.add_argument("--planner", choices=planner_choices(baseline=baseline),
+                   help=f"one of the registered planners ({', '.join(names)}){vfs}; default "
+                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
+    p.add_argument("--candidates", type=count(1, 10_000_000),
+                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
+    p.add_argument("--iterations", type=count(1, 1000), default=PlanningOptions.iterations)
+    add_execution_arguments(p)
+    add_option_arguments(p, DEFAULT_SETTING)
+
+
 # ----- evaluate ---------------------------------------------------------------------------------
 def add_evaluate(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
     p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
     p.add_argument("--episodes", type=count(1, 1_000_000), default=100)
-    names = planner_choices()
-    p.add_argument("--planner", choices=planner_choices(baseline=True),
-                   help=f"one of the registered planners ({', '.join(names)}) or vfs (the paper's VFS baseline: "
-                        f"rs on the MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} "
-                        f"(--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=count(1, 10_000_000),
-                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=count(1, 1000), default=EvaluateConfig.iterations)
-    add_execution_arguments(p)
-    add_option_arguments(p, DEFAULT_SETTING)
+    add_planning_arguments(p, baseline=True)
     p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
     p.add_argument("--eps-avoid", type=number(0.0, 1.0),
                    help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
@@ -91,14 +105,7 @@ def run_evaluate(args) -> int:
 def add_plan(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    p.add_argument("--planner", choices=planner_choices(),
-                   help=f"one of the registered planners ({', '.join(planner_choices())}); default "
-                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=count(1, 10_000_000),
-                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=count(1, 1000), default=PlanConfig.iterations)
-    add_execution_arguments(p)
-    add_option_arguments(p, DEFAULT_SETTING)
+    add_planning_arguments(p, baseline=False)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
     p.add_argument("--skills")
