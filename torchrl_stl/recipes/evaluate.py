@@ -30,7 +30,7 @@ from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import call_factory, name_of
 from ..stl import parse
-from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
+from ..tasks import ROLES, RoleSTLObjective, make_task
 from .common import check_output_path
 from .evaluate_skills import wilson_interval
 from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
@@ -378,11 +378,8 @@ class _Evaluation:
     def planner_for(self, assign: torch.Tensor, stl, B: int, b0: int):
         """The batch's planner: the ready one retargeted, or a new one from the factory."""
         cfg, k = self.cfg, self.skills.k
-        avoid_mask = torch.zeros(B, k, dtype=torch.bool)
-        for r in [ROLES.index(r) for r in implied_avoid(self.template.formula)]:
-            avoid_mask[torch.arange(B), assign[:, r]] = True
         objective = _reference_for(self.template, assign, cfg.horizon, k, cfg.eps_reach) if self.baseline else stl
-        choices = option_choices(self.options, cfg.avoid, avoid_mask)
+        choices = option_choices(self.options, cfg.avoid, self.template.formula, assignment=assign)
         if self.ready is not None:
             self.ready.set_objective(objective, choices=choices)
             return self.ready
