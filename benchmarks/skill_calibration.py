@@ -22,6 +22,7 @@ from tensordict import TensorDict
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchrl_stl.envs import ZoneEnv  # noqa: E402
+from torchrl_stl.envs.registry import spec_of  # noqa: E402
 from torchrl_stl.recipes.loading import load_skills  # noqa: E402
 
 
@@ -58,7 +59,7 @@ def steps_to_push(skills, n: int, max_steps: int, seed: int):
 
 @torch.no_grad()
 def steps_to_reach(skills, n: int, max_steps: int, seed: int):
-    if skills.meta.get("env_name", "zones") == "maniskill":
+    if spec_of(skills).one_simulator:  # ManiSkill
         return steps_to_push(skills, n, max_steps, seed)
     k = skills.k
     goals = torch.arange(k).repeat_interleave(n)
@@ -135,7 +136,7 @@ def main(argv=None) -> int:
         ax.set_ylabel("V(s0)")
         ax.set_title(f"calibration (MAE {res['mae_v_vs_gamma_pow_steps']:.3f})", fontsize=10)
         ax = axes[1]
-        maniskill = skills.meta.get("env_name") == "maniskill"
+        maniskill = spec_of(skills).name == "maniskill"
         labels = ("gripper behind the cube", "other gripper places") if maniskill else ("facing the zone", "other headings")
         for m, lab in ((facing, labels[0]), (~facing, labels[1])):
             ax.scatter(dist[m].numpy(), v0[m].numpy(), s=3, alpha=0.3, label=lab)

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import torch
 
+from .modules.planners import check_planner
+
 __all__ = ["EpisodeBatch", "run_episodes"]
 
 
@@ -65,8 +67,6 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
     Returns:
         An :class:`EpisodeBatch`.
     """
-    from .modules.planners import check_planner
-
     check_planner(planner)
     td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
     n_actions = skill_env.action_spec.shape[-1]

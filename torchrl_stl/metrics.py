@@ -14,6 +14,7 @@ from typing import Sequence
 import torch
 
 from .stl.ast import Formula, Interval, Predicate
+from .tasks import ROLES, RoleSTLObjective
 
 __all__ = ["inside_zones", "visited_in_order", "steps_inside", "episode_metrics", "mean_ci",
            "physical_signal", "physical_formula", "physical_robustness", "task_success",
@@ -172,7 +173,6 @@ def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Ten
         >>> physical_robustness(phi, pos, zones, tau=2, radius=0.25)
         tensor([0.1500])
     """
-    from .tasks import ROLES, RoleSTLObjective
 
     sig = physical_signal(pos, zone_pos, radius)  # [E, T, C]
     phys = physical_formula(formula, tau)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from ..envs.registry import env_spec
 from ..errors import UserError, one_line
 from ..recipes.collect import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
@@ -40,7 +41,7 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
 
 
 def run_train_skills(args) -> int:
-    algo = args.algo or ("her" if args.env_name == "maniskill" else "ppo")
+    algo = args.algo or env_spec(args.env_name or "zones").skill_algo
     common = dict(total_frames=args.total_frames, seed=args.seed, logger=args.logger,
                   early_stop_success=args.early_stop_success, env_name=args.env_name)
     try:

@@ -13,6 +13,7 @@ imported by ``import torchrl_stl``; importing this module needs ManiSkill and a 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -366,11 +367,9 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        from pathlib import Path as _P
-
         import matplotlib.pyplot as plt
 
-        _P(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         plt.imsave(path, img)
         return path
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
+from .zones import ZoneEnv
+
 __all__ = ["EnvSpec", "ENV_SPECS", "ENV_NAMES", "ENV_DEFAULTS", "env_spec", "spec_of", "env_defaults",
            "make_goal_env", "make_low_env"]
 
 
 def _make_zones(batch: int, *, goal, max_steps: int | None, seed: int, **kwargs):
-    from .zones import ZoneEnv
-
     return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, **kwargs)
 
 
@@ -49,6 +49,8 @@ class EnvSpec:
         arena: half-width of the square drawn as the walls.
         zone_radius: the zones' radius in pictures.
         heading: whether pictures show the robot's heading.
+        skill_algo: how ``train-skills`` trains its skills by default: ``"ppo"`` (many cheap
+            batched steps) or ``"her"`` (TD3 + hindsight relabeling, for an expensive simulator).
     """
 
     name: str
@@ -59,6 +61,7 @@ class EnvSpec:
     arena: float = 2.4
     zone_radius: float = 0.25
     heading: bool = True
+    skill_algo: str = "ppo"
 
     def make(self, batch: int, *, goal=None, max_steps: int | None = None, seed: int, **kwargs):
         """The batched env (see ``factory``)."""
@@ -89,7 +92,8 @@ ENV_SPECS = {
         "maniskill", _make_maniskill,
         defaults={"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold", "shield": None,
                   "skill_max_steps": 50, "eps_reach": 0.9, "eps_avoid": 0.7},
-        low_env_kwargs={"max_episode_steps": 0}, one_simulator=True, arena=0.3, zone_radius=0.05, heading=False),
+        low_env_kwargs={"max_episode_steps": 0}, one_simulator=True, arena=0.3, zone_radius=0.05, heading=False,
+        skill_algo="her"),
 }
 ENV_NAMES = tuple(ENV_SPECS)
 ENV_DEFAULTS = {name: dict(spec.defaults) for name, spec in ENV_SPECS.items()}

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 
+from ..viz import figure_to_rgb, plot_zones
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
@@ -454,8 +455,6 @@ class ZoneEnv(ZoneTaskEnv):
     def render(self, tensordict: TensorDictBase, *, index: int = 0, trail=None, mode: str = "rgb_array"):
         """Top-down picture of env ``index`` of ``tensordict``: an RGB array (``[H, W, 3]`` uint8)
         or, with ``mode="figure"``, a matplotlib figure. See :func:`torchrl_stl.viz.plot_zones`."""
-        from ..viz import figure_to_rgb, plot_zones
-
         td = tensordict.reshape(-1)[index] if tensordict.batch_dims else tensordict
         fig = plot_zones(td["zone_pos"], td["robot_pos"], td["robot_heading"], colors=self.colors, trail=trail)
         return fig if mode == "figure" else figure_to_rgb(fig)

@@ -12,6 +12,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from ..errors import UserError
+from .options import OptionSet
 from .skills import git_commit
 
 __all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]
@@ -216,7 +217,6 @@ class VFSDynamics(TensorDictModule):
         if names is not None and cfg.get("names") and tuple(cfg["names"]) != tuple(names):
             raise DynamicsCheckpointError(f"dynamics model in {d} was trained for skills {cfg['names']}, "
                                           f"not {list(names)}")
-        from .options import OptionSet
 
         options = OptionSet.from_config(cfg["options"]) if cfg.get("options") else None
         model = cls(cfg["k"], cfg["hidden"], ensemble=cfg["ensemble"], names=cfg.get("names"),

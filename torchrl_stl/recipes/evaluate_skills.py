@@ -7,6 +7,8 @@ import math
 import torch
 from tensordict import TensorDict
 
+from ..envs.registry import env_spec, spec_of
+
 __all__ = ["evaluate_skills", "wilson_interval"]
 
 
@@ -44,11 +46,9 @@ def evaluate_skills(
         "max_steps", "seed", "avoid_prob"}``; ``mean_steps`` is over successful episodes;
         ``violation_rate`` is the fraction of episodes that entered an avoid zone.
     """
-    from ..envs.registry import make_goal_env
-
     env_kwargs = dict(env_kwargs or skills.meta.get("env", {}))
-    env_name = env_name or skills.meta.get("env_name", "zones")
-    if env_name == "maniskill":
+    spec = env_spec(env_name) if env_name else spec_of(skills)
+    if spec.one_simulator:
         batch = 1  # the CPU simulation backend runs one env per process
     k = skills.k
     goals_all = torch.arange(k).repeat_interleave(episodes)
@@ -61,11 +61,11 @@ def evaluate_skills(
     for start in range(0, k * episodes, batch):
         goals = goals_all[start : start + batch]
         n = goals.numel()
-        if env_name == "zones":
-            env = make_goal_env(env_name, n, goal="random", max_steps=None, seed=seed + start, **env_kwargs)
+        if not spec.one_simulator:
+            env = spec.make(n, goal="random", max_steps=None, seed=seed + start, **env_kwargs)
         else:  # one simulator, reset per episode (building a ManiSkill scene costs far more than a reset)
             if reused is None:
-                reused = make_goal_env(env_name, n, goal="random", max_steps=max_steps + 1, seed=seed, **env_kwargs)
+                reused = spec.make(n, goal="random", max_steps=max_steps + 1, seed=seed, **env_kwargs)
             env = reused
         skills.check_env(env)
         goal = torch.nn.functional.one_hot(goals, k).float()
