@@ -103,7 +103,7 @@ def test_ready_planner_object_is_retargeted_per_batch():
     greedy.set_objective = lambda obj, *, choices=None: (calls.append(choices.shape), set_objective(obj, choices=choices))
     res = evaluate(EvaluateConfig(**TINY), planner=greedy, skills=skills, progress=False)
     assert res["planner"] == "GreedyPlanner" and len(res["per_episode"]) == 3
-    # one per batch: 2 + 1 episodes; 3 choices each: every goal but the colour phi1 only avoids
+    # one per batch: 2 + 1 episodes; phi1's choices are its 3 goals other than the avoided j
     assert calls == [(2, 3), (1, 3)] and greedy.resets == 2
 
     class NoRetarget:
@@ -164,7 +164,8 @@ def test_registry_and_make_planner_errors(registered):
         register_planner("vfs", GreedyPlanner)
     env = VFSWorldModelEnv(SyntheticDynamics(3))
     obj = STLObjective("F[0,2] (a > 0.5)", ("a", "b", "c"))
-    with pytest.raises(ValueError, match=f"unknown planner 'nope'; choose from rs, cem, mppi, exhaustive, {registered}"):
+    known = f"rs, cem, mppi, exhaustive, grad, {registered}"
+    with pytest.raises(ValueError, match=f"unknown planner 'nope'; choose from {known}"):
         make_planner("nope", env, obj, candidates=8, horizon=3)
     with pytest.raises(TypeError, match="is not a planner"):
         make_planner(lambda env, objective: object(), env, obj, candidates=8, horizon=3)
