@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from torchrl_stl.recipes.cli import main
+from torchrl_stl.cli import main
 
 
 def run(capsys, *argv):
@@ -61,6 +61,7 @@ def test_bad_signal_files(tmp_path, capsys):
     assert code == 2 and "--signals" in err
 
 
+@pytest.mark.slow
 def test_demo_runs_small(tmp_path, capsys):
     code, out, _ = run(capsys, "demo", "--candidates", "200", "--out", str(tmp_path))
     assert code == 0

@@ -176,9 +176,11 @@ def avoid_scopes(formula: Formula) -> AvoidScopes:
             return AvoidScopes(union, {}, _avoid_only(union, formula))
         if isinstance(node, Predicate):
             if node.greater == positive:
-                reach.setdefault(node.channel, []).append((body if positive else None, released if positive else frozenset()))
+                reach.setdefault(node.channel, []).append(
+                    (body if positive else None, released if positive else frozenset()))
             elif scope is not None:
-                constraints.append((node.channel, bodies if positive else (), scope[1] if positive and scope[0] == "U" else None))
+                constraints.append(
+                    (node.channel, bodies if positive else (), scope[1] if positive and scope[0] == "U" else None))
         elif isinstance(node, Not):
             stack.append((node.child, not positive, scope, (), None, (), frozenset()))
         elif isinstance(node, Implies):
