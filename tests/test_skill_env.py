@@ -175,3 +175,30 @@ def test_shield_gets_the_robot_out_of_an_avoided_zone_whatever_the_values():
     free = env.reset()
     got = env._low_action(free, opts.goal_onehot(option), opts.avoid_mask(option))
     assert torch.allclose(got, skills.act(free["observation"], opts.goal_onehot(option)), atol=1e-6)
+
+
+def test_a_triggered_retreat_lasts_retreat_steps():
+    """Once the shield fires, the retreat from that colour goes on for ``retreat_steps`` low-level
+    steps even where no rule fires any more; then the policy acts again."""
+    from torchrl_stl.assets import default_skills_path
+
+    skills = SkillLibrary.load(default_skills_path(paper=True))
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([4], goal=None, max_steps=None, seed=5)
+    env = SkillEnv(low, skills, tau=1, options=opts, shield=1.0)
+    td = env.reset()
+    colour = torch.arange(4)
+    trapped = env.reset(td.select("zone_pos").set("robot_pos", td["zone_pos"][torch.arange(4), colour, 0]),
+                        set_state=True)
+    free = env.reset()
+    goal = (colour + 1) % 4
+    option = torch.tensor([opts.index(int(g), [int(c)]) for g, c in zip(goal, colour)])
+    g, a = opts.goal_onehot(option), opts.avoid_mask(option)
+    escape = {"steps": torch.zeros(4, dtype=torch.long), "colour": torch.zeros(4, 4)}
+    env._low_action(trapped, g, a, escape)  # fires: inside an avoided zone
+    assert escape["steps"].tolist() == [env.retreat_steps] * 4
+    policy = skills.act(free["observation"], g)
+    retreat = low.retreat_action(free, torch.nn.functional.one_hot(colour, 4))
+    for _ in range(env.retreat_steps):
+        assert torch.allclose(env._low_action(free, g, a, escape), retreat)
+    assert torch.allclose(env._low_action(free, g, a, escape), policy, atol=1e-6)

@@ -51,8 +51,8 @@ class SkillEnv(EnvBase):
         shield: a value shield (GCRL-LTL's rule), for skills that do not avoid by themselves or as
             a last resort over reach-avoid skills: while the reach value of an avoided colour
             exceeds both ``shield`` and the goal's value, or the robot is inside a zone of an avoided
-            colour, the option retreats from that colour instead
-            of acting: the low-level env's ``retreat_action(tensordict, colors)`` where it has one
+            colour, the option retreats from that colour (for at least ``retreat_steps`` low-level
+            steps) instead of acting: the low-level env's ``retreat_action(tensordict, colors)`` where it has one
             (ZoneEnv: straight away from the nearest zone of the colour), else the negated action of
             the colour's reach skill.
 
@@ -171,8 +171,16 @@ class SkillEnv(EnvBase):
         out.set("low_level", TensorDict(rec, batch_size=[*low.batch_size, self.tau]))
         return out
 
-    def _low_action(self, low: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor) -> torch.Tensor:
-        """The option's low-level action: its policy, the shield's retreat, or the brake at the goal."""
+    retreat_steps: int = 15
+    """Low-level steps a shield's retreat lasts once triggered (it would otherwise end at the
+    threshold's edge, and the policy take the robot straight back)."""
+
+    def _low_action(self, low: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor,
+                    escape: dict | None = None) -> torch.Tensor:
+        """The option's low-level action: its policy, the shield's retreat, or the brake at the goal.
+
+        ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
+        "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
         obs = low["observation"]
         action = self.skills.act(obs, goal, avoid if self._policy_avoids else None)
         if self.shield is not None:
@@ -186,6 +194,13 @@ class SkillEnv(EnvBase):
             trapped = low["inside"] & (avoid > 0.5) if "inside" in low.keys() else torch.zeros_like(avoid, dtype=torch.bool)
             unsafe = unsafe | trapped.any(-1)
             worst = torch.nn.functional.one_hot((threat + 2.0 * trapped).argmax(-1), self.k).to(obs.dtype)
+            if escape is not None:
+                keep = (escape["steps"] > 0) & ~unsafe
+                worst = torch.where(keep[..., None], escape["colour"], worst)
+                escape["steps"] = torch.where(unsafe, torch.full_like(escape["steps"], self.retreat_steps),
+                                              (escape["steps"] - 1).clamp(min=0))
+                escape["colour"] = worst
+                unsafe = unsafe | keep
             if getattr(self.env, "retreat_action", None) is not None:
                 retreat = self.env.retreat_action(low, worst)
             else:
@@ -202,9 +217,11 @@ class SkillEnv(EnvBase):
         low = tensordict.select(*self._low_state_keys, *[k for k in self._low_obs_keys if k not in self._low_state_keys],
                                 strict=False)
         trail = {key: [] for key in self.record}
+        escape = {"steps": torch.zeros(goal.shape[:-1], dtype=torch.long, device=goal.device),
+                  "colour": torch.zeros_like(goal)}
         with torch.no_grad():
             for _ in range(self.tau):
-                low["action"] = self._low_action(low, goal, avoid)
+                low["action"] = self._low_action(low, goal, avoid, escape)
                 low = self.env._step(low)
                 for key in self.record:
                     trail[key].append(low[key])
