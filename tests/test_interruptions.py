@@ -374,7 +374,7 @@ def test_collect_error_paths_are_one_line(tmp_path, capsys):
     afile = tmp_path / "file"
     afile.write_text("x")
     _one_line_error(capsys, main(["collect", "--out", str(afile), *CLI_CFG]), "not a folder")
-    _one_line_error(capsys, main(["collect", "--out", str(tmp_path / "a"), "--transitions", "0"]), "positive")
+    _one_line_error(capsys, main(["collect", "--out", str(tmp_path / "a"), "--transitions", "0"]), "--transitions", ">= 1")
     out = tmp_path / "d"
     assert main(["collect", "--out", str(out), *CLI_CFG]) == 0
     capsys.readouterr()
@@ -400,7 +400,7 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--config", str(tmp_path / "no.json")]),
                     "cannot read")
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--hidden", "a,b"]), "--hidden")
-    _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--max-epochs", "0"]), "positive")
+    _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--max-epochs", "0"]), "--max-epochs", ">= 1")
     afile = tmp_path / "file"
     afile.write_text("x")
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), "--out", str(afile)]), "not a folder")

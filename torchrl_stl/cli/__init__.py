@@ -37,10 +37,13 @@ COMMANDS = {
 
 
 class Parser(argparse.ArgumentParser):
-    """An argument parser whose usage errors are one line on stderr and exit code 2."""
+    """An argument parser whose usage errors are one line on stderr and exit code 2, with the prefix
+    of every other error: ``torchrl-stl: error: <command>: <message>``."""
 
     def error(self, message: str):  # noqa: D102 (argparse hook)
-        sys.stderr.write(f"{self.prog}: error: {message} (see --help)\n")
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        message = message.replace("\n", " ").replace("\r", " ")
+        sys.stderr.write(f"torchrl-stl: error: {command}{message} (see {self.prog} --help)\n")
         sys.exit(2)
 
 
@@ -74,9 +77,13 @@ def _command_of(argv: Sequence[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs ``torchrl-stl`` with ``argv`` (default: the process's arguments); returns the exit code."""
+    """Runs ``torchrl-stl`` with ``argv`` (default: the process's arguments); returns the exit code
+    (usage errors, ``--help`` and ``--version`` too: it does not call ``sys.exit``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser(_command_of(argv)).parse_args(argv)
+    try:
+        args = build_parser(_command_of(argv)).parse_args(argv)
+    except SystemExit as e:  # a usage error (printed, code 2), --help or --version (code 0)
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:

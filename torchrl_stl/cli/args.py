@@ -12,7 +12,7 @@ from ..envs.registry import ENV_NAMES
 from ..errors import UserError, one_line
 from ..recipes.loading import AVOID_MODES
 
-__all__ = ["count", "number", "add_env_argument", "add_execution_arguments", "add_loop_arguments",
+__all__ = ["count", "number", "widths", "add_env_argument", "add_execution_arguments", "add_loop_arguments",
            "add_option_arguments", "record_evaluation", "note", "read_json_config"]
 
 
@@ -51,6 +51,18 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
         return value
 
     return parse
+
+
+def widths(text: str) -> tuple:
+    """An argparse type: comma-separated layer widths, each an integer in ``[1, 100000]`` (e.g. ``256,256``)."""
+    try:
+        values = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, e.g. 256,256, got {text!r}") from None
+    bad = [w for w in values if not 1 <= w <= 100_000]
+    if bad:
+        raise argparse.ArgumentTypeError(f"each width must be in [1, 100000], got {bad[0]}")
+    return values
 
 
 def shield(text: str):

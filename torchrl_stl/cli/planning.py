@@ -178,13 +178,13 @@ def add_demo(sub, name: str, help_text: str) -> None:
     d.add_argument("--planner", choices=planner_choices(),
                    help=f"one of the registered planners ({', '.join(planner_choices())}); default: the default "
                         f"setting's (cem)")
-    d.add_argument("--candidates", type=int)
+    d.add_argument("--candidates", type=count(1, 10_000_000))
     add_loop_arguments(d, closed_help="re-plan after every high-level step (the default, except with --paper)",
                        open_help="plan once, as the paper")
     d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
     d.add_argument("--avoid", choices=AVOID_MODES, help="how the options avoid (see evaluate --help)")
     d.add_argument("--seed", type=int, default=DemoConfig.seed)
-    d.add_argument("--seeds", type=int, default=DemoConfig.seeds,
+    d.add_argument("--seeds", type=count(1, 100_000), default=DemoConfig.seeds,
                    help="layouts per case; > 1 reports each case's ground-truth task success rate")
     d.add_argument("--out", default=DemoConfig.out, help="output folder (figures, JSON)")
     d.add_argument("--no-plot", action="store_true")

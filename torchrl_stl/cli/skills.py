@@ -12,7 +12,7 @@ from ..recipes.evaluate_skills import evaluate_skills
 from ..recipes.loading import load_skills, resolve
 from ..recipes.value_maps import plot_value_maps
 from ..recipes.zones_picture import ZonesPictureConfig, zones_picture
-from .args import add_env_argument, record_evaluation
+from .args import add_env_argument, count, number, record_evaluation
 
 __all__ = ["PARSERS"]
 
@@ -21,11 +21,11 @@ def add_evaluate_skills(sub, name: str, help_text: str) -> None:
     e = sub.add_parser(name, help=help_text)
     e.add_argument("--skills", help="skill folder (default: the shipped asset of --env)")
     add_env_argument(e, "whose shipped skills")
-    e.add_argument("--episodes", type=int, default=1000)
-    e.add_argument("--max-steps", type=int, help="low-level steps per episode (default: the env's, zones 500, "
-                                                  "maniskill 50 = one skill execution)")
+    e.add_argument("--episodes", type=count(1, 1_000_000), default=1000)
+    e.add_argument("--max-steps", type=count(1, 1_000_000),
+                   help="low-level steps per episode (default: the env's, zones 500, maniskill 50 = one skill execution)")
     e.add_argument("--seed", type=int, default=12345)
-    e.add_argument("--avoid-prob", type=float,
+    e.add_argument("--avoid-prob", type=number(0.0, 1.0),
                    help="reach-avoid skills: each other colour is avoided with this probability per episode, and "
                         "entering one fails it (default: 0.5 for reach-avoid skills, 0 otherwise)")
     e.add_argument("--paper", action="store_true", help="the paper's reach skills (ZoneEnv)")
@@ -62,7 +62,7 @@ def add_plot_values(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
     p.add_argument("--seed", type=int, default=0, help="layout seed")
-    p.add_argument("--resolution", type=int, default=60)
+    p.add_argument("--resolution", type=count(2, 2000), default=60)
     p.add_argument("--out", default="docs/value_maps.png")
     p.set_defaults(func=run_plot_values)
 
@@ -76,7 +76,7 @@ def run_plot_values(args) -> int:
 def add_zones_picture(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
     p.add_argument("--goals", default="red,yellow,black", help="comma-separated colours to visit in order")
-    p.add_argument("--steps-per-goal", type=int, default=100)
+    p.add_argument("--steps-per-goal", type=count(1, 1_000_000), default=100)
     p.add_argument("--until-reached", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=ZonesPictureConfig.out)

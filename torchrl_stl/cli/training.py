@@ -16,7 +16,7 @@ from ..recipes.runlock import RunLockError
 from ..recipes.train_dynamics import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
 from ..recipes.train_skills import load_config, train_skills
 from ..recipes.train_skills_her import load_her_config, train_skills_her
-from .args import add_env_argument, note, read_json_config, record_evaluation
+from .args import add_env_argument, count, note, number, read_json_config, record_evaluation, widths
 
 __all__ = ["PARSERS"]
 
@@ -27,15 +27,15 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
     p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
     p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--total-frames", type=int)
-    p.add_argument("--num-envs", type=int)
+    p.add_argument("--total-frames", type=count(1))
+    p.add_argument("--num-envs", type=count(1, 100_000))
     add_env_argument(p, "low-level env", dest="env_name", default=None)
     p.add_argument("--algo", choices=["ppo", "her"],
                    help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
                         "relabeling, HERTrainConfig; --num-envs does not apply)")
     p.add_argument("--seed", type=int)
     p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
-    p.add_argument("--early-stop-success", type=float,
+    p.add_argument("--early-stop-success", type=number(0.0, 1.0),
                    help="stop when the worst skill's eval success reaches this twice in a row")
     p.set_defaults(func=run_train_skills)
 
@@ -67,11 +67,13 @@ def add_collect(sub, name: str, help_text: str) -> None:
     p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
     p.add_argument("--resume", action="store_true",
                    help="finish the collection interrupted in --out (its own settings; starts fresh if there is none)")
-    p.add_argument("--transitions", type=int, help=f"transitions to add (default {CollectConfig.transitions})")
-    p.add_argument("--horizon", type=int, help=f"high-level steps per episode (default {CollectConfig.horizon})")
-    p.add_argument("--num-envs", type=int, help=f"parallel envs = episodes per committed batch "
+    p.add_argument("--transitions", type=count(1), help=f"transitions to add (default {CollectConfig.transitions})")
+    p.add_argument("--horizon", type=count(1, 10_000),
+                   help=f"high-level steps per episode (default {CollectConfig.horizon})")
+    p.add_argument("--num-envs", type=count(1, 100_000), help=f"parallel envs = episodes per committed batch "
                                                 f"(default {CollectConfig.num_envs})")
-    p.add_argument("--tau", type=int, help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    p.add_argument("--tau", type=count(1, 100_000),
+                   help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
     add_env_argument(p, "whose shipped skills", default=None)
     p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
@@ -118,9 +120,9 @@ def add_train_dynamics(sub, name: str, help_text: str) -> None:
     t.add_argument("--out", default="runs/dynamics")
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt (starts fresh if there is none)")
     t.add_argument("--config", help="JSON with DynamicsTrainConfig fields")
-    t.add_argument("--hidden", help="comma-separated hidden widths, e.g. 1024,1024")
-    t.add_argument("--ensemble", type=int)
-    t.add_argument("--max-epochs", type=int)
+    t.add_argument("--hidden", type=widths, help="comma-separated hidden widths, e.g. 1024,1024")
+    t.add_argument("--ensemble", type=count(1, 1000))
+    t.add_argument("--max-epochs", type=count(1))
     t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
     t.set_defaults(func=run_train_dynamics)
 
@@ -128,10 +130,7 @@ def add_train_dynamics(sub, name: str, help_text: str) -> None:
 def _dynamics_config(args) -> DynamicsTrainConfig:
     data = read_json_config(args.config, "DynamicsTrainConfig")
     if args.hidden:
-        try:
-            data["hidden"] = [int(h) for h in args.hidden.split(",")]
-        except ValueError:
-            raise UserError(f"--hidden: expected comma-separated integers, got {args.hidden!r}") from None
+        data["hidden"] = args.hidden
     data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed") if getattr(args, key) is not None})
     if "hidden" in data:
         data["hidden"] = tuple(data["hidden"])
@@ -168,8 +167,8 @@ def add_evaluate_dynamics(sub, name: str, help_text: str) -> None:
     add_env_argument(e, "whose shipped assets")
     e.add_argument("--data", help="dataset whose training split fits the mean-change baseline (default: a fresh "
                                    "collection of --fit-episodes)")
-    e.add_argument("--episodes", type=int, default=500, help="fresh held-out episodes to collect and score")
-    e.add_argument("--horizon", type=int, default=24)
+    e.add_argument("--episodes", type=count(1, 1_000_000), default=500, help="fresh held-out episodes to collect and score")
+    e.add_argument("--horizon", type=count(1, 10_000), default=24)
     e.add_argument("--seed", type=int, default=987)
     e.add_argument("--skills", help="skill folder (default: the shipped asset)")
     e.add_argument("--json")
