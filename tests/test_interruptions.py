@@ -400,7 +400,8 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--config", str(tmp_path / "no.json")]),
                     "cannot read")
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--hidden", "a,b"]), "--hidden")
-    _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--max-epochs", "0"]), "--max-epochs", ">= 1")
+    _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), *m, "--max-epochs", "0"]),
+                    "--max-epochs", ">= 1")
     afile = tmp_path / "file"
     afile.write_text("x")
     _one_line_error(capsys, main(["train-dynamics", "--data", str(dataset), "--out", str(afile)]), "not a folder")

@@ -52,7 +52,10 @@ def run_train_skills(args) -> int:
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
     torch.set_num_threads(cfg.threads)
-    final = run(cfg, args.out, resume=args.resume)
+    try:
+        final = run(cfg, args.out, resume=args.resume, note=note)
+    except RunLockError as e:
+        raise UserError(str(e)) from None
     print(json.dumps({k: v for k, v in final.items() if k.startswith(("eval_", "train_", "frames", "wall"))}, indent=2))
     print(f"skills: {Path(args.out) / 'skills'}")
     return 0

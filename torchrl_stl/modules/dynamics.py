@@ -12,6 +12,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from ..errors import UserError
+from ..files import load_torch_file, read_json_object
 from .options import OptionSet
 from .skills import git_commit
 
@@ -210,7 +211,19 @@ class VFSDynamics(TensorDictModule):
         d = Path(directory)
         if not (d / "dynamics.pt").exists() or not (d / "manifest.json").exists():
             raise DynamicsCheckpointError(f"no dynamics checkpoint in {d} (expected dynamics.pt and manifest.json)")
-        data = torch.load(d / "dynamics.pt", map_location=map_location, weights_only=True)
+        manifest = read_json_object(d / "manifest.json", DynamicsCheckpointError, what="dynamics manifest")
+        data = load_torch_file(d / "dynamics.pt", DynamicsCheckpointError, what="dynamics checkpoint",
+                               keys=("config", "state_dict"), map_location=map_location)
+        try:
+            return cls._from_saved(d, data, manifest, k=k, names=names, keys=keys)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            if isinstance(e, DynamicsCheckpointError):
+                raise
+            raise DynamicsCheckpointError(f"{d / 'dynamics.pt'}: not a valid dynamics checkpoint ({type(e).__name__}: "
+                                          f"{str(e).splitlines()[0] if str(e) else e!r})") from None
+
+    @classmethod
+    def _from_saved(cls, d: Path, data: dict, manifest: dict, *, k, names, keys) -> "VFSDynamics":
         cfg = data["config"]
         if k is not None and cfg["k"] != k:
             raise DynamicsCheckpointError(f"dynamics model in {d} is for k = {cfg['k']} skills, not {k}")
@@ -223,6 +236,6 @@ class VFSDynamics(TensorDictModule):
                     in_keys=keys.get("in_keys", cfg["in_keys"]), out_keys=keys.get("out_keys", cfg["out_keys"]),
                     options=options, option_features=cfg.get("option_features", "goal+avoid"))
         model.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()})
-        model.manifest = json.loads((d / "manifest.json").read_text())
+        model.manifest = manifest
         model.manifest_path = str(d / "manifest.json")
         return model

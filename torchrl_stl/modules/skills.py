@@ -21,6 +21,7 @@ from torchrl.envs import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from ..errors import UserError
+from ..files import load_torch_file, read_json_object
 
 __all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit"]
 
@@ -341,16 +342,21 @@ class SkillLibrary(nn.Module):
         ckpt, man = d / "skills.pt", d / "manifest.json"
         if not ckpt.exists() or not man.exists():
             raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
-        manifest = json.loads(man.read_text())
-        data = torch.load(ckpt, map_location=map_location, weights_only=True)
+        manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
+        data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
+                               map_location=map_location)
         cfg = data["config"]
-        lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
-                  activation=cfg["activation"], goal_select=cfg.get("goal_select"),
-                  obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
-                  avoid_conditioned=cfg.get("avoid_conditioned", False),
-                  inside_threshold=cfg.get("inside_threshold"), meta=manifest.get("meta"))
-        state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
-        lib.load_state_dict(state)
+        try:
+            lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
+                      activation=cfg["activation"], goal_select=cfg.get("goal_select"),
+                      obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
+                      avoid_conditioned=cfg.get("avoid_conditioned", False),
+                      inside_threshold=cfg.get("inside_threshold"), meta=manifest.get("meta"))
+            state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
+            lib.load_state_dict(state)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            raise SkillCheckpointError(f"{ckpt}: not a valid skill checkpoint ({type(e).__name__}: "
+                                       f"{str(e).splitlines()[0] if str(e) else e!r})") from None
         lib.manifest = manifest
         lib.manifest_path = str(man)
         if env is not None:

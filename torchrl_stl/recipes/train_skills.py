@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import torch
 from torchrl.collectors import Collector
@@ -24,9 +25,11 @@ from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
 from .common import config_from_json
 from .loading import load_skills
-from .training import CHECKPOINT, SkillTrainingRun
+from .training import SkillTrainingRun, run_folder
 
 __all__ = ["SkillTrainConfig", "train_skills", "load_config"]
+
+RECIPE = "torchrl_stl.recipes.train_skills"
 
 
 @dataclass
@@ -135,15 +138,27 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
                         inside_threshold=inside, meta=meta)
 
 
-def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> dict:
+def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+                 note: Callable[[str], None] | None = None) -> dict:
     """Trains the skills with PPO; returns the last history row. Writes to ``out``: ``checkpoint.pt``
-    (resumable), ``skills/`` (the library with its manifest), ``logs/`` (:class:`SkillTrainingRun`)."""
+    (resumable), ``skills/`` (the library with its manifest), ``logs/`` (:class:`SkillTrainingRun`).
+    ``out`` is locked while this runs (:func:`~.training.run_folder`; ``note`` gets its one-line notes).
+
+    Raises:
+        RunLockError: another live run is writing ``out``.
+        SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
+    """
+    with run_folder(out, cfg, recipe=RECIPE, command="train-skills", resume=resume, note=note) as ck:
+        return _train_skills(cfg, out, ck, progress=progress)
+
+
+def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
     env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
                         **cfg.env, **avoid)
     lib = make_library(cfg, env)
-    if cfg.init_from and not (resume and (Path(out) / CHECKPOINT).exists()):
+    if cfg.init_from and ck is None:
         lib.init_from(load_skills(cfg.init_from))
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
@@ -151,9 +166,9 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     n_batches = max(1, cfg.total_frames // frames_per_batch)
     run = SkillTrainingRun(out, cfg, lib, parts={"library": lib, "optim": optim}, generators={"env": env.rng},
                            state={"batch": 0, "frames": 0, "wall_s": 0.0, "history": []},
-                           recipe="torchrl_stl.recipes.train_skills", command="torchrl-stl train-skills",
+                           recipe=RECIPE, command="torchrl-stl train-skills",
                            eval_kwargs={"max_steps": cfg.eval_max_steps, "avoid_prob": cfg.avoid_prob})
-    run.resume(resume)
+    run.resume(ck)
     state = run.state
     if n_batches - state["batch"] <= 0:  # nothing left to train (e.g. resumed with a smaller budget): finalise
         metrics = run.evaluate(10_000 + state["batch"])

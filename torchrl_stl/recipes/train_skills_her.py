@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import torch
 from tqdm.auto import tqdm
@@ -33,9 +34,11 @@ from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
 from ..objectives.td3 import GoalTD3
 from .common import config_from_json
-from .training import SkillTrainingRun
+from .training import SkillTrainingRun, run_folder
 
 __all__ = ["HERTrainConfig", "train_skills_her", "load_her_config", "relabel"]
+
+RECIPE = "torchrl_stl.recipes.train_skills_her"
 
 
 @dataclass
@@ -146,18 +149,31 @@ def _setup(cfg: HERTrainConfig):
     return env, lib, td3, store
 
 
-def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> dict:
+def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+                     note: Callable[[str], None] | None = None) -> dict:
     """Trains the push skill; returns the final metrics. Writes ``checkpoint.pt`` (resumable),
-    ``skills/`` (the library with its manifest) and ``logs/`` to ``out`` (:class:`SkillTrainingRun`)."""
+    ``skills/`` (the library with its manifest) and ``logs/`` to ``out`` (:class:`SkillTrainingRun`).
+    ``out`` is locked while this runs (:func:`~.training.run_folder`; ``note`` gets its one-line notes).
+
+    Raises:
+        RunLockError: another live run is writing ``out``.
+        SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
+    """
+    with run_folder(out, cfg, recipe=RECIPE, command="train-skills --env maniskill", resume=resume,
+                    note=note) as ck:
+        return _train_skills_her(cfg, out, ck, progress=progress)
+
+
+def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
     env, lib, td3, store = _setup(cfg)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
     run = SkillTrainingRun(out, cfg, lib, parts={"library": lib, "td3": td3, "store": store},
                            generators={"gen": gen, "env": env.rng},
                            state={"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []},
-                           recipe="torchrl_stl.recipes.train_skills_her",
+                           recipe=RECIPE,
                            command="torchrl-stl train-skills --env maniskill", eval_kwargs={"max_steps": cfg.max_steps})
-    if run.resume(resume):
+    if run.resume(ck):
         env.set_seed(cfg.seed + 7919 * run.state["episodes"])
     state = run.state
     bar = tqdm(total=cfg.total_frames, initial=state["frames"], desc="push skill", unit="step", disable=not progress,

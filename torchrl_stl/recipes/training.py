@@ -8,22 +8,31 @@ stateful parts to a :class:`SkillTrainingRun`, and calls it at its checkpoints a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import torch
 from torchrl.record.loggers import get_logger
 
+from ..errors import OptionError
+from ..files import load_torch_file
+from ..modules.skills import SkillCheckpointError
 from .evaluate_skills import evaluate_skills
+from .runlock import RunLock
 
-__all__ = ["SkillTrainingRun", "CHECKPOINT"]
+__all__ = ["SkillTrainingRun", "CHECKPOINT", "checked_checkpoint", "run_folder"]
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
+
+# what a resumed run must share with its checkpoint: the networks' shapes and the env (the budget,
+# evaluation and logging may change)
+_RESUME_FIELDS = ("env_name", "env", "hidden", "activation", "goal_lidar", "inside_value", "avoid_prob")
 
 
 class SkillTrainingRun:
@@ -57,22 +66,25 @@ class SkillTrainingRun:
         self._t0 = time.perf_counter()
 
     # ----- resume and checkpoints ---------------------------------------------------------------
-    def resume(self, resume: bool) -> bool:
-        """With ``resume`` and a checkpoint in the folder, restores every part, the state and the
+    def resume(self, ck: dict | None) -> bool:
+        """With a checkpoint (:func:`run_folder`'s, checked), restores every part, the state and the
         RNGs from it; returns whether it did."""
-        if resume and self.ckpt_path.exists():
-            ck = torch.load(self.ckpt_path, map_location="cpu", weights_only=False)
-            for name, part in self.parts.items():
-                part.load_state_dict(ck["parts"][name])
-            self.state = ck["state"]
-            torch.set_rng_state(ck["rng"]["torch"])
-            for name, gen in self.generators.items():
-                gen.set_state(ck["rng"][name])
+        if ck is not None:
+            try:
+                for name, part in self.parts.items():
+                    part.load_state_dict(ck["parts"][name])
+                self.state = ck["state"]
+                torch.set_rng_state(ck["rng"]["torch"])
+                for name, gen in self.generators.items():
+                    gen.set_state(ck["rng"][name])
+            except (KeyError, TypeError, ValueError, RuntimeError) as e:
+                detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise SkillCheckpointError(f"--resume: {self.ckpt_path} does not fit this run ({type(e).__name__}: "
+                                           f"{detail}); resume with its settings or train into another --out") from None
             log.info("resumed from %s at %d frames", self.ckpt_path, self.state["frames"])
             return True
-        if resume:
-            log.info("no checkpoint in %s; starting fresh", self.out)
         return False
+
 
     def start_clock(self) -> None:
         """Counts ``state["wall_s"]`` on from the checkpoint's."""
@@ -88,7 +100,7 @@ class SkillTrainingRun:
         tmp = self.ckpt_path.with_suffix(".tmp")
         rng = {"torch": torch.get_rng_state(), **{name: g.get_state() for name, g in self.generators.items()}}
         torch.save({"parts": {name: part.state_dict() for name, part in self.parts.items()}, "state": self.state,
-                    "rng": rng, "config": dataclasses.asdict(self.cfg)}, tmp)
+                    "rng": rng, "config": dataclasses.asdict(self.cfg), "recipe": self.recipe}, tmp)
         tmp.replace(self.ckpt_path)
 
     def save_library(self, stopped: str, *, metrics: dict | None = None, **counts) -> None:
@@ -141,3 +153,68 @@ class SkillTrainingRun:
 
     def budget_reached(self) -> str:
         return f"budget of {self.cfg.total_frames} frames reached"
+
+
+ALGO_OF_RECIPE = {"torchrl_stl.recipes.train_skills": "ppo", "torchrl_stl.recipes.train_skills_her": "her"}
+
+
+def checked_checkpoint(path: Path, cfg, recipe: str) -> dict:
+    """The skill-training checkpoint in ``path``, checked to be ``recipe``'s, with the networks and
+    env of ``cfg``.
+
+    Raises:
+        SkillCheckpointError: a truncated or foreign file, another recipe's run (PPO vs TD3 + HER),
+            or other settings (the message names the file and each differing field).
+    """
+    ck = load_torch_file(path, SkillCheckpointError, what="train-skills checkpoint",
+                         keys=("parts", "state", "rng", "config"), weights_only=False)
+    saved, now = ck["config"], dataclasses.asdict(cfg)
+    if not isinstance(saved, dict):
+        raise SkillCheckpointError(f"{path}: not a train-skills checkpoint (its config is not a dict)")
+    theirs = ck.get("recipe") or ("torchrl_stl.recipes.train_skills_her" if "her_ratio" in saved
+                                  else "torchrl_stl.recipes.train_skills")
+    if theirs != recipe:
+        raise SkillCheckpointError(
+            f"--resume: {path} is a {ALGO_OF_RECIPE.get(theirs, theirs)} run (env {saved.get('env_name')!r}), "
+            f"not {ALGO_OF_RECIPE.get(recipe, recipe)} (env {now.get('env_name')!r}); resume it with its "
+            f"--env / --algo or train into another --out")
+
+    def norm(v):
+        return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+    diff = [f"{f}={norm(now[f])!r} (checkpoint {norm(saved.get(f))!r})" for f in _RESUME_FIELDS
+            if f in now and norm(saved.get(f)) != norm(now[f])]
+    if diff:
+        raise SkillCheckpointError(f"--resume: {path} was trained with other settings: {', '.join(diff)}; "
+                                   f"resume with its settings or train into another --out")
+    return ck
+
+
+@contextlib.contextmanager
+def run_folder(out: str | Path, cfg, *, recipe: str, command: str, resume: bool,
+               note: Callable[[str], None] | None = None) -> Iterator[dict | None]:
+    """A skill-training run folder, locked while the run writes it (:class:`~.runlock.RunLock`).
+
+    Yields the checked checkpoint to resume from (:func:`checked_checkpoint`), or ``None``: without
+    ``resume``, or with ``resume`` and no checkpoint, which ``note`` says in one line (default: logged
+    at WARNING). Everything is checked before any env or network is built.
+
+    Raises:
+        OptionError: ``out`` is a file.
+        RunLockError: another live run is writing ``out``.
+        SkillCheckpointError: see :func:`checked_checkpoint`.
+    """
+    note = note or log.warning
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OptionError(f"--out {out}: not a folder")
+    with RunLock(out, command=command, note=note):
+        path = out / CHECKPOINT
+        ck = None
+        if resume and path.exists():
+            ck = checked_checkpoint(path, cfg, recipe)
+        elif resume:
+            note(f"--resume: no checkpoint in {out}; starting fresh")
+        elif path.exists():
+            note(f"{out} holds a checkpoint; training from scratch (pass --resume to continue it)")
+        yield ck

@@ -1,0 +1,59 @@
+"""Reading the library's own files (manifests, ``.pt`` checkpoints) with one-line errors.
+
+A truncated, corrupt or foreign file raises the caller's :class:`~torchrl_stl.errors.UserError`
+subclass with a message that names the file and what is wrong with it, never a traceback from
+``json`` or ``torch``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .errors import UserError, one_line
+
+__all__ = ["read_json_object", "load_torch_file"]
+
+
+def read_json_object(path: str | Path, error: type[UserError] = UserError, *, what: str = "manifest") -> dict:
+    """The JSON object in ``path``.
+
+    Raises:
+        error: the file cannot be read, is not valid JSON (or not UTF-8), or holds no JSON object.
+    """
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise error(f"{one_line(p)}: not a {what} (not UTF-8 text)") from None
+    except json.JSONDecodeError as e:
+        raise error(f"{one_line(p)}: not valid JSON ({e}); the {what} is corrupt") from None
+    except OSError as e:
+        raise error(f"{one_line(p)}: cannot read the {what} ({one_line(e.strerror or e)})") from None
+    if not isinstance(data, dict):
+        raise error(f"{one_line(p)}: not a {what} (expected a JSON object, got {type(data).__name__})")
+    return data
+
+
+def load_torch_file(path: str | Path, error: type[UserError] = UserError, *, what: str = "checkpoint",
+                    keys=(), weights_only: bool = True, map_location="cpu") -> dict:
+    """``torch.load(path)``: a dict with the ``keys`` given.
+
+    Raises:
+        error: the file cannot be read (truncated, corrupt, not a torch file), is not a dict, or lacks
+            one of ``keys``.
+    """
+    import torch  # only here: the CLI's light commands need no torch
+
+    p = Path(path)
+    try:
+        data = torch.load(p, map_location=map_location, weights_only=weights_only)
+    except OSError as e:
+        raise error(f"{one_line(p)}: cannot read the {what} ({one_line(e.strerror or e)})") from None
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        detail = "truncated or corrupt" if "zip" in str(e).lower() or isinstance(e, EOFError) else type(e).__name__
+        raise error(f"{one_line(p)}: not a readable {what} ({detail}); replace or remove it") from None
+    if not isinstance(data, dict) or any(k not in data for k in keys):
+        missing = [k for k in keys if not isinstance(data, dict) or k not in data]
+        raise error(f"{one_line(p)}: not a {what} (missing {', '.join(map(repr, missing)) or 'its fields'})")
+    return data
