@@ -76,9 +76,11 @@ def shield(text: str):
 
 
 def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
-    """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default zones."""
-    kwargs.setdefault("default", "zones")
-    p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default {kwargs['default'] or 'zones'})", **kwargs)
+    """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default ``None``: the env of the
+    given ``--skills``, else zones. Given with ``--skills``, it must be the skills' env
+    (:func:`~torchrl_stl.recipes.loading.load_skills`)."""
+    kwargs.setdefault("default", None)
+    p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default: the --skills' env, else zones)", **kwargs)
 
 
 def add_execution_arguments(p) -> None:

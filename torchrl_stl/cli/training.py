@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from ..envs.registry import env_spec
+from ..envs.registry import ENV_NAMES, env_spec
 from ..errors import UserError, one_line
 from ..recipes.collect import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
@@ -29,7 +29,7 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--total-frames", type=count(1))
     p.add_argument("--num-envs", type=count(1, 100_000))
-    add_env_argument(p, "low-level env", dest="env_name", default=None)
+    p.add_argument("--env", choices=list(ENV_NAMES), dest="env_name", help="low-level env (default zones)")
     p.add_argument("--algo", choices=["ppo", "her"],
                    help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
                         "relabeling, HERTrainConfig; --num-envs does not apply)")
@@ -77,7 +77,7 @@ def add_collect(sub, name: str, help_text: str) -> None:
                                                 f"(default {CollectConfig.num_envs})")
     p.add_argument("--tau", type=count(1, 100_000),
                    help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    add_env_argument(p, "whose shipped skills", default=None)
+    add_env_argument(p, "whose shipped skills")
     p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
     p.add_argument("--on-reach", choices=["continue", "hold"],

@@ -80,7 +80,8 @@ class CollectConfig:
         seed: base seed (batch b of call c into a folder uses ``seed + 1000 * c + b``).
         skills: skill folder (default: the shipped asset).
         threads: torch threads.
-        env: whose shipped skills to use when ``skills`` is not given.
+        env: whose shipped skills to use when ``skills`` is not given (``None``: zones); with
+            ``skills``, the env they must have been trained for (``None``: theirs).
     """
 
     transitions: int = 40_000
@@ -91,7 +92,7 @@ class CollectConfig:
     skills: str | None = None
     threads: int = 1
     on_reach: str | None = None
-    env: str = "zones"
+    env: str | None = None
 
 
 # ----- small file helpers -----------------------------------------------------------------------

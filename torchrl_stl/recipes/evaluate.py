@@ -64,7 +64,7 @@ class PlanningOptions:
     dtype: str = "bfloat16"
     metric_radius: float | None = None
     on_reach: str | None = None
-    env: str = "zones"
+    env: str | None = None
     skills: str | None = None
     dynamics: str | None = None
     trajectories: str | None = None
@@ -107,7 +107,8 @@ class EvaluateConfig(PlanningOptions):
         seed: seed of layouts, colours and planners.
         batch: episodes per planning batch (``None``: the env's; ManiSkill's CPU backend runs 1).
         on_reach: SkillEnv ``on_reach`` (``None``: the env's; ManiSkill holds the cube in the disc).
-        env: whose shipped assets to use when ``skills`` / ``dynamics`` are not given.
+        env: whose shipped assets to use when ``skills`` / ``dynamics`` are not given (``None``: zones);
+            with ``skills``, the env they must have been trained for (``None``: theirs).
         dtype: ``float32`` or ``bfloat16`` model inference.
         chunk_rows: rows (episodes x candidates) rolled out at once.
         skills, dynamics: asset folders (default: the shipped ones).

@@ -14,7 +14,7 @@ from ..envs.registry import spec_of
 from ..errors import OptionError
 from ..modules.dynamics import VFSDynamics
 from ..modules.options import OptionSet
-from ..modules.skills import SkillLibrary
+from ..modules.skills import SkillCheckpointError, SkillLibrary
 from ..tasks import ROLES
 from ..transforms import VFSTransform
 
@@ -31,14 +31,25 @@ def load_skills(path: str | None = None, *, env: str | None = None, paper: bool 
     """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``
     (with ``paper``: the paper's reach skills).
 
+    Args:
+        path: the skills folder, or ``None`` (the shipped asset).
+        env: with ``path``: the env the skills must have been trained for (``None``: any);
+            without: whose shipped skills (``None``: zones).
+        paper: the paper's shipped skills.
+
     Raises:
         SkillCheckpointError: (a :class:`~torchrl_stl.errors.UserError`) a missing, corrupt or
-            incompatible checkpoint.
+            incompatible checkpoint, or skills trained for another env than ``env``.
     """
     p = Path(path) if path else default_skills_path(env or "zones", paper=paper)
     if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
         p = p / "skills"
-    return SkillLibrary.load(p)
+    lib = SkillLibrary.load(p)
+    theirs = spec_of(lib).name
+    if path and env is not None and theirs != env:
+        raise SkillCheckpointError(f"--skills {p} were trained for --env {theirs} (their manifest's env_name), "
+                                   f"not --env {env}; drop --env or give skills trained for {env}")
+    return lib
 
 
 def load_dynamics(path: str | None = None, *, skills=None, env: str | None = None, paper: bool = False):

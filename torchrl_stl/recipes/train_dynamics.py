@@ -352,14 +352,14 @@ def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, h
     return {"one_step": one, f"open_loop_{horizon}": open_loop, "episodes": n, "horizon": horizon}
 
 
-def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str = "zones", data=None,
+def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str | None = None, data=None,
                                         episodes: int = 500, horizon: int = 24, seed: int = 987,
                                         skills: str | None = None):
     """``torchrl-stl evaluate-dynamics``: :func:`evaluate_dynamics` on freshly collected episodes.
 
     Args:
         model: the dynamics folder (``None``: the shipped asset of ``env``).
-        env: whose shipped assets to use.
+        env: whose shipped assets to use (``None``: zones); with ``skills``, their env.
         data: a dataset folder whose episodes fit the mean-change baseline (``None``: as many more
             fresh episodes).
         episodes: fresh held-out episodes to collect and score (with the model's ``tau``).
@@ -374,7 +374,7 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
     Raises:
         DynamicsCheckpointError, FileNotFoundError, ValueError: a bad model or dataset.
     """
-    model = VFSDynamics.load(model or default_dynamics_path(env))
+    model = VFSDynamics.load(model or default_dynamics_path(env or "zones"))
     data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
     if data:
         _, fit_eps, _ = load_dataset(data)
