@@ -49,8 +49,12 @@ def run_train_skills(args) -> int:
             cfg, run = load_her_config(args.config, **common), train_skills_her
         else:
             cfg, run = load_config(args.config, num_envs=args.num_envs, **common), train_skills
-    except (ValueError, OSError, json.JSONDecodeError) as e:
-        raise UserError(str(e)) from None
+    except json.JSONDecodeError as e:
+        raise UserError(f"--config {one_line(args.config)}: not valid JSON ({e})") from None
+    except OSError as e:
+        raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
+    except (ValueError, TypeError) as e:
+        raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
     torch.set_num_threads(cfg.threads)
     try:
         final = run(cfg, args.out, resume=args.resume, note=note)
