@@ -347,12 +347,13 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.set_defaults(func=cmd_formula)
 
-    from . import collect, evaluate, plan, skills_cli, train_dynamics, train_skills, zones_picture
+    from . import collect, evaluate, plan, skills_cli, train_dynamics, train_ltl2action, train_skills, zones_picture
     from .demo import add_demo_parser
 
     add_demo_parser(sub)
     zones_picture.add_parser(sub)
     train_skills.add_parser(sub)
+    train_ltl2action.add_parser(sub)
     skills_cli.add_parsers(sub)
     collect.add_parser(sub)
     train_dynamics.add_parsers(sub)

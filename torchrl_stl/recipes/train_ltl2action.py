@@ -1,0 +1,412 @@
+"""Recipe: train the LTL2Action baseline (a formula-conditioned policy) with TorchRL's PPO pieces.
+
+ZoneEnv (no goal) wrapped in :class:`~torchrl_stl.transforms.LTLProgressionTransform` with
+LTL2Action's sampler (``!a U b`` and ``!c U (d & (!a U b))`` over distinct colours); reward +1 / -1
+when the formula becomes true / false (terminal), 0 otherwise; the time limit is treated as
+terminal too (no bootstrapping, as the original). PPO with the original's hyper-parameters
+(:class:`LTL2ActionConfig`). Checkpoints every few batches into the run folder and resumes after
+a kill; the policy is written with its manifest to ``OUT/ltl2action/`` at every checkpoint.
+
+    torchrl-stl train-ltl2action --config configs/ltl2action.json --out runs/ltl2action            # full run
+    torchrl-stl train-ltl2action --config configs/ltl2action.json --out runs/ltl2action --resume   # continue
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import logging
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+__all__ = ["LTL2ActionConfig", "train_ltl2action", "make_ltl_env", "in_distribution_success", "load_ltl2action",
+           "save_ltl2action", "LTL2ActionPolicy"]
+
+log = logging.getLogger(__name__)
+
+POLICY_FILE, MANIFEST_FILE = "policy.pt", "manifest.json"
+
+
+@dataclass
+class LTL2ActionConfig:
+    """LTL2Action training configuration (defaults: the original's PPO setting).
+
+    Attributes:
+        num_envs: parallel ZoneEnvs (``frames_per_batch = num_envs * rollout``; the original:
+            16 processes x 4096 = 65,536 frames per update).
+        rollout: steps per env per batch.
+        total_frames: environment steps (the original: about 22 M).
+        max_steps: episode time limit (the original: 1000), treated as terminal.
+        gamma: discount (0.998).
+        lmbda: GAE lambda (0.95).
+        lr: Adam learning rate (3e-4, constant).
+        epochs: PPO epochs per batch (10).
+        minibatch: PPO minibatch size (2048).
+        clip: PPO clip epsilon, also for the value (0.2).
+        entropy: entropy bonus coefficient (0.003).
+        critic_coeff: value loss weight (0.5).
+        max_grad_norm: gradient clipping (0.5).
+        normalize_advantage: normalise advantages per minibatch (the original: no).
+        encoder: ``"rgcn"`` (the original's default) or ``"gru"`` (the ablation).
+        impl: the RGCN implementation (``"scatter"`` or ``"dense"``; same function).
+        max_nodes: padding length of the formula trees.
+        max_props: proposition slots of the fixed vocabulary (13, as the original's 22 columns).
+        eval_every: batches between in-distribution evaluations (0: only at the end).
+        eval_formulas: fresh sampler formulas (one episode each) per evaluation.
+        final_eval_formulas: formulas of the evaluation written into the manifest.
+        checkpoint_every: batches between checkpoints (and policy exports).
+        seed: seed of env, sampler and networks.
+        threads: torch intra-op threads.
+        env: extra ZoneEnv keyword arguments (``num_bins``, ``yaw_model``, ...).
+    """
+
+    num_envs: int = 256
+    rollout: int = 256
+    total_frames: int = 22_000_000
+    max_steps: int = 1000
+    gamma: float = 0.998
+    lmbda: float = 0.95
+    lr: float = 3e-4
+    epochs: int = 10
+    minibatch: int = 2048
+    clip: float = 0.2
+    entropy: float = 0.003
+    critic_coeff: float = 0.5
+    max_grad_norm: float = 0.5
+    normalize_advantage: bool = False
+    encoder: str = "rgcn"
+    impl: str = "scatter"
+    max_nodes: int = 32
+    max_props: int = 13
+    eval_every: int = 10
+    eval_formulas: int = 200
+    final_eval_formulas: int = 200
+    checkpoint_every: int = 2
+    seed: int = 0
+    threads: int = 1
+    env: dict = field(default_factory=dict)
+
+
+def load_config(path: str | None, **overrides) -> LTL2ActionConfig:
+    """A config from a JSON file (any subset of fields) plus non-``None`` keyword overrides."""
+    from .cli import config_from_json
+
+    return config_from_json(LTL2ActionConfig, path, **overrides)
+
+
+def make_ltl_env(num_envs: int, *, sampler=True, max_steps: int | None = 1000, seed: int = 0, max_nodes: int = 32,
+                 max_props: int = 13, progression: str = "on", env_kwargs: dict | None = None):
+    """ZoneEnv ``[num_envs]`` (no goal) with an :class:`~torchrl_stl.transforms.LTLProgressionTransform`.
+
+    Args:
+        num_envs: batch size.
+        sampler: ``True`` (LTL2Action's :class:`~torchrl_stl.ltl.UntilSampler` over the colours),
+            a sampler callable, or ``None`` (formulas given with ``transform.set_formulas``).
+        max_steps: time limit; seed: seed of layouts and formulas; env_kwargs: more ZoneEnv options.
+        max_nodes, max_props, progression: the transform's.
+
+    Returns:
+        The ``TransformedEnv``.
+    """
+    from torchrl.envs import TransformedEnv
+
+    from ..envs import ZoneEnv
+    from ..ltl import UntilSampler
+    from ..transforms.ltl_progression import LTLProgressionTransform
+
+    base = ZoneEnv([num_envs], goal=None, max_steps=max_steps, seed=seed, **(env_kwargs or {}))
+    if sampler is True:
+        sampler = UntilSampler(base.colors)
+    t = LTLProgressionTransform(base.colors, sampler, max_nodes=max_nodes, max_props=max_props,
+                                progression=progression, seed=seed + 1)
+    return TransformedEnv(base, t)
+
+
+@torch.no_grad()
+def in_distribution_success(actor, *, formulas: int = 200, seed: int = 12345, max_steps: int = 1000,
+                            deterministic: bool = True, max_nodes: int = 32, max_props: int = 13,
+                            env_kwargs: dict | None = None, sampler=True) -> dict:
+    """Success rate on fresh formulas from the training sampler: one episode each, on a fresh
+    layout, until the formula is decided or ``max_steps`` pass (a time-out is a failure).
+
+    Args:
+        actor: the policy (reads the observation and the ``ltl_*`` tree keys, writes ``"action"``).
+        formulas: episodes (each its own formula); seed: seed of layouts and formulas.
+        deterministic: act with the Gaussian's mean (else sample).
+
+    Returns:
+        ``{"success_rate", "violation_rate", "timeout_rate", "episodes", "mean_steps_to_success", "seed"}``.
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    env = make_ltl_env(formulas, sampler=sampler, max_steps=None, seed=seed, max_nodes=max_nodes,
+                       max_props=max_props, env_kwargs=env_kwargs)
+    outcome = torch.zeros(formulas)  # +1 / -1 at the first decision, 0 = not yet
+    steps = torch.zeros(formulas)
+    mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    td = env.reset()
+    with set_exploration_type(mode):
+        for t in range(max_steps):
+            td = env.step(actor(td))
+            r = td["next", "reward"].reshape(-1)
+            new = (outcome == 0) & (r != 0)
+            outcome[new] = r[new]
+            steps[new] = t + 1
+            if bool((outcome != 0).all()):
+                break
+            td = step_mdp(td)
+    ok = outcome > 0
+    return {"success_rate": float(ok.float().mean()), "violation_rate": float((outcome < 0).float().mean()),
+            "timeout_rate": float((outcome == 0).float().mean()), "episodes": formulas,
+            "mean_steps_to_success": float(steps[ok].mean()) if ok.any() else float("nan"), "seed": seed,
+            "deterministic": deterministic}
+
+
+class LTL2ActionPolicy:
+    """A loaded LTL2Action policy: the TorchRL actor and what it was trained with (``meta``)."""
+
+    def __init__(self, actor_value, meta: dict):
+        self.actor_value, self.meta = actor_value, meta
+        self.actor = actor_value.get_policy_operator()
+        self.critic = actor_value.get_value_operator()
+
+    @property
+    def props(self) -> tuple[str, ...]:
+        return tuple(self.meta["props"])
+
+
+def _build(meta: dict):
+    from torchrl.data import Bounded
+
+    from ..ltl import LTLVocabulary
+    from ..modules.ltl2action import make_ltl2action_modules
+
+    vocab = LTLVocabulary(meta["props"], max_props=meta["max_props"])
+    spec = Bounded(-1.0, 1.0, shape=(meta["action_dim"],))
+    av, _, _ = make_ltl2action_modules(meta["obs_dim"], vocab.size, spec, encoder=meta["encoder"], impl=meta["impl"])
+    return av
+
+
+def save_ltl2action(folder: str | Path, actor_value, meta: dict, manifest: dict) -> Path:
+    """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``."""
+    from ..modules.skills import git_commit
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / (POLICY_FILE + ".tmp")
+    torch.save({"state_dict": actor_value.state_dict(), "meta": meta}, tmp)
+    tmp.replace(folder / POLICY_FILE)
+    man = {**manifest, "git_commit": git_commit(), "meta": meta}
+    (folder / MANIFEST_FILE).write_text(json.dumps(man, indent=2) + "\n")
+    return folder
+
+
+def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
+    """Loads a policy folder written by :func:`save_ltl2action` (or a run folder holding ``ltl2action/``).
+
+    Raises:
+        ValueError: one line, if the folder has no policy or the file does not match its networks.
+    """
+    folder = Path(folder)
+    if (folder / "ltl2action" / POLICY_FILE).exists() and not (folder / POLICY_FILE).exists():
+        folder = folder / "ltl2action"
+    path = folder / POLICY_FILE
+    if not path.is_file():
+        raise ValueError(f"{folder}: no LTL2Action policy ({POLICY_FILE} missing)")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+        av = _build(ck["meta"])
+        av.load_state_dict(ck["state_dict"])
+    except Exception as e:  # a corrupt or foreign file: one line
+        raise ValueError(f"{path}: not an LTL2Action policy of this version ({type(e).__name__}: "
+                         f"{str(e).splitlines()[0] if str(e) else ''})") from None
+    av.eval()
+    return LTL2ActionPolicy(av, ck["meta"])
+
+
+def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+                     command: str | None = None) -> dict:
+    """Trains the policy; returns the last history row. Writes to ``out``: ``checkpoint.pt``
+    (resumable), ``history.csv``, ``ltl2action/`` (``policy.pt`` + ``manifest.json``)."""
+    from torchrl.collectors import Collector
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+    from tqdm.auto import tqdm
+
+    from ..modules.ltl2action import make_ltl2action_modules
+    from .runlock import RunLock
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    with RunLock(out, command="train-ltl2action", note=log.warning):
+        env = make_ltl_env(cfg.num_envs, max_steps=cfg.max_steps, seed=cfg.seed, max_nodes=cfg.max_nodes,
+                           max_props=cfg.max_props, env_kwargs=cfg.env)
+        base, transform = env.base_env, env.transform
+        meta = {"props": list(base.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
+                "obs_dim": base.obs_dim, "action_dim": base.action_spec.shape[-1], "encoder": cfg.encoder,
+                "impl": cfg.impl, "env": dict(cfg.env), "sampler": "UntilSampler (!a U b | !c U (d & (!a U b)))"}
+        av, actor, critic = make_ltl2action_modules(base.obs_dim, transform.vocab.size, base.action_spec_unbatched,
+                                                    encoder=cfg.encoder, impl=cfg.impl)
+        optim = torch.optim.Adam(av.parameters(), lr=cfg.lr)
+        frames_per_batch = cfg.num_envs * cfg.rollout
+        n_batches = max(1, -(-cfg.total_frames // frames_per_batch))
+        state = {"batch": 0, "frames": 0, "wall_s": 0.0, "history": []}
+        ckpt_path = out / "checkpoint.pt"
+        if resume and ckpt_path.exists():
+            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+            av.load_state_dict(ck["model"])
+            optim.load_state_dict(ck["optim"])
+            state = ck["state"]
+            torch.set_rng_state(ck["rng"]["torch"])
+            base.rng.set_state(ck["rng"]["env"])
+            transform.rng.set_state(ck["rng"]["sampler"])
+            log.info("resumed from %s at batch %d (%d frames)", ckpt_path, state["batch"], state["frames"])
+        elif resume:
+            log.info("no checkpoint in %s; starting fresh", out)
+        command = command or "torchrl-stl " + " ".join(sys.argv[1:])
+
+        def evaluate_now(n: int) -> dict:
+            av.eval()
+            res = in_distribution_success(actor, formulas=n, seed=1_000_003 + state["batch"], max_steps=cfg.max_steps,
+                                          max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env)
+            av.train()
+            return res
+
+        def save_checkpoint():
+            tmp = ckpt_path.with_suffix(".tmp")
+            torch.save({"model": av.state_dict(), "optim": optim.state_dict(), "state": state,
+                        "rng": {"torch": torch.get_rng_state(), "env": base.rng.get_state(),
+                                "sampler": transform.rng.get_state()},
+                        "config": dataclasses.asdict(cfg)}, tmp)
+            tmp.replace(ckpt_path)
+
+        def export(final_eval: dict | None):
+            last = next((r for r in reversed(state["history"]) if "eval_success" in r), {})
+            manifest = {
+                "recipe": "torchrl_stl.recipes.train_ltl2action", "command": command,
+                "training_config": dataclasses.asdict(cfg), "frames": state["frames"], "batches": state["batch"],
+                "training_wall_s": state["wall_s"], "status": state.get("stopped") or "in progress",
+                "in_distribution_success": final_eval["success_rate"] if final_eval else last.get("eval_success"),
+                "in_distribution_eval": final_eval or {k: v for k, v in last.items() if k.startswith("eval_")},
+            }
+            save_ltl2action(out / "ltl2action", av, meta, manifest)
+
+        def write_history():
+            rows = state["history"]
+            keys = sorted({k for r in rows for k in r})
+            with open(out / "history.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=keys)
+                w.writeheader()
+                w.writerows(rows)
+
+        remaining = n_batches - state["batch"]
+        if remaining <= 0:
+            state["stopped"] = state.get("stopped") or f"budget of {cfg.total_frames} frames reached"
+            final = evaluate_now(cfg.final_eval_formulas)
+            state["final_eval"] = final
+            save_checkpoint()
+            export(final)
+            return {"frames": state["frames"], "in_distribution_success": final["success_rate"]}
+        state.pop("stopped", None)
+
+        collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
+                              auto_register_policy_transforms=False)
+        gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False,
+                  deactivate_vmap=True)  # the encoder de-duplicates trees (torch.unique), which vmap cannot batch
+        gae.set_keys(terminated="done")  # a time-out is terminal (no bootstrapping), as the original
+        # The loss runs the actor first and the critic on the same tensordict: the value head alone
+        # reads the trunk's output the actor wrote, so the trunk runs once per minibatch (the same
+        # gradients as the full critic, tests/test_ltl2action.py; about 30% faster).
+        loss_fn = ClipPPOLoss(actor, av.get_value_head(), clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
+                              critic_coeff=cfg.critic_coeff, loss_critic_type="l2",
+                              normalize_advantage=cfg.normalize_advantage, clip_value=True)
+        bar = tqdm(total=n_batches, initial=state["batch"], desc="ltl2action", unit="batch", disable=not progress,
+                   dynamic_ncols=True, mininterval=10)
+        t_start = time.perf_counter() - state["wall_s"]
+        for data in collector:
+            t_collect = time.perf_counter()
+            with torch.no_grad():
+                gae(data)
+            flat = data.reshape(-1)
+            stats = []
+            for _ in range(cfg.epochs):
+                perm = torch.randperm(flat.shape[0])
+                for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
+                    losses = loss_fn(flat[perm[i : i + cfg.minibatch]])
+                    total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                    optim.zero_grad(set_to_none=True)
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(av.parameters(), cfg.max_grad_norm)
+                    optim.step()
+                    stats.append(losses.select("loss_objective", "loss_critic", "entropy").detach())
+            stats = torch.stack(stats).mean()
+            nxt = data["next"]
+            ended = int(nxt["done"].sum())
+            won = int((nxt["reward"] > 0).sum())
+            lost = int((nxt["reward"] < 0).sum())
+            state["batch"] += 1
+            state["frames"] += data.numel()
+            state["wall_s"] = time.perf_counter() - t_start
+            row = {"batch": state["batch"], "frames": state["frames"], "wall_s": round(state["wall_s"], 2),
+                   "episodes_ended": ended, "train_success": won / max(ended, 1), "train_violation": lost / max(ended, 1),
+                   "loss_objective": float(stats["loss_objective"]), "loss_critic": float(stats["loss_critic"]),
+                   "entropy": float(stats["entropy"]), "update_s": round(time.perf_counter() - t_collect, 2),
+                   "formulas_seen": len(transform.table)}
+            final = state["batch"] >= n_batches
+            if (cfg.eval_every and state["batch"] % cfg.eval_every == 0) and not final:
+                ev = evaluate_now(cfg.eval_formulas)
+                row.update(eval_success=ev["success_rate"], eval_violation=ev["violation_rate"],
+                           eval_timeout=ev["timeout_rate"])
+            state["history"].append(row)
+            bar.set_postfix(train_sr=f"{row['train_success']:.2f}", fps=f"{state['frames'] / state['wall_s']:.0f}")
+            bar.update(1)
+            log.info("batch %d frames %d: %s", state["batch"], state["frames"], row)
+            final_eval = None
+            if final:
+                state["stopped"] = f"budget of {cfg.total_frames} frames reached"
+                final_eval = evaluate_now(cfg.final_eval_formulas)
+                state["final_eval"] = final_eval
+            if state["batch"] % cfg.checkpoint_every == 0 or final:
+                save_checkpoint()
+                write_history()
+                export(final_eval)
+            if final:
+                break
+        bar.close()
+        collector.shutdown()
+        return state["history"][-1] | ({"in_distribution_success": state["final_eval"]["success_rate"]}
+                                       if "final_eval" in state else {})
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train-ltl2action", help="train the LTL2Action baseline (PPO, formula-conditioned policy)")
+    p.add_argument("--config", help="JSON file with LTL2ActionConfig fields")
+    p.add_argument("--out", default="runs/ltl2action", help="run folder (checkpoint.pt, history.csv, ltl2action/)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--total-frames", type=int)
+    p.add_argument("--seed", type=int)
+
+    def _run(args):
+        from .cli import UserError
+        from .runlock import RunLockError
+
+        try:
+            cfg = load_config(args.config, total_frames=args.total_frames, seed=args.seed)
+        except (ValueError, OSError, json.JSONDecodeError) as e:
+            raise UserError(str(e)) from None
+        try:
+            final = train_ltl2action(cfg, args.out, resume=args.resume)
+        except RunLockError as e:
+            raise UserError(str(e)) from None
+        print(json.dumps(final, indent=2))
+        print(f"policy: {Path(args.out) / 'ltl2action'}")
+        return 0
+
+    p.set_defaults(func=_run)
