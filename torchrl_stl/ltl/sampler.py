@@ -11,9 +11,9 @@ from typing import Sequence
 
 import torch
 
-from .formula import LTL, Prop, and_, not_, until
+from .formula import LTL, Prop, and_, eventually, not_, until
 
-__all__ = ["UntilSampler"]
+__all__ = ["UntilSampler", "ReachSampler", "SAMPLERS"]
 
 
 class UntilSampler:
@@ -62,3 +62,31 @@ class UntilSampler:
 
     def __call__(self, n: int, *, generator: torch.Generator | None = None) -> list[LTL]:
         return self.sample(n, generator=generator)
+
+
+class ReachSampler:
+    """``F p`` for a random proposition ``p``: the one-proposition tasks (tests, smoke runs).
+
+    Args:
+        props: the proposition names.
+
+    Examples:
+        >>> [str(f) for f in ReachSampler(("a", "b")).all_formulas()]
+        ['F a', 'F b']
+    """
+
+    def __init__(self, props: Sequence[str]):
+        self.props = tuple(props)
+
+    def sample(self, n: int, *, generator: torch.Generator | None = None) -> list[LTL]:
+        idx = torch.randint(len(self.props), (n,), generator=generator).tolist()
+        return [eventually(Prop(self.props[i])) for i in idx]
+
+    def all_formulas(self) -> list[LTL]:
+        return [eventually(Prop(p)) for p in self.props]
+
+    def __call__(self, n: int, *, generator: torch.Generator | None = None) -> list[LTL]:
+        return self.sample(n, generator=generator)
+
+
+SAMPLERS = {"until": UntilSampler, "reach": ReachSampler}

@@ -62,6 +62,8 @@ class LTL2ActionConfig:
         checkpoint_every: batches between checkpoints (and policy exports).
         seed: seed of env, sampler and networks.
         threads: torch intra-op threads.
+        sampler: the task sampler (:data:`~torchrl_stl.ltl.SAMPLERS`): ``"until"`` (the original's
+            ``!a U b`` / ``!c U (d & (!a U b))``) or ``"reach"`` (``F p``, one proposition).
         env: extra ZoneEnv keyword arguments (``num_bins``, ``yaw_model``, ...).
     """
 
@@ -89,6 +91,7 @@ class LTL2ActionConfig:
     checkpoint_every: int = 2
     seed: int = 0
     threads: int = 1
+    sampler: str = "until"
     env: dict = field(default_factory=dict)
 
 
@@ -100,13 +103,16 @@ def load_config(path: str | None, **overrides) -> LTL2ActionConfig:
 
 
 def make_ltl_env(num_envs: int, *, sampler=True, max_steps: int | None = 1000, seed: int = 0, max_nodes: int = 32,
-                 max_props: int = 13, progression: str = "on", env_kwargs: dict | None = None):
+                 max_props: int = 13, progression: str = "on", env_kwargs: dict | None = None, base=None):
     """ZoneEnv ``[num_envs]`` (no goal) with an :class:`~torchrl_stl.transforms.LTLProgressionTransform`.
 
     Args:
         num_envs: batch size.
         sampler: ``True`` (LTL2Action's :class:`~torchrl_stl.ltl.UntilSampler` over the colours),
-            a sampler callable, or ``None`` (formulas given with ``transform.set_formulas``).
+            a name of :data:`~torchrl_stl.ltl.SAMPLERS`, a sampler callable, or ``None`` (formulas
+            given with ``transform.set_formulas``).
+        base: a factory ``(num_envs, max_steps=..., seed=...) -> env`` with ``colors`` and an
+            ``"inside"`` key, instead of ZoneEnv (tests).
         max_steps: time limit; seed: seed of layouts and formulas; env_kwargs: more ZoneEnv options.
         max_nodes, max_props, progression: the transform's.
 
@@ -116,12 +122,19 @@ def make_ltl_env(num_envs: int, *, sampler=True, max_steps: int | None = 1000, s
     from torchrl.envs import TransformedEnv
 
     from ..envs import ZoneEnv
-    from ..ltl import UntilSampler
+    from ..ltl import SAMPLERS, UntilSampler
     from ..transforms.ltl_progression import LTLProgressionTransform
 
-    base = ZoneEnv([num_envs], goal=None, max_steps=max_steps, seed=seed, **(env_kwargs or {}))
+    if base is None:
+        base = ZoneEnv([num_envs], goal=None, max_steps=max_steps, seed=seed, **(env_kwargs or {}))
+    else:
+        base = base(num_envs, max_steps=max_steps, seed=seed)
     if sampler is True:
         sampler = UntilSampler(base.colors)
+    elif isinstance(sampler, str):
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose from {', '.join(SAMPLERS)}")
+        sampler = SAMPLERS[sampler](base.colors)
     t = LTLProgressionTransform(base.colors, sampler, max_nodes=max_nodes, max_props=max_props,
                                 progression=progression, seed=seed + 1)
     return TransformedEnv(base, t)
@@ -130,7 +143,7 @@ def make_ltl_env(num_envs: int, *, sampler=True, max_steps: int | None = 1000, s
 @torch.no_grad()
 def in_distribution_success(actor, *, formulas: int = 200, seed: int = 12345, max_steps: int = 1000,
                             deterministic: bool = True, max_nodes: int = 32, max_props: int = 13,
-                            env_kwargs: dict | None = None, sampler=True) -> dict:
+                            env_kwargs: dict | None = None, sampler=True, base=None) -> dict:
     """Success rate on fresh formulas from the training sampler: one episode each, on a fresh
     layout, until the formula is decided or ``max_steps`` pass (a time-out is a failure).
 
@@ -145,7 +158,7 @@ def in_distribution_success(actor, *, formulas: int = 200, seed: int = 12345, ma
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     env = make_ltl_env(formulas, sampler=sampler, max_steps=None, seed=seed, max_nodes=max_nodes,
-                       max_props=max_props, env_kwargs=env_kwargs)
+                       max_props=max_props, env_kwargs=env_kwargs, base=base)
     outcome = torch.zeros(formulas)  # +1 / -1 at the first decision, 0 = not yet
     steps = torch.zeros(formulas)
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
@@ -230,9 +243,11 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
 
 
 def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
-                     command: str | None = None) -> dict:
+                     command: str | None = None, base=None) -> dict:
     """Trains the policy; returns the last history row. Writes to ``out``: ``checkpoint.pt``
-    (resumable), ``history.csv``, ``ltl2action/`` (``policy.pt`` + ``manifest.json``)."""
+    (resumable), ``history.csv``, ``ltl2action/`` (``policy.pt`` + ``manifest.json``).
+
+    ``base`` replaces ZoneEnv by another env factory (see :func:`make_ltl_env`; tests)."""
     from torchrl.collectors import Collector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
@@ -246,12 +261,12 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     with RunLock(out, command="train-ltl2action", note=log.warning):
-        env = make_ltl_env(cfg.num_envs, max_steps=cfg.max_steps, seed=cfg.seed, max_nodes=cfg.max_nodes,
-                           max_props=cfg.max_props, env_kwargs=cfg.env)
+        env = make_ltl_env(cfg.num_envs, sampler=cfg.sampler, max_steps=cfg.max_steps, seed=cfg.seed,
+                           max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env, base=base)
         base, transform = env.base_env, env.transform
         meta = {"props": list(base.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
                 "obs_dim": base.obs_dim, "action_dim": base.action_spec.shape[-1], "encoder": cfg.encoder,
-                "impl": cfg.impl, "env": dict(cfg.env), "sampler": "UntilSampler (!a U b | !c U (d & (!a U b)))"}
+                "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler}
         av, actor, critic = make_ltl2action_modules(base.obs_dim, transform.vocab.size, base.action_spec_unbatched,
                                                     encoder=cfg.encoder, impl=cfg.impl)
         optim = torch.optim.Adam(av.parameters(), lr=cfg.lr)
@@ -275,7 +290,8 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
         def evaluate_now(n: int) -> dict:
             av.eval()
             res = in_distribution_success(actor, formulas=n, seed=1_000_003 + state["batch"], max_steps=cfg.max_steps,
-                                          max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env)
+                                          max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env,
+                                          sampler=cfg.sampler, base=base)
             av.train()
             return res
 

@@ -74,7 +74,8 @@ class LTLProgressionTransform(Transform):
         self.rng.manual_seed(int(seed) if seed is not None else int(torch.randint(2**31, ()).item()))
 
     # ----- tensors --------------------------------------------------------------------------------
-    def _write(self, td: TensorDictBase, ids: torch.Tensor) -> TensorDictBase:
+    def write_ids(self, td: TensorDictBase, ids: torch.Tensor) -> TensorDictBase:
+        """Writes formula ids ``[*B]`` and their tree tensors into ``td`` (returned)."""
         td.set("ltl_id", ids)
         for key, name in LTL_KEYS.items():
             td.set(key, self.table.graph(ids)[name])
@@ -86,7 +87,7 @@ class LTLProgressionTransform(Transform):
         if len(formulas) != n:
             raise ValueError(f"{len(formulas)} formulas for a batch of {n} envs")
         ids = self.table.intern_all(formulas).reshape(tensordict.batch_size)
-        return self._write(tensordict, ids)
+        return self.write_ids(tensordict, ids)
 
     def formulas(self, tensordict: TensorDictBase) -> list[LTL]:
         """The current formulas of ``tensordict`` (flattened batch order)."""
@@ -108,16 +109,16 @@ class LTLProgressionTransform(Transform):
         k = int(mask.sum())
         if k and self.sampler is not None:
             ids[mask] = self.table.intern_all(self.sampler(k, generator=self.rng))
-        return self._write(tensordict_reset, ids.reshape(shape))
+        return self.write_ids(tensordict_reset, ids.reshape(shape))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         ids = tensordict.get("ltl_id")
         if self.progression == "off":
-            self._write(next_tensordict, ids)
+            self.write_ids(next_tensordict, ids)
             next_tensordict.set("reward", torch.zeros_like(next_tensordict.get("reward")))
             return next_tensordict
         new = self.table.progress_ids(ids, next_tensordict.get(self.inside_key))
-        self._write(next_tensordict, new)
+        self.write_ids(next_tensordict, new)
         won = (new == FormulaTable.TRUE_ID)[..., None]
         lost = (new == FormulaTable.FALSE_ID)[..., None]
         reward = next_tensordict.get("reward")

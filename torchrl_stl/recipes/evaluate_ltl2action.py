@@ -1,0 +1,204 @@
+"""Recipe: the LTL2Action baseline in the evaluate harness (``torchrl-stl evaluate --planner ltl2action``).
+
+Each STL task is translated to its closest untimed LTL formula over the same roles (the colours
+bound to i, j, k per episode, drawn as ``evaluate`` draws them):
+
+* ``phi1``: ``F i & G !j``
+* ``phi2``: ``F (i & F j) & G !k``
+* ``phi3``: ``F (i & F (j & F k))``
+
+The policy then drives the robot for the same ``H * tau`` low-level steps as a plan and the episode
+is scored with the same metrics: SR, strict SR, NoC and the ground-truth task success (the timed
+STL task on the physical trace, which LTL2Action cannot target), plus the untimed success (the
+LTL formula on the physical trace, finite-trace semantics). With progression on (default) the
+formula the policy sees is progressed by the step's truth assignment (ZoneEnv's ``"inside"``);
+once it is decided (true or false) the policy keeps seeing the last undecided formula, so a
+violated avoid does not stop the reach part (SR counts reach with contacts allowed). With
+progression off the policy sees the initial formula throughout (the STLSP paper's setting).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from typing import Literal
+
+import torch
+
+__all__ = ["LTL_TASKS", "ltl_task", "evaluate_ltl2action", "DEFAULT_POLICY"]
+
+# the closest untimed LTL formula of each STL task template, over the roles i, j, k
+LTL_TASKS = {
+    "phi1": "F i & G !j",
+    "phi2": "F (i & F j) & G !k",
+    "phi3": "F (i & F (j & F k))",
+}
+
+DEFAULT_POLICY = "torchrl_stl/assets/zones/ltl2action"
+
+
+def ltl_task(task: str, colors: dict[str, str]):
+    """The LTL formula of ``task`` with its roles bound to colours.
+
+    Args:
+        task: ``phi1``, ``phi2`` or ``phi3``.
+        colors: role -> colour name, e.g. ``{"i": "red", "j": "black", "k": "white"}``.
+
+    Returns:
+        The :class:`~torchrl_stl.ltl.LTL` formula.
+
+    Examples:
+        >>> str(ltl_task("phi2", {"i": "red", "j": "white", "k": "black"}))
+        'F (red & F white) & G !black'
+    """
+    from ..ltl import parse
+
+    if task not in LTL_TASKS:
+        raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {task!r}")
+    text = re.sub(r"\b([ijk])\b", lambda m: colors[m.group(1)], LTL_TASKS[task])
+    return parse(text)
+
+
+def default_policy_path() -> str:
+    from pathlib import Path
+
+    return str(Path(__file__).resolve().parents[1] / "assets" / "zones" / "ltl2action")
+
+
+@torch.no_grad()
+def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] = "on", deterministic: bool = True,
+                        progress: bool = True) -> dict:
+    """Runs ``cfg.episodes`` episodes of ``cfg.task`` with the LTL2Action policy; returns the summary.
+
+    Args:
+        cfg: an :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (``task``, ``episodes``, ``horizon``,
+            ``tau``, ``metric_radius``, ``seed``, ``batch``, ``trajectories``; ``skills`` names the policy
+            folder, default the shipped asset). Planner options do not apply.
+        policy: a loaded :class:`~torchrl_stl.recipes.train_ltl2action.LTL2ActionPolicy` instead.
+        progression: ``"on"`` or ``"off"`` (see the module docstring).
+        deterministic: act with the Gaussian's mean.
+        progress: show a progress bar.
+
+    Returns:
+        The summary: ``success_rate``, ``strict_success_rate``, ``noc_mean``, ``task_success_rate`` (the
+        timed STL task on the physical trace), ``untimed_success_rate`` (the LTL formula on it), their
+        95% intervals, and ``per_episode`` records.
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+    from tqdm.auto import tqdm
+
+    from ..envs.registry import env_defaults
+    from ..ltl import FormulaTable, finite_trace_holds
+    from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness
+    from ..tasks import ROLES, make_task
+    from .evaluate import check_output_file, save_trajectories
+    from .evaluate_skills import wilson_interval
+    from .train_ltl2action import load_ltl2action, make_ltl_env
+
+    check_output_file(cfg.trajectories)
+    if cfg.task not in LTL_TASKS:
+        raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {cfg.task!r}")
+    torch.set_num_threads(1)
+    if policy is None:
+        policy = load_ltl2action(cfg.skills or default_policy_path())
+    meta = policy.meta
+    d = env_defaults("zones")
+    horizon, tau = cfg.horizon or d["horizon"], cfg.tau or d["tau"]
+    radius = cfg.metric_radius or d["metric_radius"]
+    batch = cfg.batch or d["batch"]
+    template = make_task(cfg.task, horizon=horizon, eps_reach=cfg.eps_reach or d["eps_reach"],
+                         eps_avoid=cfg.eps_avoid or d["eps_avoid"])
+    colors = tuple(meta["props"])
+    k = len(colors)
+    g = torch.Generator().manual_seed(cfg.seed)
+    steps = horizon * tau
+    per, kept = [], {"robot_pos": [], "zone_pos": [], "roles": []}
+    mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} ltl2action", unit="episode", disable=not progress)
+    unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
+    t_start = time.perf_counter()
+    for b0 in range(0, cfg.episodes, batch):
+        B = min(batch, cfg.episodes - b0)
+        assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
+        formulas = [ltl_task(cfg.task, {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)})
+                    for i in range(B)]
+        env = make_ltl_env(B, sampler=None, max_steps=None, seed=cfg.seed * 100_003 + b0,
+                           max_nodes=meta["max_nodes"], max_props=meta["max_props"], progression=progression,
+                           env_kwargs=meta.get("env", {}))
+        if tuple(env.base_env.colors) != colors:
+            raise ValueError(f"the policy's propositions {colors} are not the env's colours {env.base_env.colors}")
+        transform = env.transform
+        td = transform.set_formulas(env.reset(), formulas)
+        pos = [td["robot_pos"].clone()]
+        with set_exploration_type(mode):
+            for _ in range(steps):
+                td = env.step(policy.actor(td))
+                nxt = td["next"]
+                new = nxt["ltl_id"]
+                decided = (new == FormulaTable.TRUE_ID) | (new == FormulaTable.FALSE_ID)
+                transform.write_ids(nxt, torch.where(decided, td["ltl_id"], new))
+                pos.append(nxt["robot_pos"].clone())
+                td = step_mdp(td)
+        robot_pos = torch.stack(pos, 1)  # [B, steps + 1, 2]
+        zone_pos = td["zone_pos"]
+        inside = inside_zones(robot_pos[:, 1:], zone_pos, radius)
+        reach = assign.gather(1, torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long))
+        avoid_idx = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+        avoid = assign.gather(1, avoid_idx) if avoid_idx.numel() else avoid_idx
+        m = episode_metrics(inside, reach, avoid)
+        roles = assign.clone()
+        roles[:, unused] = -1
+        physical = physical_robustness(template.formula, robot_pos, zone_pos, tau=tau, radius=radius, roles=roles)
+        truth = inside_zones(robot_pos, zone_pos, radius)  # [B, steps + 1, C], start included
+        untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(formulas)])
+        if cfg.trajectories:
+            kept["robot_pos"].append(robot_pos)
+            kept["zone_pos"].append(zone_pos)
+            kept["roles"].append(roles)
+        for i in range(B):
+            per.append({"colors": {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)},
+                        "formula": str(formulas[i]), "success": bool(m["success"][i]),
+                        "strict_success": bool(m["strict_success"][i]), "noc": int(m["noc"][i]),
+                        "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
+                        "untimed_success": bool(untimed[i])})
+        bar.update(B)
+    bar.close()
+    n = len(per)
+
+    def rate(key):
+        c = sum(p[key] for p in per)
+        return c / n, list(wilson_interval(c, n))
+
+    sr, sr_ci = rate("success")
+    strict, strict_ci = rate("strict_success")
+    ts, ts_ci = rate("task_success")
+    us, us_ci = rate("untimed_success")
+    noc = mean_ci([p["noc"] for p in per])
+    if cfg.trajectories:
+        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
+                          colors=colors, roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, radius=radius,
+                          task=cfg.task, formula=str(template.formula))
+    return {
+        "env": "zones", "task": cfg.task, "formula": str(template.formula), "ltl_formula": LTL_TASKS[cfg.task],
+        "planner": "ltl2action", "progression": progression, "deterministic": deterministic,
+        "policy_frames": meta.get("frames"), "episodes": n, "horizon": horizon, "tau": tau,
+        "success_rate": sr, "success_rate_ci95": sr_ci, "strict_success_rate": strict,
+        "strict_success_rate_ci95": strict_ci, "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],
+        "task_success_rate": ts, "task_success_rate_ci95": ts_ci, "task_success_radius": radius,
+        "untimed_success_rate": us, "untimed_success_rate_ci95": us_ci,
+        "wall_s": time.perf_counter() - t_start, "seed": cfg.seed, "per_episode": per,
+    }
+
+
+def print_summary(res: dict) -> None:
+    """The CLI's lines for a result of :func:`evaluate_ltl2action`."""
+    lo, hi = res["success_rate_ci95"]
+    print(f"zones {res['task']} (LTL {res['ltl_formula']}; STL {res['formula']}), planner ltl2action, "
+          f"progression {res['progression']}, {res['episodes']} episodes of {res['horizon']} x {res['tau']} steps")
+    print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
+          f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
+    tlo, thi = res["task_success_rate_ci95"]
+    ulo, uhi = res["untimed_success_rate_ci95"]
+    print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (timed STL formula on the physical "
+          f"trace, radius {res['task_success_radius']})   untimed (LTL) success {res['untimed_success_rate']:.3f} "
+          f"[{ulo:.3f}, {uhi:.3f}]")
