@@ -263,11 +263,11 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     with RunLock(out, command="train-ltl2action", note=log.warning):
         env = make_ltl_env(cfg.num_envs, sampler=cfg.sampler, max_steps=cfg.max_steps, seed=cfg.seed,
                            max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env, base=base)
-        base, transform = env.base_env, env.transform
-        meta = {"props": list(base.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
-                "obs_dim": base.obs_dim, "action_dim": base.action_spec.shape[-1], "encoder": cfg.encoder,
+        low, transform = env.base_env, env.transform
+        meta = {"props": list(low.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
+                "obs_dim": low.obs_dim, "action_dim": low.action_spec.shape[-1], "encoder": cfg.encoder,
                 "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler}
-        av, actor, critic = make_ltl2action_modules(base.obs_dim, transform.vocab.size, base.action_spec_unbatched,
+        av, actor, critic = make_ltl2action_modules(low.obs_dim, transform.vocab.size, low.action_spec_unbatched,
                                                     encoder=cfg.encoder, impl=cfg.impl)
         optim = torch.optim.Adam(av.parameters(), lr=cfg.lr)
         frames_per_batch = cfg.num_envs * cfg.rollout
@@ -280,7 +280,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
             optim.load_state_dict(ck["optim"])
             state = ck["state"]
             torch.set_rng_state(ck["rng"]["torch"])
-            base.rng.set_state(ck["rng"]["env"])
+            low.rng.set_state(ck["rng"]["env"])
             transform.rng.set_state(ck["rng"]["sampler"])
             log.info("resumed from %s at batch %d (%d frames)", ckpt_path, state["batch"], state["frames"])
         elif resume:
@@ -298,7 +298,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
         def save_checkpoint():
             tmp = ckpt_path.with_suffix(".tmp")
             torch.save({"model": av.state_dict(), "optim": optim.state_dict(), "state": state,
-                        "rng": {"torch": torch.get_rng_state(), "env": base.rng.get_state(),
+                        "rng": {"torch": torch.get_rng_state(), "env": low.rng.get_state(),
                                 "sampler": transform.rng.get_state()},
                         "config": dataclasses.asdict(cfg)}, tmp)
             tmp.replace(ckpt_path)
