@@ -214,10 +214,11 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
 
 def planner_choices(*, baseline: bool = False) -> list[str]:
     """The ``--planner`` choices: the registered planner names
-    (:func:`~torchrl_stl.modules.planners.register_planner`), and ``vfs`` with ``baseline``."""
+    (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
+    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) with ``baseline``."""
     from ..modules.planners import planner_names
 
-    return planner_names() + (["vfs"] if baseline else [])
+    return planner_names() + (["vfs", "ltl2action"] if baseline else [])
 
 
 def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
@@ -518,7 +519,9 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
-    p.add_argument("--skills")
+    p.add_argument("--skills", help="skills folder (--planner ltl2action: the policy folder, default the shipped one)")
+    p.add_argument("--ltl-progression", choices=["on", "off"], default="on",
+                   help="--planner ltl2action: progress the formula the policy sees (on) or keep the initial one (off)")
     p.add_argument("--dynamics")
     p.add_argument("--json")
     p.add_argument("--trajectories", metavar="PATH",
@@ -538,6 +541,10 @@ def add_parser(sub) -> None:
                              metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
                              on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                              trajectories=args.trajectories)
+        if cfg.planner == "ltl2action":
+            from .evaluate_ltl2action import run_from_cli
+
+            return run_from_cli(cfg, args)
         try:
             res = evaluate(cfg)
         except (STLSyntaxError, PlanningError) as e:

@@ -202,3 +202,17 @@ def print_summary(res: dict) -> None:
     print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (timed STL formula on the physical "
           f"trace, radius {res['task_success_radius']})   untimed (LTL) success {res['untimed_success_rate']:.3f} "
           f"[{ulo:.3f}, {uhi:.3f}]")
+
+
+def run_from_cli(cfg, args) -> int:
+    """``torchrl-stl evaluate --planner ltl2action``: runs, prints, writes ``--json``; user errors
+    (an unknown task, a missing or foreign policy folder) become one-line ``UserError``."""
+    from .cli import UserError, _write_json
+
+    try:
+        res = evaluate_ltl2action(cfg, progression=getattr(args, "ltl_progression", "on"))
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    print_summary(res)
+    _write_json(args.json, res)
+    return 0

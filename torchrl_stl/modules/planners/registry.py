@@ -27,8 +27,9 @@ PLANNERS: dict[str, Callable] = {}
 FACTORY_KEYWORDS = ("horizon", "num_candidates", "iterations", "seed", "dtype", "chunk_size", "choices",
                     "switch_penalty", "sticky", "batch")
 
-# "vfs" is the VFS baseline of the evaluate recipe (rs on another objective), not a planner.
-_RESERVED = ("vfs",)
+# "vfs" (rs on another objective) and "ltl2action" (a learned policy) are baselines of the evaluate
+# recipe, not planners.
+_RESERVED = ("vfs", "ltl2action")
 
 
 def register_planner(name: str, factory: Callable, *, replace: bool = False) -> Callable:
@@ -46,7 +47,7 @@ def register_planner(name: str, factory: Callable, *, replace: bool = False) -> 
     if not isinstance(name, str) or not name or any(c.isspace() for c in name) or name.startswith("-"):
         raise ValueError(f"a planner name must be a non-empty word, got {name!r}")
     if name in _RESERVED:
-        raise ValueError(f"{name!r} is reserved (the VFS baseline of evaluate)")
+        raise ValueError(f"{name!r} is reserved (a baseline of evaluate)")
     if not callable(factory):
         raise TypeError(f"the factory of planner {name!r} is not callable: {factory!r}")
     if name in PLANNERS and not replace and PLANNERS[name] is not factory:
