@@ -325,3 +325,16 @@ def test_cli_train_errors_are_one_line(tmp_path, capsys):
     r = run_cli(capsys, "train-ltl2action", "--config", str(bad), "--out", str(tmp_path / "run"))
     assert r.returncode == 2 and r.stderr.startswith("torchrl-stl: error:") and "num_envz" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_evaluate_in_distribution_updates_the_manifest(tiny_policy, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "p"
+    shutil.copytree(tiny_policy, folder)
+    r = run_cli(capsys, "evaluate-ltl2action", "--policy", str(folder), "--formulas", "4", "--update-manifest")
+    assert r.returncode == 0, r.stderr
+    man = json.loads((folder / "manifest.json").read_text())
+    assert man["in_distribution_eval"]["episodes"] == 4 and man["in_distribution_success"] == man["in_distribution_eval"]["success_rate"]
+    r = run_cli(capsys, "evaluate-ltl2action", "--policy", str(tmp_path / "none"))
+    assert r.returncode == 2 and "no LTL2Action policy" in r.stderr and len(r.stderr.strip().splitlines()) == 1

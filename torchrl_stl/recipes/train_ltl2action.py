@@ -426,3 +426,46 @@ def add_parser(sub) -> None:
         return 0
 
     p.set_defaults(func=_run)
+
+    e = sub.add_parser("evaluate-ltl2action",
+                       help="in-distribution success of an LTL2Action policy (fresh formulas from its training sampler)")
+    e.add_argument("--policy", help="policy folder (default: the shipped asset) or a run folder")
+    e.add_argument("--formulas", type=int, default=200, help="episodes, each a fresh formula and layout (default 200)")
+    e.add_argument("--seed", type=int, default=12345)
+    e.add_argument("--sample", action="store_true", help="sample actions instead of the Gaussian's mean")
+    e.add_argument("--json", help="write the result as JSON")
+    e.add_argument("--update-manifest", action="store_true",
+                   help="store the result (and this command) as in_distribution_success in the policy's manifest.json")
+
+    def _evaluate(args):
+        from .cli import UserError, _write_json, check_output_path
+        from .evaluate_ltl2action import default_policy_path
+
+        check_output_path(args.json, option="--json")
+        if args.formulas < 1:
+            raise UserError(f"--formulas must be >= 1, got {args.formulas}")
+        folder = Path(args.policy or default_policy_path())
+        try:
+            policy = load_ltl2action(folder)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        meta = policy.meta
+        res = in_distribution_success(policy.actor, formulas=args.formulas, seed=args.seed,
+                                      deterministic=not args.sample, max_nodes=meta["max_nodes"],
+                                      max_props=meta["max_props"], env_kwargs=meta.get("env", {}),
+                                      sampler=meta.get("sampler", "until") if meta.get("sampler") in ("until", "reach")
+                                      else "until")
+        res["command"] = "torchrl-stl " + " ".join(sys.argv[1:]) if sys.argv[1:] else "evaluate-ltl2action"
+        print(f"in-distribution success {res['success_rate']:.3f} on {res['episodes']} fresh formulas "
+              f"(violated {res['violation_rate']:.3f}, timed out {res['timeout_rate']:.3f}; seed {res['seed']})")
+        _write_json(args.json, res)
+        if args.update_manifest:
+            man_path = (folder / "ltl2action" if (folder / "ltl2action" / MANIFEST_FILE).exists() else folder) / MANIFEST_FILE
+            man = json.loads(man_path.read_text())
+            man["in_distribution_success"] = res["success_rate"]
+            man["in_distribution_eval"] = res
+            man_path.write_text(json.dumps(man, indent=2) + "\n")
+            print(f"manifest updated: {man_path}")
+        return 0
+
+    e.set_defaults(func=_evaluate)
