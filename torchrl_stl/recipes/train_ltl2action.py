@@ -254,6 +254,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     from tqdm.auto import tqdm
 
     from ..modules.ltl2action import make_ltl2action_modules
+    from .ppo import ppo_epochs
     from .runlock import RunLock
 
     out = Path(out)
@@ -350,19 +351,8 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
             t_collect = time.perf_counter()
             with torch.no_grad():
                 gae(data)
-            flat = data.reshape(-1)
-            stats = []
-            for _ in range(cfg.epochs):
-                perm = torch.randperm(flat.shape[0])
-                for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
-                    losses = loss_fn(flat[perm[i : i + cfg.minibatch]])
-                    total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-                    optim.zero_grad(set_to_none=True)
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_(av.parameters(), cfg.max_grad_norm)
-                    optim.step()
-                    stats.append(losses.select("loss_objective", "loss_critic", "entropy").detach())
-            stats = torch.stack(stats).mean()
+            stats = ppo_epochs(loss_fn, optim, av.parameters(), data, epochs=cfg.epochs, minibatch=cfg.minibatch,
+                               max_grad_norm=cfg.max_grad_norm)
             nxt = data["next"]
             ended = int(nxt["done"].sum())
             won = int((nxt["reward"] > 0).sum())

@@ -125,6 +125,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     from ..envs.registry import make_goal_env
     from ..modules.skills import SkillLibrary
     from .evaluate_skills import evaluate_skills
+    from .ppo import ppo_epochs
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -229,19 +230,8 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
                 group["lr"] = cfg.lr * (1 - b / n_batches)
         with torch.no_grad():
             gae(data)
-        flat = data.reshape(-1)
-        stats = []
-        for _ in range(cfg.epochs):
-            perm = torch.randperm(flat.shape[0])
-            for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
-                losses = loss_fn(flat[perm[i : i + cfg.minibatch]])
-                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-                optim.zero_grad(set_to_none=True)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(lib.parameters(), cfg.max_grad_norm)
-                optim.step()
-                stats.append(losses.detach())
-        stats = torch.stack(stats).mean()
+        stats = ppo_epochs(loss_fn, optim, lib.parameters(), data, epochs=cfg.epochs, minibatch=cfg.minibatch,
+                           max_grad_norm=cfg.max_grad_norm)
         ended = int(data["next", "done"].sum())
         # fraction of the episodes that ended in this batch by reaching (biased high early on)
         train_sr = float((data["next", "terminated"] & (data["next", "reward"] > 0)).sum()) / max(ended, 1)
