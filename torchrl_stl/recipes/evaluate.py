@@ -338,7 +338,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     from ..execute import run_episodes
     from ..metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement,
                            verdict_confusion)
-    from ..tasks import ROLES, RoleSTLObjective, implied_avoid, make_task
+    from ..tasks import ROLES, RoleSTLObjective, make_task
     from .evaluate_skills import wilson_interval
     from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve
 
@@ -358,7 +358,6 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
                                                         for key in ("horizon", "tau", "metric_radius", "batch",
                                                                     "on_reach", "eps_reach", "eps_avoid")})
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    avoid_roles = [ROLES.index(r) for r in implied_avoid(template.formula)]
     shared_env = None  # ManiSkill: one simulator for every episode (a scene costs far more than a reset)
     k = skills.k
     dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
@@ -381,12 +380,9 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
             if shared_env is None:
                 shared_env = make_skill_env(skills, B, seed=cfg.seed * 100_003, **env_kw)
             senv = shared_env
-        avoid_mask = torch.zeros(B, k, dtype=torch.bool)
-        for r in avoid_roles:
-            avoid_mask[torch.arange(B), assign[:, r]] = True
         stl = RoleSTLObjective(template.formula, assign)
         objective = _reference_for(template, assign, cfg.horizon, k, cfg.eps_reach) if baseline else stl
-        choices = option_choices(options, avoid_mode, avoid_mask)
+        choices = option_choices(options, avoid_mode, template.formula, assignment=assign)
         if ready is not None:
             ready.set_objective(objective, choices=choices)
             batch_planner = ready

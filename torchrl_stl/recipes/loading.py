@@ -214,13 +214,20 @@ def option_setup(skills, dynamics, *, avoid: str | None = None, shield: float | 
     return options, dynamics, mode
 
 
-def option_choices(options, mode: str, avoid_mask):
-    """The planner's choices (see ``SkillSequencePlanner``) for an avoid mode: ``[B, k]`` option
-    indices (each goal with the rows' avoid set ``avoid_mask [B, k]``, or with none), or ``None``
-    (every option) for ``"search"``."""
+def option_choices(options, mode: str, formula, *, assignment=None):
+    """The planner's choices (see ``SkillSequencePlanner``) for an avoid mode: ``[B, m]`` option
+    indices, or ``None`` (every option) for ``"search"``.
+
+    ``"formula"``: :meth:`OptionSet.for_formula` (each goal with the avoid set the formula scopes
+    to it; ``assignment [B, 3]`` binds a role formula's ``i, j, k`` to colours); ``"none"``: every
+    goal, nothing avoided (one row per assignment)."""
     import torch
+
+    from ..tasks import ROLES
 
     if mode == "search":
         return None
-    avoid_mask = torch.as_tensor(avoid_mask, dtype=torch.bool)
-    return options.for_avoid(avoid_mask if mode == "formula" else torch.zeros_like(avoid_mask))
+    if mode == "formula":
+        return options.for_formula(formula, channels=None if assignment is None else ROLES, assignment=assignment)
+    rows = 1 if assignment is None else len(assignment)
+    return torch.stack([torch.tensor([options.index(g) for g in range(options.k)])] * rows)
