@@ -2,7 +2,6 @@
 the evaluate harness."""
 
 import json
-import math
 import subprocess
 from pathlib import Path
 
@@ -233,9 +232,11 @@ def test_shipped_asset_meets_its_manifest_on_a_small_sample():
     policy = load_ltl2action(ASSET)
     n = 60
     res = in_distribution_success(policy.actor, formulas=n, seed=4242, max_steps=man["training_config"]["max_steps"])
+    from torchrl_stl.recipes.evaluate_skills import wilson_interval
+
     p = man["in_distribution_success"]
-    tol = 3 * math.sqrt(max(p * (1 - p), 0.02) / n)
-    assert abs(res["success_rate"] - p) <= tol, (res, p)
+    lo, hi = wilson_interval(round(res["success_rate"] * n), n, z=2.576)  # 99%
+    assert lo <= p <= hi, (res, p)
 
 
 # ----- the evaluate harness ------------------------------------------------------------------------
