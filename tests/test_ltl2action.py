@@ -7,11 +7,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from tensordict import TensorDict
+from mocks import LineEnv
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from mocks import LineEnv
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.ltl import FormulaTable, LTLVocabulary, ReachSampler, UntilSampler, parse, progress
 from torchrl_stl.modules.ltl2action import make_ltl2action_modules
@@ -186,8 +185,12 @@ def test_the_loss_with_the_value_head_alone_gives_the_full_critics_gradients():
 # ----- training and the asset ----------------------------------------------------------------------
 def test_tiny_training_beats_a_random_policy_on_one_proposition_tasks(tmp_path):
     """F left / F right on the line world: PPO with the recipe learns to go to the named side."""
-    from torchrl_stl.recipes.train_ltl2action import (LTL2ActionConfig, in_distribution_success, load_ltl2action,
-                                                     train_ltl2action)
+    from torchrl_stl.recipes.train_ltl2action import (
+        LTL2ActionConfig,
+        in_distribution_success,
+        load_ltl2action,
+        train_ltl2action,
+    )
 
     cfg = LTL2ActionConfig(num_envs=64, rollout=32, total_frames=64 * 32 * 12, max_steps=30, gamma=0.95, epochs=4,
                            minibatch=512, lr=3e-3, normalize_advantage=True, eval_every=0, final_eval_formulas=200,

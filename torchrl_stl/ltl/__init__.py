@@ -1,13 +1,70 @@
 """Co-safe LTL for the LTL2Action baseline: syntax tree, progression, sampler, tensor encoding."""
 
-from .formula import (FALSE, LTL, TRUE, Always, And, Const, Eventually, LTLSyntaxError, Next, Not, Or, Prop, Until,
-                      always, and_, eventually, implies, next_, not_, or_, parse, propositions, simplify, size, until)
-from .graph import EDGE_TYPES, OPERATORS, FormulaTable, LTLVocabulary
 from .finite import finite_trace_holds
+from .formula import (
+                      FALSE,
+                      LTL,
+                      TRUE,
+                      Always,
+                      And,
+                      Const,
+                      Eventually,
+                      LTLSyntaxError,
+                      Next,
+                      Not,
+                      Or,
+                      Prop,
+                      Until,
+                      always,
+                      and_,
+                      eventually,
+                      implies,
+                      next_,
+                      not_,
+                      or_,
+                      parse,
+                      propositions,
+                      simplify,
+                      size,
+                      until,
+)
+from .graph import EDGE_TYPES, OPERATORS, FormulaTable, LTLVocabulary
 from .progression import progress
 from .sampler import SAMPLERS, ReachSampler, UntilSampler
 
-__all__ = ["LTL", "Prop", "Const", "Not", "And", "Or", "Next", "Until", "Eventually", "Always", "TRUE", "FALSE",
-           "not_", "and_", "or_", "next_", "until", "eventually", "always", "simplify", "implies", "parse",
-           "LTLSyntaxError", "propositions", "size", "progress", "UntilSampler", "ReachSampler", "SAMPLERS", "LTLVocabulary", "FormulaTable",
-           "EDGE_TYPES", "OPERATORS", "finite_trace_holds"]
+__all__ = [
+                      "EDGE_TYPES",
+                      "FALSE",
+                      "LTL",
+                      "OPERATORS",
+                      "SAMPLERS",
+                      "TRUE",
+                      "Always",
+                      "And",
+                      "Const",
+                      "Eventually",
+                      "FormulaTable",
+                      "LTLSyntaxError",
+                      "LTLVocabulary",
+                      "Next",
+                      "Not",
+                      "Or",
+                      "Prop",
+                      "ReachSampler",
+                      "Until",
+                      "UntilSampler",
+                      "always",
+                      "and_",
+                      "eventually",
+                      "finite_trace_holds",
+                      "implies",
+                      "next_",
+                      "not_",
+                      "or_",
+                      "parse",
+                      "progress",
+                      "propositions",
+                      "simplify",
+                      "size",
+                      "until",
+]

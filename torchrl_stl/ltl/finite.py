@@ -7,7 +7,7 @@ before it. Used to score the LTL2Action baseline's untimed success on the physic
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 

@@ -24,13 +24,37 @@ Examples:
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Iterable
 
-__all__ = ["LTL", "Prop", "Const", "Not", "And", "Or", "Next", "Until", "Eventually", "Always", "TRUE",
-           "FALSE", "not_", "and_", "or_", "next_", "until", "eventually", "always", "simplify", "implies",
-           "parse", "LTLSyntaxError", "propositions", "size"]
+__all__ = [
+    "FALSE",
+    "LTL",
+    "TRUE",
+    "Always",
+    "And",
+    "Const",
+    "Eventually",
+    "LTLSyntaxError",
+    "Next",
+    "Not",
+    "Or",
+    "Prop",
+    "Until",
+    "always",
+    "and_",
+    "eventually",
+    "implies",
+    "next_",
+    "not_",
+    "or_",
+    "parse",
+    "propositions",
+    "simplify",
+    "size",
+    "until",
+]
 
 
 class LTLSyntaxError(ValueError):
@@ -41,7 +65,7 @@ class LTLSyntaxError(ValueError):
 class LTL:
     """Base of the syntax tree nodes."""
 
-    def children(self) -> tuple["LTL", ...]:
+    def children(self) -> tuple[LTL, ...]:
         return ()
 
     def __str__(self) -> str:
@@ -142,7 +166,7 @@ def _show(f: LTL, outer: int) -> str:
         s = f"{_show(f.left, p + 1)} U {_show(f.right, p)}"
     else:
         op = " & " if isinstance(f, And) else " | "
-        s = op.join(_show(a, p + 1) for a in f.args)
+        s = op.join(_show(a, p + 2) for a in f.args)  # an until operand gets parentheses (readability)
     return f"({s})" if p < outer else s
 
 
@@ -162,8 +186,9 @@ def propositions(f: LTL) -> frozenset[str]:
 
 
 # ----- simplifying constructors ------------------------------------------------------------------
-def _key(f: LTL) -> str:
-    return str(f)
+def _key(f: LTL) -> tuple[int, str]:
+    """Canonical operand order of ``&`` / ``|``: smaller trees first, then by text."""
+    return size(f), str(f)
 
 
 def not_(a: LTL) -> LTL:

@@ -15,14 +15,14 @@ The prefix order of the tokens is also the token sequence the GRU ablation reads
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import torch
 
 from .formula import LTL, Always, And, Const, Eventually, Next, Not, Or, Prop, Until
 from .progression import progress
 
-__all__ = ["LTLVocabulary", "FormulaTable", "EDGE_TYPES", "OPERATORS"]
+__all__ = ["EDGE_TYPES", "OPERATORS", "FormulaTable", "LTLVocabulary"]
 
 OPERATORS = ("!", "&", "|", "X", "U", "F", "G")
 EDGE_TYPES = ("self", "arg", "arg1", "arg2")

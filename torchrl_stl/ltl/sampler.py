@@ -7,13 +7,13 @@ sequence). Over 4 colours that is 12 + 24 = 36 formulas.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 
 from .formula import LTL, Prop, and_, eventually, not_, until
 
-__all__ = ["UntilSampler", "ReachSampler", "SAMPLERS"]
+__all__ = ["SAMPLERS", "ReachSampler", "UntilSampler"]
 
 
 class UntilSampler:

@@ -18,7 +18,7 @@ from torch import nn
 
 from .ltl_encoder import LTLGraphEncoder, LTLGRUEncoder
 
-__all__ = ["LTL2ActionTrunk", "GaussianHead", "make_ltl2action_modules", "LTL_IN_KEYS"]
+__all__ = ["LTL_IN_KEYS", "GaussianHead", "LTL2ActionTrunk", "make_ltl2action_modules"]
 
 LTL_IN_KEYS = ("observation", "ltl_tokens", "ltl_parent", "ltl_edge")
 

@@ -13,7 +13,7 @@ from typing import Literal
 import torch
 from torch import nn
 
-__all__ = ["LTLGraphEncoder", "LTLGRUEncoder", "unique_trees"]
+__all__ = ["LTLGRUEncoder", "LTLGraphEncoder", "unique_trees"]
 
 
 _HASH = torch.randint(1, 2**61, (1024,), generator=torch.Generator().manual_seed(0))

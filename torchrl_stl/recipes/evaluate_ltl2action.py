@@ -25,7 +25,7 @@ from typing import Literal
 
 import torch
 
-__all__ = ["LTL_TASKS", "ltl_task", "evaluate_ltl2action", "DEFAULT_POLICY"]
+__all__ = ["DEFAULT_POLICY", "LTL_TASKS", "evaluate_ltl2action", "ltl_task"]
 
 # the closest untimed LTL formula of each STL task template, over the roles i, j, k
 LTL_TASKS = {
@@ -49,7 +49,7 @@ def ltl_task(task: str, colors: dict[str, str]):
 
     Examples:
         >>> str(ltl_task("phi2", {"i": "red", "j": "white", "k": "black"}))
-        'F (red & F white) & G !black'
+        'G !black & F (red & F white)'
     """
     from ..ltl import parse
 

@@ -24,8 +24,15 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["LTL2ActionConfig", "train_ltl2action", "make_ltl_env", "in_distribution_success", "load_ltl2action",
-           "save_ltl2action", "LTL2ActionPolicy"]
+__all__ = [
+    "LTL2ActionConfig",
+    "LTL2ActionPolicy",
+    "in_distribution_success",
+    "load_ltl2action",
+    "make_ltl_env",
+    "save_ltl2action",
+    "train_ltl2action",
+]
 
 log = logging.getLogger(__name__)
 

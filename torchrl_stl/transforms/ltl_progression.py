@@ -9,7 +9,8 @@ inside, ZoneEnv's ``"inside"``); the reward is +1 when it becomes ``True``, -1 w
 
 from __future__ import annotations
 
-from typing import Callable, Literal, Sequence
+from collections.abc import Callable, Sequence
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -18,7 +19,7 @@ from torchrl.envs.transforms import Transform
 
 from ..ltl import LTL, FormulaTable, LTLVocabulary
 
-__all__ = ["LTLProgressionTransform", "LTL_KEYS"]
+__all__ = ["LTL_KEYS", "LTLProgressionTransform"]
 
 # out key name -> FormulaTable.graph entry
 LTL_KEYS = {"ltl_tokens": "tokens", "ltl_parent": "parent", "ltl_edge": "edge"}
