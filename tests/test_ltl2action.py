@@ -278,6 +278,7 @@ def test_evaluate_ltl2action_scores_like_the_metrics(tiny_policy, task, tmp_path
     cfg = EvaluateConfig(task=task, episodes=3, horizon=2, tau=20, skills=str(tiny_policy), trajectories=str(traj))
     res = evaluate_ltl2action(cfg, progress=False)
     assert res["episodes"] == 3 and 0 <= res["success_rate"] <= 1 and res["planner"] == "ltl2action"
+    assert res["policy_frames"] == 0 and res["policy_status"] == "untrained (test)"
     data = load_trajectories(traj)
     assert data["robot_pos"].shape == (3, 41, 2)
     again = trajectories_task_success(data)

@@ -181,7 +181,8 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     return {
         "env": "zones", "task": cfg.task, "formula": str(template.formula), "ltl_formula": LTL_TASKS[cfg.task],
         "planner": "ltl2action", "progression": progression, "deterministic": deterministic,
-        "policy_frames": meta.get("frames"), "episodes": n, "horizon": horizon, "tau": tau,
+        "policy_frames": policy.manifest.get("frames"),
+        "policy_status": policy.manifest.get("status"), "episodes": n, "horizon": horizon, "tau": tau,
         "success_rate": sr, "success_rate_ci95": sr_ci, "strict_success_rate": strict,
         "strict_success_rate_ci95": strict_ci, "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],
         "task_success_rate": ts, "task_success_rate_ci95": ts_ci, "task_success_radius": radius,

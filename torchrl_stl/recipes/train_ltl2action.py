@@ -188,10 +188,11 @@ def in_distribution_success(actor, *, formulas: int = 200, seed: int = 12345, ma
 
 
 class LTL2ActionPolicy:
-    """A loaded LTL2Action policy: the TorchRL actor and what it was trained with (``meta``)."""
+    """A loaded LTL2Action policy: the TorchRL actor, what it was trained with (``meta``) and its
+    manifest (``frames``, ``status``, ``in_distribution_success``, ...; empty if none)."""
 
-    def __init__(self, actor_value, meta: dict):
-        self.actor_value, self.meta = actor_value, meta
+    def __init__(self, actor_value, meta: dict, manifest: dict | None = None):
+        self.actor_value, self.meta, self.manifest = actor_value, meta, manifest or {}
         self.actor = actor_value.get_policy_operator()
         self.critic = actor_value.get_value_operator()
 
@@ -246,7 +247,9 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
         raise ValueError(f"{path}: not an LTL2Action policy of this version ({type(e).__name__}: "
                          f"{str(e).splitlines()[0] if str(e) else ''})") from None
     av.eval()
-    return LTL2ActionPolicy(av, ck["meta"])
+    man_path = folder / MANIFEST_FILE
+    manifest = json.loads(man_path.read_text()) if man_path.is_file() else {}
+    return LTL2ActionPolicy(av, ck["meta"], manifest)
 
 
 def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
