@@ -295,7 +295,7 @@ def test_evaluate_ltl2action_scores_like_the_metrics(tiny_policy, task, tmp_path
 
 
 def run_cli(capsys, *args):
-    from torchrl_stl.recipes.cli import main
+    from torchrl_stl.cli import main
 
     capsys.readouterr()
     rc = main(list(args))

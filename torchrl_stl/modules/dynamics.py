@@ -11,12 +11,14 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from ..errors import UserError
+from .options import OptionSet
 from .skills import git_commit
 
 __all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]
 
 
-class DynamicsCheckpointError(ValueError):
+class DynamicsCheckpointError(UserError, ValueError):
     """A missing, corrupt or incompatible dynamics checkpoint."""
 
 
@@ -215,7 +217,6 @@ class VFSDynamics(TensorDictModule):
         if names is not None and cfg.get("names") and tuple(cfg["names"]) != tuple(names):
             raise DynamicsCheckpointError(f"dynamics model in {d} was trained for skills {cfg['names']}, "
                                           f"not {list(names)}")
-        from .options import OptionSet
 
         options = OptionSet.from_config(cfg["options"]) if cfg.get("options") else None
         model = cls(cfg["k"], cfg["hidden"], ensemble=cfg["ensemble"], names=cfg.get("names"),

@@ -91,11 +91,12 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     from ..ltl import FormulaTable, finite_trace_holds
     from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness
     from ..tasks import ROLES, make_task
-    from .evaluate import check_output_file, save_trajectories
+    from .common import check_output_path
+    from .evaluate import save_trajectories
     from .evaluate_skills import wilson_interval
     from .train_ltl2action import load_ltl2action, make_ltl_env
 
-    check_output_file(cfg.trajectories)
+    check_output_path(cfg.trajectories, option="--trajectories")
     if cfg.task not in LTL_TASKS:
         raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {cfg.task!r}")
     torch.set_num_threads(1)
@@ -189,31 +190,3 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         "untimed_success_rate": us, "untimed_success_rate_ci95": us_ci,
         "wall_s": time.perf_counter() - t_start, "seed": cfg.seed, "per_episode": per,
     }
-
-
-def print_summary(res: dict) -> None:
-    """The CLI's lines for a result of :func:`evaluate_ltl2action`."""
-    lo, hi = res["success_rate_ci95"]
-    print(f"zones {res['task']} (LTL {res['ltl_formula']}; STL {res['formula']}), planner ltl2action, "
-          f"progression {res['progression']}, {res['episodes']} episodes of {res['horizon']} x {res['tau']} steps")
-    print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
-          f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
-    tlo, thi = res["task_success_rate_ci95"]
-    ulo, uhi = res["untimed_success_rate_ci95"]
-    print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (timed STL formula on the physical "
-          f"trace, radius {res['task_success_radius']})   untimed (LTL) success {res['untimed_success_rate']:.3f} "
-          f"[{ulo:.3f}, {uhi:.3f}]")
-
-
-def run_from_cli(cfg, args) -> int:
-    """``torchrl-stl evaluate --planner ltl2action``: runs, prints, writes ``--json``; user errors
-    (an unknown task, a missing or foreign policy folder) become one-line ``UserError``."""
-    from .cli import UserError, _write_json
-
-    try:
-        res = evaluate_ltl2action(cfg, progression=getattr(args, "ltl_progression", "on"))
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    print_summary(res)
-    _write_json(args.json, res)
-    return 0

@@ -104,7 +104,7 @@ class LTL2ActionConfig:
 
 def load_config(path: str | None, **overrides) -> LTL2ActionConfig:
     """A config from a JSON file (any subset of fields) plus non-``None`` keyword overrides."""
-    from .cli import config_from_json
+    from .common import config_from_json
 
     return config_from_json(LTL2ActionConfig, path, **overrides)
 
@@ -264,7 +264,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     from tqdm.auto import tqdm
 
     from ..modules.ltl2action import make_ltl2action_modules
-    from .ppo import ppo_epochs
+    from .train_skills import ppo_epochs
     from .runlock import RunLock
 
     out = Path(out)
@@ -361,8 +361,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
             t_collect = time.perf_counter()
             with torch.no_grad():
                 gae(data)
-            stats = ppo_epochs(loss_fn, optim, av.parameters(), data, epochs=cfg.epochs, minibatch=cfg.minibatch,
-                               max_grad_norm=cfg.max_grad_norm)
+            stats = ppo_epochs(data.reshape(-1), loss_fn, optim, av.parameters(), cfg)
             nxt = data["next"]
             ended = int(nxt["done"].sum())
             won = int((nxt["reward"] > 0).sum())
@@ -399,73 +398,3 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
         collector.shutdown()
         return state["history"][-1] | ({"in_distribution_success": state["final_eval"]["success_rate"]}
                                        if "final_eval" in state else {})
-
-
-def add_parser(sub) -> None:
-    p = sub.add_parser("train-ltl2action", help="train the LTL2Action baseline (PPO, formula-conditioned policy)")
-    p.add_argument("--config", help="JSON file with LTL2ActionConfig fields")
-    p.add_argument("--out", default="runs/ltl2action", help="run folder (checkpoint.pt, history.csv, ltl2action/)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--total-frames", type=int)
-    p.add_argument("--seed", type=int)
-
-    def _run(args):
-        from .cli import UserError
-        from .runlock import RunLockError
-
-        try:
-            cfg = load_config(args.config, total_frames=args.total_frames, seed=args.seed)
-        except (ValueError, OSError, json.JSONDecodeError) as e:
-            raise UserError(str(e)) from None
-        try:
-            final = train_ltl2action(cfg, args.out, resume=args.resume)
-        except RunLockError as e:
-            raise UserError(str(e)) from None
-        print(json.dumps(final, indent=2))
-        print(f"policy: {Path(args.out) / 'ltl2action'}")
-        return 0
-
-    p.set_defaults(func=_run)
-
-    e = sub.add_parser("evaluate-ltl2action",
-                       help="in-distribution success of an LTL2Action policy (fresh formulas from its training sampler)")
-    e.add_argument("--policy", help="policy folder (default: the shipped asset) or a run folder")
-    e.add_argument("--formulas", type=int, default=200, help="episodes, each a fresh formula and layout (default 200)")
-    e.add_argument("--seed", type=int, default=12345)
-    e.add_argument("--sample", action="store_true", help="sample actions instead of the Gaussian's mean")
-    e.add_argument("--json", help="write the result as JSON")
-    e.add_argument("--update-manifest", action="store_true",
-                   help="store the result (and this command) as in_distribution_success in the policy's manifest.json")
-
-    def _evaluate(args):
-        from .cli import UserError, _write_json, check_output_path
-        from .evaluate_ltl2action import default_policy_path
-
-        check_output_path(args.json, option="--json")
-        if args.formulas < 1:
-            raise UserError(f"--formulas must be >= 1, got {args.formulas}")
-        folder = Path(args.policy or default_policy_path())
-        try:
-            policy = load_ltl2action(folder)
-        except ValueError as err:
-            raise UserError(str(err)) from None
-        meta = policy.meta
-        res = in_distribution_success(policy.actor, formulas=args.formulas, seed=args.seed,
-                                      deterministic=not args.sample, max_nodes=meta["max_nodes"],
-                                      max_props=meta["max_props"], env_kwargs=meta.get("env", {}),
-                                      sampler=meta.get("sampler", "until") if meta.get("sampler") in ("until", "reach")
-                                      else "until")
-        res["command"] = "torchrl-stl " + " ".join(sys.argv[1:]) if sys.argv[1:] else "evaluate-ltl2action"
-        print(f"in-distribution success {res['success_rate']:.3f} on {res['episodes']} fresh formulas "
-              f"(violated {res['violation_rate']:.3f}, timed out {res['timeout_rate']:.3f}; seed {res['seed']})")
-        _write_json(args.json, res)
-        if args.update_manifest:
-            man_path = (folder / "ltl2action" if (folder / "ltl2action" / MANIFEST_FILE).exists() else folder) / MANIFEST_FILE
-            man = json.loads(man_path.read_text())
-            man["in_distribution_success"] = res["success_rate"]
-            man["in_distribution_eval"] = res
-            man_path.write_text(json.dumps(man, indent=2) + "\n")
-            print(f"manifest updated: {man_path}")
-        return 0
-
-    e.set_defaults(func=_evaluate)
