@@ -36,6 +36,9 @@ def run_train(args) -> int:
         cfg = load_config(args.config, total_frames=args.total_frames, seed=args.seed)
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
+    import torch
+
+    torch.set_num_threads(cfg.threads)
     try:
         final = train_ltl2action(cfg, args.out, resume=args.resume, command=_command())
     except RunLockError as e:

@@ -84,22 +84,18 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         timed STL task on the physical trace), ``untimed_success_rate`` (the LTL formula on it), their
         95% intervals, and ``per_episode`` records.
     """
-    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+    from torchrl.envs.utils import ExplorationType
     from tqdm.auto import tqdm
 
     from ..envs.registry import env_defaults
-    from ..ltl import FormulaTable, finite_trace_holds
-    from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness
     from ..tasks import ROLES, make_task
     from .common import check_output_path
     from .evaluate import save_trajectories
-    from .evaluate_skills import wilson_interval
     from .train_ltl2action import load_ltl2action, make_ltl_env
 
     check_output_path(cfg.trajectories, option="--trajectories")
     if cfg.task not in LTL_TASKS:
         raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {cfg.task!r}")
-    torch.set_num_threads(1)
     if policy is None:
         policy = load_ltl2action(cfg.skills or default_policy_path())
     meta = policy.meta
@@ -116,7 +112,6 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     per, kept = [], {"robot_pos": [], "zone_pos": [], "roles": []}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} ltl2action", unit="episode", disable=not progress)
-    unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
     t_start = time.perf_counter()
     for b0 in range(0, cfg.episodes, batch):
         B = min(batch, cfg.episodes - b0)
@@ -128,42 +123,75 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
                            env_kwargs=meta.get("env", {}))
         if tuple(env.base_env.colors) != colors:
             raise ValueError(f"the policy's propositions {colors} are not the env's colours {env.base_env.colors}")
-        transform = env.transform
-        td = transform.set_formulas(env.reset(), formulas)
-        pos = [td["robot_pos"].clone()]
-        with set_exploration_type(mode):
-            for _ in range(steps):
-                td = env.step(policy.actor(td))
-                nxt = td["next"]
-                new = nxt["ltl_id"]
-                decided = (new == FormulaTable.TRUE_ID) | (new == FormulaTable.FALSE_ID)
-                transform.write_ids(nxt, torch.where(decided, td["ltl_id"], new))
-                pos.append(nxt["robot_pos"].clone())
-                td = step_mdp(td)
-        robot_pos = torch.stack(pos, 1)  # [B, steps + 1, 2]
-        zone_pos = td["zone_pos"]
-        inside = inside_zones(robot_pos[:, 1:], zone_pos, radius)
-        reach = assign.gather(1, torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long))
-        avoid_idx = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
-        avoid = assign.gather(1, avoid_idx) if avoid_idx.numel() else avoid_idx
-        m = episode_metrics(inside, reach, avoid)
-        roles = assign.clone()
-        roles[:, unused] = -1
-        physical = physical_robustness(template.formula, robot_pos, zone_pos, tau=tau, radius=radius, roles=roles)
-        truth = inside_zones(robot_pos, zone_pos, radius)  # [B, steps + 1, C], start included
-        untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(formulas)])
-        if cfg.trajectories:
-            kept["robot_pos"].append(robot_pos)
-            kept["zone_pos"].append(zone_pos)
-            kept["roles"].append(roles)
-        for i in range(B):
-            per.append({"colors": {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)},
-                        "formula": str(formulas[i]), "success": bool(m["success"][i]),
-                        "strict_success": bool(m["strict_success"][i]), "noc": int(m["noc"][i]),
-                        "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
-                        "untimed_success": bool(untimed[i])})
+        robot_pos, zone_pos = _drive(env, policy, formulas, steps, mode)
+        recs, roles = _score(template, formulas, assign, robot_pos, zone_pos, colors=colors, tau=tau, radius=radius)
+        per.extend(recs)
+        for key, val in (("robot_pos", robot_pos), ("zone_pos", zone_pos), ("roles", roles)):
+            kept[key].append(val)
         bar.update(B)
     bar.close()
+    if cfg.trajectories:
+        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
+                          colors=colors, roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, radius=radius,
+                          task=cfg.task, formula=str(template.formula))
+    return _summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
+                    manifest=policy.manifest, horizon=horizon, tau=tau, radius=radius, wall_s=time.perf_counter() - t_start)
+
+
+def _drive(env, policy, formulas, steps: int, mode):
+    """Runs the policy ``steps`` low-level steps on ``formulas``; returns ``(robot_pos [B, steps + 1, 2], zone_pos)``.
+    A decided formula is replaced by the last undecided one (see the module docstring)."""
+    from torchrl.envs.utils import set_exploration_type, step_mdp
+
+    from ..ltl import FormulaTable
+
+    transform = env.transform
+    td = transform.set_formulas(env.reset(), formulas)
+    pos = [td["robot_pos"].clone()]
+    with set_exploration_type(mode):
+        for _ in range(steps):
+            td = env.step(policy.actor(td))
+            nxt = td["next"]
+            new = nxt["ltl_id"]
+            decided = (new == FormulaTable.TRUE_ID) | (new == FormulaTable.FALSE_ID)
+            transform.write_ids(nxt, torch.where(decided, td["ltl_id"], new))
+            pos.append(nxt["robot_pos"].clone())
+            td = step_mdp(td)
+    robot_pos = torch.stack(pos, 1)  # [B, steps + 1, 2]
+    return robot_pos, td["zone_pos"]
+
+
+def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int, radius: float):
+    """Per-episode records (SR, strict SR, NoC, timed task success, untimed success) and the roles ``[B, 3]``."""
+    from ..ltl import finite_trace_holds
+    from ..metrics import episode_metrics, inside_zones, physical_robustness
+    from ..tasks import ROLES
+
+    B = assign.shape[0]
+    unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
+    inside = inside_zones(robot_pos[:, 1:], zone_pos, radius)
+    reach = assign.gather(1, torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long))
+    avoid_idx = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+    avoid = assign.gather(1, avoid_idx) if avoid_idx.numel() else avoid_idx
+    m = episode_metrics(inside, reach, avoid)
+    roles = assign.clone()
+    roles[:, unused] = -1
+    physical = physical_robustness(template.formula, robot_pos, zone_pos, tau=tau, radius=radius, roles=roles)
+    truth = inside_zones(robot_pos, zone_pos, radius)  # [B, steps + 1, C], start included
+    untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(formulas)])
+    recs = [{"colors": {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)},
+             "formula": str(formulas[i]), "success": bool(m["success"][i]),
+             "strict_success": bool(m["strict_success"][i]), "noc": int(m["noc"][i]),
+             "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
+             "untimed_success": bool(untimed[i])} for i in range(B)]
+    return recs, roles
+
+
+def _summary(per: list, *, cfg, template, progression, deterministic, manifest, horizon, tau, radius, wall_s) -> dict:
+    """The result dict of :func:`evaluate_ltl2action` from its per-episode records."""
+    from ..metrics import mean_ci
+    from .evaluate_skills import wilson_interval
+
     n = len(per)
 
     def rate(key):
@@ -175,18 +203,14 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     ts, ts_ci = rate("task_success")
     us, us_ci = rate("untimed_success")
     noc = mean_ci([p["noc"] for p in per])
-    if cfg.trajectories:
-        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
-                          colors=colors, roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, radius=radius,
-                          task=cfg.task, formula=str(template.formula))
     return {
         "env": "zones", "task": cfg.task, "formula": str(template.formula), "ltl_formula": LTL_TASKS[cfg.task],
         "planner": "ltl2action", "progression": progression, "deterministic": deterministic,
-        "policy_frames": policy.manifest.get("frames"),
-        "policy_status": policy.manifest.get("status"), "episodes": n, "horizon": horizon, "tau": tau,
+        "policy_frames": manifest.get("frames"),
+        "policy_status": manifest.get("status"), "episodes": n, "horizon": horizon, "tau": tau,
         "success_rate": sr, "success_rate_ci95": sr_ci, "strict_success_rate": strict,
         "strict_success_rate_ci95": strict_ci, "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],
         "task_success_rate": ts, "task_success_rate_ci95": ts_ci, "task_success_radius": radius,
         "untimed_success_rate": us, "untimed_success_rate_ci95": us_ci,
-        "wall_s": time.perf_counter() - t_start, "seed": cfg.seed, "per_episode": per,
+        "wall_s": wall_s, "seed": cfg.seed, "per_episode": per,
     }

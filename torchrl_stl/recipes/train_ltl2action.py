@@ -17,7 +17,6 @@ import csv
 import dataclasses
 import json
 import logging
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,149 +251,156 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
     return LTL2ActionPolicy(av, ck["meta"], manifest)
 
 
+class _Run:
+    """The state of one training run: env, networks, optimiser, counters, and how they are saved."""
+
+    def __init__(self, cfg: LTL2ActionConfig, out: Path, base, command: str):
+        from ..modules.ltl2action import make_ltl2action_modules
+
+        self.cfg, self.out, self.base, self.command = cfg, out, base, command
+        self.env = make_ltl_env(cfg.num_envs, sampler=cfg.sampler, max_steps=cfg.max_steps, seed=cfg.seed,
+                                max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env, base=base)
+        low, self.transform = self.env.base_env, self.env.transform
+        self.low = low
+        self.meta = {"props": list(low.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
+                     "obs_dim": low.obs_dim, "action_dim": low.action_spec.shape[-1], "encoder": cfg.encoder,
+                     "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler}
+        self.av, self.actor, self.critic = make_ltl2action_modules(
+            low.obs_dim, self.transform.vocab.size, low.action_spec_unbatched, encoder=cfg.encoder, impl=cfg.impl)
+        self.optim = torch.optim.Adam(self.av.parameters(), lr=cfg.lr)
+        self.frames_per_batch = cfg.num_envs * cfg.rollout
+        self.n_batches = max(1, -(-cfg.total_frames // self.frames_per_batch))
+        self.state = {"batch": 0, "frames": 0, "wall_s": 0.0, "history": []}
+        self.ckpt = out / "checkpoint.pt"
+
+    def load(self) -> None:
+        if not self.ckpt.exists():
+            log.info("no checkpoint in %s; starting fresh", self.out)
+            return
+        ck = torch.load(self.ckpt, map_location="cpu", weights_only=False)
+        self.av.load_state_dict(ck["model"])
+        self.optim.load_state_dict(ck["optim"])
+        self.state = ck["state"]
+        torch.set_rng_state(ck["rng"]["torch"])
+        self.low.rng.set_state(ck["rng"]["env"])
+        self.transform.rng.set_state(ck["rng"]["sampler"])
+        log.info("resumed from %s at batch %d (%d frames)", self.ckpt, self.state["batch"], self.state["frames"])
+
+    def evaluate(self, n: int) -> dict:
+        cfg = self.cfg
+        self.av.eval()
+        res = in_distribution_success(self.actor, formulas=n, seed=1_000_003 + self.state["batch"],
+                                      max_steps=cfg.max_steps, max_nodes=cfg.max_nodes, max_props=cfg.max_props,
+                                      env_kwargs=cfg.env, sampler=cfg.sampler, base=self.base)
+        self.av.train()
+        return res
+
+    def save(self, final_eval: dict | None) -> None:
+        """Checkpoint, history.csv and the exported policy with its manifest."""
+        tmp = self.ckpt.with_suffix(".tmp")
+        torch.save({"model": self.av.state_dict(), "optim": self.optim.state_dict(), "state": self.state,
+                    "rng": {"torch": torch.get_rng_state(), "env": self.low.rng.get_state(),
+                            "sampler": self.transform.rng.get_state()},
+                    "config": dataclasses.asdict(self.cfg)}, tmp)
+        tmp.replace(self.ckpt)
+        rows = self.state["history"]
+        with open(self.out / "history.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
+            w.writeheader()
+            w.writerows(rows)
+        last = next((r for r in reversed(rows) if "eval_success" in r), {})
+        st = self.state
+        manifest = {
+            "recipe": "torchrl_stl.recipes.train_ltl2action", "command": self.command,
+            "training_config": dataclasses.asdict(self.cfg), "frames": st["frames"], "batches": st["batch"],
+            "training_wall_s": st["wall_s"], "status": st.get("stopped") or "in progress",
+            "in_distribution_success": final_eval["success_rate"] if final_eval else last.get("eval_success"),
+            "in_distribution_eval": final_eval or {k: v for k, v in last.items() if k.startswith("eval_")},
+        }
+        save_ltl2action(self.out / "ltl2action", self.av, self.meta, manifest)
+
+    def record(self, data, stats, t_update: float) -> dict:
+        """Counts the batch and returns its history row (training outcomes, losses, timings)."""
+        nxt, st = data["next"], self.state
+        ended = int(nxt["done"].sum())
+        st["batch"] += 1
+        st["frames"] += data.numel()
+        return {"batch": st["batch"], "frames": st["frames"], "wall_s": round(st["wall_s"], 2),
+                "episodes_ended": ended, "train_success": int((nxt["reward"] > 0).sum()) / max(ended, 1),
+                "train_violation": int((nxt["reward"] < 0).sum()) / max(ended, 1),
+                "loss_objective": float(stats["loss_objective"]), "loss_critic": float(stats["loss_critic"]),
+                "entropy": float(stats["entropy"]), "update_s": round(time.perf_counter() - t_update, 2),
+                "formulas_seen": len(self.transform.table)}
+
+
 def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
                      command: str | None = None, base=None) -> dict:
     """Trains the policy; returns the last history row. Writes to ``out``: ``checkpoint.pt``
     (resumable), ``history.csv``, ``ltl2action/`` (``policy.pt`` + ``manifest.json``).
 
-    ``base`` replaces ZoneEnv by another env factory (see :func:`make_ltl_env`; tests)."""
+    ``base`` replaces ZoneEnv by another env factory (see :func:`make_ltl_env`; tests). The caller
+    sets torch's thread count (the CLI: ``cfg.threads``)."""
     from torchrl.collectors import Collector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
     from tqdm.auto import tqdm
 
-    from ..modules.ltl2action import make_ltl2action_modules
-    from .train_skills import ppo_epochs
     from .runlock import RunLock
+    from .train_skills import ppo_epochs
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     with RunLock(out, command="train-ltl2action", note=log.warning):
-        env = make_ltl_env(cfg.num_envs, sampler=cfg.sampler, max_steps=cfg.max_steps, seed=cfg.seed,
-                           max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env, base=base)
-        low, transform = env.base_env, env.transform
-        meta = {"props": list(low.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
-                "obs_dim": low.obs_dim, "action_dim": low.action_spec.shape[-1], "encoder": cfg.encoder,
-                "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler}
-        av, actor, critic = make_ltl2action_modules(low.obs_dim, transform.vocab.size, low.action_spec_unbatched,
-                                                    encoder=cfg.encoder, impl=cfg.impl)
-        optim = torch.optim.Adam(av.parameters(), lr=cfg.lr)
-        frames_per_batch = cfg.num_envs * cfg.rollout
-        n_batches = max(1, -(-cfg.total_frames // frames_per_batch))
-        state = {"batch": 0, "frames": 0, "wall_s": 0.0, "history": []}
-        ckpt_path = out / "checkpoint.pt"
-        if resume and ckpt_path.exists():
-            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-            av.load_state_dict(ck["model"])
-            optim.load_state_dict(ck["optim"])
-            state = ck["state"]
-            torch.set_rng_state(ck["rng"]["torch"])
-            low.rng.set_state(ck["rng"]["env"])
-            transform.rng.set_state(ck["rng"]["sampler"])
-            log.info("resumed from %s at batch %d (%d frames)", ckpt_path, state["batch"], state["frames"])
-        elif resume:
-            log.info("no checkpoint in %s; starting fresh", out)
-        command = command or "torchrl-stl " + " ".join(sys.argv[1:])
-
-        def evaluate_now(n: int) -> dict:
-            av.eval()
-            res = in_distribution_success(actor, formulas=n, seed=1_000_003 + state["batch"], max_steps=cfg.max_steps,
-                                          max_nodes=cfg.max_nodes, max_props=cfg.max_props, env_kwargs=cfg.env,
-                                          sampler=cfg.sampler, base=base)
-            av.train()
-            return res
-
-        def save_checkpoint():
-            tmp = ckpt_path.with_suffix(".tmp")
-            torch.save({"model": av.state_dict(), "optim": optim.state_dict(), "state": state,
-                        "rng": {"torch": torch.get_rng_state(), "env": low.rng.get_state(),
-                                "sampler": transform.rng.get_state()},
-                        "config": dataclasses.asdict(cfg)}, tmp)
-            tmp.replace(ckpt_path)
-
-        def export(final_eval: dict | None):
-            last = next((r for r in reversed(state["history"]) if "eval_success" in r), {})
-            manifest = {
-                "recipe": "torchrl_stl.recipes.train_ltl2action", "command": command,
-                "training_config": dataclasses.asdict(cfg), "frames": state["frames"], "batches": state["batch"],
-                "training_wall_s": state["wall_s"], "status": state.get("stopped") or "in progress",
-                "in_distribution_success": final_eval["success_rate"] if final_eval else last.get("eval_success"),
-                "in_distribution_eval": final_eval or {k: v for k, v in last.items() if k.startswith("eval_")},
-            }
-            save_ltl2action(out / "ltl2action", av, meta, manifest)
-
-        def write_history():
-            rows = state["history"]
-            keys = sorted({k for r in rows for k in r})
-            with open(out / "history.csv", "w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=keys)
-                w.writeheader()
-                w.writerows(rows)
-
-        remaining = n_batches - state["batch"]
-        if remaining <= 0:
-            state["stopped"] = state.get("stopped") or f"budget of {cfg.total_frames} frames reached"
-            final = evaluate_now(cfg.final_eval_formulas)
-            state["final_eval"] = final
-            save_checkpoint()
-            export(final)
-            return {"frames": state["frames"], "in_distribution_success": final["success_rate"]}
-        state.pop("stopped", None)
-
-        collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=remaining * frames_per_batch,
+        run = _Run(cfg, out, base, command or "train_ltl2action (Python)")
+        if resume:
+            run.load()
+        st = run.state
+        if run.n_batches - st["batch"] <= 0:
+            st["stopped"] = st.get("stopped") or f"budget of {cfg.total_frames} frames reached"
+            st["final_eval"] = run.evaluate(cfg.final_eval_formulas)
+            run.save(st["final_eval"])
+            return {"frames": st["frames"], "in_distribution_success": st["final_eval"]["success_rate"]}
+        st.pop("stopped", None)
+        collector = Collector(run.env, run.actor, frames_per_batch=run.frames_per_batch,
+                              total_frames=(run.n_batches - st["batch"]) * run.frames_per_batch,
                               auto_register_policy_transforms=False)
-        gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False,
+        gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=run.critic, average_gae=False,
                   deactivate_vmap=True)  # the encoder de-duplicates trees (torch.unique), which vmap cannot batch
         gae.set_keys(terminated="done")  # a time-out is terminal (no bootstrapping), as the original
         # The loss runs the actor first and the critic on the same tensordict: the value head alone
         # reads the trunk's output the actor wrote, so the trunk runs once per minibatch (the same
         # gradients as the full critic, tests/test_ltl2action.py; about 30% faster).
-        loss_fn = ClipPPOLoss(actor, av.get_value_head(), clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
+        loss_fn = ClipPPOLoss(run.actor, run.av.get_value_head(), clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
                               critic_coeff=cfg.critic_coeff, loss_critic_type="l2",
                               normalize_advantage=cfg.normalize_advantage, clip_value=True)
-        bar = tqdm(total=n_batches, initial=state["batch"], desc="ltl2action", unit="batch", disable=not progress,
+        bar = tqdm(total=run.n_batches, initial=st["batch"], desc="ltl2action", unit="batch", disable=not progress,
                    dynamic_ncols=True, mininterval=10)
-        t_start = time.perf_counter() - state["wall_s"]
+        t_start = time.perf_counter() - st["wall_s"]
         for data in collector:
-            t_collect = time.perf_counter()
+            t_update = time.perf_counter()
             with torch.no_grad():
                 gae(data)
-            stats = ppo_epochs(data.reshape(-1), loss_fn, optim, av.parameters(), cfg)
-            nxt = data["next"]
-            ended = int(nxt["done"].sum())
-            won = int((nxt["reward"] > 0).sum())
-            lost = int((nxt["reward"] < 0).sum())
-            state["batch"] += 1
-            state["frames"] += data.numel()
-            state["wall_s"] = time.perf_counter() - t_start
-            row = {"batch": state["batch"], "frames": state["frames"], "wall_s": round(state["wall_s"], 2),
-                   "episodes_ended": ended, "train_success": won / max(ended, 1), "train_violation": lost / max(ended, 1),
-                   "loss_objective": float(stats["loss_objective"]), "loss_critic": float(stats["loss_critic"]),
-                   "entropy": float(stats["entropy"]), "update_s": round(time.perf_counter() - t_collect, 2),
-                   "formulas_seen": len(transform.table)}
-            final = state["batch"] >= n_batches
-            if (cfg.eval_every and state["batch"] % cfg.eval_every == 0) and not final:
-                ev = evaluate_now(cfg.eval_formulas)
+            stats = ppo_epochs(data.reshape(-1), loss_fn, run.optim, run.av.parameters(), cfg)
+            st["wall_s"] = time.perf_counter() - t_start
+            row = run.record(data, stats, t_update)
+            final = st["batch"] >= run.n_batches
+            if cfg.eval_every and st["batch"] % cfg.eval_every == 0 and not final:
+                ev = run.evaluate(cfg.eval_formulas)
                 row.update(eval_success=ev["success_rate"], eval_violation=ev["violation_rate"],
                            eval_timeout=ev["timeout_rate"])
-            state["history"].append(row)
-            bar.set_postfix(train_sr=f"{row['train_success']:.2f}", fps=f"{state['frames'] / state['wall_s']:.0f}")
+            st["history"].append(row)
+            bar.set_postfix(train_sr=f"{row['train_success']:.2f}", fps=f"{st['frames'] / st['wall_s']:.0f}")
             bar.update(1)
-            log.info("batch %d frames %d: %s", state["batch"], state["frames"], row)
-            final_eval = None
+            log.info("batch %d frames %d: %s", st["batch"], st["frames"], row)
             if final:
-                state["stopped"] = f"budget of {cfg.total_frames} frames reached"
-                final_eval = evaluate_now(cfg.final_eval_formulas)
-                state["final_eval"] = final_eval
-            if state["batch"] % cfg.checkpoint_every == 0 or final:
-                save_checkpoint()
-                write_history()
-                export(final_eval)
+                st["stopped"] = f"budget of {cfg.total_frames} frames reached"
+                st["final_eval"] = run.evaluate(cfg.final_eval_formulas)
+            if st["batch"] % cfg.checkpoint_every == 0 or final:
+                run.save(st.get("final_eval") if final else None)
             if final:
                 break
         bar.close()
         collector.shutdown()
-        return state["history"][-1] | ({"in_distribution_success": state["final_eval"]["success_rate"]}
-                                       if "final_eval" in state else {})
+        return st["history"][-1] | ({"in_distribution_success": st["final_eval"]["success_rate"]}
+                                    if "final_eval" in st else {})
