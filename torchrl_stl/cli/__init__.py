@@ -33,6 +33,8 @@ COMMANDS = {
     "evaluate-dynamics": ("training", "one-step and open-loop errors on fresh episodes vs baselines"),
     "evaluate": ("planning", "the paper's experiments: SR / strict SR / NoC over random episodes"),
     "plan": ("planning", "plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)"),
+    "train-ltl2action": ("ltl2action", "train the LTL2Action baseline (PPO, a formula-conditioned policy)"),
+    "evaluate-ltl2action": ("ltl2action", "in-distribution success of an LTL2Action policy (fresh training formulas)"),
 }
 
 

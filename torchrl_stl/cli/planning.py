@@ -56,7 +56,9 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
-    p.add_argument("--skills")
+    p.add_argument("--skills", help="skills folder (--planner ltl2action: the policy folder, default the shipped one)")
+    p.add_argument("--ltl-progression", choices=["on", "off"], default="on",
+                   help="--planner ltl2action: progress the formula the policy sees (on) or keep the initial one (off)")
     p.add_argument("--dynamics")
     p.add_argument("--json")
     p.add_argument("--trajectories", metavar="PATH",
@@ -75,6 +77,10 @@ def run_evaluate(args) -> int:
                          on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                          trajectories=args.trajectories)
     torch.set_num_threads(1)
+    if cfg.planner == "ltl2action":
+        from .ltl2action import run_evaluate_ltl2action
+
+        return run_evaluate_ltl2action(cfg, args)
     try:
         res = evaluate(cfg)
     except (STLSyntaxError, PlanningError) as e:

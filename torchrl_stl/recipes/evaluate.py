@@ -214,8 +214,9 @@ def trajectories_task_success(data: dict, *, radius: float | None = None) -> dic
 
 def planner_choices(*, baseline: bool = False) -> list[str]:
     """The ``--planner`` choices: the registered planner names
-    (:func:`~torchrl_stl.modules.planners.register_planner`), and ``vfs`` with ``baseline``."""
-    return planner_names() + (["vfs"] if baseline else [])
+    (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
+    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) with ``baseline``."""
+    return planner_names() + (["vfs", "ltl2action"] if baseline else [])
 
 
 def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
