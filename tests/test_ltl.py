@@ -8,9 +8,27 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from torchrl_stl.ltl import (FALSE, TRUE, Always, And, Const, Eventually, LTLSyntaxError, Next, Not, Or,
-                             Prop, ReachSampler, Until, UntilSampler, finite_trace_holds, parse, progress,
-                             simplify, size)
+from torchrl_stl.ltl import (
+    FALSE,
+    TRUE,
+    Always,
+    And,
+    Const,
+    Eventually,
+    LTLSyntaxError,
+    Next,
+    Not,
+    Or,
+    Prop,
+    ReachSampler,
+    Until,
+    UntilSampler,
+    finite_trace_holds,
+    parse,
+    progress,
+    simplify,
+    size,
+)
 
 PROPS = ("a", "b")
 LETTERS = [frozenset(s) for r in range(len(PROPS) + 1) for s in itertools.combinations(PROPS, r)]

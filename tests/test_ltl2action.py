@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from mocks import LineEnv
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
@@ -16,6 +15,8 @@ from torchrl_stl.ltl import FormulaTable, LTLVocabulary, ReachSampler, UntilSamp
 from torchrl_stl.modules.ltl2action import make_ltl2action_modules
 from torchrl_stl.modules.ltl_encoder import LTLGraphEncoder, LTLGRUEncoder
 from torchrl_stl.transforms.ltl_progression import LTLProgressionTransform
+
+from mocks import LineEnv
 
 COLORS = ("black", "red", "white", "yellow")
 ASSET = Path(__file__).resolve().parents[1] / "torchrl_stl" / "assets" / "zones" / "ltl2action"

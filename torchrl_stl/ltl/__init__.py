@@ -1,8 +1,33 @@
 """Co-safe LTL for the LTL2Action baseline: syntax tree, progression, sampler, tensor encoding."""
 
 from .finite import finite_trace_holds
-from .formula import (FALSE, LTL, TRUE, Always, And, Const, Eventually, LTLSyntaxError, Next, Not, Or, Prop, Until,
-                      always, and_, eventually, implies, next_, not_, or_, parse, propositions, simplify, size, until)
+from .formula import (
+                      FALSE,
+                      LTL,
+                      TRUE,
+                      Always,
+                      And,
+                      Const,
+                      Eventually,
+                      LTLSyntaxError,
+                      Next,
+                      Not,
+                      Or,
+                      Prop,
+                      Until,
+                      always,
+                      and_,
+                      eventually,
+                      implies,
+                      next_,
+                      not_,
+                      or_,
+                      parse,
+                      propositions,
+                      simplify,
+                      size,
+                      until,
+)
 from .graph import EDGE_TYPES, OPERATORS, FormulaTable, LTLVocabulary
 from .progression import progress
 from .sampler import SAMPLERS, ReachSampler, UntilSampler

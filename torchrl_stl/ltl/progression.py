@@ -24,8 +24,24 @@ from __future__ import annotations
 from collections.abc import Iterable
 from functools import lru_cache
 
-from .formula import (LTL, Always, And, Const, Eventually, Next, Not, Or, Prop, Until, always, and_,
-                      eventually, not_, or_, until)
+from .formula import (
+    LTL,
+    Always,
+    And,
+    Const,
+    Eventually,
+    Next,
+    Not,
+    Or,
+    Prop,
+    Until,
+    always,
+    and_,
+    eventually,
+    not_,
+    or_,
+    until,
+)
 
 __all__ = ["progress"]
 
