@@ -157,7 +157,8 @@ def test_samplers():
     assert len(forms) == 36 and len(set(forms)) == 36
     drawn = s.sample(500, generator=torch.Generator().manual_seed(0))
     assert set(drawn) <= set(forms) and len(set(drawn)) > 30
-    assert {str(f) for f in ReachSampler(("a", "b")).sample(50, generator=torch.Generator().manual_seed(0))} == {"F a", "F b"}
+    reach = ReachSampler(("a", "b")).sample(50, generator=torch.Generator().manual_seed(0))
+    assert {str(f) for f in reach} == {"F a", "F b"}
     with pytest.raises(ValueError):
         UntilSampler(("a", "b", "c"))
 

@@ -306,7 +306,8 @@ def run_cli(capsys, *args):
 
 def test_cli_evaluate_ltl2action(tiny_policy, tmp_path, capsys):
     out = tmp_path / "r.json"
-    r = run_cli(capsys, "evaluate", "--planner", "ltl2action", "--task", "phi2", "--episodes", "2", "--horizon", "2", "--tau",
+    r = run_cli(capsys, "evaluate", "--planner", "ltl2action", "--task", "phi2", "--episodes", "2", "--horizon", "2",
+                "--tau",
                 "10", "--skills", str(tiny_policy), "--json", str(out))
     assert r.returncode == 0, r.stderr
     assert "planner ltl2action" in r.stdout and "untimed (LTL) success" in r.stdout
@@ -341,6 +342,7 @@ def test_cli_evaluate_in_distribution_updates_the_manifest(tiny_policy, tmp_path
     r = run_cli(capsys, "evaluate-ltl2action", "--policy", str(folder), "--formulas", "4", "--update-manifest")
     assert r.returncode == 0, r.stderr
     man = json.loads((folder / "manifest.json").read_text())
-    assert man["in_distribution_eval"]["episodes"] == 4 and man["in_distribution_success"] == man["in_distribution_eval"]["success_rate"]
+    assert man["in_distribution_eval"]["episodes"] == 4
+    assert man["in_distribution_success"] == man["in_distribution_eval"]["success_rate"]
     r = run_cli(capsys, "evaluate-ltl2action", "--policy", str(tmp_path / "none"))
     assert r.returncode == 2 and "no LTL2Action policy" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -30,8 +30,10 @@ def finite_trace_holds(f: LTL, truth: torch.Tensor, props: Sequence[str]) -> tor
     Examples:
         >>> from torchrl_stl.ltl import parse
         >>> w = torch.tensor([[[False, False], [True, False], [False, True]]])  # a at 1, b at 2
-        >>> finite_trace_holds(parse("F (a & F b)"), w, ("a", "b")).tolist(), finite_trace_holds(parse("F (b & F a)"), w, ("a", "b")).tolist()
-        ([True], [False])
+        >>> finite_trace_holds(parse("F (a & F b)"), w, ("a", "b")).tolist()
+        [True]
+        >>> finite_trace_holds(parse("F (b & F a)"), w, ("a", "b")).tolist()
+        [False]
     """
     names = {p: i for i, p in enumerate(props)}
 
