@@ -7,6 +7,11 @@ from hypothesis import settings
 matplotlib.use("Agg")
 torch.set_num_threads(1)
 
-settings.register_profile("ci", deadline=None, print_blob=True, derandomize=True)
-settings.register_profile("dev", deadline=None, print_blob=True)
-settings.load_profile("ci" if os.environ.get("CI") else "dev")
+# One fixed, deterministic profile locally and in CI (issue 17): the examples are drawn from a
+# seed derived from each test, not from a random one, and no example database is read or written,
+# so a failing case fails again on every machine and every run (and a mutation run's verdicts do
+# not depend on luck). HYPOTHESIS_PROFILE=explore draws fresh random examples, to look for new
+# failures by hand.
+settings.register_profile("deterministic", deadline=None, print_blob=True, derandomize=True, database=None)
+settings.register_profile("explore", deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))

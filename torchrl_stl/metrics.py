@@ -39,6 +39,8 @@ def visited_in_order(inside: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
     """
     B, T, _ = inside.shape
     m = reach.shape[1]
+    if m == 0:  # nothing to reach (e.g. a pure avoid task)
+        return torch.ones(B, dtype=torch.bool, device=inside.device)
     progress = torch.zeros(B, dtype=torch.long, device=inside.device)
     need = (reach >= 0).sum(1)
     rows = torch.arange(B, device=inside.device)
