@@ -29,7 +29,9 @@ class CategoricalMPPIPlanner(CategoricalCEMPlanner):
         self.temperature = float(temperature)
 
     def update(self, probs, seqs, scores):
-        s = scores.nan_to_num(float("-inf"))
+        # nan and -inf stay -inf (nan_to_num would make -inf the lowest finite float, which the
+        # interquartile spread then turns into a flat weighting of every feasible candidate)
+        s = scores.nan_to_num(nan=float("-inf"), neginf=float("-inf"))
         finite = torch.isfinite(s)
         fill = torch.where(finite, s, torch.full_like(s, float("inf"))).amin(1, keepdim=True)
         s = torch.where(finite, s, fill - 1.0)  # -inf candidates weigh (almost) nothing

@@ -1,0 +1,377 @@
+"""The planners' selection against independent references (issue 17).
+
+A recording model env makes the predicted VFS after each step the one-hot of the action taken, so
+an objective can read the whole skill sequence back from a trajectory and score it from a table
+written down in the test. Then "the plan is the best candidate scored" and "the exact optimum"
+are plain Python over ``itertools.product``, and the update rules of CEM and MPPI are checked
+against the formulas of their docstrings computed by hand.
+"""
+
+import itertools
+import math
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_stl.envs import VFSWorldModelEnv
+from torchrl_stl.modules.planners import (
+    CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner, Plan, PlanningError, RandomShootingPlanner,
+)
+from torchrl_stl.modules.planners.base import top_candidates
+
+PLANNERS = [RandomShootingPlanner, CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner]
+
+
+class RecordingDynamics(TensorDictModuleBase):
+    """Next VFS = one-hot of the action: a trajectory spells out its skill sequence."""
+
+    def __init__(self, k):
+        super().__init__()
+        self.k, self.in_keys, self.out_keys, self.names = k, ["vfs", "action"], ["vfs"], None
+
+    def forward(self, td):
+        td.set("vfs", td.get("action").to(torch.float32))
+        return td
+
+
+class TableObjective:
+    """Scores a trajectory by a table of its action sequence: ``sum_t w[t, a_t]`` (NaN where
+    ``nan(seq)``); records every score it hands out."""
+
+    def __init__(self, w, nan=lambda seq: False, horizon=0):
+        self.w, self.nan, self.horizon, self.seen = w, nan, horizon, []
+
+    def value(self, seq):
+        if self.nan(tuple(seq)):
+            return float("nan")
+        return float(sum(self.w[t][a] for t, a in enumerate(seq)))
+
+    def __call__(self, traj):
+        seqs = traj[..., 1:, :].argmax(-1)  # [*, H]
+        flat = seqs.reshape(-1, seqs.shape[-1]).tolist()
+        out = torch.tensor([self.value(s) for s in flat], dtype=torch.float32).reshape(seqs.shape[:-1])
+        self.seen.append(out.clone())
+        return out
+
+
+def weights(H, k, seed):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(H, k, generator=g).tolist()
+
+
+def brute_force(obj, H, k, actions=None):
+    actions = list(range(k)) if actions is None else actions
+    best = None
+    for seq in itertools.product(actions, repeat=H):
+        v = obj.value(seq)
+        if not math.isnan(v) and (best is None or v > best[0]):
+            best = (v, list(seq))
+    return best
+
+
+def make(cls, k, obj, **kw):
+    kw.setdefault("horizon", 3)
+    kw.setdefault("seed", 0)
+    if cls is not ExhaustivePlanner:
+        kw.setdefault("num_candidates", 400)
+    return cls(VFSWorldModelEnv(RecordingDynamics(k)), obj, **kw)
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_the_plan_is_the_best_candidate_scored_and_the_exact_optimum(cls):
+    k, H = 3, 3
+    obj = TableObjective(weights(H, k, 1))
+    plan = make(cls, k, obj, horizon=H).plan(torch.zeros(2, k))
+    seen = torch.cat([s.reshape(2, -1) for s in obj.seen], 1)
+    best, seq = brute_force(obj, H, k)
+    for b in range(2):
+        assert plan.robustness[b].item() == pytest.approx(seen[b].max().item())
+        assert plan.robustness[b].item() == pytest.approx(best)
+        assert plan.skills[b].tolist() == seq
+        assert torch.equal(plan.trajectory[b, 1:], torch.nn.functional.one_hot(plan.skills[b], k).float())
+        assert torch.equal(plan.trajectory[b, 0], torch.zeros(k))
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_nan_scores_are_never_chosen(cls):
+    k, H = 3, 3
+    w = weights(H, k, 2)
+    best_seq = tuple(brute_force(TableObjective(w), H, k)[1])
+    obj = TableObjective(w, nan=lambda seq: seq == best_seq or seq[0] == best_seq[0] and seq[1] == best_seq[1])
+    plan = make(cls, k, obj, horizon=H).plan(torch.zeros(k))
+    best, seq = brute_force(obj, H, k)
+    assert not math.isnan(plan.robustness.item())
+    assert plan.robustness.item() == pytest.approx(best) and plan.skills.tolist() == seq
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_choices_per_row_restrict_the_search_and_plans_are_action_indices(cls):
+    k, H = 5, 3
+    obj = TableObjective(weights(H, k, 3))
+    choices = torch.tensor([[4, 1, 2], [0, 3, 2]])
+    plan = make(cls, k, obj, horizon=H, choices=choices).plan(torch.zeros(2, k))
+    for b in range(2):
+        best, seq = brute_force(obj, H, k, actions=choices[b].tolist())
+        assert plan.skills[b].tolist() == seq and plan.robustness[b].item() == pytest.approx(best)
+    assert bool(torch.isin(plan.skills[0], choices[0]).all()) and bool(torch.isin(plan.skills[1], choices[1]).all())
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_switch_penalty_breaks_ties_toward_fewer_switches_and_reports_the_objective(cls):
+    k, H = 3, 4
+    # every sequence through action 2 at step 0 scores 1; the one that never switches also scores 1
+    w = [[0.0, 0.0, 1.0]] + [[0.0, 0.0, 0.0]] * (H - 1)
+    obj = TableObjective(w)
+    plain = make(ExhaustivePlanner, k, obj, horizon=H).plan(torch.zeros(k))
+    assert plain.robustness.item() == 1.0 and plain.skills[0].item() == 2  # some maximiser
+    plan = make(cls, k, TableObjective(w), horizon=H, switch_penalty=1e-3).plan(torch.zeros(k))
+    assert plan.skills.tolist() == [2, 2, 2, 2]  # the tie among the 27 maximisers goes to no switch
+    assert plan.robustness.item() == 1.0  # the objective alone, without the penalty
+
+
+def test_switches_counts_changes_of_action():
+    planner = make(RandomShootingPlanner, 4, TableObjective(weights(3, 4, 0)), choices=torch.tensor([1, 1, 3]))
+    seqs = torch.tensor([[[0, 1, 2, 2], [0, 0, 0, 0], [2, 1, 0, 1]]])  # choice indices -> actions 1,1,3
+    # actions: [1,1,3,3] -> 1 switch; [1,1,1,1] -> 0; [3,1,1,1] -> 1
+    assert planner.switches(seqs).tolist() == [[1.0, 0.0, 1.0]]
+
+
+def test_warm_start_proposes_the_previous_plan_shifted():
+    k = 4
+    obj = TableObjective([[0.0] * k] * 5)  # all equal: the first candidate among equals is kept
+    planner = make(RandomShootingPlanner, k, obj, horizon=4, num_candidates=1)
+    first = planner.plan(torch.zeros(2, k)).skills
+    second = planner.plan(torch.zeros(2, k)).skills  # the one candidate is the warm one
+    assert torch.equal(second, torch.cat([first[:, 1:], first[:, -1:]], 1))
+    shorter = planner.plan(torch.zeros(2, k), horizon=2).skills  # truncated
+    assert torch.equal(shorter, torch.cat([second[:, 1:], second[:, -1:]], 1)[:, :2])
+    longer = planner.plan(torch.zeros(2, k), horizon=4).skills  # extended by repeating the last step
+    assert torch.equal(longer, torch.cat([shorter[:, 1:], shorter[:, -1:].expand(2, 3)], 1))
+    planner.reset()
+    cold = [planner.plan(torch.zeros(2, k)).skills for _ in range(1)][0]
+    assert planner.warm_candidates(2, 4) is not None
+    assert planner.warm_candidates(3, 4) is None  # another batch shape
+    planner.reset()
+    assert planner.warm_candidates(2, 4) is None
+    nowarm = make(RandomShootingPlanner, k, obj, horizon=4, num_candidates=1, warm_start=False)
+    nowarm.plan(torch.zeros(2, k))
+    assert nowarm.warm_candidates(2, 4) is None
+    one = make(RandomShootingPlanner, k, obj, horizon=1, num_candidates=1)
+    one.plan(torch.zeros(2, k))
+    assert one.warm_candidates(2, 1) is None  # a one-step plan has nothing to shift
+    assert cold.shape == (2, 4)
+
+
+def test_cem_warm_start_puts_warm_prob_on_the_previous_plan():
+    k = 4
+    obj = TableObjective([[0.0] * k] * 3)
+    planner = make(CategoricalCEMPlanner, k, obj, horizon=3, warm_prob=0.6)
+    assert torch.allclose(planner.initial_probs(2, 3), torch.full((2, 3, k), 0.25))
+    prev = planner.plan(torch.zeros(2, k)).skills
+    p = planner.initial_probs(2, 3)
+    warm = torch.cat([prev[:, 1:], prev[:, -1:]], 1)
+    want = torch.full((2, 3, k), 0.4 * 0.25)
+    want.scatter_add_(-1, warm[..., None], torch.full((2, 3, 1), 0.6))
+    assert torch.allclose(p, want)
+
+
+def test_top_candidates_by_hand():
+    scores = torch.tensor([[0.1, float("nan"), 0.7, -0.2], [3.0, 2.0, float("nan"), 5.0]])
+    seqs = torch.arange(8).reshape(2, 4, 1).expand(2, 4, 2)
+    best, s = top_candidates(scores, seqs, 2)
+    assert best[..., 0].tolist() == [[2, 0], [7, 4]]
+    assert s.tolist() == [[pytest.approx(0.7), pytest.approx(0.1)], [5.0, 3.0]]
+
+
+def test_cem_update_is_the_elite_frequency_rule():
+    k = 3
+    planner = make(CategoricalCEMPlanner, k, TableObjective([[0.0] * k] * 2), horizon=2, elite_frac=0.5, alpha=0.7)
+    probs = torch.full((1, 2, k), 1 / 3)
+    seqs = torch.tensor([[[0, 1], [2, 2], [1, 1], [0, 0]]])
+    scores = torch.tensor([[1.0, 4.0, 3.0, float("nan")]])  # elites (2 of 4): [2, 2] and [1, 1]
+    freq = torch.tensor([[[0.0, 0.5, 0.5], [0.0, 0.5, 0.5]]])
+    assert torch.allclose(planner.update(probs, seqs, scores), 0.3 * probs + 0.7 * freq)
+    one = make(CategoricalCEMPlanner, k, TableObjective([[0.0] * k] * 2), horizon=2, elite_frac=0.01, alpha=1.0)
+    only = torch.tensor([[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]])  # at least one elite: the best, [2, 2]
+    assert torch.allclose(one.update(probs, seqs, scores), only)
+
+
+def test_mppi_update_is_the_documented_weighting():
+    k = 2
+    planner = make(CategoricalMPPIPlanner, k, TableObjective([[0.0] * k]), horizon=1, temperature=2.0, alpha=0.5)
+    probs = torch.full((1, 1, k), 0.5)
+    seqs = torch.tensor([[[0], [1], [1], [0], [1]]])
+    scores = torch.tensor([[0.0, 1.0, 2.0, float("-inf"), 3.0]])
+    # -inf becomes min finite - 1 = -1; scores [0, 1, 2, -1, 3]; quartiles (linear) 0 and 2: spread 2
+    s = [0.0, 1.0, 2.0, -1.0, 3.0]
+    e = [math.exp(2.0 * (x - 3.0) / 2.0) for x in s]
+    w = [x / sum(e) for x in e]
+    f1 = w[1] + w[2] + w[4]
+    want = torch.tensor([[[0.5 * 0.5 + 0.5 * (1 - f1), 0.5 * 0.5 + 0.5 * f1]]])
+    assert torch.allclose(planner.update(probs, seqs, scores), want, atol=1e-6)
+    # many infeasible candidates (-inf, or nan) must not flatten the weighting of the feasible ones
+    planner = make(CategoricalMPPIPlanner, k, TableObjective([[0.0] * k]), horizon=1, temperature=10.0, alpha=1.0)
+    seqs8 = torch.tensor([[[0], [0], [0], [1], [1], [0], [1], [0]]])
+    nan, ninf = float("nan"), float("-inf")
+    scores = torch.tensor([[ninf, nan, ninf, 0.0, 1.0, 0.5, 2.0, 0.1]])
+    s = [-1.0, -1.0, -1.0, 0.0, 1.0, 0.5, 2.0, 0.1]  # infeasible: min finite - 1
+    srt = sorted(s)
+    q = [srt[1] + 0.75 * (srt[2] - srt[1]), srt[5] + 0.25 * (srt[6] - srt[5])]  # linear quartiles, n = 8
+    e = [math.exp(10.0 * (x - 2.0) / (q[1] - q[0])) for x in s]
+    f1 = (e[3] + e[4] + e[6]) / sum(e)
+    got = planner.update(torch.full((1, 1, k), 0.5), seqs8, scores)
+    assert torch.allclose(got, torch.tensor([[[1 - f1, f1]]]), atol=1e-6) and got[0, 0, 1] > 0.9
+    planner = make(CategoricalMPPIPlanner, k, TableObjective([[0.0] * k]), horizon=1, temperature=2.0, alpha=0.5)
+    # equal scores: the spread floor keeps the weights uniform (no division by zero)
+    flat = planner.update(probs, seqs, torch.zeros(1, 5))
+    assert torch.allclose(flat, torch.tensor([[[0.5 * 0.5 + 0.5 * 0.4, 0.5 * 0.5 + 0.5 * 0.6]]]))
+
+
+def test_cem_and_mppi_keep_the_best_ever_scored_when_later_iterations_are_worse():
+    """Only the very first candidate scored is good (100): the refits cannot lose it."""
+    k, H = 4, 3
+
+    class FirstIsBest(TableObjective):
+        first = None
+
+        def __call__(self, traj):
+            out = super().__call__(traj)
+            if self.first is None:
+                self.first = traj[..., 0, 1:, :].argmax(-1).reshape(-1).tolist()
+                out[..., 0] = 100.0
+            return out
+
+    for cls in (CategoricalCEMPlanner, CategoricalMPPIPlanner):
+        obj = FirstIsBest(weights(H, k, 4))
+        plan = make(cls, k, obj, horizon=H, num_candidates=200, iterations=4).plan(torch.zeros(k))
+        assert plan.robustness.item() == 100.0
+        assert plan.skills.tolist() == obj.first
+        assert plan.evaluations == 200
+
+
+def test_cem_probabilities_are_floored_and_normalised():
+    k = 3
+    obj = TableObjective([[1.0, 0.0, 0.0]] * 2)
+    planner = make(CategoricalCEMPlanner, k, obj, horizon=2, iterations=3, num_candidates=300, min_prob=0.05)
+    seen = []
+    orig = planner.update
+
+    def spy(probs, seqs, scores):
+        out = orig(probs, seqs, scores)
+        seen.append(out)
+        return out
+
+    planner.update = spy
+    planner.plan(torch.zeros(k))
+    assert len(seen) == 3
+    # after the first refit every step puts ~all mass on action 0; the floor keeps the others drawable:
+    # the second iteration's candidates must include other actions (probability >= 0.05 / 1.1 each)
+    drawn = [s.reshape(-1) for s in obj.seen[1:]]
+    assert all(bool((d < 2.0).any()) for d in drawn)  # some candidate is not [0, 0]
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 1000])
+def test_scoring_in_chunks_is_the_same(chunk):
+    k, H = 3, 3
+    obj = TableObjective(weights(H, k, 5))
+    planner = make(RandomShootingPlanner, k, obj, horizon=H, chunk_size=chunk)
+    seqs = torch.tensor(list(itertools.product(range(k), repeat=H)))[None].expand(2, -1, -1)
+    scores = planner.score(torch.zeros(2, k), seqs)
+    want = torch.tensor([obj.value(s) for s in seqs[0].tolist()])
+    assert torch.allclose(scores, want.expand(2, -1))
+
+
+def test_prefix_is_prepended_without_the_current_vfs():
+    k = 3
+    seen = []
+
+    def obj(traj):
+        seen.append(traj.clone())
+        return traj[..., 0].sum(-1)
+
+    obj.horizon = 0
+    planner = make(RandomShootingPlanner, k, obj, horizon=2, num_candidates=5)
+    prefix = torch.tensor([[[0.1, 0.2, 0.3], [0.4, 0.5, 0.6], [0.0, 0.0, 0.0]]])  # ends with the current VFS
+    planner.plan(prefix[:, -1], prefix=prefix)
+    traj = seen[0]
+    assert traj.shape == (1, 5, 2 + 3, k)
+    assert torch.equal(traj[0, :, :2], prefix[0, :2].expand(5, 2, k))
+    assert torch.equal(traj[0, :, 2], torch.zeros(5, k))  # the current VFS once, from the rollout
+    seen.clear()
+    planner.plan(prefix[:, -1], prefix=prefix[:, -1:])  # a prefix of the current VFS alone adds nothing
+    assert seen[0].shape == (1, 5, 3, k)
+
+
+def test_horizon_check_and_limits():
+    k = 3
+    obj = TableObjective([[0.0] * k] * 4, horizon=4)
+    make(RandomShootingPlanner, k, obj, horizon=4)  # needs exactly the plan's steps: fine
+    with pytest.raises(PlanningError):
+        make(RandomShootingPlanner, k, obj, horizon=3)
+    planner = make(RandomShootingPlanner, k, obj, horizon=4)
+    with pytest.raises(PlanningError):
+        planner.plan(torch.zeros(k), horizon=3)
+    prefix = torch.zeros(2, k)  # one realised step before the current VFS: 1 + 3 steps are enough
+    assert planner.plan(torch.zeros(k), prefix=prefix, horizon=3).skills.shape == (3,)
+    unbounded = TableObjective([[0.0] * k] * 4, horizon=float("inf"))
+    make(RandomShootingPlanner, k, unbounded, horizon=2)  # unbounded formulas are clipped at the plan's end
+    with pytest.raises(PlanningError):
+        make(RandomShootingPlanner, k, obj, horizon=0)
+    with pytest.raises(PlanningError):
+        make(RandomShootingPlanner, k, obj, horizon=4, sticky=1.0)
+    with pytest.raises(PlanningError):
+        make(RandomShootingPlanner, k, obj, horizon=4, sticky=-0.1)
+    ExhaustivePlanner(VFSWorldModelEnv(RecordingDynamics(3)), obj, horizon=4, max_sequences=81)  # 3**4 = 81
+    with pytest.raises(PlanningError):
+        ExhaustivePlanner(VFSWorldModelEnv(RecordingDynamics(3)), obj, horizon=4, max_sequences=80)
+
+
+def test_choices_errors_and_set_objective():
+    k = 3
+    obj = TableObjective([[0.0] * k] * 2)
+    planner = make(RandomShootingPlanner, k, obj, horizon=2)
+    for bad in (torch.tensor([0, 3]), torch.tensor([-1]), torch.zeros(1, 1, 1, dtype=torch.long),
+                torch.zeros(2, 0, dtype=torch.long)):
+        with pytest.raises(PlanningError):
+            planner.set_choices(bad)
+    planner.set_choices(torch.tensor([[0, 1], [1, 2]]))
+    assert planner.k == 2
+    with pytest.raises(PlanningError):
+        planner.plan(torch.zeros(3, k))  # choices for 2 rows, 3 rows planned
+    planner.plan(torch.zeros(2, k))
+    assert planner.warm_candidates(2, 2) is not None
+    new = TableObjective([[1.0, 0.0, 0.0]] * 2)
+    planner.set_objective(new, choices=None)
+    assert planner.objective is new and planner.choices is None and planner.k == 3
+    assert planner.warm_candidates(2, 2) is None  # a new objective forgets the previous plan
+    with pytest.raises(PlanningError):
+        planner.set_objective(TableObjective([[0.0] * k] * 2, horizon=5))
+
+
+def test_sticky_candidates_switch_less():
+    k, H, N = 4, 12, 2000
+    obj = TableObjective([[0.0] * k] * H)
+    planner = make(RandomShootingPlanner, k, obj, horizon=H, sticky=0.8)
+    seqs = planner.sample_uniform(1, N, H)
+    sw = (seqs[..., 1:] != seqs[..., :-1]).float().sum(-1)[0]
+    uniform, sticky = sw[: N // 2].mean().item(), sw[N // 2 :].mean().item()
+    # uniform draws switch with probability 3/4 per step, sticky ones with (1 - 0.8) * 3/4
+    assert uniform == pytest.approx((H - 1) * 0.75, rel=0.05)
+    assert sticky == pytest.approx((H - 1) * 0.2 * 0.75, rel=0.1)
+    plain = make(RandomShootingPlanner, k, obj, horizon=H).sample_uniform(1, N, H)
+    assert (plain[..., 1:] != plain[..., :-1]).float().sum(-1).mean().item() == pytest.approx((H - 1) * 0.75,
+                                                                                            rel=0.05)
+
+
+def test_planning_hook_and_names():
+    k = 3
+    obj = TableObjective([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    planner = make(ExhaustivePlanner, k, obj, horizon=2)
+    from tensordict import TensorDict
+
+    action = planner.planning(TensorDict({"vfs": torch.zeros(1, k)}, [1]))
+    assert action.tolist() == [[0, 0, 1]]
+    plan = planner.plan(torch.zeros(k))
+    assert isinstance(plan, Plan) and plan.names(("a", "b", "c")) == ["c", "b"]
+    assert plan.evaluations == 9
