@@ -298,3 +298,45 @@ def test_a_task_with_nothing_to_reach_succeeds_vacuously():
     m = episode_metrics(inside, torch.zeros(2, 0, dtype=torch.long), torch.tensor([[0], [0]]))
     assert m["success"].tolist() == [True, True]
     assert m["noc"].tolist() == [0, 1] and m["strict_success"].tolist() == [True, False]
+
+
+def test_metrics_stay_on_the_device_of_their_inputs():
+    """The evaluation runs on the env's device: every tensor the metrics make must be made there
+    (``meta`` stands in for an accelerator: it fails on any mix with CPU tensors)."""
+    dev = torch.device("meta")
+    inside = torch.zeros(2, 3, 4, dtype=torch.bool, device=dev)
+    reach = torch.tensor([[0, 1], [1, -1]], device=dev)
+    for out in episode_metrics(inside, reach, reach).values():
+        assert out.device == dev and out.shape == (2,)
+    assert steps_inside(inside, torch.zeros(2, 0, dtype=torch.long, device=dev)).device == dev
+    assert visited_in_order(inside, torch.zeros(2, 0, dtype=torch.long, device=dev)).device == dev
+    assert inside_zones(torch.zeros(2, 3, 2, device=dev), torch.zeros(2, 4, 2, 2, device=dev)).device == dev
+
+
+def test_mean_ci_of_two_values():
+    mean, lo, hi = mean_ci([1.0, 3.0])
+    half = 1.96 * math.sqrt(2.0) / math.sqrt(2.0)  # unbiased std of (1, 3) is sqrt(2)
+    assert (mean, lo, hi) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
+
+
+def test_verdicts_of_integer_outcomes():
+    """Outcomes read back as 0 / 1 (e.g. from JSON) are booleans, not integers to negate bitwise."""
+    rho, ok = [0.5, 0.5, -0.5, -0.5], [1, 0, 1, 0]
+    assert verdict_confusion(rho, ok) == {"satisfied_success": 1, "satisfied_failure": 1, "violated_success": 1,
+                                          "violated_failure": 1}
+    assert verdict_confusion(rho, torch.tensor(ok)) == verdict_confusion(rho, [bool(x) for x in ok])
+    assert verdict_agreement(rho, ok) == 0.5
+
+
+def test_role_indices_against_the_colour_count_not_the_trace_length():
+    """Six samples, four colours: a role bound to colour 4 or 5 is outside the layout; an unused role
+    may hold anything (it is never read); roles given as a float array are indices all the same."""
+    task = make_task("phi1", horizon=5)  # reads i and j
+    pos = torch.tensor([[(9.0, 9.0), (2.0, 0.0), (9.0, 9.0), (9.0, 9.0), (9.0, 9.0), (9.0, 9.0)]])
+    for bad in ([[0, 4, -1]], [[5, 1, -1]]):
+        with pytest.raises(ValueError):
+            task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor(bad))
+    assert task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[1, 0, 9]])).tolist() == [True]
+    assert task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[0, 1, 9]])).tolist() == [False]
+    as_float = task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[1.0, 0.0, -1.0]]))
+    assert as_float.tolist() == [True]

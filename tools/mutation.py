@@ -99,7 +99,7 @@ def run_group(where: Path, workers: int) -> float:
 
 def results(where: Path) -> dict[str, str]:
     """``{mutant name: status}`` of a group's last run (from mutmut's ``.meta`` files)."""
-    from mutmut.__main__ import status_by_exit_code
+    from mutmut.stats import status_by_exit_code
 
     out = {}
     for meta in sorted((where / "mutants").rglob("*.py.meta")):
