@@ -5,8 +5,9 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip --disable-pip-version-check -q
 STAMP  := $(VENV)/.installed
 MS_STAMP := $(VENV)/.installed-maniskill
+MUT_STAMP := $(VENV)/.installed-mutation
 
-.PHONY: demo test test-slow bench clean setup maniskill
+.PHONY: demo test test-slow bench clean setup maniskill mutation
 
 setup: $(STAMP)
 
@@ -35,6 +36,16 @@ test-slow: $(STAMP) $(MS_STAMP)
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json
+
+# Mutation testing of the evaluation harness (not part of `make test`; tools/mutation.toml says what is
+# mutated and which tests judge it; docs/mutation.md). About an hour on a 2-core machine.
+$(MUT_STAMP): $(STAMP)
+	$(PIP) install -c constraints.txt -e ".[test,mutation]"
+	touch $(MUT_STAMP)
+
+mutation: $(MUT_STAMP)
+	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) tools/mutation.py --fresh --workers 2 \
+		--json build/mutation/summary.json --min-score 0.9
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -59,7 +59,8 @@ def mutmut_section(cfg: dict, group: dict) -> str:
         f"only_mutate = {arr(group['mutate'])}",
         f"pytest_add_cli_args_test_selection = {arr(group['tests'])}",
         # the project's addopts collect the package's doctests too: not here
-        'pytest_add_cli_args = ["-p", "no:cacheprovider", "-o", "addopts=", "--timeout=300"]',
+        "pytest_add_cli_args = " + arr(["-p", "no:cacheprovider", "-o", "addopts=", "-m", "not slow", "--timeout=300",
+                                        *group.get("pytest_args", [])]),
         f"do_not_mutate_patterns = {arr(cfg.get('do_not_mutate_patterns', []))}",
         "",
     ])
