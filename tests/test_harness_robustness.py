@@ -1,0 +1,186 @@
+"""The STL engine's smooth semantics and its checks against a plain-Python reference (issue 17).
+
+The smooth semantics (docs/stl-semantics.md and robustness.py's docstring) replace every min / max
+of the definition by a soft one *over the same set of values*: ``logsumexp`` is
+``log(sum(exp(tau x))) / tau``, ``softmax`` the softmax(tau x)-weighted mean; a soft max leaves
+``-inf`` out, is ``+inf`` if any value is, and ``-inf`` over no finite value. The until is
+``softmax over t' in [t+a, t+b] of softmin({rho2(t')} + {rho1(t'') : t <= t'' <= t'})``. The
+reference below is that text in ``math`` over lists, evaluated at every t.
+"""
+
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stl_reference import window
+from strategies import SIGNALS, formulas, signals_batch
+from torchrl_stl.stl import Always, And, Const, Eventually, Implies, Not, Or, Predicate, Until, parse
+from torchrl_stl.stl.robustness import evaluate, soft_max, soft_min, window_max, window_min
+
+
+def ref_soft_max(xs, tau, mode):
+    xs = list(xs)
+    if any(x == math.inf for x in xs):
+        return math.inf
+    xs = [x for x in xs if x != -math.inf]
+    if not xs:
+        return -math.inf
+    m = max(xs)
+    e = [math.exp(tau * (x - m)) for x in xs]
+    if mode == "logsumexp":
+        return m + math.log(sum(e)) / tau
+    return sum(w * x for w, x in zip(e, xs)) / sum(e)
+
+
+def ref_soft_min(xs, tau, mode):
+    return -ref_soft_max([-x for x in xs], tau, mode)
+
+
+def soft_rho(phi, s, t, tau, mode):
+    T = len(s)
+    if isinstance(phi, Const):
+        return math.inf if phi.value else -math.inf
+    if isinstance(phi, Predicate):
+        x = s[t][phi.index]
+        return x - phi.threshold if phi.op in (">", ">=") else phi.threshold - x
+    if isinstance(phi, Not):
+        return -soft_rho(phi.child, s, t, tau, mode)
+    if isinstance(phi, And):
+        return ref_soft_min([soft_rho(a, s, t, tau, mode) for a in phi.args], tau, mode)
+    if isinstance(phi, Or):
+        return ref_soft_max([soft_rho(a, s, t, tau, mode) for a in phi.args], tau, mode)
+    if isinstance(phi, Implies):
+        return ref_soft_max([-soft_rho(phi.lhs, s, t, tau, mode), soft_rho(phi.rhs, s, t, tau, mode)], tau, mode)
+    if isinstance(phi, Eventually):
+        return ref_soft_max([soft_rho(phi.child, s, u, tau, mode) for u in window(t, phi.interval, T)], tau, mode)
+    if isinstance(phi, Always):
+        return ref_soft_min([soft_rho(phi.child, s, u, tau, mode) for u in window(t, phi.interval, T)], tau, mode)
+    if isinstance(phi, Until):
+        vals = []
+        for u in window(t, phi.interval, T):
+            inner = [soft_rho(phi.lhs, s, v, tau, mode) for v in range(t, u + 1)] + [soft_rho(phi.rhs, s, u, tau, mode)]
+            vals.append(ref_soft_min(inner, tau, mode))
+        return ref_soft_max(vals, tau, mode)
+    raise TypeError(type(phi))
+
+
+def close(a, b, tol=1e-7):
+    if math.isinf(b) or math.isinf(a):
+        return a == b
+    return abs(a - b) <= tol * max(1.0, abs(b))
+
+
+@pytest.mark.parametrize("mode", ["logsumexp", "softmax"])
+@settings(max_examples=80, deadline=None)
+@given(phi=formulas(depth=3, max_bound=5), batch=signals_batch(max_T=7, max_B=2),
+       tau=st.sampled_from([0.5, 2.0, 7.0]))
+def test_smooth_semantics_match_the_reference(mode, phi, batch, tau):
+    z = torch.tensor(batch, dtype=torch.float64)
+    got = phi.robustness_trace(z, approx=mode, temperature=tau)
+    at0 = phi.robustness(z, approx=mode, temperature=tau)
+    for b, s in enumerate(batch):
+        for t in range(len(s)):
+            want = soft_rho(phi, s, t, tau, mode)
+            assert close(got[b, t].item(), want), (str(phi), b, t, got[b, t].item(), want)
+        assert close(at0[b].item(), soft_rho(phi, s, 0, tau, mode))
+
+
+def test_smooth_by_hand():
+    sig = ("a", "b")
+    z = torch.tensor([[0.0, 1.0], [2.0, -1.0], [1.0, 0.5]], dtype=torch.float64)  # [T=3, k=2]
+    tau = 2.0
+    # F[0,2] (a > 0): logsumexp of (0, 2, 1) at tau 2
+    lse = math.log(math.exp(0) + math.exp(4) + math.exp(2)) / 2
+    assert parse("F[0,2] (a > 0)", sig).robustness(z, approx="logsumexp", temperature=tau).item() == pytest.approx(lse)
+    w = [math.exp(0), math.exp(4), math.exp(2)]
+    sm = (0 * w[0] + 2 * w[1] + 1 * w[2]) / sum(w)
+    assert parse("F[0,2] (a > 0)", sig).robustness(z, approx="softmax", temperature=tau).item() == pytest.approx(sm)
+    # G[1,2] (b < 1): soft min of (2, 0.5)
+    g = -math.log(math.exp(-4) + math.exp(-1)) / 2
+    assert parse("G[1,2] (b < 1)", sig).robustness(z, approx="logsumexp", temperature=tau).item() == pytest.approx(g)
+    # default temperature is 10
+    d = math.log(math.exp(0) + math.exp(20) + math.exp(10)) / 10
+    assert parse("F[0,2] (a > 0)", sig).robustness(z, approx="logsumexp").item() == pytest.approx(d)
+
+
+def test_soft_reductions_on_other_dims_and_min():
+    x = torch.tensor([[0.0, 3.0], [1.0, -math.inf], [2.0, 5.0]])  # reduce over dim 0
+    got = soft_max(x, 0, 1.0, "logsumexp")
+    assert got[0].item() == pytest.approx(ref_soft_max([0.0, 1.0, 2.0], 1.0, "logsumexp"))
+    assert got[1].item() == pytest.approx(ref_soft_max([3.0, 5.0], 1.0, "logsumexp"))
+    got = soft_min(x, 0, 3.0, "softmax")
+    assert got[0].item() == pytest.approx(ref_soft_min([0.0, 1.0, 2.0], 3.0, "softmax"))
+    assert got[1].item() == -math.inf
+    assert soft_min(torch.tensor([math.inf, math.inf]), 0, 1.0, "softmax").item() == math.inf
+    assert soft_min(torch.tensor([math.inf, 2.0]), 0, 1.0, "logsumexp").item() == pytest.approx(2.0)
+
+
+def test_window_reductions_at_the_edges_by_hand():
+    s = torch.tensor([[3.0, 1.0, 4.0, 1.0, 5.0]])
+    assert window_max(s, 2, 5).tolist() == [[3.0, 4.0, 4.0, 5.0, 5.0]]
+    assert window_min(s, 2, 7).tolist() == [[1.0, 1.0, 1.0, 1.0, 5.0, math.inf, math.inf]]
+    assert window_max(s, None, 3).tolist() == [[5.0, 5.0, 5.0]]
+    assert window_min(s, None, 1).tolist() == [[1.0]]
+    assert window_max(s, 3, 1).tolist() == [[4.0]]
+    assert window_min(s, 1, 6).tolist() == [[3.0, 1.0, 4.0, 1.0, 5.0, math.inf]]
+    assert window_max(s[:, :0], 2, 2).tolist() == [[-math.inf, -math.inf]]
+    assert window_max(s, 9, 2).tolist() == [[5.0, 5.0]]
+    long = torch.arange(40.0)[None]
+    assert window_min(long, 13, 30).tolist() == [list(map(float, range(30)))]
+    assert window_max(long, 13, 30).tolist() == [[float(min(t + 12, 39)) for t in range(30)]]
+
+
+def test_until_by_hand():
+    sig = ("a", "b")
+    # a holds at 0..2, b first at 2: a U[1,3] b holds with margin min(a over 0..2, b at 2)
+    z = torch.tensor([[1.0, -1.0], [2.0, -2.0], [0.5, 3.0], [-1.0, 4.0]])
+    phi = parse("(a > 0) U[1,3] (b > 0)", sig)
+    want = max(min(-2.0, 1.0, 2.0), min(3.0, 1.0, 2.0, 0.5), min(4.0, 1.0, 2.0, 0.5, -1.0))
+    assert phi.robustness(z).item() == pytest.approx(want)
+    trace = phi.robustness_trace(z)
+    assert trace.shape == (4,) and trace[0].item() == pytest.approx(want)
+    assert trace[2].item() == pytest.approx(min(4.0, 0.5, -1.0))  # window [3, 5] clipped to 3
+    assert trace[3].item() == -math.inf  # window [4, 6] is past the end
+    assert trace[1].item() == pytest.approx(max(min(3.0, 2.0, 0.5), min(4.0, 2.0, 0.5, -1.0)))
+    unb = parse("(a > 0) U (b > 0)", sig)
+    assert unb.robustness(z).item() == pytest.approx(max(min(-1.0, 1.0), min(-2.0, 1.0, 2.0), 0.5, -1.0))
+
+
+def test_evaluate_checks_its_options():
+    phi = parse("F[0,1] (a > 0)", SIGNALS)
+    z = torch.zeros(3, 3)
+    with pytest.raises(ValueError):
+        evaluate(phi, z, approx="max")
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError):
+            evaluate(phi, z, approx="logsumexp", temperature=bad)
+    assert evaluate(phi, z, approx="hard", temperature=0.0).item() == 0.0  # unused by hard
+    with pytest.raises(ValueError):
+        evaluate(phi, torch.zeros(3))  # no time dim
+    with pytest.raises(ValueError):
+        evaluate(phi, torch.zeros(0, 3))  # T = 0
+    with pytest.raises(ValueError):
+        evaluate(phi, torch.zeros(3, 2))  # 2 channels, 3 expected
+    with pytest.raises(ValueError):
+        evaluate(parse("F[0,1] (a > 0)"), z)  # unbound
+    assert evaluate(parse("F[0,1] (b > 0)"), torch.tensor([[0.0, 1.0, 0.0]]), signals=SIGNALS).item() == 1.0
+    mixed = parse("F[0,1] (a > 0)", ("a", "b")) & parse("b > 0", ("b", "a"))
+    with pytest.raises(ValueError):
+        evaluate(mixed, torch.zeros(2, 2))
+    assert evaluate(phi, [[0.5, 0, 0], [1.5, 0, 0]]).item() == 1.5  # nested lists are signals too
+    ints = evaluate(phi, torch.tensor([[1, 0, 0], [2, 0, 0]]))
+    assert ints.dtype == torch.get_default_dtype() and ints.item() == 2.0
+    tr = evaluate(phi, torch.zeros(2, 4, 3), trace=True)
+    assert tr.shape == (2, 4)
+
+
+def test_constant_formulas_and_empty_windows_in_smooth_mode():
+    z = torch.zeros(1, 3, 3)
+    for mode in ("logsumexp", "softmax"):
+        assert parse("F[5,6] (a > 0)", SIGNALS).robustness(z, approx=mode).item() == -math.inf
+        assert parse("G[5,6] (a > 0)", SIGNALS).robustness(z, approx=mode).item() == math.inf
+        assert parse("(a > 0) U[4,6] (b > 0)", SIGNALS).robustness(z, approx=mode).item() == -math.inf
+        assert parse("true & (a > -1)", SIGNALS).robustness(z, approx=mode).item() == pytest.approx(1.0)
