@@ -206,6 +206,8 @@ def test_physical_signal_values_by_hand():
     assert sig.dtype == torch.float32
     sig64 = physical_signal(torch.tensor([pts], dtype=torch.float64), ZONES, R)
     assert sig64.dtype == torch.float64 and sig64[0, 0, 1] == torch.finfo(torch.float64).tiny
+    mixed = physical_signal(torch.tensor([pts]), ZONES.double(), R)  # the layout follows pos' dtype
+    assert mixed.dtype == torch.float32 and torch.equal(mixed, sig[None])
     ints = physical_signal(torch.tensor([[[2, 0], [9, 9]]]), ZONES, R)  # integer positions are cast
     assert ints.is_floating_point() and ints[0, 0, 1] > 0 and (ints[0, 1] < 0).all()
 
@@ -274,11 +276,11 @@ def test_tau_must_be_a_positive_integer(tau):
 
 
 def test_verdicts_by_hand():
-    rho = [0.0, 1e-9, -1e-9, 2.0, -3.0]  # 0 is not satisfied
-    ok = [False, True, True, False, False]
-    # sat: F T F T F; agree: T T F F T
-    assert verdict_agreement(rho, ok) == pytest.approx(3 / 5)
-    assert verdict_confusion(rho, ok) == {"satisfied_success": 1, "satisfied_failure": 1, "violated_success": 1,
+    rho = [0.0, 1e-9, -1e-9, 2.0, -3.0, 0.4]  # 0 is not satisfied
+    ok = [False, True, True, False, False, True]
+    # sat: F T F T F T; agree: T T F F T T
+    assert verdict_agreement(rho, ok) == pytest.approx(4 / 6)
+    assert verdict_confusion(rho, ok) == {"satisfied_success": 2, "satisfied_failure": 1, "violated_success": 1,
                                           "violated_failure": 2}
     assert verdict_agreement(torch.tensor([[0.5], [-0.5]]), torch.tensor([True, False])) == 1.0
     assert math.isnan(verdict_agreement([], []))

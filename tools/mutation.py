@@ -66,9 +66,37 @@ def mutmut_section(cfg: dict, group: dict) -> str:
     ])
 
 
-def prepare(cfg: dict, group: dict, fresh: bool) -> Path:
-    """(Re)creates ``build/mutation/<group>/`` from the working tree; keeps mutmut's results."""
-    where = WORK / group["name"]
+def undecorate(source: str) -> str:
+    """mutmut leaves decorated functions alone (it cannot trampoline them): ``@torch.no_grad()``
+    would hide ``run_episodes`` and the planners' ``plan`` / ``score`` / ``rollout`` from it. This
+    rewrites, in the copy only, each decorated function ``@d1 @d2 def f`` as ``def f`` followed by
+    ``f = d1(d2(f))`` at the same indentation: the same object under the same name, once the
+    definition has run (``@staticmethod`` / ``@classmethod`` stay, mutmut handles them)."""
+    import ast
+
+    lines = source.splitlines(keepends=True)
+    edits = []  # (first decorator line, def line, end line, indent, name, decorator texts), 1-based
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) or not node.decorator_list:
+            continue
+        decos = [ast.get_source_segment(source, d) for d in node.decorator_list]
+        if any(d in ("staticmethod", "classmethod") for d in decos):
+            continue
+        first = min(d.lineno for d in node.decorator_list)
+        edits.append((first, node.lineno, node.end_lineno, " " * node.col_offset, node.name, decos))
+    for first, def_line, end, indent, name, decos in sorted(edits, reverse=True):
+        wrapped = name
+        for d in reversed(decos):
+            wrapped = f"{d}({wrapped})"
+        lines.insert(end, f"{indent}{name} = {wrapped}\n")
+        del lines[first - 1 : def_line - 1]
+    return "".join(lines)
+
+
+def prepare(cfg: dict, group: dict, fresh: bool, work: Path = WORK, baseline: bool = False) -> Path:
+    """(Re)creates ``<work>/<group>/`` from the working tree; keeps mutmut's results. ``baseline``:
+    without the tests written for issue 17 (tests/test_harness_*.py), for the scores before them."""
+    where = work / group["name"]
     if fresh and where.exists():
         shutil.rmtree(where)
     where.mkdir(parents=True, exist_ok=True)
@@ -77,6 +105,10 @@ def prepare(cfg: dict, group: dict, fresh: bool) -> Path:
         if (where / name).exists():
             shutil.rmtree(where / name)
         shutil.copytree(ROOT / name, where / name, ignore=ignore)
+    for f in group["mutate"]:
+        (where / f).write_text(undecorate((ROOT / f).read_text()))
+    if baseline:
+        group = dict(group, tests=[t for t in group["tests"] if not t.startswith("tests/test_harness_")])
     missing = [t for t in group["tests"] if not (ROOT / t.split("::")[0]).exists()]
     if missing:
         print(f"[{group['name']}] warning: test files not found, left out: {missing}", flush=True)
@@ -86,7 +118,7 @@ def prepare(cfg: dict, group: dict, fresh: bool) -> Path:
     return where
 
 
-def run_group(where: Path, workers: int) -> float:
+def run_group(where: Path, workers: int) -> float | None:
     env = dict(os.environ, OMP_NUM_THREADS="1", MS_SKIP_ASSET_DOWNLOAD_PROMPT="1")
     env.pop("PYTHONPATH", None)  # the tests must import mutmut's copy of the package
     t0 = time.perf_counter()
@@ -94,7 +126,8 @@ def run_group(where: Path, workers: int) -> float:
         proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(workers)],
                               cwd=where, env=env, stdout=log, stderr=subprocess.STDOUT)
     if proc.returncode != 0:
-        raise SystemExit(f"mutmut failed in {where} (exit {proc.returncode}); see {where / 'mutmut.log'}")
+        print(f"mutmut failed in {where} (exit {proc.returncode}); see {where / 'mutmut.log'}", flush=True)
+        return None
     return time.perf_counter() - t0
 
 
@@ -132,12 +165,12 @@ def module_of(name: str) -> str:
     return (m.group(1) if m else name.rsplit(".", 1)[0]).replace(".", "/") + ".py"
 
 
-def summarise(cfg: dict, groups: list[dict]) -> tuple[list[dict], list[dict], list[str]]:
+def summarise(cfg: dict, groups: list[dict], work: Path = WORK) -> tuple[list[dict], list[dict], list[str]]:
     """Per-file scores, the surviving non-equivalent mutants (with diffs), and stale equivalents."""
     equivalent = {e["mutant"]: e for e in cfg.get("equivalent", [])}
     used, rows, survivors = set(), [], []
     for group in groups:
-        where = WORK / group["name"]
+        where = work / group["name"]
         status = results(where)
         per_file: dict[str, Counter] = {f: Counter() for f in group["mutate"]}
         for name, st in status.items():
@@ -180,6 +213,9 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2, help="mutmut --max-children (default 2)")
     p.add_argument("--fresh", action="store_true", help="forget the previous results and start over")
     p.add_argument("--report-only", action="store_true", help="summarise the last run without running")
+    p.add_argument("--work", type=Path, default=WORK, help="where the groups' copies and results live")
+    p.add_argument("--baseline", action="store_true",
+                   help="leave out tests/test_harness_*.py (the scores before issue 17's tests)")
     p.add_argument("--json", type=Path, help="write the summary (scores, survivors' diffs, timings) here")
     p.add_argument("--min-score", type=float, default=None, help="exit 1 if a file scores below this (0..1)")
     args = p.parse_args(argv)
@@ -189,14 +225,19 @@ def main(argv=None) -> int:
     unknown = set(args.group or ()) - {g["name"] for g in groups}
     if unknown:
         p.error(f"unknown group(s) {sorted(unknown)}; tools/mutation.toml has {[g['name'] for g in cfg['group']]}")
-    wall = {}
+    wall, failed = {}, []
     if not args.report_only:
         for g in groups:
-            where = prepare(cfg, g, args.fresh)
-            print(f"[{g['name']}] mutmut run in {where.relative_to(ROOT)} ...", flush=True)
-            wall[g["name"]] = round(run_group(where, args.workers), 1)
-            print(f"[{g['name']}] {wall[g['name']]:.0f} s", flush=True)
-    rows, survivors, stale = summarise(cfg, groups)
+            where = prepare(cfg, g, args.fresh, args.work, args.baseline)
+            print(f"[{g['name']}] mutmut run in {where} ...", flush=True)
+            took = run_group(where, args.workers)
+            if took is None:
+                failed.append(g["name"])
+                continue
+            wall[g["name"]] = round(took, 1)
+            print(f"[{g['name']}] {took:.0f} s", flush=True)
+    groups = [g for g in groups if g["name"] not in failed]
+    rows, survivors, stale = summarise(cfg, groups, args.work)
     print(table(rows))
     for s in survivors:
         print(f"\nsurvived: {s['mutant']} ({s['status']})\n{s['diff']}")
@@ -206,6 +247,9 @@ def main(argv=None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"scores": rows, "survivors": survivors, "stale_equivalents": stale,
                                          "wall_s": wall}, indent=1))
+    if failed:
+        print(f"mutmut failed for {failed}")
+        return 2
     if args.min_score is not None and any(not r["score"] >= args.min_score for r in rows if r["mutants"]):
         print(f"some file scores below {args.min_score:.0%}")
         return 1
