@@ -8,6 +8,8 @@ written down by hand. The stub planner's plan at call ``n`` is a fixed table of 
 step of which plan was executed shows in the skills.
 """
 
+import time
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -120,7 +122,9 @@ def expected_run(H, skills_per_step):
 def test_open_loop_executes_the_one_plan_step_by_step(H):
     env, planner = StubSkillEnv(), StubPlanner()
     steps = []
+    t0 = time.perf_counter()
     out = run_episodes(env, planner, horizon=H, progress=lambda t, h: steps.append((t, h)))
+    wall = time.perf_counter() - t0
     assert isinstance(out, EpisodeBatch)
     assert len(planner.calls) == 1 and planner.resets == 1
     call = planner.calls[0]
@@ -136,16 +140,18 @@ def test_open_loop_executes_the_one_plan_step_by_step(H):
     assert torch.equal(out.predicted_robustness, torch.tensor([0.5, -0.5, 1.0]))
     assert torch.equal(out.zone_pos, env.zones)
     assert torch.equal(out.start_heading, torch.tensor([0.1, 0.2, 0.3]))
-    assert len(out.plan_time_s) == 1 and out.plan_time_s[0] >= 0
+    assert len(out.plan_time_s) == 1 and 0 <= out.plan_time_s[0] <= wall  # the planning call's duration
     assert out.evaluations == 7
-    assert out.tau == TAU
+    assert out.tau == TAU and isinstance(out.tau, int)
     assert steps == [(t, H) for t in range(1, H + 1)]
 
 
 def test_closed_loop_replans_from_the_real_vfs_and_executes_each_plan_s_first_step():
     H = 4
     env, planner = StubSkillEnv(), StubPlanner(evaluations=5)
+    t0 = time.perf_counter()
     out = run_episodes(env, planner, horizon=H, closed_loop=True)
+    wall = time.perf_counter() - t0
     assert len(planner.calls) == H and planner.resets == 1
     expected_skills = torch.stack([plan_table(n, H - n)[:, 0] for n in range(H)], 1)
     assert torch.equal(out.skills, expected_skills)  # the first step of every new plan
@@ -160,7 +166,7 @@ def test_closed_loop_replans_from_the_real_vfs_and_executes_each_plan_s_first_st
     # the reported prediction is the first plan's, not the last one's
     assert torch.equal(out.predicted_vfs, torch.zeros(B, H + 1, K))
     assert torch.equal(out.predicted_robustness, torch.tensor([0.5, -0.5, 1.0]))
-    assert len(out.plan_time_s) == H
+    assert len(out.plan_time_s) == H and 0 <= sum(out.plan_time_s) <= wall
     assert out.evaluations == 5 * H
 
 
