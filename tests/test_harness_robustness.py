@@ -184,3 +184,31 @@ def test_constant_formulas_and_empty_windows_in_smooth_mode():
         assert parse("G[5,6] (a > 0)", SIGNALS).robustness(z, approx=mode).item() == math.inf
         assert parse("(a > 0) U[4,6] (b > 0)", SIGNALS).robustness(z, approx=mode).item() == -math.inf
         assert parse("true & (a > -1)", SIGNALS).robustness(z, approx=mode).item() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("w", [13, 14, 17, 25])
+def test_long_window_reductions_on_every_block_alignment(w):
+    """The van Herk path (windows above 12) for every L and trace length around its block
+    boundaries, against the brute-force window."""
+    g = torch.Generator().manual_seed(w)
+    for L in range(1, 2 * w + 2):
+        for m in sorted({L + w - 1, L + w, L + w + 3, L, max(1, L - 5)}):
+            s = torch.randint(-9, 9, (2, m), generator=g).double()
+            for fn, red, empty in ((window_max, max, -math.inf), (window_min, min, math.inf)):
+                got = fn(s, w, L).tolist()
+                want = [[red(s[n, t : t + w].tolist(), default=empty) for t in range(L)] for n in range(2)]
+                assert got == want, (w, L, m)
+
+
+@pytest.mark.parametrize("approx", ["hard", "logsumexp", "softmax"])
+def test_evaluation_stays_on_the_device_of_the_signal(approx):
+    """Planning runs on the model env's device: every tensor the engine makes must be made there
+    (``meta`` stands in for an accelerator: it fails on any mix with non-scalar CPU tensors)."""
+    texts = ["(a > 0) U[1,3] (b > 0) & F[0,2] (c < 1) | G (a > 0) -> !(b > 0)",
+             "G[0,20] (a > 0) & F[2,30] (b < 0.5) & (c > 0) U (a > 0)",  # long windows, unbounded until
+             "F[40,50] (a > 0) | G[40,50] (b > 0) | (a > 0) U[40,50] (c > 0) | true & !false"]  # empty windows
+    z = torch.zeros(2, 25, 3, device="meta")
+    for text in texts:
+        phi = parse(text, SIGNALS)
+        assert phi.robustness(z, approx=approx).device.type == "meta"
+        assert phi.robustness_trace(z, approx=approx).shape == (2, 25)
