@@ -2,7 +2,7 @@ import os
 
 import matplotlib
 import torch
-from hypothesis import settings
+from hypothesis import Phase, settings
 
 matplotlib.use("Agg")
 torch.set_num_threads(1)
@@ -13,5 +13,8 @@ torch.set_num_threads(1)
 # not depend on luck). HYPOTHESIS_PROFILE=explore draws fresh random examples, to look for new
 # failures by hand.
 settings.register_profile("deterministic", deadline=None, print_blob=True, derandomize=True, database=None)
+# tools/mutation.py: the same examples, but a failure is not shrunk (only pass / fail counts there)
+settings.register_profile("mutation", parent=settings.get_profile("deterministic"),
+                          phases=[Phase.explicit, Phase.reuse, Phase.generate])
 settings.register_profile("explore", deadline=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 
-pytestmark = pytest.mark.skipif(os.environ.get("HYPOTHESIS_PROFILE", "deterministic") != "deterministic",
+pytestmark = pytest.mark.skipif(os.environ.get("HYPOTHESIS_PROFILE", "deterministic") not in ("deterministic", "mutation"),
                                 reason="another profile chosen by hand (HYPOTHESIS_PROFILE)")
 
 

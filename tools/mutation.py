@@ -119,7 +119,8 @@ def prepare(cfg: dict, group: dict, fresh: bool, work: Path = WORK, baseline: bo
 
 
 def run_group(where: Path, workers: int) -> float | None:
-    env = dict(os.environ, OMP_NUM_THREADS="1", MS_SKIP_ASSET_DOWNLOAD_PROMPT="1")
+    # the deterministic hypothesis profile without shrinking (tests/conftest.py): same verdicts, faster kills
+    env = dict(os.environ, OMP_NUM_THREADS="1", MS_SKIP_ASSET_DOWNLOAD_PROMPT="1", HYPOTHESIS_PROFILE="mutation")
     env.pop("PYTHONPATH", None)  # the tests must import mutmut's copy of the package
     t0 = time.perf_counter()
     with open(where / "mutmut.log", "w") as log:
