@@ -15,32 +15,46 @@ def window(t, interval, T):
     return range(lo, hi + 1)  # empty when lo > hi
 
 
-def rho(phi, s, t):
-    """Robustness of ``phi`` on signal ``s`` (list of T lists of k floats) at time ``t``."""
+def hard_max(xs):
+    return max(xs, default=-math.inf)
+
+
+def hard_min(xs):
+    return min(xs, default=math.inf)
+
+
+def rho(phi, s, t, smax=hard_max, smin=hard_min):
+    """Robustness of ``phi`` on signal ``s`` (list of T lists of k floats) at time ``t``.
+
+    ``smax`` / ``smin`` reduce a list of values (an empty one too): the max / min of the definition
+    by default; the smooth semantics pass soft ones, over the same sets of values.
+    """
     T = len(s)
+
+    def r(f, u):
+        return rho(f, s, u, smax, smin)
+
     if isinstance(phi, Const):
         return math.inf if phi.value else -math.inf
     if isinstance(phi, Predicate):
         x = s[t][phi.index]
         return x - phi.threshold if phi.op in (">", ">=") else phi.threshold - x
     if isinstance(phi, Not):
-        return -rho(phi.child, s, t)
+        return -r(phi.child, t)
     if isinstance(phi, And):
-        return min(rho(a, s, t) for a in phi.args)
+        return smin([r(a, t) for a in phi.args])
     if isinstance(phi, Or):
-        return max(rho(a, s, t) for a in phi.args)
+        return smax([r(a, t) for a in phi.args])
     if isinstance(phi, Implies):
-        return max(-rho(phi.lhs, s, t), rho(phi.rhs, s, t))
+        return smax([-r(phi.lhs, t), r(phi.rhs, t)])
     if isinstance(phi, Eventually):
-        return max((rho(phi.child, s, u) for u in window(t, phi.interval, T)), default=-math.inf)
+        return smax([r(phi.child, u) for u in window(t, phi.interval, T)])
     if isinstance(phi, Always):
-        return min((rho(phi.child, s, u) for u in window(t, phi.interval, T)), default=math.inf)
+        return smin([r(phi.child, u) for u in window(t, phi.interval, T)])
     if isinstance(phi, Until):
-        best = -math.inf
-        for u in window(t, phi.interval, T):
-            inner = min(rho(phi.lhs, s, v) for v in range(t, u + 1))
-            best = max(best, min(rho(phi.rhs, s, u), inner))
-        return best
+        # sup over t' of min(rho2(t'), inf over t'' in [t, t'] of rho1(t'')), as one min over the union
+        return smax([smin([r(phi.lhs, v) for v in range(t, u + 1)] + [r(phi.rhs, u)])
+                     for u in window(t, phi.interval, T)])
     raise TypeError(type(phi))
 
 

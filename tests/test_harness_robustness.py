@@ -5,7 +5,8 @@ of the definition by a soft one *over the same set of values*: ``logsumexp`` is
 ``log(sum(exp(tau x))) / tau``, ``softmax`` the softmax(tau x)-weighted mean; a soft max leaves
 ``-inf`` out, is ``+inf`` if any value is, and ``-inf`` over no finite value. The until is
 ``softmax over t' in [t+a, t+b] of softmin({rho2(t')} + {rho1(t'') : t <= t'' <= t'})``. The
-reference below is that text in ``math`` over lists, evaluated at every t.
+reference is the brute-force definition (tests/stl_reference.py) with these soft reductions, in
+``math`` over lists, evaluated at every t.
 """
 
 import math
@@ -15,9 +16,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stl_reference import window
+from stl_reference import rho
 from strategies import SIGNALS, formulas, signals_batch
-from torchrl_stl.stl import Always, And, Const, Eventually, Implies, Not, Or, Predicate, Until, parse
+from torchrl_stl.stl import parse
 from torchrl_stl.stl.robustness import evaluate, soft_max, soft_min, window_max, window_min
 
 
@@ -40,31 +41,7 @@ def ref_soft_min(xs, tau, mode):
 
 
 def soft_rho(phi, s, t, tau, mode):
-    T = len(s)
-    if isinstance(phi, Const):
-        return math.inf if phi.value else -math.inf
-    if isinstance(phi, Predicate):
-        x = s[t][phi.index]
-        return x - phi.threshold if phi.op in (">", ">=") else phi.threshold - x
-    if isinstance(phi, Not):
-        return -soft_rho(phi.child, s, t, tau, mode)
-    if isinstance(phi, And):
-        return ref_soft_min([soft_rho(a, s, t, tau, mode) for a in phi.args], tau, mode)
-    if isinstance(phi, Or):
-        return ref_soft_max([soft_rho(a, s, t, tau, mode) for a in phi.args], tau, mode)
-    if isinstance(phi, Implies):
-        return ref_soft_max([-soft_rho(phi.lhs, s, t, tau, mode), soft_rho(phi.rhs, s, t, tau, mode)], tau, mode)
-    if isinstance(phi, Eventually):
-        return ref_soft_max([soft_rho(phi.child, s, u, tau, mode) for u in window(t, phi.interval, T)], tau, mode)
-    if isinstance(phi, Always):
-        return ref_soft_min([soft_rho(phi.child, s, u, tau, mode) for u in window(t, phi.interval, T)], tau, mode)
-    if isinstance(phi, Until):
-        vals = []
-        for u in window(t, phi.interval, T):
-            inner = [soft_rho(phi.lhs, s, v, tau, mode) for v in range(t, u + 1)] + [soft_rho(phi.rhs, s, u, tau, mode)]
-            vals.append(ref_soft_min(inner, tau, mode))
-        return ref_soft_max(vals, tau, mode)
-    raise TypeError(type(phi))
+    return rho(phi, s, t, smax=lambda xs: ref_soft_max(xs, tau, mode), smin=lambda xs: ref_soft_min(xs, tau, mode))
 
 
 def close(a, b, tol=1e-7):
