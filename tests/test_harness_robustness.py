@@ -65,6 +65,25 @@ def test_smooth_semantics_match_the_reference(mode, phi, batch, tau):
         assert close(at0[b].item(), soft_rho(phi, s, 0, tau, mode))
 
 
+FIXED = ["F[0,1] (a > 0)", "G[1,3] (b < 0.5)", "(a > 0) U[0,2] (b > 0)", "(a > 0) U[1,3] (c > 0.2)",
+         "F[0,2] G[0,1] (a > 0) | !(b > 0.3)", "(a > 0) -> F[1,2] (c > 0)", "G (a > -1) & F (b > 0)",
+         "(b > 0) U (c > 0)", "F[2,4] (a > 0) & G[0,2] (c < 0.8)"]
+
+
+@pytest.mark.parametrize("mode", ["logsumexp", "softmax"])
+@pytest.mark.parametrize("text", FIXED)
+def test_smooth_traces_of_fixed_formulas(mode, text):
+    """Every t of the trace: windows that end before the trace does, nested and unbounded ones."""
+    phi = parse(text, SIGNALS)
+    z = torch.rand(2, 8, 3, generator=torch.Generator().manual_seed(len(text)), dtype=torch.float64) * 2 - 1
+    for tau in (0.5, 3.0):
+        got = phi.robustness_trace(z, approx=mode, temperature=tau)
+        for b in range(2):
+            s = z[b].tolist()
+            for t in range(8):
+                assert close(got[b, t].item(), soft_rho(phi, s, t, tau, mode)), (text, tau, b, t)
+
+
 def test_smooth_by_hand():
     sig = ("a", "b")
     z = torch.tensor([[0.0, 1.0], [2.0, -1.0], [1.0, 0.5]], dtype=torch.float64)  # [T=3, k=2]
