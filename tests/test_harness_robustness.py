@@ -84,6 +84,21 @@ def test_smooth_traces_of_fixed_formulas(mode, text):
                 assert close(got[b, t].item(), soft_rho(phi, s, t, tau, mode)), (text, tau, b, t)
 
 
+@pytest.mark.parametrize("text", FIXED + ["(a > 0) U[2,3] (b > 0.5)", "!((c < 0) U[1,2] (a > 0.3))"])
+def test_hard_traces_of_fixed_formulas(text):
+    """The hard engine at every t against the definition: bounded untils whose window ends before
+    the trace does (the lattice identity's F[a,b] and G[0,a] terms), on signals with long runs."""
+    phi = parse(text, SIGNALS)
+    g = torch.Generator().manual_seed(len(text) + 1)
+    z = torch.rand(3, 9, 3, generator=g, dtype=torch.float64) * 2 - 1
+    z[2] = torch.where(z[2] > -0.5, 0.7, -0.7)  # long runs of one sign
+    got = phi.robustness_trace(z)
+    for b in range(3):
+        s = z[b].tolist()
+        for t in range(9):
+            assert close(got[b, t].item(), rho(phi, s, t)), (text, b, t)
+
+
 def test_smooth_by_hand():
     sig = ("a", "b")
     z = torch.tensor([[0.0, 1.0], [2.0, -1.0], [1.0, 0.5]], dtype=torch.float64)  # [T=3, k=2]
