@@ -62,6 +62,10 @@ def mutmut_section(cfg: dict, group: dict) -> str:
         "pytest_add_cli_args = " + arr(["-p", "no:cacheprovider", "-o", "addopts=", "-m", "not slow", "--timeout=300",
                                         *group.get("pytest_args", [])]),
         f"do_not_mutate_patterns = {arr(cfg.get('do_not_mutate_patterns', []))}",
+        # a mutant that hangs (e.g. a loop that never ends) is a kill: give up on it at 4x the covering
+        # tests' clean time + 10 s, not mutmut's 15x (minutes per hanging mutant)
+        "timeout_multiplier = 4.0",
+        "timeout_constant = 10.0",
         "",
     ])
 
