@@ -375,3 +375,135 @@ def test_planning_hook_and_names():
     plan = planner.plan(torch.zeros(k))
     assert isinstance(plan, Plan) and plan.names(("a", "b", "c")) == ["c", "b"]
     assert plan.evaluations == 9
+
+
+# ----- issue 17: tests for the mutants that survived the first run ----------------------------------
+def test_plan_names_of_a_batched_plan():
+    k = 3
+    obj = TableObjective([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    plan = make(ExhaustivePlanner, k, obj, horizon=2, choices=torch.tensor([[0, 1, 2], [2, 1, 0]])).plan(
+        torch.zeros(2, k))
+    assert plan.names(("a", "b", "c"), index=0) == ["c", "b"]
+    assert plan.names(("a", "b", "c"), index=1) == ["c", "b"]  # the best actions, through row 1's choices
+
+
+def test_set_objective_takes_the_new_choices_and_switches_are_floats():
+    k = 4
+    planner = make(RandomShootingPlanner, k, TableObjective([[0.0] * k] * 2), horizon=2)
+    planner.set_objective(TableObjective([[0.0] * k] * 2), choices=torch.tensor([1, 3]))
+    assert planner.k == 2 and planner.choices.tolist() == [1, 3]
+    assert planner.switches(torch.tensor([[[0, 1]]])).dtype == torch.float32
+
+
+def test_candidates_are_the_seeded_generator_s_uniform_draws():
+    """With sticky 0 (or a single candidate), the candidates are torch.randint of the planner's
+    generator seeded with ``seed``; sticky ones repeat; a sticky draw uses that generator too."""
+    k, H = 4, 12
+    obj = TableObjective([[0.0] * k] * H)
+    for sticky, N in ((0.0, 6), (0.5, 1)):
+        planner = make(RandomShootingPlanner, k, obj, horizon=H, seed=7, sticky=sticky)
+        want = torch.randint(k, (2, N, H), generator=torch.Generator().manual_seed(7))
+        assert torch.equal(planner.sample_uniform(2, N, H), want), (sticky, N)
+    planner = make(RandomShootingPlanner, k, obj, horizon=H, seed=7, sticky=0.999)
+    two = planner.sample_uniform(3, 2, H)
+    assert torch.equal(two[:, 0], torch.randint(k, (3, 2, H), generator=torch.Generator().manual_seed(7))[:, 0])
+    assert bool((two[:, 1] == two[:, 1, :1]).all())  # the second of two candidates is sticky: constant
+    draws = []
+    for global_seed in (0, 1):
+        torch.manual_seed(global_seed)  # the global RNG must not matter
+        draws.append(make(RandomShootingPlanner, k, obj, horizon=H, seed=3, sticky=0.5).sample_sticky(2, 3, H))
+    assert torch.equal(draws[0], draws[1])
+    assert draws[0].shape == (2, 3, H)
+
+
+def test_planning_hook_is_one_hot_over_every_action():
+    k = 4
+    obj = TableObjective([[1.0, 0.0, 0.0, 0.0]] * 2)  # action 0 is best: the one-hot still has k entries
+    from tensordict import TensorDict
+
+    action = make(ExhaustivePlanner, k, obj, horizon=2).planning(TensorDict({"vfs": torch.zeros(1, k)}, [1]))
+    assert action.tolist() == [[1, 0, 0, 0]]
+
+
+def test_nan_is_never_preferred_to_negative_scores():
+    scores = torch.tensor([[-1.0, float("nan"), -2.0]])
+    best, s = top_candidates(scores, torch.arange(3).reshape(1, 3, 1), 1)
+    assert best.tolist() == [[[0]]] and s.tolist() == [[-1.0]]
+    k, H = 3, 2
+    w = [[-1.0, -2.0, -3.0], [-1.0, -2.0, -3.0]]  # every score negative; the best one is nan
+    for cls in (RandomShootingPlanner, ExhaustivePlanner):
+        obj = TableObjective(w, nan=lambda seq: seq == (0, 0))
+        plan = make(cls, k, obj, horizon=H).plan(torch.zeros(k))
+        assert plan.robustness.item() == -3.0 and plan.skills.tolist() in ([0, 1], [1, 0])
+
+
+def test_evaluations_count_the_candidates_scored():
+    k, H = 3, 4
+    obj = TableObjective(weights(H, k, 6))
+    assert make(RandomShootingPlanner, k, obj, horizon=H, num_candidates=37).plan(torch.zeros(k)).evaluations == 37
+    assert make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3, iterations=3).plan(
+        torch.zeros(k)).evaluations == 3  # one candidate per iteration
+    assert make(ExhaustivePlanner, k, obj, horizon=H).plan(torch.zeros(k)).evaluations == 81
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_every_planner_scores_the_realised_prefix(cls):
+    """Closed loop: the objective reads prefix + predicted suffix; the best suffix depends on it."""
+    k, H = 3, 2
+
+    class PrefixTable:
+        horizon = 0
+
+        def __call__(self, traj):  # traj [B, N, P + H + 1, k]: rewards repeating the prefix's last action
+            last = traj[..., 1, :].argmax(-1)  # the realised step
+            nxt = traj[..., -H:, :].argmax(-1)
+            return (nxt == last[..., None]).float().sum(-1)
+
+    prefix = torch.zeros(1, 2, k)
+    prefix[0, 1, 2] = 1.0  # realised: action 2
+    plan = make(cls, k, PrefixTable(), horizon=H, num_candidates=200).plan(prefix[:, -1], prefix=prefix)
+    assert plan.skills.tolist() == [[2, 2]] and plan.robustness.tolist() == [2.0]
+
+
+def test_default_horizon_of_the_exhaustive_planner():
+    planner = ExhaustivePlanner(VFSWorldModelEnv(RecordingDynamics(4)), TableObjective([[0.0] * 4] * 6))
+    assert planner.horizon == 6  # ManiSkill: 4 skills over 6 steps, 4,096 sequences
+    assert planner.plan(torch.zeros(4)).evaluations == 4**6
+
+
+def test_mppi_weighting_per_row_default_temperature_and_small_spreads():
+    k = 2
+    planner = make(CategoricalMPPIPlanner, k, TableObjective([[0.0] * k]), horizon=1, alpha=1.0)
+    seqs = torch.tensor([[[0], [1], [1], [0], [1]], [[0], [1], [0], [0], [1]]])
+    scores = torch.tensor([[0.0, 0.1, 0.2, 0.3, float("-inf")], [5.0, 6.0, 7.0, float("-inf"), 8.0]])
+    got = planner.update(torch.full((2, 1, k), 0.5), seqs, scores)
+    rows = (([0.0, 0.1, 0.2, 0.3, -1.0], [0, 1, 1, 0, 1]), ([5.0, 6.0, 7.0, 4.0, 8.0], [0, 1, 0, 0, 1]))
+    for b, (s, sq) in enumerate(rows):
+        srt = sorted(s)
+        spread = max(srt[3] - srt[1], 1e-6)  # n = 5: the quartiles are the 2nd and 4th values
+        e = [math.exp(10.0 * (x - max(s)) / spread) for x in s]  # the default temperature is 10
+        f1 = sum(x for x, a in zip(e, sq) if a == 1) / sum(e)
+        assert got[b, 0].tolist() == [pytest.approx(1 - f1, abs=1e-6), pytest.approx(f1, abs=1e-6)], b
+    # candidates that never use the last action still give a distribution over every action
+    three = make(CategoricalMPPIPlanner, 3, TableObjective([[0.0] * 3]), horizon=1, alpha=1.0)
+    out = three.update(torch.full((1, 1, 3), 1 / 3), torch.tensor([[[0], [1], [0]]]), torch.tensor([[0.0, 1.0, 2.0]]))
+    assert out.shape == (1, 1, 3) and out[0, 0, 2].item() == 0.0
+
+
+def test_random_shooting_keeps_its_other_candidates_when_warm_starting():
+    k, H, N = 4, 3, 5
+
+    class SeqRecorder(TableObjective):
+        def __call__(self, traj):
+            self.seqs = traj[..., 1:, :].argmax(-1)
+            return super().__call__(traj)
+
+    obj = SeqRecorder([[0.0] * k] * H)
+    planner = make(RandomShootingPlanner, k, obj, horizon=H, num_candidates=N, seed=2)
+    first = planner.plan(torch.zeros(k)).skills
+    planner.plan(torch.zeros(k))
+    g = torch.Generator().manual_seed(2)
+    torch.randint(k, (1, N, H), generator=g)  # the first plan's draws
+    fresh = torch.randint(k, (1, N, H), generator=g)
+    assert obj.seqs[0, 0].tolist() == torch.cat([first[1:], first[-1:]]).tolist()  # the warm candidate
+    assert torch.equal(obj.seqs[0, 1:], fresh[0, 1:])  # the rest: the generator's draws
