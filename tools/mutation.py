@@ -122,13 +122,13 @@ def prepare(cfg: dict, group: dict, fresh: bool, work: Path = WORK, baseline: bo
     return where
 
 
-def run_group(where: Path, workers: int) -> float | None:
+def run_group(where: Path, workers: int, names: list[str] | None = None) -> float | None:
     # the deterministic hypothesis profile without shrinking (tests/conftest.py): same verdicts, faster kills
     env = dict(os.environ, OMP_NUM_THREADS="1", MS_SKIP_ASSET_DOWNLOAD_PROMPT="1", HYPOTHESIS_PROFILE="mutation")
     env.pop("PYTHONPATH", None)  # the tests must import mutmut's copy of the package
     t0 = time.perf_counter()
     with open(where / "mutmut.log", "w") as log:
-        proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(workers)],
+        proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(workers), *(names or [])],
                               cwd=where, env=env, stdout=log, stderr=subprocess.STDOUT)
     if proc.returncode != 0:
         print(f"mutmut failed in {where} (exit {proc.returncode}); see {where / 'mutmut.log'}", flush=True)
@@ -136,10 +136,13 @@ def run_group(where: Path, workers: int) -> float | None:
     return time.perf_counter() - t0
 
 
-def results(where: Path) -> dict[str, str]:
-    """``{mutant name: status}`` of a group's last run (from mutmut's ``.meta`` files)."""
+def results(where: Path, *, raw: bool = False) -> dict[str, str]:
+    """``{mutant name: status}`` of a group's last run: ``status.json`` (what the driver recorded,
+    see :func:`main`'s ``--retest-survivors``), else mutmut's ``.meta`` files."""
     from mutmut.stats import status_by_exit_code
 
+    if not raw and (where / "status.json").exists():
+        return json.loads((where / "status.json").read_text())
     out = {}
     for meta in sorted((where / "mutants").rglob("*.py.meta")):
         data = json.loads(meta.read_text())
@@ -218,6 +221,9 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2, help="mutmut --max-children (default 2)")
     p.add_argument("--fresh", action="store_true", help="forget the previous results and start over")
     p.add_argument("--report-only", action="store_true", help="summarise the last run without running")
+    p.add_argument("--retest-survivors", action="store_true",
+                   help="after adding tests: re-run only the mutants that survived the last run of each group "
+                        "(its kills stand; the tests must only have been added to)")
     p.add_argument("--work", type=Path, default=WORK, help="where the groups' copies and results live")
     p.add_argument("--baseline", action="store_true",
                    help="leave out tests/test_harness_*.py (the scores before issue 17's tests)")
@@ -233,12 +239,21 @@ def main(argv=None) -> int:
     wall, failed = {}, []
     if not args.report_only:
         for g in groups:
+            previous = {}
+            if args.retest_survivors and (args.work / g["name"] / "mutants").exists():
+                previous = results(args.work / g["name"])
             where = prepare(cfg, g, args.fresh, args.work, args.baseline)
-            print(f"[{g['name']}] mutmut run in {where} ...", flush=True)
-            took = run_group(where, args.workers)
+            names = sorted(n for n, st in previous.items() if st not in KILLED) if previous else None
+            print(f"[{g['name']}] mutmut run in {where}"
+                  + (f" ({len(names)} earlier survivors only)" if names is not None else "") + " ...", flush=True)
+            took = run_group(where, args.workers, names) if names != [] else 0.0
             if took is None:
                 failed.append(g["name"])
                 continue
+            now = results(where, raw=True)
+            # adding tests cannot un-kill a mutant: an earlier kill stands, the survivors get the new verdict
+            merged = {n: previous[n] if previous.get(n) in KILLED else st for n, st in now.items()}
+            (where / "status.json").write_text(json.dumps(merged, indent=0, ensure_ascii=False))
             wall[g["name"]] = round(took, 1)
             print(f"[{g['name']}] {took:.0f} s", flush=True)
     groups = [g for g in groups if g["name"] not in failed]
