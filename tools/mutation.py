@@ -251,6 +251,15 @@ def main(argv=None) -> int:
                 failed.append(g["name"])
                 continue
             now = results(where, raw=True)
+            new = sorted(n for n, st in now.items() if st == "not checked" and n not in previous)
+            if names is not None and new:  # mutants of functions changed since the last run: run them too
+                print(f"[{g['name']}] and {len(new)} new mutants ...", flush=True)
+                more = run_group(where, args.workers, new)
+                if more is None:
+                    failed.append(g["name"])
+                    continue
+                took += more
+                now = results(where, raw=True)
             # adding tests cannot un-kill a mutant: an earlier kill stands, the survivors get the new verdict
             merged = {n: previous[n] if previous.get(n) in KILLED else st for n, st in now.items()}
             (where / "status.json").write_text(json.dumps(merged, indent=0, ensure_ascii=False))
