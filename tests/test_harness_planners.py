@@ -507,3 +507,15 @@ def test_random_shooting_keeps_its_other_candidates_when_warm_starting():
     fresh = torch.randint(k, (1, N, H), generator=g)
     assert obj.seqs[0, 0].tolist() == torch.cat([first[1:], first[-1:]]).tolist()  # the warm candidate
     assert torch.equal(obj.seqs[0, 1:], fresh[0, 1:])  # the rest: the generator's draws
+
+
+def test_the_deprecated_alias_warns_at_the_caller():
+    import warnings
+
+    import torchrl_stl.modules.planners.mppi as mppi
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert mppi.MPPIPlanner is CategoricalMPPIPlanner
+    (w,) = caught
+    assert w.category is DeprecationWarning and w.filename == __file__
