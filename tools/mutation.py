@@ -151,6 +151,15 @@ def results(where: Path, *, raw: bool = False) -> dict[str, str]:
     return out
 
 
+def function_hashes(where: Path) -> dict[str, str]:
+    stats = where / "mutants" / "mutmut-stats.json"
+    return json.loads(stats.read_text()).get("function_hashes", {}) if stats.exists() else {}
+
+
+def _function(name: str) -> str:
+    return name.rsplit("__mutmut_", 1)[0]
+
+
 def show(where: Path, name: str) -> str:
     proc = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=where, capture_output=True, text=True)
     return proc.stdout
@@ -242,6 +251,7 @@ def main(argv=None) -> int:
             previous = {}
             if args.retest_survivors and (args.work / g["name"] / "mutants").exists():
                 previous = results(args.work / g["name"])
+            old_hashes = function_hashes(args.work / g["name"])
             where = prepare(cfg, g, args.fresh, args.work, args.baseline)
             names = sorted(n for n, st in previous.items() if st not in KILLED) if previous else None
             print(f"[{g['name']}] mutmut run in {where}"
@@ -251,6 +261,10 @@ def main(argv=None) -> int:
                 failed.append(g["name"])
                 continue
             now = results(where, raw=True)
+            # a kill stands only where the function is the one that was killed (same source hash)
+            hashes = function_hashes(where)
+            previous = {n: st for n, st in previous.items()
+                        if old_hashes.get(_function(n)) == hashes.get(_function(n)) is not None}
             new = sorted(n for n, st in now.items() if st == "not checked" and n not in previous)
             if names is not None and new:  # mutants of functions changed since the last run: run them too
                 print(f"[{g['name']}] and {len(new)} new mutants ...", flush=True)
