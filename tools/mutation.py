@@ -202,14 +202,15 @@ def summarise(cfg: dict, groups: list[dict], work: Path = WORK) -> tuple[list[di
             entry = equivalent.get(name)
             if entry is not None and changed_lines(diff) == (_lines(entry["was"]), _lines(entry["now"])):
                 used.add(name)
-                c["equivalent"] += 1
+                c["device" if entry.get("kind") == "device" else "equivalent"] += 1
                 continue
             c["survived"] += 1
             survivors.append({"group": group["name"], "mutant": name, "status": st, "diff": diff})
         for f, c in per_file.items():
             tested = c["killed"] + c["survived"]
             rows.append({"group": group["name"], "file": f, "mutants": sum(c.values()), "killed": c["killed"],
-                         "survived": c["survived"], "equivalent": c["equivalent"], "not_run": c["not_run"],
+                         "survived": c["survived"], "equivalent": c["equivalent"], "device_only": c["device"],
+                         "not_run": c["not_run"],
                          "score": c["killed"] / tested if tested else float("nan")})
     ran = {g["name"] for g in groups}
     stale = [n for n, e in equivalent.items() if n not in used and e.get("group") in ran]
@@ -217,10 +218,11 @@ def summarise(cfg: dict, groups: list[dict], work: Path = WORK) -> tuple[list[di
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| file | mutants | killed | survived | equivalent | score |", "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| file | mutants | killed | survived | equivalent | device only | not run | score |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['file']} | {r['mutants']} | {r['killed']} | {r['survived']} | {r['equivalent']} "
-                     f"| {100 * r['score']:.1f}% |")
+                     f"| {r['device_only']} | {r['not_run']} | {100 * r['score']:.1f}% |")
     return "\n".join(lines)
 
 
