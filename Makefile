@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 MS_STAMP := $(VENV)/.installed-maniskill
 MUT_STAMP := $(VENV)/.installed-mutation
 
-.PHONY: demo test test-slow bench clean setup maniskill mutation
+.PHONY: demo lint test test-slow bench clean setup maniskill mutation
 
 setup: $(STAMP)
 
@@ -28,7 +28,11 @@ maniskill: $(MS_STAMP)
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
 
-test: $(STAMP) $(MS_STAMP)
+# ruff (its rules are in pyproject.toml); `make test` runs it first
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint $(STAMP) $(MS_STAMP)
 	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q
 
 test-slow: $(STAMP) $(MS_STAMP)

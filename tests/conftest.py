@@ -1,6 +1,7 @@
 import os
 
 import matplotlib
+import pytest
 import torch
 from hypothesis import Phase, settings
 
@@ -18,3 +19,11 @@ settings.register_profile("mutation", parent=settings.get_profile("deterministic
                           phases=[Phase.explicit, Phase.reuse, Phase.generate])
 settings.register_profile("explore", deadline=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Each test starts on one torch thread: the CLI sets a command's own count for the process
+    (``train-skills`` and ``train-dynamics`` use their configs' ``threads``)."""
+    torch.set_num_threads(1)
+    yield

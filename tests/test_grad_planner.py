@@ -7,11 +7,9 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from mocks import SyntheticDynamics
-from stl_reference import rho
-from strategies import SIGNALS, formulas, signals_batch
 from tensordict import TensorDict
 
+from torchrl_stl.cli import main
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
     PLANNERS,
@@ -25,10 +23,13 @@ from torchrl_stl.modules.planners import (
     planner_names,
 )
 from torchrl_stl.objectives import STLRobustnessLoss
-from torchrl_stl.recipes.cli import main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate, make_planner
 from torchrl_stl.stl import STLRobustnessModule, parse
 from torchrl_stl.tasks import ROLES, RoleSTLObjective, make_task
+
+from mocks import SyntheticDynamics
+from stl_reference import rho
+from strategies import SIGNALS, formulas, signals_batch
 
 SIG3 = ("a", "b", "c")
 TINY = [

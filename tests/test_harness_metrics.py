@@ -14,8 +14,18 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from torchrl_stl.metrics import (episode_metrics, inside_zones, mean_ci, physical_robustness, physical_signal,
-                                 steps_inside, task_success, verdict_agreement, verdict_confusion, visited_in_order)
+from torchrl_stl.metrics import (
+    episode_metrics,
+    inside_zones,
+    mean_ci,
+    physical_robustness,
+    physical_signal,
+    steps_inside,
+    task_success,
+    verdict_agreement,
+    verdict_confusion,
+    visited_in_order,
+)
 from torchrl_stl.stl import parse
 from torchrl_stl.tasks import make_task
 

@@ -16,7 +16,12 @@ from tensordict.nn import TensorDictModuleBase
 
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules.planners import (
-    CategoricalCEMPlanner, CategoricalMPPIPlanner, ExhaustivePlanner, Plan, PlanningError, RandomShootingPlanner,
+    CategoricalCEMPlanner,
+    CategoricalMPPIPlanner,
+    ExhaustivePlanner,
+    Plan,
+    PlanningError,
+    RandomShootingPlanner,
 )
 from torchrl_stl.modules.planners.base import top_candidates
 

@@ -16,10 +16,11 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stl_reference import rho
-from strategies import SIGNALS, formulas, signals_batch
 from torchrl_stl.stl import parse
 from torchrl_stl.stl.robustness import evaluate, soft_max, soft_min, window_max, window_min
+
+from stl_reference import rho
+from strategies import SIGNALS, formulas, signals_batch
 
 
 def ref_soft_max(xs, tau, mode):

@@ -89,7 +89,8 @@ class GradientPlanner(SkillSequencePlanner):
         self.rollout_cost = float(rollout_cost)
         self.restarts = (max(1, int(self.num_candidates // (self.steps * self.rollout_cost))) if restarts is None
                          else int(restarts))
-        self.relax_temperature, self.gumbel, self.straight_through = float(relax_temperature), bool(gumbel), bool(straight_through)
+        self.relax_temperature, self.gumbel = float(relax_temperature), bool(gumbel)
+        self.straight_through = bool(straight_through)
         self.init_std, self.init_scale, self.eval_every = float(init_std), float(init_scale), int(eval_every)
         self._build_loss()
 
