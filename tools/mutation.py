@@ -146,7 +146,11 @@ def results(where: Path, *, raw: bool = False) -> dict[str, str]:
         return json.loads((where / "status.json").read_text())
     out = {}
     for meta in sorted((where / "mutants").rglob("*.py.meta")):
-        data = json.loads(meta.read_text())
+        try:
+            data = json.loads(meta.read_text())
+        except json.JSONDecodeError:  # mutmut writes these in place: a killed run can leave one cut short
+            print(f"warning: {meta} is unreadable (an interrupted run?): run this group again with --fresh")
+            continue
         for name, code in data["exit_code_by_key"].items():
             out[name] = status_by_exit_code[code]
     return out
