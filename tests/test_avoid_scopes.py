@@ -60,6 +60,26 @@ def test_deep_formulas_fall_back_to_the_union():
     text = " & ".join(f"F[0,{n}] (red > 0.9)" for n in range(1, 3000)) + " & G (white < 0.5)"
     s = avoid_scopes(parse(text, signals=COLORS))
     assert s.union == ("white",) and s.for_goal("red") == ("white",)
+    assert s.per_goal == {} and s.avoid_only == ("white",)
+
+
+@pytest.mark.parametrize("tail,avoid_only", [
+    ("G (white < 0.5)", ("white",)),
+    # a negated upper bound under G is a reach: yellow is avoided and reached, so not avoid-only
+    ("G (yellow < 0.5) & F !(yellow < 0.5)", ()),
+    # the left side of an implication is negated: (black < 0.9) -> ... asks for black > 0.9 there, a reach
+    ("G (black < 0.5) & ((black < 0.9) -> F (red > 0.9))", ()),
+    # ... and a lower bound there is an upper bound: white is only kept away from
+    ("((white > 0.9) -> F (red > 0.9)) & G (white < 0.5)", ("white",)),
+])
+def test_the_fallback_finds_the_same_avoid_only_colours(tail, avoid_only):
+    """Past the node limit the avoid-only colours come from a walk of their own: it must agree with
+    the scoped analysis on the same tail."""
+    short = avoid_scopes(parse("F (red > 0.9) & " + tail, signals=COLORS))
+    deep = avoid_scopes(parse(" & ".join(f"F[0,{n}] (red > 0.9)" for n in range(1, 3000)) + " & " + tail,
+                              signals=COLORS))
+    assert short.avoid_only == deep.avoid_only == avoid_only
+    assert deep.per_goal == {} and deep.union == short.union
 
 
 def test_for_goals_gives_each_goal_its_own_avoid_set():
@@ -99,6 +119,21 @@ def test_for_formula_scopes_phi_b_per_goal():
     phi = parse("(yellow < 0.9) U[0,2] (red > 0.9 & ((white < 0.9) U[0,2] (black > 0.9)))", signals=COLORS)
     labels = [opts.label(int(o)) for o in opts.for_formula(phi)[0]]
     assert labels == ["black !{white}", "red !{yellow}"]
+
+
+def test_masks_over_more_colours_than_channels():
+    """Roles bound to 2 of 4 colours: the unbound colours are waypoints avoiding the union; the
+    default k is the number of channels."""
+    phi = parse("F (i > 0.9) & G (j < 0.9)", signals=ROLES)
+    s = avoid_scopes(phi)
+    avoid, allowed = s.masks(("i", "j"), assignment=torch.tensor([[3, 1]]), k=4)
+    assert allowed.tolist() == [[True, False, True, True]]
+    want = torch.zeros(4, 4, dtype=torch.bool)
+    want[[0, 2, 3], 1] = True  # black, white (waypoints) and yellow (i) avoid red (j)
+    assert torch.equal(avoid[0], want)
+    avoid2, allowed2 = s.masks(("i", "j"))
+    assert avoid2.shape == (1, 2, 2) and allowed2.tolist() == [[True, False]]
+    assert avoid2[0].tolist() == [[False, True], [False, False]]
 
 
 def test_nothing_allowed_keeps_every_goal():
