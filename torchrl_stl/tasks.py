@@ -161,7 +161,6 @@ def avoid_scopes(formula: Formula) -> AvoidScopes:
         >>> avoid_scopes(parse("F[0,24] (i > 0.9) & G[0,24] (j < 0.9)")).per_goal
         {'i': ('j',)}
     """
-    union = implied_avoid(formula)
     reach: dict[str, list] = {}        # goal -> [(body id, released untils), ...] per occurrence
     constraints: list = []             # (channel, enclosing bodies, until id or None)
     # stack entries: node, positive, safety scope (None | ("G",) | ("U", id)), bodies chain,
@@ -173,6 +172,7 @@ def avoid_scopes(formula: Formula) -> AvoidScopes:
         node, positive, scope, bodies, body, in_rhs, released = stack.pop()
         visited += 1
         if visited > _MAX_SCOPED_NODES:
+            union = implied_avoid(formula)  # the same union, without the per-goal bookkeeping
             return AvoidScopes(union, {}, _avoid_only(union, formula))
         if isinstance(node, Predicate):
             if node.greater == positive:
