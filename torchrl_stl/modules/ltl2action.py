@@ -5,6 +5,8 @@ Gaussian policy head and a value head (the original's layer sizes).
 * formula: :class:`~torchrl_stl.modules.ltl_encoder.LTLGraphEncoder` (or the GRU ablation), 32;
 * actor: ``cat(64, 32) -> 64 -> 64 -> 64`` (ReLU) ``-> (mean, std)`` with mean ``2 tanh(.)`` and
   std ``softplus(.) + 1e-3``, an independent Normal per action dim (the env clips to [-1, 1]);
+  with ``max_std`` the std is ``1e-3 + (max_std - 1e-3) sigmoid(.)`` instead (bounded; see
+  :class:`GaussianHead`);
 * critic: ``96 -> 64 -> 64 -> 1`` (tanh).
 """
 
@@ -50,10 +52,21 @@ class LTL2ActionTrunk(nn.Module):
 
 
 class GaussianHead(nn.Module):
-    """``x -> (loc, scale)``: an MLP, then mean ``2 tanh`` and std ``softplus + 1e-3``."""
+    """``x -> (loc, scale)``: an MLP, then mean ``2 tanh`` and std ``softplus + 1e-3``.
 
-    def __init__(self, in_dim: int, action_dim: int, hidden=(64, 64, 64)):
+    Args:
+        in_dim, action_dim: input and action sizes.
+        hidden: the MLP's hidden widths.
+        max_std: ``None`` (the original's unbounded softplus) or an upper bound: the std is then
+            ``1e-3 + (max_std - 1e-3) * sigmoid(.)``. With actions clipped to [-1, 1] a std above
+            about 1 adds no exploration, only entropy, so an entropy bonus can grow it without end.
+    """
+
+    def __init__(self, in_dim: int, action_dim: int, hidden=(64, 64, 64), max_std: float | None = None):
         super().__init__()
+        if max_std is not None and not max_std > 1e-3:
+            raise ValueError(f"max_std must be > 1e-3 or None, got {max_std}")
+        self.max_std = max_std
         layers, d = [], in_dim
         for h in hidden:
             layers += [nn.Linear(d, h), nn.ReLU()]
@@ -63,11 +76,13 @@ class GaussianHead(nn.Module):
 
     def forward(self, x):
         mean, std = self.net(x).chunk(2, -1)
-        return 2.0 * torch.tanh(mean), nn.functional.softplus(std) + 1e-3
+        if self.max_std is None:
+            return 2.0 * torch.tanh(mean), nn.functional.softplus(std) + 1e-3
+        return 2.0 * torch.tanh(mean), 1e-3 + (self.max_std - 1e-3) * torch.sigmoid(std)
 
 
 def make_ltl2action_modules(obs_dim: int, vocab_size: int, action_spec, *, encoder: str = "rgcn",
-                            impl: str = "scatter"):
+                            impl: str = "scatter", max_std: float | None = None):
     """The TorchRL actor-critic: an ``ActorValueOperator`` over the shared trunk.
 
     Args:
@@ -75,6 +90,7 @@ def make_ltl2action_modules(obs_dim: int, vocab_size: int, action_spec, *, encod
         vocab_size: the formula vocabulary's size.
         action_spec: the env's unbatched action spec (its last dim is the action size).
         encoder, impl: see :class:`LTL2ActionTrunk`.
+        max_std: the policy's std bound (:class:`GaussianHead`; ``None``: unbounded, the original).
 
     Returns:
         ``(actor_value, actor, critic)``: the operator, its policy (a ``ProbabilisticActor`` writing
@@ -94,7 +110,7 @@ def make_ltl2action_modules(obs_dim: int, vocab_size: int, action_spec, *, encod
     act_dim = action_spec.shape[-1]
     trunk = LTL2ActionTrunk(obs_dim, vocab_size, encoder=encoder, impl=impl)
     common = TensorDictModule(trunk, in_keys=list(LTL_IN_KEYS), out_keys=["ltl2action_hidden"])
-    head = TensorDictModule(GaussianHead(trunk.out_dim, act_dim), in_keys=["ltl2action_hidden"],
+    head = TensorDictModule(GaussianHead(trunk.out_dim, act_dim, max_std=max_std), in_keys=["ltl2action_hidden"],
                             out_keys=["loc", "scale"])
     actor = ProbabilisticActor(head, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
                                return_log_prob=True, spec=action_spec, safe=False)

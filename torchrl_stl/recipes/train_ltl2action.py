@@ -58,6 +58,8 @@ class LTL2ActionConfig:
         critic_coeff: value loss weight (0.5).
         max_grad_norm: gradient clipping (0.5).
         normalize_advantage: normalise advantages per minibatch (the original: no).
+        max_std: upper bound of the policy's std (``None``: the original's unbounded softplus; see
+            :class:`~torchrl_stl.modules.ltl2action.GaussianHead`).
         encoder: ``"rgcn"`` (the original's default) or ``"gru"`` (the ablation).
         impl: the RGCN implementation (``"scatter"`` or ``"dense"``; same function).
         max_nodes: padding length of the formula trees.
@@ -87,6 +89,7 @@ class LTL2ActionConfig:
     critic_coeff: float = 0.5
     max_grad_norm: float = 0.5
     normalize_advantage: bool = False
+    max_std: float | None = None
     encoder: str = "rgcn"
     impl: str = "scatter"
     max_nodes: int = 32
@@ -208,7 +211,8 @@ def _build(meta: dict):
 
     vocab = LTLVocabulary(meta["props"], max_props=meta["max_props"])
     spec = Bounded(-1.0, 1.0, shape=(meta["action_dim"],))
-    av, _, _ = make_ltl2action_modules(meta["obs_dim"], vocab.size, spec, encoder=meta["encoder"], impl=meta["impl"])
+    av, _, _ = make_ltl2action_modules(meta["obs_dim"], vocab.size, spec, encoder=meta["encoder"], impl=meta["impl"],
+                                    max_std=meta.get("max_std"))
     return av
 
 
@@ -251,6 +255,12 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
     return LTL2ActionPolicy(av, ck["meta"], manifest)
 
 
+# Fields a resumed run must keep (the rest, such as total_frames or eval_every, may change).
+_RESUME_FIXED = ("num_envs", "rollout", "max_steps", "gamma", "lmbda", "lr", "epochs", "minibatch", "clip",
+                 "entropy", "critic_coeff", "max_grad_norm", "normalize_advantage", "max_std", "encoder",
+                 "max_nodes", "max_props", "seed", "sampler", "env")
+
+
 class _Run:
     """The state of one training run: env, networks, optimiser, counters, and how they are saved."""
 
@@ -264,9 +274,10 @@ class _Run:
         self.low = low
         self.meta = {"props": list(low.colors), "max_props": cfg.max_props, "max_nodes": cfg.max_nodes,
                      "obs_dim": low.obs_dim, "action_dim": low.action_spec.shape[-1], "encoder": cfg.encoder,
-                     "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler}
+                     "impl": cfg.impl, "env": dict(cfg.env), "sampler": cfg.sampler, "max_std": cfg.max_std}
         self.av, self.actor, self.critic = make_ltl2action_modules(
-            low.obs_dim, self.transform.vocab.size, low.action_spec_unbatched, encoder=cfg.encoder, impl=cfg.impl)
+            low.obs_dim, self.transform.vocab.size, low.action_spec_unbatched, encoder=cfg.encoder, impl=cfg.impl,
+            max_std=cfg.max_std)
         self.optim = torch.optim.Adam(self.av.parameters(), lr=cfg.lr)
         self.frames_per_batch = cfg.num_envs * cfg.rollout
         self.n_batches = max(1, -(-cfg.total_frames // self.frames_per_batch))
@@ -278,6 +289,12 @@ class _Run:
             log.info("no checkpoint in %s; starting fresh", self.out)
             return
         ck = torch.load(self.ckpt, map_location="cpu", weights_only=False)
+        saved = {**dataclasses.asdict(LTL2ActionConfig()), **ck.get("config", {})}  # older files lack new fields
+        changed = sorted(k for k in _RESUME_FIXED if saved[k] != getattr(self.cfg, k))
+        if changed:
+            raise ValueError(f"{self.ckpt}: trained with other settings ("
+                             + ", ".join(f"{k}={saved[k]!r}, now {getattr(self.cfg, k)!r}" for k in changed)
+                             + "); use a new --out or the run's own config")
         self.av.load_state_dict(ck["model"])
         self.optim.load_state_dict(ck["optim"])
         self.state = ck["state"]
