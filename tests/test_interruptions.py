@@ -460,3 +460,69 @@ def test_sigkilled_runs_resume_to_the_same_results(tmp_path, uninterrupted, data
     assert p.returncode == -9 and torch.load(model / TD.CHECKPOINT, weights_only=True)["state"]["epoch"] == 4
     metrics = TD.train_dynamics(TINY, dataset, model, resume=True, progress=False, note=notes.append)
     _assert_same_model(model, trained[0], metrics, trained[1])
+
+
+# ----- train-skills (PPO): a killed run resumes bit for bit --------------------------------------------------------
+def _ppo_cfg():
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+
+    # 16 envs x 8 steps, episodes of at most 20 steps: resets (and their draws) happen inside the run
+    return SkillTrainConfig(num_envs=16, rollout=8, total_frames=6 * 128, minibatch=64, epochs=2, hidden=(16, 16),
+                            max_steps=20, eval_every=0, eval_episodes=4, eval_max_steps=20, checkpoint_every=2,
+                            threads=1, logger="csv")
+
+
+def _logs(run: Path) -> dict:
+    folder = run / "logs" / "skills" / "scalars"
+    return {p.name: p.read_text() for p in sorted(folder.glob("*.csv")) if p.name != "wall_s.csv"}
+
+
+def test_train_skills_killed_between_checkpoints_resumes_bit_identical(tmp_path, monkeypatch):
+    """Killed in batch 6 (checkpoint at batch 4, batch 5 already logged): the resumed run's weights,
+    history and logs equal the uninterrupted run's; the rows batch 5 wrote before the kill are trimmed."""
+    from torchrl_stl.recipes import train_skills as TS
+
+    whole = TS.train_skills(_ppo_cfg(), tmp_path / "whole", progress=False)
+    real, calls = TS.ppo_epochs, {"n": 0}
+
+    def killing(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 6:
+            raise Killed
+        return real(*a, **k)
+
+    monkeypatch.setattr(TS, "ppo_epochs", killing)
+    with pytest.raises(Killed):
+        TS.train_skills(_ppo_cfg(), tmp_path / "killed", progress=False)
+    (tmp_path / "killed" / LOCK_NAME).unlink(missing_ok=True)  # a SIGKILL would leave a stale lock
+    ck = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)
+    assert ck["state"]["batch"] == 4
+    assert "640.0" in (tmp_path / "killed" / "logs" / "skills" / "scalars" / "frames.csv").read_text()  # batch 5
+    monkeypatch.setattr(TS, "ppo_epochs", real)
+    resumed = TS.train_skills(_ppo_cfg(), tmp_path / "killed", resume=True, progress=False)
+
+    def drop_time(row):
+        return {k: v for k, v in row.items() if k != "wall_s"}
+
+    assert drop_time(resumed) == drop_time(whole)
+    a = torch.load(tmp_path / "whole" / "skills" / "skills.pt", weights_only=False)
+    b = torch.load(tmp_path / "killed" / "skills" / "skills.pt", weights_only=False)
+    sa, sb = a["state_dict"], b["state_dict"]
+    assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert _logs(tmp_path / "killed") == _logs(tmp_path / "whole")
+
+
+def test_trim_logs_keeps_rows_up_to_the_step(tmp_path):
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+    from torchrl_stl.recipes.training import SkillTrainingRun
+
+    run = SkillTrainingRun(tmp_path, SkillTrainConfig(logger="csv"), None, parts={}, generators={}, state={},
+                           recipe="r", command="c")
+    folder = tmp_path / "logs" / "skills" / "scalars"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "loss.csv").write_text("128,0.5\n256,0.4\n384,0.3\n")
+    (folder / "odd.csv").write_text("step,value\n128,1.0\n")
+    assert run.trim_logs(256) == 1
+    assert (folder / "loss.csv").read_text() == "128,0.5\n256,0.4\n"
+    assert (folder / "odd.csv").read_text() == "step,value\n128,1.0\n"
+    assert run.trim_logs(0) == 3

@@ -168,17 +168,22 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
                            state={"batch": 0, "frames": 0, "wall_s": 0.0, "history": []},
                            recipe=RECIPE, command="torchrl-stl train-skills",
                            eval_kwargs={"max_steps": cfg.eval_max_steps, "avoid_prob": cfg.avoid_prob})
+    done_batches = ck["state"]["batch"] if ck is not None else 0
+    collector = None
+    if n_batches > done_batches:
+        # built before the RNGs are restored: its first reset draws from them, as in the uninterrupted run
+        collector = Collector(env, actor, frames_per_batch=frames_per_batch,
+                              total_frames=(n_batches - done_batches) * frames_per_batch,
+                              auto_register_policy_transforms=False)
+        run.parts["carrier"] = _Carrier(collector)
     run.resume(ck)
     state = run.state
-    if n_batches - state["batch"] <= 0:  # nothing left to train (e.g. resumed with a smaller budget): finalise
+    if collector is None:  # nothing left to train (e.g. resumed with a smaller budget): finalise
         metrics = run.evaluate(10_000 + state["batch"])
         state["stopped"] = state.get("stopped") or run.budget_reached()
         run.save(state["stopped"], metrics=metrics, frames=state["frames"], batches=state["batch"])
         return {**metrics, "frames": state["frames"], "wall_s": state["wall_s"]}
     state.pop("stopped", None)  # a larger budget continues a finished run
-    collector = Collector(env, actor, frames_per_batch=frames_per_batch,
-                          total_frames=(n_batches - state["batch"]) * frames_per_batch,
-                          auto_register_policy_transforms=False)
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
     loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
                           critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
@@ -217,6 +222,29 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
     bar.close()
     collector.shutdown()
     return state["history"][-1]
+
+
+class _Carrier:
+    """The collector's running env state (ZoneEnv keeps all of it in the tensordict) as a checkpoint
+    part, so that a resumed run continues every episode where it was, bit for bit. A checkpoint
+    without it (an older run) resumes from the collector's fresh reset."""
+
+    optional = True
+
+    def __init__(self, collector):
+        self.collector = collector
+
+    def state_dict(self) -> dict:
+        return {"carrier": self.collector._carrier.clone()}
+
+    def load_state_dict(self, sd: dict) -> None:
+        saved = sd.get("carrier")
+        if saved is not None:
+            carrier = self.collector._carrier
+            if saved.batch_size != carrier.batch_size:
+                raise ValueError(f"the checkpoint's env batch {tuple(saved.batch_size)} is not this run's "
+                                 f"{tuple(carrier.batch_size)}")
+            carrier.update(saved)
 
 
 def ppo_epochs(flat, loss_fn, optim, params, cfg: SkillTrainConfig):

@@ -45,7 +45,8 @@ class SkillTrainingRun:
             ``logger``, ``early_stop_success``, ``eval_episodes``, ``env``, ``env_name`` fields are read.
         lib: the :class:`~torchrl_stl.modules.SkillLibrary` being trained.
         parts: the stateful pieces to checkpoint, by name (anything with ``state_dict`` /
-            ``load_state_dict``: the library, optimisers, a replay store).
+            ``load_state_dict``: the library, optimisers, a replay store). A part with
+            ``optional = True`` may be missing from a checkpoint (it then keeps its state).
         generators: ``torch.Generator`` s to checkpoint, by name (the global torch RNG is always kept).
         state: the loop's counters and history (``frames``, ``wall_s``, ``history``, ...), replaced
             by the checkpoint's on resume.
@@ -72,6 +73,8 @@ class SkillTrainingRun:
         if ck is not None:
             try:
                 for name, part in self.parts.items():
+                    if name not in ck["parts"] and getattr(part, "optional", False):
+                        continue  # a part older checkpoints lack (e.g. the collector's env state)
                     part.load_state_dict(ck["parts"][name])
                 self.state = ck["state"]
                 torch.set_rng_state(ck["rng"]["torch"])
@@ -82,9 +85,28 @@ class SkillTrainingRun:
                 raise SkillCheckpointError(f"--resume: {self.ckpt_path} does not fit this run ({type(e).__name__}: "
                                            f"{detail}); resume with its settings or train into another --out") from None
             log.info("resumed from %s at %d frames", self.ckpt_path, self.state["frames"])
+            self.trim_logs(self.state["frames"])
             return True
         return False
 
+
+    def trim_logs(self, step: int) -> int:
+        """Drops the CSV log rows past ``step`` (written after the checkpoint by a run that was then
+        killed), so a resumed run's logs read as one run's; returns how many rows it dropped."""
+        exp = getattr(self.logger, "experiment", None)
+        folder = Path(getattr(exp, "log_dir", "")) / "scalars"
+        if self.logger is None or not folder.is_dir():
+            return 0
+        dropped = 0
+        for path in sorted(folder.glob("*.csv")):
+            lines = path.read_text().splitlines()
+            keep = [ln for ln in lines if not _step_of(ln) > step]
+            if len(keep) != len(lines):
+                dropped += len(lines) - len(keep)
+                path.write_text("".join(ln + "\n" for ln in keep))
+        if dropped:
+            log.info("dropped %d log rows written after the checkpoint", dropped)
+        return dropped
 
     def start_clock(self) -> None:
         """Counts ``state["wall_s"]`` on from the checkpoint's."""
@@ -153,6 +175,14 @@ class SkillTrainingRun:
 
     def budget_reached(self) -> str:
         return f"budget of {self.cfg.total_frames} frames reached"
+
+
+def _step_of(line: str) -> float:
+    """The step of a CSV log row ``step,value`` (``-inf`` for anything else, which is kept)."""
+    try:
+        return float(line.split(",", 1)[0])
+    except ValueError:
+        return float("-inf")
 
 
 ALGO_OF_RECIPE = {"torchrl_stl.recipes.train_skills": "ppo", "torchrl_stl.recipes.train_skills_her": "her"}
