@@ -48,10 +48,10 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
-from tqdm.auto import tqdm
 
 from ..envs.registry import spec_of
 from ..modules.options import OptionSet
+from ..progress import progress_bar
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
 from .runlock import RunLock
 
@@ -507,7 +507,7 @@ def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, 
     n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
     one_simulator = spec_of(skills).one_simulator
     t0, wall0 = time.perf_counter(), prog["wall_s"]
-    bar = tqdm(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
+    bar = progress_bar(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
                disable=not progress)
     env, added = None, 0
     try:

@@ -20,7 +20,6 @@ from typing import Sequence
 
 import torch
 from torchrl.modules.planners import MPCPlannerBase
-from tqdm.auto import tqdm
 
 from ..envs import VFSWorldModelEnv
 from ..envs.registry import spec_of
@@ -29,6 +28,7 @@ from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustnes
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import call_factory, name_of
+from ..progress import progress_bar
 from ..stl import parse
 from ..tasks import ROLES, RoleSTLObjective, make_task
 from .common import check_output_path
@@ -322,7 +322,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     cfg, skills = run.cfg, run.skills
     g = torch.Generator().manual_seed(cfg.seed)
     per, times, evals, kept = [], [], 0, []
-    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
+    bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
                unit="episode", disable=not progress)
     t_start = time.perf_counter()
     for b0 in range(0, cfg.episodes, cfg.batch):

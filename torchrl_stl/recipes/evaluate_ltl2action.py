@@ -85,9 +85,9 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         95% intervals, and ``per_episode`` records.
     """
     from torchrl.envs.utils import ExplorationType
-    from tqdm.auto import tqdm
 
     from ..envs.registry import env_defaults
+    from ..progress import progress_bar
     from ..tasks import ROLES, make_task
     from .common import check_output_path
     from .evaluate import save_trajectories
@@ -111,7 +111,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     steps = horizon * tau
     per, kept = [], {"robot_pos": [], "zone_pos": [], "roles": []}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    bar = tqdm(total=cfg.episodes, desc=f"{cfg.task} ltl2action", unit="episode", disable=not progress)
+    bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} ltl2action", unit="episode", disable=not progress)
     t_start = time.perf_counter()
     for b0 in range(0, cfg.episodes, batch):
         B = min(batch, cfg.episodes - b0)

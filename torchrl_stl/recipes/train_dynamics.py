@@ -22,11 +22,11 @@ from typing import Callable
 
 import torch
 from tensordict import TensorDict
-from tqdm.auto import tqdm
 
 from ..assets import default_dynamics_path
 from ..modules.dynamics import VFSDynamics
 from ..modules.options import OptionSet
+from ..progress import progress_bar
 from .collect import CollectConfig, collect, load_dataset
 from .runlock import RunLock
 
@@ -190,7 +190,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         torch.manual_seed(cfg.seed)
         t = _Training(cfg, eps, meta, out)
         t.resume_or_start(resume, note)
-        bar = tqdm(total=cfg.max_epochs, initial=min(t.state["epoch"], cfg.max_epochs), desc="dynamics",
+        bar = progress_bar(total=cfg.max_epochs, initial=min(t.state["epoch"], cfg.max_epochs), desc="dynamics",
                    unit="epoch", disable=not progress)
         t0, wall0 = time.perf_counter(), t.state["wall_s"]
         paused = False

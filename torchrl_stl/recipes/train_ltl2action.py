@@ -360,8 +360,8 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     from torchrl.collectors import Collector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
-    from tqdm.auto import tqdm
 
+    from ..progress import progress_bar
     from .runlock import RunLock
     from .train_skills import ppo_epochs
 
@@ -391,7 +391,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
         loss_fn = ClipPPOLoss(run.actor, run.av.get_value_head(), clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
                               critic_coeff=cfg.critic_coeff, loss_critic_type="l2",
                               normalize_advantage=cfg.normalize_advantage, clip_value=True)
-        bar = tqdm(total=run.n_batches, initial=st["batch"], desc="ltl2action", unit="batch", disable=not progress,
+        bar = progress_bar(total=run.n_batches, initial=st["batch"], desc="ltl2action", unit="batch", disable=not progress,
                    dynamic_ncols=True, mininterval=10)
         t_start = time.perf_counter() - st["wall_s"]
         for data in collector:

@@ -19,10 +19,10 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
-from tqdm.auto import tqdm
 
 from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
+from ..progress import progress_bar
 from .common import config_from_json
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
@@ -187,7 +187,7 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
     loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
                           critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
-    bar = tqdm(total=n_batches, initial=state["batch"], desc="skills", unit="batch", disable=not progress,
+    bar = progress_bar(total=n_batches, initial=state["batch"], desc="skills", unit="batch", disable=not progress,
                dynamic_ncols=True)
     run.start_clock()
     for data in collector:

@@ -26,13 +26,13 @@ from pathlib import Path
 from typing import Callable
 
 import torch
-from tqdm.auto import tqdm
 
 from ..data import EpisodeStore
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS
 from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
 from ..objectives.td3 import GoalTD3
+from ..progress import progress_bar
 from .common import config_from_json
 from .training import SkillTrainingRun, run_folder
 
@@ -176,7 +176,7 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
     if run.resume(ck):
         env.set_seed(cfg.seed + 7919 * run.state["episodes"])
     state = run.state
-    bar = tqdm(total=cfg.total_frames, initial=state["frames"], desc="push skill", unit="step", disable=not progress,
+    bar = progress_bar(total=cfg.total_frames, initial=state["frames"], desc="push skill", unit="step", disable=not progress,
                dynamic_ncols=True, smoothing=0.05)
     run.start_clock()
     next_ckpt = (state["frames"] // cfg.checkpoint_every + 1) * cfg.checkpoint_every
