@@ -158,3 +158,20 @@ def test_exhaustive_planner_closed_loop_and_limits():
         assert plan.robustness[b].item() == pytest.approx(best, abs=1e-6)
     with pytest.raises(PlanningError, match="sequences"):
         ExhaustivePlanner(VFSWorldModelEnv(model), obj, horizon=5, max_sequences=100)
+
+
+def test_auto_dtype_resolves_to_a_concrete_one_and_is_recorded(monkeypatch):
+    from torchrl_stl.modules.planners import precision as P
+
+    P.fastest_dtype.cache_clear()
+    times = {None: 1.0, torch.bfloat16: 0.5}
+    monkeypatch.setattr(P, "_time_matmul", lambda dtype, device, **k: times[dtype])
+    assert P.resolve_dtype("auto") == "bfloat16"  # 2x faster
+    P.fastest_dtype.cache_clear()
+    times[torch.bfloat16] = 0.9  # only 1.1x: not worth bfloat16's rounding
+    assert P.resolve_dtype("auto") == "float32"
+    assert P.resolve_dtype("bfloat16") == "bfloat16" and P.torch_dtype("bfloat16") is torch.bfloat16
+    assert P.torch_dtype("float32") is None
+    with pytest.raises(ValueError, match="dtype must be one of"):
+        P.resolve_dtype("float16")
+    P.fastest_dtype.cache_clear()

@@ -8,6 +8,7 @@ import torch
 
 from ..errors import UserError
 from ..modules.planners import PlanningError
+from ..modules.planners.precision import DTYPES
 from ..recipes.common import check_output_path, write_json
 from ..recipes.demo import DemoConfig, run_demo
 from ..recipes.evaluate import (
@@ -25,6 +26,9 @@ from ..stl import STLSyntaxError
 from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, count, number
 
 __all__ = ["PARSERS"]
+
+DTYPE_HELP = ("model inference: auto (default; bfloat16 where it measures >= 1.25x faster here, else float32; "
+              "the JSON records which), float32 or bfloat16")
 
 
 def add_planning_arguments(p, *, baseline: bool) -> None:
@@ -55,7 +59,7 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
                    help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
-    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=list(DTYPES), help=DTYPE_HELP)
     p.add_argument("--skills", help="skills folder (--planner ltl2action: the policy folder, default the shipped one)")
     p.add_argument("--ltl-progression", choices=["on", "off"], default="on",
                    help="--planner ltl2action: progress the formula the policy sees (on) or keep the initial one (off)")
@@ -113,7 +117,7 @@ def add_plan(sub, name: str, help_text: str) -> None:
     p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
     add_planning_arguments(p, baseline=False)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dtype", default=PlanConfig.dtype, choices=["float32", "bfloat16"])
+    p.add_argument("--dtype", default=PlanConfig.dtype, choices=list(DTYPES), help=DTYPE_HELP)
     p.add_argument("--skills")
     p.add_argument("--dynamics")
     p.add_argument("--plot", help="write a Fig. 4 style picture here")

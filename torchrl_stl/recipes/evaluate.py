@@ -26,6 +26,7 @@ from ..envs.registry import spec_of
 from ..execute import run_episodes
 from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
+from ..modules.planners.precision import resolve_dtype, torch_dtype
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import call_factory, name_of
 from ..progress import progress_bar
@@ -61,7 +62,7 @@ class PlanningOptions:
     sticky: float | None = None
     paper: bool = False
     seed: int = 0
-    dtype: str = "bfloat16"
+    dtype: str = "auto"
     metric_radius: float | None = None
     on_reach: str | None = None
     env: str | None = None
@@ -109,7 +110,9 @@ class EvaluateConfig(PlanningOptions):
         on_reach: SkillEnv ``on_reach`` (``None``: the env's; ManiSkill holds the cube in the disc).
         env: whose shipped assets to use when ``skills`` / ``dynamics`` are not given (``None``: zones);
             with ``skills``, the env they must have been trained for (``None``: theirs).
-        dtype: ``float32`` or ``bfloat16`` model inference.
+        dtype: ``float32`` or ``bfloat16`` model inference, or ``auto`` (the faster of the two on
+            this machine, measured once: :mod:`~torchrl_stl.modules.planners.precision`; results record
+            the one used).
         chunk_rows: rows (episodes x candidates) rolled out at once.
         skills, dynamics: asset folders (default: the shipped ones).
         trajectories: write the physical traces here (``torch.save``, keys :data:`TRAJECTORY_KEYS`);
@@ -266,6 +269,7 @@ def resolve_planner(cfg, planner=None):
     Returns:
         ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
     """
+    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype))  # "auto": the faster one here, recorded
     if planner is None or isinstance(planner, str):
         cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
         if cfg.planner != "vfs" or not isinstance(cfg, EvaluateConfig):
@@ -385,9 +389,9 @@ class _Evaluation:
         if self.ready is not None:
             self.ready.set_objective(objective, choices=choices)
             return self.ready
-        dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
         return make_planner(self.factory, VFSWorldModelEnv(self.dynamics), objective, candidates=cfg.candidates,
-                            horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0, dtype=dtype,
+                            horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0,
+                            dtype=torch_dtype(cfg.dtype),
                             switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
                             chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)
 

@@ -21,6 +21,7 @@ from ..envs.registry import env_spec, spec_of
 from ..execute import run_episodes
 from ..metrics import inside_zones, physical_robustness
 from ..modules.planners import STLObjective
+from ..modules.planners.precision import torch_dtype
 from ..stl import parse
 from ..viz import COLOR_HEX, plot_zones
 from .common import check_output_path
@@ -74,14 +75,14 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "on_reach"))
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
-    dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.dtype]
     choices = option_choices(options, avoid_mode, phi)
     if ready is not None:
         ready.set_objective(objective, choices=choices)
         episode_planner = ready
     else:
         episode_planner = make_planner(factory, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
-                                       horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed, dtype=dtype,
+                                       horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed,
+                                       dtype=torch_dtype(cfg.dtype),
                                        switch_penalty=cfg.switch_penalty, sticky=cfg.sticky, choices=choices,
                                        batch=1)
     senv = skill_env if skill_env is not None else make_skill_env(
@@ -108,7 +109,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
-        "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations,
+        "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations, "dtype": cfg.dtype,
         "env": spec_of(skills).name, "horizon": cfg.horizon, "tau": cfg.tau,
         "metric_radius": cfg.metric_radius, "rendered": rendered,
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
