@@ -183,7 +183,9 @@ class SkillEnv(EnvBase):
         "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
         obs = low["observation"]
         action = self.skills.act(obs, goal, avoid if self._policy_avoids else None)
-        if self.shield is not None:
+        # the shield and the brake are computed only where some env needs them (a plan's step at
+        # batch 1 mostly needs neither): same actions, a third less work per low-level step
+        if self.shield is not None and bool((avoid > 0.5).any()):
             v = self.skills.values(obs)
             threat = torch.where(avoid > 0.5, v, torch.full_like(v, -1.0))
             v_goal = (v * goal).sum(-1)
@@ -201,14 +203,16 @@ class SkillEnv(EnvBase):
                                               (escape["steps"] - 1).clamp(min=0))
                 escape["colour"] = worst
                 unsafe = unsafe | keep
-            if getattr(self.env, "retreat_action", None) is not None:
-                retreat = self.env.retreat_action(low, worst)
-            else:
-                retreat = -self.skills.act(obs, worst)
-            action = torch.where(unsafe[..., None], retreat, action)
+            if bool(unsafe.any()):
+                if getattr(self.env, "retreat_action", None) is not None:
+                    retreat = self.env.retreat_action(low, worst)
+                else:
+                    retreat = -self.skills.act(obs, worst)
+                action = torch.where(unsafe[..., None], retreat, action)
         if self.on_reach == "hold":
             at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)
-            action = torch.where(at_goal, self.env.brake_action(low), action)
+            if bool(at_goal.any()):
+                action = torch.where(at_goal, self.env.brake_action(low), action)
         return action
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
