@@ -1,6 +1,7 @@
 """VFSDynamics, its training recipe, and VFSWorldModelEnv."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -168,3 +169,39 @@ def test_collect_reloads_extends_and_samples(tmp_path):
     assert sample["vfs"].shape == (16, 4) and sample["action"].sum(-1).eq(1).all()
     with pytest.raises(ValueError, match="horizon"):
         collect(CollectConfig(transitions=8, horizon=2, num_envs=4, tau=5), tmp_path / "d", progress=False)
+
+
+def test_evaluate_dynamics_takes_the_model_of_the_skills_env(monkeypatch, capsys):
+    """--skills of ManiSkill without --model: the shipped ManiSkill model, checked against them
+    (before, the ZoneEnv model was taken and failed on the skill count); skills of another env
+    than --env: one line."""
+    from torchrl_stl.assets import default_dynamics_path, default_skills_path
+    from torchrl_stl.cli import main
+    from torchrl_stl.recipes import train_dynamics as TD
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_collect(cfg, out, **kw):
+        seen["cfg"] = cfg
+        raise Stop
+
+    real_load = TD.load_dynamics
+
+    def spy_load(path=None, **kw):
+        model = real_load(path, **kw)
+        seen["model"] = Path(model.manifest_path).parent
+        return model
+
+    monkeypatch.setattr(TD, "collect", fake_collect)
+    monkeypatch.setattr(TD, "load_dynamics", spy_load)
+    ms = default_skills_path("maniskill")
+    with pytest.raises(Stop):
+        TD.evaluate_dynamics_on_fresh_episodes(skills=str(ms), episodes=2, horizon=2)
+    assert seen["model"].resolve() == default_dynamics_path("maniskill").resolve()
+    assert seen["cfg"].env == "maniskill" and seen["cfg"].skills == str(ms)
+    code = main(["evaluate-dynamics", "--skills", str(ms), "--env", "zones", "--episodes", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "trained for --env maniskill" in err[0], err

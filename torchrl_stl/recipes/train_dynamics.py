@@ -23,11 +23,12 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 
-from ..assets import default_dynamics_path
+from ..envs.registry import spec_of
 from ..modules.dynamics import VFSDynamics
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from .collect import CollectConfig, collect, load_dataset
+from .loading import load_dynamics, load_skills
 from .runlock import RunLock
 
 __all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT",
@@ -358,8 +359,9 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
     """``torchrl-stl evaluate-dynamics``: :func:`evaluate_dynamics` on freshly collected episodes.
 
     Args:
-        model: the dynamics folder (``None``: the shipped asset of ``env``).
-        env: whose shipped assets to use (``None``: zones); with ``skills``, their env.
+        model: the dynamics folder (``None``: the shipped asset of the skills' env).
+        env: whose shipped assets to use (``None``: zones, or with ``skills`` their env; an error if
+            ``skills`` were trained for another).
         data: a dataset folder whose episodes fit the mean-change baseline (``None``: as many more
             fresh episodes).
         episodes: fresh held-out episodes to collect and score (with the model's ``tau``).
@@ -374,7 +376,9 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
     Raises:
         DynamicsCheckpointError, FileNotFoundError, ValueError: a bad model or dataset.
     """
-    model = VFSDynamics.load(model or default_dynamics_path(env or "zones"))
+    lib = load_skills(skills, env=env)  # skills of another env than --env: an error
+    model = load_dynamics(model, skills=lib)  # default: the shipped model of the skills' env, checked against them
+    env = spec_of(lib).name
     data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
     if data:
         _, fit_eps, _ = load_dataset(data)
