@@ -30,6 +30,7 @@ from ..modules.planners.precision import resolve_dtype, torch_dtype
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import call_factory, name_of
 from ..progress import progress_bar
+from ..results import EpisodeRecord, EvaluationResult
 from ..stl import parse
 from ..tasks import ROLES, RoleSTLObjective, make_task
 from .common import check_output_path
@@ -291,7 +292,7 @@ def _reference_for(template, assign, horizon, k, level):
 
 
 def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, skill_env=None,
-             progress: bool = True) -> dict:
+             progress: bool = True) -> EvaluationResult:
     """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``).
 
     With only ``cfg`` this is ``torchrl-stl evaluate``; the keywords swap in objects. Given the
@@ -437,7 +438,8 @@ def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[
              "skills": [run.options.label(s) for s in ep.skills[i].tolist()]} for i in range(B)], roles
 
 
-def _summary(run: _Evaluation, per: list[dict], *, times: list[float], evaluations: int, wall: float) -> dict:
+def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], evaluations: int,
+             wall: float) -> EvaluationResult:
     """The evaluation's summary (what ``--json`` writes) from the per-episode records."""
     cfg, n = run.cfg, len(per)
     succ = sum(p["success"] for p in per)
@@ -449,7 +451,7 @@ def _summary(run: _Evaluation, per: list[dict], *, times: list[float], evaluatio
     n_ok = int(task_ok.sum())
     predicted_rho = [p["predicted_robustness"] for p in per]
     realised_rho = [p["realised_robustness"] for p in per]
-    return {
+    return EvaluationResult(**{
         "env": spec_of(run.skills).name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "avoid": cfg.avoid, "shield": cfg.shield, "paper": cfg.paper, "switch_penalty": cfg.switch_penalty,
@@ -467,4 +469,4 @@ def _summary(run: _Evaluation, per: list[dict], *, times: list[float], evaluatio
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
         "evaluations_per_episode": evaluations / n, "wall_s": wall,
         "config": dataclasses.asdict(cfg), "per_episode": per,
-    }
+    })

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from ..envs.registry import env_spec, spec_of
+from ..results import SkillEvaluation
 
 __all__ = ["evaluate_skills", "wilson_interval"]
 
@@ -34,7 +35,7 @@ def evaluate_skills(
     batch: int = 4096,
     env_name: str | None = None,
     avoid_prob: float = 0.0,
-) -> dict:
+) -> SkillEvaluation:
     """Runs each skill's deterministic policy from ``episodes`` random layouts.
 
     An episode succeeds when the robot enters a zone of the skill's colour within ``max_steps``

@@ -22,6 +22,7 @@ from ..execute import run_episodes
 from ..metrics import inside_zones, physical_robustness
 from ..modules.planners import STLObjective
 from ..modules.planners.precision import torch_dtype
+from ..results import PlanResult
 from ..stl import parse
 from ..viz import COLOR_HEX, plot_zones
 from .common import check_output_path
@@ -42,7 +43,7 @@ class PlanConfig(PlanningOptions):
     render: str | None = None  # ManiSkill: write the final camera frame here (PNG)
 
 
-def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> dict:
+def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> PlanResult:
     """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch).
 
     With only ``cfg`` this is ``torchrl-stl plan``; the keywords swap in objects, as in

@@ -1,0 +1,142 @@
+"""The typed results of the recipes: what ``evaluate``, ``plan`` and ``evaluate-skills`` return, and
+what their ``--json`` files hold.
+
+They are :class:`~typing.TypedDict` s: plain dicts at run time (``json.dumps`` works, the files load
+back as the same structure), with every key and its type declared here, so an editor completes them
+and a type checker catches a misspelt key. ``[lo, hi]`` pairs are 95% intervals (Wilson for rates,
+normal for means).
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypedDict
+
+__all__ = ["EpisodeRecord", "EvaluationResult", "PlanResult", "Confusion", "SkillRecord", "SkillEvaluation"]
+
+
+class Confusion(TypedDict):
+    """Predicted verdict (robustness > 0) against ground-truth task success, in episodes."""
+
+    satisfied_success: int
+    satisfied_failure: int
+    violated_success: int
+    violated_failure: int
+
+
+class EpisodeRecord(TypedDict):
+    """One evaluated episode."""
+
+    colors: dict[str, str]
+    """The colour bound to each role ``i``, ``j``, ``k``."""
+    success: bool
+    """SR: the reach zones entered in order (avoid contacts allowed)."""
+    strict_success: bool
+    """SR with no low-level step inside an avoid zone."""
+    noc: int
+    """Low-level steps inside avoid zones."""
+    realised_robustness: float
+    """The formula's robustness on the realised VFS trajectory."""
+    predicted_robustness: float
+    """The planner's predicted robustness of the plan it executed first."""
+    task_success: bool
+    """Ground truth: the formula on the physical trace (reach = inside, avoid = outside, bounds x tau)."""
+    physical_robustness: float
+    """That formula's robustness (metres for ZoneEnv; positive: success)."""
+    skills: list[str]
+    """The executed options, one label per high-level step."""
+
+
+class EvaluationResult(TypedDict):
+    """What :func:`~torchrl_stl.recipes.evaluate.evaluate` returns (``evaluate --json``)."""
+
+    env: str
+    task: str
+    formula: str
+    planner: str
+    closed_loop: bool
+    avoid: str | None
+    shield: float | None
+    paper: bool
+    switch_penalty: float | None
+    episodes: int
+    success_rate: float
+    success_rate_ci95: list[float]
+    strict_success_rate: float
+    strict_success_rate_ci95: list[float]
+    noc_mean: float
+    noc_ci95: list[float]
+    realised_robustness_mean: float
+    predicted_robustness_mean: float
+    realised_satisfaction_rate: float
+    task_success_rate: float
+    task_success_rate_ci95: list[float]
+    task_success_radius: float
+    verdict_agreement: float
+    """Share of episodes whose predicted verdict equals the task success."""
+    verdict_confusion: Confusion
+    realised_verdict_agreement: float
+    realised_verdict_confusion: Confusion
+    planning_time_s_per_episode: float
+    planning_calls: int
+    evaluations_per_episode: float
+    wall_s: float
+    config: dict[str, Any]
+    """The resolved :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (every default filled in)."""
+    per_episode: list[EpisodeRecord]
+
+
+class PlanResult(TypedDict):
+    """What :func:`~torchrl_stl.recipes.plan.plan_and_run` returns. ``plan --json`` writes the
+    JSON-able keys (all but ``episode`` and ``skill_names``)."""
+
+    formula: str
+    planner: str
+    closed_loop: bool
+    seed: int
+    plan: list[str]
+    avoid: str | None
+    shield: float | None
+    paper: bool
+    needed_steps: int
+    predicted_robustness: float
+    realised_robustness: float
+    satisfied: bool
+    """The formula holds on the realised VFS trajectory."""
+    physical_robustness: float
+    task_success: bool
+    """Ground truth: the formula holds on the physical trace."""
+    first_visit_step: dict[str, int | None]
+    steps_inside: dict[str, int]
+    planning_time_s: float
+    evaluations: int
+    dtype: str
+    env: str
+    horizon: int
+    tau: int
+    metric_radius: float
+    rendered: str | None
+    episode: Any
+    """The :class:`~torchrl_stl.execute.EpisodeResult` (tensors: VFS, trace, options)."""
+    skill_names: tuple[str, ...]
+    goals: list[str]
+
+
+class SkillRecord(TypedDict):
+    """One skill's deterministic evaluation (:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills`)."""
+
+    success_rate: float
+    ci95: list[float]
+    mean_steps: float | None
+    """Low-level steps to reach, over the successful episodes."""
+    episodes: int
+    violation_rate: float
+    """Share of episodes that entered an avoid zone (0 without avoid sets)."""
+
+
+class SkillEvaluation(TypedDict):
+    """What :func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` returns."""
+
+    skills: dict[str, SkillRecord]
+    max_steps: int
+    seed: int
+    avoid_prob: float
