@@ -15,23 +15,31 @@ from .errors import UserError, one_line
 __all__ = ["read_json_object", "load_torch_file"]
 
 
-def read_json_object(path: str | Path, error: type[UserError] = UserError, *, what: str = "manifest") -> dict:
+def read_json_object(path: str | Path, error: type[UserError] = UserError, *, what: str = "manifest",
+                     label: str | None = None) -> dict:
     """The JSON object in ``path``.
+
+    Args:
+        path: the file.
+        error: the exception class raised.
+        what: what the file should be (in the messages: "not a {what}").
+        label: how the messages name the file (default: its path; e.g. ``"--config PATH"``).
 
     Raises:
         error: the file cannot be read, is not valid JSON (or not UTF-8), or holds no JSON object.
     """
     p = Path(path)
+    name = one_line(label if label is not None else p)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
-        raise error(f"{one_line(p)}: not a {what} (not UTF-8 text)") from None
+        raise error(f"{name}: not a {what} (not UTF-8 text)") from None
     except json.JSONDecodeError as e:
-        raise error(f"{one_line(p)}: not valid JSON ({e}); the {what} is corrupt") from None
+        raise error(f"{name}: not valid JSON ({e}); the {what} is corrupt") from None
     except OSError as e:
-        raise error(f"{one_line(p)}: cannot read the {what} ({one_line(e.strerror or e)})") from None
+        raise error(f"{name}: cannot read the {what} ({one_line(e.strerror or e)})") from None
     if not isinstance(data, dict):
-        raise error(f"{one_line(p)}: not a {what} (expected a JSON object, got {type(data).__name__})")
+        raise error(f"{name}: not a {what} (expected a JSON object, got {type(data).__name__})")
     return data
 
 

@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 from ..envs.registry import ENV_NAMES
-from ..errors import UserError, one_line
+from ..errors import UserError
+from ..files import read_json_object
 from ..recipes.loading import AVOID_MODES
 
 __all__ = ["count", "number", "widths", "add_env_argument", "add_execution_arguments", "add_loop_arguments",
@@ -139,12 +140,4 @@ def read_json_config(path: str | None, what: str) -> dict:
     """The JSON object in ``--config PATH`` (``{}`` without one); ``UserError`` where it is not one."""
     if not path:
         return {}
-    try:
-        data = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as e:
-        raise UserError(f"--config {one_line(path)}: not valid JSON ({e})") from None
-    except OSError as e:
-        raise UserError(f"--config {one_line(path)}: cannot read ({one_line(e.strerror or e)})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"--config {path}: expected a JSON object of {what} fields")
-    return data
+    return read_json_object(path, UserError, what=f"config of {what} fields", label=f"--config {path}")
