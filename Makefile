@@ -6,8 +6,9 @@ PIP    := $(PY) -m pip --disable-pip-version-check -q
 STAMP  := $(VENV)/.installed
 MS_STAMP := $(VENV)/.installed-maniskill
 MUT_STAMP := $(VENV)/.installed-mutation
+DIST_STAMP := $(VENV)/.installed-distributed
 
-.PHONY: demo lint test test-slow bench clean setup maniskill mutation
+.PHONY: demo lint test test-slow bench clean setup maniskill mutation distributed
 
 setup: $(STAMP)
 
@@ -25,6 +26,13 @@ $(MS_STAMP): $(STAMP)
 
 maniskill: $(MS_STAMP)
 
+# The optional Ray extra (evaluate --workers N); the tests of torchrl_stl.distributed need it.
+$(DIST_STAMP): $(STAMP)
+	$(PIP) install -c constraints.txt -e ".[test,distributed]"
+	touch $(DIST_STAMP)
+
+distributed: $(DIST_STAMP)
+
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
 
@@ -32,10 +40,10 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-test: lint $(STAMP) $(MS_STAMP)
+test: lint $(STAMP) $(MS_STAMP) $(DIST_STAMP)
 	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q
 
-test-slow: $(STAMP) $(MS_STAMP)
+test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP)
 	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -m slow
 
 bench: $(STAMP)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import torch
 
+from ..distributed import require_ray
 from ..errors import UserError
 from ..modules.planners import PlanningError
 from ..modules.planners.precision import DTYPES
@@ -67,6 +68,10 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--json")
     p.add_argument("--trajectories", metavar="PATH",
                    help="write the physical traces (torch.save dict: robot_pos, zone_pos, roles, ...) here")
+    p.add_argument("--workers", type=count(1, 10_000), default=1,
+                   help="run the batches on N Ray workers (the distributed extra); the same result as 1, faster")
+    p.add_argument("--ray-address", metavar="ADDR",
+                   help="with --workers: join the Ray cluster at ADDR (default: start a local instance)")
     p.set_defaults(func=run_evaluate)
 
 
@@ -81,12 +86,18 @@ def run_evaluate(args) -> int:
                          on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                          trajectories=args.trajectories)
     torch.set_num_threads(1)
+    if cfg.planner == "ltl2action" and args.workers > 1:
+        raise UserError("--workers runs the planners' batches; --planner ltl2action runs in one process")
     if cfg.planner == "ltl2action":
         from .ltl2action import run_evaluate_ltl2action
 
         return run_evaluate_ltl2action(cfg, args)
+    if args.ray_address and args.workers == 1:
+        raise UserError("--ray-address needs --workers N > 1")
+    if args.workers > 1:
+        require_ray()  # before any work: which extra to install
     try:
-        res = evaluate(cfg)
+        res = evaluate(cfg, workers=args.workers, ray_address=args.ray_address)
     except (STLSyntaxError, PlanningError) as e:
         raise UserError(str(e)) from None
     lo, hi = res["success_rate_ci95"]

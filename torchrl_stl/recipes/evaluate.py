@@ -292,7 +292,7 @@ def _reference_for(template, assign, horizon, k, level):
 
 
 def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, skill_env=None,
-             progress: bool = True) -> EvaluationResult:
+             progress: bool = True, workers: int = 1, ray_address: str | None = None) -> EvaluationResult:
     """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``).
 
     With only ``cfg`` this is ``torchrl-stl evaluate``; the keywords swap in objects. Given the
@@ -319,40 +319,69 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
             must be a multiple), its ``tau`` / ``on_reach`` fill or must match the config's, its
             options must be those planned over; layouts come from its own generator. It is not closed.
         progress: show a progress bar.
+        workers: with ``> 1``, the batches run on that many Ray actors (:mod:`torchrl_stl.distributed`;
+            a local Ray instance, or the cluster at ``ray_address``), each building the evaluation
+            from ``cfg`` once. Every batch is seeded by its first episode's index (layouts, planner,
+            roles drawn up front), so the result equals the serial one, timings aside. Needs the
+            planner by name and the assets as paths.
+        ray_address: a Ray cluster to join (``None``: start a local instance).
 
     Returns:
         The summary dict (what ``--json`` writes).
     """
+    if workers > 1 and not (isinstance(planner, (str, type(None))) and skills is None and dynamics is None
+                            and skill_env is None):
+        raise ValueError("workers > 1 builds everything in the workers: give the planner by name and the skills / "
+                         "dynamics as paths in the config (no objects, no skill_env)")
     run = _prepare(cfg, planner, skills, dynamics, skill_env)
     cfg, skills = run.cfg, run.skills
-    g = torch.Generator().manual_seed(cfg.seed)
-    per, times, evals, kept = [], [], 0, []
+    batches = _draw_batches(cfg, skills.k)
     bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
-               unit="episode", disable=not progress)
+                       unit="episode", disable=not progress)
     t_start = time.perf_counter()
-    for b0 in range(0, cfg.episodes, cfg.batch):
-        B = min(cfg.batch, cfg.episodes - b0)
-        assign = torch.stack([torch.randperm(skills.k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
-        senv = run.env_for(B, b0, skill_env)
-        stl = RoleSTLObjective(run.template.formula, assign)
-        batch_planner = run.planner_for(assign, stl, B, b0)
-        ep = run_episodes(senv, batch_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
-        records, roles = _score_batch(run, ep, assign, stl)
-        per.extend(records)
-        kept.append((ep.robot_pos, ep.zone_pos, roles))
-        times.extend(ep.plan_time_s)
-        evals += ep.evaluations * B
-        bar.update(B)
+    if workers > 1:
+        from ..distributed import map_ordered, ray_session
+
+        with ray_session(workers, ray_address):
+            outs = map_ordered(_worker_state, _worker_batch, batches, workers=workers,
+                               state_args=(dataclasses.replace(cfg, trajectories=None),),
+                               on_result=lambda i, _: bar.update(batches[i][1]))
+    else:
+        outs = []
+        for b0, B, assign in batches:
+            outs.append(run.batch(b0, B, assign, skill_env))
+            bar.update(B)
+        run.close()
     bar.close()
-    if run.shared_env is not None:
-        run.shared_env.env.close()
     wall = time.perf_counter() - t_start
+    per = [r for out in outs for r in out["records"]]
+    times = [t for out in outs for t in out["plan_time_s"]]
+    evals = sum(out["evaluations"] for out in outs)
     if cfg.trajectories:
-        robot_pos, zone_pos, roles = (torch.cat(parts) for parts in zip(*kept))
+        robot_pos, zone_pos, roles = (torch.cat([out[key] for out in outs]) for key in ("robot_pos", "zone_pos", "roles"))
         save_trajectories(cfg.trajectories, robot_pos=robot_pos, zone_pos=zone_pos, colors=skills.names, roles=roles,
                           tau=cfg.tau, horizon=cfg.horizon, radius=cfg.metric_radius, task=cfg.task,
                           formula=str(run.template.formula))
     return _summary(run, per, times=times, evaluations=evals, wall=wall)
+
+
+def _draw_batches(cfg: EvaluateConfig, k: int) -> list[tuple[int, int, torch.Tensor]]:
+    """``(first episode, size, role colours [B, 3])`` of every batch, drawn in order from ``cfg.seed``."""
+    g = torch.Generator().manual_seed(cfg.seed)
+    out = []
+    for b0 in range(0, cfg.episodes, cfg.batch):
+        B = min(cfg.batch, cfg.episodes - b0)
+        out.append((b0, B, torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])))
+    return out
+
+
+def _worker_state(cfg: EvaluateConfig) -> "_Evaluation":
+    """A worker's evaluation, resolved again from the driver's resolved config (``workers > 1``)."""
+    return _prepare(cfg, None, None, None, None)
+
+
+def _worker_batch(run: "_Evaluation", item) -> dict:
+    return run.batch(*item)
 
 
 @dataclass
@@ -369,6 +398,21 @@ class _Evaluation:
     baseline: bool
     shared_env: object = None
 
+    def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
+        """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""
+        senv = self.env_for(B, b0, skill_env)
+        stl = RoleSTLObjective(self.template.formula, assign)
+        ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=self.cfg.horizon,
+                          closed_loop=self.cfg.closed_loop)
+        records, roles = _score_batch(self, ep, assign, stl)
+        return {"records": records, "robot_pos": ep.robot_pos, "zone_pos": ep.zone_pos, "roles": roles,
+                "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
+
+    def close(self) -> None:
+        if self.shared_env is not None:
+            self.shared_env.env.close()
+            self.shared_env = None
+
     def env_for(self, B: int, b0: int, skill_env=None):
         """The high-level env of the batch starting at episode ``b0``: the given one, a fresh one, or
         the one simulator every batch shares (:attr:`~torchrl_stl.envs.registry.EnvSpec.one_simulator`)."""
@@ -380,6 +424,7 @@ class _Evaluation:
             return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
         if self.shared_env is None:
             self.shared_env = make_skill_env(self.skills, B, seed=cfg.seed * 100_003, **kw)
+        self.shared_env.set_seed(cfg.seed * 100_003 + b0)  # each batch its own layouts, whoever runs it
         return self.shared_env
 
     def planner_for(self, assign: torch.Tensor, stl, B: int, b0: int):
