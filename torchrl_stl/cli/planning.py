@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 
 from ..distributed import require_ray
+from ..envs.registry import env_defaults
 from ..errors import UserError
 from ..modules.planners import PlanningError
 from ..modules.planners.precision import DTYPES
@@ -24,7 +25,7 @@ from ..recipes.evaluate import (
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
 from ..stl import STLSyntaxError
-from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, count, number
+from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, count, note, number
 
 __all__ = ["PARSERS"]
 
@@ -96,6 +97,10 @@ def run_evaluate(args) -> int:
         raise UserError("--ray-address needs --workers N > 1")
     if args.workers > 1:
         require_ray()  # before any work: which extra to install
+        batch = args.batch or env_defaults(args.env or "zones")["batch"]
+        if -(-args.episodes // batch) < args.workers:
+            note(f"--workers {args.workers}: the {args.episodes} episodes make {-(-args.episodes // batch)} batch(es) "
+                 f"of --batch {batch}; a smaller --batch keeps every worker busy")
     try:
         res = evaluate(cfg, workers=args.workers, ray_address=args.ray_address)
     except (STLSyntaxError, PlanningError) as e:
