@@ -11,6 +11,17 @@ import pytest
 from torchrl_stl.cli import main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 
+@pytest.fixture(scope="module")
+def ray_local():
+    """One local Ray instance (2 CPUs) for the module's tests; the recipes join it instead of
+    starting their own (starting one costs several seconds)."""
+    pytest.importorskip("ray")
+    from torchrl_stl.distributed import ray_session
+
+    with ray_session(2) as ray:
+        yield ray
+
+
 TINY = ["--task", "phi2", "--episodes", "4", "--batch", "1", "--horizon", "3", "--tau", "8", "--candidates", "16"]
 
 
@@ -24,8 +35,7 @@ def _without_timings(res: dict) -> dict:
     return {k: v for k, v in res.items() if k not in ("wall_s", "planning_time_s_per_episode")}
 
 
-def test_sharded_evaluation_equals_the_serial_one(tmp_path, capsys):
-    pytest.importorskip("ray")
+def test_sharded_evaluation_equals_the_serial_one(tmp_path, capsys, ray_local):
     assert main(["evaluate", *TINY, "--json", str(tmp_path / "serial.json")]) == 0
     assert main(["evaluate", *TINY, "--workers", "2", "--json", str(tmp_path / "sharded.json")]) == 0
     serial, sharded = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("serial", "sharded"))
@@ -57,3 +67,68 @@ def test_option_errors_are_one_line(capsys):
 def test_workers_need_names_and_paths():
     with pytest.raises(ValueError, match="planner by name"):
         evaluate(EvaluateConfig(task="phi1", episodes=2), planner=object, workers=2, progress=False)
+
+
+def _tiny_ray_cfg(total_batches: int):
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+
+    return SkillTrainConfig(num_envs=16, rollout=8, total_frames=total_batches * 128, minibatch=64, epochs=1,
+                            hidden=(16, 16), max_steps=20, eval_every=0, eval_episodes=2, eval_max_steps=10,
+                            checkpoint_every=1, threads=1, logger="", collector="ray", workers=2)
+
+
+@pytest.mark.slow
+def test_ray_collector_training_checkpoints_and_resumes(tmp_path, ray_local):
+    import torch
+
+    from torchrl_stl.recipes.train_skills import train_skills
+
+    first = train_skills(_tiny_ray_cfg(2), tmp_path / "run", progress=False)
+    assert (first["batch"], first["frames"]) == (2, 256)
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert ck["state"]["batch"] == 2 and "carrier" not in ck["parts"]  # ray runs restart their episodes
+    second = train_skills(_tiny_ray_cfg(3), tmp_path / "run", resume=True, progress=False)
+    assert (second["batch"], second["frames"]) == (3, 384)
+    assert (tmp_path / "run" / "skills" / "skills.pt").exists()
+
+
+def test_ray_workers_act_with_the_learner_s_weights(ray_local):
+    """After update_policy_weights_, the workers' actions come from the new weights (the recipe
+    pushes them after every PPO update): a policy whose mean is 0.3 everywhere is what they run."""
+    import functools
+
+    import torch
+    from torchrl.collectors.distributed import RayCollector
+
+    from torchrl_stl.distributed import ray_session
+    from torchrl_stl.envs.registry import make_goal_env
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig, make_library
+
+    env = make_goal_env("zones", 8, goal="random", max_steps=50, seed=0)
+    lib = make_library(SkillTrainConfig(num_envs=8, hidden=(16, 16)), env)
+    actor = lib.make_actor(env.action_spec_unbatched)
+    with ray_session(2):
+        makers = [functools.partial(make_goal_env, "zones", 4, goal="random", max_steps=50, seed=w) for w in range(2)]
+        col = RayCollector(makers, actor, frames_per_batch=64, total_frames=128, sync=True,
+                           remote_configs={"num_cpus": 1}, collector_kwargs={"auto_register_policy_transforms": False})
+        it = iter(col)
+        before = next(it)["loc"]
+        assert before.std() > 0
+        with torch.no_grad():
+            for p in lib.actor_net.parameters():
+                p.zero_()
+            [m for m in lib.actor_net.modules() if isinstance(m, torch.nn.Linear)][-1].bias.fill_(0.3)
+        col.update_policy_weights_(actor)
+        after = next(it)["loc"]
+        col.shutdown()
+    assert torch.allclose(after, torch.full_like(after, 0.3))
+
+
+def test_ray_collector_config_errors(capsys):
+    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+
+    with pytest.raises(ValueError, match="multiple of workers"):
+        SkillTrainConfig(num_envs=10, collector="ray", workers=3)
+    with pytest.raises(ValueError, match="collector must be"):
+        SkillTrainConfig(collector="mpi")
+    _one_line(capsys, main(["train-skills", "--env", "maniskill", "--workers", "2"]), "apply to --algo ppo")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from ..distributed import require_ray
 from ..envs.registry import ENV_NAMES, env_spec
 from ..errors import UserError, one_line
 from ..recipes.collect import CollectConfig, collect, interrupted_collection
@@ -37,6 +38,10 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
     p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
     p.add_argument("--early-stop-success", type=number(0.0, 1.0),
                    help="stop when the worst skill's eval success reaches this twice in a row")
+    p.add_argument("--collector", choices=["single", "ray"],
+                   help="ppo: single (default: one process) or ray (TorchRL's RayCollector; the distributed extra)")
+    p.add_argument("--workers", type=count(1, 10_000), help="--collector ray: collection workers (default 2)")
+    p.add_argument("--ray-address", metavar="ADDR", help="--collector ray: join this Ray cluster (default: local)")
     p.set_defaults(func=run_train_skills)
 
 
@@ -48,13 +53,18 @@ def run_train_skills(args) -> int:
         if algo == "her":
             cfg, run = load_her_config(args.config, **common), train_skills_her
         else:
-            cfg, run = load_config(args.config, num_envs=args.num_envs, **common), train_skills
+            cfg, run = load_config(args.config, num_envs=args.num_envs, collector=args.collector, workers=args.workers,
+                                   ray_address=args.ray_address, **common), train_skills
     except json.JSONDecodeError as e:
         raise UserError(f"--config {one_line(args.config)}: not valid JSON ({e})") from None
     except OSError as e:
         raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
     except (ValueError, TypeError) as e:
         raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
+    if algo == "her" and (args.collector or args.workers or args.ray_address):
+        raise UserError("--collector / --workers / --ray-address apply to --algo ppo")
+    if getattr(cfg, "collector", "single") == "ray":
+        require_ray()  # before any work: which extra to install
     torch.set_num_threads(cfg.threads)
     try:
         final = run(cfg, args.out, resume=args.resume, note=note)

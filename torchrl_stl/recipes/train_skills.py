@@ -10,6 +10,8 @@ as truncation (bootstrapped by GAE). Checkpoints every few batches and resumes a
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,6 +75,12 @@ class SkillTrainConfig:
         defaults: execution defaults stored with the skills (``meta["defaults"]``; e.g.
             ``{"on_reach": "hold", "eps_avoid": 0.9}``): ``plan`` / ``evaluate`` / ``collect`` use them
             in place of the env's (``recipes.loading.resolve``).
+        collector: ``"single"`` (TorchRL's ``Collector`` over one batched env in this process) or
+            ``"ray"`` (TorchRL's ``RayCollector``: ``workers`` processes, each with a batched env of
+            ``num_envs / workers``, the policy's weights pushed to them after every update; the
+            ``distributed`` extra). A resumed ``"ray"`` run starts its episodes afresh.
+        workers: collection workers of ``collector="ray"``.
+        ray_address: a Ray cluster to join (``None``: a local instance of ``workers`` CPUs).
         env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
         env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
     """
@@ -106,8 +114,22 @@ class SkillTrainConfig:
     inside_value: bool = False
     init_from: str | None = None
     defaults: dict = field(default_factory=dict)
+    collector: str = "single"
+    workers: int = 2
+    ray_address: str | None = None
     env_name: str = "zones"
     env: dict = field(default_factory=dict)
+
+
+    def __post_init__(self):
+        if self.collector not in ("single", "ray"):
+            raise ValueError(f"collector must be 'single' or 'ray', got {self.collector!r}")
+        if self.collector == "ray":
+            if not (isinstance(self.workers, int) and self.workers >= 1):
+                raise ValueError(f"workers must be an integer >= 1, got {self.workers!r}")
+            if self.num_envs % self.workers:
+                raise ValueError(f"num_envs = {self.num_envs} must be a multiple of workers = {self.workers} "
+                                 f"(each worker runs num_envs / workers envs)")
 
 
 def load_config(path: str | None, **overrides) -> SkillTrainConfig:
@@ -170,12 +192,40 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
                            eval_kwargs={"max_steps": cfg.eval_max_steps, "avoid_prob": cfg.avoid_prob})
     done_batches = ck["state"]["batch"] if ck is not None else 0
     collector = None
-    if n_batches > done_batches:
-        # built before the RNGs are restored: its first reset draws from them, as in the uninterrupted run
-        collector = Collector(env, actor, frames_per_batch=frames_per_batch,
-                              total_frames=(n_batches - done_batches) * frames_per_batch,
-                              auto_register_policy_transforms=False)
-        run.parts["carrier"] = _Carrier(collector)
+    with contextlib.ExitStack() as stack:
+        if n_batches > done_batches:
+            # built before the RNGs are restored: its first reset draws from them, as in the uninterrupted run
+            collector = _make_collector(cfg, env, actor, frames_per_batch, (n_batches - done_batches) * frames_per_batch,
+                                        stack)
+            if cfg.collector == "single":
+                run.parts["carrier"] = _Carrier(collector)
+        return _ppo_loop(cfg, run, ck, lib, env, collector, actor, critic, optim, n_batches, progress)
+
+
+def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, total: int, stack):
+    """TorchRL's ``Collector`` over ``env``, or a ``RayCollector`` over ``cfg.workers`` envs of
+    ``num_envs / workers`` each (its Ray session entered on ``stack``)."""
+    if cfg.collector == "single":
+        return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total,
+                         auto_register_policy_transforms=False)
+    from torchrl.collectors.distributed import RayCollector
+
+    from ..distributed import ray_session
+
+    stack.enter_context(ray_session(cfg.workers, cfg.ray_address))
+    per = cfg.num_envs // cfg.workers
+    avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
+    makers = [functools.partial(make_goal_env, cfg.env_name, per, goal="random", max_steps=cfg.max_steps,
+                                seed=cfg.seed + 7_919 * (w + 1), **cfg.env, **avoid) for w in range(cfg.workers)]
+    collector = RayCollector(makers, actor, frames_per_batch=frames_per_batch, total_frames=total, sync=True,
+                             remote_configs={"num_cpus": 1}, collector_kwargs={"auto_register_policy_transforms": False})
+    stack.callback(collector.shutdown)
+    return collector
+
+
+def _ppo_loop(cfg: SkillTrainConfig, run: SkillTrainingRun, ck, lib, env, collector, actor, critic, optim,
+              n_batches: int, progress: bool) -> dict:
+    """Resumes ``run`` from ``ck`` and trains to ``n_batches`` (or finalises a finished run)."""
     run.resume(ck)
     state = run.state
     if collector is None:  # nothing left to train (e.g. resumed with a smaller budget): finalise
@@ -184,6 +234,9 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
         run.save(state["stopped"], metrics=metrics, frames=state["frames"], batches=state["batch"])
         return {**metrics, "frames": state["frames"], "wall_s": state["wall_s"]}
     state.pop("stopped", None)  # a larger budget continues a finished run
+    remote = cfg.collector == "ray"
+    if remote:
+        collector.update_policy_weights_(actor)  # the workers hold a copy from before the resume
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
     loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
                           critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
@@ -197,6 +250,8 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
         with torch.no_grad():
             gae(data)
         stats = ppo_epochs(data.reshape(-1), loss_fn, optim, lib.parameters(), cfg)
+        if remote:
+            collector.update_policy_weights_(actor)  # the next batch is collected with the new weights
         state["batch"] += 1
         state["frames"] += data.numel()
         row = {"batch": state["batch"], "frames": state["frames"], "wall_s": run.tick(), **_batch_row(data, stats)}
@@ -220,7 +275,8 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
         if final:
             break
     bar.close()
-    collector.shutdown()
+    if not remote:
+        collector.shutdown()
     return state["history"][-1]
 
 
