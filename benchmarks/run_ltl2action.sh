@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The LTL2Action baseline's numbers in docs/RESULTS.md (issue 15): in-distribution success written
+# into the shipped asset's manifest, and its Table II rows with and without progression.
+# Usage: benchmarks/run_ltl2action.sh [trajectory folder]   (after copying a run's export to the asset)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TRAJ=${1:-runs/l2a_traj}
+mkdir -p "$TRAJ" docs/results
+export OMP_NUM_THREADS=1
+CLI=${CLI:-.venv/bin/torchrl-stl}
+$CLI evaluate-ltl2action --policy torchrl_stl/assets/zones/ltl2action --formulas 200 --update-manifest \
+    --json docs/results/ltl2action_in_distribution.json
+for t in phi1 phi2 phi3; do
+  $CLI evaluate --planner ltl2action --task $t --episodes 100 --json docs/results/t2_ltl2action_$t.json \
+      --trajectories "$TRAJ/t2_ltl2action_$t.pt"
+  $CLI evaluate --planner ltl2action --task $t --episodes 100 --ltl-progression off \
+      --json docs/results/t2_ltl2action_off_$t.json --trajectories "$TRAJ/t2_ltl2action_off_$t.pt"
+done
+.venv/bin/python benchmarks/results_tables.py gt "$TRAJ"/*.pt --radius 0.25 0.5
