@@ -11,6 +11,7 @@ import pytest
 from torchrl_stl.cli import main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 
+
 @pytest.fixture(scope="module")
 def ray_local():
     """One local Ray instance (2 CPUs) for the module's tests; the recipes join it instead of
@@ -132,3 +133,17 @@ def test_ray_collector_config_errors(capsys):
     with pytest.raises(ValueError, match="collector must be"):
         SkillTrainConfig(collector="mpi")
     _one_line(capsys, main(["train-skills", "--env", "maniskill", "--workers", "2"]), "apply to --algo ppo")
+
+
+def test_sharded_collection_equals_the_serial_one(tmp_path, ray_local):
+    import torch
+
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+
+    cfg = CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5)  # 4 batches of 4 episodes
+    collect(cfg, tmp_path / "serial", progress=False)
+    collect(cfg, tmp_path / "sharded", progress=False, workers=2)
+    for a, b in zip(load_dataset(tmp_path / "serial")[:2], load_dataset(tmp_path / "sharded")[:2]):
+        keys = sorted(a.keys(True, True), key=str)
+        assert keys == sorted(b.keys(True, True), key=str)
+        assert all(torch.equal(a[k], b[k]) for k in keys)

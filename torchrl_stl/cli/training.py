@@ -96,10 +96,17 @@ def add_collect(sub, name: str, help_text: str) -> None:
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
     p.add_argument("--on-reach", choices=["continue", "hold"],
                    help="what a skill does at its goal (default: the skills' own, else the env's)")
+    p.add_argument("--workers", type=count(1, 10_000), default=1,
+                   help="run the batches on N Ray workers (the distributed extra); the same dataset as 1")
+    p.add_argument("--ray-address", metavar="ADDR", help="with --workers: join the Ray cluster at ADDR")
     p.set_defaults(func=run_collect)
 
 
 def run_collect(args) -> int:
+    if args.ray_address and args.workers == 1:
+        raise UserError("--ray-address needs --workers N > 1")
+    if args.workers > 1:
+        require_ray()
     given = {"transitions": args.transitions, "horizon": args.horizon, "num_envs": args.num_envs,
              "tau": args.tau, "seed": args.seed, "skills": args.skills, "env": args.env, "on_reach": args.on_reach}
     try:
@@ -110,7 +117,8 @@ def run_collect(args) -> int:
             fields["num_envs"] = recorded["num_envs"]
         cfg = CollectConfig(**fields)
         torch.set_num_threads(cfg.threads)
-        meta = collect(cfg, args.out, resume=args.resume, note=note)
+        meta = collect(cfg, args.out, resume=args.resume, note=note, workers=args.workers,
+                       ray_address=args.ray_address)
     except (ValueError, FileNotFoundError, RunLockError) as e:
         raise UserError(str(e)) from None
     except OSError as e:

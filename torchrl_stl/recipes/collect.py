@@ -315,6 +315,60 @@ def _check_compatible(out: Path, meta: dict, skills, options, cfg: CollectConfig
 
 
 # ----- one batch --------------------------------------------------------------------------------
+def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, one_simulator: bool):
+    """The batch's high-level env: a new one seeded ``seed``, or (one simulator, e.g. ManiSkill's
+    CPU backend) the same one re-seeded."""
+    if env is None or not one_simulator:
+        return make_skill_env(skills, B, seed=seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
+    env.set_seed(seed)
+    return env
+
+
+def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, progress: bool,
+                         workers: int, ray_address: str | None) -> int:
+    """:func:`_run_batches` on Ray actors: batches run anywhere, and are committed in order."""
+    from ..distributed import map_ordered, ray_session
+
+    n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
+    items = [(b, min(cfg.num_envs, n_eps - b * cfg.num_envs), seed0 + b)
+             for b in range(prog["batches_done"], prog["batches"])]
+    t0, wall0 = time.perf_counter(), prog["wall_s"]
+    bar = progress_bar(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
+                       disable=not progress)
+    waiting, added = {}, [0]
+
+    def commit_ready(i: int, eps: TensorDict) -> None:
+        waiting[items[i][0]] = eps
+        while prog["batches_done"] in waiting:  # the next batch in order is here
+            b = prog["batches_done"]
+            eps = waiting.pop(b)
+            prog["wall_s"] = wall0 + time.perf_counter() - t0
+            _commit_batch(out, prog, b, eps)
+            added[0] += eps.shape[0] * H
+            bar.update(eps.shape[0] * H)
+
+    try:
+        with ray_session(workers, ray_address):
+            map_ordered(_worker_state, _worker_batch, items, workers=workers,
+                        state_args=(skills, options, cfg, spec_of(skills).one_simulator, H),
+                        on_result=commit_ready)
+    finally:
+        bar.close()
+    prog["wall_s"] = wall0 + time.perf_counter() - t0
+    return added[0]
+
+
+def _worker_state(skills, options, cfg: CollectConfig, one_simulator: bool, horizon: int) -> dict:
+    return {"skills": skills, "options": options, "cfg": cfg, "one": one_simulator, "H": horizon, "env": None}
+
+
+def _worker_batch(state: dict, item) -> TensorDict:
+    _, B, seed = item
+    state["env"] = _env_for_batch(state["env"], state["skills"], state["options"], state["cfg"], B, seed,
+                                  state["one"])
+    return _run_batch(state["env"], B=B, horizon=state["H"], n_opt=state["options"].n, seed=seed, bar=None)
+
+
 def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> TensorDict:
     """``B`` episodes of ``horizon`` uniformly random options; everything random is drawn from
     ``seed`` (the env was built or re-seeded with it)."""
@@ -332,7 +386,8 @@ def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> Tens
             vfs.append(td["vfs"])
             pos.append(td[pos_key])
             sk.append(s)
-            bar.update(B)
+            if bar is not None:
+                bar.update(B)
     return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
                        "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B])
 
@@ -404,7 +459,7 @@ def _finalize(out: Path, prog: dict, meta: dict, skills, options) -> dict:
 # ----- the recipe -------------------------------------------------------------------------------
 @torch.no_grad()
 def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
-            note: Callable[[str], None] | None = None) -> dict:
+            note: Callable[[str], None] | None = None, workers: int = 1, ray_address: str | None = None) -> dict:
     """Collects ``cfg.transitions`` transitions into ``out`` (extending what is there), committing
     each batch of ``cfg.num_envs`` episodes as it finishes (see the module docstring).
 
@@ -417,6 +472,10 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
         progress: show a progress bar.
         note: receives one-line notes (resuming, starting fresh, leftovers cleaned, a stale lock
             taken over); default: logged at WARNING.
+        workers: with ``> 1``, the batches run on that many Ray actors (:mod:`torchrl_stl.distributed`),
+            each with its own simulator; every batch is seeded by its index, and batches are
+            committed in order as they come in, so the dataset (and a resume) is the serial one's.
+        ray_address: a Ray cluster to join (``None``: a local instance).
 
     Returns:
         The dataset's ``meta`` (as in ``meta.json``), plus ``"this_run"``: ``added_transitions``
@@ -448,7 +507,11 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
                                          "nothing_to_do": True}}
         this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog["sessions"] > 1, "nothing_to_do": False}
         t0 = time.perf_counter()
-        this_run["added_transitions"] = _run_batches(out, prog, cfg, skills, options, progress=progress)
+        if workers > 1:
+            this_run["added_transitions"] = _run_batches_sharded(out, prog, cfg, skills, options, progress=progress,
+                                                                 workers=workers, ray_address=ray_address)
+        else:
+            this_run["added_transitions"] = _run_batches(out, prog, cfg, skills, options, progress=progress)
         meta = _finalize(out, prog, meta, skills, options)
         this_run["wall_s"] = time.perf_counter() - t0
         log.info("collected %d transitions in %.1f s", this_run["added_transitions"], this_run["wall_s"])
@@ -513,10 +576,7 @@ def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, 
     try:
         for b in range(prog["batches_done"], prog["batches"]):
             B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-            if env is None or not one_simulator:  # ManiSkill: one simulator, re-seeded per episode
-                env = make_skill_env(skills, B, seed=seed0 + b, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
-            else:
-                env.set_seed(seed0 + b)
+            env = _env_for_batch(env, skills, options, cfg, B, seed0 + b, one_simulator)
             eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
             prog["wall_s"] = wall0 + time.perf_counter() - t0
             _commit_batch(out, prog, b, eps)
