@@ -135,6 +135,7 @@ def test_ray_collector_config_errors(capsys):
     _one_line(capsys, main(["train-skills", "--env", "maniskill", "--workers", "2"]), "apply to --algo ppo")
 
 
+@pytest.mark.slow
 def test_sharded_collection_equals_the_serial_one(tmp_path, ray_local):
     import torch
 
