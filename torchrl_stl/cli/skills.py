@@ -46,12 +46,14 @@ def run_evaluate_skills(args) -> int:
     t0 = time.perf_counter()
     res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed, avoid_prob=avoid_prob)
     res["eval_wall_s"] = time.perf_counter() - t0
-    print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11} {'entered avoid':>14}   "
-          f"({args.episodes} episodes, <= {max_steps} steps, avoid probability {avoid_prob})")
+    lost = any("lost_rate" in r for r in res["skills"].values())
+    print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11} {'entered avoid':>14}"
+          + (f" {'cube lost':>10}" if lost else "")
+          + f"   ({args.episodes} episodes, <= {max_steps} steps, avoid probability {avoid_prob})")
     for skill, r in res["skills"].items():
         ms = f"{r['mean_steps']:.1f}" if r["mean_steps"] is not None else "-"
         print(f"{skill:>8} {r['success_rate']:8.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] {ms:>11} "
-              f"{r['violation_rate']:14.3f}")
+              f"{r['violation_rate']:14.3f}" + (f" {r['lost_rate']:10.3f}" if lost else ""))
     write_json(args.json, res)
     if args.update_manifest:
         record_evaluation(lib.manifest_path, res)

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
-__all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "register", "make_maniskill_env",
+__all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "register", "make_maniskill_env",
            "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
@@ -177,6 +177,11 @@ SHARED_DIM = 16  # sizes 3 + 3 + 3 + 2 + 3 + 2
 CUBE_XY, CUBE_Z = slice(3, 5), 5  # where the cube's position sits in the features
 ON_TABLE_Z = 0.02 + 5e-3  # cube centre height below which it counts as on the table (in_zone)
 ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
+# Where the gripper can still push the cube back from every side, table frame (x_min, x_max, y_min,
+# y_max), metres. Measured at the pushing height with full-speed moves from the rest pose: the
+# gripper gets to x = 0.144 (+x), -0.34 (-x along y ~ 0) and y = +-0.45 (at x ~ 0); the cube's
+# half size is 0.02, so pushing a cube at x back towards the robot needs the gripper at x + 0.03.
+WORKSPACE = (-0.30, 0.12, -0.35, 0.35)
 
 
 class ManiSkillZonesEnv(ZoneTaskEnv):
@@ -207,6 +212,16 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         control: ``"planar"`` or ``"xyz"``.
         push_height: gripper (TCP) height of planar control, metres above the table.
         max_episode_steps: time limit (``None``: the registered 100; ``0``: none).
+        avoid: ``None`` (no avoid set) or ``"random"`` (goal-conditioned modes only), as in ZoneEnv:
+            at every reset each colour other than the goal joins the avoid set with probability
+            ``avoid_prob`` (state key ``"avoid"``, ``[N, 4]`` multi-hot; kept from the tensordict
+            with ``set_state=True``; :meth:`set_avoid` changes it); the cube centre entering a disc
+            of an avoided colour ends the episode as a failure (reward 0, terminated).
+        avoid_prob: probability that a non-goal colour is avoided (``avoid="random"``).
+        workspace: ``None`` (default), ``True`` (the box :data:`WORKSPACE`) or a box ``(x_min,
+            x_max, y_min, y_max)``: the cube leaving it, or falling off the table, is reported as
+            ``"lost"`` (``[N, 1]`` bool) and, in goal-conditioned modes, ends the episode as a
+            failure (reward 0, terminated): a cube the gripper can no longer push back.
         (others go to :func:`make_maniskill_env`).
     """
 
@@ -216,7 +231,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
 
     def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, obs: str = "features",
                  action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, pixels: bool = False,
-                 **kwargs):
+                 avoid: str | None = None, avoid_prob: float = 0.5, workspace=None, **kwargs):
         if obs not in ("features", "state"):
             raise ValueError(f"obs must be 'features' or 'state', got {obs!r}")
         if pixels:
@@ -232,6 +247,20 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         device = self.raw.device
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self._init_goal(goal, ZONE_COLORS)
+        if avoid not in (None, "random"):
+            raise ValueError(f"avoid must be None or 'random', got {avoid!r}")
+        if avoid is not None and goal is None:
+            raise ValueError("avoid='random' needs a goal (goal='random' or a colour)")
+        if not 0.0 <= avoid_prob <= 1.0:
+            raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
+        self.avoid, self.avoid_prob = avoid, float(avoid_prob)
+        if workspace is True:
+            workspace = WORKSPACE
+        if workspace is not None:
+            workspace = tuple(float(v) for v in workspace)
+            if len(workspace) != 4 or workspace[0] >= workspace[1] or workspace[2] >= workspace[3]:
+                raise ValueError(f"workspace must be True or (x_min, x_max, y_min, y_max), got {workspace}")
+        self.workspace = workspace
         self._seed, self.obs_mode, self.action_scale = seed, obs, float(action_scale)
         self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
         raw_obs, _ = self._env.reset(seed=seed)
@@ -250,6 +279,10 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         )
         if goal is not None:
             spec["goal"] = OneHot(C, shape=(*B, C), dtype=torch.float32, device=device)
+        if avoid is not None:
+            spec["avoid"] = Binary(C, shape=(*B, C), dtype=torch.float32, device=device)
+        if workspace is not None:
+            spec["lost"] = Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device)
         if self.pixels:
             shape = raw_obs["sensor_data"]["base_camera"]["rgb"].shape[1:]
             spec["pixels"] = Bounded(0, 255, shape=(*B, *shape), dtype=torch.uint8, device=device)
@@ -259,6 +292,32 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32, device=device)
         self.done_spec = done_spec(B, device)
         self._goal = self._draw_goal(num_envs)
+        self._avoid = self._draw_avoid(self._goal)
+
+    def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
+        """``[n, C]`` avoid multi-hot: each non-goal colour with probability ``avoid_prob``
+        (all zeros without ``avoid``)."""
+        if self.avoid is None:
+            return torch.zeros_like(goal)
+        draw = torch.rand(goal.shape, generator=self.rng) < self.avoid_prob
+        return (draw.to(goal.device) & (goal < 0.5)).to(torch.float32)
+
+    def is_lost(self, cube_xyz: torch.Tensor, box: tuple | None = None) -> torch.Tensor:
+        """``[N, 1]`` bool: the cube (``[N, 3]`` centre) is outside the box (default: this env's
+        workspace) or below the table top (all false without a box)."""
+        box = self.workspace if box is None else box
+        if box is None:
+            return torch.zeros((cube_xyz.shape[0], 1), dtype=torch.bool, device=cube_xyz.device)
+        x0, x1, y0, y1 = box
+        x, y = cube_xyz[:, 0], cube_xyz[:, 1]
+        out = (x < x0) | (x > x1) | (y < y0) | (y > y1) | (cube_xyz[:, 2] < 0.0)
+        return out[:, None]
+
+    def out_of_workspace(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``[N]`` bool: the cube is outside this env's workspace box (:data:`WORKSPACE` without
+        one) or below the table top, now (the current simulator state; ``tensordict`` is the
+        step's output, for the interface of ``evaluate_skills``)."""
+        return self.is_lost(self.raw.obj.pose.p, self.workspace or WORKSPACE).reshape(-1)
 
     def config(self) -> dict:
         """Keyword arguments that rebuild this env's observation and action semantics."""
@@ -292,6 +351,10 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         }
         if self.goal_conditioned:
             out["goal"] = self._goal.clone()
+        if self.avoid is not None:
+            out["avoid"] = self._avoid.clone()
+        if self.workspace is not None:
+            out["lost"] = self.is_lost(raw.obj.pose.p).reshape(*self.batch_size, 1)
         if self.pixels:
             out["pixels"] = obs["sensor_data"]["base_camera"]["rgb"].reshape(*self.batch_size, *self._pixel_shape)
         return out
@@ -304,8 +367,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        """Resets (all envs, or the ``"_reset"`` mask); with ``set_state=True`` a ``"goal"`` in the
-        tensordict is kept (the layout is always drawn by ManiSkill)."""
+        """Resets (all envs, or the ``"_reset"`` mask); with ``set_state=True`` a ``"goal"`` (and an
+        ``"avoid"``) in the tensordict is kept (the layout is always drawn by ManiSkill)."""
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1)
@@ -318,12 +381,21 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if mask is None or bool(mask.all()):
             obs, info = self._env.reset(seed=seed)
             self._goal = self._draw_goal(self.batch_size[0])
+            idx = None
         else:
             idx = mask.nonzero().squeeze(-1)
             obs, info = self._env.reset(seed=seed, options={"env_idx": idx})
             self._goal[idx] = self._draw_goal(idx.numel())
-        if kwargs.get("set_state") and tensordict is not None and "goal" in tensordict.keys() and self.goal_conditioned:
+        given = kwargs.get("set_state") and tensordict is not None
+        if given and "goal" in tensordict.keys() and self.goal_conditioned:
             self._goal = tensordict.get("goal").reshape(*self.batch_size, -1).float().to(self.device)
+        if self.avoid is not None:
+            if given and "avoid" in tensordict.keys():
+                self._avoid = tensordict.get("avoid").reshape(*self.batch_size, -1).float().to(self.device)
+            elif idx is None:
+                self._avoid = self._draw_avoid(self._goal)
+            else:
+                self._avoid[idx] = self._draw_avoid(self._goal[idx])
         info = self.raw.evaluate()
         done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
         return TensorDict({**self._observe(obs, info), "done": done, "terminated": done.clone(),
@@ -340,9 +412,18 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         B = self.batch_size
         if self.goal_conditioned:
             reached = goal_outcome(out["inside"], self._goal)
+            reward = reached.float()
+            failed = torch.zeros_like(reached)
+            if self.avoid is not None:
+                failed |= (out["inside"] & (self._avoid > 0.5)).any(-1, keepdim=True)
+            if self.workspace is not None:
+                failed |= out["lost"]
+            failed &= ~reached
+            reached = reached | failed  # a failure ends the episode too, with reward 0
         else:
             reached = torch.zeros((*B, 1), dtype=torch.bool, device=self.device)
-        out.update(self._outcome(reached, reached.float(), torch.as_tensor(truncated, device=self.device).reshape(*B, 1)))
+            reward = reached.float()
+        out.update(self._outcome(reached, reward, torch.as_tensor(truncated, device=self.device).reshape(*B, 1)))
         return TensorDict(out, batch_size=B, device=self.device)
 
     def set_goal(self, goal: torch.Tensor) -> None:
@@ -350,6 +431,12 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if not self.goal_conditioned:
             raise RuntimeError("set_goal needs a goal-conditioned env (goal='random' or a colour)")
         self._goal = goal.reshape(*self.batch_size, -1).float().to(self.device).clone()
+
+    def set_avoid(self, avoid: torch.Tensor) -> None:
+        """Changes the avoid set (multi-hot ``[N, 4]``) without touching the scene (``avoid="random"``)."""
+        if self.avoid is None:
+            raise RuntimeError("set_avoid needs an env with avoid='random'")
+        self._avoid = avoid.reshape(*self.batch_size, -1).float().to(self.device).clone()
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""

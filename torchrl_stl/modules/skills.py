@@ -23,7 +23,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from ..errors import UserError
 from ..files import load_torch_file, read_json_object
 
-__all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit"]
+__all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block"]
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
@@ -66,21 +66,31 @@ class GoalConditioned(nn.Module):
     (ManiSkill pushing: the goal disc relative to the cube), which hindsight relabeling can train.
 
     With ``avoid=True`` the network is also conditioned on an avoid set (a ``[*B, k]`` multi-hot):
-    it sees the multi-hot and, with ``select``, the element-wise max of the avoid colours' blocks
-    (ZoneEnv: one lidar showing every zone to stay out of). An absent avoid set is the empty one.
+    it sees the multi-hot and, with ``select``, an aggregate of the avoid colours' blocks chosen by
+    ``avoid_aggregate``: ``"max"`` (default) their element-wise max (ZoneEnv: one lidar showing every
+    zone to stay out of); ``"nearest"`` the block with the smallest norm among the avoided colours
+    and a flag that is 1 when the set is empty (the block is then zeros): for blocks that are signed
+    relative positions (ManiSkill: disc centre minus cube centre), where a max of coordinates means
+    nothing (:func:`nearest_block`). An absent avoid set is the empty one.
     """
 
+    AGGREGATES = ("max", "nearest")
+
     def __init__(self, net: nn.Module, select: tuple[int, int, int] | None = None, *, obs_features: int | None = None,
-                 goal_onehot: bool = True, avoid: bool = False):
+                 goal_onehot: bool = True, avoid: bool = False, avoid_aggregate: str = "max"):
         super().__init__()
+        if avoid_aggregate not in self.AGGREGATES:
+            raise ValueError(f"avoid_aggregate must be one of {self.AGGREGATES}, got {avoid_aggregate!r}")
         self.net = net
         self.select = tuple(select) if select is not None else None
         self.obs_features, self.goal_onehot, self.avoid = obs_features, goal_onehot, bool(avoid)
+        self.avoid_aggregate = avoid_aggregate
 
     @staticmethod
-    def extra_features(select, *, avoid: bool = False, k: int = 0) -> int:
+    def extra_features(select, *, avoid: bool = False, k: int = 0, avoid_aggregate: str = "max") -> int:
         size = 0 if select is None else int(select[2])
-        return size + ((k + size) if avoid else 0)
+        flag = 1 if (avoid and select is not None and avoid_aggregate == "nearest") else 0
+        return size + ((k + size + flag) if avoid else 0)
 
     def _blocks(self, observation: torch.Tensor) -> torch.Tensor:
         off, groups, size = self.select
@@ -98,12 +108,39 @@ class GoalConditioned(nn.Module):
         if self.avoid:
             avoid = torch.zeros_like(goal) if avoid is None else avoid.to(observation.dtype).expand_as(goal)
             parts.append(avoid)
-            if self.select is not None:
+            if self.select is not None and self.avoid_aggregate == "nearest":
+                parts.extend(nearest_block(self._blocks(observation), avoid))
+            elif self.select is not None:
                 parts.append((self._blocks(observation) * avoid[..., None]).amax(-2))
         return torch.cat(parts, -1)
 
     def forward(self, observation: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor | None = None):
         return self.net(self.inputs(observation, goal, avoid))
+
+
+def nearest_block(blocks: torch.Tensor, avoid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The avoided colours' block of smallest norm, and a flag of the empty avoid set.
+
+    Args:
+        blocks: ``[*B, k, size]`` per-colour blocks (ManiSkill: disc centre minus cube centre).
+        avoid: ``[*B, k]`` multi-hot (``> 0.5``: avoided).
+
+    Returns:
+        ``(block [*B, size], empty [*B, 1])``: the nearest avoided block (zeros where nothing is
+        avoided) and 1.0 where nothing is avoided, else 0.0.
+
+    Examples:
+        >>> b = torch.tensor([[[0.3, 0.0], [0.0, -0.1], [0.2, 0.2]]])
+        >>> nearest_block(b, torch.tensor([[1.0, 1.0, 0.0]]))
+        (tensor([[ 0.0000, -0.1000]]), tensor([[0.]]))
+    """
+    on = avoid > 0.5
+    dist = torch.where(on, blocks.norm(dim=-1), torch.full(on.shape, float("inf"), dtype=blocks.dtype,
+                                                             device=blocks.device))
+    pick = torch.nn.functional.one_hot(dist.argmin(-1), on.shape[-1]).to(blocks.dtype)
+    empty = ~on.any(-1, keepdim=True)
+    block = (blocks * pick[..., None]).sum(-2) * (~empty).to(blocks.dtype)
+    return block, empty.to(blocks.dtype)
 
 
 class SkillLibrary(nn.Module):
@@ -126,6 +163,9 @@ class SkillLibrary(nn.Module):
         avoid_conditioned: the skills are reach-avoid options: the networks also read an avoid set
             (``[*B, k]`` multi-hot under ``avoid_key``; see :class:`GoalConditioned`). The VFS
             (:meth:`values`) stays the plain reach values: the empty avoid set.
+        avoid_aggregate: how the avoided colours' blocks reach the networks (``"max"``: their
+            element-wise max, ZoneEnv's lidars; ``"nearest"``: the nearest avoided block and an
+            empty-set flag, for signed relative positions; :class:`GoalConditioned`).
         inside_threshold: with ``goal_select``, the value is exactly 1 where the goal's block
             reaches this level (ZoneEnv: ``exp(-lidar_gain * zone_radius)``, i.e. the robot is
             inside a zone of the goal colour): the sparse reach value of a state that satisfies
@@ -154,6 +194,7 @@ class SkillLibrary(nn.Module):
         obs_features: int | None = None,
         goal_onehot: bool = True,
         avoid_conditioned: bool = False,
+        avoid_aggregate: str = "max",
         inside_threshold: float | None = None,
         observation_key="observation",
         goal_key="goal",
@@ -181,6 +222,9 @@ class SkillLibrary(nn.Module):
             raise ValueError(f"obs_features must be in [1, {self.obs_dim}], got {obs_features}")
         self.goal_onehot = bool(goal_onehot)
         self.avoid_conditioned = bool(avoid_conditioned)
+        if avoid_aggregate not in GoalConditioned.AGGREGATES:
+            raise ValueError(f"avoid_aggregate must be one of {GoalConditioned.AGGREGATES}, got {avoid_aggregate!r}")
+        self.avoid_aggregate = avoid_aggregate
         if inside_threshold is not None and self.goal_select is None:
             raise ValueError("inside_threshold needs goal_select (it reads the goal's block)")
         self.inside_threshold = float(inside_threshold) if inside_threshold is not None else None
@@ -188,7 +232,8 @@ class SkillLibrary(nn.Module):
         self.meta = dict(meta or {})
         act = _ACTIVATIONS[activation]
         n_in = ((self.obs_features or self.obs_dim) + (self.k if self.goal_onehot else 0)
-                + GoalConditioned.extra_features(self.goal_select, avoid=self.avoid_conditioned, k=self.k))
+                + GoalConditioned.extra_features(self.goal_select, avoid=self.avoid_conditioned, k=self.k,
+                                                avoid_aggregate=self.avoid_aggregate))
         actor_mlp = MLP(in_features=n_in, out_features=self.action_dim, num_cells=list(self.hidden),
                         activation_class=act)
         critic_mlp = MLP(in_features=n_in, out_features=1, num_cells=list(self.hidden), activation_class=act)
@@ -197,7 +242,8 @@ class SkillLibrary(nn.Module):
             for i, layer in enumerate(linears):
                 nn.init.orthogonal_(layer.weight, last_gain if i == len(linears) - 1 else 2**0.5)
                 nn.init.zeros_(layer.bias)
-        gc = dict(obs_features=self.obs_features, goal_onehot=self.goal_onehot, avoid=self.avoid_conditioned)
+        gc = dict(obs_features=self.obs_features, goal_onehot=self.goal_onehot, avoid=self.avoid_conditioned,
+                  avoid_aggregate=self.avoid_aggregate)
         self.actor_net = GoalConditioned(nn.Sequential(actor_mlp, StateIndependentScale(self.action_dim)),
                                          self.goal_select, **gc)
         self.critic_net = GoalConditioned(critic_mlp, self.goal_select, **gc)
@@ -316,7 +362,8 @@ class SkillLibrary(nn.Module):
                 "hidden": list(self.hidden), "activation": self.activation,
                 "goal_select": list(self.goal_select) if self.goal_select else None,
                 "obs_features": self.obs_features, "goal_onehot": self.goal_onehot,
-                "avoid_conditioned": self.avoid_conditioned, "inside_threshold": self.inside_threshold}
+                "avoid_conditioned": self.avoid_conditioned, "avoid_aggregate": self.avoid_aggregate,
+                "inside_threshold": self.inside_threshold}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
@@ -351,6 +398,7 @@ class SkillLibrary(nn.Module):
                       activation=cfg["activation"], goal_select=cfg.get("goal_select"),
                       obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
                       avoid_conditioned=cfg.get("avoid_conditioned", False),
+                      avoid_aggregate=cfg.get("avoid_aggregate", "max"),
                       inside_threshold=cfg.get("inside_threshold"), meta=manifest.get("meta"))
             state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
             lib.load_state_dict(state)

@@ -40,8 +40,8 @@ class GoalQNet(nn.Module):
         self.mlp = MLP(in_features=n_in + action_dim, out_features=1, num_cells=list(hidden),
                        activation_class=activation)
 
-    def forward(self, observation, goal, action):
-        return self.mlp(torch.cat([self._inputs[0](observation, goal), action], -1)).squeeze(-1)
+    def forward(self, observation, goal, action, avoid=None):
+        return self.mlp(torch.cat([self._inputs[0](observation, goal, avoid), action], -1)).squeeze(-1)
 
 
 class GoalTD3(nn.Module):
@@ -61,7 +61,13 @@ class GoalTD3(nn.Module):
         polyak: the target networks' soft-update weight.
         inside_fraction: extra share of each V batch with the goal already reached (target 1).
         inside_radius: radius of the goal disc those states are drawn in (``None``: none drawn).
-        goal_block: the observation columns of the goal's position relative to the achieved one.
+        goal_block: the observation columns of the goal's position relative to the achieved one
+            (a ``slice``), or ``(offset, size)``: the block of each row's goal colour (the goal
+            one-hot picks it), for observations that keep every colour's block.
+
+    An avoid set (reach-avoid skills) reaches every network through ``avoid`` (``[B, k]``
+    multi-hot) of :meth:`update`; ``terminal`` marks steps that ended their episode as a failure
+    (an avoided disc entered, the cube lost): their target is the reward alone (0 unless reached).
     """
 
     def __init__(self, lib, n_in: int, action_dim: int, *, gamma: float, lr: float, hidden: Sequence[int],
@@ -80,33 +86,40 @@ class GoalTD3(nn.Module):
         self.opt_q = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr, fused=True)
         self.opt_v = torch.optim.Adam(lib.critic_net.parameters(), lr=lr, fused=True)
 
-    def pi(self, net, obs, goal):
-        return torch.tanh(net(obs, goal)[0])
+    def pi(self, net, obs, goal, avoid=None):
+        return torch.tanh(net(obs, goal, avoid)[0])
 
-    def update(self, obs, goal, action, next_obs, reward, *, actor_turn: bool, generator) -> dict:
-        """One update on a batch (``reward``: 1 where the step reached, terminal); the losses."""
-        row = {"loss_qvalue": self._critic_step(obs, goal, action, next_obs, reward, generator)}
-        pa = self.pi(self.lib.actor_net, obs, goal)
+    def update(self, obs, goal, action, next_obs, reward, *, actor_turn: bool, generator, avoid=None,
+               terminal=None, learn_policy: bool = True) -> dict:
+        """One update on a batch (``reward``: 1 where the step reached, terminal; ``terminal``: also
+        terminal, a failure; ``avoid``: the avoid sets); the losses. ``learn_policy=False`` trains
+        the critics only (actor and V kept: a critic warm-up under a warm-started actor)."""
+        row = {"loss_qvalue": self._critic_step(obs, goal, action, next_obs, reward, generator, avoid, terminal)}
+        if not learn_policy:
+            return row
+        pa = self.pi(self.lib.actor_net, obs, goal, avoid)
         if actor_turn:
-            row["loss_actor"] = self._actor_step(obs, goal, pa)
-        row["loss_v"] = self._value_step(obs, goal, pa.detach(), generator)
+            row["loss_actor"] = self._actor_step(obs, goal, pa, avoid)
+        row["loss_v"] = self._value_step(obs, goal, pa.detach(), generator, avoid)
         return row
 
-    def _critic_step(self, obs, goal, action, next_obs, reward, generator) -> float:
+    def _critic_step(self, obs, goal, action, next_obs, reward, generator, avoid=None, terminal=None) -> float:
         with torch.no_grad():
             noise = (torch.randn(action.shape, generator=generator) * 0.2).clamp(-0.5, 0.5)
-            na = (self.pi(self.actor_target, next_obs, goal) + noise).clamp(-1, 1)
-            nq = torch.minimum(self.q1_target(next_obs, goal, na), self.q2_target(next_obs, goal, na))
-            # terminal on success; the return of a 0/1 terminal reward lies in [0, 1]
-            y = (reward + self.gamma * (1 - reward) * nq).clamp(0.0, 1.0)
-        lq = (self.q1(obs, goal, action) - y).square().mean() + (self.q2(obs, goal, action) - y).square().mean()
+            na = (self.pi(self.actor_target, next_obs, goal, avoid) + noise).clamp(-1, 1)
+            nq = torch.minimum(self.q1_target(next_obs, goal, na, avoid), self.q2_target(next_obs, goal, na, avoid))
+            # terminal on success (and on failure); the return of a 0/1 terminal reward lies in [0, 1]
+            go_on = 1 - reward if terminal is None else (1 - reward) * (~terminal.bool()).to(reward.dtype)
+            y = (reward + self.gamma * go_on * nq).clamp(0.0, 1.0)
+        lq = ((self.q1(obs, goal, action, avoid) - y).square().mean()
+              + (self.q2(obs, goal, action, avoid) - y).square().mean())
         self.opt_q.zero_grad(set_to_none=True)
         lq.backward()
         self.opt_q.step()
         return float(lq.detach())
 
-    def _actor_step(self, obs, goal, pa) -> float:
-        la = -self.q1(obs, goal, pa).mean() + self.action_l2 * pa.square().mean()
+    def _actor_step(self, obs, goal, pa, avoid=None) -> float:
+        la = -self.q1(obs, goal, pa, avoid).mean() + self.action_l2 * pa.square().mean()
         self.opt_actor.zero_grad(set_to_none=True)
         la.backward()
         self.opt_actor.step()
@@ -117,21 +130,28 @@ class GoalTD3(nn.Module):
                     pt.lerp_(p, self.polyak)
         return float(la.detach())
 
-    def _value_step(self, obs, goal, pa, generator) -> float:
+    def _value_step(self, obs, goal, pa, generator, avoid=None) -> float:
         # V(s, g) <- min_i Q_i(s, pi(s, g), g), the value of the deterministic skill, and V = 1 where
         # the goal is already reached
         with torch.no_grad():
-            target = torch.minimum(self.q1(obs, goal, pa), self.q2(obs, goal, pa)).clamp(0.0, 1.0)
-        v_obs, v_goal = obs, goal
+            target = torch.minimum(self.q1(obs, goal, pa, avoid), self.q2(obs, goal, pa, avoid)).clamp(0.0, 1.0)
+        v_obs, v_goal, v_avoid = obs, goal, avoid
         m = int(round(self.inside_fraction * obs.shape[0]))
         if m and self.inside is not None:
             ins = obs[:m].clone()
             ang = torch.rand(m, generator=generator) * 2 * torch.pi
             rad = self.inside * torch.rand(m, generator=generator).sqrt()
-            ins[:, self.block] = torch.stack([rad * torch.cos(ang), rad * torch.sin(ang)], -1)
+            rel = torch.stack([rad * torch.cos(ang), rad * torch.sin(ang)], -1)
+            if isinstance(self.block, slice):
+                ins[:, self.block] = rel
+            else:  # (offset, size): the block of each row's goal colour
+                off, size = self.block
+                cols = off + goal[:m].argmax(-1, keepdim=True) * size + torch.arange(2)
+                ins.scatter_(1, cols, rel)
             v_obs, v_goal = torch.cat([obs, ins]), torch.cat([goal, goal[:m]])
+            v_avoid = None if avoid is None else torch.cat([avoid, avoid[:m]])
             target = torch.cat([target, torch.ones(m)])
-        lv = (self.lib.critic_net(v_obs, v_goal).squeeze(-1) - target).square().mean()
+        lv = (self.lib.critic_net(v_obs, v_goal, v_avoid).squeeze(-1) - target).square().mean()
         self.opt_v.zero_grad(set_to_none=True)
         lv.backward()
         self.opt_v.step()

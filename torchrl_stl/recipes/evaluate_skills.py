@@ -44,7 +44,9 @@ def evaluate_skills(
     Returns:
         ``{"skills": {name: {"success_rate", "ci95", "mean_steps", "episodes", "violation_rate"}},
         "max_steps", "seed", "avoid_prob"}``; ``mean_steps`` is over successful episodes;
-        ``violation_rate`` is the fraction of episodes that entered an avoid zone.
+        ``violation_rate`` is the fraction of episodes that entered an avoid zone. Envs with an
+        ``out_of_workspace(td)`` test (ManiSkill: the cube where the gripper cannot push it back)
+        add ``lost_rate``: the fraction of episodes that lost the cube before reaching.
     """
     env_kwargs = dict(env_kwargs or skills.meta.get("env", {}))
     spec = env_spec(env_name) if env_name else spec_of(skills)
@@ -54,6 +56,8 @@ def evaluate_skills(
     goals_all = torch.arange(k).repeat_interleave(episodes)
     steps_all = torch.full((k * episodes,), -1, dtype=torch.long)
     violated_all = torch.zeros(k * episodes, dtype=torch.bool)
+    lost_all = torch.zeros(k * episodes, dtype=torch.bool)
+    has_lost = False
     gen = torch.Generator().manual_seed(seed)
     avoid_all = (torch.rand(k * episodes, k, generator=gen) < avoid_prob) & (
         torch.nn.functional.one_hot(goals_all, k) == 0)
@@ -74,11 +78,16 @@ def evaluate_skills(
         reached = torch.zeros(n, dtype=torch.bool)
         violated = torch.zeros(n, dtype=torch.bool)
         steps = torch.full((n,), -1, dtype=torch.long)
+        lost_fn = getattr(env, "out_of_workspace", None)
+        has_lost |= lost_fn is not None
+        lost = torch.zeros(n, dtype=torch.bool)
         av = avoid.float() if avoid_prob > 0 and getattr(skills, "avoid_conditioned", False) else None
         for t in range(max_steps):
             td["action"] = skills.act(td["observation"], td["goal"], av)
             td = env.step(td)["next"]
             violated |= (td["inside"] & avoid).any(-1) & ~reached
+            if lost_fn is not None:
+                lost |= lost_fn(td).reshape(n) & ~reached
             hit = (td["inside"] & (goal > 0.5)).any(-1) & ~reached & ~violated
             steps[hit] = t + 1
             reached |= hit
@@ -86,6 +95,7 @@ def evaluate_skills(
                 break
         steps_all[start : start + n] = steps
         violated_all[start : start + n] = violated
+        lost_all[start : start + n] = lost
     if reused is not None:
         reused.close()
     out = {}
@@ -100,4 +110,6 @@ def evaluate_skills(
             "episodes": episodes,
             "violation_rate": float(violated_all[goals_all == i].float().mean()),
         }
+        if has_lost:
+            out[name]["lost_rate"] = float(lost_all[goals_all == i].float().mean())
     return {"skills": out, "max_steps": max_steps, "seed": seed, "avoid_prob": avoid_prob}

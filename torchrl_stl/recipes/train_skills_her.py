@@ -17,6 +17,16 @@ continues after a kill.
 
     torchrl-stl train-skills --env maniskill --out runs/push            # background run
     torchrl-stl train-skills --env maniskill --out runs/push --resume   # after an interruption
+
+Reach-avoid options (``avoid_prob > 0``, configs/maniskill_push_avoid.json): each episode also
+draws an avoid set (every non-goal colour with probability ``avoid_prob``, ManiSkillZonesEnv
+``avoid="random"``), and with ``workspace`` the cube leaving the reachable box is a failure too. A
+transition that ends in an avoided disc or loses the cube is terminal with value 0 for every goal
+it does not reach; relabeled goals come from the episode's positions before termination, and every
+colour's disc block stays in the observation (the goal's own block carries the relabeled goal), so
+the networks read the avoid multi-hot and the nearest avoided disc (``avoid_aggregate="nearest"``).
+``init_from`` warm-starts actor and V from reach skills (new input columns at zero); the fresh twin
+critics first learn alone for ``critic_warmup`` updates, under the warm-started actor.
 """
 
 from __future__ import annotations
@@ -31,12 +41,12 @@ from tqdm.auto import tqdm
 from ..data import EpisodeStore
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS
 from ..envs.registry import make_goal_env
-from ..modules.skills import SkillLibrary
+from ..modules.skills import GoalConditioned, SkillLibrary
 from ..objectives.td3 import GoalTD3
 from .common import config_from_json
 from .training import SkillTrainingRun, run_folder
 
-__all__ = ["HERTrainConfig", "train_skills_her", "load_her_config", "relabel"]
+__all__ = ["HERTrainConfig", "train_skills_her", "load_her_config", "relabel", "relabel_in_place"]
 
 RECIPE = "torchrl_stl.recipes.train_skills_her"
 
@@ -77,6 +87,13 @@ class HERTrainConfig:
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
         logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
+        avoid_prob: ``> 0``: reach-avoid options (see the module docstring): each non-goal colour
+            is avoided with this probability per episode; entering one fails the episode.
+        workspace: the cube leaving ManiSkillZonesEnv's reachable box (``WORKSPACE``) fails the
+            episode (value 0): the skill learns to keep the cube where it can push it back.
+        avoid_aggregate: how the networks see the avoided discs (SkillLibrary's; ``"nearest"``).
+        init_from: a skills folder (or run folder) to warm-start actor and V from (fresh runs only).
+        critic_warmup: updates at the start that train the twin critics only (actor and V kept).
         env_name: the low-level env (``"maniskill"``).
         env: extra keyword arguments of that env.
     """
@@ -107,6 +124,11 @@ class HERTrainConfig:
     seed: int = 0
     threads: int = 1
     logger: str = "csv"
+    avoid_prob: float = 0.0
+    workspace: bool = False
+    avoid_aggregate: str = "nearest"
+    init_from: str | None = None
+    critic_warmup: int = 0
     env_name: str = "maniskill"
     env: dict = field(default_factory=dict)
 
@@ -128,10 +150,30 @@ def relabel(obs: torch.Tensor, goal_xy: torch.Tensor, shared: int, block: int, g
     return out, onehot
 
 
+def relabel_in_place(obs: torch.Tensor, goal_xy: torch.Tensor, goal_index: torch.Tensor, shared: int, block: int,
+                     groups: int):
+    """``(observation, goal one-hot)`` with every colour's block kept and the block of each row's
+    goal colour (``goal_index [B]``) rewritten to ``goal_xy`` minus the cube position: the avoided
+    discs stay where they are, and the goal colour is never avoided."""
+    out = obs.clone()
+    cols = shared + goal_index[:, None] * block + torch.arange(2)
+    out.scatter_(1, cols, goal_xy - obs[:, CUBE_XY])
+    return out, torch.nn.functional.one_hot(goal_index, groups).float()
+
+
+def _avoids(cfg: HERTrainConfig) -> bool:
+    return cfg.avoid_prob > 0 or cfg.workspace
+
+
 def _setup(cfg: HERTrainConfig):
     """The env (no time limit of its own: episodes are cut at ``max_steps`` here, and chained
     episodes continue the scene), the position-goal library, its TD3 learner and the episode store."""
-    env = make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env)
+    extra = {}
+    if cfg.avoid_prob > 0:
+        extra.update(avoid="random", avoid_prob=cfg.avoid_prob)
+    if cfg.workspace:
+        extra["workspace"] = True
+    env = make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env, **extra)
     if getattr(env, "goal_select", None) is None:
         raise ValueError(f"{cfg.env_name}: hindsight training needs an env with goal-position blocks "
                          "(ManiSkillZonesEnv(obs='features'))")
@@ -139,13 +181,30 @@ def _setup(cfg: HERTrainConfig):
     A = env.action_spec.shape[-1]
     layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "shared_dim": shared,
               "goal": "goal disc centre minus cube centre (block of the goal colour)"}
+    avoid = cfg.avoid_prob > 0
+    if avoid:
+        layout["avoid"] = ("multi-hot appended, then the nearest avoided disc centre minus cube centre and an "
+                           "empty-set flag" if cfg.avoid_aggregate == "nearest" else
+                           "multi-hot appended, then the max of the avoided colours' blocks")
     meta = {"env_name": cfg.env_name, "env": dict(cfg.env), "observation_layout": layout, "gamma": cfg.gamma}
+    if cfg.workspace:
+        meta["workspace"] = list(env.workspace)
     lib = SkillLibrary(env.colors, env.obs_dim, action_dim=A, hidden=cfg.hidden, activation=cfg.activation,
-                       goal_select=env.goal_select, obs_features=shared, goal_onehot=False, meta=meta)
-    td3 = GoalTD3(lib, shared + block, A, gamma=cfg.gamma, lr=cfg.lr, hidden=cfg.hidden, activation=cfg.activation,
+                       goal_select=env.goal_select, obs_features=shared, goal_onehot=False, meta=meta,
+                       avoid_conditioned=avoid, avoid_aggregate=cfg.avoid_aggregate if avoid else "max")
+    if cfg.init_from:  # before the learner copies the actor into its target (a resume overwrites both)
+        from .loading import load_skills
+
+        lib.init_from(load_skills(cfg.init_from))
+    n_in = shared + GoalConditioned.extra_features(env.goal_select, avoid=avoid, k=lib.k,
+                                                   avoid_aggregate=lib.avoid_aggregate)
+    # relabel(): goal in block 0; relabel_in_place(): in the goal colour's own block
+    goal_block = (shared, block) if _avoids(cfg) else slice(shared, shared + 2)
+    td3 = GoalTD3(lib, n_in, A, gamma=cfg.gamma, lr=cfg.lr, hidden=cfg.hidden, activation=cfg.activation,
                   action_l2=cfg.action_l2, polyak=cfg.polyak, inside_fraction=cfg.inside_fraction,
-                  inside_radius=0.9 * ZONE_RADIUS, goal_block=slice(shared, shared + 2))  # relabel(): goal in block 0
-    store = EpisodeStore(cfg.max_steps, env.obs_dim, A, cfg.capacity, achieved=CUBE_XY)
+                  inside_radius=0.9 * ZONE_RADIUS, goal_block=goal_block)
+    store = EpisodeStore(cfg.max_steps, env.obs_dim, A, cfg.capacity, achieved=CUBE_XY,
+                         avoid_dim=lib.k if avoid else 0)
     return env, lib, td3, store
 
 
@@ -172,7 +231,8 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
                            generators={"gen": gen, "env": env.rng},
                            state={"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []},
                            recipe=RECIPE,
-                           command="torchrl-stl train-skills --env maniskill", eval_kwargs={"max_steps": cfg.max_steps})
+                           command="torchrl-stl train-skills --env maniskill",
+                           eval_kwargs={"max_steps": cfg.max_steps, "avoid_prob": cfg.avoid_prob})
     if run.resume(ck):
         env.set_seed(cfg.seed + 7919 * run.state["episodes"])
     state = run.state
@@ -219,11 +279,19 @@ def _next_start(cfg: HERTrainConfig, env, last, chain: int, gen):
     """The next episode's first state: with ``cfg.chain_prob`` (at most ``cfg.max_chain`` in a row)
     where the last one ended, with a new goal (a disc the cube is not in), as skills run in a
     SkillEnv; else a reset. Returns it and the chain length."""
-    if last is not None and chain < cfg.max_chain and float(torch.rand((), generator=gen)) < cfg.chain_prob:
+    failed = last is not None and bool(last.get("failed", torch.zeros(1, dtype=torch.bool)).any())
+    if (last is not None and not failed and chain < cfg.max_chain
+            and float(torch.rand((), generator=gen)) < cfg.chain_prob):
         free = (~last["inside"][0]).float()
         goal = torch.nn.functional.one_hot(torch.multinomial(free, 1, generator=gen), len(env.colors)).float()
         env.set_goal(goal)
-        return last.select("observation", "inside", "cube_pos", "zone_pos", "tcp_pos").set("goal", goal), chain + 1
+        td = last.select("observation", "inside", "cube_pos", "zone_pos", "tcp_pos").set("goal", goal)
+        if getattr(env, "avoid", None) is not None:  # a new avoid set, never a disc the cube is in
+            draw = torch.rand(goal.shape, generator=gen) < cfg.avoid_prob
+            avoid = (draw & (goal < 0.5) & ~last["inside"]).float()
+            env.set_avoid(avoid)
+            td.set("avoid", avoid)
+        return td, chain + 1
     return env.reset(), 0
 
 
@@ -240,13 +308,14 @@ class _Learner:
         and whether it reached the goal."""
         cfg, state, gen, A = self.cfg, self.state, self.gen, self.env.action_spec.shape[-1]
         goal_xy = (td["zone_pos"][0, :, 0] * td["goal"][0][:, None]).sum(0)
-        obs_l, act_l, success = [td["observation"][0]], [], False
+        avoid = td["avoid"] if "avoid" in td.keys() else None
+        obs_l, act_l, success, failed = [td["observation"][0]], [], False, False
         for _ in range(cfg.max_steps):
             if state["frames"] < cfg.warmup or torch.rand((), generator=gen) < cfg.random_eps:
                 a = torch.rand(1, A, generator=gen) * 2 - 1
             else:
                 with torch.no_grad():
-                    a = lib.act(td["observation"], td["goal"])
+                    a = lib.act(td["observation"], td["goal"], avoid)
                 a = (a + cfg.noise * torch.randn(a.shape, generator=gen)).clamp(-1, 1)
             td["action"] = a
             td = self.env.step(td)["next"]
@@ -259,12 +328,20 @@ class _Learner:
                     self.stats.append(self.update())
                     self.debt -= 1
             if bool(td["done"].any()):
-                success = bool(td["terminated"].any())
+                success = bool((td["terminated"] & (td["reward"] > 0)).any())
+                failed = bool(td["terminated"].any()) and not success
                 break
-        self.store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy)
+        if _avoids(cfg):
+            td.set("failed", torch.tensor([[failed]]))
+            self.store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy, avoid=None if avoid is None else avoid[0],
+                           goal_index=int(td["goal"][0].argmax()), failed=failed)
+        else:
+            self.store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy)
         return td, len(act_l), success
 
     def update(self) -> dict:
+        if _avoids(self.cfg):
+            return self.update_avoid()
         cfg, gen = self.cfg, self.gen
         o, a, o2, g = self.store.sample(cfg.batch, cfg.her_ratio, gen, min_distance=ZONE_RADIUS)
         obs, onehot = relabel(o, g, self.shared, self.block, self.groups)
@@ -273,6 +350,20 @@ class _Learner:
         self.state["updates"] += 1
         return self.td3.update(obs, onehot, a, nobs, hit.float(),
                                actor_turn=self.state["updates"] % cfg.policy_delay == 0, generator=gen)
+
+    def update_avoid(self) -> dict:
+        """The reach-avoid update: every block kept, the episode's avoid set, failures terminal."""
+        cfg, gen = self.cfg, self.gen
+        o, a, o2, g, x = self.store.sample(cfg.batch, cfg.her_ratio, gen, min_distance=ZONE_RADIUS, with_extra=True)
+        args = (x["goal_index"], self.shared, self.block, self.groups)
+        obs, onehot = relabel_in_place(o, g, *args)
+        nobs, _ = relabel_in_place(o2, g, *args)
+        hit = ((o2[:, CUBE_XY] - g).norm(dim=-1) < ZONE_RADIUS) & (o2[:, CUBE_Z] < ON_TABLE_Z)
+        avoid = x["avoid"] if self.store.avoid_dim else None
+        self.state["updates"] += 1
+        return self.td3.update(obs, onehot, a, nobs, hit.float(), avoid=avoid, terminal=x["failed"] & ~hit,
+                               actor_turn=self.state["updates"] % cfg.policy_delay == 0, generator=gen,
+                               learn_policy=self.state["updates"] > cfg.critic_warmup)
 
     def mean_losses(self) -> dict:
         """The mean of each loss since the last call."""

@@ -1,0 +1,128 @@
+"""ManiSkill reach-avoid: avoided discs and the workspace end episodes as failures (hand-placed
+cubes), the default env is unchanged, and the shipped reach-avoid push skill meets its manifest."""
+
+import os
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+pytest.importorskip("mani_skill", reason="the maniskill extra is not installed (pip install -e '.[maniskill]')")
+
+
+def _vulkan_error():
+    try:
+        from torchrl_stl.envs.maniskill import make_maniskill_env
+
+        env = make_maniskill_env(1)
+        env.reset(seed=0)
+        env.close()
+    except Exception as e:  # SAPIEN raises RuntimeError without a usable Vulkan device
+        return f"{type(e).__name__}: {e}"
+    return None
+
+
+_ERR = _vulkan_error()
+pytestmark = pytest.mark.skipif(_ERR is not None, reason=f"no usable Vulkan device for SAPIEN ({_ERR}); "
+                                                         "run .ci/install-vulkan.sh as root")
+
+
+@pytest.fixture(scope="module")
+def env():
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    e = ManiSkillZonesEnv(1, goal="random", seed=0, avoid="random", avoid_prob=0.5, workspace=True)
+    yield e
+    e.close()
+
+
+def _step(env, td):
+    td["action"] = torch.zeros(1, 2)
+    return env.step(td)["next"]
+
+
+def _reset(env, goal, avoid):
+    return env.reset(TensorDict({"goal": torch.tensor([goal]).float(), "avoid": torch.tensor([avoid]).float()}, [1]),
+                     set_state=True)
+
+
+def test_specs_with_avoid_and_workspace(env):
+    from torchrl.envs.utils import check_env_specs
+
+    check_env_specs(env)
+
+
+def test_entering_an_avoided_disc_fails_and_the_goal_succeeds(env):
+    td = _reset(env, [1, 0, 0, 0], [0, 0, 1, 0])
+    assert td["avoid"].tolist() == [[0.0, 0.0, 1.0, 0.0]] and not td["lost"].any()
+    env.place_cube(td["zone_pos"][:, 2, 0])  # into the avoided yellow disc
+    out = _step(env, td)
+    assert out["terminated"].item() and out["reward"].item() == 0.0 and out["inside"][0, 2]
+    td = _reset(env, [1, 0, 0, 0], [0, 0, 1, 0])
+    env.place_cube(td["zone_pos"][:, 1, 0])  # a disc that is neither goal nor avoided: nothing happens
+    out = _step(env, td)
+    assert not out["done"].item() and out["inside"][0, 1]
+    env.place_cube(td["zone_pos"][:, 0, 0])  # the goal
+    out = _step(env, out)
+    assert out["terminated"].item() and out["reward"].item() == 1.0
+
+
+def test_leaving_the_workspace_fails(env):
+    from torchrl_stl.envs.maniskill import WORKSPACE
+
+    td = _reset(env, [0, 1, 0, 0], [0, 0, 0, 0])
+    zp = td["zone_pos"][0, :, 0]
+    for xy, lost in (([WORKSPACE[1] + 0.03, 0.0], True), ([0.0, WORKSPACE[3] + 0.03], True),
+                     ([WORKSPACE[1] - 0.03, 0.0], False)):
+        td = _reset(env, [0, 1, 0, 0], [0, 0, 0, 0])
+        xy = torch.tensor([xy])
+        if (torch.cdist(xy, td["zone_pos"][0, :, 0]) < 0.06).any():
+            continue  # a disc there would decide the step
+        env.place_cube(xy)
+        out = _step(env, td)
+        assert out["lost"].item() is lost and out["terminated"].item() is lost and out["reward"].item() == 0.0
+        assert bool(env.out_of_workspace(out)[0]) is lost
+    assert zp.shape == (4, 2)
+
+
+def test_avoid_draws_never_take_the_goal_and_the_default_env_is_unchanged(env):
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    for _ in range(20):
+        td = env.reset()
+        assert not (td["avoid"] * td["goal"]).any()
+    plain = ManiSkillZonesEnv(1, goal="random", seed=0)
+    try:
+        td = plain.reset()
+        assert "avoid" not in td.keys() and "lost" not in td.keys()
+        plain.place_cube(torch.tensor([[0.25, 0.0]]))  # far out: the default env does not care
+        out = _step(plain, td)
+        assert not out["done"].item()
+        assert bool(plain.out_of_workspace(out)[0])  # but evaluate-skills can count it
+    finally:
+        plain.close()
+
+
+@pytest.mark.slow
+def test_shipped_reach_avoid_push_skill_meets_its_manifest():
+    """The default ManiSkill skills: reach-avoid options, on a fresh sample, near what their
+    manifest claims (100 episodes per colour there; 12 here, so the margins are wide)."""
+    from torchrl_stl.assets import default_skills_path
+    from torchrl_stl.modules import SkillLibrary
+    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+
+    lib = SkillLibrary.load(default_skills_path("maniskill"))
+    man = lib.manifest
+    assert lib.avoid_conditioned and lib.avoid_aggregate == "nearest"
+    assert man["training_config"]["avoid_prob"] > 0 and man["training_wall_s"] <= 45 * 60
+    claimed = man["evaluation"]
+    assert claimed["avoid_prob"] > 0
+    res = evaluate_skills(lib, episodes=12, max_steps=claimed["max_steps"], seed=2025,
+                          avoid_prob=claimed["avoid_prob"])["skills"]
+    total = sum(r["success_rate"] for r in res.values()) / 4
+    assert total >= sum(c["success_rate"] for c in claimed["skills"].values()) / 4 - 0.12, res
+    for name, c in claimed["skills"].items():
+        assert c["episodes"] >= 100 and c["success_rate"] >= 0.9
+        assert res[name]["success_rate"] >= c["success_rate"] - 0.25, (name, res[name], c)
+        assert res[name]["violation_rate"] <= c["violation_rate"] + 0.2, (name, res[name], c)
