@@ -61,9 +61,15 @@ class GoalTD3(nn.Module):
         polyak: the target networks' soft-update weight.
         inside_fraction: extra share of each V batch with the goal already reached (target 1).
         inside_radius: radius of the goal disc those states are drawn in (``None``: none drawn).
+        anchor: see below.
+        policy_lr: Adam learning rate of actor and V (``None``: ``lr``; lower for a warm start).
         goal_block: the observation columns of the goal's position relative to the achieved one
             (a ``slice``), or ``(offset, size)``: the block of each row's goal colour (the goal
             one-hot picks it), for observations that keep every colour's block.
+
+    ``anchor > 0`` adds ``anchor * (pi(s, g) - pi_0(s, g))^2`` to the actor loss, ``pi_0`` a frozen
+    copy of the actor as it was built (a warm start): fresh critics then cannot drag a good
+    warm-started policy far off before they are accurate.
 
     An avoid set (reach-avoid skills) reaches every network through ``avoid`` (``[B, k]``
     multi-hot) of :meth:`update`; ``terminal`` marks steps that ended their episode as a failure
@@ -72,7 +78,8 @@ class GoalTD3(nn.Module):
 
     def __init__(self, lib, n_in: int, action_dim: int, *, gamma: float, lr: float, hidden: Sequence[int],
                  activation: str, action_l2: float, polyak: float, inside_fraction: float = 0.0,
-                 inside_radius: float | None = None, goal_block: slice | None = None):
+                 inside_radius: float | None = None, goal_block: slice | None = None, anchor: float = 0.0,
+                 policy_lr: float | None = None):
         super().__init__()
         act = _ACTIVATIONS[activation]
         self.lib, self.gamma, self.action_l2, self.polyak = lib, gamma, action_l2, polyak
@@ -80,11 +87,14 @@ class GoalTD3(nn.Module):
         self.q1 = GoalQNet(lib.critic_net.inputs, n_in, action_dim, hidden, act)
         self.q2 = GoalQNet(lib.critic_net.inputs, n_in, action_dim, hidden, act)
         self.actor_target = copy.deepcopy(lib.actor_net).requires_grad_(False)
+        self.anchor = float(anchor)
+        self.actor_anchor = copy.deepcopy(lib.actor_net).requires_grad_(False) if self.anchor > 0 else None
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
-        self.opt_actor = torch.optim.Adam(lib.actor_net.parameters(), lr=lr, fused=True)
+        plr = lr if policy_lr is None else policy_lr
+        self.opt_actor = torch.optim.Adam(lib.actor_net.parameters(), lr=plr, fused=True)
         self.opt_q = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr, fused=True)
-        self.opt_v = torch.optim.Adam(lib.critic_net.parameters(), lr=lr, fused=True)
+        self.opt_v = torch.optim.Adam(lib.critic_net.parameters(), lr=plr, fused=True)
 
     def pi(self, net, obs, goal, avoid=None):
         return torch.tanh(net(obs, goal, avoid)[0])
@@ -120,6 +130,10 @@ class GoalTD3(nn.Module):
 
     def _actor_step(self, obs, goal, pa, avoid=None) -> float:
         la = -self.q1(obs, goal, pa, avoid).mean() + self.action_l2 * pa.square().mean()
+        if self.actor_anchor is not None:
+            with torch.no_grad():
+                pa0 = self.pi(self.actor_anchor, obs, goal, avoid)
+            la = la + self.anchor * (pa - pa0).square().mean()
         self.opt_actor.zero_grad(set_to_none=True)
         la.backward()
         self.opt_actor.step()
@@ -157,12 +171,12 @@ class GoalTD3(nn.Module):
         self.opt_v.step()
         return float(lv.detach())
 
+    _PARTS = ("q1", "q2", "actor_target", "q1_target", "q2_target", "opt_actor", "opt_q", "opt_v")
+
     def state_dict(self, *args, **kwargs):
-        return {"q1": self.q1.state_dict(), "q2": self.q2.state_dict(), "actor_target": self.actor_target.state_dict(),
-                "q1_target": self.q1_target.state_dict(), "q2_target": self.q2_target.state_dict(),
-                "opt_actor": self.opt_actor.state_dict(), "opt_q": self.opt_q.state_dict(),
-                "opt_v": self.opt_v.state_dict()}
+        parts = self._PARTS + (("actor_anchor",) if self.actor_anchor is not None else ())
+        return {key: getattr(self, key).state_dict() for key in parts}
 
     def load_state_dict(self, sd, *args, **kwargs):
-        for key in ("q1", "q2", "actor_target", "q1_target", "q2_target", "opt_actor", "opt_q", "opt_v"):
+        for key in self._PARTS + (("actor_anchor",) if self.actor_anchor is not None else ()):
             getattr(self, key).load_state_dict(sd[key])

@@ -94,6 +94,9 @@ class HERTrainConfig:
         avoid_aggregate: how the networks see the avoided discs (SkillLibrary's; ``"nearest"``).
         init_from: a skills folder (or run folder) to warm-start actor and V from (fresh runs only).
         critic_warmup: updates at the start that train the twin critics only (actor and V kept).
+        anchor: weight of the actor's squared distance to the warm-started actor's action
+            (:class:`~torchrl_stl.objectives.td3.GoalTD3`; 0: none).
+        policy_lr: learning rate of actor and V (``None``: ``lr``; a warm start wants a lower one).
         env_name: the low-level env (``"maniskill"``).
         env: extra keyword arguments of that env.
     """
@@ -129,6 +132,8 @@ class HERTrainConfig:
     avoid_aggregate: str = "nearest"
     init_from: str | None = None
     critic_warmup: int = 0
+    anchor: float = 0.0
+    policy_lr: float | None = None
     env_name: str = "maniskill"
     env: dict = field(default_factory=dict)
 
@@ -202,7 +207,8 @@ def _setup(cfg: HERTrainConfig):
     goal_block = (shared, block) if _avoids(cfg) else slice(shared, shared + 2)
     td3 = GoalTD3(lib, n_in, A, gamma=cfg.gamma, lr=cfg.lr, hidden=cfg.hidden, activation=cfg.activation,
                   action_l2=cfg.action_l2, polyak=cfg.polyak, inside_fraction=cfg.inside_fraction,
-                  inside_radius=0.9 * ZONE_RADIUS, goal_block=goal_block)
+                  inside_radius=0.9 * ZONE_RADIUS, goal_block=goal_block, anchor=cfg.anchor,
+                  policy_lr=cfg.policy_lr)
     store = EpisodeStore(cfg.max_steps, env.obs_dim, A, cfg.capacity, achieved=CUBE_XY,
                          avoid_dim=lib.k if avoid else 0)
     return env, lib, td3, store

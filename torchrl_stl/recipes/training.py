@@ -32,7 +32,8 @@ CHECKPOINT = "checkpoint.pt"
 
 # what a resumed run must share with its checkpoint: the networks' shapes and the env (the budget,
 # evaluation and logging may change)
-_RESUME_FIELDS = ("env_name", "env", "hidden", "activation", "goal_lidar", "inside_value", "avoid_prob")
+_RESUME_FIELDS = ("env_name", "env", "hidden", "activation", "goal_lidar", "inside_value", "avoid_prob", "workspace",
+                  "avoid_aggregate")
 
 
 class SkillTrainingRun:
