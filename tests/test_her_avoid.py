@@ -152,3 +152,24 @@ def test_failures_are_terminal_with_value_zero():
     assert abs(loss(0.0, True) - 2 * 0.5**2) < 1e-6       # y = 0
     assert abs(loss(0.0, False) - 2 * (0.5 - 0.9) ** 2) < 1e-6  # y = gamma * 1
     assert abs(loss(1.0, True) - 2 * 0.5**2) < 1e-6       # y = 1: reaching wins
+
+
+def test_maniskill_defaults_are_the_reach_avoid_assets_and_paper_keeps_the_old_ones():
+    import json
+
+    from torchrl_stl.assets import default_dynamics_path, default_skills_path
+
+    assert default_skills_path("maniskill").name == "reach_avoid"
+    assert default_dynamics_path("maniskill").name == "dynamics_reach_avoid"
+    assert default_skills_path("maniskill", paper=True).name == "skills"
+    assert default_dynamics_path("maniskill", paper=True).name == "dynamics"
+    lib = SkillLibrary.load(default_skills_path("maniskill"))
+    assert lib.avoid_conditioned and lib.avoid_aggregate == "nearest" and lib.meta["env_name"] == "maniskill"
+    assert lib.meta["env"] == {}  # the pipeline's env: no workspace termination, no avoid draws
+    from torchrl_stl.modules import VFSDynamics
+    from torchrl_stl.modules.options import OptionSet
+
+    man = json.loads((default_dynamics_path("maniskill") / "manifest.json").read_text())
+    assert man["data"]["tau"] == 50 and man["data"]["horizon"] == 6
+    model = VFSDynamics.load(default_dynamics_path("maniskill"), k=lib.k, names=lib.names)
+    assert model.options == OptionSet.reach_avoid(lib.names)  # over the (goal, avoid set) options

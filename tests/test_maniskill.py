@@ -252,7 +252,7 @@ def test_shipped_push_skill_meets_its_manifest():
     from torchrl_stl.modules import SkillLibrary
     from torchrl_stl.recipes.evaluate_skills import evaluate_skills
 
-    lib = SkillLibrary.load(default_skills_path("maniskill"))
+    lib = SkillLibrary.load(default_skills_path("maniskill", paper=True))  # the reach-only push skill (--paper)
     man = lib.manifest
     assert man["recipe"] == "torchrl_stl.recipes.train_skills_her" and man["git_commit"] and man["frames"] > 0
     claimed = man["evaluation"]
@@ -271,12 +271,13 @@ def test_shipped_push_dynamics_meet_their_manifest(tmp_path):
     from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
     from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, evaluate_dynamics
 
-    skills = SkillLibrary.load(default_skills_path("maniskill"))
+    path = default_skills_path("maniskill", paper=True)  # the reach-only push skill and its dynamics (--paper)
+    skills = SkillLibrary.load(path)
     model = VFSDynamics.load(asset_path("maniskill", "dynamics"), k=skills.k, names=skills.names)
     claimed = model.manifest["evaluation"]
     tau = model.manifest["data"]["tau"]
-    collect(CollectConfig(transitions=12 * 6, horizon=6, tau=tau, seed=4321, env="maniskill"), tmp_path / "fresh",
-            progress=False)
+    collect(CollectConfig(transitions=12 * 6, horizon=6, tau=tau, seed=4321, env="maniskill", skills=str(path)),
+            tmp_path / "fresh", progress=False)
     _, fresh, _ = load_dataset(tmp_path / "fresh")
     fit, test = fresh[:6], fresh[6:]
     base = MeanChangeBaseline(fit["vfs"][:, :-1].reshape(-1, 4), fit["skill"].reshape(-1),

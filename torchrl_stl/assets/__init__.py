@@ -7,8 +7,12 @@ goal (``torchrl-stl train-skills --config configs/zones_reach_avoid.json``), wit
 train-dynamics``).
 ``assets/zones/skills/`` and ``assets/zones/dynamics/``: the paper's reach skills and its 2 x 1024
 VFS dynamics model (``--paper``); ``assets/zones/dynamics_256/``: a 2 x 256 model of the same.
-``assets/maniskill/skills/`` and ``assets/maniskill/dynamics/``: the same for PushCubeToZones-v1
-(the push skill from ``torchrl-stl train-skills --env maniskill``).
+``assets/maniskill/reach_avoid/``: the default PushCubeToZones-v1 skills: reach-avoid push options
+that keep the cube in the gripper's workspace (``torchrl-stl train-skills --env maniskill --config
+configs/maniskill_push_avoid.json``, warm-started from the push skill), with their option-conditioned
+dynamics ``assets/maniskill/dynamics_reach_avoid/``.
+``assets/maniskill/skills/`` and ``assets/maniskill/dynamics/``: the reach-only push skill (``torchrl-stl
+train-skills --env maniskill``) and its dynamics (``--paper``).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ def asset_path(*parts: str) -> Path:
 
 
 # the default (best measured) assets per env; the paper's configuration uses "skills" / "dynamics"
-_DEFAULT = {"zones": ("reach_avoid", "dynamics_reach_avoid")}
+_DEFAULT = {"zones": ("reach_avoid", "dynamics_reach_avoid"), "maniskill": ("reach_avoid", "dynamics_reach_avoid")}
 
 
 def default_skills_path(env: str = "zones", *, paper: bool = False) -> Path:
