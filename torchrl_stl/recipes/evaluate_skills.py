@@ -98,18 +98,23 @@ def evaluate_skills(
         lost_all[start : start + n] = lost
     if reused is not None:
         reused.close()
-    out = {}
-    for i, name in enumerate(skills.names):
-        s = steps_all[goals_all == i]
-        ok = s > 0
-        succ = int(ok.sum())
-        out[name] = {
-            "success_rate": succ / episodes,
-            "ci95": list(wilson_interval(succ, episodes)),
-            "mean_steps": float(s[ok].float().mean()) if succ else None,
-            "episodes": episodes,
-            "violation_rate": float(violated_all[goals_all == i].float().mean()),
-        }
-        if has_lost:
-            out[name]["lost_rate"] = float(lost_all[goals_all == i].float().mean())
+    out = {name: _summary(steps_all[goals_all == i], violated_all[goals_all == i],
+                          lost_all[goals_all == i] if has_lost else None, episodes)
+           for i, name in enumerate(skills.names)}
     return {"skills": out, "max_steps": max_steps, "seed": seed, "avoid_prob": avoid_prob}
+
+
+def _summary(s: torch.Tensor, violated: torch.Tensor, lost: torch.Tensor | None, episodes: int) -> dict:
+    """One skill's row: success rate, its interval, mean steps, violation (and lost) rate."""
+    ok = s > 0
+    succ = int(ok.sum())
+    row = {
+        "success_rate": succ / episodes,
+        "ci95": list(wilson_interval(succ, episodes)),
+        "mean_steps": float(s[ok].float().mean()) if succ else None,
+        "episodes": episodes,
+        "violation_rate": float(violated.float().mean()),
+    }
+    if lost is not None:
+        row["lost_rate"] = float(lost.float().mean())
+    return row
