@@ -104,8 +104,7 @@ def test_avoid_draws_never_take_the_goal_and_the_default_env_is_unchanged(env):
         plain.close()
 
 
-@pytest.mark.slow
-def test_shipped_reach_avoid_push_skill_meets_its_manifest():
+def test_shipped_reach_avoid_push_skill_meets_its_manifest():  # about 10 s
     """The default ManiSkill skills: reach-avoid options, on a fresh sample, near what their
     manifest claims (100 episodes per colour there; 12 here, so the margins are wide)."""
     from torchrl_stl.assets import default_skills_path
