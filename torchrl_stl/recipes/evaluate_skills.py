@@ -45,7 +45,9 @@ def evaluate_skills(
     Returns:
         ``{"skills": {name: {"success_rate", "ci95", "mean_steps", "episodes", "violation_rate"}},
         "max_steps", "seed", "avoid_prob"}``; ``mean_steps`` is over successful episodes;
-        ``violation_rate`` is the fraction of episodes that entered an avoid zone.
+        ``violation_rate`` is the fraction of episodes that entered an avoid zone. Envs with an
+        ``out_of_workspace(td)`` test (ManiSkill: the cube where the gripper cannot push it back)
+        add ``lost_rate``: the fraction of episodes that lost the cube before reaching.
     """
     env_kwargs = dict(env_kwargs or skills.meta.get("env", {}))
     spec = env_spec(env_name) if env_name else spec_of(skills)
@@ -55,6 +57,8 @@ def evaluate_skills(
     goals_all = torch.arange(k).repeat_interleave(episodes)
     steps_all = torch.full((k * episodes,), -1, dtype=torch.long)
     violated_all = torch.zeros(k * episodes, dtype=torch.bool)
+    lost_all = torch.zeros(k * episodes, dtype=torch.bool)
+    has_lost = False
     gen = torch.Generator().manual_seed(seed)
     avoid_all = (torch.rand(k * episodes, k, generator=gen) < avoid_prob) & (
         torch.nn.functional.one_hot(goals_all, k) == 0)
@@ -75,11 +79,16 @@ def evaluate_skills(
         reached = torch.zeros(n, dtype=torch.bool)
         violated = torch.zeros(n, dtype=torch.bool)
         steps = torch.full((n,), -1, dtype=torch.long)
+        lost_fn = getattr(env, "out_of_workspace", None)
+        has_lost |= lost_fn is not None
+        lost = torch.zeros(n, dtype=torch.bool)
         av = avoid.float() if avoid_prob > 0 and getattr(skills, "avoid_conditioned", False) else None
         for t in range(max_steps):
             td["action"] = skills.act(td["observation"], td["goal"], av)
             td = env.step(td)["next"]
             violated |= (td["inside"] & avoid).any(-1) & ~reached
+            if lost_fn is not None:
+                lost |= lost_fn(td).reshape(n) & ~reached
             hit = (td["inside"] & (goal > 0.5)).any(-1) & ~reached & ~violated
             steps[hit] = t + 1
             reached |= hit
@@ -87,18 +96,26 @@ def evaluate_skills(
                 break
         steps_all[start : start + n] = steps
         violated_all[start : start + n] = violated
+        lost_all[start : start + n] = lost
     if reused is not None:
         reused.close()
-    out = {}
-    for i, name in enumerate(skills.names):
-        s = steps_all[goals_all == i]
-        ok = s > 0
-        succ = int(ok.sum())
-        out[name] = {
-            "success_rate": succ / episodes,
-            "ci95": list(wilson_interval(succ, episodes)),
-            "mean_steps": float(s[ok].float().mean()) if succ else None,
-            "episodes": episodes,
-            "violation_rate": float(violated_all[goals_all == i].float().mean()),
-        }
+    out = {name: _summary(steps_all[goals_all == i], violated_all[goals_all == i],
+                          lost_all[goals_all == i] if has_lost else None, episodes)
+           for i, name in enumerate(skills.names)}
     return {"skills": out, "max_steps": max_steps, "seed": seed, "avoid_prob": avoid_prob}
+
+
+def _summary(s: torch.Tensor, violated: torch.Tensor, lost: torch.Tensor | None, episodes: int) -> dict:
+    """One skill's row: success rate, its interval, mean steps, violation (and lost) rate."""
+    ok = s > 0
+    succ = int(ok.sum())
+    row = {
+        "success_rate": succ / episodes,
+        "ci95": list(wilson_interval(succ, episodes)),
+        "mean_steps": float(s[ok].float().mean()) if succ else None,
+        "episodes": episodes,
+        "violation_rate": float(violated.float().mean()),
+    }
+    if lost is not None:
+        row["lost_rate"] = float(lost.float().mean())
+    return row
