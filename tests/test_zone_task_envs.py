@@ -1,7 +1,10 @@
-"""What ZoneEnv and ManiSkillZonesEnv share (envs/zone_task.py), and rollouts pinned bit for bit.
+"""What ZoneEnv and ManiSkillZonesEnv share (envs/zone_task.py), and rollouts pinned.
 
-The digests were computed from the code before the two envs shared their goal drawing, reward,
-termination and layout sampler; the refactoring must leave every value of these rollouts as it was.
+The pins were computed from the code before the two envs shared their goal drawing, reward,
+termination and layout sampler; the refactoring must leave these rollouts as they were. The
+discrete part (goals, avoid sets, inside flags, rewards, terminations) is pinned bit for bit, the
+continuous part (observations, positions) by sums within a relative 1e-5: a bit-for-bit digest of
+floats differed between CPUs (AVX2-only EPYC against the machine that set it) at the same commit.
 """
 
 import hashlib
@@ -40,8 +43,10 @@ def _zone_rollout():
 
 def test_zone_env_rollout_is_pinned():
     r = _zone_rollout()
-    keys = ["observation", "goal", "avoid", "inside", "robot_pos", "zone_pos", "reward", "terminated", "truncated"]
-    assert _digest(r, keys) == "1f97a7544be49f18"
+    assert _digest(r, ["goal", "avoid", "inside", "reward", "terminated", "truncated"]) == "3c9af3ceeaf28c73"
+    sums = (r["observation"].double().sum(), r["robot_pos"].double().abs().sum(), r["zone_pos"].double().sum())
+    assert [float(x) for x in sums] == pytest.approx([9732.929927003739, 6494.915765781072, 385.50215795915574],
+                                                     rel=1e-5)
     # the readable part of the same pin: 19 goals reached, 3 avoid zones entered, 3 time-outs
     assert (float(r["reward"].sum()), int(r["terminated"].sum()), int(r["truncated"].sum())) == (19.0, 22, 3)
     # every event agrees with its definition on the recorded flags
