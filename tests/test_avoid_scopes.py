@@ -10,7 +10,7 @@ from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.modules import OptionSet
 from torchrl_stl.recipes.loading import option_choices
 from torchrl_stl.stl import parse
-from torchrl_stl.tasks import ROLES, avoid_scopes, implied_avoid, make_task
+from torchrl_stl.tasks import _MAX_SCOPED_NODES, ROLES, avoid_scopes, implied_avoid, make_task
 
 COLORS = ("black", "red", "white", "yellow")
 
@@ -38,6 +38,12 @@ SCOPES = [
      {"red": (), "black": (), "yellow": ()}, ()),
     # a colour both avoided (until red) and reached (later) is not avoid-only
     ("(black < 0.2) U (red > 0.9 & F (black > 0.9))", {"red": ("black",), "black": ()}, ()),
+    # an upper bound under F holds once, not throughout: no constraint (nor a reach)
+    ("F[0,3] (white < 0.1) & F (red > 0.9)", {"red": ()}, ()),
+    # a negated G is an F: !G (white > 0.5) asks to leave white once, it constrains nothing
+    ("!G[0,5] (white > 0.5) & F (red > 0.9)", {"red": ()}, ()),
+    # a negated until's left side is no constraint either (!(a U b) does not ask for a throughout)
+    ("!((white > 0.5) U[0,3] (red > 0.9)) & F (black > 0.9)", {"black": ()}, ()),
 ]
 
 
@@ -54,6 +60,26 @@ def test_avoid_scopes_match_hand_derived_sets(text, per_goal, avoid_only):
     for c in COLORS:
         if c not in per_goal:
             assert s.for_goal(c) == tuple(x for x in s.union if x != c)
+
+
+def _nodes(f):
+    """Nodes of a formula tree, counted by plain recursion (the reference for the node limit)."""
+    return 1 + sum(_nodes(c) for c in f.children())
+
+
+def test_the_node_limit_is_exact():
+    """A formula of exactly _MAX_SCOPED_NODES nodes still gets the scoped analysis; one more node and
+    it falls back to the union."""
+    assert _MAX_SCOPED_NODES == 4096
+    n = (4096 - 4) // 2  # And + n (F, predicate) pairs + G + its predicate + one predicate
+    head = " & ".join(f"F[0,{m}] (red > 0.9)" for m in range(1, n + 1)) + " & G (white < 0.5) & (black > 0.1)"
+    at = parse(head, signals=COLORS)
+    past = parse(head + " & (yellow > 0.1)", signals=COLORS)
+    assert (_nodes(at), _nodes(past)) == (4096, 4097)
+    s = avoid_scopes(at)
+    assert s.per_goal == {"red": ("white",), "black": ("white",)} and s.avoid_only == ("white",)
+    deep = avoid_scopes(past)
+    assert deep.per_goal == {} and deep.union == ("white",) and deep.for_goal("yellow") == ("white",)
 
 
 def test_deep_formulas_fall_back_to_the_union():
@@ -134,6 +160,27 @@ def test_masks_over_more_colours_than_channels():
     avoid2, allowed2 = s.masks(("i", "j"))
     assert avoid2.shape == (1, 2, 2) and allowed2.tolist() == [[True, False]]
     assert avoid2[0].tolist() == [[False, True], [False, False]]
+
+
+def test_masks_are_boolean_masks():
+    """The masks are bool tensors (as documented): they index and negate as masks do."""
+    phi = parse("F (red > 0.9) & G (white < 0.5)", signals=COLORS)
+    avoid, allowed = avoid_scopes(phi).masks(COLORS)
+    assert avoid.dtype == torch.bool and allowed.dtype == torch.bool
+    assert torch.arange(4)[allowed[0]].tolist() == [0, 1, 3]        # white is avoid-only
+    assert torch.arange(4)[~avoid[0, 1]].tolist() == [0, 1, 3]      # red's way avoids white only
+
+
+def test_a_row_without_a_goal_keeps_every_goal_in_every_row():
+    """Row 1 binds i and j to the same colour: each of its 2 colours is avoid-only (j, k), no goal
+    would be left; then every row keeps every goal (the choice table needs one count per row)."""
+    phi = parse("F (i > 0.9) & G (j < 0.5) & G (k < 0.5)", signals=ROLES)
+    s = avoid_scopes(phi)
+    assert s.avoid_only == ("j", "k")
+    avoid, allowed = s.masks(ROLES, assignment=torch.tensor([[0, 1, 1]]), k=2)
+    assert allowed.tolist() == [[True, False]]  # one row: colour 1 (j, k) forbidden, 0 (i) allowed
+    avoid, allowed = s.masks(ROLES, assignment=torch.tensor([[0, 1, 1], [0, 0, 1]]), k=2)
+    assert allowed.tolist() == [[True, True], [True, True]]
 
 
 def test_nothing_allowed_keeps_every_goal():
