@@ -524,3 +524,232 @@ def test_the_deprecated_alias_warns_at_the_caller():
         assert mppi.MPPIPlanner is CategoricalMPPIPlanner
     (w,) = caught
     assert w.category is DeprecationWarning and w.filename != mppi.__file__  # the caller's line, not mppi's
+
+
+# ----- CEM's candidates, iteration by iteration ---------------------------------------------------
+class SeqRecorder(TableObjective):
+    """A TableObjective that also records the candidate sequences of every call ([B, N, H])."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.calls = []
+
+    def __call__(self, traj):
+        self.calls.append(traj[..., 1:, :].argmax(-1).clone())
+        return super().__call__(traj)
+
+
+def switches(seqs):
+    return (seqs[..., 1:] != seqs[..., :-1]).float().sum(-1)
+
+
+def test_cem_first_iteration_draws_half_sticky_candidates():
+    """sticky > 0: in the first iteration (only), the second half of the candidates are sticky
+    sequences (sticky = 0.999: essentially no switch), the first half uniform draws (3/4 switch
+    per step)."""
+    k, H, n = 4, 6, 40
+    obj = SeqRecorder(weights(H, k, 5))
+    planner = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3 * n, iterations=3, sticky=0.999,
+                   alpha=0.1)
+    planner.plan(torch.zeros(k))
+    assert len(obj.calls) == 3
+    first, second = obj.calls[0][0], obj.calls[1][0]  # [n, H]
+    assert switches(first[n // 2:]).mean() < 0.5
+    assert switches(first[: n // 2]).mean() > 2.5
+    # later iterations draw every candidate from the refitted (near uniform, alpha = 0.1) distribution
+    assert switches(second[n // 2: -1]).mean() > 2.5
+    # two candidates an iteration: the second is the sticky one; one candidate: no sticky half
+    for n_it, sticky_col in ((2, 1), (1, None)):
+        obj = SeqRecorder(weights(H, k, 5))
+        make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3 * n_it, iterations=3,
+             sticky=0.999).plan(torch.zeros(6, k))
+        it0 = obj.calls[0]  # [6, n_it, H]
+        assert bool((switches(it0[:, 0]) > 0).any())
+        if sticky_col is not None:
+            assert bool((switches(it0[:, sticky_col]) == 0).all())
+
+
+def _warm_weights(H, k, seed):
+    """Random weights where actions 2 and 3 are very bad: the plan uses actions 0 and 1 only."""
+    w = weights(H, k, seed)
+    return [[x if a < 2 else -10.0 for a, x in enumerate(row)] for row in w]
+
+
+def test_cem_second_plan_scores_the_shifted_plan_first():
+    k, H, n = 4, 5, 30
+    z = torch.zeros(2, k)
+    obj = SeqRecorder(_warm_weights(H, k, 6))
+    planner = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3 * n, iterations=3, warm_prob=0.0)
+    prev = planner.plan(z).skills
+    assert int(prev.max()) < 2  # (the warm plan lacks the top actions: its one-hot is still k wide)
+    obj.calls.clear()
+    planner.plan(z)
+    warm = torch.cat([prev[:, 1:], prev[:, -1:]], 1)
+    it0, it1 = obj.calls[0], obj.calls[1]
+    assert torch.equal(it0[:, 0], warm)           # the first candidate of the first iteration ...
+    assert not torch.equal(it0[:, 1], warm)       # ... only
+    assert not torch.equal(it1[:, 0], warm)       # not in later iterations
+    # warm_prob = 1: the first iteration draws every candidate from the warm one-hot
+    obj = SeqRecorder(_warm_weights(H, k, 6))
+    planner = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3 * n, iterations=3, warm_prob=1.0)
+    prev = planner.plan(z).skills
+    obj.calls.clear()
+    planner.plan(z)
+    warm = torch.cat([prev[:, 1:], prev[:, -1:]], 1)
+    assert bool((obj.calls[0] == warm[:, None]).all())
+    # the default warm_prob (0.5) mixes into a distribution: planning warm works and the probs sum to 1
+    default = make(CategoricalCEMPlanner, k, SeqRecorder(_warm_weights(H, k, 6)), horizon=H)
+    default.plan(z)
+    p = default.initial_probs(2, H)
+    assert bool((p >= 0).all()) and torch.allclose(p.sum(-1), torch.ones(2, H))
+    default.plan(z)
+
+
+def test_cem_re_scores_the_incumbent_last_and_keeps_the_first_of_equals():
+    """From the second iteration on, the last candidate is the best sequence scored so far (plain
+    Python over the recorded candidates); the returned plan is the best ever, the earliest of equals."""
+    k, H, n, B = 4, 4, 20, 3
+    obj = SeqRecorder(weights(H, k, 7))
+    plan = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=4 * n, iterations=4).plan(torch.zeros(B, k))
+    assert len(obj.calls) == 4
+    for b in range(B):
+        best = None
+        for it, c in enumerate(obj.calls):
+            rows = c[b].tolist()
+            if it > 0:
+                assert rows[-1] == best[1]
+            for r in rows:
+                v = obj.value(r)
+                if best is None or v > best[0]:
+                    best = (v, r)
+        assert plan.skills[b].tolist() == best[1]
+    assert not all(c == [0] * H for c in obj.calls[0][:, -1].tolist())  # the first iteration has no incumbent
+    flat = SeqRecorder([[0.0] * k] * H)  # every sequence ties: the first candidate scored is kept
+    plan = make(CategoricalCEMPlanner, k, flat, horizon=H, num_candidates=4 * n, iterations=4).plan(torch.zeros(B, k))
+    assert torch.equal(plan.skills, flat.calls[0][:, 0])
+
+
+def test_cem_nan_is_never_preferred_to_negative_scores():
+    k, H = 3, 2
+    w = [[-1.0, -2.0, -3.0], [-1.0, -2.0, -3.0]]
+    obj = TableObjective(w, nan=lambda seq: seq == (0, 0))
+    plan = make(CategoricalCEMPlanner, k, obj, horizon=H).plan(torch.zeros(k))
+    assert plan.robustness.item() == -3.0 and plan.skills.tolist() in ([0, 1], [1, 0])
+
+
+def test_cem_draws_from_its_own_seeded_generator():
+    """The same seed gives the same candidates whatever the global RNG's state."""
+    k, H = 4, 4
+    runs = []
+    for global_seed in (1, 2):
+        torch.manual_seed(global_seed)
+        obj = SeqRecorder(weights(H, k, 8))
+        make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=60, iterations=3, seed=5).plan(torch.zeros(2, k))
+        runs.append(obj.calls)
+    assert len(runs[0]) == 3 and all(torch.equal(a, b) for a, b in zip(*runs))
+
+
+def test_cem_refits_stay_distributions():
+    """The probabilities each refit starts from sum to 1 over the actions at every step."""
+    k, H = 4, 3
+    planner = make(CategoricalCEMPlanner, k, TableObjective(weights(H, k, 9)), horizon=H, num_candidates=120,
+                   iterations=4, min_prob=0.05)
+    seen = []
+    orig = planner.update
+
+    def spy(probs, seqs, scores):
+        seen.append(probs.clone())
+        return orig(probs, seqs, scores)
+
+    planner.update = spy
+    planner.plan(torch.zeros(2, k))
+    assert len(seen) == 4
+    for p in seen:
+        assert p.shape == (2, H, k) and torch.allclose(p.sum(-1), torch.ones(2, H), atol=1e-6)
+    assert float(seen[-1].min()) >= 0.05 / (1 + k * 0.05) - 1e-6
+
+
+def test_mppi_update_rows_are_independent():
+    """Each row's infeasible candidates are filled from that row's own scores: a batch of two rows
+    updates row 0 as the hand-computed single-row case of test_mppi_update_is_the_documented_weighting."""
+    k = 2
+    planner = make(CategoricalMPPIPlanner, k, TableObjective([[0.0] * k]), horizon=1, temperature=2.0, alpha=0.5)
+    s = [0.0, 1.0, 2.0, -1.0, 3.0]
+    e = [math.exp(2.0 * (x - 3.0) / 2.0) for x in s]
+    f1 = (e[1] + e[2] + e[4]) / sum(e)
+    want0 = [0.5 * 0.5 + 0.5 * (1 - f1), 0.5 * 0.5 + 0.5 * f1]
+    seqs = torch.tensor([[[0], [1], [1], [0], [1]]] * 2)
+    scores = torch.tensor([[0.0, 1.0, 2.0, float("-inf"), 3.0], [-10.0, -9.0, -8.0, -7.0, -6.0]])
+    got = planner.update(torch.full((2, 1, k), 0.5), seqs, scores)
+    assert torch.allclose(got[0, 0], torch.tensor(want0), atol=1e-6)
+
+
+# ----- the base planner's plan() ------------------------------------------------------------------
+def test_the_default_seed_is_zero():
+    k, H = 4, 3
+    a, b = SeqRecorder(weights(H, k, 1)), SeqRecorder(weights(H, k, 1))
+    RandomShootingPlanner(VFSWorldModelEnv(RecordingDynamics(k)), a, horizon=H, num_candidates=20).plan(torch.zeros(k))
+    make(RandomShootingPlanner, k, b, horizon=H, num_candidates=20, seed=0).plan(torch.zeros(k))
+    assert torch.equal(a.calls[0], b.calls[0])
+
+
+def test_one_choice_is_a_valid_restriction():
+    plan = make(RandomShootingPlanner, 4, TableObjective(weights(3, 4, 2)), choices=[2]).plan(torch.zeros(4))
+    assert plan.skills.tolist() == [2, 2, 2]
+
+
+def test_an_objective_without_a_horizon_is_not_checked():
+    plan = make(RandomShootingPlanner, 3, lambda traj: traj[..., 0].sum(-1), horizon=2,
+                num_candidates=5).plan(torch.zeros(3))
+    assert plan.skills.shape == (2,)
+
+
+def test_the_horizon_check_counts_the_prefix_steps():
+    """prefix [B, P + 1, k] (it ends with the current VFS) adds P steps: H + P must reach the
+    objective's horizon."""
+    k = 4
+    obj = TableObjective([[0.0] * k] * 8)
+    planner = make(RandomShootingPlanner, k, obj, horizon=3, num_candidates=5)
+    obj.horizon = 6  # (set after construction, which checks the horizon alone)
+    with pytest.raises(PlanningError):
+        planner.plan(torch.zeros(2, k), prefix=torch.zeros(2, 3, k))  # 3 + 2 < 6
+    plan = planner.plan(torch.zeros(2, k), prefix=torch.zeros(2, 4, k))  # 3 + 3 = 6, two rows
+    assert plan.skills.shape == (2, 3)
+
+
+def test_the_reported_robustness_of_a_penalised_plan_includes_the_prefix():
+    """With a switch penalty the plan's robustness is the objective itself, on prefix + plan."""
+    k, H = 3, 2
+    w = [[5.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]  # seq = [prefix[1], z0, a1, a2]
+    obj = TableObjective(w)
+    prefix = torch.zeros(1, 3, k)
+    prefix[0, 1, 0] = 1.0  # the realised step: action 0, worth 5 at position 0
+    plan = make(RandomShootingPlanner, k, obj, horizon=H, num_candidates=200, switch_penalty=0.1).plan(
+        prefix[:, -1], prefix=prefix)
+    assert plan.skills.tolist() == [[2, 2]]
+    assert plan.robustness.item() == pytest.approx(5.0 + 0.0 + 3.0 + 3.0)
+
+
+def test_plan_time_is_the_search_s_wall_time():
+    import time
+
+    t0 = time.perf_counter()
+    plan = make(RandomShootingPlanner, 3, TableObjective(weights(2, 3, 3)), horizon=2).plan(torch.zeros(3))
+    took = time.perf_counter() - t0
+    assert 0.0 <= plan.time_s <= took
+
+
+def test_warm_start_extends_a_longer_plan_by_its_last_step():
+    k = 4
+    obj = TableObjective([[0.0] * k] * 6)
+    planner = make(RandomShootingPlanner, k, obj, horizon=3, num_candidates=1)
+    first = planner.plan(torch.zeros(2, k)).skills            # [2, 3]
+    warm = planner.warm_candidates(2, 5)[:, 0]
+    assert torch.equal(warm, torch.cat([first[:, 1:], first[:, -1:].expand(2, 3)], 1))
+
+
+def test_cem_with_every_score_nan_still_returns_one_plan_per_row():
+    k, H = 3, 2
+    obj = TableObjective([[0.0] * k] * H, nan=lambda seq: True)
+    plan = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=30).plan(torch.zeros(2, k))
+    assert plan.skills.shape == (2, H) and plan.robustness.tolist() == [float("-inf")] * 2
