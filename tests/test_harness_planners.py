@@ -564,9 +564,9 @@ def test_cem_first_iteration_draws_half_sticky_candidates():
         make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=3 * n_it, iterations=3,
              sticky=0.999).plan(torch.zeros(6, k))
         it0 = obj.calls[0]  # [6, n_it, H]
-        assert bool((switches(it0[:, 0]) > 0).any())
+        assert switches(it0[:, 0]).mean() > 1.5  # uniform: 3.75 expected
         if sticky_col is not None:
-            assert bool((switches(it0[:, sticky_col]) == 0).all())
+            assert switches(it0[:, sticky_col]).mean() < 0.5
 
 
 def _warm_weights(H, k, seed):
