@@ -224,3 +224,23 @@ def test_evaluation_stays_on_the_device_of_the_signal(approx):
         phi = parse(text, SIGNALS)
         assert phi.robustness(z, approx=approx).device.type == "meta"
         assert phi.robustness_trace(z, approx=approx).shape == (2, 25)
+
+
+def test_integer_signals_are_read_as_floats():
+    """An integer signal is cast to the default float dtype: the same robustness as its float copy,
+    also where the engine fills a whole trace with +-inf (an empty window, a constant)."""
+    zi = torch.tensor([[[1, 0, 2], [0, 3, 1], [2, 2, 0]]])  # [1, T=3, 3]
+    zf = zi.to(torch.get_default_dtype())
+    for text in ("F[5,6] (a > 0)", "G[4,5] (b < 1) & F[0,2] (c > 1)", "(a > 0) U[0,1] (b > 2)", "F[0,2] (a > 1)"):
+        phi = parse(text, SIGNALS)
+        assert phi.robustness(zi).dtype == torch.get_default_dtype()
+        assert torch.equal(phi.robustness(zi), phi.robustness(zf)), text
+        assert torch.equal(evaluate(phi, zi, trace=True), evaluate(phi, zf, trace=True)), text
+
+
+def test_the_default_temperature_is_ten():
+    phi = parse("F[0,2] (a > 0) & G[0,1] (b < 0.5)", SIGNALS)
+    z = torch.rand(3, 4, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    for mode in ("logsumexp", "softmax"):
+        assert torch.equal(evaluate(phi, z, approx=mode), evaluate(phi, z, approx=mode, temperature=10.0))
+        assert not torch.equal(evaluate(phi, z, approx=mode), evaluate(phi, z, approx=mode, temperature=11.0))
