@@ -11,6 +11,7 @@ import pytest
 from torchrl_stl.cli import main
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 
+
 @pytest.fixture(scope="module")
 def ray_local():
     """One local Ray instance (2 CPUs) for the module's tests; the recipes join it instead of
