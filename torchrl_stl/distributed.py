@@ -4,8 +4,9 @@
 address) and stops what it started; :func:`map_ordered` runs a task over items on a pool of
 actors that each build their state once (load the skills, the dynamics, a simulator), and yields
 the results in the items' order as they come in. The recipes use it for sharded evaluation
-(``evaluate --workers N``): every batch of episodes is seeded by its own index, so the workers'
-results merge into exactly the serial run's.
+(``evaluate --workers N``, ``collect --workers N``): every batch of episodes is seeded by its own
+index, so the workers' results merge into the serial run's (exactly for ZoneEnv; a simulator that
+keeps physics state across resets, such as ManiSkill's CPU backend, can differ in the last digits).
 """
 
 from __future__ import annotations

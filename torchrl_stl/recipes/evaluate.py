@@ -322,7 +322,8 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         workers: with ``> 1``, the batches run on that many Ray actors (:mod:`torchrl_stl.distributed`;
             a local Ray instance, or the cluster at ``ray_address``), each building the evaluation
             from ``cfg`` once. Every batch is seeded by its first episode's index (layouts, planner,
-            roles drawn up front), so the result equals the serial one, timings aside. Needs the
+            roles drawn up front), so the result equals the serial one, timings aside (ManiSkill's CPU
+            physics carries a little state across resets: there, the last digits may differ). Needs the
             planner by name and the assets as paths.
         ray_address: a Ray cluster to join (``None``: start a local instance).
 
