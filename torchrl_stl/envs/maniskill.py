@@ -247,13 +247,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         device = self.raw.device
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self._init_goal(goal, ZONE_COLORS)
-        if avoid not in (None, "random"):
-            raise ValueError(f"avoid must be None or 'random', got {avoid!r}")
-        if avoid is not None and goal is None:
-            raise ValueError("avoid='random' needs a goal (goal='random' or a colour)")
-        if not 0.0 <= avoid_prob <= 1.0:
-            raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
-        self.avoid, self.avoid_prob = avoid, float(avoid_prob)
+        self._init_avoid(avoid, avoid_prob, goal)
         if workspace is True:
             workspace = WORKSPACE
         if workspace is not None:

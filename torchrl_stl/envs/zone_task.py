@@ -83,6 +83,17 @@ class ZoneTaskEnv(EnvBase):
         self.num_colors = len(self.colors)
         self.goal = goal
 
+    def _init_avoid(self, avoid: str | None, avoid_prob: float, goal: str | None) -> None:
+        """Checks and sets ``avoid`` (``None`` or ``"random"``: an avoid set drawn per episode among
+        the non-goal colours, each with probability ``avoid_prob``; needs a goal)."""
+        if avoid not in (None, "random"):
+            raise ValueError(f"avoid must be None or 'random', got {avoid!r}")
+        if avoid is not None and goal is None:
+            raise ValueError("avoid='random' needs a goal (goal='random' or a colour)")
+        if not 0.0 <= avoid_prob <= 1.0:
+            raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
+        self.avoid, self.avoid_prob = avoid, float(avoid_prob)
+
     @property
     def goal_conditioned(self) -> bool:
         """Whether the env has a goal colour (reward and termination on reaching it)."""

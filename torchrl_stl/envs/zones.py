@@ -189,13 +189,7 @@ class ZoneEnv(ZoneTaskEnv):
         if goal_reward not in ("reach", "stay"):
             raise ValueError(f"goal_reward must be 'reach' or 'stay', got {goal_reward!r}")
         self.goal_reward, self.stay_reward = goal_reward, float(stay_reward)
-        if avoid not in (None, "random"):
-            raise ValueError(f"avoid must be None or 'random', got {avoid!r}")
-        if avoid is not None and goal is None:
-            raise ValueError("avoid='random' needs a goal (goal='random' or a colour)")
-        if not 0.0 <= avoid_prob <= 1.0:
-            raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
-        self.avoid, self.avoid_prob = avoid, float(avoid_prob)
+        self._init_avoid(avoid, avoid_prob, goal)
         self.yaw_model, self.magnetometer, self.lidar_gain = yaw_model, bool(magnetometer), float(lidar_gain)
         self.agent_dim = 7 if magnetometer else 5
         self.obs_dim = self.agent_dim + self.num_colors * self.num_bins
