@@ -7,23 +7,9 @@ import torch
 
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 pytest.importorskip("mani_skill", reason="the maniskill extra is not installed (pip install -e '.[maniskill]')")
+from maniskill_probe import requires_vulkan  # noqa: E402
 
-
-def _vulkan_error():
-    try:
-        from torchrl_stl.envs.maniskill import make_maniskill_env
-
-        env = make_maniskill_env(1)
-        env.reset(seed=0)
-        env.close()
-    except Exception as e:  # SAPIEN raises RuntimeError without a usable Vulkan device
-        return f"{type(e).__name__}: {e}"
-    return None
-
-
-_ERR = _vulkan_error()
-pytestmark = pytest.mark.skipif(_ERR is not None, reason=f"no usable Vulkan device for SAPIEN ({_ERR}); "
-                                                         "run .ci/install-vulkan.sh as root")
+pytestmark = requires_vulkan()
 
 
 @pytest.fixture(scope="module")
