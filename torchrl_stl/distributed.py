@@ -12,7 +12,6 @@ keeps physics state across resets, such as ManiSkill's CPU backend, can differ i
 from __future__ import annotations
 
 import contextlib
-import os
 from typing import Any, Callable, Iterator, Sequence
 
 from .errors import UserError
@@ -90,7 +89,6 @@ def map_ordered(make_state: Callable[..., Any], task: Callable[[Any, Any], Any],
     class _Actor:
         def __init__(self):
             torch.set_num_threads(threads)
-            os.environ.setdefault("OMP_NUM_THREADS", "1")
             self.state = make_state(*state_args)
 
         def run(self, item):
