@@ -40,11 +40,15 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# one pytest worker per core (pytest-xdist), a test file per worker at a time (module fixtures, such as the
+# Ray instance, are built once); `$(PY) -m pytest` alone runs serially
+PYTEST := OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -n auto --dist loadfile
+
 test: lint $(STAMP) $(MS_STAMP) $(DIST_STAMP)
-	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q
+	$(PYTEST)
 
 test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP)
-	OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -m slow
+	$(PYTEST) -m slow
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json

@@ -111,3 +111,77 @@ def test_shipped_reach_avoid_push_skill_meets_its_manifest():  # about 10 s
         assert c["episodes"] >= 100 and c["success_rate"] >= 0.9
         assert res[name]["success_rate"] >= c["success_rate"] - 0.25, (name, res[name], c)
         assert res[name]["violation_rate"] <= c["violation_rate"] + 0.2, (name, res[name], c)
+
+
+# ----- the HER recipe: a run killed between checkpoints resumes bit for bit ----------------------------------------
+class _Killed(BaseException):
+    """Stands for SIGKILL: nothing catches it."""
+
+
+def _her_cfg():
+    from torchrl_stl.recipes.train_skills_her import HERTrainConfig
+
+    # reach-avoid episodes of <= 15 steps, chained half the time; a checkpoint and an evaluation every 90 frames
+    return HERTrainConfig(total_frames=270, max_steps=15, warmup=40, batch=16, hidden=(16, 16), capacity=2000,
+                          eval_every=90, eval_episodes=1, checkpoint_every=90, avoid_prob=0.5, workspace=True,
+                          logger="csv")
+
+
+def _her_logs(run) -> dict:
+    folder = run / "logs" / "skills" / "scalars"
+    return {p.name: p.read_text() for p in sorted(folder.glob("*.csv")) if p.name != "wall_s.csv"}
+
+
+@pytest.mark.slow
+def test_her_run_killed_between_checkpoints_resumes_bit_identical(tmp_path, monkeypatch):
+    """Killed 3 episodes after the checkpoint at 180 frames (mid-chain, with an update debt and loss
+    sums in flight): the resumed run's weights, evaluation history and logs equal the uninterrupted run's."""
+    from torchrl_stl.recipes import train_skills_her as H
+    from torchrl_stl.recipes.runlock import LOCK_NAME
+
+    whole = H.train_skills_her(_her_cfg(), tmp_path / "whole", progress=False)
+    real, seen = H._Learner.episode, {"after_ck": 0}
+
+    def killing(self, td, lib):
+        if self.state["frames"] >= 180:
+            seen["after_ck"] += 1
+            if seen["after_ck"] == 4:
+                raise _Killed
+        return real(self, td, lib)
+
+    monkeypatch.setattr(H._Learner, "episode", killing)
+    with pytest.raises(_Killed):
+        H.train_skills_her(_her_cfg(), tmp_path / "killed", progress=False)
+    (tmp_path / "killed" / LOCK_NAME).unlink(missing_ok=True)  # a SIGKILL would leave a stale lock
+    ck = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)
+    assert 180 <= ck["state"]["frames"] < 270
+    monkeypatch.setattr(H._Learner, "episode", real)
+    resumed = H.train_skills_her(_her_cfg(), tmp_path / "killed", resume=True, progress=False)
+
+    def drop_time(row):
+        return {k: v for k, v in row.items() if k != "wall_s"}
+
+    assert drop_time(resumed) == drop_time(whole)
+    a = torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=False)
+    b = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)
+    assert [drop_time(r) for r in a["state"]["history"]] == [drop_time(r) for r in b["state"]["history"]]
+    assert len(a["state"]["history"]) == 3 and a["state"]["updates"] > 50
+    for part in ("library", "td3"):
+        sa, sb = a["parts"][part], b["parts"][part]
+        flat_a, flat_b = _flat(sa), _flat(sb)
+        assert flat_a.keys() == flat_b.keys() and all(_same(flat_a[k], flat_b[k]) for k in flat_a), part
+    assert _her_logs(tmp_path / "killed") == _her_logs(tmp_path / "whole")
+
+
+def _flat(sd, prefix=""):
+    out = {}
+    for k, v in (sd.items() if isinstance(sd, dict) else enumerate(sd)):
+        if isinstance(v, (dict, list, tuple)):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _same(a, b) -> bool:
+    return torch.equal(a, b) if isinstance(a, torch.Tensor) else a == b

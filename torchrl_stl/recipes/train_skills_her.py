@@ -170,15 +170,20 @@ def _avoids(cfg: HERTrainConfig) -> bool:
     return cfg.avoid_prob > 0 or cfg.workspace
 
 
-def _setup(cfg: HERTrainConfig):
-    """The env (no time limit of its own: episodes are cut at ``max_steps`` here, and chained
-    episodes continue the scene), the position-goal library, its TD3 learner and the episode store."""
+def _make_env(cfg: HERTrainConfig):
+    """The training env (one simulated scene), seeded with ``cfg.seed``."""
     extra = {}
     if cfg.avoid_prob > 0:
         extra.update(avoid="random", avoid_prob=cfg.avoid_prob)
     if cfg.workspace:
         extra["workspace"] = True
-    env = make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env, **extra)
+    return make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env, **extra)
+
+
+def _setup(cfg: HERTrainConfig):
+    """The env (no time limit of its own: episodes are cut at ``max_steps`` here, and chained
+    episodes continue the scene), the position-goal library, its TD3 learner and the episode store."""
+    env = _make_env(cfg)
     if getattr(env, "goal_select", None) is None:
         raise ValueError(f"{cfg.env_name}: hindsight training needs an env with goal-position blocks "
                          "(ManiSkillZonesEnv(obs='features'))")
@@ -240,7 +245,7 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
                            command="torchrl-stl train-skills --env maniskill",
                            eval_kwargs={"max_steps": cfg.max_steps, "avoid_prob": cfg.avoid_prob})
     if run.resume(ck):
-        env.set_seed(cfg.seed + 7919 * run.state["episodes"])
+        env.set_seed(_scene_seed(cfg, run.state))
     state = run.state
     bar = progress_bar(total=cfg.total_frames, initial=state["frames"], desc="push skill", unit="step", disable=not progress,
                dynamic_ncols=True, smoothing=0.05)
@@ -271,6 +276,10 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
         if state["frames"] >= next_ckpt:
             next_ckpt += cfg.checkpoint_every
             run.save("in progress", frames=state["frames"], updates=state["updates"])
+            # a resumed run starts from a fresh scene: so does this one, so both go on alike
+            env = learner.env = _fresh_scene(cfg, env, state)
+            run.generators["env"] = env.rng
+            last, chain = None, 0
     bar.close()
     if run.last_eval().get("frames") != state["frames"]:
         state["history"].append({"frames": state["frames"], "wall_s": state["wall_s"],
@@ -279,6 +288,20 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
     run.save(state["stopped"], frames=state["frames"], updates=state["updates"])
     env.close()
     return {**run.last_eval(), "frames": state["frames"], "wall_s": state["wall_s"]}
+
+
+def _scene_seed(cfg: HERTrainConfig, state: dict) -> int:
+    return cfg.seed + 7919 * state["episodes"]
+
+
+def _fresh_scene(cfg: HERTrainConfig, env, state: dict):
+    """The env after a checkpoint, as a resumed run builds it: a new simulator, seeded from the
+    episode count, so a killed and resumed run goes on exactly as an uninterrupted one (one env
+    build, about a second, per checkpoint)."""
+    env.close()
+    env = _make_env(cfg)
+    env.set_seed(_scene_seed(cfg, state))
+    return env
 
 
 def _next_start(cfg: HERTrainConfig, env, last, chain: int, gen):
@@ -307,7 +330,9 @@ class _Learner:
     def __init__(self, cfg: HERTrainConfig, env, td3: GoalTD3, store: EpisodeStore, gen, state: dict):
         self.cfg, self.env, self.td3, self.store, self.gen, self.state = cfg, env, td3, store, gen, state
         self.shared, (_, self.groups, self.block) = env.shared_dim, env.goal_select
-        self.debt, self.stats = 0.0, []
+        # the update debt and the loss sums since the last evaluation are checkpointed with the state
+        state.setdefault("update_debt", 0.0)
+        state.setdefault("loss_sums", {})
 
     def episode(self, td, lib):
         """Runs one episode from ``td`` (stored for relabeling); returns its last state, its steps
@@ -329,10 +354,10 @@ class _Learner:
             act_l.append(a[0])
             state["frames"] += 1
             if state["frames"] >= cfg.warmup and len(self.store):
-                self.debt += cfg.updates_per_step
-                while self.debt >= 1:
-                    self.stats.append(self.update())
-                    self.debt -= 1
+                state["update_debt"] += cfg.updates_per_step
+                while state["update_debt"] >= 1:
+                    self._record(self.update())
+                    state["update_debt"] -= 1
             if bool(td["done"].any()):
                 success = bool((td["terminated"] & (td["reward"] > 0)).any())
                 failed = bool(td["terminated"].any()) and not success
@@ -371,10 +396,16 @@ class _Learner:
                                actor_turn=self.state["updates"] % cfg.policy_delay == 0, generator=gen,
                                learn_policy=self.state["updates"] > cfg.critic_warmup)
 
+    _LOSSES = ("loss_qvalue", "loss_actor", "loss_v")
+
+    def _record(self, stats: dict) -> None:
+        """Adds one update's losses to the sums (``{loss: (sum, count)}``, in update order)."""
+        sums = self.state["loss_sums"]
+        for k in self._LOSSES:
+            total, n = sums.get(k, (0.0, 0))
+            sums[k] = (total + stats[k], n + 1) if k in stats else (total, n)
+
     def mean_losses(self) -> dict:
-        """The mean of each loss since the last call."""
-        stats, self.stats = self.stats, []
-        if not stats:
-            return {}
-        return {k: sum(s[k] for s in stats if k in s) / max(1, sum(k in s for s in stats))
-                for k in ("loss_qvalue", "loss_actor", "loss_v")}
+        """The mean of each loss since the last call (0 for a loss no update computed; ``{}`` without updates)."""
+        sums, self.state["loss_sums"] = self.state["loss_sums"], {}
+        return {k: total / max(1, n) for k, (total, n) in sums.items()}
