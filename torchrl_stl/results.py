@@ -56,6 +56,7 @@ class EvaluationResult(TypedDict):
     closed_loop: bool
     avoid: str | None
     shield: float | None
+    detour: bool
     paper: bool
     switch_penalty: float | None
     episodes: int
@@ -96,6 +97,7 @@ class PlanResult(TypedDict):
     plan: list[str]
     avoid: str | None
     shield: float | None
+    detour: bool
     paper: bool
     needed_steps: int
     predicted_robustness: float

@@ -110,6 +110,9 @@ def add_option_arguments(p, setting: dict) -> None:
     p.add_argument("--shield", type=shield, metavar="V|off",
                    help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
                         "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
+    p.add_argument("--no-detour", dest="detour", action="store_false",
+                   help="ManiSkill: options with avoid sets push straight to their disc (default: around the "
+                        "avoided discs in the way, by a waypoint)")
     p.add_argument("--switch-penalty", type=number(0.0, None), metavar="C",
                    help=f"planner tie-break: score minus C per change of option (default {setting['switch_penalty']}, "
                         "--paper 0)")

@@ -80,7 +80,8 @@ def run_evaluate(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
     cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau,
-                         closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, paper=args.paper,
+                         closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, detour=args.detour,
+                         paper=args.paper,
                          switch_penalty=args.switch_penalty, sticky=args.sticky,
                          eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                          metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
@@ -161,7 +162,7 @@ def run_plan(args) -> int:
     check_output_path(args.render, option="--render", suffixes=(".png",))
     cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                      iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
-                     avoid=args.avoid, shield=args.shield, paper=args.paper,
+                     avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,
                      switch_penalty=args.switch_penalty, sticky=args.sticky,
                      seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
                      dynamics=args.dynamics, render=args.render, trajectories=args.trajectories)

@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 
 from ._specs import done_spec
-from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
+from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "register", "make_maniskill_env",
            "ManiSkillZonesEnv"]
@@ -431,6 +431,30 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if self.avoid is None:
             raise RuntimeError("set_avoid needs an env with avoid='random'")
         self._avoid = avoid.reshape(*self.batch_size, -1).float().to(self.device).clone()
+
+    detour_clearance: float = 0.08
+    """How close to an avoided disc's centre (m) a straight push may pass: the disc's radius plus 3 cm."""
+    detour_pass: float = 0.10
+    """How far from that centre (m) the detour's waypoint lies (discs are at least 13 cm apart)."""
+
+    def detour_observation(self, tensordict: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor) -> torch.Tensor:
+        """The observation a push skill should act on to take the cube around avoided discs (SkillEnv ``detour``).
+
+        The goal colour's block (disc centre minus cube centre) is rewritten to point at
+        :func:`~torchrl_stl.envs.zone_task.detour_target` (``detour_clearance``, ``detour_pass``):
+        the disc itself where the straight push keeps clear of every avoided disc, else a waypoint
+        beside the first one in the way. Skills conditioned on goal positions (the hindsight-trained
+        push skills) then push there. Only with ``obs="features"``; other observations are returned as they are.
+        """
+        obs = tensordict["observation"]
+        if self.goal_select is None or not bool((avoid > 0.5).any()):
+            return obs
+        off, _, size = self.goal_select
+        cube, centres = tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :]
+        target = (centres * goal[..., None]).sum(-2)
+        aim = detour_target(cube, target, centres, avoid, clearance=self.detour_clearance, pass_radius=self.detour_pass)
+        cols = off + goal.argmax(-1, keepdim=True) * size + torch.arange(2, device=obs.device)
+        return obs.scatter(-1, cols, aim - cube)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""

@@ -55,6 +55,10 @@ class SkillEnv(EnvBase):
             steps) instead of acting: the low-level env's ``retreat_action(tensordict, colors)`` where it has one
             (ZoneEnv: straight away from the nearest zone of the colour), else the negated action of
             the colour's reach skill.
+        detour: with avoid sets, let the policy act on the low-level env's
+            ``detour_observation(tensordict, goal, avoid)`` where it has one (ManiSkill: the goal
+            block points at a waypoint around the avoided discs in the way), instead of the
+            observation itself. The VFS and the records are unchanged. ``False``: never.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -83,6 +87,7 @@ class SkillEnv(EnvBase):
         on_reach: str = "continue",
         options: OptionSet | None = None,
         shield: float | None = None,
+        detour: bool = True,
     ):
         if getattr(env, "goal_conditioned", False):
             raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
@@ -105,6 +110,7 @@ class SkillEnv(EnvBase):
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
         self.options, self.shield = options, shield
+        self.detour = bool(detour) and getattr(env, "detour_observation", None) is not None
         if record is None:
             record = (self.position_key_of(env), "inside")
         self.record, self.on_reach = tuple(record), on_reach
@@ -182,7 +188,8 @@ class SkillEnv(EnvBase):
         ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
         "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
         obs = low["observation"]
-        action = self.skills.act(obs, goal, avoid if self._policy_avoids else None)
+        seen = self.env.detour_observation(low, goal, avoid) if self.detour else obs
+        action = self.skills.act(seen, goal, avoid if self._policy_avoids else None)
         # the shield and the brake are computed only where some env needs them (a plan's step at
         # batch 1 mostly needs neither): same actions, a third less work per low-level step
         if self.shield is not None and bool((avoid > 0.5).any()):

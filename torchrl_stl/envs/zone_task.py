@@ -4,7 +4,8 @@
 :class:`~torchrl_stl.envs.maniskill.ManiSkillZonesEnv`: a robot (or a cube) that is ``"inside"``
 zones of named colours, a goal colour (``None``, ``"random"`` per episode or a fixed name), reward
 1 and termination on entering a zone of the goal colour, truncation at a time limit.
-:func:`first_clear` is the candidate test of both layout rejection samplers.
+:func:`first_clear` is the candidate test of both layout rejection samplers; :func:`detour_target`
+the waypoint that takes a straight push around avoided zones.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Sequence
 import torch
 from torchrl.envs import EnvBase
 
-__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear"]
+__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear", "detour_target"]
 
 
 def check_goal(goal: str | None, colors: Sequence[str]) -> None:
@@ -38,6 +39,50 @@ def goal_outcome(inside: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         tensor([[False]])
     """
     return (inside & (goal > 0.5)).any(-1, keepdim=True)
+
+
+def detour_target(pos: torch.Tensor, target: torch.Tensor, centres: torch.Tensor, avoid: torch.Tensor, *,
+                  clearance: float, pass_radius: float) -> torch.Tensor:
+    """Where to head for so that a straight move from ``pos`` to ``target`` keeps out of avoided zones.
+
+    The straight segment ``pos -> target`` is tested against every avoided zone centre: where it
+    passes closer than ``clearance`` to one (strictly between its ends), the answer is a waypoint
+    ``pass_radius`` from the first such centre along the way, perpendicular to the segment, on
+    the side the segment already passes (the left one for a segment through the centre); else it is
+    ``target`` itself. Asked again at every step, it leads around the zone: once past the waypoint's
+    side the straight way is clear and the answer becomes the target.
+
+    Args:
+        pos: ``[B, 2]`` where the tracked body is.
+        target: ``[B, 2]`` where it should go.
+        centres: ``[B, C, 2]`` zone centres, one per colour.
+        avoid: ``[B, C]`` multi-hot (``> 0.5``: avoided).
+        clearance: the least distance of the straight way to an avoided centre.
+        pass_radius: the waypoint's distance to the centre it goes around (``>= clearance``).
+
+    Returns:
+        ``[B, 2]``.
+
+    Examples:
+        >>> detour_target(torch.tensor([[0.0, 0.0]]), torch.tensor([[1.0, 0.0]]), torch.tensor([[[0.5, 0.01]]]),
+        ...               torch.ones(1, 1), clearance=0.1, pass_radius=0.2)
+        tensor([[ 0.5000, -0.1900]])
+    """
+    d = target - pos
+    length = d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    u = d / length
+    along = ((centres - pos[:, None, :]) * u[:, None, :]).sum(-1)                   # [B, C]
+    nearest = pos[:, None, :] + torch.minimum(along.clamp(min=0.0), length)[..., None] * u[:, None, :]
+    off = nearest - centres                                                          # centre -> the way
+    blocking = (avoid > 0.5) & (off.norm(dim=-1) < clearance) & (along > 0) & (along < length)
+    if not bool(blocking.any()):
+        return target
+    first = torch.where(blocking, along, torch.full_like(along, float("inf"))).argmin(-1)
+    pick = first[:, None, None].expand(-1, 1, 2)
+    centre, side_of = centres.gather(1, pick)[:, 0], off.gather(1, pick)[:, 0]
+    left = torch.stack([-u[:, 1], u[:, 0]], -1)
+    side = torch.where((side_of * left).sum(-1, keepdim=True) >= 0, 1.0, -1.0)
+    return torch.where(blocking.any(-1, keepdim=True), centre + side * left * pass_radius, target)
 
 
 def first_clear(cand: torch.Tensor, anchor: torch.Tensor, anchor_sep: float, placed: torch.Tensor | None,

@@ -7,6 +7,7 @@ function of ``(state, action)`` and runs on any device and any batch shape.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal, Sequence
@@ -51,12 +52,25 @@ _YAW_A = (0.0, 0.08, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.
 _YAW_W = (0.0, 0.0, 0.033, 0.264, 0.494, 0.644, 0.779, 0.999, 1.357, 1.690, 2.059, 2.439, 2.813, 2.999)
 
 
+@functools.lru_cache(maxsize=None)
+def _yaw_table(dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The yaw table as tensors, built once per dtype and device (constants; not inference tensors,
+    so they may be used under autograd whichever mode first asked for them)."""
+    with torch.inference_mode(False):
+        return torch.tensor(_YAW_A, dtype=dtype, device=device), torch.tensor(_YAW_W, dtype=dtype, device=device)
+
+
+@functools.lru_cache(maxsize=None)
+def _bins(num_bins: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    with torch.inference_mode(False):
+        return torch.arange(num_bins, device=device, dtype=dtype)
+
+
 def yaw_rate(a1: torch.Tensor, model: Literal["table", "linear"] = "table") -> torch.Tensor:
     """Yaw rate (rad/s) for the clipped yaw command ``a1``: the measured table or ``3 * a1``."""
     if model == "linear":
         return 3.0 * a1
-    xs = torch.tensor(_YAW_A, dtype=a1.dtype, device=a1.device)
-    ys = torch.tensor(_YAW_W, dtype=a1.dtype, device=a1.device)
+    xs, ys = _yaw_table(a1.dtype, a1.device)
     x = a1.abs()
     i = torch.searchsorted(xs, x.contiguous()).clamp(1, len(_YAW_A) - 1)
     x0, x1, y0, y1 = xs[i - 1], xs[i], ys[i - 1], ys[i]
@@ -87,7 +101,7 @@ def pseudo_lidar(
     b = pos.floor().clamp(0, num_bins - 1)
     alias = pos - b
     sensor = torch.exp(-gain * dist)
-    bins = torch.arange(num_bins, device=zone_pos.device, dtype=zone_pos.dtype)
+    bins = _bins(num_bins, zone_pos.dtype, zone_pos.device)
     b = b[..., None]
     hit = torch.where(bins == b, sensor[..., None], 0.0)
     hit = torch.maximum(hit, torch.where(bins == torch.remainder(b + 1, num_bins), (alias * sensor)[..., None], 0.0))

@@ -59,6 +59,7 @@ class PlanningOptions:
     closed_loop: bool | None = None
     avoid: str | None = None
     shield: float | str | None = None
+    detour: bool = True
     switch_penalty: float | None = None
     sticky: float | None = None
     paper: bool = False
@@ -96,6 +97,8 @@ class EvaluateConfig(PlanningOptions):
         shield: a value shield at execution (SkillEnv ``shield``: GCRL-LTL's rule) with this
             threshold; lets the paper's reach skills execute avoid sets. ``None``: the skills' own
             default (the default ZoneEnv skills: 0.5), ``"off"``: none.
+        detour: options with avoid sets push around the avoided discs in the way (SkillEnv
+            ``detour``; ManiSkill only, where the push skills take goal positions). ``False``: straight.
         switch_penalty: the planners' tie-break per change of option (``SkillSequencePlanner``;
             ``None``: the setting's).
         sticky: half of the planners' first candidates repeat their previous option with this
@@ -420,7 +423,7 @@ class _Evaluation:
         cfg = self.cfg
         if skill_env is not None:
             return skill_env
-        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield)
+        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield, detour=cfg.detour)
         if not spec_of(self.skills).one_simulator:
             return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
         if self.shared_env is None:
@@ -500,7 +503,8 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
     return EvaluationResult(**{
         "env": spec_of(run.skills).name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
-        "avoid": cfg.avoid, "shield": cfg.shield, "paper": cfg.paper, "switch_penalty": cfg.switch_penalty,
+        "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
+        "switch_penalty": cfg.switch_penalty,
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
         "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0

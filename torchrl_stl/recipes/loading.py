@@ -171,17 +171,17 @@ def default_options(skills):
 
 
 def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_reach: str | None = None,
-                   max_steps: int | None = None, options=None, shield: float | None = None):
+                   max_steps: int | None = None, options=None, shield: float | None = None, detour: bool = True):
     """The high-level env over the skills: ``TransformedEnv(SkillEnv(low, skills), VFSTransform(skills))``
     on the low-level env the skills were trained for (``skills.meta["env_name"]``, with its config),
     with no goal and no time limit, recording the tracked position and the zone flags.
 
     ``tau`` and ``on_reach`` default to the skills' (:func:`resolve`); ``options`` (default: one per
-    skill) and ``shield`` are passed to :class:`~torchrl_stl.envs.SkillEnv`."""
+    skill), ``shield`` and ``detour`` are passed to :class:`~torchrl_stl.envs.SkillEnv`."""
     low = spec_of(skills).make_low(batch, seed=seed, **skills.meta.get("env", {}))
     senv = SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
                     max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
-                    options=options, shield=shield)
+                    options=options, shield=shield, detour=detour)
     return TransformedEnv(senv, VFSTransform(skills))
 
 

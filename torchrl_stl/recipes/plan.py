@@ -87,7 +87,8 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
                                        switch_penalty=cfg.switch_penalty, sticky=cfg.sticky, choices=choices,
                                        batch=1)
     senv = skill_env if skill_env is not None else make_skill_env(
-        skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield)
+        skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield,
+        detour=cfg.detour)
     ep = run_episodes(senv, episode_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
     rendered = None
     if cfg.render and hasattr(senv.env, "render_rgb"):
@@ -105,7 +106,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     return {
         "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
         "plan": [options.label(i) for i in ep.skills[0].tolist()], "avoid": avoid_mode, "shield": cfg.shield,
-        "paper": cfg.paper,
+        "detour": cfg.detour, "paper": cfg.paper,
         "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
