@@ -113,6 +113,66 @@ def test_shipped_reach_avoid_push_skill_meets_its_manifest():  # about 10 s
         assert res[name]["violation_rate"] <= c["violation_rate"] + 0.2, (name, res[name], c)
 
 
+
+def test_detour_observation_points_the_goal_block_at_the_waypoint(env):
+    """With an avoided disc halfway along the straight push, only the goal colour's block changes,
+    to the waypoint of detour_target minus the cube; without avoid sets the observation is returned."""
+    from torchrl_stl.envs.maniskill import SHARED_DIM, ZONE_BLOCK
+    from torchrl_stl.envs.zone_task import detour_target
+
+    td = _reset(env, [1, 0, 0, 0], [0, 0, 1, 0])
+    centres = td["zone_pos"][:, :, 0]
+    cube = 2 * centres[:, 2] - centres[:, 0]  # yellow (avoided) halfway between the cube and red (the goal)
+    td["cube_pos"] = cube
+    obs = td["observation"].clone()
+    obs[:, SHARED_DIM:] = (centres - cube[:, None]).flatten(1)  # the blocks as the env writes them
+    td["observation"] = obs
+    goal, avoid = td["goal"], td["avoid"]
+    seen = env.detour_observation(td, goal, avoid)
+    aim = detour_target(cube, centres[:, 0], centres, avoid, clearance=env.detour_clearance,
+                        pass_radius=env.detour_pass)
+    assert not torch.allclose(aim, centres[:, 0])  # the way is blocked: a waypoint
+    assert torch.allclose(seen[:, SHARED_DIM:SHARED_DIM + ZONE_BLOCK], aim - cube)
+    assert torch.equal(seen[:, SHARED_DIM + ZONE_BLOCK:], obs[:, SHARED_DIM + ZONE_BLOCK:])
+    assert torch.equal(seen[:, :SHARED_DIM], obs[:, :SHARED_DIM])
+    assert env.detour_observation(td, goal, torch.zeros_like(avoid)) is obs
+
+
+def test_skill_env_hands_the_policy_the_detoured_observation(monkeypatch):
+    from torchrl_stl.envs import SkillEnv
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+    from torchrl_stl.modules.options import OptionSet
+    from torchrl_stl.recipes.loading import load_skills
+
+    skills = load_skills("torchrl_stl/assets/maniskill/reach_avoid")
+    low = ManiSkillZonesEnv(1, goal=None, seed=3)
+    try:
+        options = OptionSet.reach_avoid(skills.names)
+        senv = SkillEnv(low, skills, tau=2, on_reach="hold", options=options)
+        assert senv.detour and not SkillEnv(low, skills, tau=2, options=options, detour=False).detour
+        seen, expected = [], []
+        real_act, real_detour = skills.act, low.detour_observation
+
+        def act(obs, goal, avoid=None, **kw):
+            seen.append(obs.clone())
+            return real_act(obs, goal, avoid, **kw)
+
+        def detour(td, goal, avoid):
+            out = real_detour(td, goal, avoid)
+            expected.append(out.clone())
+            return out
+
+        monkeypatch.setattr(skills, "act", act)
+        monkeypatch.setattr(low, "detour_observation", detour)
+        td = senv.reset()
+        option = options.index(0, [2])  # red, avoiding yellow
+        td["action"] = torch.nn.functional.one_hot(torch.tensor([option]), senv.num_options)
+        senv.step(td)
+        assert len(seen) == len(expected) == 2 and all(torch.equal(a, b) for a, b in zip(seen, expected))
+    finally:
+        low.close()
+
+
 # ----- the HER recipe: a run killed between checkpoints resumes bit for bit ----------------------------------------
 class _Killed(BaseException):
     """Stands for SIGKILL: nothing catches it."""
