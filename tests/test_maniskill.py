@@ -96,13 +96,36 @@ def test_planar_control_holds_the_push_height_and_moves_in_the_plane():
     try:
         td = e.reset()
         start = td["tcp_pos"][0].clone()
-        for _ in range(8):
+        for _ in range(14):  # the first ~6 go straight down
             td["action"] = torch.tensor([[0.0, -1.0]])  # toward -y
             td = e.step(td)["next"]
         tcp = td["tcp_pos"][0]
         assert abs(float(tcp[2]) - e.push_height) < 0.01, tcp
         assert float(start[1] - tcp[1]) > 0.1 and abs(float(tcp[0] - start[0])) < 0.03
         assert e.action_spec.shape[-1] == 2
+    finally:
+        e.close()
+
+
+def test_planar_control_descends_before_it_moves_in_the_plane():
+    """From the rest pose the gripper goes straight down: while it is above push_height +
+    descend_margin the move in the plane waits (it could otherwise land on top of the cube)."""
+    e = _env(goal=None, seed=2)
+    try:
+        td = e.reset()
+        start, steps_high = td["tcp_pos"][0].clone(), 0
+        while float(td["tcp_pos"][0, 2]) > e.push_height + e.descend_margin:
+            td["action"] = torch.tensor([[1.0, 1.0]])  # full speed across, ignored while high
+            td = e.step(td)["next"]
+            steps_high += 1
+            assert steps_high < 20
+            assert float((td["tcp_pos"][0, :2] - start[:2]).norm()) < 0.02, td["tcp_pos"]  # the arm's own sway
+        assert steps_high >= 2  # the rest pose is well above the pushing height
+        low = td["tcp_pos"][0].clone()
+        for _ in range(2):
+            td["action"] = torch.tensor([[1.0, 1.0]])
+            td = e.step(td)["next"]
+        assert float((td["tcp_pos"][0, :2] - low[:2]).norm()) > 0.03  # at the height it moves
     finally:
         e.close()
 

@@ -195,7 +195,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
     The action is the end-effector's Cartesian move in ``[-1, 1]`` (times ``action_scale`` x 10 cm
     per control step, ManiSkill's ``pd_ee_delta_pos``) with the gripper held closed (a pusher):
     ``control="planar"`` (default) moves ``(dx, dy)`` while a servo holds the gripper at
-    ``push_height`` (it descends there in the first steps of an episode); ``control="xyz"`` moves
+    ``push_height`` (it descends there in the first steps of an episode, straight down: moves in the
+    plane wait until it is within ``descend_margin`` of that height); ``control="xyz"`` moves
     ``(dx, dy, dz)``.
 
     Args:
@@ -398,8 +399,11 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         move = tensordict["action"].reshape(*self.batch_size, self.action_dim).clamp(-1, 1) * self.action_scale
         if self.control == "planar":  # servo the height: the delta that lands on push_height, clipped
-            dz = ((self.push_height - self.raw.agent.tcp.pose.p[:, 2:3]) / 0.1).clamp(-1, 1).to(move.device)
-            move = torch.cat([move, dz], -1)
+            z = self.raw.agent.tcp.pose.p[:, 2:3].to(move.device)
+            # first down, then across: a gripper that moves in the plane while it descends from its rest
+            # pose can land on top of the cube and drag it along (it then never reaches push_height)
+            move = torch.where(z > self.push_height + self.descend_margin, torch.zeros_like(move), move)
+            move = torch.cat([move, ((self.push_height - z) / 0.1).clamp(-1, 1)], -1)
         grip = torch.full((*self.batch_size, 1), -1.0, device=move.device)  # closed
         obs, _, _, truncated, info = self._env.step(torch.cat([move, grip], -1))
         out = self._observe(obs, info)
@@ -432,6 +436,9 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             raise RuntimeError("set_avoid needs an env with avoid='random'")
         self._avoid = avoid.reshape(*self.batch_size, -1).float().to(self.device).clone()
 
+    descend_margin: float = 0.01
+    """Planar control: while the gripper is more than this (m) above ``push_height`` (descending from
+    its rest pose) the action's move in the plane is ignored."""
     detour_clearance: float = 0.08
     """How close to an avoided disc's centre (m) a straight push may pass: the disc's radius plus 3 cm."""
     detour_pass: float = 0.10
