@@ -16,4 +16,8 @@ for t in phi1 phi2 phi3; do
   $CLI evaluate --planner ltl2action --task $t --episodes 100 --ltl-progression off \
       --json docs/results/t2_ltl2action_off_$t.json --trajectories "$TRAJ/t2_ltl2action_off_$t.pt"
 done
+for t in phi1 phi2; do  # the same tasks in the until forms of the training sampler (phi3 has none)
+  $CLI evaluate --planner ltl2action --task $t --episodes 100 --ltl-phrasing sampler \
+      --json docs/results/t2_ltl2action_sampler_$t.json --trajectories "$TRAJ/t2_ltl2action_sampler_$t.pt"
+done
 .venv/bin/python benchmarks/results_tables.py gt "$TRAJ"/*.pt --radius 0.25 0.5

@@ -315,6 +315,40 @@ def test_cli_evaluate_ltl2action(tiny_policy, tmp_path, capsys):
     assert res["ltl_formula"] == "F (i & F j) & G !k" and res["episodes"] == 2
 
 
+def test_sampler_phrasing_is_the_until_form_and_untimed_success_scores_the_paper_form(tiny_policy, tmp_path, capsys):
+    """--ltl-phrasing sampler: the policy sees ``!j U i`` (phi1); the untimed success still scores
+    ``F i & G !j``: a trace that reaches i and then enters j satisfies the first and not the second."""
+    import torch
+
+    from torchrl_stl.ltl import finite_trace_holds, parse
+    from torchrl_stl.recipes.evaluate_ltl2action import _score, ltl_task
+    from torchrl_stl.tasks import make_task
+
+    roles = {"i": "red", "j": "black", "k": "white"}
+    assert str(ltl_task("phi1", roles, "sampler")) == str(parse("!black U red"))
+    assert str(ltl_task("phi2", roles, "sampler")) == str(parse("!white U (red & (!white U black))"))
+    assert str(ltl_task("phi3", roles, "sampler")) == str(ltl_task("phi3", roles))
+    with pytest.raises(ValueError, match="phrasing"):
+        ltl_task("phi1", roles, "plain")
+    colors = ("black", "red", "white", "yellow")
+    zone_pos = torch.tensor([[[[0.0, 0.0]], [[1.0, 0.0]], [[0.0, 1.0]], [[-1.0, -1.0]]]])  # one zone per colour
+    path = torch.tensor([[0.5, 0.5]] * 3 + [[1.0, 0.0]] * 3 + [[0.0, 0.0]] * 3)[None]  # red, then black
+    truth = torch.stack([(path[0] - zone_pos[0, c, 0]).norm(dim=-1) <= 0.25 for c in range(4)], -1)[None]
+    until, paper = ltl_task("phi1", roles, "sampler"), ltl_task("phi1", roles)
+    assert bool(finite_trace_holds(until, truth, colors)[0]) and not bool(finite_trace_holds(paper, truth, colors)[0])
+    assign = torch.tensor([[1, 0, 2]])  # i = red, j = black, k = white
+    template = make_task("phi1", horizon=2)
+    recs, _ = _score(template, [until], assign, path, zone_pos, colors=colors, tau=4, radius=0.25, untimed=[paper])
+    assert recs[0]["untimed_success"] is False and recs[0]["formula"] == str(until)
+    out = tmp_path / "r.json"
+    r = run_cli(capsys, "evaluate", "--planner", "ltl2action", "--task", "phi1", "--episodes", "2", "--horizon", "2",
+                "--tau", "10", "--skills", str(tiny_policy), "--ltl-phrasing", "sampler", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert res["ltl_formula"] == "!j U i" and res["ltl_phrasing"] == "sampler" and "sampler phrasing" in r.stdout
+    assert all(" U " in e["formula"] for e in res["per_episode"])
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["--task", "F[0,3] (i > 0.9)"], "paper's tasks"),
     (["--task", "phi1", "--skills", "/nonexistent/l2a"], "no LTL2Action policy"),

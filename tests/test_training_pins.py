@@ -5,8 +5,9 @@ run scaffolding (recipes/training.py), the library EpisodeStore and GoalTD3. Dig
 CPUs (another machine gave another digest at the very commit that set them, and losses that differ
 by 7e-7 relative), so the pins are now the weights' sum and sum of squares and a loss, within a
 relative 1e-4: float reordering stays far inside that, while a change of the recipes' random draws or
-updates moves them by far more. The HER pin moved once on purpose: the recipe now starts a fresh,
-reseeded scene after every checkpoint (so that a resumed run equals an uninterrupted one).
+updates moves them by far more. The HER pin moved twice on purpose: the recipe now starts a fresh,
+reseeded scene after every checkpoint (so that a resumed run equals an uninterrupted one), and the
+ManiSkill env's planar control descends before it moves in the plane.
 """
 
 import os
@@ -50,5 +51,5 @@ def test_tiny_her_run_is_pinned(tmp_path):
         res = train_skills_her(cfg, tmp_path / "her", progress=False)
     except RuntimeError as e:  # no usable Vulkan device
         pytest.skip(str(e))
-    assert _weights_summary(tmp_path / "her" / "skills") == (_near(10.115320469602011), _near(131.35153222846958))
-    assert (res["frames"], res["episodes"], res["loss_v"]) == (300, 6, _near(0.13246407409509023))
+    assert _weights_summary(tmp_path / "her" / "skills") == (_near(10.075622359261615), _near(131.25998514968904))
+    assert (res["frames"], res["episodes"], res["loss_v"]) == (300, 6, _near(0.1322855297724406))

@@ -100,7 +100,8 @@ def run_evaluate_ltl2action(cfg, args) -> int:
     from ..recipes.evaluate_ltl2action import evaluate_ltl2action
 
     try:
-        res = evaluate_ltl2action(cfg, progression=getattr(args, "ltl_progression", "on"))
+        res = evaluate_ltl2action(cfg, progression=getattr(args, "ltl_progression", "on"),
+                                  phrasing=getattr(args, "ltl_phrasing", "paper"))
     except ValueError as e:
         raise UserError(str(e)) from None
     print_summary(res)
@@ -112,7 +113,8 @@ def print_summary(res: dict) -> None:
     """The CLI's lines for a result of :func:`evaluate_ltl2action`."""
     lo, hi = res["success_rate_ci95"]
     print(f"zones {res['task']} (LTL {res['ltl_formula']}; STL {res['formula']}), planner ltl2action, "
-          f"progression {res['progression']}, {res['episodes']} episodes of {res['horizon']} x {res['tau']} steps")
+          f"progression {res['progression']}, {res['ltl_phrasing']} phrasing, {res['episodes']} episodes of "
+          f"{res['horizon']} x {res['tau']} steps")
     print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
           f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
     tlo, thi = res["task_success_rate_ci95"]

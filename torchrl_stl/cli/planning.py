@@ -65,6 +65,9 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--skills", help="skills folder (--planner ltl2action: the policy folder, default the shipped one)")
     p.add_argument("--ltl-progression", choices=["on", "off"], default="on",
                    help="--planner ltl2action: progress the formula the policy sees (on) or keep the initial one (off)")
+    p.add_argument("--ltl-phrasing", choices=["paper", "sampler"], default="paper",
+                   help="--planner ltl2action: the tasks as the paper's LTL formulas (F i & G !j, ...) or in the "
+                        "until forms the policy was trained on (!j U i, ...; phi3 has none)")
     p.add_argument("--dynamics")
     p.add_argument("--json")
     p.add_argument("--trajectories", metavar="PATH",

@@ -7,6 +7,12 @@ bound to i, j, k per episode, drawn as ``evaluate`` draws them):
 * ``phi2``: ``F (i & F j) & G !k``
 * ``phi3``: ``F (i & F (j & F k))``
 
+``phrasing="sampler"`` gives the policy the same tasks in the forms of its training sampler
+instead (``!a U b``, ``!c U (d & (!a U b))``): ``phi1`` ``!j U i``, ``phi2`` ``!k U (i & (!k U j))``
+(``phi3``, three reaches without an avoid, has no such form and stays as above). These say less than
+the task (nothing is avoided after the last reach); the task success is scored on the timed STL
+task either way, and the untimed success on the formulas above.
+
 The policy then drives the robot for the same ``H * tau`` low-level steps as a plan and the episode
 is scored with the same metrics: SR, strict SR, NoC and the ground-truth task success (the timed
 STL task on the physical trace, which LTL2Action cannot target), plus the untimed success (the
@@ -25,7 +31,7 @@ from typing import Literal
 
 import torch
 
-__all__ = ["DEFAULT_POLICY", "LTL_TASKS", "evaluate_ltl2action", "ltl_task"]
+__all__ = ["DEFAULT_POLICY", "LTL_TASKS", "SAMPLER_TASKS", "PHRASINGS", "evaluate_ltl2action", "ltl_task"]
 
 # the closest untimed LTL formula of each STL task template, over the roles i, j, k
 LTL_TASKS = {
@@ -34,15 +40,20 @@ LTL_TASKS = {
     "phi3": "F (i & F (j & F k))",
 }
 
+# the same tasks in the forms of the training sampler (until chains), where there is one
+SAMPLER_TASKS = {**LTL_TASKS, "phi1": "!j U i", "phi2": "!k U (i & (!k U j))"}
+PHRASINGS = {"paper": LTL_TASKS, "sampler": SAMPLER_TASKS}
+
 DEFAULT_POLICY = "torchrl_stl/assets/zones/ltl2action"
 
 
-def ltl_task(task: str, colors: dict[str, str]):
+def ltl_task(task: str, colors: dict[str, str], phrasing: str = "paper"):
     """The LTL formula of ``task`` with its roles bound to colours.
 
     Args:
         task: ``phi1``, ``phi2`` or ``phi3``.
         colors: role -> colour name, e.g. ``{"i": "red", "j": "black", "k": "white"}``.
+        phrasing: ``"paper"`` (:data:`LTL_TASKS`) or ``"sampler"`` (:data:`SAMPLER_TASKS`).
 
     Returns:
         The :class:`~torchrl_stl.ltl.LTL` formula.
@@ -55,7 +66,9 @@ def ltl_task(task: str, colors: dict[str, str]):
 
     if task not in LTL_TASKS:
         raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {task!r}")
-    text = re.sub(r"\b([ijk])\b", lambda m: colors[m.group(1)], LTL_TASKS[task])
+    if phrasing not in PHRASINGS:
+        raise ValueError(f"phrasing must be one of {', '.join(PHRASINGS)}, got {phrasing!r}")
+    text = re.sub(r"\b([ijk])\b", lambda m: colors[m.group(1)], PHRASINGS[phrasing][task])
     return parse(text)
 
 
@@ -67,7 +80,7 @@ def default_policy_path() -> str:
 
 @torch.no_grad()
 def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] = "on", deterministic: bool = True,
-                        progress: bool = True) -> dict:
+                        progress: bool = True, phrasing: Literal["paper", "sampler"] = "paper") -> dict:
     """Runs ``cfg.episodes`` episodes of ``cfg.task`` with the LTL2Action policy; returns the summary.
 
     Args:
@@ -78,6 +91,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         progression: ``"on"`` or ``"off"`` (see the module docstring).
         deterministic: act with the Gaussian's mean.
         progress: show a progress bar.
+        phrasing: the formulas the policy sees: ``"paper"`` or ``"sampler"`` (see the module docstring).
 
     Returns:
         The summary: ``success_rate``, ``strict_success_rate``, ``noc_mean``, ``task_success_rate`` (the
@@ -96,6 +110,8 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     check_output_path(cfg.trajectories, option="--trajectories")
     if cfg.task not in LTL_TASKS:
         raise ValueError(f"LTL2Action runs the paper's tasks {', '.join(LTL_TASKS)}; got {cfg.task!r}")
+    if phrasing not in PHRASINGS:
+        raise ValueError(f"--ltl-phrasing must be one of {', '.join(PHRASINGS)}, got {phrasing!r}")
     if policy is None:
         policy = load_ltl2action(cfg.skills or default_policy_path())
     meta = policy.meta
@@ -116,15 +132,17 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     for b0 in range(0, cfg.episodes, batch):
         B = min(batch, cfg.episodes - b0)
         assign = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])  # [B, 3]
-        formulas = [ltl_task(cfg.task, {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)})
-                    for i in range(B)]
+        bound = [{r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)} for i in range(B)]
+        formulas = [ltl_task(cfg.task, b, phrasing) for b in bound]  # what the policy sees
+        untimed = [ltl_task(cfg.task, b) for b in bound]              # what the untimed success scores
         env = make_ltl_env(B, sampler=None, max_steps=None, seed=cfg.seed * 100_003 + b0,
                            max_nodes=meta["max_nodes"], max_props=meta["max_props"], progression=progression,
                            env_kwargs=meta.get("env", {}))
         if tuple(env.base_env.colors) != colors:
             raise ValueError(f"the policy's propositions {colors} are not the env's colours {env.base_env.colors}")
         robot_pos, zone_pos = _drive(env, policy, formulas, steps, mode)
-        recs, roles = _score(template, formulas, assign, robot_pos, zone_pos, colors=colors, tau=tau, radius=radius)
+        recs, roles = _score(template, formulas, assign, robot_pos, zone_pos, colors=colors, tau=tau, radius=radius,
+                             untimed=untimed)
         per.extend(recs)
         for key, val in (("robot_pos", robot_pos), ("zone_pos", zone_pos), ("roles", roles)):
             kept[key].append(val)
@@ -135,7 +153,8 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
                           colors=colors, roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, radius=radius,
                           task=cfg.task, formula=str(template.formula))
     return _summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
-                    manifest=policy.manifest, horizon=horizon, tau=tau, radius=radius, wall_s=time.perf_counter() - t_start)
+                    phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau, radius=radius,
+                    wall_s=time.perf_counter() - t_start)
 
 
 def _drive(env, policy, formulas, steps: int, mode):
@@ -161,8 +180,9 @@ def _drive(env, policy, formulas, steps: int, mode):
     return robot_pos, td["zone_pos"]
 
 
-def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int, radius: float):
-    """Per-episode records (SR, strict SR, NoC, timed task success, untimed success) and the roles ``[B, 3]``."""
+def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int, radius: float, untimed=None):
+    """Per-episode records (SR, strict SR, NoC, timed task success, untimed success of the ``untimed``
+    formulas, default ``formulas``) and the roles ``[B, 3]``."""
     from ..ltl import finite_trace_holds
     from ..metrics import episode_metrics, inside_zones, physical_robustness
     from ..tasks import ROLES
@@ -178,7 +198,8 @@ def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int,
     roles[:, unused] = -1
     physical = physical_robustness(template.formula, robot_pos, zone_pos, tau=tau, radius=radius, roles=roles)
     truth = inside_zones(robot_pos, zone_pos, radius)  # [B, steps + 1, C], start included
-    untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(formulas)])
+    scored = formulas if untimed is None else untimed
+    untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(scored)])
     recs = [{"colors": {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)},
              "formula": str(formulas[i]), "success": bool(m["success"][i]),
              "strict_success": bool(m["strict_success"][i]), "noc": int(m["noc"][i]),
@@ -187,7 +208,8 @@ def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int,
     return recs, roles
 
 
-def _summary(per: list, *, cfg, template, progression, deterministic, manifest, horizon, tau, radius, wall_s) -> dict:
+def _summary(per: list, *, cfg, template, progression, deterministic, manifest, horizon, tau, radius, wall_s,
+             phrasing: str = "paper") -> dict:
     """The result dict of :func:`evaluate_ltl2action` from its per-episode records."""
     from ..metrics import mean_ci
     from .evaluate_skills import wilson_interval
@@ -204,8 +226,8 @@ def _summary(per: list, *, cfg, template, progression, deterministic, manifest, 
     us, us_ci = rate("untimed_success")
     noc = mean_ci([p["noc"] for p in per])
     return {
-        "env": "zones", "task": cfg.task, "formula": str(template.formula), "ltl_formula": LTL_TASKS[cfg.task],
-        "planner": "ltl2action", "progression": progression, "deterministic": deterministic,
+        "env": "zones", "task": cfg.task, "formula": str(template.formula), "ltl_formula": PHRASINGS[phrasing][cfg.task],
+        "ltl_phrasing": phrasing, "planner": "ltl2action", "progression": progression, "deterministic": deterministic,
         "policy_frames": manifest.get("frames"),
         "policy_status": manifest.get("status"), "episodes": n, "horizon": horizon, "tau": tau,
         "success_rate": sr, "success_rate_ci95": sr_ci, "strict_success_rate": strict,
