@@ -54,7 +54,7 @@ bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json
 
 # Mutation testing of the evaluation harness (not part of `make test`; tools/mutation.toml says what is
-# mutated and which tests judge it; docs/mutation.md). About an hour on a 2-core machine.
+# mutated and which tests judge it; docs/mutation.md). About 15 minutes on a quiet 2-core machine.
 $(MUT_STAMP): $(STAMP)
 	$(PIP) install -c constraints.txt -e ".[test,mutation]"
 	touch $(MUT_STAMP)

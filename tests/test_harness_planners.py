@@ -753,3 +753,98 @@ def test_cem_with_every_score_nan_still_returns_one_plan_per_row():
     obj = TableObjective([[0.0] * k] * H, nan=lambda seq: True)
     plan = make(CategoricalCEMPlanner, k, obj, horizon=H, num_candidates=30).plan(torch.zeros(2, k))
     assert plan.skills.shape == (2, H) and plan.robustness.tolist() == [float("-inf")] * 2
+
+
+# ----- issue 17, round 3: the survivors of the planners' group that were real bugs -------------------------------
+def test_prefix_is_prepended_for_a_one_skill_vfs():
+    """k = 1 (a VFS of one skill): the prefix's length, not its width, decides whether it is prepended."""
+    seen = []
+
+    def obj(traj):
+        seen.append(traj.clone())
+        return traj[..., 0].sum(-1)
+
+    obj.horizon = 0
+    planner = make(RandomShootingPlanner, 1, obj, horizon=2, num_candidates=4)
+    prefix = torch.tensor([[[0.25], [0.5], [0.0]]])
+    planner.plan(prefix[:, -1], prefix=prefix)
+    assert seen[0].shape == (1, 4, 2 + 3, 1)
+    assert torch.equal(seen[0][0, :, :2, 0], torch.tensor([[0.25, 0.5]] * 4))
+
+
+def test_a_longer_horizon_extends_the_warm_plan_by_its_last_step():
+    """Previous plan p (4 steps) -> the warm candidate for 7 steps is p[1:], then p[-1] four times."""
+    k = 4
+    obj = TableObjective([[0.0] * k] * 7)
+    planner = make(RandomShootingPlanner, k, obj, horizon=7, num_candidates=1)
+    planner._previous = torch.tensor([[0, 1, 2, 3], [3, 1, 0, 2]])
+    warm = planner.warm_candidates(2, 7)
+    assert warm.tolist() == [[[1, 2, 3, 3, 3, 3, 3]], [[1, 0, 2, 2, 2, 2, 2]]]
+
+
+def test_choices_given_as_floats_are_indices():
+    k = 4
+    obj = TableObjective([[0.0, 1.0, 5.0, 2.0]] * 3)
+    planner = make(RandomShootingPlanner, k, obj, horizon=3, num_candidates=50)
+    planner.set_choices(torch.tensor([0.0, 3.0]))  # e.g. from a float mask's nonzero indices
+    assert planner.choices.dtype == torch.long
+    assert planner.plan(torch.zeros(1, k)).skills.tolist() == [[3, 3, 3]]
+
+
+@pytest.mark.parametrize("cls", PLANNERS)
+def test_the_planner_writes_its_action_under_its_action_key(cls):
+    """As a TorchRL MPC planner (``planner(td)``) it writes the first action's one-hot under ``action_key``."""
+    from tensordict import TensorDict
+
+    k = 3
+    obj = TableObjective([[0.0, 0.0, 1.0]] * 2)
+    planner = make(cls, k, obj, horizon=2, action_key="option")
+    assert planner.action_key == "option" and list(planner.out_keys) == ["option"]
+    out = planner(TensorDict({"vfs": torch.zeros(2, k)}, [2]))
+    assert out["option"].tolist() == [[0, 0, 1], [0, 0, 1]] and "action" not in out.keys()
+
+
+def test_defaults_are_the_paper_s_budget():
+    """A planner built without a budget plans the paper's way: 24 high-level steps, 10,000
+    candidates (random shooting); CEM refits 5 times (its docstring)."""
+    k = 3
+    obj = TableObjective([[0.0] * k] * 24)
+    rs = RandomShootingPlanner(VFSWorldModelEnv(RecordingDynamics(k)), obj)
+    assert (rs.horizon, rs.num_candidates) == (24, 10_000)
+    assert CategoricalCEMPlanner(VFSWorldModelEnv(RecordingDynamics(k)), obj).iterations == 5
+
+
+def _manual_rollout(env, z0, actions, dtype):
+    """The model env stepped by hand (the reference of rollout_actions), under autocast for ``dtype``."""
+    import contextlib
+
+    from tensordict import TensorDict
+
+    B, N, H = actions.shape
+    td = env.reset(TensorDict({"vfs": z0[:, None].expand(B, N, z0.shape[-1]).contiguous()}, [B, N]))
+    out = [td["vfs"].float()]
+    ctx = torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext()
+    with ctx:
+        for t in range(H):
+            td["action"] = torch.nn.functional.one_hot(actions[..., t], env.action_spec.shape[-1])
+            td = env.step(td)["next"]
+            out.append(td["vfs"].float())
+    return torch.stack(out, -2)
+
+
+@pytest.mark.parametrize("dtype", [None, torch.bfloat16, torch.float16])
+def test_rollouts_run_in_the_planner_s_dtype(dtype):
+    """dtype None: plain float32, bit for bit; bfloat16 / float16: under autocast in that dtype
+    (and so not the float32 numbers, nor the other half precision's)."""
+    from torchrl_stl.modules import VFSDynamics
+
+    torch.manual_seed(0)
+    k, B, N, H = 3, 2, 5, 3
+    env = VFSWorldModelEnv(VFSDynamics(k, hidden=(32, 32)))
+    planner = RandomShootingPlanner(env, TableObjective([[0.0] * k] * H), horizon=H, num_candidates=N, dtype=dtype)
+    z0 = torch.rand(B, k)
+    acts = torch.randint(0, k, (B, N, H), generator=torch.Generator().manual_seed(1))
+    got = planner.rollout_actions(z0, lambda t: torch.nn.functional.one_hot(acts[..., t], k), (B, N, H))
+    assert torch.equal(got, _manual_rollout(env, z0, acts, dtype))
+    for other in {None, torch.bfloat16, torch.float16} - {dtype}:
+        assert not torch.equal(got, _manual_rollout(env, z0, acts, other)), other

@@ -231,3 +231,14 @@ def test_planner_keys_are_its_own():
     assert scores.shape == (2, 8) and scores.device == env.device
     td = planner(TensorDict({"vfs": torch.rand(2, 3)}, [2]))
     assert td["act"].shape == (2, 3) and "action" not in td.keys()
+
+
+def test_the_deprecation_warning_points_at_the_caller():
+    import warnings
+
+    import torchrl_stl.modules.planners.mppi as mppi
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mppi.MPPIPlanner  # noqa: B018
+    assert len(caught) == 1 and caught[0].filename == __file__
