@@ -19,6 +19,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 
+from ..modules.skills import with_goal_block
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
@@ -289,14 +290,6 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         self._goal = self._draw_goal(num_envs)
         self._avoid = self._draw_avoid(self._goal)
 
-    def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
-        """``[n, C]`` avoid multi-hot: each non-goal colour with probability ``avoid_prob``
-        (all zeros without ``avoid``)."""
-        if self.avoid is None:
-            return torch.zeros_like(goal)
-        draw = torch.rand(goal.shape, generator=self.rng) < self.avoid_prob
-        return (draw.to(goal.device) & (goal < 0.5)).to(torch.float32)
-
     def is_lost(self, cube_xyz: torch.Tensor, box: tuple | None = None) -> torch.Tensor:
         """``[N, 1]`` bool: the cube (``[N, 3]`` centre) is outside the box (default: this env's
         workspace) or below the table top (all false without a box)."""
@@ -460,8 +453,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         cube, centres = tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :]
         target = (centres * goal[..., None]).sum(-2)
         aim = detour_target(cube, target, centres, avoid, clearance=self.detour_clearance, pass_radius=self.detour_pass)
-        cols = off + goal.argmax(-1, keepdim=True) * size + torch.arange(2, device=obs.device)
-        return obs.scatter(-1, cols, aim - cube)
+        return with_goal_block(obs, goal.argmax(-1), aim - cube, offset=off, size=size)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""

@@ -153,6 +153,14 @@ class ZoneTaskEnv(EnvBase):
             g = torch.full((n,), self.colors.index(self.goal) if self.goal else 0, device=self.rng.device)
         return torch.nn.functional.one_hot(g, self.num_colors).to(device=self.device, dtype=torch.float32)
 
+    def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
+        """``[n, C]`` avoid multi-hot for the goals ``goal [n, C]``: each non-goal colour with
+        probability ``avoid_prob``, drawn from ``rng`` (all zeros without ``avoid``)."""
+        if self.avoid is None:
+            return torch.zeros_like(goal)
+        draw = torch.rand(goal.shape, generator=self.rng, device=self.rng.device) < self.avoid_prob
+        return (draw.to(goal.device) & (goal < 0.5)).to(torch.float32)
+
     def _outcome(self, reached: torch.Tensor, reward: torch.Tensor, time_out: torch.Tensor) -> dict:
         """The step's ``reward``, ``terminated`` (``reached``), ``truncated`` (``time_out`` unless
         reached) and ``done``, each ``[*B, 1]``."""

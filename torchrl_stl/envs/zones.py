@@ -350,10 +350,6 @@ class ZoneEnv(ZoneTaskEnv):
         out = TensorDict(state, batch_size=[flat], device=self.device)
         return out.reshape(shape)
 
-    def _draw_avoid(self, goal: torch.Tensor) -> torch.Tensor:
-        draw = torch.rand(goal.shape, generator=self.rng, device=self.device) < self.avoid_prob
-        return (draw & (goal < 0.5)).to(torch.float32)
-
     def _observe(self, state: dict, acc_body: torch.Tensor, vel_body: torch.Tensor, w: torch.Tensor) -> dict:
         pos, heading, zones = state["robot_pos"], state["robot_heading"], state["zone_pos"]
         agent = torch.cat([acc_body, vel_body, w[..., None]], -1) / self._obs_scale

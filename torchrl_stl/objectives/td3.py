@@ -17,7 +17,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-from ..modules.skills import _ACTIVATIONS
+from ..modules.skills import _ACTIVATIONS, with_goal_block
 
 __all__ = ["GoalQNet", "GoalTD3"]
 
@@ -160,8 +160,7 @@ class GoalTD3(nn.Module):
                 ins[:, self.block] = rel
             else:  # (offset, size): the block of each row's goal colour
                 off, size = self.block
-                cols = off + goal[:m].argmax(-1, keepdim=True) * size + torch.arange(2)
-                ins.scatter_(1, cols, rel)
+                ins = with_goal_block(ins, goal[:m].argmax(-1), rel, offset=off, size=size)
             v_obs, v_goal = torch.cat([obs, ins]), torch.cat([goal, goal[:m]])
             v_avoid = None if avoid is None else torch.cat([avoid, avoid[:m]])
             target = torch.cat([target, torch.ones(m)])
@@ -171,12 +170,13 @@ class GoalTD3(nn.Module):
         self.opt_v.step()
         return float(lv.detach())
 
-    _PARTS = ("q1", "q2", "actor_target", "q1_target", "q2_target", "opt_actor", "opt_q", "opt_v")
+    def _parts(self) -> tuple:
+        parts = ("q1", "q2", "actor_target", "q1_target", "q2_target", "opt_actor", "opt_q", "opt_v")
+        return parts + (("actor_anchor",) if self.actor_anchor is not None else ())
 
     def state_dict(self, *args, **kwargs):
-        parts = self._PARTS + (("actor_anchor",) if self.actor_anchor is not None else ())
-        return {key: getattr(self, key).state_dict() for key in parts}
+        return {key: getattr(self, key).state_dict() for key in self._parts()}
 
     def load_state_dict(self, sd, *args, **kwargs):
-        for key in self._PARTS + (("actor_anchor",) if self.actor_anchor is not None else ()):
+        for key in self._parts():
             getattr(self, key).load_state_dict(sd[key])

@@ -40,7 +40,7 @@ import torch
 from ..data import EpisodeStore
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS
 from ..envs.registry import make_goal_env
-from ..modules.skills import GoalConditioned, SkillLibrary
+from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
 from ..progress import progress_bar
 from .common import config_from_json
@@ -160,9 +160,7 @@ def relabel_in_place(obs: torch.Tensor, goal_xy: torch.Tensor, goal_index: torch
     """``(observation, goal one-hot)`` with every colour's block kept and the block of each row's
     goal colour (``goal_index [B]``) rewritten to ``goal_xy`` minus the cube position: the avoided
     discs stay where they are, and the goal colour is never avoided."""
-    out = obs.clone()
-    cols = shared + goal_index[:, None] * block + torch.arange(2)
-    out.scatter_(1, cols, goal_xy - obs[:, CUBE_XY])
+    out = with_goal_block(obs, goal_index, goal_xy - obs[:, CUBE_XY], offset=shared, size=block)
     return out, torch.nn.functional.one_hot(goal_index, groups).float()
 
 
