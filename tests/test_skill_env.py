@@ -202,3 +202,88 @@ def test_a_triggered_retreat_lasts_retreat_steps():
     for _ in range(env.retreat_steps):
         assert torch.allclose(env._low_action(free, g, a, escape), retreat)
     assert torch.allclose(env._low_action(free, g, a, escape), policy, atol=1e-6)
+
+
+@pytest.mark.parametrize("batch,shield", [(1, 0.5), (1, None), (3, 0.5)])
+def test_holding_at_the_goal_skips_the_policy_with_the_same_trajectory(monkeypatch, batch, shield):
+    """The brake-only shortcut (every env holds at its goal: the policy's action is not computed)
+    against the full computation of every low-level action, on the shipped reach-avoid skills."""
+    from torchrl_stl.recipes.loading import default_options, load_skills, make_skill_env
+
+    skills = load_skills()
+    options = default_options(skills)
+    # reach red avoiding white, then black avoiding yellow and red: each held for several tau
+    plan = [options.index(1, [2])] * 3 + [options.index(0, [1, 3])] * 3
+
+    def run(shortcut: bool):
+        env = make_skill_env(skills, batch, seed=11, tau=60, on_reach="hold", options=options, shield=shield)
+        senv = env.base_env
+        used = []
+        full = SkillEnv._braked_everywhere
+
+        def braked(self, *args):
+            out = full(self, *args) if shortcut else None
+            used.append(out is not None)
+            return out
+
+        monkeypatch.setattr(SkillEnv, "_braked_everywhere", braked)
+        td = env.reset()
+        trail = []
+        for option in plan:
+            td["action"] = torch.nn.functional.one_hot(torch.full((batch,), option), senv.num_options)
+            td = env.step(td)["next"]
+            trail.append(td["low_level"].clone())
+        monkeypatch.setattr(SkillEnv, "_braked_everywhere", full)
+        return torch.stack(trail, 1), sum(used)
+
+    fast, shortcuts = run(True)
+    slow, none = run(False)
+    assert none == 0 and shortcuts > 50  # the shortcut was taken (the robots hold at their goals)
+    assert (fast == slow).all()
+
+
+def test_at_the_goal_a_running_retreat_counts_down_as_in_the_full_rule():
+    """Holding at its goal, the option brakes; a retreat armed before still counts down one step per
+    low-level step there (what the shield's rule does when it cannot fire), in both paths."""
+    from torchrl_stl.recipes.loading import load_skills
+
+    skills = load_skills()  # reach-avoid skills with an inside threshold
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([2], goal=None, max_steps=None, seed=5)
+    td = low.reset()
+    colour = torch.arange(2)
+    at_goal = low.reset(td.select("zone_pos").set("robot_pos", td["zone_pos"][torch.arange(2), colour, 0]),
+                        set_state=True)
+    option = torch.tensor([opts.index(int(c), [int(c) + 2]) for c in colour])
+    g, a = opts.goal_onehot(option), opts.avoid_mask(option)
+    for shortcut in (True, False):
+        env = SkillEnv(low, skills, tau=1, options=opts, shield=0.5, on_reach="hold")
+        assert env._braked_everywhere(at_goal, at_goal["observation"], g, a) is not None
+        if not shortcut:
+            env._braked_everywhere = lambda *args: None
+        escape = {"steps": torch.tensor([3, 0]), "colour": torch.eye(4)[[2, 3]]}
+        action = env._low_action(at_goal, g, a, escape)
+        assert torch.equal(action, low.brake_action(at_goal))
+        assert escape["steps"].tolist() == [2, 0]
+
+
+def test_no_brake_shortcut_inside_an_avoided_zone_or_away_from_the_goal():
+    from torchrl_stl.recipes.loading import load_skills
+
+    skills = load_skills()  # reach-avoid skills with an inside threshold
+    opts = OptionSet.reach_avoid(COLORS)
+    low = ZoneEnv([1], goal=None, max_steps=None, seed=5)
+    env = SkillEnv(low, skills, tau=1, options=opts, shield=0.5, on_reach="hold")
+    td = low.reset()
+    red = td["zone_pos"][:, 1, 0]
+    at_red = low.reset(td.select("zone_pos").set("robot_pos", red), set_state=True)
+    reach_red = opts.index(1, [2])
+    g, a = opts.goal_onehot(torch.tensor([reach_red])), opts.avoid_mask(torch.tensor([reach_red]))
+    assert env._braked_everywhere(at_red, at_red["observation"], g, a) is not None
+    # the same place with red avoided too (the robot is inside an avoided zone): the full rule
+    assert env._braked_everywhere(at_red, at_red["observation"], g, torch.ones_like(a)) is None
+    away = low.reset(td.select("zone_pos"), set_state=True)
+    assert not bool(away["inside"].any())
+    assert env._braked_everywhere(away, away["observation"], g, a) is None
+    assert SkillEnv(low, skills, tau=1, options=opts, shield=0.5)._braked_everywhere(
+        at_red, at_red["observation"], g, a) is None  # on_reach="continue": the policy keeps acting

@@ -188,6 +188,11 @@ class SkillEnv(EnvBase):
         ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
         "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
         obs = low["observation"]
+        braked = self._braked_everywhere(low, obs, goal, avoid)
+        if braked is not None:
+            if escape is not None:  # the shield's only effect there: a running retreat counts down
+                escape["steps"] = (escape["steps"] - 1).clamp(min=0)
+            return braked
         seen = self.env.detour_observation(low, goal, avoid) if self.detour else obs
         action = self.skills.act(seen, goal, avoid if self._policy_avoids else None)
         # the shield and the brake are computed only where some env needs them (a plan's step at
@@ -221,6 +226,27 @@ class SkillEnv(EnvBase):
             if bool(at_goal.any()):
                 action = torch.where(at_goal, self.env.brake_action(low), action)
         return action
+
+    def _braked_everywhere(self, low: TensorDictBase, obs: torch.Tensor, goal: torch.Tensor,
+                           avoid: torch.Tensor) -> torch.Tensor | None:
+        """The brake action when every env of the batch holds at its goal and the shield cannot fire
+        there, else ``None``: then the policy's action would be replaced anyway, so it is not computed
+        (a plan's batch-1 episode spends most of its low-level steps holding at a goal).
+
+        The shield cannot fire where the skills' own ``at_goal`` holds (the goal's value is then
+        exactly 1, and no clamped value exceeds it) and the robot is inside no avoided zone; a
+        running retreat only counts down (``keep`` is then true and ``unsafe`` false)."""
+        if self.on_reach != "hold":
+            return None
+        at_goal = (low["inside"] & (goal > 0.5)).any(-1)
+        if not bool(at_goal.all()):
+            return None
+        if self.shield is not None and bool((avoid > 0.5).any()):
+            trapped = (low["inside"] & (avoid > 0.5)).any(-1)
+            skills_at_goal = getattr(self.skills, "at_goal", None)
+            if skills_at_goal is None or not bool((skills_at_goal(obs, goal) & ~trapped).all()):
+                return None
+        return self.env.brake_action(low)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         option = tensordict["action"].argmax(-1)
