@@ -244,7 +244,7 @@ def test_rgb_pixels_show_the_discs():
     try:
         check_env_specs(e)
         img = e.reset()["pixels"][0]
-        assert img.shape == (128, 128, 3) and img.dtype == torch.uint8
+        assert img.shape == (64, 64, 3) and img.dtype == torch.uint8
         from torchrl_stl.envs.maniskill import _RGBA
 
         seen = 0

@@ -26,6 +26,7 @@ COMMANDS = {
     "demo": ("planning", "the paper's case studies end to end on the shipped assets"),
     "zones-picture": ("skills", "draw a random layout and a scripted controller's trail"),
     "train-skills": ("training", "train goal-reaching skills (ZoneEnv: PPO; ManiSkill: TD3 + HER)"),
+    "distill-pixels": ("training", "distil the ManiSkill push skills into pixel-based ones (DAgger)"),
     "evaluate-skills": ("skills", "success rate and steps to reach of each skill"),
     "plot-values": ("skills", "heatmaps of each skill's value over the arena (paper Fig. 5)"),
     "collect": ("training", "collect VFS transitions with random skills (replay buffer on disk)"),

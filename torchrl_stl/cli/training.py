@@ -222,3 +222,46 @@ def run_evaluate_dynamics(args) -> int:
 
 PARSERS = {"train-skills": add_train_skills, "collect": add_collect, "train-dynamics": add_train_dynamics,
            "evaluate-dynamics": add_evaluate_dynamics}
+
+
+# ----- distill-pixels ---------------------------------------------------------------------------
+def add_distill_pixels(sub, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text,
+                       description="Distil the state-based ManiSkill push skills into skills that read only the "
+                       "camera image, the gripper's proprioception and the goal (DAgger; ParallelEnv rendering "
+                       "workers; resumable).")
+    p.add_argument("--config", help="JSON file with DistillConfig fields (configs/maniskill_pixels.json)")
+    p.add_argument("--out", default="runs/pixel_skills", help="run folder (checkpoint, data, logs, skills/)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--teacher", help="state-based reach-avoid skills (default: the shipped ManiSkill ones)")
+    p.add_argument("--chunks", type=count(1), help="chunks of workers x chunk_steps frames")
+    p.add_argument("--workers", type=count(1, 64), help="rendering processes (default 2)")
+    p.add_argument("--image-size", type=count(16, 512), help="camera image side, pixels (default 64)")
+    p.add_argument("--seed", type=int)
+    p.set_defaults(func=run_distill_pixels)
+
+
+def run_distill_pixels(args) -> int:
+    from ..recipes.distill_pixels import distill_pixels, load_distill_config
+
+    try:
+        cfg = load_distill_config(args.config, teacher=args.teacher, chunks=args.chunks, workers=args.workers,
+                                  image_size=args.image_size, seed=args.seed)
+    except json.JSONDecodeError as e:
+        raise UserError(f"--config {one_line(args.config)}: not valid JSON ({e})") from None
+    except OSError as e:
+        raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
+    except (ValueError, TypeError) as e:
+        raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
+    try:
+        final = distill_pixels(cfg, args.out, resume=args.resume, note=note)
+    except RunLockError as e:
+        raise UserError(str(e)) from None
+    except ValueError as e:
+        raise UserError(one_line(e)) from None
+    print(json.dumps(final, indent=2))
+    print(f"skills: {Path(args.out) / 'skills'}")
+    return 0
+
+
+PARSERS["distill-pixels"] = add_distill_pixels

@@ -23,10 +23,15 @@ from ..modules.skills import with_goal_block
 from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
-__all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "register", "make_maniskill_env",
-           "ManiSkillZonesEnv"]
+__all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
+           "make_maniskill_env", "detour_features", "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
+# The policy camera (eye, target), table frame: beside the table (+y), 65 cm up. Chosen by measured
+# visibility over teacher pushes (docs/RESULTS.md, "Pixels"): the arm hides the cube in 8% of the
+# frames from here, against 20% from the earlier view over the far corner.
+POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
+PROPRIO = ("tcp_xyz", "tcp_vel")  # the "proprio" key with pixels: the gripper's position and velocity (6)
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
 ENV_ID = "PushCubeToZones-v1"
@@ -114,12 +119,12 @@ def register() -> None:
                     zone.set_pose(Pose.create_from_pq(p=xyz, q=q))
 
         @property
-        def _default_sensor_configs(self):  # the policy camera sees the whole disc area (128 x 128)
+        def _default_sensor_configs(self):  # the policy camera: the disc area from the side, above
             from mani_skill.sensors.camera import CameraConfig
             from mani_skill.utils import sapien_utils
 
-            pose = sapien_utils.look_at([0.3, 0.22, 0.5], [-0.02, 0.0, 0.0])
-            return [CameraConfig("base_camera", pose=pose, width=128, height=128, fov=0.9, near=0.01, far=10)]
+            pose = sapien_utils.look_at(*POLICY_CAMERA)
+            return [CameraConfig("base_camera", pose=pose, width=64, height=64, fov=0.9, near=0.01, far=10)]
 
         @property
         def _default_human_render_camera_configs(self):
@@ -185,6 +190,22 @@ ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
 WORKSPACE = (-0.30, 0.12, -0.35, 0.35)
 
 
+def detour_features(tensordict: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor, *, goal_select,
+                    clearance: float, pass_radius: float) -> torch.Tensor:
+    """:meth:`ManiSkillZonesEnv.detour_observation` on any tensordict with the env's keys
+    (``observation``, ``cube_pos``, ``zone_pos``): the features with the goal colour's block pointing
+    at :func:`~torchrl_stl.envs.zone_task.detour_target` (``goal_select``: the env's; ``None``: the
+    observation as it is). A teacher can label recorded frames with it, away from the simulator."""
+    obs = tensordict["observation"]
+    if goal_select is None or not bool((avoid > 0.5).any()):
+        return obs
+    off, _, size = goal_select
+    cube, centres = tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :]
+    target = (centres * goal[..., None]).sum(-2)
+    aim = detour_target(cube, target, centres, avoid, clearance=clearance, pass_radius=pass_radius)
+    return with_goal_block(obs, goal.argmax(-1), aim - cube, offset=off, size=size)
+
+
 class ManiSkillZonesEnv(ZoneTaskEnv):
     """TorchRL env over ``PushCubeToZones-v1``, batch ``[num_envs]``, keys mirroring ZoneEnv's.
 
@@ -209,8 +230,14 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         obs: ``"features"`` (default, 24 values: :data:`FEATURES` (16) then, per colour, the
             zone centre minus the cube centre (2)) or ``"state"`` (ManiSkill's flat state).
         action_scale: fraction of the controller's 10 cm range one unit of action moves.
-        pixels: also observe ``"pixels"`` (the 128 x 128 RGB base camera, uint8; ManiSkill's
-            ``obs_mode="rgb"``; slow with a CPU Vulkan driver, see docs/RESULTS.md, ManiSkill).
+        pixels: also observe ``"pixels"`` (the policy camera's RGB, ``image_size`` squared, uint8,
+            from :data:`POLICY_CAMERA`; ManiSkill's ``obs_mode="rgb"``; about 30 frames/s whatever the
+            size with a CPU Vulkan driver, see docs/RESULTS.md) and ``"proprio"`` (the gripper's
+            position and velocity, ``[N, 6]``: what a pixel-based skill may read besides the image).
+        image_size: side of the square policy-camera image, pixels (``pixels=True``).
+        relay: goal-conditioned modes: when the goal is reached the episode goes on with a new goal
+            (a disc the cube is not in; reward 1 on that step, not terminated) and a new avoid set,
+            as skills are chained in a SkillEnv (data collection for the pixel skill).
         control: ``"planar"`` or ``"xyz"``.
         push_height: gripper (TCP) height of planar control, metres above the table.
         max_episode_steps: time limit (``None``: the registered 100; ``0``: none).
@@ -233,14 +260,23 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
 
     def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, obs: str = "features",
                  action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, pixels: bool = False,
-                 avoid: str | None = None, avoid_prob: float = 0.5, workspace=None, **kwargs):
+                 avoid: str | None = None, avoid_prob: float = 0.5, workspace=None, image_size: int = 64,
+                 relay: bool = False, **kwargs):
         if obs not in ("features", "state"):
             raise ValueError(f"obs must be 'features' or 'state', got {obs!r}")
         if pixels:
             if obs != "features":
                 raise ValueError("pixels=True renders the camera instead of ManiSkill's state vector: use obs='features'")
+            if int(image_size) < 16:
+                raise ValueError(f"image_size must be >= 16 pixels, got {image_size}")
             kwargs["obs_mode"] = "rgb"
-        self.pixels = bool(pixels)
+            cams = dict(kwargs.pop("sensor_configs", None) or {})
+            cams.setdefault("width", int(image_size))
+            cams.setdefault("height", int(image_size))
+            kwargs["sensor_configs"] = cams
+        if relay and goal is None:
+            raise ValueError("relay=True needs a goal-conditioned env (goal='random' or a colour)")
+        self.pixels, self.image_size, self.relay = bool(pixels), int(image_size), bool(relay)
         if control not in ("planar", "xyz"):
             raise ValueError(f"control must be 'planar' or 'xyz', got {control!r}")
         self.control, self.push_height = control, float(push_height)
@@ -282,6 +318,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if self.pixels:
             shape = raw_obs["sensor_data"]["base_camera"]["rgb"].shape[1:]
             spec["pixels"] = Bounded(0, 255, shape=(*B, *shape), dtype=torch.uint8, device=device)
+            spec["proprio"] = Unbounded(shape=(*B, 6), dtype=torch.float32, device=device)
         self.observation_spec = spec
         self.action_dim = 2 if control == "planar" else 3
         self.action_spec = Bounded(-1.0, 1.0, shape=(*B, self.action_dim), dtype=torch.float32, device=device)
@@ -345,6 +382,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             out["lost"] = self.is_lost(raw.obj.pose.p).reshape(*self.batch_size, 1)
         if self.pixels:
             out["pixels"] = obs["sensor_data"]["base_camera"]["rgb"].reshape(*self.batch_size, *self._pixel_shape)
+            out["proprio"] = torch.cat([raw.agent.tcp.pose.p, raw.agent.tcp.linear_velocity], -1).to(
+                torch.float32).reshape(*self.batch_size, 6)
         return out
 
     @property
@@ -410,12 +449,33 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             if self.workspace is not None:
                 failed |= out["lost"]
             failed &= ~reached
+            if self.relay:  # the next goal (and avoid set) where this one was reached; the episode goes on
+                out = self._relay(out, reached)
+                reached = torch.zeros_like(reached)
             reached = reached | failed  # a failure ends the episode too, with reward 0
         else:
             reached = torch.zeros((*B, 1), dtype=torch.bool, device=self.device)
             reward = reached.float()
         out.update(self._outcome(reached, reward, torch.as_tensor(truncated, device=self.device).reshape(*B, 1)))
         return TensorDict(out, batch_size=B, device=self.device)
+
+    def _relay(self, out: dict, reached: torch.Tensor) -> dict:
+        """``relay=True``: where the goal was reached (``[N, 1]``), a new goal (a disc the cube is not
+        in) and, with ``avoid``, a new avoid set (never a disc the cube is in); written to ``out``, the
+        step's observation, so the next action already sees them (a skill chain, as in a SkillEnv)."""
+        rows = reached.reshape(-1).nonzero().squeeze(-1)
+        if rows.numel() == 0:
+            return out
+        free = (~out["inside"][rows]).float()
+        goal = torch.nn.functional.one_hot(torch.multinomial(free, 1, generator=self.rng).squeeze(-1),
+                                           self.num_colors).float()
+        self._goal[rows] = goal
+        out["goal"] = self._goal.clone()
+        if self.avoid is not None:
+            draw = torch.rand(goal.shape, generator=self.rng) < self.avoid_prob
+            self._avoid[rows] = (draw & (goal < 0.5) & ~out["inside"][rows]).float()
+            out["avoid"] = self._avoid.clone()
+        return out
 
     def set_goal(self, goal: torch.Tensor) -> None:
         """Changes the goal (one-hot ``[N, 4]``) without touching the scene: the next skill of a chain."""
@@ -446,14 +506,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         beside the first one in the way. Skills conditioned on goal positions (the hindsight-trained
         push skills) then push there. Only with ``obs="features"``; other observations are returned as they are.
         """
-        obs = tensordict["observation"]
-        if self.goal_select is None or not bool((avoid > 0.5).any()):
-            return obs
-        off, _, size = self.goal_select
-        cube, centres = tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :]
-        target = (centres * goal[..., None]).sum(-2)
-        aim = detour_target(cube, target, centres, avoid, clearance=self.detour_clearance, pass_radius=self.detour_pass)
-        return with_goal_block(obs, goal.argmax(-1), aim - cube, offset=off, size=size)
+        return detour_features(tensordict, goal, avoid, goal_select=self.goal_select,
+                               clearance=self.detour_clearance, pass_radius=self.detour_pass)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""

@@ -10,6 +10,7 @@ from torchrl.data import Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from ..modules.options import OptionSet
+from ..modules.skills import observation_of
 from ._specs import done_spec
 
 __all__ = ["SkillEnv"]
@@ -110,7 +111,10 @@ class SkillEnv(EnvBase):
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.skills, self.tau, self.max_steps = env, skills, int(tau), max_steps
         self.options, self.shield = options, shield
-        self.detour = bool(detour) and getattr(env, "detour_observation", None) is not None
+        # what the skills read: the env's "observation", or (pixel skills) a tensordict of their obs_keys
+        self._obs_keys = tuple(getattr(skills, "obs_keys", None) or ())
+        # a detour rewrites the features' goal block: only for skills that read the features
+        self.detour = bool(detour) and getattr(env, "detour_observation", None) is not None and not self._obs_keys
         if record is None:
             record = (self.position_key_of(env), "inside")
         self.record, self.on_reach = tuple(record), on_reach
@@ -187,7 +191,7 @@ class SkillEnv(EnvBase):
 
         ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
         "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
-        obs = low["observation"]
+        obs = self.skill_observation(low)
         braked = self._braked_everywhere(low, obs, goal, avoid)
         if braked is not None:
             if escape is not None:  # the shield's only effect there: a running retreat counts down
@@ -207,7 +211,7 @@ class SkillEnv(EnvBase):
             # that pushes it in again)
             trapped = low["inside"] & (avoid > 0.5) if "inside" in low.keys() else torch.zeros_like(avoid, dtype=torch.bool)
             unsafe = unsafe | trapped.any(-1)
-            worst = torch.nn.functional.one_hot((threat + 2.0 * trapped).argmax(-1), self.k).to(obs.dtype)
+            worst = torch.nn.functional.one_hot((threat + 2.0 * trapped).argmax(-1), self.k).to(goal.dtype)
             if escape is not None:
                 keep = (escape["steps"] > 0) & ~unsafe
                 worst = torch.where(keep[..., None], escape["colour"], worst)
@@ -227,7 +231,12 @@ class SkillEnv(EnvBase):
                 action = torch.where(at_goal, self.env.brake_action(low), action)
         return action
 
-    def _braked_everywhere(self, low: TensorDictBase, obs: torch.Tensor, goal: torch.Tensor,
+    def skill_observation(self, low: TensorDictBase):
+        """What the skills read of the low-level tensordict: ``"observation"``, or for skills with
+        ``obs_keys`` (pixel skills) the sub-tensordict of those keys."""
+        return observation_of(self.skills, low)
+
+    def _braked_everywhere(self, low: TensorDictBase, obs, goal: torch.Tensor,
                            avoid: torch.Tensor) -> torch.Tensor | None:
         """The brake action when every env of the batch holds at its goal and the shield cannot fire
         there, else ``None``: then the policy's action would be replaced anyway, so it is not computed

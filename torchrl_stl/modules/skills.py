@@ -24,7 +24,7 @@ from ..errors import UserError
 from ..files import load_torch_file, read_json_object
 
 __all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block",
-           "with_goal_block"]
+           "with_goal_block", "observation_of"]
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
@@ -41,6 +41,13 @@ def git_commit() -> str | None:
         return out.stdout.strip() or None if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def observation_of(skills, tensordict):
+    """What ``skills`` read of an env's tensordict: its ``"observation"``, or for skills with
+    ``obs_keys`` (pixel skills) the sub-tensordict of those keys."""
+    keys = getattr(skills, "obs_keys", None)
+    return tensordict.select(*keys) if keys else tensordict["observation"]
 
 
 class StateIndependentScale(nn.Module):

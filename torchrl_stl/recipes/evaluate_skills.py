@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from ..envs.registry import env_spec, spec_of
+from ..modules.skills import observation_of
 from ..results import SkillEvaluation
 
 __all__ = ["evaluate_skills", "wilson_interval"]
@@ -84,7 +85,7 @@ def evaluate_skills(
         lost = torch.zeros(n, dtype=torch.bool)
         av = avoid.float() if avoid_prob > 0 and getattr(skills, "avoid_conditioned", False) else None
         for t in range(max_steps):
-            td["action"] = skills.act(td["observation"], td["goal"], av)
+            td["action"] = skills.act(observation_of(skills, td), td["goal"], av)
             td = env.step(td)["next"]
             violated |= (td["inside"] & avoid).any(-1) & ~reached
             if lost_fn is not None:

@@ -27,6 +27,17 @@ __all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "res
 AVOID_MODES = ("formula", "search", "none")
 
 
+def load_library(path: str | Path):
+    """The skill library saved in ``path``: a :class:`~torchrl_stl.modules.SkillLibrary`, or a
+    :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary` where its manifest says so."""
+    from ..files import read_json_object
+    from ..modules.pixel_skills import PIXEL_KIND, PixelSkillLibrary
+
+    man = Path(path) / "manifest.json"
+    kind = read_json_object(man, SkillCheckpointError, what="skill manifest").get("kind") if man.exists() else None
+    return PixelSkillLibrary.load(path) if kind == PIXEL_KIND else SkillLibrary.load(path)
+
+
 def load_skills(path: str | None = None, *, env: str | None = None, paper: bool = False):
     """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``
     (with ``paper``: the paper's reach skills).
@@ -44,7 +55,7 @@ def load_skills(path: str | None = None, *, env: str | None = None, paper: bool 
     p = Path(path) if path else default_skills_path(env or "zones", paper=paper)
     if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
         p = p / "skills"
-    lib = SkillLibrary.load(p)
+    lib = load_library(p)
     theirs = spec_of(lib).name
     if path and env is not None and theirs != env:
         raise SkillCheckpointError(f"--skills {p} were trained for --env {theirs} (their manifest's env_name), "

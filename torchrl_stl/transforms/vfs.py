@@ -21,8 +21,10 @@ class VFSTransform(Transform):
     (both the root and the ``("next", ...)`` entries).
 
     Args:
-        skills: a :class:`~torchrl_stl.modules.SkillLibrary` (anything with ``values(obs)`` and ``k``).
-        in_keys: the observation key(s).
+        skills: a :class:`~torchrl_stl.modules.SkillLibrary` (anything with ``values(obs)`` and ``k``),
+            or skills with ``obs_keys`` (:class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`),
+            which get the sub-tensordict of those keys.
+        in_keys: the observation key(s) (fixed to the skills' ``obs_keys`` where they have them).
         out_keys: the VFS key(s).
 
     Examples:
@@ -36,12 +38,28 @@ class VFSTransform(Transform):
     """
 
     def __init__(self, skills, in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None):
-        in_keys = ["observation"] if in_keys is None else list(in_keys)
-        out_keys = ["vfs"] if out_keys is None else list(out_keys)
-        if len(in_keys) != len(out_keys):
-            raise ValueError("VFSTransform needs as many out_keys as in_keys")
+        self._obs_keys = tuple(getattr(skills, "obs_keys", None) or ())
+        if self._obs_keys:  # pixel skills: the values of the sub-tensordict of their keys, one output
+            if in_keys is not None and tuple(in_keys) != self._obs_keys:
+                raise ValueError(f"these skills read {list(self._obs_keys)}; in_keys cannot change that")
+            in_keys, out_keys = list(self._obs_keys), ["vfs"] if out_keys is None else list(out_keys)
+            if len(out_keys) != 1:
+                raise ValueError("VFSTransform over skills with obs_keys writes one out_key")
+        else:
+            in_keys = ["observation"] if in_keys is None else list(in_keys)
+            out_keys = ["vfs"] if out_keys is None else list(out_keys)
+            if len(in_keys) != len(out_keys):
+                raise ValueError("VFSTransform needs as many out_keys as in_keys")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         self.skills = skills
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._obs_keys:
+            return super()._call(next_tensordict)
+        if all(key in next_tensordict.keys() for key in self._obs_keys):
+            with torch.no_grad():
+                next_tensordict.set(self.out_keys[0], self.skills.values(next_tensordict.select(*self._obs_keys)))
+        return next_tensordict
 
     @property
     def k(self) -> int:
@@ -55,6 +73,12 @@ class VFSTransform(Transform):
         return self._call(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._obs_keys:
+            self._call(tensordict)
+            nxt = tensordict.get("next", None)
+            if isinstance(nxt, TensorDictBase):
+                self._call(nxt)
+            return tensordict
         tensordict = super().forward(tensordict)
         nxt = tensordict.get("next", None)
         if isinstance(nxt, TensorDictBase):
@@ -65,6 +89,11 @@ class VFSTransform(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if self._obs_keys:
+            src = observation_spec[self._obs_keys[-1]]
+            observation_spec[self.out_keys[0]] = Bounded(0.0, 1.0, shape=(*observation_spec.shape, self.k),
+                                                         dtype=torch.float32, device=src.device)
+            return observation_spec
         for in_key, out_key in zip(self.in_keys, self.out_keys):
             src = observation_spec[in_key]
             observation_spec[out_key] = Bounded(0.0, 1.0, shape=(*src.shape[:-1], self.k), dtype=src.dtype,

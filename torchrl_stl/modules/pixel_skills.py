@@ -1,0 +1,207 @@
+"""Pixel-based skills: the push skills and their values from the policy camera.
+
+A :class:`PixelSkillLibrary` has the interface of :class:`~torchrl_stl.modules.SkillLibrary`
+(``act``, ``values``, ``names``, ``k``, ``save`` / ``load``) but its networks read only
+:attr:`~PixelSkillLibrary.obs_keys` of the env's tensordict: the camera image (``"pixels"``, uint8
+``[*B, H, W, 3]``) and the gripper's proprioception (``"proprio"``, ``[*B, 6]``), plus the goal
+one-hot and the avoid multi-hot for the actor. Nothing privileged (no cube or disc positions).
+SkillEnv and VFSTransform hand such a library ``tensordict.select(*obs_keys)`` as its
+observation. It is trained by distillation from a state-based teacher
+(:mod:`torchrl_stl.recipes.distill_pixels`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import torch
+from torch import nn
+from torchrl.modules import MLP, ConvNet
+
+from ..files import load_torch_file, read_json_object
+from .skills import SkillCheckpointError, git_commit
+
+__all__ = ["PixelSkillLibrary", "PIXEL_KIND", "PRIVILEGED_KEYS"]
+
+PIXEL_KIND = "torchrl_stl.PixelSkillLibrary"
+PRIVILEGED_KEYS = ("observation", "cube_pos", "zone_pos", "tcp_pos", "inside")
+"""Keys a pixel skill's networks must never read (the simulator's state and the features)."""
+
+
+class PixelEncoder(nn.Module):
+    """uint8 images ``[*B, H, W, 3]`` -> features ``[*B, feature]``: a TorchRL ``ConvNet`` (stride-2
+    convolutions, ReLU) and a linear layer."""
+
+    def __init__(self, image_size: int, channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3),
+                 feature: int = 256):
+        super().__init__()
+        self.image_size = int(image_size)
+        self.conv = ConvNet(in_features=3, num_cells=list(channels), kernel_sizes=list(kernels),
+                            strides=[2] * len(channels), activation_class=nn.ReLU)
+        with torch.no_grad():
+            n = self.conv(torch.zeros(1, 3, self.image_size, self.image_size)).shape[-1]
+        self.out = nn.Sequential(nn.Linear(n, feature), nn.ReLU())
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        lead = pixels.shape[:-3]
+        x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2).to(torch.float32) / 255.0
+        return self.out(self.conv(x)).reshape(*lead, -1)
+
+
+class PixelSkillLibrary(nn.Module):
+    """``k`` pixel-based goal-reaching (and avoiding) skills with their values.
+
+    The actor reads ``[encoder(pixels), proprio, goal one-hot, avoid multi-hot]`` and returns the
+    action (``tanh``, deterministic); the critic reads ``[encoder(pixels), proprio]`` and returns
+    the ``k`` reach values at once (the VFS, clamped to [0, 1]). Actor and critic share the image
+    encoder.
+
+    Args:
+        names: the skills (goal colours), in the VFS order.
+
+    Keyword Args:
+        image_size: side of the square camera image.
+        proprio_dim: size of the ``"proprio"`` vector.
+        action_dim: size of the action.
+        channels, kernels: the convolutions (stride 2 each).
+        feature: size of the image features.
+        hidden: hidden sizes of the actor and value heads.
+        avoid_conditioned: the actor takes an avoid set.
+        meta: free-form metadata (``env_name``, ``env``: the low-level env's config, ...).
+    """
+
+    obs_keys = ("pixels", "proprio")
+    inside_threshold = None
+
+    def __init__(self, names: Sequence[str], *, image_size: int = 64, proprio_dim: int = 6, action_dim: int = 2,
+                 channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3), feature: int = 256,
+                 hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, meta: Mapping | None = None):
+        super().__init__()
+        self.names = tuple(names)
+        self.k, self.image_size = len(self.names), int(image_size)
+        self.proprio_dim, self.action_dim = int(proprio_dim), int(action_dim)
+        self.channels, self.kernels, self.feature = tuple(channels), tuple(kernels), int(feature)
+        self.hidden, self.avoid_conditioned = tuple(hidden), bool(avoid_conditioned)
+        self.meta = dict(meta or {})
+        self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature)
+        extra = self.k * (2 if self.avoid_conditioned else 1)
+        self.actor_head = MLP(in_features=self.feature + self.proprio_dim + extra, out_features=self.action_dim,
+                              num_cells=list(self.hidden), activation_class=nn.ReLU)
+        self.value_head = MLP(in_features=self.feature + self.proprio_dim, out_features=self.k,
+                              num_cells=list(self.hidden), activation_class=nn.ReLU)
+        self.manifest: dict = {}
+
+    # ----- what the networks read -----------------------------------------------------------------
+    @property
+    def in_keys(self) -> list[str]:
+        """Every tensordict key the networks read (the actor's; the critic reads the first two)."""
+        return [*self.obs_keys, "goal", *(["avoid"] if self.avoid_conditioned else [])]
+
+    def _parts(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        try:
+            pixels, proprio = obs["pixels"], obs["proprio"]
+        except (KeyError, TypeError):
+            raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
+        if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
+            raise ValueError(f"pixels of shape {tuple(pixels.shape[-3:])}; these skills see "
+                             f"{self.image_size} x {self.image_size} RGB images")
+        return self.encoder(pixels), proprio.to(torch.float32)
+
+    def forward_all(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None):
+        """``(action before tanh [*B, action_dim], values before clamping [*B, k])`` with one
+        encoder pass (training)."""
+        feat, proprio = self._parts(obs)
+        return self._actor(feat, proprio, goal, avoid), self.value_head(torch.cat([feat, proprio], -1))
+
+    def _actor(self, feat, proprio, goal, avoid):
+        parts = [feat, proprio, goal.to(feat.dtype)]
+        if self.avoid_conditioned:
+            none = torch.zeros_like(goal, dtype=feat.dtype)
+            parts.append(none if avoid is None else avoid.to(feat.dtype).expand_as(goal))
+        return self.actor_head(torch.cat(parts, -1))
+
+    # ----- the SkillLibrary interface ---------------------------------------------------------------
+    def one_hot(self, skill: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.one_hot(skill.long(), self.k).float()
+
+    def act(self, obs, skill: torch.Tensor, avoid: torch.Tensor | None = None, *,
+            deterministic: bool = True) -> torch.Tensor:
+        """Action of skill ``skill`` (``[*B]`` indices or ``[*B, k]`` one-hot) on ``obs`` (a tensordict
+        or dict with :attr:`obs_keys`), optionally avoiding ``avoid``: ``[*B, action_dim]``."""
+        if not deterministic:
+            raise ValueError("pixel skills are deterministic (distilled); use deterministic=True")
+        goal = skill if skill.shape[-1:] == (self.k,) and skill.dtype.is_floating_point else self.one_hot(skill)
+        if avoid is not None and not self.avoid_conditioned and bool((avoid > 0.5).any()):
+            raise ValueError("these pixel skills are not avoid-conditioned")
+        feat, proprio = self._parts(obs)
+        return torch.tanh(self._actor(feat, proprio, goal, avoid if self.avoid_conditioned else None))
+
+    def values(self, obs, *, clamp: bool = True) -> torch.Tensor:
+        """The VFS from pixels: ``[*B, k]`` reach values (clamped to [0, 1])."""
+        feat, proprio = self._parts(obs)
+        v = self.value_head(torch.cat([feat, proprio], -1))
+        return v.clamp(0.0, 1.0) if clamp else v
+
+    def value(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> torch.Tensor:
+        """Value of the goal one-hot ``goal``: ``[*B]`` (unclamped)."""
+        return (self.values(obs, clamp=False) * goal.to(torch.float32)).sum(-1)
+
+    def check_env(self, env) -> None:
+        """Raises :class:`SkillCheckpointError` unless ``env`` observes pixels of this size and proprio."""
+        spec = env.observation_spec
+        problems = [f"no {key!r} in its observations" for key in self.obs_keys if key not in spec.keys()]
+        if not problems:
+            shape = tuple(spec["pixels"].shape[-3:])
+            if shape != (self.image_size, self.image_size, 3):
+                problems.append(f"pixels {shape} != {(self.image_size, self.image_size, 3)}")
+        colors = getattr(env, "colors", None)
+        if colors is not None and tuple(colors) != self.names:
+            problems.append(f"goals {tuple(colors)} != skills {self.names}")
+        if problems:
+            raise SkillCheckpointError("pixel skills do not fit this env: " + "; ".join(problems)
+                                       + " (build it with pixels=True and the skills' image_size)")
+
+    # ----- persistence ----------------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        return {"names": list(self.names), "image_size": self.image_size, "proprio_dim": self.proprio_dim,
+                "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
+                "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned}
+
+    def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:
+        """Writes ``skills.pt`` and ``manifest.json`` (``kind``, the architecture, ``observation":
+        "pixels"``, ``inputs``: the keys the networks read, ``meta``, and ``manifest``)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        torch.save({"config": self.config(), "state_dict": self.state_dict()}, d / "skills.pt")
+        man = {"kind": PIXEL_KIND, "k": self.k, **self.config(), "observation": "pixels", "inputs": self.in_keys,
+               "meta": self.meta, "git_commit": git_commit()}
+        man.update(manifest or {})
+        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | Path, *, env=None, map_location="cpu") -> "PixelSkillLibrary":
+        """Loads a saved library; with ``env``, checks it fits.
+
+        Raises:
+            SkillCheckpointError: missing, corrupt or incompatible files.
+        """
+        d = Path(directory)
+        ckpt, man = d / "skills.pt", d / "manifest.json"
+        if not ckpt.exists() or not man.exists():
+            raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
+        manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
+        data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
+                               map_location=map_location)
+        try:
+            lib = cls(**data["config"], meta=manifest.get("meta"))
+            lib.load_state_dict(data["state_dict"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise SkillCheckpointError(f"{ckpt}: not a valid pixel-skill checkpoint ({type(e).__name__}: "
+                                       f"{str(e).splitlines()[0] if str(e) else e!r})") from None
+        lib.manifest, lib.manifest_path = manifest, str(man)
+        if env is not None:
+            lib.check_env(env)
+        return lib

@@ -1,0 +1,338 @@
+"""Recipe: distil the state-based ManiSkill push skills into pixel-based ones (``torchrl-stl distill-pixels``).
+
+DAgger (teacher-student). A privileged teacher (the shipped reach-avoid push skills, which read the
+cube's and the discs' positions) labels every frame; a :class:`~torchrl_stl.modules.pixel_skills.
+PixelSkillLibrary` student, which reads only the camera image, the gripper's proprioception, the
+goal and the avoid set, learns to match it:
+
+* **Collection**, in chunks of ``workers x chunk_steps`` frames: a TorchRL ``ParallelEnv`` of
+  ``workers`` rendering ManiSkill processes (``pixels=True``, ``relay=True``: a reached goal hands
+  over to a new goal and avoid set, as skills are chained in a plan) runs the mixture policy: at
+  every step each env follows the teacher with probability ``beta`` (1 for the first
+  ``teacher_chunks`` chunks, then ``beta_decay`` per chunk), else the student. Every frame records
+  the teacher's action (on the detoured features, as SkillEnv runs it) and the value targets: the
+  teacher critic's reach values, 1 for the disc the cube is in.
+* **Storage**: each chunk is committed as a memory-mapped TensorDict (``data/cNNNNN/``, uint8
+  frames), and all of them feed a TorchRL ``TensorDictReplayBuffer`` over a ``LazyMemmapStorage``
+  (``buffer/``, rebuilt from the committed chunks when a run resumes).
+* **Learning**, after each chunk: ``updates_per_chunk`` minibatch steps of
+  ``MSE(student action, teacher action) + value_weight * MSE(student values, value targets)``.
+
+Before learning on a fresh chunk, the student's agreement with the teacher on it is logged
+(``agreement``: the fraction of its frames where the two actions are within 0.25 of each other, in
+L2; ``value_mae``). Every ``eval_every`` chunks the student is evaluated alone
+(:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` on fresh placements).
+
+Resumable: ``checkpoint.pt`` (student, optimiser, counters, history, RNG states) is written after
+every chunk's updates; a resumed run drops chunks committed after it and re-collects them. Every
+chunk's envs are reseeded from the chunk index, so a resumed run collects what an uninterrupted one
+would.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
+from torchrl.envs import ParallelEnv
+
+from ..envs.maniskill import ManiSkillZonesEnv, detour_features
+from ..modules.pixel_skills import PixelSkillLibrary
+from ..progress import progress_bar
+from .common import config_from_json
+from .loading import load_skills
+from .training import SkillTrainingRun, run_folder
+
+__all__ = ["DistillConfig", "load_distill_config", "distill_pixels", "DAggerPolicy", "RECIPE"]
+
+log = logging.getLogger(__name__)
+
+RECIPE = "torchrl_stl.recipes.distill_pixels"
+DATA, BUFFER = "data", "buffer"
+AGREE_RADIUS = 0.25  # actions within this L2 distance of the teacher's count as agreeing
+
+
+@dataclass
+class DistillConfig:
+    """Options of :func:`distill_pixels` (``configs/maniskill_pixels.json`` holds the shipped run's)."""
+
+    teacher: str | None = None  # skills folder (default: the shipped ManiSkill reach-avoid skills)
+    image_size: int = 64
+    workers: int = 2  # rendering processes (ParallelEnv)
+    chunk_steps: int = 250  # steps per worker and chunk
+    chunks: int = 120  # total_frames = chunks * workers * chunk_steps
+    teacher_chunks: int = 8  # chunks where the teacher acts alone (beta = 1)
+    beta_decay: float = 0.9  # beta per chunk after those
+    beta_min: float = 0.0
+    max_steps: int = 100  # episode length (relay: several pushes per episode)
+    avoid_prob: float = 0.5
+    workspace: bool = True
+    updates_per_chunk: int = 150
+    batch: int = 128
+    lr: float = 3e-4
+    value_weight: float = 1.0
+    channels: tuple = (32, 64, 64)
+    kernels: tuple = (5, 3, 3)
+    feature: int = 256
+    hidden: tuple = (256, 256)
+    seed: int = 0
+    threads: int = 2  # learner threads
+    eval_every: int = 20  # chunks between evaluations of the student alone (0: only at the end)
+    eval_episodes: int = 10  # per colour
+    eval_max_steps: int = 50
+    early_stop_success: float | None = None
+    logger: str = "csv"
+    env_name: str = "maniskill"
+
+    @property
+    def env(self) -> dict:
+        """The low-level env config of the student (its skills' ``meta["env"]``)."""
+        return {"pixels": True, "image_size": int(self.image_size)}
+
+    @property
+    def frames_per_chunk(self) -> int:
+        return self.workers * self.chunk_steps
+
+    @property
+    def total_frames(self) -> int:
+        return self.chunks * self.frames_per_chunk
+
+    def validate(self) -> None:
+        for name in ("image_size", "workers", "chunk_steps", "chunks", "max_steps", "updates_per_chunk", "batch",
+                     "threads", "eval_episodes", "eval_max_steps"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("beta_decay", "beta_min", "avoid_prob"):
+            if not 0.0 <= float(getattr(self, name)) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.image_size < 16:
+            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
+
+    def beta(self, chunk: int) -> float:
+        """Probability that the teacher acts in chunk ``chunk``."""
+        if chunk < self.teacher_chunks:
+            return 1.0
+        return max(self.beta_min, self.beta_decay ** (chunk - self.teacher_chunks + 1))
+
+
+def load_distill_config(path: str | None, **overrides) -> DistillConfig:
+    """A :class:`DistillConfig` from a JSON file plus non-``None`` overrides (validated)."""
+    cfg = config_from_json(DistillConfig, path, **overrides)
+    cfg.validate()
+    return cfg
+
+
+def _worker_env(seed: int, *, image_size: int, max_steps: int, avoid_prob: float, workspace: bool):
+    return ManiSkillZonesEnv(1, goal="random", avoid="random" if avoid_prob > 0 else None, avoid_prob=avoid_prob,
+                             pixels=True, image_size=image_size, relay=True, workspace=True if workspace else None,
+                             max_episode_steps=max_steps, seed=seed)
+
+
+class DAggerPolicy(TensorDictModuleBase):
+    """The collection policy: per env and step, the teacher's action with probability ``beta``, else
+    the student's; writes ``action``, the labels ``teacher_action`` and ``value_target`` and
+    ``teacher_acted``.
+
+    Args:
+        student: the :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`.
+        teacher: the state-based skills (reach-avoid, goal-position blocks).
+        goal_select, clearance, pass_radius: the detour of the teacher's features (the env's).
+        generator: draws the teacher-or-student choice.
+    """
+
+    in_keys = ["pixels", "proprio", "observation", "goal", "avoid", "inside", "cube_pos", "zone_pos"]
+    out_keys = ["action", "teacher_action", "value_target", "teacher_acted"]
+
+    def __init__(self, student, teacher, *, goal_select, clearance: float, pass_radius: float,
+                 generator: torch.Generator, beta: float = 1.0):
+        super().__init__()
+        self.student, self.teacher, self.beta, self.gen = student, teacher, float(beta), generator
+        self.detour = functools.partial(detour_features, goal_select=goal_select, clearance=clearance,
+                                        pass_radius=pass_radius)
+
+    @torch.no_grad()
+    def forward(self, tensordict):
+        shape = tensordict.batch_size
+        td = tensordict.reshape(-1)
+        goal = td["goal"]
+        avoid = td.get("avoid", None)
+        if avoid is None:  # no avoid sets in this env: the empty one
+            avoid = torch.zeros_like(goal)
+            td.set("avoid", avoid)
+        teacher = self.teacher.act(self.detour(td, goal, avoid), goal, avoid)
+        values = torch.where(td["inside"], torch.ones_like(goal), self.teacher.values(td["observation"]))
+        use_teacher = torch.rand(goal.shape[0], generator=self.gen) < self.beta
+        if bool(use_teacher.all()):
+            action = teacher
+        else:
+            student = self.student.act(td.select("pixels", "proprio"), goal, avoid)
+            action = torch.where(use_teacher[:, None], teacher, student)
+        td.set("action", action)
+        td.set("teacher_action", teacher)
+        td.set("value_target", values)
+        td.set("teacher_acted", use_teacher)
+        return td.reshape(shape)
+
+
+def distill_pixels(cfg: DistillConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+                   note: Callable[[str], None] | None = None) -> dict:
+    """Distils the pixel push skills; returns the final metrics. Writes ``checkpoint.pt``, ``data/``,
+    ``buffer/``, ``skills/`` (the student, with its manifest) and ``logs/`` to ``out`` (locked while it runs).
+
+    Raises:
+        RunLockError: another live run writes ``out``.
+        SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
+    """
+    cfg.validate()
+    with run_folder(out, cfg, recipe=RECIPE, command="distill-pixels", resume=resume, note=note) as ck:
+        return _distill(cfg, Path(out), ck, progress=progress)
+
+
+def _setup(cfg: DistillConfig):
+    teacher = load_skills(cfg.teacher, env="maniskill") if cfg.teacher else load_skills(env="maniskill")
+    if not getattr(teacher, "avoid_conditioned", False) or getattr(teacher, "goal_select", None) is None:
+        raise ValueError("the teacher must be state-based reach-avoid push skills (goal-position blocks)")
+    meta = {"env_name": "maniskill", "env": cfg.env, "teacher": cfg.teacher or "shipped maniskill reach_avoid",
+            "gamma": teacher.meta.get("gamma"), "defaults": teacher.meta.get("defaults", {})}
+    if cfg.workspace:
+        meta["workspace"] = teacher.meta.get("workspace")
+    student = PixelSkillLibrary(teacher.names, image_size=cfg.image_size, action_dim=teacher.action_dim,
+                                channels=cfg.channels, kernels=cfg.kernels, feature=cfg.feature, hidden=cfg.hidden,
+                                avoid_conditioned=True, meta={k: v for k, v in meta.items() if v is not None})
+    return teacher, student
+
+
+def _make_envs(cfg: DistillConfig) -> ParallelEnv:
+    make = functools.partial(_worker_env, image_size=cfg.image_size, max_steps=cfg.max_steps,
+                             avoid_prob=cfg.avoid_prob, workspace=cfg.workspace)
+    return ParallelEnv(cfg.workers, [functools.partial(make, cfg.seed + i) for i in range(cfg.workers)],
+                       serial_for_single=True)
+
+
+_KEEP = ("pixels", "proprio", "goal", "avoid", "teacher_action", "value_target", "teacher_acted", "observation")
+
+
+def _collect_chunk(cfg: DistillConfig, envs, policy: DAggerPolicy, chunk: int) -> TensorDict:
+    """One chunk: the envs reseeded from the chunk index and reset, ``chunk_steps`` steps each."""
+    envs.set_seed(cfg.seed + 100_003 * (chunk + 1))
+    policy.gen.manual_seed(cfg.seed + 7_919 * (chunk + 1))
+    policy.beta = cfg.beta(chunk)
+    roll = envs.rollout(cfg.chunk_steps, policy, break_when_any_done=False)
+    return roll.select(*_KEEP, strict=False).reshape(-1).clone()
+
+
+def _agreement(student, data: TensorDict) -> dict:
+    """The student's agreement with the teacher's labels on ``data`` (frames it has not trained on)."""
+    student.eval()
+    with torch.no_grad():
+        acts, vals = [], []
+        for part in data.split(256):
+            a, v = student.forward_all(part.select("pixels", "proprio"), part["goal"], part["avoid"])
+            acts.append(torch.tanh(a))
+            vals.append(v.clamp(0, 1))
+    student.train()
+    a, v = torch.cat(acts), torch.cat(vals)
+    dist = (a - data["teacher_action"]).norm(dim=-1)
+    return {"agreement": float((dist < AGREE_RADIUS).float().mean()), "action_mse": float(dist.pow(2).mean()),
+            "value_mae": float((v - data["value_target"]).abs().mean())}
+
+
+def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
+    a, v = student.forward_all(batch.select("pixels", "proprio"), batch["goal"], batch["avoid"])
+    loss = (torch.tanh(a) - batch["teacher_action"]).pow(2).sum(-1).mean() \
+        + cfg.value_weight * (v - batch["value_target"]).pow(2).mean()
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    return loss.item()
+
+
+def _buffer(out: Path, cfg: DistillConfig, chunks_done: int) -> TensorDictReplayBuffer:
+    """The replay buffer over the committed chunks (rebuilt: its memmaps are scratch)."""
+    shutil.rmtree(out / BUFFER, ignore_errors=True)
+    rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(cfg.total_frames, scratch_dir=str(out / BUFFER)),
+                                batch_size=cfg.batch)
+    for c in range(chunks_done):
+        rb.extend(TensorDict.load_memmap(str(out / DATA / f"c{c:05d}")))
+    for stray in sorted((out / DATA).glob("c*")) if (out / DATA).is_dir() else []:
+        if not stray.name[1:].isdigit() or int(stray.name[1:]) >= chunks_done:  # after the checkpoint
+            shutil.rmtree(stray)
+    return rb
+
+
+def _commit_chunk(out: Path, chunk: int, data: TensorDict) -> None:
+    (out / DATA).mkdir(exist_ok=True)
+    final, tmp = out / DATA / f"c{chunk:05d}", out / DATA / f"c{chunk:05d}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.rmtree(final, ignore_errors=True)
+    data.memmap(prefix=str(tmp))
+    tmp.replace(final)
+
+
+def _distill(cfg: DistillConfig, out: Path, ck: dict | None, *, progress: bool) -> dict:
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    teacher, student = _setup(cfg)
+    opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+    run = SkillTrainingRun(out, cfg, student, parts={"student": student, "optim": opt}, generators={"gen": gen},
+                           state={"frames": 0, "chunks": 0, "updates": 0, "wall_s": 0.0, "collect_s": 0.0,
+                                  "learn_s": 0.0, "history": []},
+                           recipe=RECIPE, command="torchrl-stl distill-pixels",
+                           eval_kwargs={"max_steps": cfg.eval_max_steps, "avoid_prob": cfg.avoid_prob})
+    run.resume(ck)
+    state = run.state
+    rb = _buffer(out, cfg, state["chunks"])
+    envs = _make_envs(cfg)
+    policy = DAggerPolicy(student, teacher, goal_select=teacher.goal_select,  # the env's detour constants
+                          clearance=ManiSkillZonesEnv.detour_clearance, pass_radius=ManiSkillZonesEnv.detour_pass,
+                          generator=torch.Generator())
+    bar = progress_bar(total=cfg.total_frames, initial=state["frames"], desc="distill", unit="frame",
+                       disable=not progress, dynamic_ncols=True)
+    run.start_clock()
+    stopped = None
+    try:
+        while state["chunks"] < cfg.chunks and stopped is None:
+            c = state["chunks"]
+            t0 = time.perf_counter()
+            data = _collect_chunk(cfg, envs, policy, c)
+            t1 = time.perf_counter()
+            row = {"frames": state["frames"] + data.shape[0], "chunk": c, "beta": cfg.beta(c),
+                   **_agreement(student, data)}
+            _commit_chunk(out, c, data)
+            rb.extend(data)
+            losses = [_update(student, opt, rb.sample(), cfg) for _ in range(cfg.updates_per_chunk)]
+            t2 = time.perf_counter()
+            state.update(frames=row["frames"], chunks=c + 1, updates=state["updates"] + len(losses))
+            state["collect_s"] += t1 - t0
+            state["learn_s"] += t2 - t1
+            row.update(loss=sum(losses) / len(losses), collect_fps=data.shape[0] / (t1 - t0),
+                       updates_per_s=len(losses) / (t2 - t1), wall_s=run.tick())
+            if (cfg.eval_every and (c + 1) % cfg.eval_every == 0) or c + 1 == cfg.chunks:
+                previous = run.last_eval()
+                row.update(run.evaluate(200_000 + c))
+                stopped = run.early_stop(previous, row)
+            state["history"].append(row)
+            run.log(row, state["frames"])
+            bar.update(data.shape[0])
+            bar.set_postfix(agree=f"{row['agreement']:.2f}", beta=f"{row['beta']:.2f}",
+                            eval_min=f"{run.last_eval().get('eval_success_min', float('nan')):.2f}")
+            run.save_checkpoint()
+    finally:
+        bar.close()
+        envs.close()
+    state["stopped"] = stopped or f"budget of {cfg.chunks} chunks reached"
+    run.save(state["stopped"], frames=state["frames"], updates=state["updates"], chunks=state["chunks"],
+             collect_s=state["collect_s"], learn_s=state["learn_s"],
+             dataset_bytes=sum(p.stat().st_size for p in (out / DATA).rglob("*") if p.is_file()))
+    return {**run.last_eval(), "frames": state["frames"], "wall_s": state["wall_s"],
+            "agreement": state["history"][-1]["agreement"] if state["history"] else None}
