@@ -109,6 +109,17 @@ CASES = {
     "collect-truncated-skills": (_truncate("zs/skills.pt"), ["collect", "--out", "{d}/c", "--skills", "{zs}",
                                                              "--transitions", "4", "--horizon", "2"],
                                  "skills.pt: not a readable skill checkpoint"),
+    # ----- distill-pixels (each fails before a simulator is built) -----
+    "distill-chunks-0": (None, ["distill-pixels", "--out", "{d}/run", "--chunks", "0"], "--chunks"),
+    "distill-image-size": (None, ["distill-pixels", "--out", "{d}/run", "--image-size", "8"], "--image-size"),
+    "distill-config-bad-beta": (_write("c.json", b'{"beta_decay": 1.5}'),
+                                ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "beta_decay"),
+    "distill-config-unknown-field": (_write("c.json", b'{"chunk": 3}'),
+                                     ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "chunk"),
+    "distill-teacher-missing": (None, ["distill-pixels", "--out", "{d}/run", "--teacher", "{d}/nothing"],
+                                "no skill checkpoint"),
+    "distill-truncated-checkpoint": (_write("run/checkpoint.pt", b"PK\x03\x04 half a zip"),
+                                     ["distill-pixels", "--out", "{d}/run", "--resume"], "checkpoint.pt"),
     # ----- train-skills -----
     "train-skills-frames-0": (None, ["train-skills", "--out", "{d}/run", "--total-frames", "0"], "--total-frames"),
     "train-skills-num-envs-0": (None, ["train-skills", "--out", "{d}/run", "--num-envs", "0"], "--num-envs"),

@@ -102,7 +102,7 @@ class PixelSkillLibrary(nn.Module):
     def _parts(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
         try:
             pixels, proprio = obs["pixels"], obs["proprio"]
-        except (KeyError, TypeError):
+        except (KeyError, TypeError, IndexError):
             raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
         if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
             raise ValueError(f"pixels of shape {tuple(pixels.shape[-3:])}; these skills see "

@@ -1,0 +1,109 @@
+"""Pixel skills on ManiSkill (optional extra): the env's camera, proprioception and relay, SkillEnv
+over pixel skills, and the distillation recipe (agreement, resume)."""
+
+import os
+
+import pytest
+import torch
+
+os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+pytest.importorskip("mani_skill", reason="the maniskill extra is not installed (pip install -e '.[maniskill]')")
+from maniskill_probe import requires_vulkan  # noqa: E402
+
+pytestmark = requires_vulkan()
+
+NAMES = ("red", "green", "yellow", "blue")
+TINY = dict(workers=1, chunk_steps=30, chunks=3, teacher_chunks=3, updates_per_chunk=40, batch=32, eval_every=0,
+            eval_episodes=1, eval_max_steps=3, max_steps=40, channels=(8, 16), kernels=(5, 3), feature=32,
+            hidden=(64,), image_size=32, lr=1e-3, logger="")
+
+
+def test_pixels_proprio_and_relay():
+    from torchrl.envs.utils import check_env_specs
+
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    env = ManiSkillZonesEnv(1, goal="random", avoid="random", pixels=True, image_size=32, relay=True, seed=3,
+                            max_episode_steps=0)
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        assert td["pixels"].shape == (1, 32, 32, 3) and td["pixels"].dtype == torch.uint8
+        assert torch.allclose(td["proprio"][:, :3], td["tcp_pos"])  # position, then velocity
+        goal = int(td["goal"].argmax())
+        env.place_cube(td["zone_pos"][:, goal, 0])
+        td["action"] = torch.zeros(1, 2)
+        nxt = env.step(td)["next"]
+        assert bool(nxt["inside"][0, goal]) and float(nxt["reward"]) == 1.0 and not bool(nxt["done"])
+        new = int(nxt["goal"].argmax())
+        assert new != goal and not bool(nxt["avoid"][0, goal])  # never the disc the cube is in
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="relay"):
+        ManiSkillZonesEnv(1, relay=True)
+
+
+def test_skill_env_hands_pixel_skills_only_their_keys():
+    from torchrl.envs.utils import check_env_specs
+
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.recipes.loading import default_options, make_skill_env
+
+    torch.manual_seed(0)
+    lib = PixelSkillLibrary(NAMES, image_size=32, channels=(8,), kernels=(3,), feature=8, hidden=(8,),
+                            meta={"env_name": "maniskill", "env": {"pixels": True, "image_size": 32}})
+    env = make_skill_env(lib, 1, seed=0, tau=2, on_reach="hold", options=default_options(lib))
+    try:
+        check_env_specs(env)
+        senv = env.base_env
+        assert not senv.detour  # a detour rewrites features the pixel skills do not read
+        td = env.reset()
+        assert set(senv.skill_observation(td).keys()) == {"pixels", "proprio"}
+        assert torch.equal(td["vfs"], lib.values(td.select("pixels", "proprio")))
+        opts = senv.options
+        goal, avoid = opts.goal_onehot(torch.tensor([5])), opts.avoid_mask(torch.tensor([5]))
+        a = senv._low_action(td, goal, avoid)
+        fake = td.clone()
+        fake["observation"] = torch.randn_like(fake["observation"])
+        fake["cube_pos"] = fake["cube_pos"] + 0.1
+        assert torch.equal(senv._low_action(fake, goal, avoid), a)
+    finally:
+        env.close()
+
+
+def test_tiny_distillation_raises_agreement(tmp_path):
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
+
+    final = distill_pixels(DistillConfig(**TINY), tmp_path / "run", progress=False)
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    hist = ck["state"]["history"]
+    assert final["frames"] == 90 and (tmp_path / "run" / "skills" / "manifest.json").exists()
+    from tensordict import TensorDict
+
+    from torchrl_stl.recipes.distill_pixels import _agreement
+    from torchrl_stl.recipes.loading import load_library
+
+    lib = load_library(tmp_path / "run" / "skills")
+    # the first row was measured with the untrained student on the first chunk; the trained one
+    # matches the teacher's labels of those frames far better
+    first = TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000"))
+    after = _agreement(lib, first)
+    assert after["action_mse"] < 0.5 * hist[0]["action_mse"] and after["value_mae"] < 0.5 * hist[0]["value_mae"]
+    assert lib.manifest["inputs"] == ["pixels", "proprio", "goal", "avoid"]
+    assert lib.manifest["observation"] == "pixels" and lib.meta["env"] == {"pixels": True, "image_size": 32}
+
+
+@pytest.mark.slow
+def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path):
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
+
+    cfg = dict(TINY, chunks=2, teacher_chunks=1)
+    distill_pixels(DistillConfig(**cfg), tmp_path / "a", progress=False)
+    distill_pixels(DistillConfig(**dict(cfg, chunks=1)), tmp_path / "b", progress=False)
+    stray = tmp_path / "b" / "data" / "c00001"  # a chunk committed after the checkpoint (killed before it)
+    stray.mkdir(parents=True)
+    distill_pixels(DistillConfig(**cfg), tmp_path / "b", resume=True, progress=False)
+    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=False)
+    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)
+    assert all(torch.equal(v, b["parts"]["student"][k]) for k, v in a["parts"]["student"].items())
+    assert [r["loss"] for r in a["state"]["history"]] == [r["loss"] for r in b["state"]["history"]]

@@ -1,0 +1,107 @@
+"""PixelSkillLibrary: what its networks read, its VFS, persistence and errors (no simulator needed)."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_stl.modules.pixel_skills import PIXEL_KIND, PRIVILEGED_KEYS, PixelSkillLibrary
+from torchrl_stl.modules.skills import SkillCheckpointError, observation_of
+
+NAMES = ("red", "green", "yellow", "blue")
+
+
+@pytest.fixture(scope="module")
+def lib():
+    torch.manual_seed(0)
+    return PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,))
+
+
+def _frames(n=5, size=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({"pixels": torch.randint(0, 256, (n, size, size, 3), dtype=torch.uint8, generator=g),
+                       "proprio": torch.randn(n, 6, generator=g),
+                       "observation": torch.randn(n, 24, generator=g), "cube_pos": torch.randn(n, 2, generator=g),
+                       "zone_pos": torch.randn(n, 4, 1, 2, generator=g)}, [n])
+
+
+def test_the_networks_read_no_privileged_key(lib):
+    assert lib.in_keys == ["pixels", "proprio", "goal", "avoid"]
+    assert not set(lib.in_keys) & set(PRIVILEGED_KEYS)
+    td = _frames()
+    seen = observation_of(lib, td)
+    assert set(seen.keys()) == {"pixels", "proprio"}
+    goal = torch.eye(4)[[0, 1, 2, 3, 0]]
+    avoid = torch.eye(4)[[1, 2, 3, 0, 2]]
+    before = lib.act(seen, goal, avoid), lib.values(seen)
+    other = _frames(seed=1)  # other privileged entries, the same image and proprio
+    other["pixels"], other["proprio"] = td["pixels"], td["proprio"]
+    after = lib.act(observation_of(lib, other), goal, avoid), lib.values(observation_of(lib, other))
+    assert torch.equal(before[0], after[0]) and torch.equal(before[1], after[1])
+    # and they do read the image: another image, other outputs
+    other["pixels"] = _frames(seed=2)["pixels"]
+    assert not torch.allclose(lib.values(observation_of(lib, other)), before[1])
+
+
+def test_values_are_the_clamped_heads_and_actions_are_bounded(lib):
+    td = _frames(7)
+    v = lib.values(observation_of(lib, td))
+    raw = lib.values(observation_of(lib, td), clamp=False)
+    assert v.shape == (7, 4) and torch.equal(v, raw.clamp(0, 1))
+    a = lib.act(observation_of(lib, td), torch.arange(7) % 4)
+    assert a.shape == (7, 2) and bool((a.abs() <= 1).all())
+    goal = torch.eye(4)[torch.arange(7) % 4]
+    assert torch.allclose(lib.value(observation_of(lib, td), goal), (raw * goal).sum(-1))
+    # forward_all is act and values in one encoder pass
+    pre, vals = lib.forward_all(observation_of(lib, td), goal, None)
+    assert torch.allclose(torch.tanh(pre), lib.act(observation_of(lib, td), goal), atol=1e-6)
+    assert torch.allclose(vals, raw, atol=1e-6)
+
+
+def test_wrong_inputs_are_clear_errors(lib):
+    with pytest.raises(ValueError, match="32 x 32"):
+        lib.values({"pixels": torch.zeros(1, 16, 16, 3, dtype=torch.uint8), "proprio": torch.zeros(1, 6)})
+    with pytest.raises(ValueError, match="pixels, proprio"):
+        lib.values(torch.zeros(1, 24))
+    with pytest.raises(ValueError, match="deterministic"):
+        lib.act(observation_of(lib, _frames(1)), torch.zeros(1, dtype=torch.long), deterministic=False)
+
+
+def test_save_load_round_trip_and_manifest(lib, tmp_path):
+    lib.meta["env_name"] = "maniskill"
+    path = lib.save(tmp_path / "px", manifest={"note": "x"})
+    import json
+
+    man = json.loads((path / "manifest.json").read_text())
+    assert man["kind"] == PIXEL_KIND and man["observation"] == "pixels" and man["inputs"] == lib.in_keys
+    from torchrl_stl.recipes.loading import load_library
+
+    again = load_library(path)
+    assert isinstance(again, PixelSkillLibrary)
+    td = observation_of(lib, _frames())
+    assert torch.equal(again.values(td), lib.values(td))
+    (path / "skills.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(SkillCheckpointError, match="skills.pt"):
+        PixelSkillLibrary.load(path)
+
+
+def test_check_env_names_what_is_missing(lib):
+    class Env:
+        colors = NAMES
+        observation_spec = TensorDict({"observation": torch.zeros(1, 24)}, [1])
+
+    with pytest.raises(SkillCheckpointError, match="no 'pixels'.*pixels=True"):
+        lib.check_env(Env())
+
+
+def test_vfs_transform_reads_the_obs_keys(lib):
+    from torchrl_stl.transforms import VFSTransform
+
+    t = VFSTransform(lib)
+    assert t.in_keys == ["pixels", "proprio"] and t.out_keys == ["vfs"]
+    td = _frames(3)
+    td["next"] = _frames(3, seed=4)
+    out = t(td.clone())
+    assert torch.equal(out["vfs"], lib.values(observation_of(lib, td)))
+    assert torch.equal(out["next", "vfs"], lib.values(observation_of(lib, td["next"])))
+    with pytest.raises(ValueError, match="in_keys"):
+        VFSTransform(lib, in_keys=["observation"])
