@@ -109,6 +109,12 @@ CASES = {
     "collect-truncated-skills": (_truncate("zs/skills.pt"), ["collect", "--out", "{d}/c", "--skills", "{zs}",
                                                              "--transitions", "4", "--horizon", "2"],
                                  "skills.pt: not a readable skill checkpoint"),
+    # ----- --obs pixels -----
+    "plan-obs-pixels-on-zones": (None, ["plan", F, "--obs", "pixels", "--env", "zones"], "only --env maniskill"),
+    "evaluate-skills-obs-pixels-feature-skills": (None, ["evaluate-skills", "--obs", "pixels", "--skills", "{ms}"],
+                                                  "read the state features, not pixels"),
+    "collect-obs-pixels-feature-skills": (None, ["collect", "--obs", "pixels", "--skills", "{ms}", "--out",
+                                                 "{d}/data"], "read the state features, not pixels"),
     # ----- distill-pixels (each fails before a simulator is built) -----
     "distill-chunks-0": (None, ["distill-pixels", "--out", "{d}/run", "--chunks", "0"], "--chunks"),
     "distill-image-size": (None, ["distill-pixels", "--out", "{d}/run", "--image-size", "8"], "--image-size"),

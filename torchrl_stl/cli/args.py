@@ -13,7 +13,8 @@ from ..errors import UserError
 from ..files import read_json_object
 from ..recipes.loading import AVOID_MODES
 
-__all__ = ["count", "number", "widths", "add_env_argument", "add_execution_arguments", "add_loop_arguments",
+__all__ = ["count", "number", "widths", "add_env_argument", "add_obs_argument", "apply_obs", "add_execution_arguments",
+           "add_loop_arguments",
            "add_option_arguments", "record_evaluation", "note", "read_json_config"]
 
 
@@ -84,9 +85,44 @@ def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", 
     p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default: the --skills' env, else zones)", **kwargs)
 
 
+def add_obs_argument(p) -> None:
+    """``--obs features|pixels``: what the shipped ManiSkill skills read (see :func:`apply_obs`)."""
+    p.add_argument("--obs", choices=["features", "pixels"],
+                   help="maniskill: the shipped skills that read the state features (default) or only the camera "
+                        "image and the gripper's proprioception (pixels; implies --env maniskill)")
+
+
+def apply_obs(args, *, dynamics: bool = True) -> None:
+    """``--obs pixels``: ``--env maniskill`` and, where not given, the shipped pixel skills (and
+    their dynamics) as ``--skills`` (``--dynamics``). One-line errors for another env, given skills
+    that read features, or a checkout without the pixel assets."""
+    if getattr(args, "obs", None) != "pixels":
+        return
+    from ..assets import asset_path
+
+    if args.env not in (None, "maniskill"):
+        raise UserError(f"--obs pixels: only --env maniskill has pixel skills, not --env {args.env}")
+    args.env = "maniskill"
+    wanted = [("skills", "pixel_skills")] + ([("dynamics", "dynamics_pixels")] if dynamics else [])
+    for option, folder in wanted:
+        given = getattr(args, option, None)
+        if given is None:
+            path = asset_path("maniskill", folder)
+            if not (path / "manifest.json").exists():
+                raise UserError(f"--obs pixels: this checkout ships no {path.name} asset; distil the skills with "
+                                f"`torchrl-stl distill-pixels` and pass them as --{option}")
+            setattr(args, option, str(path))
+        elif option == "skills":
+            man = Path(given) / "manifest.json"
+            kind = read_json_object(man, UserError, what="skill manifest").get("kind") if man.exists() else None
+            if kind is not None and kind != "torchrl_stl.PixelSkillLibrary":
+                raise UserError(f"--obs pixels: --skills {given} read the state features, not pixels")
+
+
 def add_execution_arguments(p) -> None:
-    """``--env``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's spec)."""
+    """``--env``, ``--obs``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's spec)."""
     add_env_argument(p)
+    add_obs_argument(p)
     p.add_argument("--horizon", type=count(1, 10_000), help="high-level steps (default: the env's, zones 24, maniskill 6)")
     p.add_argument("--tau", type=count(1, 100_000),
                    help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")

@@ -25,7 +25,7 @@ from ..recipes.evaluate import (
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
 from ..stl import STLSyntaxError
-from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, count, note, number
+from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, apply_obs, count, note, number
 
 __all__ = ["PARSERS"]
 
@@ -81,6 +81,7 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
 
 def run_evaluate(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
+    apply_obs(args)
     cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                          closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, detour=args.detour,
@@ -163,6 +164,7 @@ def run_plan(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
     check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
     check_output_path(args.render, option="--render", suffixes=(".png",))
+    apply_obs(args)
     cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                      iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
                      avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,

@@ -12,7 +12,7 @@ from ..recipes.evaluate_skills import evaluate_skills
 from ..recipes.loading import load_skills, resolve
 from ..recipes.value_maps import plot_value_maps
 from ..recipes.zones_picture import ZonesPictureConfig, zones_picture
-from .args import add_env_argument, count, number, record_evaluation
+from .args import add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
 
 __all__ = ["PARSERS"]
 
@@ -21,6 +21,7 @@ def add_evaluate_skills(sub, name: str, help_text: str) -> None:
     e = sub.add_parser(name, help=help_text)
     e.add_argument("--skills", help="skill folder (default: the shipped asset of --env)")
     add_env_argument(e, "whose shipped skills")
+    add_obs_argument(e)
     e.add_argument("--episodes", type=count(1, 1_000_000), default=1000)
     e.add_argument("--max-steps", type=count(1, 1_000_000),
                    help="low-level steps per episode (default: the env's, zones 500, maniskill 50 = one skill execution)")
@@ -37,6 +38,7 @@ def add_evaluate_skills(sub, name: str, help_text: str) -> None:
 
 def run_evaluate_skills(args) -> int:
     torch.set_num_threads(1)
+    apply_obs(args, dynamics=False)
     lib = load_skills(args.skills, env=args.env, paper=args.paper)
     max_steps = resolve(args.max_steps, lib, "skill_max_steps")
     avoid_prob = args.avoid_prob if args.avoid_prob is not None else (

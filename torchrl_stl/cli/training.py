@@ -17,7 +17,17 @@ from ..recipes.runlock import RunLockError
 from ..recipes.train_dynamics import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
 from ..recipes.train_skills import load_config, train_skills
 from ..recipes.train_skills_her import load_her_config, train_skills_her
-from .args import add_env_argument, count, note, number, read_json_config, record_evaluation, widths
+from .args import (
+    add_env_argument,
+    add_obs_argument,
+    apply_obs,
+    count,
+    note,
+    number,
+    read_json_config,
+    record_evaluation,
+    widths,
+)
 
 __all__ = ["PARSERS"]
 
@@ -92,6 +102,7 @@ def add_collect(sub, name: str, help_text: str) -> None:
     p.add_argument("--tau", type=count(1, 100_000),
                    help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
     add_env_argument(p, "whose shipped skills")
+    add_obs_argument(p)
     p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
     p.add_argument("--on-reach", choices=["continue", "hold"],
@@ -103,6 +114,7 @@ def add_collect(sub, name: str, help_text: str) -> None:
 
 
 def run_collect(args) -> int:
+    apply_obs(args, dynamics=False)
     if args.ray_address and args.workers == 1:
         raise UserError("--ray-address needs --workers N > 1")
     if args.workers > 1:
@@ -253,6 +265,7 @@ def run_distill_pixels(args) -> int:
         raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
     except (ValueError, TypeError) as e:
         raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
+    torch.set_num_threads(cfg.threads)
     try:
         final = distill_pixels(cfg, args.out, resume=args.resume, note=note)
     except RunLockError as e:

@@ -85,7 +85,7 @@ class DistillConfig:
     feature: int = 256
     hidden: tuple = (256, 256)
     seed: int = 0
-    threads: int = 2  # learner threads
+    threads: int = 2  # learner threads (the command sets them)
     eval_every: int = 20  # chunks between evaluations of the student alone (0: only at the end)
     eval_episodes: int = 10  # per colour
     eval_max_steps: int = 50
@@ -280,7 +280,6 @@ def _commit_chunk(out: Path, chunk: int, data: TensorDict) -> None:
 
 def _distill(cfg: DistillConfig, out: Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
-    torch.set_num_threads(cfg.threads)
     teacher, student = _setup(cfg)
     opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
