@@ -105,3 +105,18 @@ def test_vfs_transform_reads_the_obs_keys(lib):
     assert torch.equal(out["next", "vfs"], lib.values(observation_of(lib, td["next"])))
     with pytest.raises(ValueError, match="in_keys"):
         VFSTransform(lib, in_keys=["observation"])
+
+
+def test_random_shift_translates_each_image_within_the_bound():
+    from torchrl_stl.recipes.distill_pixels import random_shift
+
+    g = torch.Generator().manual_seed(0)
+    img = torch.randint(0, 256, (6, 20, 20, 3), dtype=torch.uint8, generator=g)
+    assert random_shift(img, 0) is img
+    out = random_shift(img, 3, torch.Generator().manual_seed(1))
+    assert out.shape == img.shape and out.dtype == torch.uint8
+    for i in range(6):  # the centre of each output is the input's, moved by one (dy, dx) in [-3, 3]^2
+        hits = [(dy, dx) for dy in range(-3, 4) for dx in range(-3, 4)
+                if torch.equal(out[i, 3:17, 3:17], img[i, 3 + dy:17 + dy, 3 + dx:17 + dx])]
+        assert len(hits) == 1
+    assert not all(torch.equal(out[i], img[i]) for i in range(6))

@@ -16,7 +16,8 @@ goal and the avoid set, learns to match it:
   frames), and all of them feed a TorchRL ``TensorDictReplayBuffer`` over a ``LazyMemmapStorage``
   (``buffer/``, rebuilt from the committed chunks when a run resumes).
 * **Learning**, after each chunk: ``updates_per_chunk`` minibatch steps of
-  ``MSE(student action, teacher action) + value_weight * MSE(student values, value targets)``.
+  ``MSE(student action, teacher action) + value_weight * MSE(student values, value targets)`` on
+  images shifted at random by up to ``shift`` pixels (:func:`random_shift`).
 
 Before learning on a fresh chunk, the student's agreement with the teacher on it is logged
 (``agreement``: the fraction of its frames where the two actions are within 0.25 of each other, in
@@ -52,7 +53,7 @@ from .common import config_from_json
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
-__all__ = ["DistillConfig", "load_distill_config", "distill_pixels", "DAggerPolicy", "RECIPE"]
+__all__ = ["DistillConfig", "load_distill_config", "distill_pixels", "DAggerPolicy", "random_shift", "RECIPE"]
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,7 @@ class DistillConfig:
     batch: int = 128
     lr: float = 3e-4
     value_weight: float = 1.0
+    shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
     channels: tuple = (32, 64, 64)
     kernels: tuple = (5, 3, 3)
     feature: int = 256
@@ -246,8 +248,24 @@ def _agreement(student, data: TensorDict) -> dict:
             "value_mae": float((v - data["value_target"]).abs().mean())}
 
 
+def random_shift(pixels: torch.Tensor, shift: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Each image of ``pixels`` (uint8 ``[N, H, W, 3]``) translated by a random whole number of pixels
+    in ``[-shift, shift]`` along each axis, the border repeated (DrQ's augmentation)."""
+    if shift <= 0:
+        return pixels
+    n, h, w, _ = pixels.shape
+    padded = torch.nn.functional.pad(pixels.permute(0, 3, 1, 2).float(), (shift,) * 4, mode="replicate")
+    oy, ox = torch.randint(0, 2 * shift + 1, (2, n, 1), generator=generator)
+    rows, cols = oy + torch.arange(h), ox + torch.arange(w)                            # [N, H], [N, W]
+    out = padded[torch.arange(n)[:, None, None, None], torch.arange(3)[None, :, None, None],
+                 rows[:, None, :, None], cols[:, None, None, :]]
+    return out.to(torch.uint8).permute(0, 2, 3, 1)
+
+
 def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
-    a, v = student.forward_all(batch.select("pixels", "proprio"), batch["goal"], batch["avoid"])
+    seen = batch.select("pixels", "proprio")
+    seen["pixels"] = random_shift(batch["pixels"], cfg.shift)
+    a, v = student.forward_all(seen, batch["goal"], batch["avoid"])
     loss = (torch.tanh(a) - batch["teacher_action"]).pow(2).sum(-1).mean() \
         + cfg.value_weight * (v - batch["value_target"]).pow(2).mean()
     opt.zero_grad()
