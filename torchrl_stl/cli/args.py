@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 from pathlib import Path
 
 from ..envs.registry import ENV_NAMES
-from ..errors import UserError
+from ..errors import UserError, one_line
 from ..files import read_json_object
 from ..recipes.loading import AVOID_MODES
 
-__all__ = ["count", "number", "widths", "add_env_argument", "add_obs_argument", "apply_obs", "add_execution_arguments",
+__all__ = ["count", "number", "widths", "add_env_argument", "add_obs_argument", "apply_obs", "config_errors",
+           "add_execution_arguments",
            "add_loop_arguments",
            "add_option_arguments", "record_evaluation", "note", "read_json_config"]
 
@@ -83,6 +85,20 @@ def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", 
     (:func:`~torchrl_stl.recipes.loading.load_skills`)."""
     kwargs.setdefault("default", None)
     p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default: the --skills' env, else zones)", **kwargs)
+
+
+@contextlib.contextmanager
+def config_errors(path: str | None):
+    """Turns what loading a ``--config`` JSON file can raise into one-line :class:`UserError` s
+    (not JSON, unreadable, or a field with a bad value; without ``path``, the option's error)."""
+    try:
+        yield
+    except json.JSONDecodeError as e:
+        raise UserError(f"--config {one_line(path)}: not valid JSON ({e})") from None
+    except OSError as e:
+        raise UserError(f"--config {one_line(path)}: cannot read ({one_line(e.strerror or e)})") from None
+    except (ValueError, TypeError) as e:
+        raise UserError(f"--config {one_line(path)}: {one_line(e)}" if path else one_line(e)) from None
 
 
 def add_obs_argument(p) -> None:

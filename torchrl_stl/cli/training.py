@@ -21,6 +21,7 @@ from .args import (
     add_env_argument,
     add_obs_argument,
     apply_obs,
+    config_errors,
     count,
     note,
     number,
@@ -59,18 +60,12 @@ def run_train_skills(args) -> int:
     algo = args.algo or env_spec(args.env_name or "zones").skill_algo
     common = dict(total_frames=args.total_frames, seed=args.seed, logger=args.logger,
                   early_stop_success=args.early_stop_success, env_name=args.env_name)
-    try:
+    with config_errors(args.config):
         if algo == "her":
             cfg, run = load_her_config(args.config, **common), train_skills_her
         else:
             cfg, run = load_config(args.config, num_envs=args.num_envs, collector=args.collector, workers=args.workers,
                                    ray_address=args.ray_address, **common), train_skills
-    except json.JSONDecodeError as e:
-        raise UserError(f"--config {one_line(args.config)}: not valid JSON ({e})") from None
-    except OSError as e:
-        raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
-    except (ValueError, TypeError) as e:
-        raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
     if algo == "her" and (args.collector or args.workers or args.ray_address):
         raise UserError("--collector / --workers / --ray-address apply to --algo ppo")
     if getattr(cfg, "collector", "single") == "ray":
@@ -256,15 +251,9 @@ def add_distill_pixels(sub, name: str, help_text: str) -> None:
 def run_distill_pixels(args) -> int:
     from ..recipes.distill_pixels import distill_pixels, load_distill_config
 
-    try:
+    with config_errors(args.config):
         cfg = load_distill_config(args.config, teacher=args.teacher, chunks=args.chunks, workers=args.workers,
                                   image_size=args.image_size, seed=args.seed)
-    except json.JSONDecodeError as e:
-        raise UserError(f"--config {one_line(args.config)}: not valid JSON ({e})") from None
-    except OSError as e:
-        raise UserError(f"--config {one_line(args.config)}: cannot read ({one_line(e.strerror or e)})") from None
-    except (ValueError, TypeError) as e:
-        raise UserError(f"--config {one_line(args.config)}: {one_line(e)}" if args.config else one_line(e)) from None
     torch.set_num_threads(cfg.threads)
     try:
         final = distill_pixels(cfg, args.out, resume=args.resume, note=note)

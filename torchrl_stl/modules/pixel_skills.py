@@ -12,7 +12,6 @@ observation. It is trained by distillation from a state-based teacher
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -20,8 +19,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP, ConvNet
 
-from ..files import load_torch_file, read_json_object
-from .skills import SkillCheckpointError, git_commit
+from .skills import SkillCheckpointError, read_library, write_library
 
 __all__ = ["PixelSkillLibrary", "PIXEL_KIND", "PRIVILEGED_KEYS"]
 
@@ -174,12 +172,8 @@ class PixelSkillLibrary(nn.Module):
         "pixels"``, ``inputs``: the keys the networks read, ``meta``, and ``manifest``)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        torch.save({"config": self.config(), "state_dict": self.state_dict()}, d / "skills.pt")
-        man = {"kind": PIXEL_KIND, "k": self.k, **self.config(), "observation": "pixels", "inputs": self.in_keys,
-               "meta": self.meta, "git_commit": git_commit()}
-        man.update(manifest or {})
-        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
-        return d
+        return write_library(d, PIXEL_KIND, self, self.state_dict(), manifest, observation="pixels",
+                             inputs=self.in_keys)
 
     @classmethod
     def load(cls, directory: str | Path, *, env=None, map_location="cpu") -> "PixelSkillLibrary":
@@ -188,13 +182,7 @@ class PixelSkillLibrary(nn.Module):
         Raises:
             SkillCheckpointError: missing, corrupt or incompatible files.
         """
-        d = Path(directory)
-        ckpt, man = d / "skills.pt", d / "manifest.json"
-        if not ckpt.exists() or not man.exists():
-            raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
-        manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
-        data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
-                               map_location=map_location)
+        ckpt, man, manifest, data = read_library(directory, map_location=map_location)
         try:
             lib = cls(**data["config"], meta=manifest.get("meta"))
             lib.load_state_dict(data["state_dict"])

@@ -43,6 +43,33 @@ def git_commit() -> str | None:
         return None
 
 
+def write_library(directory: Path, kind: str, lib, state: dict, manifest: dict | None, **fields) -> Path:
+    """Writes a skill library's ``skills.pt`` (``config`` and ``state``) and ``manifest.json``
+    (``kind``, ``k``, the config, ``fields``, ``meta``, the git commit, then ``manifest``)."""
+    torch.save({"config": lib.config(), "state_dict": state}, directory / "skills.pt")
+    man = {"kind": kind, "k": lib.k, **lib.config(), **fields, "meta": lib.meta, "git_commit": git_commit()}
+    man.update(manifest or {})
+    (directory / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+    return directory
+
+
+def read_library(directory: str | Path, *, map_location="cpu"):
+    """``(skills.pt path, manifest.json path, manifest, checkpoint)`` of a saved library.
+
+    Raises:
+        SkillCheckpointError: a missing file, a manifest that is not a JSON object, a checkpoint
+            that is unreadable or lacks ``config`` / ``state_dict``.
+    """
+    d = Path(directory)
+    ckpt, man = d / "skills.pt", d / "manifest.json"
+    if not ckpt.exists() or not man.exists():
+        raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
+    manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
+    data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
+                           map_location=map_location)
+    return ckpt, man, manifest, data
+
+
 def observation_of(skills, tensordict):
     """What ``skills`` read of an env's tensordict: its ``"observation"``, or for skills with
     ``obs_keys`` (pixel skills) the sub-tensordict of those keys."""
@@ -393,12 +420,7 @@ class SkillLibrary(nn.Module):
         d.mkdir(parents=True, exist_ok=True)
         state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
                  for k, v in self.state_dict().items()}
-        torch.save({"config": self.config(), "state_dict": state}, d / "skills.pt")
-        man = {"kind": "torchrl_stl.SkillLibrary", "k": self.k, **self.config(), "meta": self.meta,
-               "git_commit": git_commit()}
-        man.update(manifest or {})
-        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
-        return d
+        return write_library(d, "torchrl_stl.SkillLibrary", self, state, manifest)
 
     @classmethod
     def load(cls, directory: str | Path, *, env=None, map_location="cpu") -> "SkillLibrary":
@@ -407,13 +429,7 @@ class SkillLibrary(nn.Module):
         Raises:
             SkillCheckpointError: missing files, or a library incompatible with ``env``.
         """
-        d = Path(directory)
-        ckpt, man = d / "skills.pt", d / "manifest.json"
-        if not ckpt.exists() or not man.exists():
-            raise SkillCheckpointError(f"no skill checkpoint in {d} (expected skills.pt and manifest.json)")
-        manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
-        data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
-                               map_location=map_location)
+        ckpt, man, manifest, data = read_library(directory, map_location=map_location)
         cfg = data["config"]
         try:
             lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
