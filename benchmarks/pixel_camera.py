@@ -6,8 +6,8 @@ process-parallel rendering speed, and how often the arm hides the cube and the d
 * ``speed``: frames/s of one ``ManiSkillZonesEnv(pixels=True)`` stepping random actions, per image size
   (median of ``--repeats``, ``--steps`` each), one thread;
 * ``parallel``: frames/s of a TorchRL ``ParallelEnv`` of 1 and 2 such envs (random actions);
-* ``visibility``: per camera pose, over ``--episodes`` teacher pushes of 40 steps (the shipped
-  state-based push skill, random goals), the fraction of 64 x 64 frames where the cube and each disc
+* ``visibility``: per camera pose, over ``--episodes`` pushes of 40 steps (the shipped
+  state-based reach-only push skill, random goals, seed 3), the fraction of 64 x 64 frames where the cube and each disc
   cover at least 3 pixels of ManiSkill's segmentation image.
 """
 
@@ -76,7 +76,7 @@ def visibility(name: str, episodes: int) -> dict:
     from torchrl_stl.envs.maniskill import ZONE_COLORS, ManiSkillZonesEnv
     from torchrl_stl.recipes.loading import load_skills
 
-    skills = load_skills(env="maniskill")
+    skills = load_skills(env="maniskill", paper=True)  # the reach-only push skill
     eye, at = POSES[name]
     env = ManiSkillZonesEnv(1, goal="random", seed=3, max_episode_steps=0, obs_mode="rgb+segmentation",
                             sensor_configs=dict(width=64, height=64, pose=sapien_utils.look_at(eye, at).sp))
