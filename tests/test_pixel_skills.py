@@ -120,3 +120,22 @@ def test_random_shift_translates_each_image_within_the_bound():
                 if torch.equal(out[i, 3:17, 3:17], img[i, 3 + dy:17 + dy, 3 + dx:17 + dx])]
         assert len(hits) == 1
     assert not all(torch.equal(out[i], img[i]) for i in range(6))
+
+
+def test_obs_pixels_picks_the_shipped_pixel_assets_or_says_how_to_make_them(monkeypatch, tmp_path, lib):
+    import argparse
+
+    import torchrl_stl.assets as assets
+    from torchrl_stl.cli.args import apply_obs
+    from torchrl_stl.errors import UserError
+
+    monkeypatch.setattr(assets, "asset_path", lambda *parts: tmp_path.joinpath(*parts))
+    args = argparse.Namespace(obs="pixels", env=None, skills=None, dynamics=None)
+    with pytest.raises(UserError, match="ships no pixel_skills asset.*distill-pixels"):
+        apply_obs(args)
+    lib.save(tmp_path / "maniskill" / "pixel_skills")
+    apply_obs(args, dynamics=False)
+    assert args.env == "maniskill" and args.skills == str(tmp_path / "maniskill" / "pixel_skills")
+    features = argparse.Namespace(obs="features", env="zones", skills=None, dynamics=None)
+    apply_obs(features)  # nothing to do
+    assert features.skills is None and features.env == "zones"
