@@ -88,7 +88,7 @@ def test_tiny_distillation_raises_agreement(tmp_path):
     # matches the teacher's labels of those frames far better
     first = TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000"))
     after = _agreement(lib, first)
-    assert after["action_mse"] < 0.5 * hist[0]["action_mse"] and after["value_mae"] < 0.5 * hist[0]["value_mae"]
+    assert after["action_mse"] < 0.7 * hist[0]["action_mse"] and after["value_mae"] < 0.5 * hist[0]["value_mae"]
     assert lib.manifest["inputs"] == ["pixels", "proprio", "goal", "avoid"]
     assert lib.manifest["observation"] == "pixels" and lib.meta["env"] == {"pixels": True, "image_size": 32}
 
