@@ -15,9 +15,8 @@ from ..files import read_json_object
 from ..recipes.loading import AVOID_MODES
 
 __all__ = ["count", "number", "widths", "add_env_argument", "add_obs_argument", "apply_obs", "config_errors",
-           "add_execution_arguments",
-           "add_loop_arguments",
-           "add_option_arguments", "record_evaluation", "note", "read_json_config"]
+           "add_execution_arguments", "add_loop_arguments", "add_option_arguments", "record_evaluation", "note",
+           "read_json_config"]
 
 
 def count(minimum: int = 1, maximum: int | None = None):
@@ -115,6 +114,8 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
     if getattr(args, "obs", None) != "pixels":
         return
     from ..assets import asset_path
+    from ..modules.pixel_skills import PIXEL_KIND
+    from ..recipes.loading import library_kind
 
     if args.env not in (None, "maniskill"):
         raise UserError(f"--obs pixels: only --env maniskill has pixel skills, not --env {args.env}")
@@ -129,9 +130,8 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
                                 f"`torchrl-stl distill-pixels` and pass them as --{option}")
             setattr(args, option, str(path))
         elif option == "skills":
-            man = Path(given) / "manifest.json"
-            kind = read_json_object(man, UserError, what="skill manifest").get("kind") if man.exists() else None
-            if kind is not None and kind != "torchrl_stl.PixelSkillLibrary":
+            kind = library_kind(given, UserError)
+            if kind is not None and kind != PIXEL_KIND:
                 raise UserError(f"--obs pixels: --skills {given} read the state features, not pixels")
 
 

@@ -28,10 +28,9 @@ __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POL
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
 # The policy camera (eye, target), table frame: beside the table (+y), 65 cm up. Chosen by measured
-# visibility over teacher pushes (docs/RESULTS.md, "Pixels"): the arm hides the cube in 8% of the
+# visibility over pushes (docs/RESULTS.md, "ManiSkill from pixels"): the arm hides the cube in 8% of the
 # frames from here, against 20% from the earlier view over the far corner.
 POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
-PROPRIO = ("tcp_xyz", "tcp_vel")  # the "proprio" key with pixels: the gripper's position and velocity (6)
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
 ENV_ID = "PushCubeToZones-v1"
@@ -466,14 +465,11 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         rows = reached.reshape(-1).nonzero().squeeze(-1)
         if rows.numel() == 0:
             return out
-        free = (~out["inside"][rows]).float()
-        goal = torch.nn.functional.one_hot(torch.multinomial(free, 1, generator=self.rng).squeeze(-1),
-                                           self.num_colors).float()
+        goal, avoid = self.next_task(out["inside"][rows], self.rng)
         self._goal[rows] = goal
         out["goal"] = self._goal.clone()
-        if self.avoid is not None:
-            draw = torch.rand(goal.shape, generator=self.rng) < self.avoid_prob
-            self._avoid[rows] = (draw & (goal < 0.5) & ~out["inside"][rows]).float()
+        if avoid is not None:
+            self._avoid[rows] = avoid
             out["avoid"] = self._avoid.clone()
         return out
 

@@ -161,6 +161,19 @@ class ZoneTaskEnv(EnvBase):
         draw = torch.rand(goal.shape, generator=self.rng, device=self.rng.device) < self.avoid_prob
         return (draw.to(goal.device) & (goal < 0.5)).to(torch.float32)
 
+    def next_task(self, inside: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The next task of a skill chain where the last one ended: ``(goal [n, C], avoid [n, C] or
+        None)`` for ``inside [n, C]``: a goal drawn among the zones the tracked object is not in and,
+        with ``avoid``, each other colour avoided with probability ``avoid_prob``, never the goal or
+        a zone the object is in."""
+        free = (~inside).float()
+        goal = torch.nn.functional.one_hot(torch.multinomial(free, 1, generator=generator).squeeze(-1),
+                                           self.num_colors).float()
+        if self.avoid is None:
+            return goal, None
+        draw = torch.rand(goal.shape, generator=generator) < self.avoid_prob
+        return goal, (draw & (goal < 0.5) & ~inside).float()
+
     def _outcome(self, reached: torch.Tensor, reward: torch.Tensor, time_out: torch.Tensor) -> dict:
         """The step's ``reward``, ``terminated`` (``reached``), ``truncated`` (``time_out`` unless
         reached) and ``done``, each ``[*B, 1]``."""

@@ -55,7 +55,7 @@ from ..progress import progress_bar
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
 from .runlock import RunLock
 
-__all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection"]
+__all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection", "write_memmap"]
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +111,16 @@ def _rmtree(path: Path) -> None:
         shutil.rmtree(path)
     elif path.exists() or path.is_symlink():
         path.unlink()
+
+
+def write_memmap(data: TensorDict, final: Path) -> None:
+    """Writes ``data`` as a memory-mapped TensorDict at ``final``, replacing what is there: under
+    ``final.tmp`` first, then renamed into place (a killed write leaves no half folder at ``final``)."""
+    tmp = final.with_name(final.name + ".tmp")
+    _rmtree(tmp)
+    _rmtree(final)
+    data.memmap(prefix=str(tmp))
+    tmp.replace(final)
 
 
 def _buffer_dir(d: Path, name: str) -> Path:
@@ -397,11 +407,7 @@ def _commit_batch(out: Path, prog: dict, b: int, eps: TensorDict) -> None:
     temp name and renamed), then ``progress.json`` counting it."""
     parts = out / PARTS
     parts.mkdir(exist_ok=True)
-    final, tmp = parts / f"b{b:05d}", parts / f"b{b:05d}.tmp"
-    _rmtree(tmp)
-    _rmtree(final)
-    eps.memmap(prefix=str(tmp))
-    tmp.replace(final)
+    write_memmap(eps, parts / f"b{b:05d}")
     prog["batches_done"] = b + 1
     prog["episodes_done"] += eps.shape[0]
     _write_json_atomic(out / PROGRESS, prog)

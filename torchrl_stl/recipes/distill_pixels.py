@@ -49,6 +49,7 @@ from torchrl.envs import ParallelEnv
 from ..envs.maniskill import ManiSkillZonesEnv, detour_features
 from ..modules.pixel_skills import PixelSkillLibrary
 from ..progress import progress_bar
+from .collect import write_memmap
 from .common import config_from_json
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
@@ -289,11 +290,7 @@ def _buffer(out: Path, cfg: DistillConfig, chunks_done: int) -> TensorDictReplay
 
 def _commit_chunk(out: Path, chunk: int, data: TensorDict) -> None:
     (out / DATA).mkdir(exist_ok=True)
-    final, tmp = out / DATA / f"c{chunk:05d}", out / DATA / f"c{chunk:05d}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.rmtree(final, ignore_errors=True)
-    data.memmap(prefix=str(tmp))
-    tmp.replace(final)
+    write_memmap(data, out / DATA / f"c{chunk:05d}")
 
 
 def _distill(cfg: DistillConfig, out: Path, ck: dict | None, *, progress: bool) -> dict:

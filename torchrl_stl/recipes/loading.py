@@ -27,15 +27,24 @@ __all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "res
 AVOID_MODES = ("formula", "search", "none")
 
 
+def library_kind(path: str | Path, error=SkillCheckpointError) -> str | None:
+    """The ``kind`` of the skill library saved in ``path`` (its manifest's; ``None`` without one).
+
+    Raises:
+        ``error``: a manifest that is not a JSON object.
+    """
+    from ..files import read_json_object
+
+    man = Path(path) / "manifest.json"
+    return read_json_object(man, error, what="skill manifest").get("kind") if man.exists() else None
+
+
 def load_library(path: str | Path):
     """The skill library saved in ``path``: a :class:`~torchrl_stl.modules.SkillLibrary`, or a
     :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary` where its manifest says so."""
-    from ..files import read_json_object
     from ..modules.pixel_skills import PIXEL_KIND, PixelSkillLibrary
 
-    man = Path(path) / "manifest.json"
-    kind = read_json_object(man, SkillCheckpointError, what="skill manifest").get("kind") if man.exists() else None
-    return PixelSkillLibrary.load(path) if kind == PIXEL_KIND else SkillLibrary.load(path)
+    return PixelSkillLibrary.load(path) if library_kind(path) == PIXEL_KIND else SkillLibrary.load(path)
 
 
 def load_skills(path: str | None = None, *, env: str | None = None, paper: bool = False):

@@ -309,13 +309,10 @@ def _next_start(cfg: HERTrainConfig, env, last, chain: int, gen):
     failed = last is not None and bool(last.get("failed", torch.zeros(1, dtype=torch.bool)).any())
     if (last is not None and not failed and chain < cfg.max_chain
             and float(torch.rand((), generator=gen)) < cfg.chain_prob):
-        free = (~last["inside"][0]).float()
-        goal = torch.nn.functional.one_hot(torch.multinomial(free, 1, generator=gen), len(env.colors)).float()
+        goal, avoid = env.next_task(last["inside"], gen)
         env.set_goal(goal)
         td = last.select("observation", "inside", "cube_pos", "zone_pos", "tcp_pos").set("goal", goal)
-        if getattr(env, "avoid", None) is not None:  # a new avoid set, never a disc the cube is in
-            draw = torch.rand(goal.shape, generator=gen) < cfg.avoid_prob
-            avoid = (draw & (goal < 0.5) & ~last["inside"]).float()
+        if avoid is not None:  # a new avoid set, never a disc the cube is in
             env.set_avoid(avoid)
             td.set("avoid", avoid)
         return td, chain + 1
