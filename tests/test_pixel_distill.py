@@ -30,6 +30,13 @@ def test_pixels_proprio_and_relay():
         td = env.reset()
         assert td["pixels"].shape == (1, 32, 32, 3) and td["pixels"].dtype == torch.uint8
         assert torch.allclose(td["proprio"][:, :3], td["tcp_pos"])  # position, then velocity
+        # what the scene head must recover, read from the env's own position keys
+        from torchrl_stl.envs.maniskill import features_of, scene_of
+
+        scene = scene_of(td["observation"])
+        assert torch.allclose(scene[:, :2], td["cube_pos"]) and torch.allclose(scene[:, 7:], td["zone_pos"].flatten(1))
+        assert torch.allclose(features_of(td["proprio"][:, :3], td["proprio"][:, 3:], scene), td["observation"],
+                              atol=1e-6)
         goal = int(td["goal"].argmax())
         env.place_cube(td["zone_pos"][:, goal, 0])
         td["action"] = torch.zeros(1, 2)
@@ -93,6 +100,25 @@ def test_tiny_distillation_raises_agreement(tmp_path):
     assert lib.manifest["observation"] == "pixels" and lib.meta["env"] == {"pixels": True, "image_size": 32}
 
 
+def test_tiny_scene_distillation_learns_where_things_are(tmp_path):
+    """The scene head: the trained student places the cube and the discs of frames it learned from far
+    closer than the untrained one did, and acts through its frozen teacher."""
+    from tensordict import TensorDict
+
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, _agreement, distill_pixels
+    from torchrl_stl.recipes.loading import load_library, load_skills
+
+    distill_pixels(DistillConfig(**dict(TINY, head="scene", coords=True)), tmp_path / "run", progress=False)
+    hist = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["state"]["history"]
+    lib = load_library(tmp_path / "run" / "skills")
+    after = _agreement(lib, TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000")))
+    assert after["cube_err_cm"] < 0.6 * hist[0]["cube_err_cm"], (after, hist[0])
+    assert after["disc_err_cm"] < 0.6 * hist[0]["disc_err_cm"], (after, hist[0])
+    teacher = load_skills(env="maniskill")
+    assert all(torch.equal(p, q) for p, q in zip(lib.teacher.parameters(), teacher.parameters()))
+    assert lib.manifest["inputs"] == ["pixels", "proprio", "goal", "avoid"] and lib.config()["teacher"] is not None
+
+
 @pytest.mark.slow
 def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path):
     from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
@@ -107,3 +133,25 @@ def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path
     b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)
     assert all(torch.equal(v, b["parts"]["student"][k]) for k, v in a["parts"]["student"].items())
     assert [r["loss"] for r in a["state"]["history"]] == [r["loss"] for r in b["state"]["history"]]
+
+
+def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per colour, rendered
+    """The shipped pixel push skills: nothing privileged among their inputs, and on a fresh sample of
+    placements near what their manifest claims (100 episodes per colour there; 8 here, wide margins)."""
+    from torchrl_stl.assets import asset_path
+    from torchrl_stl.modules.pixel_skills import PRIVILEGED_KEYS
+    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+    from torchrl_stl.recipes.loading import load_library
+
+    lib = load_library(asset_path("maniskill", "pixel_skills"))
+    man = lib.manifest
+    assert man["observation"] == "pixels" and not set(man["inputs"]) & set(PRIVILEGED_KEYS)
+    assert man["training_wall_s"] <= 2 * 3600 and man["recipe"] == "torchrl_stl.recipes.distill_pixels"
+    claimed = man["evaluation"]
+    res = evaluate_skills(lib, episodes=8, max_steps=claimed["max_steps"], seed=2026,
+                          avoid_prob=claimed["avoid_prob"])["skills"]
+    for name, c in claimed["skills"].items():
+        assert c["episodes"] >= 100 and c["success_rate"] >= 0.9, (name, c)
+        assert res[name]["success_rate"] >= c["success_rate"] - 0.3, (name, res[name], c)
+    mean = sum(r["success_rate"] for r in res.values()) / 4
+    assert mean >= sum(c["success_rate"] for c in claimed["skills"].values()) / 4 - 0.15, res

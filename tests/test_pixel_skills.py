@@ -139,3 +139,104 @@ def test_obs_pixels_picks_the_shipped_pixel_assets_or_says_how_to_make_them(monk
     features = argparse.Namespace(obs="features", env="zones", skills=None, dynamics=None)
     apply_obs(features)  # nothing to do
     assert features.skills is None and features.env == "zones"
+
+
+# ----- the scene head: perception as regression, then the frozen teacher ----------------------------
+def _teacher(seed=0):
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    torch.manual_seed(seed)
+    return SkillLibrary(NAMES, 24, hidden=(32,), goal_select=(16, 4, 2), avoid_conditioned=True,
+                        avoid_aggregate="nearest")
+
+
+def _scene_lib(teacher=None, **kw):
+    torch.manual_seed(1)
+    return PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,),
+                             coords=True, teacher=teacher or _teacher(), scene={"clearance": 0.08, "pass_radius": 0.1},
+                             **kw)
+
+
+def _scene_parts(n=64, seed=0):
+    """A random scene with the gripper's proprioception: cube, yaw, cube velocity, disc centres."""
+    g = torch.Generator().manual_seed(seed)
+    cube = torch.cat([torch.rand(n, 2, generator=g) * 0.4 - 0.2, torch.full((n, 1), 0.02)], -1)
+    yaw = torch.rand(n, generator=g) * 6.28
+    discs = torch.rand(n, 4, 2, generator=g) * 0.4 - 0.2
+    scene = torch.cat([cube, torch.sin(4 * yaw)[:, None], torch.cos(4 * yaw)[:, None],
+                       torch.randn(n, 2, generator=g) * 0.05, discs.flatten(1)], -1)
+    return scene, torch.randn(n, 6, generator=g) * 0.1, cube, discs
+
+
+def test_features_and_scene_are_one_layout():
+    """The features written by hand from the FEATURES order (the env's observation) and back."""
+    from torchrl_stl.envs.maniskill import FEATURES, features_of, scene_of
+
+    scene, proprio, cube, discs = _scene_parts()
+    f = features_of(proprio[:, :3], proprio[:, 3:], scene)
+    tcp, tcp_vel = proprio[:, :3], proprio[:, 3:]
+    by_hand = torch.cat([tcp, cube, cube - tcp, scene[:, 3:5], tcp_vel, scene[:, 5:7],
+                         (discs - cube[:, None, :2]).flatten(1)], -1)
+    assert FEATURES[0] == "tcp_xyz" and f.shape == (64, 24) and torch.allclose(f, by_hand)
+    assert torch.allclose(scene_of(f), scene, atol=1e-6)
+
+
+def test_the_scene_head_acts_and_values_as_its_teacher_on_the_scene():
+    """On a given scene, the scene head's actions are the teacher's on the detoured features and its
+    values the teacher's, 1 where the cube's centre lies in the disc (on the table)."""
+    from torchrl_stl.envs.maniskill import ZONE_RADIUS, features_of
+    from torchrl_stl.envs.zone_task import detour_target
+    from torchrl_stl.modules.skills import with_goal_block
+
+    teacher = _teacher()
+    lib = _scene_lib(teacher)
+    scene, proprio, cube, discs = _scene_parts()
+    scene[:8, :2] = discs[:8, 1] + 0.01  # the cube inside the green disc
+    cube = scene[:, :3]
+    goal = torch.eye(4)[torch.arange(64) % 4]
+    avoid = torch.eye(4)[(torch.arange(64) + 1) % 4] * (torch.arange(64) % 3 > 0)[:, None]
+    out = lib.from_scene(scene, proprio, goal, avoid)
+    f = features_of(proprio[:, :3], proprio[:, 3:], scene)
+    aim = detour_target(cube[:, :2], (discs * goal[..., None]).sum(1), discs, avoid, clearance=0.08, pass_radius=0.1)
+    detoured = torch.where((avoid > 0).any(-1, keepdim=True),
+                           with_goal_block(f, goal.argmax(-1), aim - cube[:, :2], offset=16, size=2), f)
+    assert int((detoured != f).any(-1).sum()) >= 3  # some straight ways pass an avoided disc
+    assert torch.allclose(torch.tanh(out["action"]), teacher.act(detoured, goal, avoid), atol=1e-6)
+    inside = (discs - cube[:, None, :2]).norm(dim=-1) < ZONE_RADIUS
+    assert bool(inside[:8, 1].all()) and int(inside.sum()) >= 8
+    expect = torch.where(inside, torch.ones(64, 4), teacher.values(f, clamp=False))
+    assert torch.allclose(out["values"], expect, atol=1e-6)
+    lifted = scene.clone()
+    lifted[:8, 2] = 0.2  # a cube in the air is in no disc
+    assert not bool((lib.from_scene(lifted, proprio, goal)["values"][:8, 1] == 1).all())
+
+
+def test_the_scene_head_trains_perception_only_and_round_trips(tmp_path):
+    lib = _scene_lib()
+    td = _frames(6)
+    goal, avoid = torch.eye(4)[torch.arange(6) % 4], torch.zeros(6, 4)
+    out = lib.outputs(observation_of(lib, td), goal, avoid)
+    assert out["scene"].shape == (6, 15)
+    (out["scene"].sum() + out["action"].sum() + out["values"].sum()).backward()
+    assert all(p.grad is None for p in lib.teacher.parameters())  # the teacher is frozen
+    assert all(p.grad is not None for p in lib.scene_head.parameters())
+    assert all(p.grad is not None for p in lib.encoder.parameters())
+    lib.save(tmp_path / "s")
+    back = PixelSkillLibrary.load(tmp_path / "s")
+    assert back.teacher is not None and back.coords and back.manifest_path
+    seen = observation_of(lib, td)
+    assert torch.equal(back.act(seen, goal, avoid), lib.act(seen, goal, avoid))
+    assert torch.equal(back.values(seen), lib.values(seen))
+    assert torch.equal(back.features(seen), lib.features(seen))
+    assert back.in_keys == ["pixels", "proprio", "goal", "avoid"]
+
+
+def test_scene_head_errors():
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    with pytest.raises(ValueError, match="goal-position blocks"):
+        _scene_lib(SkillLibrary(NAMES, 24, hidden=(8,)))
+    with pytest.raises(ValueError, match="do not match"):
+        _scene_lib(SkillLibrary(("a", "b", "c", "d"), 24, hidden=(8,), goal_select=(16, 4, 2)))
+    with pytest.raises(ValueError, match="no scene head"):
+        PixelSkillLibrary(NAMES, image_size=32, channels=(8,), kernels=(3,), feature=8, hidden=(8,)).scene(_frames(2))

@@ -24,7 +24,8 @@ from ._specs import done_spec
 from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
-           "make_maniskill_env", "detour_features", "ManiSkillZonesEnv"]
+           "make_maniskill_env", "detour_features", "detour_on", "features_of", "scene_of", "SCENE_DIM",
+           "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
 # The policy camera (eye, target), table frame: beside the table (+y), 65 cm up. Chosen by measured
@@ -182,6 +183,7 @@ SHARED_DIM = 16  # sizes 3 + 3 + 3 + 2 + 3 + 2
 CUBE_XY, CUBE_Z = slice(3, 5), 5  # where the cube's position sits in the features
 ON_TABLE_Z = 0.02 + 5e-3  # cube centre height below which it counts as on the table (in_zone)
 ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
+SCENE_DIM = 7  # the scene (scene_of) before the disc centres: cube xyz, yaw sin/cos, cube velocity xy
 # Where the gripper can still push the cube back from every side, table frame (x_min, x_max, y_min,
 # y_max), metres. Measured at the pushing height with full-speed moves from the rest pose: the
 # gripper gets to x = 0.144 (+x), -0.34 (-x along y ~ 0) and y = +-0.45 (at x ~ 0); the cube's
@@ -189,20 +191,45 @@ ZONE_BLOCK = 2  # per colour: zone centre minus cube centre (x, y)
 WORKSPACE = (-0.30, 0.12, -0.35, 0.35)
 
 
-def detour_features(tensordict: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor, *, goal_select,
-                    clearance: float, pass_radius: float) -> torch.Tensor:
-    """:meth:`ManiSkillZonesEnv.detour_observation` on any tensordict with the env's keys
-    (``observation``, ``cube_pos``, ``zone_pos``): the features with the goal colour's block pointing
-    at :func:`~torchrl_stl.envs.zone_task.detour_target` (``goal_select``: the env's; ``None``: the
-    observation as it is). A teacher can label recorded frames with it, away from the simulator."""
-    obs = tensordict["observation"]
+def features_of(tcp: torch.Tensor, tcp_vel: torch.Tensor, scene: torch.Tensor) -> torch.Tensor:
+    """The ``"features"`` observation (:data:`FEATURES`, then per colour the disc centre minus the
+    cube's, x y) from the gripper's position and velocity (``[*B, 3]`` each, its proprioception) and
+    the scene (``[*B, 7 + 2 k]``, :func:`scene_of`'s layout). The one writer of the layout: the env
+    and the scene-estimating pixel skills both build their features here."""
+    cube, yaw, cube_vel = scene[..., 0:3], scene[..., 3:5], scene[..., 5:7]
+    zones = scene[..., SCENE_DIM:].unflatten(-1, (-1, 2)) - cube[..., None, :2]
+    return torch.cat([tcp, cube, cube - tcp, yaw, tcp_vel, cube_vel, zones.flatten(-2)], -1)
+
+
+def scene_of(features: torch.Tensor) -> torch.Tensor:
+    """What a camera has to recover of the features (the rest is proprioception): ``[*B, 7 + 2 k]``,
+    the cube's position (3), ``sin/cos`` of 4 x its yaw (2), its velocity in the plane (2), then each
+    disc's centre (x, y, table frame). :func:`features_of` inverts it."""
+    cube = features[..., 3:6]
+    zones = features[..., SHARED_DIM:].unflatten(-1, (-1, 2)) + cube[..., None, :2]
+    return torch.cat([cube, features[..., 9:11], features[..., 14:16], zones.flatten(-2)], -1)
+
+
+def detour_on(obs: torch.Tensor, cube: torch.Tensor, centres: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor,
+              *, goal_select, clearance: float, pass_radius: float) -> torch.Tensor:
+    """The features ``obs [B, D]`` with the goal colour's block pointing at
+    :func:`~torchrl_stl.envs.zone_task.detour_target` from the cube ``[B, 2]`` around the avoided
+    disc centres (``centres [B, k, 2]``); ``obs`` itself where nothing is avoided."""
     if goal_select is None or not bool((avoid > 0.5).any()):
         return obs
     off, _, size = goal_select
-    cube, centres = tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :]
     target = (centres * goal[..., None]).sum(-2)
     aim = detour_target(cube, target, centres, avoid, clearance=clearance, pass_radius=pass_radius)
     return with_goal_block(obs, goal.argmax(-1), aim - cube, offset=off, size=size)
+
+
+def detour_features(tensordict: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor, *, goal_select,
+                    clearance: float, pass_radius: float) -> torch.Tensor:
+    """:meth:`ManiSkillZonesEnv.detour_observation` on any tensordict with the env's keys
+    (``observation``, ``cube_pos``, ``zone_pos``): :func:`detour_on` with the true positions. A
+    teacher can label recorded frames with it, away from the simulator."""
+    return detour_on(tensordict["observation"], tensordict["cube_pos"], tensordict["zone_pos"][..., 0, :], goal,
+                     avoid, goal_select=goal_select, clearance=clearance, pass_radius=pass_radius)
 
 
 class ManiSkillZonesEnv(ZoneTaskEnv):
@@ -359,9 +386,9 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         tcp, cube = raw.agent.tcp.pose.p, raw.obj.pose.p
         q = raw.obj.pose.q  # wxyz; the cube's yaw modulo its 90-degree symmetry
         yaw = torch.atan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
-        zones = raw.zone_positions() - cube[:, None, :2]
-        return torch.cat([tcp, cube, cube - tcp, torch.sin(4 * yaw)[:, None], torch.cos(4 * yaw)[:, None],
-                          raw.agent.tcp.linear_velocity, raw.obj.linear_velocity[:, :2], zones.flatten(1)], -1)
+        scene = torch.cat([cube, torch.sin(4 * yaw)[:, None], torch.cos(4 * yaw)[:, None],
+                           raw.obj.linear_velocity[:, :2], raw.zone_positions().flatten(1)], -1)
+        return features_of(tcp, raw.agent.tcp.linear_velocity, scene)
 
     def _observe(self, obs, info) -> dict:
         raw = self.raw

@@ -8,10 +8,22 @@ one-hot and the avoid multi-hot for the actor. Nothing privileged (no cube or di
 SkillEnv and VFSTransform hand such a library ``tensordict.select(*obs_keys)`` as its
 observation. It is trained by distillation from a state-based teacher
 (:mod:`torchrl_stl.recipes.distill_pixels`).
+
+Two heads on the image encoder:
+
+* **direct** (``teacher=None``): an actor and a value MLP read the image features and the
+  proprioception and learn the teacher's actions and values outright;
+* **scene** (``teacher=`` a state-based :class:`~torchrl_stl.modules.SkillLibrary`): an MLP
+  estimates the scene the camera shows (the cube's position, yaw and velocity and the discs' centres,
+  :func:`~torchrl_stl.envs.maniskill.scene_of`'s layout); with the gripper's proprioception that
+  makes the teacher's features, and the teacher's own (frozen) networks act and value on them, the
+  detour around avoided discs included. Perception is then a regression with a dense target, which
+  needs far fewer frames than learning the actions through the image.
 """
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -19,7 +31,8 @@ import torch
 from torch import nn
 from torchrl.modules import MLP, ConvNet
 
-from .skills import SkillCheckpointError, read_library, write_library
+from ..envs.maniskill import ON_TABLE_Z, SCENE_DIM, ZONE_RADIUS, detour_on, features_of
+from .skills import SkillCheckpointError, SkillLibrary, read_library, write_library
 
 __all__ = ["PixelSkillLibrary", "PIXEL_KIND", "PRIVILEGED_KEYS"]
 
@@ -30,31 +43,42 @@ PRIVILEGED_KEYS = ("observation", "cube_pos", "zone_pos", "tcp_pos", "inside")
 
 class PixelEncoder(nn.Module):
     """uint8 images ``[*B, H, W, 3]`` -> features ``[*B, feature]``: a TorchRL ``ConvNet`` (stride-2
-    convolutions, ReLU) and a linear layer."""
+    convolutions, ReLU) and a linear layer; with ``coords``, two channels holding each pixel's row
+    and column in [-1, 1] are appended to the image (CoordConv), so positions are easy to read out."""
 
     def __init__(self, image_size: int, channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3),
-                 feature: int = 256):
+                 feature: int = 256, coords: bool = False):
         super().__init__()
-        self.image_size = int(image_size)
-        self.conv = ConvNet(in_features=3, num_cells=list(channels), kernel_sizes=list(kernels),
+        self.image_size, self.coords = int(image_size), bool(coords)
+        self.conv = ConvNet(in_features=5 if self.coords else 3, num_cells=list(channels), kernel_sizes=list(kernels),
                             strides=[2] * len(channels), activation_class=nn.ReLU)
+        if self.coords:
+            line = torch.linspace(-1.0, 1.0, self.image_size)
+            self.register_buffer("grid", torch.stack(torch.meshgrid(line, line, indexing="ij")), persistent=False)
         with torch.no_grad():
-            n = self.conv(torch.zeros(1, 3, self.image_size, self.image_size)).shape[-1]
+            n = self.conv(torch.zeros(1, 5 if self.coords else 3, self.image_size, self.image_size)).shape[-1]
         self.out = nn.Sequential(nn.Linear(n, feature), nn.ReLU())
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         lead = pixels.shape[:-3]
         x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2).to(torch.float32) / 255.0
+        if self.coords:
+            x = torch.cat([x, self.grid.expand(x.shape[0], -1, -1, -1)], 1)
         return self.out(self.conv(x)).reshape(*lead, -1)
 
 
 class PixelSkillLibrary(nn.Module):
     """``k`` pixel-based goal-reaching (and avoiding) skills with their values.
 
-    The actor reads ``[encoder(pixels), proprio, goal one-hot, avoid multi-hot]`` and returns the
-    action (``tanh``, deterministic); the critic reads ``[encoder(pixels), proprio]`` and returns
-    the ``k`` reach values at once (the VFS, clamped to [0, 1]). Actor and critic share the image
-    encoder.
+    Direct head (``teacher=None``): the actor reads ``[encoder(pixels), proprio, goal one-hot, avoid
+    multi-hot]`` and returns the action (``tanh``, deterministic); the critic reads
+    ``[encoder(pixels), proprio]`` and returns the ``k`` reach values at once (the VFS, clamped to
+    [0, 1]). Actor and critic share the image encoder.
+
+    Scene head (``teacher`` given): ``scene_head([encoder(pixels), proprio])`` estimates the scene
+    (:meth:`scene`); :meth:`features` completes it with the proprioception into the teacher's
+    features; actions are the teacher's on them (detoured around the avoid set's estimated discs) and
+    the values the teacher's, 1 where the estimated cube lies in the estimated disc.
 
     Args:
         names: the skills (goal colours), in the VFS order.
@@ -67,6 +91,12 @@ class PixelSkillLibrary(nn.Module):
         feature: size of the image features.
         hidden: hidden sizes of the actor and value heads.
         avoid_conditioned: the actor takes an avoid set.
+        coords: CoordConv inputs (:class:`PixelEncoder`).
+        teacher: a state-based reach-avoid :class:`~torchrl_stl.modules.SkillLibrary` with
+            goal-position blocks (or its :meth:`~torchrl_stl.modules.SkillLibrary.config`): the scene
+            head. Its weights are frozen and saved with the library.
+        scene: the scene head's constants: ``zone_radius``, ``on_table_z`` (the values' inside
+            test), ``clearance`` and ``pass_radius`` (the detour).
         meta: free-form metadata (``env_name``, ``env``: the low-level env's config, ...).
     """
 
@@ -75,21 +105,45 @@ class PixelSkillLibrary(nn.Module):
 
     def __init__(self, names: Sequence[str], *, image_size: int = 64, proprio_dim: int = 6, action_dim: int = 2,
                  channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3), feature: int = 256,
-                 hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, meta: Mapping | None = None):
+                 hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, coords: bool = False,
+                 teacher: SkillLibrary | Mapping | None = None, scene: Mapping | None = None,
+                 meta: Mapping | None = None):
         super().__init__()
         self.names = tuple(names)
         self.k, self.image_size = len(self.names), int(image_size)
         self.proprio_dim, self.action_dim = int(proprio_dim), int(action_dim)
         self.channels, self.kernels, self.feature = tuple(channels), tuple(kernels), int(feature)
         self.hidden, self.avoid_conditioned = tuple(hidden), bool(avoid_conditioned)
-        self.meta = dict(meta or {})
-        self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature)
-        extra = self.k * (2 if self.avoid_conditioned else 1)
-        self.actor_head = MLP(in_features=self.feature + self.proprio_dim + extra, out_features=self.action_dim,
-                              num_cells=list(self.hidden), activation_class=nn.ReLU)
-        self.value_head = MLP(in_features=self.feature + self.proprio_dim, out_features=self.k,
-                              num_cells=list(self.hidden), activation_class=nn.ReLU)
+        self.meta, self.coords = dict(meta or {}), bool(coords)
+        self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature, self.coords)
+        self.teacher = None if teacher is None else self._frozen_teacher(teacher)
+        if self.teacher is None:
+            extra = self.k * (2 if self.avoid_conditioned else 1)
+            self.actor_head = MLP(in_features=self.feature + self.proprio_dim + extra, out_features=self.action_dim,
+                                  num_cells=list(self.hidden), activation_class=nn.ReLU)
+            self.value_head = MLP(in_features=self.feature + self.proprio_dim, out_features=self.k,
+                                  num_cells=list(self.hidden), activation_class=nn.ReLU)
+            self.scene_constants = None
+        else:
+            self.scene_constants = {"zone_radius": ZONE_RADIUS, "on_table_z": ON_TABLE_Z, "clearance": 0.0,
+                                    "pass_radius": 0.0, **dict(scene or {})}
+            self.scene_head = MLP(in_features=self.feature + self.proprio_dim, out_features=SCENE_DIM + 2 * self.k,
+                                  num_cells=list(self.hidden), activation_class=nn.ReLU)
         self.manifest: dict = {}
+
+    def _frozen_teacher(self, teacher) -> SkillLibrary:
+        if isinstance(teacher, Mapping):
+            teacher = SkillLibrary.from_config(teacher)
+        if not isinstance(teacher, SkillLibrary) or teacher.goal_select is None:
+            raise ValueError("the scene head needs a state-based SkillLibrary with goal-position blocks (goal_select)")
+        if tuple(teacher.names) != self.names or teacher.action_dim != self.action_dim:
+            raise ValueError(f"teacher skills {teacher.names} (action size {teacher.action_dim}) do not match "
+                             f"{self.names} (action size {self.action_dim})")
+        if self.proprio_dim != 6:
+            raise ValueError("the scene head reads proprio = gripper position (3) and velocity (3)")
+        teacher = copy.deepcopy(teacher)
+        teacher.requires_grad_(False)
+        return teacher
 
     # ----- what the networks read -----------------------------------------------------------------
     @property
@@ -110,8 +164,64 @@ class PixelSkillLibrary(nn.Module):
     def forward_all(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None):
         """``(action before tanh [*B, action_dim], values before clamping [*B, k])`` with one
         encoder pass (training)."""
+        out = self.outputs(obs, goal, avoid)
+        return out["action"], out["values"]
+
+    def outputs(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """One encoder pass: ``action`` (before tanh), ``values`` (before clamping) and, with the
+        scene head, ``scene`` (the estimate, :meth:`scene`)."""
         feat, proprio = self._parts(obs)
-        return self._actor(feat, proprio, goal, avoid), self.value_head(torch.cat([feat, proprio], -1))
+        if self.teacher is None:
+            return {"action": self._actor(feat, proprio, goal, avoid),
+                    "values": self.value_head(torch.cat([feat, proprio], -1))}
+        scene = self.scene_head(torch.cat([feat, proprio], -1))
+        return {"scene": scene, **self.from_scene(scene, proprio, goal, avoid)}
+
+    def from_scene(self, scene: torch.Tensor, proprio: torch.Tensor, goal: torch.Tensor,
+                   avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """What the scene head makes of a scene (``[*B, 7 + 2 k]``) and the proprioception
+        (``[*B, 6]``): ``action`` (before tanh: the teacher's, detoured around the avoided discs) and
+        ``values`` (the teacher's reach values, 1 where the cube lies in the disc; unclamped)."""
+        if self.teacher is None:
+            raise ValueError("these pixel skills have no scene head (built without a teacher)")
+        proprio = proprio.to(torch.float32)
+        features = features_of(proprio[..., :3], proprio[..., 3:6], scene)
+        return {"action": self._scene_actor(scene, features, goal, avoid),
+                "values": self._scene_values(scene, features)}
+
+    def scene(self, obs) -> torch.Tensor:
+        """The scene head's estimate ``[*B, 7 + 2 k]`` (cube xyz, sin/cos of 4 x yaw, cube velocity
+        xy, each disc's centre xy; metres, table frame)."""
+        if self.teacher is None:
+            raise ValueError("these pixel skills have no scene head (built without a teacher)")
+        feat, proprio = self._parts(obs)
+        return self.scene_head(torch.cat([feat, proprio], -1))
+
+    def features(self, obs) -> torch.Tensor:
+        """The teacher's features, from the estimated scene and the proprioception: ``[*B, obs_dim]``."""
+        scene = self.scene(obs)
+        proprio = obs["proprio"].to(torch.float32)
+        return features_of(proprio[..., :3], proprio[..., 3:6], scene)
+
+    def _scene_actor(self, scene, features, goal, avoid):
+        lead, goal = features.shape[:-1], goal.to(features.dtype).expand(*features.shape[:-1], self.k)
+        flat, g = features.reshape(-1, features.shape[-1]), goal.reshape(-1, self.k)
+        a = None if avoid is None or not self.avoid_conditioned else avoid.to(features.dtype).expand_as(goal)
+        if a is not None:
+            a = a.reshape(-1, self.k)
+            s = scene.reshape(-1, scene.shape[-1])
+            flat = detour_on(flat, s[:, :2], s[:, SCENE_DIM:].unflatten(-1, (self.k, 2)), g, a,
+                             goal_select=self.teacher.goal_select, clearance=self.scene_constants["clearance"],
+                             pass_radius=self.scene_constants["pass_radius"])
+        loc, _ = self.teacher.actor_net(flat, g, a)
+        return loc.reshape(*lead, -1)
+
+    def _scene_values(self, scene, features):
+        v = self.teacher.values(features, clamp=False)
+        zones = scene[..., SCENE_DIM:].unflatten(-1, (self.k, 2))
+        inside = ((zones - scene[..., None, :2]).norm(dim=-1) < self.scene_constants["zone_radius"]) \
+            & (scene[..., 2:3] < self.scene_constants["on_table_z"])
+        return torch.where(inside, torch.ones_like(v), v)
 
     def _actor(self, feat, proprio, goal, avoid):
         parts = [feat, proprio, goal.to(feat.dtype)]
@@ -133,11 +243,18 @@ class PixelSkillLibrary(nn.Module):
         goal = skill if skill.shape[-1:] == (self.k,) and skill.dtype.is_floating_point else self.one_hot(skill)
         if avoid is not None and not self.avoid_conditioned and bool((avoid > 0.5).any()):
             raise ValueError("these pixel skills are not avoid-conditioned")
+        if self.teacher is not None:
+            return torch.tanh(self.outputs(obs, goal, avoid if self.avoid_conditioned else None)["action"])
         feat, proprio = self._parts(obs)
         return torch.tanh(self._actor(feat, proprio, goal, avoid if self.avoid_conditioned else None))
 
     def values(self, obs, *, clamp: bool = True) -> torch.Tensor:
         """The VFS from pixels: ``[*B, k]`` reach values (clamped to [0, 1])."""
+        if self.teacher is not None:
+            scene = self.scene(obs)
+            proprio = obs["proprio"].to(torch.float32)
+            v = self._scene_values(scene, features_of(proprio[..., :3], proprio[..., 3:6], scene))
+            return v.clamp(0.0, 1.0) if clamp else v
         feat, proprio = self._parts(obs)
         v = self.value_head(torch.cat([feat, proprio], -1))
         return v.clamp(0.0, 1.0) if clamp else v
@@ -165,7 +282,9 @@ class PixelSkillLibrary(nn.Module):
     def config(self) -> dict[str, Any]:
         return {"names": list(self.names), "image_size": self.image_size, "proprio_dim": self.proprio_dim,
                 "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
-                "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned}
+                "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned,
+                "coords": self.coords, "teacher": None if self.teacher is None else self.teacher.config(),
+                "scene": self.scene_constants}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (``kind``, the architecture, ``observation":

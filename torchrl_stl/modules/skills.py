@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -414,6 +414,17 @@ class SkillLibrary(nn.Module):
                 "avoid_conditioned": self.avoid_conditioned, "avoid_aggregate": self.avoid_aggregate,
                 "inside_threshold": self.inside_threshold}
 
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], *, meta: dict | None = None) -> "SkillLibrary":
+        """A fresh library of the architecture :meth:`config` describes (``KeyError``, ``TypeError``
+        or ``ValueError`` on a bad one)."""
+        return cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
+                   activation=cfg["activation"], goal_select=cfg.get("goal_select"),
+                   obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
+                   avoid_conditioned=cfg.get("avoid_conditioned", False),
+                   avoid_aggregate=cfg.get("avoid_aggregate", "max"),
+                   inside_threshold=cfg.get("inside_threshold"), meta=meta)
+
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
         d = Path(directory)
@@ -430,14 +441,8 @@ class SkillLibrary(nn.Module):
             SkillCheckpointError: missing files, or a library incompatible with ``env``.
         """
         ckpt, man, manifest, data = read_library(directory, map_location=map_location)
-        cfg = data["config"]
         try:
-            lib = cls(cfg["names"], cfg["obs_dim"], action_dim=cfg["action_dim"], hidden=cfg["hidden"],
-                      activation=cfg["activation"], goal_select=cfg.get("goal_select"),
-                      obs_features=cfg.get("obs_features"), goal_onehot=cfg.get("goal_onehot", True),
-                      avoid_conditioned=cfg.get("avoid_conditioned", False),
-                      avoid_aggregate=cfg.get("avoid_aggregate", "max"),
-                      inside_threshold=cfg.get("inside_threshold"), meta=manifest.get("meta"))
+            lib = cls.from_config(data["config"], meta=manifest.get("meta"))
             state = {k: v.float() if v.is_floating_point() else v for k, v in data["state_dict"].items()}
             lib.load_state_dict(state)
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:

@@ -16,12 +16,17 @@ goal and the avoid set, learns to match it:
   frames), and all of them feed a TorchRL ``TensorDictReplayBuffer`` over a ``LazyMemmapStorage``
   (``buffer/``, rebuilt from the committed chunks when a run resumes).
 * **Learning**, after each chunk: ``updates_per_chunk`` minibatch steps of
-  ``MSE(student action, teacher action) + value_weight * MSE(student values, value targets)`` on
-  images shifted at random by up to ``shift`` pixels (:func:`random_shift`).
+  ``action_weight * MSE(student action, teacher action) + value_weight * MSE(student values, value
+  targets)`` on images shifted at random by up to ``shift`` pixels (:func:`random_shift`); with
+  ``head="scene"`` (the student estimates the scene and acts through the frozen teacher, see
+  :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`) plus ``scene_weight`` times the
+  squared error of its scene estimate against the simulator's, each quantity in units of
+  :data:`SCENE_SCALE`.
 
 Before learning on a fresh chunk, the student's agreement with the teacher on it is logged
 (``agreement``: the fraction of its frames where the two actions are within 0.25 of each other, in
-L2; ``value_mae``). Every ``eval_every`` chunks the student is evaluated alone
+L2; ``value_mae``; with the scene head ``cube_err_cm`` and ``disc_err_cm``, the median errors of the
+estimated cube and disc centres in the plane). Every ``eval_every`` chunks the student is evaluated alone
 (:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` on fresh placements).
 
 Resumable: ``checkpoint.pt`` (student, optimiser, counters, history, RNG states) is written after
@@ -46,7 +51,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import ParallelEnv
 
-from ..envs.maniskill import ManiSkillZonesEnv, detour_features
+from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, scene_of
 from ..modules.pixel_skills import PixelSkillLibrary
 from ..progress import progress_bar
 from .collect import write_memmap
@@ -61,6 +66,9 @@ log = logging.getLogger(__name__)
 RECIPE = "torchrl_stl.recipes.distill_pixels"
 DATA, BUFFER = "data", "buffer"
 AGREE_RADIUS = 0.25  # actions within this L2 distance of the teacher's count as agreeing
+HEADS = ("direct", "scene")
+# the scene loss's units (scene_of's layout): 2 cm for positions, 0.5 for the yaw's sin/cos, 0.1 m/s
+SCENE_SCALE = (0.02, 0.02, 0.02, 0.5, 0.5, 0.1, 0.1)  # then 0.02 per disc coordinate
 
 
 @dataclass
@@ -81,7 +89,11 @@ class DistillConfig:
     updates_per_chunk: int = 150
     batch: int = 128
     lr: float = 3e-4
+    head: str = "direct"  # "direct": learn actions and values outright; "scene": estimate the scene
+    coords: bool = False  # CoordConv inputs
+    action_weight: float = 1.0
     value_weight: float = 1.0
+    scene_weight: float = 1.0  # head="scene" only
     shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
     channels: tuple = (32, 64, 64)
     kernels: tuple = (5, 3, 3)
@@ -119,6 +131,8 @@ class DistillConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.image_size < 16:
             raise ValueError(f"image_size must be >= 16, got {self.image_size}")
+        if self.head not in HEADS:
+            raise ValueError(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
 
     def beta(self, chunk: int) -> float:
         """Probability that the teacher acts in chunk ``chunk``."""
@@ -208,9 +222,13 @@ def _setup(cfg: DistillConfig):
             "gamma": teacher.meta.get("gamma"), "defaults": teacher.meta.get("defaults", {})}
     if cfg.workspace:
         meta["workspace"] = teacher.meta.get("workspace")
+    scene = {"clearance": ManiSkillZonesEnv.detour_clearance, "pass_radius": ManiSkillZonesEnv.detour_pass}
     student = PixelSkillLibrary(teacher.names, image_size=cfg.image_size, action_dim=teacher.action_dim,
                                 channels=cfg.channels, kernels=cfg.kernels, feature=cfg.feature, hidden=cfg.hidden,
-                                avoid_conditioned=True, meta={k: v for k, v in meta.items() if v is not None})
+                                avoid_conditioned=True, coords=cfg.coords,
+                                teacher=teacher if cfg.head == "scene" else None,
+                                scene=scene if cfg.head == "scene" else None,
+                                meta={k: v for k, v in meta.items() if v is not None})
     return teacher, student
 
 
@@ -237,16 +255,19 @@ def _agreement(student, data: TensorDict) -> dict:
     """The student's agreement with the teacher's labels on ``data`` (frames it has not trained on)."""
     student.eval()
     with torch.no_grad():
-        acts, vals = [], []
-        for part in data.split(256):
-            a, v = student.forward_all(part.select("pixels", "proprio"), part["goal"], part["avoid"])
-            acts.append(torch.tanh(a))
-            vals.append(v.clamp(0, 1))
+        outs = [student.outputs(part.select("pixels", "proprio"), part["goal"], part["avoid"])
+                for part in data.split(256)]
     student.train()
-    a, v = torch.cat(acts), torch.cat(vals)
+    a, v = torch.tanh(torch.cat([o["action"] for o in outs])), torch.cat([o["values"] for o in outs]).clamp(0, 1)
     dist = (a - data["teacher_action"]).norm(dim=-1)
-    return {"agreement": float((dist < AGREE_RADIUS).float().mean()), "action_mse": float(dist.pow(2).mean()),
-            "value_mae": float((v - data["value_target"]).abs().mean())}
+    row = {"agreement": float((dist < AGREE_RADIUS).float().mean()), "action_mse": float(dist.pow(2).mean()),
+           "value_mae": float((v - data["value_target"]).abs().mean())}
+    if "scene" in outs[0]:
+        est, true = torch.cat([o["scene"] for o in outs]), scene_of(data["observation"])
+        row["cube_err_cm"] = 100 * float((est[:, :2] - true[:, :2]).norm(dim=-1).median())
+        discs = (est[:, SCENE_DIM:] - true[:, SCENE_DIM:]).unflatten(-1, (-1, 2)).norm(dim=-1)
+        row["disc_err_cm"] = 100 * float(discs.median())
+    return row
 
 
 def random_shift(pixels: torch.Tensor, shift: int, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -263,12 +284,20 @@ def random_shift(pixels: torch.Tensor, shift: int, generator: torch.Generator | 
     return out.to(torch.uint8).permute(0, 2, 3, 1)
 
 
+def scene_scale(k: int) -> torch.Tensor:
+    """:data:`SCENE_SCALE` for ``k`` discs: ``[7 + 2 k]``."""
+    return torch.tensor(SCENE_SCALE + (0.02,) * (2 * k))
+
+
 def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
     seen = batch.select("pixels", "proprio")
     seen["pixels"] = random_shift(batch["pixels"], cfg.shift)
-    a, v = student.forward_all(seen, batch["goal"], batch["avoid"])
-    loss = (torch.tanh(a) - batch["teacher_action"]).pow(2).sum(-1).mean() \
-        + cfg.value_weight * (v - batch["value_target"]).pow(2).mean()
+    out = student.outputs(seen, batch["goal"], batch["avoid"])
+    loss = cfg.action_weight * (torch.tanh(out["action"]) - batch["teacher_action"]).pow(2).sum(-1).mean() \
+        + cfg.value_weight * (out["values"] - batch["value_target"]).pow(2).mean()
+    if "scene" in out:
+        err = (out["scene"] - scene_of(batch["observation"])) / scene_scale(student.k)
+        loss = loss + cfg.scene_weight * err.pow(2).mean()
     opt.zero_grad()
     loss.backward()
     opt.step()
