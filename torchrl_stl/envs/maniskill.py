@@ -34,6 +34,9 @@ ZONE_COLORS = ("red", "green", "yellow", "blue")
 POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
+# The cube: magenta, a colour of no disc, of neither the wooden table nor the grey and white gripper
+# (a white cube, as before, is a 3-pixel speck that the camera cannot tell from the fingers)
+CUBE_RGBA = (0.85, 0.1, 0.85, 1.0)
 ENV_ID = "PushCubeToZones-v1"
 ZONE_RADIUS = 0.05
 TCP_START_XY = (0.012, 0.038)  # the Panda's rest pose puts the gripper about here, 18 cm up
@@ -71,11 +74,11 @@ def register() -> None:
 
         def _load_scene(self, options: dict):
             super()._load_scene(options)  # table, cube, and PushCube's own target (hidden below)
-            for entity in self.obj._objs:  # PushCube's cube is blue, like a disc: make it white
+            for entity in self.obj._objs:  # PushCube's cube is blue, like a disc: give it its own colour
                 body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
                 for shape in body.render_shapes:
                     for part in getattr(shape, "parts", [shape]):
-                        part.material.set_base_color([0.95, 0.95, 0.95, 1.0])
+                        part.material.set_base_color(list(CUBE_RGBA))
             self.zones = [
                 actors.build_cylinder(self.scene, radius=self.zone_radius, half_length=1e-4,
                                       color=np.array(_RGBA[c]), name=f"zone_{c}", body_type="kinematic",
