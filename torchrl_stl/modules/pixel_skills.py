@@ -34,9 +34,10 @@ from torchrl.modules import MLP, ConvNet
 from ..envs.maniskill import ON_TABLE_Z, SCENE_DIM, ZONE_RADIUS, detour_on, features_of
 from .skills import SkillCheckpointError, SkillLibrary, read_library, write_library
 
-__all__ = ["PixelSkillLibrary", "PIXEL_KIND", "PRIVILEGED_KEYS"]
+__all__ = ["PixelSkillLibrary", "PixelEncoder", "KeypointEncoder", "PIXEL_KIND", "PRIVILEGED_KEYS", "ENCODERS"]
 
 PIXEL_KIND = "torchrl_stl.PixelSkillLibrary"
+ENCODERS = ("conv", "keypoints")
 PRIVILEGED_KEYS = ("observation", "cube_pos", "zone_pos", "tcp_pos", "inside")
 """Keys a pixel skill's networks must never read (the simulator's state and the features)."""
 
@@ -65,6 +66,38 @@ class PixelEncoder(nn.Module):
         if self.coords:
             x = torch.cat([x, self.grid.expand(x.shape[0], -1, -1, -1)], 1)
         return self.out(self.conv(x)).reshape(*lead, -1)
+
+
+class KeypointEncoder(nn.Module):
+    """uint8 images ``[*B, H, W, 3]`` -> ``points`` keypoints ``[*B, points, 3]``: each is the
+    expected image position (x, y in [-1, 1]) of a learned heat map under its spatial softmax, and
+    the map's peak probability (how sure it is). Convolutions of stride 2, 2, 1 (``channels``) and a
+    1 x 1 convolution to the maps; no fully connected layer, so where a thing is in the image stays
+    where it is in the features (the encoder cannot memorise layouts the way a flattening layer can)."""
+
+    def __init__(self, image_size: int, points: int, channels: Sequence[int] = (16, 32, 32)):
+        super().__init__()
+        if len(channels) != 3:
+            raise ValueError(f"a keypoint encoder has 3 convolutions, got channels {tuple(channels)}")
+        self.image_size, self.points = int(image_size), int(points)
+        c1, c2, c3 = (int(c) for c in channels)
+        self.conv = nn.Sequential(nn.Conv2d(3, c1, 5, stride=2, padding=2), nn.ReLU(),
+                                  nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.ReLU(),
+                                  nn.Conv2d(c2, c3, 3, stride=1, padding=1), nn.ReLU(),
+                                  nn.Conv2d(c3, self.points, 1))
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        with torch.no_grad():
+            h, w = self.conv(torch.zeros(1, 3, self.image_size, self.image_size)).shape[-2:]
+        self.register_buffer("xs", torch.linspace(-1.0, 1.0, w).repeat(h), persistent=False)
+        self.register_buffer("ys", torch.linspace(-1.0, 1.0, h).repeat_interleave(w), persistent=False)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        lead = pixels.shape[:-3]
+        x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2).to(torch.float32) / 255.0
+        maps = self.conv(x).flatten(2) / self.log_temperature.exp()           # [N, points, h * w]
+        prob = maps.softmax(-1)
+        out = torch.stack([prob @ self.xs, prob @ self.ys, prob.amax(-1)], -1)  # [N, points, 3]
+        return out.reshape(*lead, self.points, 3)
 
 
 class PixelSkillLibrary(nn.Module):
@@ -107,7 +140,7 @@ class PixelSkillLibrary(nn.Module):
                  channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3), feature: int = 256,
                  hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, coords: bool = False,
                  teacher: SkillLibrary | Mapping | None = None, scene: Mapping | None = None,
-                 meta: Mapping | None = None):
+                 encoder: str = "conv", meta: Mapping | None = None):
         super().__init__()
         self.names = tuple(names)
         self.k, self.image_size = len(self.names), int(image_size)
@@ -115,7 +148,15 @@ class PixelSkillLibrary(nn.Module):
         self.channels, self.kernels, self.feature = tuple(channels), tuple(kernels), int(feature)
         self.hidden, self.avoid_conditioned = tuple(hidden), bool(avoid_conditioned)
         self.meta, self.coords = dict(meta or {}), bool(coords)
-        self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature, self.coords)
+        if encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
+        if encoder == "keypoints" and teacher is None:
+            raise ValueError("the keypoint encoder feeds the scene head: give a teacher")
+        self.encoder_kind = encoder
+        if encoder == "conv":
+            self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature, self.coords)
+        else:  # a keypoint for the cube, then one per disc
+            self.encoder = KeypointEncoder(self.image_size, 1 + self.k, self.channels)
         self.teacher = None if teacher is None else self._frozen_teacher(teacher)
         if self.teacher is None:
             extra = self.k * (2 if self.avoid_conditioned else 1)
@@ -127,8 +168,14 @@ class PixelSkillLibrary(nn.Module):
         else:
             self.scene_constants = {"zone_radius": ZONE_RADIUS, "on_table_z": ON_TABLE_Z, "clearance": 0.0,
                                     "pass_radius": 0.0, **dict(scene or {})}
-            self.scene_head = MLP(in_features=self.feature + self.proprio_dim, out_features=SCENE_DIM + 2 * self.k,
-                                  num_cells=list(self.hidden), activation_class=nn.ReLU)
+            if encoder == "conv":
+                self.scene_head = MLP(in_features=self.feature + self.proprio_dim, out_features=SCENE_DIM + 2 * self.k,
+                                      num_cells=list(self.hidden), activation_class=nn.ReLU)
+            else:  # image position (and which keypoint) -> table position, shared by the keypoints; the rest
+                points = 1 + self.k
+                self.to_table = MLP(in_features=2 + points, out_features=2, num_cells=[64, 64], activation_class=nn.ReLU)
+                self.scene_head = MLP(in_features=3 * points + self.proprio_dim, out_features=SCENE_DIM,
+                                      num_cells=list(self.hidden), activation_class=nn.ReLU)
         self.manifest: dict = {}
 
     def _frozen_teacher(self, teacher) -> SkillLibrary:
@@ -152,6 +199,10 @@ class PixelSkillLibrary(nn.Module):
         return [*self.obs_keys, "goal", *(["avoid"] if self.avoid_conditioned else [])]
 
     def _parts(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        pixels, proprio = self._inputs(obs)
+        return self.encoder(pixels), proprio
+
+    def _inputs(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
         try:
             pixels, proprio = obs["pixels"], obs["proprio"]
         except (KeyError, TypeError, IndexError):
@@ -159,7 +210,20 @@ class PixelSkillLibrary(nn.Module):
         if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
             raise ValueError(f"pixels of shape {tuple(pixels.shape[-3:])}; these skills see "
                              f"{self.image_size} x {self.image_size} RGB images")
-        return self.encoder(pixels), proprio.to(torch.float32)
+        return pixels, proprio.to(torch.float32)
+
+    def _estimate(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(scene estimate, proprio)`` (the scene head)."""
+        pixels, proprio = self._inputs(obs)
+        if self.encoder_kind == "conv":
+            return self.scene_head(torch.cat([self.encoder(pixels), proprio], -1)), proprio
+        points = self.encoder(pixels)                                          # [*B, 1 + k, 3]
+        which = torch.eye(points.shape[-2], device=points.device).expand(*points.shape[:-1], -1)
+        xy = self.to_table(torch.cat([points[..., :2], which], -1))            # [*B, 1 + k, 2]
+        # a correction of the cube's position (where the gripper hides it, the keypoint is lost: the
+        # gripper's position and the keypoints' confidences tell where it is), then its height, yaw, velocity
+        rest = self.scene_head(torch.cat([points.flatten(-2), proprio], -1))
+        return torch.cat([xy[..., 0, :] + rest[..., :2], rest[..., 2:], xy[..., 1:, :].flatten(-2)], -1), proprio
 
     def forward_all(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None):
         """``(action before tanh [*B, action_dim], values before clamping [*B, k])`` with one
@@ -170,11 +234,11 @@ class PixelSkillLibrary(nn.Module):
     def outputs(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One encoder pass: ``action`` (before tanh), ``values`` (before clamping) and, with the
         scene head, ``scene`` (the estimate, :meth:`scene`)."""
-        feat, proprio = self._parts(obs)
         if self.teacher is None:
+            feat, proprio = self._parts(obs)
             return {"action": self._actor(feat, proprio, goal, avoid),
                     "values": self.value_head(torch.cat([feat, proprio], -1))}
-        scene = self.scene_head(torch.cat([feat, proprio], -1))
+        scene, proprio = self._estimate(obs)
         return {"scene": scene, **self.from_scene(scene, proprio, goal, avoid)}
 
     def from_scene(self, scene: torch.Tensor, proprio: torch.Tensor, goal: torch.Tensor,
@@ -194,8 +258,7 @@ class PixelSkillLibrary(nn.Module):
         xy, each disc's centre xy; metres, table frame)."""
         if self.teacher is None:
             raise ValueError("these pixel skills have no scene head (built without a teacher)")
-        feat, proprio = self._parts(obs)
-        return self.scene_head(torch.cat([feat, proprio], -1))
+        return self._estimate(obs)[0]
 
     def features(self, obs) -> torch.Tensor:
         """The teacher's features, from the estimated scene and the proprioception: ``[*B, obs_dim]``."""
@@ -283,7 +346,7 @@ class PixelSkillLibrary(nn.Module):
         return {"names": list(self.names), "image_size": self.image_size, "proprio_dim": self.proprio_dim,
                 "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
                 "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned,
-                "coords": self.coords, "teacher": None if self.teacher is None else self.teacher.config(),
+                "coords": self.coords, "encoder": self.encoder_kind, "teacher": None if self.teacher is None else self.teacher.config(),
                 "scene": self.scene_constants}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:

@@ -52,7 +52,7 @@ from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import ParallelEnv
 
 from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, scene_of
-from ..modules.pixel_skills import PixelSkillLibrary
+from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from .collect import write_memmap
 from .common import config_from_json
@@ -67,8 +67,9 @@ RECIPE = "torchrl_stl.recipes.distill_pixels"
 DATA, BUFFER = "data", "buffer"
 AGREE_RADIUS = 0.25  # actions within this L2 distance of the teacher's count as agreeing
 HEADS = ("direct", "scene")
-# the scene loss's units (scene_of's layout): 2 cm for positions, 0.5 for the yaw's sin/cos, 0.1 m/s
-SCENE_SCALE = (0.02, 0.02, 0.02, 0.5, 0.5, 0.1, 0.1)  # then 0.02 per disc coordinate
+# the scene loss's units (scene_of's layout): 5 mm for the cube in the plane (what the pushes hinge on), 2 cm for
+# its height and the discs, 0.5 for the yaw's sin/cos, 0.1 m/s
+SCENE_SCALE = (0.005, 0.005, 0.02, 0.5, 0.5, 0.1, 0.1)  # then 0.02 per disc coordinate
 
 
 @dataclass
@@ -90,7 +91,8 @@ class DistillConfig:
     batch: int = 128
     lr: float = 3e-4
     head: str = "direct"  # "direct": learn actions and values outright; "scene": estimate the scene
-    coords: bool = False  # CoordConv inputs
+    coords: bool = False  # CoordConv inputs (encoder "conv")
+    encoder: str = "conv"  # "conv": convolutions and a linear layer; "keypoints": spatial-softmax keypoints (head "scene")
     action_weight: float = 1.0
     value_weight: float = 1.0
     scene_weight: float = 1.0  # head="scene" only
@@ -133,6 +135,10 @@ class DistillConfig:
             raise ValueError(f"image_size must be >= 16, got {self.image_size}")
         if self.head not in HEADS:
             raise ValueError(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
+        if self.encoder == "keypoints" and self.head != "scene":
+            raise ValueError("encoder 'keypoints' feeds the scene head: set head to 'scene'")
 
     def beta(self, chunk: int) -> float:
         """Probability that the teacher acts in chunk ``chunk``."""
@@ -225,7 +231,7 @@ def _setup(cfg: DistillConfig):
     scene = {"clearance": ManiSkillZonesEnv.detour_clearance, "pass_radius": ManiSkillZonesEnv.detour_pass}
     student = PixelSkillLibrary(teacher.names, image_size=cfg.image_size, action_dim=teacher.action_dim,
                                 channels=cfg.channels, kernels=cfg.kernels, feature=cfg.feature, hidden=cfg.hidden,
-                                avoid_conditioned=True, coords=cfg.coords,
+                                avoid_conditioned=True, coords=cfg.coords, encoder=cfg.encoder,
                                 teacher=teacher if cfg.head == "scene" else None,
                                 scene=scene if cfg.head == "scene" else None,
                                 meta={k: v for k, v in meta.items() if v is not None})
