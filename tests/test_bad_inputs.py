@@ -120,6 +120,8 @@ CASES = {
     "distill-image-size": (None, ["distill-pixels", "--out", "{d}/run", "--image-size", "8"], "--image-size"),
     "distill-config-bad-beta": (_write("c.json", b'{"beta_decay": 1.5}'),
                                 ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "beta_decay"),
+    "distill-config-keypoints-direct": (_write("c.json", b'{"encoder": "keypoints"}'),
+                                        ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "encoder"),
     "distill-config-unknown-field": (_write("c.json", b'{"chunk": 3}'),
                                      ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "chunk"),
     "distill-teacher-missing": (None, ["distill-pixels", "--out", "{d}/run", "--teacher", "{d}/nothing"],

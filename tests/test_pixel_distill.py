@@ -108,7 +108,8 @@ def test_tiny_scene_distillation_learns_where_things_are(tmp_path):
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _agreement, distill_pixels
     from torchrl_stl.recipes.loading import load_library, load_skills
 
-    distill_pixels(DistillConfig(**dict(TINY, head="scene", coords=True)), tmp_path / "run", progress=False)
+    cfg = dict(TINY, head="scene", encoder="keypoints", channels=(8, 16, 16), lr=3e-3)
+    distill_pixels(DistillConfig(**cfg), tmp_path / "run", progress=False)
     hist = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["state"]["history"]
     lib = load_library(tmp_path / "run" / "skills")
     after = _agreement(lib, TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000")))
@@ -155,3 +156,30 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
         assert res[name]["success_rate"] >= c["success_rate"] - 0.3, (name, res[name], c)
     mean = sum(r["success_rate"] for r in res.values()) / 4
     assert mean >= sum(c["success_rate"] for c in claimed["skills"].values()) / 4 - 0.15, res
+
+
+def test_policy_camera_projection_matches_maniskills_camera():
+    """policy_camera_pixels against the camera matrices ManiSkill reports for the policy camera."""
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv, policy_camera_pixels
+    from torchrl_stl.recipes.distill_pixels import keypoint_targets
+
+    env = ManiSkillZonesEnv(1, goal="random", seed=0, pixels=True, image_size=64, max_episode_steps=0)
+    try:
+        env.reset()
+        params = env.raw.get_sensor_params()["base_camera"]
+        K, E = params["intrinsic_cv"][0].double(), params["extrinsic_cv"][0].double()  # 3x3, 3x4 world -> camera
+    finally:
+        env.close()
+    pts = torch.tensor([[-0.06, 0.0, 0.0], [0.05, -0.1, 0.02], [-0.2, 0.15, 0.001], [0.1, 0.2, 0.05]], dtype=torch.float64)
+    cam = (E[:, :3] @ pts.T + E[:, 3:]).T
+    ref = (K @ cam.T).T
+    ref = ref[:, :2] / ref[:, 2:]
+    assert torch.allclose(policy_camera_pixels(pts, 64), ref, atol=0.6), (policy_camera_pixels(pts, 64), ref)
+    # the heat-map targets peak on the cell of the projected point
+    obs = torch.zeros(1, 24)
+    obs[0, 3:6] = torch.tensor([0.05, -0.1, 0.02])
+    t = keypoint_targets(obs, 64, 4, (16, 16))
+    assert t.shape == (1, 5, 16, 16) and torch.allclose(t.sum((-2, -1)), torch.ones(1, 5))
+    peak = int(t[0, 0].flatten().argmax())
+    u, v = ref[1].tolist()
+    assert abs(peak % 16 - (u - 0.5) / 4) <= 0.5 and abs(peak // 16 - (v - 0.5) / 4) <= 0.5

@@ -240,3 +240,44 @@ def test_scene_head_errors():
         _scene_lib(SkillLibrary(("a", "b", "c", "d"), 24, hidden=(8,), goal_select=(16, 4, 2)))
     with pytest.raises(ValueError, match="no scene head"):
         PixelSkillLibrary(NAMES, image_size=32, channels=(8,), kernels=(3,), feature=8, hidden=(8,)).scene(_frames(2))
+
+
+def test_keypoints_are_the_expected_positions_of_their_maps():
+    """The spatial softmax: a map that is sharp on a blob gives the blob's centre, x along the image's
+    columns and y along its rows, in [-1, 1]; the peak probability says how sharp the map is."""
+    from torchrl_stl.modules.pixel_skills import KeypointEncoder
+
+    enc = KeypointEncoder(32, 2, channels=(4, 4, 4))
+    side = enc.conv(torch.zeros(1, 3, 32, 32)).shape[-1]  # 8: strides 2, 2, 1
+
+    class RedAndFlat(torch.nn.Module):  # map 0: the red channel, pooled to the map size and sharpened; map 1: flat
+        def forward(self, x):
+            red = torch.nn.functional.adaptive_avg_pool2d(x[:, :1], side) * 200.0
+            return torch.cat([red, torch.zeros_like(red)], 1)
+
+    enc.conv = RedAndFlat()
+    img = torch.zeros(1, 32, 32, 3, dtype=torch.uint8)
+    img[0, 20:24, 4:8, 0] = 255  # rows 20-23 (map row 5), columns 4-7 (map column 1)
+    out = enc(img)[0]
+    grid = torch.linspace(-1, 1, side)
+    assert torch.allclose(out[0, :2], torch.stack([grid[1], grid[5]]), atol=1e-3)
+    assert float(out[0, 2]) > 0.99 and abs(float(out[1, 2]) - 1 / side**2) < 1e-6
+    assert torch.allclose(out[1, :2], torch.zeros(2), atol=1e-6)  # a flat map: the centre
+
+
+def test_the_keypoint_scene_head_round_trips(tmp_path):
+    lib = PixelSkillLibrary(
+        NAMES, image_size=32, channels=(4, 8, 8), hidden=(16,), teacher=_teacher(), encoder="keypoints",
+        scene={"clearance": 0.08, "pass_radius": 0.1})
+    td = _frames(4)
+    seen = observation_of(lib, td)
+    assert lib.scene(seen).shape == (4, 15) and lib.config()["encoder"] == "keypoints"
+    lib.save(tmp_path / "kp")
+    back = PixelSkillLibrary.load(tmp_path / "kp")
+    assert back.encoder_kind == "keypoints" and torch.equal(back.scene(seen), lib.scene(seen))
+    with pytest.raises(ValueError, match="give a teacher"):
+        PixelSkillLibrary(NAMES, image_size=32, channels=(4, 8, 8), encoder="keypoints")
+    with pytest.raises(ValueError, match="encoder must be one of"):
+        PixelSkillLibrary(NAMES, image_size=32, encoder="resnet")
+    with pytest.raises(ValueError, match="3 convolutions"):
+        PixelSkillLibrary(NAMES, image_size=32, channels=(4, 8), teacher=_teacher(), encoder="keypoints")

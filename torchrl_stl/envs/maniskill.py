@@ -12,6 +12,7 @@ imported by ``import torchrl_stl``; importing this module needs ManiSkill and a 
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
            "make_maniskill_env", "detour_features", "detour_on", "features_of", "scene_of", "SCENE_DIM",
+           "POLICY_FOV", "policy_camera_pixels",
            "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
@@ -32,6 +34,7 @@ ZONE_COLORS = ("red", "green", "yellow", "blue")
 # visibility over pushes (docs/RESULTS.md, "ManiSkill from pixels"): the arm hides the cube in 8% of the
 # frames from here, against 20% from the earlier view over the far corner.
 POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
+POLICY_FOV = 0.9  # its vertical field of view, radians
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
 # The cube: magenta, a colour of no disc, of neither the wooden table nor the grey and white gripper
@@ -127,7 +130,7 @@ def register() -> None:
             from mani_skill.utils import sapien_utils
 
             pose = sapien_utils.look_at(*POLICY_CAMERA)
-            return [CameraConfig("base_camera", pose=pose, width=64, height=64, fov=0.9, near=0.01, far=10)]
+            return [CameraConfig("base_camera", pose=pose, width=64, height=64, fov=POLICY_FOV, near=0.01, far=10)]
 
         @property
         def _default_human_render_camera_configs(self):
@@ -192,6 +195,22 @@ SCENE_DIM = 7  # the scene (scene_of) before the disc centres: cube xyz, yaw sin
 # gripper gets to x = 0.144 (+x), -0.34 (-x along y ~ 0) and y = +-0.45 (at x ~ 0); the cube's
 # half size is 0.02, so pushing a cube at x back towards the robot needs the gripper at x + 0.03.
 WORKSPACE = (-0.30, 0.12, -0.35, 0.35)
+
+
+def policy_camera_pixels(xyz: torch.Tensor, image_size: int) -> torch.Tensor:
+    """Where points (``[*B, 3]``, table frame) appear in the policy camera's ``image_size`` square
+    image: ``[*B, 2]``, (column, row) in pixels, 0 at the image's left and top edges (a pinhole at
+    :data:`POLICY_CAMERA`, looking at its target with z up, vertical field of view :data:`POLICY_FOV`).
+    Training labels for image-space perception (the keypoints of the pixel skills)."""
+    eye, target = (torch.tensor(v, dtype=xyz.dtype, device=xyz.device) for v in POLICY_CAMERA)
+    forward = (target - eye) / (target - eye).norm()
+    left = torch.linalg.cross(torch.tensor([0.0, 0.0, 1.0], dtype=xyz.dtype, device=xyz.device), forward)
+    left = left / left.norm()
+    up = torch.linalg.cross(forward, left)
+    rel = xyz - eye
+    depth = rel @ forward
+    focal = (image_size / 2) / math.tan(POLICY_FOV / 2)
+    return torch.stack([image_size / 2 - focal * (rel @ left) / depth, image_size / 2 - focal * (rel @ up) / depth], -1)
 
 
 def features_of(tcp: torch.Tensor, tcp_vel: torch.Tensor, scene: torch.Tensor) -> torch.Tensor:

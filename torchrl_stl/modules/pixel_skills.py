@@ -92,12 +92,23 @@ class KeypointEncoder(nn.Module):
         self.register_buffer("ys", torch.linspace(-1.0, 1.0, h).repeat_interleave(w), persistent=False)
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.with_maps(pixels)[0]
+
+    def with_maps(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(keypoints [*B, points, 3], log-probabilities of the maps [*B, points, h, w])``."""
         lead = pixels.shape[:-3]
         x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2).to(torch.float32) / 255.0
-        maps = self.conv(x).flatten(2) / self.log_temperature.exp()           # [N, points, h * w]
-        prob = maps.softmax(-1)
+        maps = self.conv(x)
+        h, w = maps.shape[-2:]
+        logp = (maps.flatten(2) / self.log_temperature.exp()).log_softmax(-1)   # [N, points, h * w]
+        prob = logp.exp()
         out = torch.stack([prob @ self.xs, prob @ self.ys, prob.amax(-1)], -1)  # [N, points, 3]
-        return out.reshape(*lead, self.points, 3)
+        return out.reshape(*lead, self.points, 3), logp.reshape(*lead, self.points, h, w)
+
+    @property
+    def stride(self) -> int:
+        """Image pixels per map cell (map cell ``(i, j)`` is centred on pixel ``(stride i, stride j)``)."""
+        return 4
 
 
 class PixelSkillLibrary(nn.Module):
@@ -212,12 +223,15 @@ class PixelSkillLibrary(nn.Module):
                              f"{self.image_size} x {self.image_size} RGB images")
         return pixels, proprio.to(torch.float32)
 
-    def _estimate(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(scene estimate, proprio)`` (the scene head)."""
+    def _estimate(self, obs, maps: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(scene estimate, proprio)`` (the scene head); the keypoint encoder's log-probability maps
+        go to ``maps["maps"]`` where ``maps`` is given."""
         pixels, proprio = self._inputs(obs)
         if self.encoder_kind == "conv":
             return self.scene_head(torch.cat([self.encoder(pixels), proprio], -1)), proprio
-        points = self.encoder(pixels)                                          # [*B, 1 + k, 3]
+        points, logp = self.encoder.with_maps(pixels)                         # [*B, 1 + k, 3]
+        if maps is not None:
+            maps["maps"] = logp
         which = torch.eye(points.shape[-2], device=points.device).expand(*points.shape[:-1], -1)
         xy = self.to_table(torch.cat([points[..., :2], which], -1))            # [*B, 1 + k, 2]
         # a correction of the cube's position (where the gripper hides it, the keypoint is lost: the
@@ -233,13 +247,15 @@ class PixelSkillLibrary(nn.Module):
 
     def outputs(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One encoder pass: ``action`` (before tanh), ``values`` (before clamping) and, with the
-        scene head, ``scene`` (the estimate, :meth:`scene`)."""
+        scene head, ``scene`` (the estimate, :meth:`scene`); with the keypoint encoder ``maps``, the
+        log-probability heat maps (``[*B, 1 + k, h, w]``: the cube's, then each disc's)."""
         if self.teacher is None:
             feat, proprio = self._parts(obs)
             return {"action": self._actor(feat, proprio, goal, avoid),
                     "values": self.value_head(torch.cat([feat, proprio], -1))}
-        scene, proprio = self._estimate(obs)
-        return {"scene": scene, **self.from_scene(scene, proprio, goal, avoid)}
+        extra: dict = {}
+        scene, proprio = self._estimate(obs, extra)
+        return {"scene": scene, **extra, **self.from_scene(scene, proprio, goal, avoid)}
 
     def from_scene(self, scene: torch.Tensor, proprio: torch.Tensor, goal: torch.Tensor,
                    avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -346,8 +362,8 @@ class PixelSkillLibrary(nn.Module):
         return {"names": list(self.names), "image_size": self.image_size, "proprio_dim": self.proprio_dim,
                 "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
                 "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned,
-                "coords": self.coords, "encoder": self.encoder_kind, "teacher": None if self.teacher is None else self.teacher.config(),
-                "scene": self.scene_constants}
+                "coords": self.coords, "encoder": self.encoder_kind,
+                "teacher": None if self.teacher is None else self.teacher.config(), "scene": self.scene_constants}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (``kind``, the architecture, ``observation":

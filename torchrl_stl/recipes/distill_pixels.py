@@ -21,7 +21,9 @@ goal and the avoid set, learns to match it:
   ``head="scene"`` (the student estimates the scene and acts through the frozen teacher, see
   :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`) plus ``scene_weight`` times the
   squared error of its scene estimate against the simulator's, each quantity in units of
-  :data:`SCENE_SCALE`.
+  :data:`SCENE_SCALE`; with ``encoder="keypoints"`` plus ``keypoint_weight`` times the cross-entropy of
+  each keypoint's heat map against a Gaussian around where its object projects in the camera
+  (:func:`keypoint_targets`), which keeps every map on its own object.
 
 Before learning on a fresh chunk, the student's agreement with the teacher on it is logged
 (``agreement``: the fraction of its frames where the two actions are within 0.25 of each other, in
@@ -51,7 +53,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import ParallelEnv
 
-from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, scene_of
+from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, policy_camera_pixels, scene_of
 from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from .collect import write_memmap
@@ -96,6 +98,7 @@ class DistillConfig:
     action_weight: float = 1.0
     value_weight: float = 1.0
     scene_weight: float = 1.0  # head="scene" only
+    keypoint_weight: float = 0.0  # encoder="keypoints": cross-entropy of each heat map against its object's place
     shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
     channels: tuple = (32, 64, 64)
     kernels: tuple = (5, 3, 3)
@@ -273,6 +276,7 @@ def _agreement(student, data: TensorDict) -> dict:
         row["cube_err_cm"] = 100 * float((est[:, :2] - true[:, :2]).norm(dim=-1).median())
         discs = (est[:, SCENE_DIM:] - true[:, SCENE_DIM:]).unflatten(-1, (-1, 2)).norm(dim=-1)
         row["disc_err_cm"] = 100 * float(discs.median())
+        row["disc_err_max_cm"] = 100 * float(discs.median(0).values.max())  # the worst disc's median
     return row
 
 
@@ -295,6 +299,23 @@ def scene_scale(k: int) -> torch.Tensor:
     return torch.tensor(SCENE_SCALE + (0.02,) * (2 * k))
 
 
+def keypoint_targets(observation: torch.Tensor, image_size: int, stride: int, shape: tuple[int, int],
+                     sigma: float = 1.0) -> torch.Tensor:
+    """Where each keypoint's heat map should put its mass: ``[N, 1 + k, h, w]`` Gaussians (``sigma``
+    cells) around the map cell the cube's centre (then each disc's, on the table) projects to in the
+    policy camera (:func:`~torchrl_stl.envs.maniskill.policy_camera_pixels`; a hidden object too)."""
+    scene = scene_of(observation)
+    discs = scene[:, SCENE_DIM:].unflatten(-1, (-1, 2))
+    discs = torch.cat([discs, torch.full_like(discs[..., :1], 1e-3)], -1)
+    uv = policy_camera_pixels(torch.cat([scene[:, None, :3], discs], 1), image_size)     # [N, 1 + k, 2]
+    h, w = shape
+    cell = ((uv - 0.5) / stride).clamp(-1.0, max(h, w))  # map cell j is centred on pixel stride * j
+    cols, rows = torch.arange(w, dtype=uv.dtype), torch.arange(h, dtype=uv.dtype)
+    d2 = (rows[:, None] - cell[..., 1, None, None]) ** 2 + (cols[None, :] - cell[..., 0, None, None]) ** 2
+    t = torch.exp(-d2 / (2 * sigma**2))
+    return t / t.sum((-2, -1), keepdim=True)
+
+
 def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
     seen = batch.select("pixels", "proprio")
     seen["pixels"] = random_shift(batch["pixels"], cfg.shift)
@@ -304,6 +325,10 @@ def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
     if "scene" in out:
         err = (out["scene"] - scene_of(batch["observation"])) / scene_scale(student.k)
         loss = loss + cfg.scene_weight * err.pow(2).mean()
+    if "maps" in out and cfg.keypoint_weight > 0:
+        target = keypoint_targets(batch["observation"], student.image_size, student.encoder.stride,
+                                  tuple(out["maps"].shape[-2:]))
+        loss = loss - cfg.keypoint_weight * (target * out["maps"]).sum((-2, -1)).mean()
     opt.zero_grad()
     loss.backward()
     opt.step()
