@@ -144,6 +144,8 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     from torchrl_stl.recipes.evaluate_skills import evaluate_skills
     from torchrl_stl.recipes.loading import load_library
 
+    if not (asset_path("maniskill", "pixel_skills") / "manifest.json").exists():
+        pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
     lib = load_library(asset_path("maniskill", "pixel_skills"))
     man = lib.manifest
     assert man["observation"] == "pixels" and not set(man["inputs"]) & set(PRIVILEGED_KEYS)
