@@ -49,6 +49,7 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=1600)
     ap.add_argument("--every", type=int, default=400)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--keypoint-weight", type=float, help="the heat-map loss's weight (default: the config's)")
     ap.add_argument("--json")
     args = ap.parse_args()
     torch.set_num_threads(2)
@@ -61,7 +62,7 @@ def main() -> None:
     folder = Path(args.data)
     train = _chunks(folder, 0, args.train_chunks)
     test = _chunks(folder, args.train_chunks, args.test_chunks)[::4]
-    cfg = load_distill_config("configs/maniskill_pixels.json")
+    cfg = load_distill_config("configs/maniskill_pixels.json", keypoint_weight=args.keypoint_weight)
     teacher = load_skills(env="maniskill")
     torch.manual_seed(0)
     kw = dict(image_size=int(train["pixels"].shape[-2]), action_dim=teacher.action_dim, teacher=teacher,
@@ -93,6 +94,7 @@ def main() -> None:
         print(f"cube pixels [{lo}, {hi}): {int(sel.sum())} frames, median cube error {float(err[sel].median()):.2f} cm")
     if args.json:
         Path(args.json).write_text(json.dumps({"encoder": args.encoder, "data": str(folder), "lr": args.lr,
+                                               "keypoint_weight": cfg.keypoint_weight,
                                                "train_frames": train.shape[0], "test_frames": test.shape[0],
                                                "curve": rows, "cube_error_by_visibility": split}, indent=2) + "\n")
 
