@@ -141,6 +141,9 @@ class PixelSkillLibrary(nn.Module):
             head. Its weights are frozen and saved with the library.
         scene: the scene head's constants: ``zone_radius``, ``on_table_z`` (the values' inside
             test), ``clearance`` and ``pass_radius`` (the detour).
+        encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
+            the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
+            an MLP they share; ``channels`` are its 3 convolutions).
         meta: free-form metadata (``env_name``, ``env``: the low-level env's config, ...).
     """
 
