@@ -8,7 +8,7 @@ MS_STAMP := $(VENV)/.installed-maniskill
 MUT_STAMP := $(VENV)/.installed-mutation
 DIST_STAMP := $(VENV)/.installed-distributed
 
-.PHONY: demo lint test test-slow bench clean setup maniskill mutation distributed
+.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed
 
 setup: $(STAMP)
 
@@ -49,6 +49,10 @@ test: lint $(STAMP) $(MS_STAMP) $(DIST_STAMP)
 
 test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP)
 	$(PYTEST) -m slow
+
+# the CUDA checks (tests/test_devices.py; each is skipped, with the reason, where there is no GPU)
+test-gpu: $(STAMP) $(MS_STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -rs -m gpu tests/test_devices.py
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json

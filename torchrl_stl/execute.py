@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import torch
 
@@ -41,6 +41,12 @@ class EpisodeBatch:
     plan_time_s: list = field(default_factory=list)
     evaluations: int = 0
 
+    def to(self, device) -> "EpisodeBatch":
+        """The same batch with every tensor on ``device`` (itself where they are there already)."""
+        moved = {f.name: getattr(self, f.name).to(device) for f in fields(self)
+                 if isinstance(getattr(self, f.name), torch.Tensor)}
+        return replace(self, **moved)
+
     @property
     def tau(self) -> int:
         return self.inside.shape[1] // self.skills.shape[1]
@@ -72,7 +78,8 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
     n_actions = skill_env.action_spec.shape[-1]
     pos_key = skill_env.position_key_of(skill_env.env)
     zone_pos = td["zone_pos"].clone()
-    heading = td["robot_heading"].clone() if "robot_heading" in td.keys() else torch.zeros(td.batch_size)
+    heading = (td["robot_heading"].clone() if "robot_heading" in td.keys()
+               else torch.zeros(td.batch_size, device=zone_pos.device))
     realised, trail, inside, executed, times = [td["vfs"]], [td[pos_key][:, None]], [], [], []
     planner.reset()
     first = None

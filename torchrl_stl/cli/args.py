@@ -78,6 +78,26 @@ def shield(text: str):
         raise argparse.ArgumentTypeError(f"expected a value threshold in [0, 1] or 'off', got {text!r}") from None
 
 
+def device_name(text: str) -> str:
+    """An argparse type: a device this machine has (:func:`~torchrl_stl.recipes.common.resolve_device`),
+    as its canonical name (``"cpu"``, ``"cuda:0"``, ...)."""
+    from ..recipes.common import resolve_device
+
+    try:
+        return str(resolve_device(text))
+    except UserError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix(f"--device {text}: ")) from None
+
+
+def add_device_argument(p, what: str = "the skills, the dynamics, the planner and the env") -> None:
+    """``--device``: where ``what`` run (default cpu; checked at parse time)."""
+    from ..recipes.common import DEVICE_CHOICES
+
+    p.add_argument("--device", type=device_name, default="cpu", metavar="DEVICE",
+                   help=f"where {what} run: {DEVICE_CHOICES} (auto: CUDA where there is one; default cpu); "
+                        "ManiSkill on CUDA runs its GPU simulator")
+
+
 def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
     """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default ``None``: the env of the
     given ``--skills``, else zones. Given with ``--skills``, it must be the skills' env

@@ -25,7 +25,16 @@ from ..recipes.evaluate import (
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
 from ..stl import STLSyntaxError
-from .args import add_execution_arguments, add_loop_arguments, add_option_arguments, apply_obs, count, note, number
+from .args import (
+    add_device_argument,
+    add_execution_arguments,
+    add_loop_arguments,
+    add_option_arguments,
+    apply_obs,
+    count,
+    note,
+    number,
+)
 
 __all__ = ["PARSERS"]
 
@@ -46,6 +55,7 @@ def add_planning_arguments(p, *, baseline: bool) -> None:
     p.add_argument("--iterations", type=count(1, 1000), default=PlanningOptions.iterations)
     add_execution_arguments(p)
     add_option_arguments(p, DEFAULT_SETTING)
+    add_device_argument(p)
 
 
 # ----- evaluate ---------------------------------------------------------------------------------
@@ -90,7 +100,7 @@ def run_evaluate(args) -> int:
                          eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                          metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
                          on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
-                         trajectories=args.trajectories)
+                         trajectories=args.trajectories, device=args.device)
     torch.set_num_threads(1)
     if cfg.planner == "ltl2action" and args.workers > 1:
         raise UserError("--workers runs the planners' batches; --planner ltl2action runs in one process")
@@ -170,7 +180,7 @@ def run_plan(args) -> int:
                      avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,
                      switch_penalty=args.switch_penalty, sticky=args.sticky,
                      seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
-                     dynamics=args.dynamics, render=args.render, trajectories=args.trajectories)
+                     dynamics=args.dynamics, render=args.render, trajectories=args.trajectories, device=args.device)
     torch.set_num_threads(1)
     try:
         res = plan_and_run(cfg)

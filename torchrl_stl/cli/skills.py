@@ -12,7 +12,7 @@ from ..recipes.evaluate_skills import evaluate_skills
 from ..recipes.loading import load_skills, resolve
 from ..recipes.value_maps import plot_value_maps
 from ..recipes.zones_picture import ZonesPictureConfig, zones_picture
-from .args import add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
+from .args import add_device_argument, add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
 
 __all__ = ["PARSERS"]
 
@@ -33,20 +33,22 @@ def add_evaluate_skills(sub, name: str, help_text: str) -> None:
     e.add_argument("--json", help="write the result as JSON")
     e.add_argument("--update-manifest", action="store_true",
                    help="record the result under 'evaluation' in the skill folder's manifest.json")
+    add_device_argument(e, "the skills and the envs")
     e.set_defaults(func=run_evaluate_skills)
 
 
 def run_evaluate_skills(args) -> int:
     torch.set_num_threads(1)
     apply_obs(args, dynamics=False)
-    lib = load_skills(args.skills, env=args.env, paper=args.paper)
+    lib = load_skills(args.skills, env=args.env, paper=args.paper).to(args.device)
     max_steps = resolve(args.max_steps, lib, "skill_max_steps")
     avoid_prob = args.avoid_prob if args.avoid_prob is not None else (
         0.5 if getattr(lib, "avoid_conditioned", False) else 0.0)
     if not 0.0 <= avoid_prob <= 1.0:
         raise UserError(f"--avoid-prob must be in [0, 1], got {avoid_prob}")
     t0 = time.perf_counter()
-    res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed, avoid_prob=avoid_prob)
+    res = evaluate_skills(lib, episodes=args.episodes, max_steps=max_steps, seed=args.seed, avoid_prob=avoid_prob,
+                          device=args.device)
     res["eval_wall_s"] = time.perf_counter() - t0
     lost = any("lost_rate" in r for r in res["skills"].values())
     print(f"{'skill':>8} {'success':>8} {'95% CI':>15} {'mean steps':>11} {'entered avoid':>14}"

@@ -18,11 +18,13 @@ from ..recipes.train_dynamics import DynamicsTrainConfig, evaluate_dynamics_on_f
 from ..recipes.train_skills import load_config, train_skills
 from ..recipes.train_skills_her import load_her_config, train_skills_her
 from .args import (
+    add_device_argument,
     add_env_argument,
     add_obs_argument,
     apply_obs,
     config_errors,
     count,
+    device_name,
     note,
     number,
     read_json_config,
@@ -53,6 +55,9 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
                    help="ppo: single (default: one process) or ray (TorchRL's RayCollector; the distributed extra)")
     p.add_argument("--workers", type=count(1, 10_000), help="--collector ray: collection workers (default 2)")
     p.add_argument("--ray-address", metavar="ADDR", help="--collector ray: join this Ray cluster (default: local)")
+    p.add_argument("--device", type=device_name, metavar="DEVICE",
+                   help="ppo: where the env, the networks and the updates run: cpu | cuda | cuda:N | auto "
+                        "(default: the config's, else cpu)")
     p.set_defaults(func=run_train_skills)
 
 
@@ -65,9 +70,9 @@ def run_train_skills(args) -> int:
             cfg, run = load_her_config(args.config, **common), train_skills_her
         else:
             cfg, run = load_config(args.config, num_envs=args.num_envs, collector=args.collector, workers=args.workers,
-                                   ray_address=args.ray_address, **common), train_skills
-    if algo == "her" and (args.collector or args.workers or args.ray_address):
-        raise UserError("--collector / --workers / --ray-address apply to --algo ppo")
+                                   ray_address=args.ray_address, device=args.device, **common), train_skills
+    if algo == "her" and (args.collector or args.workers or args.ray_address or args.device):
+        raise UserError("--collector / --workers / --ray-address / --device apply to --algo ppo")
     if getattr(cfg, "collector", "single") == "ray":
         require_ray()  # before any work: which extra to install
     torch.set_num_threads(cfg.threads)
@@ -105,6 +110,7 @@ def add_collect(sub, name: str, help_text: str) -> None:
     p.add_argument("--workers", type=count(1, 10_000), default=1,
                    help="run the batches on N Ray workers (the distributed extra); the same dataset as 1")
     p.add_argument("--ray-address", metavar="ADDR", help="with --workers: join the Ray cluster at ADDR")
+    add_device_argument(p, "the skills and the env")
     p.set_defaults(func=run_collect)
 
 
@@ -122,7 +128,7 @@ def run_collect(args) -> int:
         fields = {f: v if v is not None else recorded.get(f, getattr(CollectConfig, f)) for f, v in given.items()}
         if prog and args.num_envs is None:
             fields["num_envs"] = recorded["num_envs"]
-        cfg = CollectConfig(**fields)
+        cfg = CollectConfig(**fields, device=args.device)
         torch.set_num_threads(cfg.threads)
         meta = collect(cfg, args.out, resume=args.resume, note=note, workers=args.workers,
                        ray_address=args.ray_address)
@@ -156,6 +162,7 @@ def add_train_dynamics(sub, name: str, help_text: str) -> None:
     t.add_argument("--ensemble", type=count(1, 1000))
     t.add_argument("--max-epochs", type=count(1))
     t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
+    add_device_argument(t, "the network and the data")
     t.set_defaults(func=run_train_dynamics)
 
 
@@ -164,6 +171,8 @@ def _dynamics_config(args) -> DynamicsTrainConfig:
     if args.hidden:
         data["hidden"] = args.hidden
     data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed") if getattr(args, key) is not None})
+    if args.device != "cpu" or "device" not in data:
+        data["device"] = args.device
     if "hidden" in data:
         data["hidden"] = tuple(data["hidden"])
     known = {f.name for f in dataclasses.fields(DynamicsTrainConfig)}

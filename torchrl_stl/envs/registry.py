@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
+import torch
+
 from .zones import ZoneEnv
 
 __all__ = ["EnvSpec", "ENV_SPECS", "ENV_NAMES", "ENV_DEFAULTS", "env_spec", "spec_of", "env_defaults",
@@ -20,9 +22,11 @@ def _make_zones(batch: int, *, goal, max_steps: int | None, seed: int, **kwargs)
     return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, **kwargs)
 
 
-def _make_maniskill(batch: int, *, goal, max_steps: int | None, seed: int, **kwargs):
+def _make_maniskill(batch: int, *, goal, max_steps: int | None, seed: int, device=None, **kwargs):
     from .maniskill import ManiSkillZonesEnv  # optional: needs the maniskill extra
 
+    if device is not None and torch.device(device).type == "cuda":
+        kwargs.setdefault("sim_backend", "physx_cuda")  # the GPU simulator (and renderer): its tensors on CUDA
     if max_steps is not None:
         kwargs.setdefault("max_episode_steps", max_steps)
     return ManiSkillZonesEnv(batch, goal=goal, seed=seed, **kwargs)

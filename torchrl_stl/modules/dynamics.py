@@ -191,7 +191,7 @@ class VFSDynamics(TensorDictModule):
         """Writes ``dynamics.pt`` (optionally cast to ``dtype``, e.g. bfloat16) and ``manifest.json``."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
+        state = {k: (v.to("cpu", dtype) if dtype is not None and v.is_floating_point() else v.cpu())
                  for k, v in self.net.state_dict().items()}
         torch.save({"config": self.config(), "state_dict": state}, d / "dynamics.pt")
         man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit()}

@@ -429,7 +429,7 @@ class SkillLibrary(nn.Module):
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
+        state = {k: (v.to("cpu", dtype) if dtype is not None and v.is_floating_point() else v.cpu())
                  for k, v in self.state_dict().items()}
         return write_library(d, "torchrl_stl.SkillLibrary", self, state, manifest)
 

@@ -52,6 +52,7 @@ from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from ..envs.registry import spec_of
 from ..modules.options import OptionSet
 from ..progress import progress_bar
+from .common import resolve_device
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
 from .runlock import RunLock
 
@@ -82,6 +83,9 @@ class CollectConfig:
         threads: torch threads.
         env: whose shipped skills to use when ``skills`` is not given (``None``: zones); with
             ``skills``, the env they must have been trained for (``None``: theirs).
+        device: where the skills and the env run (``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"``;
+            ManiSkill on CUDA: its GPU simulator); the dataset is written on the CPU either way, and a
+            resume may use another device.
     """
 
     transitions: int = 40_000
@@ -93,6 +97,7 @@ class CollectConfig:
     threads: int = 1
     on_reach: str | None = None
     env: str | None = None
+    device: str = "cpu"
 
 
 # ----- small file helpers -----------------------------------------------------------------------
@@ -329,7 +334,8 @@ def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, 
     """The batch's high-level env: a new one seeded ``seed``, or (one simulator, e.g. ManiSkill's
     CPU backend) the same one re-seeded."""
     if env is None or not one_simulator:
-        return make_skill_env(skills, B, seed=seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options)
+        return make_skill_env(skills, B, seed=seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options,
+                              device=cfg.device)
     env.set_seed(seed)
     return env
 
@@ -398,8 +404,8 @@ def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> Tens
             sk.append(s)
             if bar is not None:
                 bar.update(B)
-    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
-                       "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B])
+    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1).to(zone_pos.device),
+                       "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B]).to("cpu")
 
 
 def _commit_batch(out: Path, prog: dict, b: int, eps: TensorDict) -> None:
@@ -501,10 +507,12 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
         raise ValueError(f"--out {out}: not a folder")
     existed = out.is_dir() and any(out.iterdir())
     with RunLock(out, command="collect", note=note):
-        skills = load_skills(cfg.skills, env=cfg.env)
+        device = resolve_device(cfg.device)
+        skills = load_skills(cfg.skills, env=cfg.env).to(device)
         spec = spec_of(skills)
         cfg = dataclasses.replace(resolve_defaults(cfg, skills, ("tau", "on_reach")),
-                                  num_envs=1 if spec.one_simulator else cfg.num_envs)
+                                  num_envs=1 if spec.one_simulator and device.type == "cpu" else cfg.num_envs,
+                                  device=str(device))  # ManiSkill's CPU backend: one env; its GPU one: N
         options = default_options(skills)
         meta = json.loads((out / "meta.json").read_text()) if (out / "meta.json").exists() else {"calls": []}
         prog = _open_call(out, cfg, meta, skills, options, resume=resume, existed=existed, note=note)

@@ -23,6 +23,7 @@ from torchrl.modules.planners import MPCPlannerBase
 
 from ..envs import VFSWorldModelEnv
 from ..envs.registry import spec_of
+from ..errors import OptionError
 from ..execute import run_episodes
 from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
@@ -33,7 +34,7 @@ from ..progress import progress_bar
 from ..results import EpisodeRecord, EvaluationResult
 from ..stl import parse
 from ..tasks import ROLES, RoleSTLObjective, make_task
-from .common import check_output_path
+from .common import check_output_path, resolve_device
 from .evaluate_skills import wilson_interval
 from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
 
@@ -71,6 +72,7 @@ class PlanningOptions:
     skills: str | None = None
     dynamics: str | None = None
     trajectories: str | None = None
+    device: str = "cpu"
 
 
 @dataclass
@@ -121,6 +123,9 @@ class EvaluateConfig(PlanningOptions):
         skills, dynamics: asset folders (default: the shipped ones).
         trajectories: write the physical traces here (``torch.save``, keys :data:`TRAJECTORY_KEYS`);
             the folder must exist (checked before the run).
+        device: where the skills, the dynamics, the planner and the env run (``"cpu"``, ``"cuda"``,
+            ``"cuda:N"`` or ``"auto"``: :func:`~torchrl_stl.recipes.common.resolve_device`); ManiSkill
+            on CUDA runs its GPU simulator (``physx_cuda``). Results are the same JSON wherever they run.
     """
 
     task: str = "phi1"
@@ -273,7 +278,9 @@ def resolve_planner(cfg, planner=None):
     Returns:
         ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
     """
-    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype))  # "auto": the faster one here, recorded
+    device = resolve_device(cfg.device)
+    # "auto": the faster one on this device, recorded
+    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype, device.type), device=str(device))
     if planner is None or isinstance(planner, str):
         cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
         if cfg.planner != "vfs" or not isinstance(cfg, EvaluateConfig):
@@ -407,7 +414,7 @@ class _Evaluation:
         senv = self.env_for(B, b0, skill_env)
         stl = RoleSTLObjective(self.template.formula, assign)
         ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=self.cfg.horizon,
-                          closed_loop=self.cfg.closed_loop)
+                          closed_loop=self.cfg.closed_loop).to("cpu")  # scored and recorded on the CPU
         records, roles = _score_batch(self, ep, assign, stl)
         return {"records": records, "robot_pos": ep.robot_pos, "zone_pos": ep.zone_pos, "roles": roles,
                 "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
@@ -423,7 +430,8 @@ class _Evaluation:
         cfg = self.cfg
         if skill_env is not None:
             return skill_env
-        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield, detour=cfg.detour)
+        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield, detour=cfg.detour,
+                  device=cfg.device)
         if not spec_of(self.skills).one_simulator:
             return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
         if self.shared_env is None:
@@ -439,7 +447,8 @@ class _Evaluation:
         if self.ready is not None:
             self.ready.set_objective(objective, choices=choices)
             return self.ready
-        return make_planner(self.factory, VFSWorldModelEnv(self.dynamics), objective, candidates=cfg.candidates,
+        return make_planner(self.factory, VFSWorldModelEnv(self.dynamics, device=cfg.device), objective,
+                            candidates=cfg.candidates,
                             horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0,
                             dtype=torch_dtype(cfg.dtype),
                             switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
@@ -458,8 +467,12 @@ def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Eval
             raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
+    skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
     cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "batch", "on_reach", "eps_reach",
                                          "eps_avoid"))
+    if spec_of(skills).one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
+        raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
+                          f"the one {spec_of(skills).name} simulator, built for --batch envs")
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
     return _Evaluation(cfg, skills, dynamics, options, template, factory, ready, baseline)
 

@@ -191,14 +191,16 @@ def default_options(skills):
 
 
 def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_reach: str | None = None,
-                   max_steps: int | None = None, options=None, shield: float | None = None, detour: bool = True):
+                   max_steps: int | None = None, options=None, shield: float | None = None, detour: bool = True,
+                   device="cpu"):
     """The high-level env over the skills: ``TransformedEnv(SkillEnv(low, skills), VFSTransform(skills))``
     on the low-level env the skills were trained for (``skills.meta["env_name"]``, with its config),
     with no goal and no time limit, recording the tracked position and the zone flags.
 
     ``tau`` and ``on_reach`` default to the skills' (:func:`resolve`); ``options`` (default: one per
-    skill), ``shield`` and ``detour`` are passed to :class:`~torchrl_stl.envs.SkillEnv`."""
-    low = spec_of(skills).make_low(batch, seed=seed, **skills.meta.get("env", {}))
+    skill), ``shield`` and ``detour`` are passed to :class:`~torchrl_stl.envs.SkillEnv`; the low-level
+    env runs on ``device`` (ManiSkill on CUDA: its GPU simulator), where the skills must be too."""
+    low = spec_of(skills).make_low(batch, seed=seed, device=device, **skills.meta.get("env", {}))
     senv = SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
                     max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
                     options=options, shield=shield, detour=detour)

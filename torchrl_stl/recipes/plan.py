@@ -72,6 +72,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
             raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
     cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
+    skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
     avoid_mode = cfg.avoid
     cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "on_reach"))
     phi = parse(cfg.formula, signals=skills.names)
@@ -81,15 +82,16 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         ready.set_objective(objective, choices=choices)
         episode_planner = ready
     else:
-        episode_planner = make_planner(factory, VFSWorldModelEnv(dynamics), objective, candidates=cfg.candidates,
+        episode_planner = make_planner(factory, VFSWorldModelEnv(dynamics, device=cfg.device), objective,
+                                       candidates=cfg.candidates,
                                        horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed,
                                        dtype=torch_dtype(cfg.dtype),
                                        switch_penalty=cfg.switch_penalty, sticky=cfg.sticky, choices=choices,
                                        batch=1)
     senv = skill_env if skill_env is not None else make_skill_env(
         skills, 1, seed=cfg.seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options, shield=cfg.shield,
-        detour=cfg.detour)
-    ep = run_episodes(senv, episode_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop)
+        detour=cfg.detour, device=cfg.device)
+    ep = run_episodes(senv, episode_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")
     rendered = None
     if cfg.render and hasattr(senv.env, "render_rgb"):
         rendered = str(senv.env.render_rgb(cfg.render))

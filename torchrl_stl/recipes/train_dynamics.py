@@ -28,6 +28,7 @@ from ..modules.dynamics import VFSDynamics
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from .collect import CollectConfig, collect, load_dataset
+from .common import resolve_device
 from .loading import load_dynamics, load_skills
 from .runlock import RunLock
 
@@ -56,6 +57,9 @@ class DynamicsTrainConfig:
         checkpoint_every: epochs between writes of ``checkpoint.pt`` (and always at the end).
         stop_after_epochs: pause once this many epochs are done (checkpoint written, no model
             saved; ``--resume`` continues), e.g. to train in time slices; ``None``: never.
+        device: where the network and the data sit while training (``"cpu"``, ``"cuda"``,
+            ``"cuda:N"``, ``"auto"``); the initial weights and the minibatch order are drawn on the
+            CPU, so only the arithmetic differs between devices; the model is saved on the CPU.
     """
 
     hidden: tuple = (1024, 1024)
@@ -71,6 +75,7 @@ class DynamicsTrainConfig:
     save_dtype: str = "float32"
     checkpoint_every: int = 1
     stop_after_epochs: int | None = None
+    device: str = "cpu"
 
 
 CHECKPOINT = "checkpoint.pt"
@@ -182,7 +187,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
     if cfg.save_dtype not in ("float32", "bfloat16"):
         raise ValueError(f"save_dtype must be float32 or bfloat16, got {cfg.save_dtype!r}")
-    cfg = dataclasses.replace(cfg, hidden=tuple(cfg.hidden))
+    cfg = dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: not a folder")
@@ -231,6 +236,11 @@ class _Training:
         if options is not None and not options.has_avoid:
             options = None  # the paper's skills: the model reads the skill one-hot itself
         self.model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
+        self.device = dev = resolve_device(cfg.device)
+        if dev.type != "cpu":
+            self.model.to(dev)
+            self.x_tr, self.y_tr, self.a_tr = self.x_tr.to(dev), self.y_tr.to(dev), self.a_tr.to(dev)
+            self.x_va, self.y_va, self.a_va = self.x_va.to(dev), self.y_va.to(dev), self.a_va.to(dev)
         self.net = self.model.net
         self.opt = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, factor=0.5,
@@ -277,7 +287,7 @@ class _Training:
         cfg, net, E, state = self.cfg, self.net, self.cfg.ensemble, self.state
         x_tr, a_tr, y_tr = self.x_tr, self.a_tr, self.y_tr
         net.train()
-        perm = torch.randperm(x_tr.shape[0], generator=self.g)
+        perm = torch.randperm(x_tr.shape[0], generator=self.g).to(x_tr.device)  # drawn on the CPU
         tot = 0.0
         for i in range(0, x_tr.shape[0], cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
@@ -307,6 +317,8 @@ class _Training:
         if state["best_state"] is None:
             raise ValueError(f"the held-out MSE was never finite in {state['epoch']} epochs (NaN or inf in {data}?)")
         self.net.load_state_dict(state["best_state"])
+        self.model.to("cpu")  # saved (and shipped) on the CPU
+        self.x_va, self.y_va = self.x_va.cpu(), self.y_va.cpu()
         metrics = {"val_one_step_mse": state["best"], "val_persistence_mse": float(((self.x_va - self.y_va) ** 2).mean()),
                    "best_epoch": state["best_epoch"], "epochs_run": len(state["history"]),
                    "train_transitions": int(self.x_tr.shape[0]), "val_transitions": int(self.x_va.shape[0]),

@@ -25,7 +25,7 @@ from torchrl.objectives.value import GAE
 from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
 from ..progress import progress_bar
-from .common import config_from_json
+from .common import config_from_json, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
@@ -83,6 +83,9 @@ class SkillTrainConfig:
         ray_address: a Ray cluster to join (``None``: a local instance of ``workers`` CPUs).
         env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
         env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
+        device: where the env, the networks and the PPO updates run (``"cpu"``, ``"cuda"``,
+            ``"cuda:N"``, ``"auto"``; the single collector only). The initial weights are drawn on the
+            CPU; a run may resume on another device (its last bits then differ).
     """
 
     num_envs: int = 1024
@@ -119,6 +122,7 @@ class SkillTrainConfig:
     ray_address: str | None = None
     env_name: str = "zones"
     env: dict = field(default_factory=dict)
+    device: str = "cpu"
 
 
     def __post_init__(self):
@@ -130,6 +134,9 @@ class SkillTrainConfig:
             if self.num_envs % self.workers:
                 raise ValueError(f"num_envs = {self.num_envs} must be a multiple of workers = {self.workers} "
                                  f"(each worker runs num_envs / workers envs)")
+            if str(self.device) != "cpu":
+                raise ValueError(f"device {self.device!r}: the ray collector's workers run on the CPU; use "
+                                 f"collector 'single' on a GPU")
 
 
 def load_config(path: str | None, **overrides) -> SkillTrainConfig:
@@ -176,12 +183,14 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 
 def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
+    device = resolve_device(cfg.device)
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
     env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
-                        **cfg.env, **avoid)
+                        device=device, **cfg.env, **avoid)
     lib = make_library(cfg, env)
     if cfg.init_from and ck is None:
         lib.init_from(load_skills(cfg.init_from))
+    lib.to(device)  # drawn (and warm-started) on the CPU, then moved: the same start on every device
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
     frames_per_batch = cfg.num_envs * cfg.rollout
