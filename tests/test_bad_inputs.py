@@ -183,6 +183,9 @@ CASES = {
                                         "CUDA device"),
     "train-skills-device-her": (None, ["train-skills", "--env", "maniskill", "--out", "{d}/run", "--device", "cpu"],
                                 "apply to --algo ppo"),
+    "distill-device-missing-gpu": (None, ["distill-pixels", "--out", "{d}/run", "--device", "cuda:99"], "CUDA device"),
+    "distill-config-device": (_write("c.json", b'{"device": "cuda:99"}'),
+                              ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "CUDA device"),
     "evaluate-skills-device-missing-gpu": (None, ["evaluate-skills", "--device", "cuda:99"], "CUDA device"),
     # ----- usage -----
     "unknown-command": (None, ["bogus"], "invalid choice"),

@@ -185,3 +185,18 @@ def test_maniskill_gpu_simulator_runs_a_batch_of_pixel_envs():
         assert out["pixels"].device.type == "cuda" and out["cube_pos"].shape == (4, 3)
     finally:
         env.close()
+
+
+@pytest.mark.gpu
+@needs_cuda
+def test_tiny_pixel_distillation_on_the_gpu_simulator(tmp_path):
+    pytest.importorskip("mani_skill", reason="the maniskill extra is not installed")
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
+
+    cfg = DistillConfig(workers=8, chunk_steps=10, chunks=2, teacher_chunks=2, updates_per_chunk=10, batch=32,
+                        eval_every=0, eval_episodes=2, eval_max_steps=3, max_steps=40, channels=(8, 16),
+                        kernels=(5, 3), feature=32, hidden=(64,), image_size=32, logger="", device="cuda")
+    final = distill_pixels(cfg, tmp_path / "run", progress=False)
+    assert final["frames"] == 2 * 8 * 10 and (tmp_path / "run" / "skills" / "manifest.json").exists()
+    state = torch.load(tmp_path / "run" / "skills" / "skills.pt", weights_only=False)["state_dict"]
+    assert state and all(t.device.type == "cpu" for t in state.values())

@@ -251,9 +251,13 @@ def add_distill_pixels(sub, name: str, help_text: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--teacher", help="state-based reach-avoid skills (default: the shipped ManiSkill ones)")
     p.add_argument("--chunks", type=count(1), help="chunks of workers x chunk_steps frames")
-    p.add_argument("--workers", type=count(1, 64), help="rendering processes (default 2)")
+    p.add_argument("--workers", type=count(1, 4096),
+                   help="rendering processes (default 2); with --device cuda the envs of the one GPU simulator")
     p.add_argument("--image-size", type=count(16, 512), help="camera image side, pixels (default 64)")
     p.add_argument("--seed", type=int)
+    p.add_argument("--device", type=device_name, metavar="DEVICE",
+                   help="where the student, the teacher and the simulator run: cpu (default: the config's, else "
+                        "cpu; ParallelEnv rendering workers) or cuda (ManiSkill's GPU simulator and renderer)")
     p.set_defaults(func=run_distill_pixels)
 
 
@@ -262,7 +266,7 @@ def run_distill_pixels(args) -> int:
 
     with config_errors(args.config):
         cfg = load_distill_config(args.config, teacher=args.teacher, chunks=args.chunks, workers=args.workers,
-                                  image_size=args.image_size, seed=args.seed)
+                                  image_size=args.image_size, seed=args.seed, device=args.device)
     torch.set_num_threads(cfg.threads)
     try:
         final = distill_pixels(cfg, args.out, resume=args.resume, note=note)

@@ -45,7 +45,9 @@ def git_commit() -> str | None:
 
 def write_library(directory: Path, kind: str, lib, state: dict, manifest: dict | None, **fields) -> Path:
     """Writes a skill library's ``skills.pt`` (``config`` and ``state``) and ``manifest.json``
-    (``kind``, ``k``, the config, ``fields``, ``meta``, the git commit, then ``manifest``)."""
+    (``kind``, ``k``, the config, ``fields``, ``meta``, the git commit, then ``manifest``); the
+    weights are saved on the CPU, wherever the library runs."""
+    state = {key: v.cpu() for key, v in state.items()}
     torch.save({"config": lib.config(), "state_dict": state}, directory / "skills.pt")
     man = {"kind": kind, "k": lib.k, **lib.config(), **fields, "meta": lib.meta, "git_commit": git_commit()}
     man.update(manifest or {})
@@ -429,7 +431,7 @@ class SkillLibrary(nn.Module):
         """Writes ``skills.pt`` and ``manifest.json`` (architecture, ``meta``, and ``manifest``)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        state = {k: (v.to("cpu", dtype) if dtype is not None and v.is_floating_point() else v.cpu())
+        state = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v)
                  for k, v in self.state_dict().items()}
         return write_library(d, "torchrl_stl.SkillLibrary", self, state, manifest)
 

@@ -39,6 +39,7 @@ would.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import shutil
@@ -57,7 +58,7 @@ from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, poli
 from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from .collect import write_memmap
-from .common import config_from_json
+from .common import config_from_json, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
@@ -80,7 +81,7 @@ class DistillConfig:
 
     teacher: str | None = None  # skills folder (default: the shipped ManiSkill reach-avoid skills)
     image_size: int = 64
-    workers: int = 2  # rendering processes (ParallelEnv)
+    workers: int = 2  # rendering processes (ParallelEnv); on CUDA the envs of the one GPU simulator
     chunk_steps: int = 250  # steps per worker and chunk
     chunks: int = 120  # total_frames = chunks * workers * chunk_steps
     teacher_chunks: int = 8  # chunks where the teacher acts alone (beta = 1)
@@ -112,6 +113,7 @@ class DistillConfig:
     early_stop_success: float | None = None
     logger: str = "csv"
     env_name: str = "maniskill"
+    device: str = "cpu"  # "cuda": the student and teacher there, and ManiSkill's GPU simulator and renderer
 
     @property
     def env(self) -> dict:
@@ -160,10 +162,11 @@ def load_distill_config(path: str | None, **overrides) -> DistillConfig:
     return cfg
 
 
-def _worker_env(seed: int, *, image_size: int, max_steps: int, avoid_prob: float, workspace: bool):
-    return ManiSkillZonesEnv(1, goal="random", avoid="random" if avoid_prob > 0 else None, avoid_prob=avoid_prob,
-                             pixels=True, image_size=image_size, relay=True, workspace=True if workspace else None,
-                             max_episode_steps=max_steps, seed=seed)
+def _worker_env(seed: int, *, image_size: int, max_steps: int, avoid_prob: float, workspace: bool, num_envs: int = 1,
+                **kwargs):
+    return ManiSkillZonesEnv(num_envs, goal="random", avoid="random" if avoid_prob > 0 else None,
+                             avoid_prob=avoid_prob, pixels=True, image_size=image_size, relay=True,
+                             workspace=True if workspace else None, max_episode_steps=max_steps, seed=seed, **kwargs)
 
 
 class DAggerPolicy(TensorDictModuleBase):
@@ -199,7 +202,7 @@ class DAggerPolicy(TensorDictModuleBase):
             td.set("avoid", avoid)
         teacher = self.teacher.act(self.detour(td, goal, avoid), goal, avoid)
         values = torch.where(td["inside"], torch.ones_like(goal), self.teacher.values(td["observation"]))
-        use_teacher = torch.rand(goal.shape[0], generator=self.gen) < self.beta
+        use_teacher = (torch.rand(goal.shape[0], generator=self.gen) < self.beta).to(goal.device)
         if bool(use_teacher.all()):
             action = teacher
         else:
@@ -222,6 +225,7 @@ def distill_pixels(cfg: DistillConfig, out: str | Path, *, resume: bool = False,
         SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
     """
     cfg.validate()
+    cfg = dataclasses.replace(cfg, device=str(resolve_device(cfg.device)))
     with run_folder(out, cfg, recipe=RECIPE, command="distill-pixels", resume=resume, note=note) as ck:
         return _distill(cfg, Path(out), ck, progress=progress)
 
@@ -244,9 +248,12 @@ def _setup(cfg: DistillConfig):
     return teacher, student
 
 
-def _make_envs(cfg: DistillConfig) -> ParallelEnv:
+def _make_envs(cfg: DistillConfig):
+    """``workers`` rendering processes (a ``ParallelEnv``) or, on CUDA, one GPU simulator of ``workers`` envs."""
     make = functools.partial(_worker_env, image_size=cfg.image_size, max_steps=cfg.max_steps,
                              avoid_prob=cfg.avoid_prob, workspace=cfg.workspace)
+    if torch.device(cfg.device).type == "cuda":
+        return make(cfg.seed, num_envs=cfg.workers, sim_backend="physx_cuda")
     return ParallelEnv(cfg.workers, [functools.partial(make, cfg.seed + i) for i in range(cfg.workers)],
                        serial_for_single=True)
 
@@ -260,14 +267,16 @@ def _collect_chunk(cfg: DistillConfig, envs, policy: DAggerPolicy, chunk: int) -
     policy.gen.manual_seed(cfg.seed + 7_919 * (chunk + 1))
     policy.beta = cfg.beta(chunk)
     roll = envs.rollout(cfg.chunk_steps, policy, break_when_any_done=False)
-    return roll.select(*_KEEP, strict=False).reshape(-1).clone()
+    return roll.select(*_KEEP, strict=False).reshape(-1).to("cpu").clone()  # stored on the CPU
 
 
 def _agreement(student, data: TensorDict) -> dict:
     """The student's agreement with the teacher's labels on ``data`` (frames it has not trained on)."""
     student.eval()
+    dev = next(student.parameters()).device
     with torch.no_grad():
-        outs = [student.outputs(part.select("pixels", "proprio"), part["goal"], part["avoid"])
+        outs = [{key: v.cpu() for key, v in student.outputs(part.select("pixels", "proprio").to(dev),
+                                                              part["goal"].to(dev), part["avoid"].to(dev)).items()}
                 for part in data.split(256)]
     student.train()
     a, v = torch.tanh(torch.cat([o["action"] for o in outs])), torch.cat([o["values"] for o in outs]).clamp(0, 1)
@@ -313,20 +322,21 @@ def keypoint_targets(observation: torch.Tensor, image_size: int, stride: int, sh
     uv = policy_camera_pixels(torch.cat([scene[:, None, :3], discs], 1), image_size)     # [N, 1 + k, 2]
     h, w = shape
     cell = ((uv - 0.5) / stride).clamp(-1.0, max(h, w))  # map cell j is centred on pixel stride * j
-    cols, rows = torch.arange(w, dtype=uv.dtype), torch.arange(h, dtype=uv.dtype)
+    cols, rows = torch.arange(w, dtype=uv.dtype, device=uv.device), torch.arange(h, dtype=uv.dtype, device=uv.device)
     d2 = (rows[:, None] - cell[..., 1, None, None]) ** 2 + (cols[None, :] - cell[..., 0, None, None]) ** 2
     t = torch.exp(-d2 / (2 * sigma**2))
     return t / t.sum((-2, -1), keepdim=True)
 
 
 def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
+    batch = batch.to(cfg.device)
     seen = batch.select("pixels", "proprio")
     seen["pixels"] = random_shift(batch["pixels"], cfg.shift)
     out = student.outputs(seen, batch["goal"], batch["avoid"])
     loss = cfg.action_weight * (torch.tanh(out["action"]) - batch["teacher_action"]).pow(2).sum(-1).mean() \
         + cfg.value_weight * (out["values"] - batch["value_target"]).pow(2).mean()
     if "scene" in out:
-        err = (out["scene"] - scene_of(batch["observation"])) / scene_scale(student.k)
+        err = (out["scene"] - scene_of(batch["observation"])) / scene_scale(student.k).to(out["scene"].device)
         loss = loss + cfg.scene_weight * err.pow(2).mean()
     if "maps" in out and cfg.keypoint_weight > 0:
         target = keypoint_targets(batch["observation"], student.image_size, student.encoder.stride,
@@ -359,6 +369,7 @@ def _commit_chunk(out: Path, chunk: int, data: TensorDict) -> None:
 def _distill(cfg: DistillConfig, out: Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
     teacher, student = _setup(cfg)
+    teacher.to(cfg.device), student.to(cfg.device)  # built on the CPU: the same start on every device
     opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
     run = SkillTrainingRun(out, cfg, student, parts={"student": student, "optim": opt}, generators={"gen": gen},
