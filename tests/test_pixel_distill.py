@@ -160,6 +160,33 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     assert mean >= sum(c["success_rate"] for c in claimed["skills"].values()) / 4 - 0.15, res
 
 
+@pytest.mark.slow
+def test_shipped_pixel_dynamics_meet_their_manifest(tmp_path):  # about 2 min: 48 rendered skill executions
+    """The VFS dynamics over the pixel skills' VFS, on fresh episodes collected from pixels: better
+    than persistence, and within twice the one-step error their manifest claims."""
+    from torchrl_stl.assets import asset_path
+    from torchrl_stl.modules import VFSDynamics
+    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, _episodes_to_transitions, evaluate_dynamics
+
+    path = asset_path("maniskill", "dynamics_pixels")
+    if not (path / "manifest.json").exists():
+        pytest.skip("no pixel dynamics are shipped in this checkout yet")
+    skills = load_library(asset_path("maniskill", "pixel_skills"))
+    model = VFSDynamics.load(path, k=skills.k, names=skills.names)
+    claimed = model.manifest["evaluation"]
+    collect(CollectConfig(transitions=8 * 6, horizon=6, tau=model.manifest["data"]["tau"], seed=4321,
+                          env="maniskill", skills=str(asset_path("maniskill", "pixel_skills"))),
+            tmp_path / "fresh", progress=False)
+    _, fresh, _ = load_dataset(tmp_path / "fresh")
+    base = MeanChangeBaseline(*_episodes_to_transitions(fresh[:3], model.k), model.n_actions)
+    test = fresh[3:]
+    res = evaluate_dynamics(model, test, baseline=base, horizon=6)
+    assert res["one_step"]["model_mse"] < res["one_step"]["persistence_mse"]
+    assert res["one_step"]["model_mse"] < 2.0 * claimed["one_step"]["model_mse"], (res["one_step"], claimed)
+
+
 def test_policy_camera_projection_matches_maniskills_camera():
     """policy_camera_pixels against the camera matrices ManiSkill reports for the policy camera."""
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv, policy_camera_pixels
