@@ -211,6 +211,42 @@ def test_the_scene_head_acts_and_values_as_its_teacher_on_the_scene():
     assert not bool((lib.from_scene(lifted, proprio, goal)["values"][:8, 1] == 1).all())
 
 
+def test_pixel_skills_see_their_goal_from_the_scene_estimate(monkeypatch):
+    """sees_goal: the estimated cube inside the estimated goal disc (its centre within the disc
+    radius, on the table), by the independent distance test; not the env's flags."""
+    from torchrl_stl.envs.maniskill import ZONE_RADIUS
+
+    lib = _scene_lib()
+    scene, _, cube, discs = _scene_parts()
+    scene[:16, :2] = discs[:16, 2] + 0.02  # inside the yellow disc
+    scene[16:24, :2] = discs[16:24, 2] + ZONE_RADIUS + 0.005  # just outside it
+    scene[:4, 2] = 0.2  # lifted: in no disc
+    monkeypatch.setattr(lib, "scene", lambda obs: scene)
+    goal = torch.eye(4)[torch.arange(64) % 4]
+    want = (((discs - scene[:, None, :2]).norm(dim=-1) < ZONE_RADIUS) & (scene[:, None, 2] < 0.025)
+            & (goal > 0)).any(-1)
+    got = lib.sees_goal({}, goal)
+    assert torch.equal(got, want) and not bool(got[:4].any())
+    yellow = torch.eye(4)[[2] * 64]
+    assert bool(lib.sees_goal({}, yellow)[4:16].all()) and not bool(lib.sees_goal({}, yellow)[16:24].any())
+
+
+def test_the_hold_follows_what_pixel_skills_see_not_the_env_flags():
+    from types import SimpleNamespace
+
+    from tensordict import TensorDict
+
+    from torchrl_stl.envs.skill_env import SkillEnv
+
+    goal = torch.eye(4)[[0, 1, 2]]
+    low = TensorDict({"inside": torch.tensor([[True, False, False, False]] * 3)}, [3])
+    seen = torch.tensor([False, True, False])
+    pixel = SimpleNamespace(skills=SimpleNamespace(sees_goal=lambda obs, g: seen))
+    state = SimpleNamespace(skills=SimpleNamespace())
+    assert torch.equal(SkillEnv.goal_reached(pixel, low, None, goal), seen)
+    assert torch.equal(SkillEnv.goal_reached(state, low, None, goal), torch.tensor([True, False, False]))
+
+
 def test_the_scene_head_trains_perception_only_and_round_trips(tmp_path):
     lib = _scene_lib()
     td = _frames(6)

@@ -226,10 +226,20 @@ class SkillEnv(EnvBase):
                     retreat = -self.skills.act(obs, worst)
                 action = torch.where(unsafe[..., None], retreat, action)
         if self.on_reach == "hold":
-            at_goal = (low["inside"] & (goal > 0.5)).any(-1, keepdim=True)
+            at_goal = self.goal_reached(low, obs, goal)[..., None]
             if bool(at_goal.any()):
                 action = torch.where(at_goal, self.env.brake_action(low), action)
         return action
+
+    def goal_reached(self, low: TensorDictBase, obs, goal: torch.Tensor) -> torch.Tensor:
+        """``[*B]`` bool: the option's goal is reached, as the hold (``on_reach="hold"``) sees it.
+        Skills that read only sensors (pixel skills, with a ``sees_goal(obs, goal)``) decide from
+        what they see, so that no privileged state steers the robot; the others from the env's
+        ``"inside"`` flags (their features hold the same positions exactly)."""
+        sees = getattr(self.skills, "sees_goal", None)
+        if sees is not None:
+            return sees(obs, goal)
+        return (low["inside"] & (goal > 0.5)).any(-1)
 
     def skill_observation(self, low: TensorDictBase):
         """What the skills read of the low-level tensordict: ``"observation"``, or for skills with
@@ -247,7 +257,7 @@ class SkillEnv(EnvBase):
         running retreat only counts down (``keep`` is then true and ``unsafe`` false)."""
         if self.on_reach != "hold":
             return None
-        at_goal = (low["inside"] & (goal > 0.5)).any(-1)
+        at_goal = self.goal_reached(low, obs, goal)
         if not bool(at_goal.all()):
             return None
         if self.shield is not None and bool((avoid > 0.5).any()):

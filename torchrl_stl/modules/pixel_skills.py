@@ -300,10 +300,22 @@ class PixelSkillLibrary(nn.Module):
 
     def _scene_values(self, scene, features):
         v = self.teacher.values(features, clamp=False)
+        return torch.where(self._seen_inside(scene), torch.ones_like(v), v)
+
+    def _seen_inside(self, scene: torch.Tensor) -> torch.Tensor:
+        """``[*B, k]`` bool: the estimated cube lies in each estimated disc, on the table."""
         zones = scene[..., SCENE_DIM:].unflatten(-1, (self.k, 2))
-        inside = ((zones - scene[..., None, :2]).norm(dim=-1) < self.scene_constants["zone_radius"]) \
+        return ((zones - scene[..., None, :2]).norm(dim=-1) < self.scene_constants["zone_radius"]) \
             & (scene[..., 2:3] < self.scene_constants["on_table_z"])
-        return torch.where(inside, torch.ones_like(v), v)
+
+    def sees_goal(self, obs, goal: torch.Tensor) -> torch.Tensor:
+        """``[*B]`` bool: the goal (one-hot ``[*B, k]``) is reached as these skills see it: the scene
+        head's cube inside its goal disc, where their value is 1 (the direct head: the goal's value
+        at 0.99 or more). What ``SkillEnv``'s hold decides from, in place of the env's flags."""
+        goal = goal.to(torch.float32) > 0.5
+        if self.teacher is not None:
+            return (self._seen_inside(self.scene(obs)) & goal).any(-1)
+        return ((self.values(obs) >= 0.99) & goal).any(-1)
 
     def _actor(self, feat, proprio, goal, avoid):
         parts = [feat, proprio, goal.to(feat.dtype)]
