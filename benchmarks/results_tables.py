@@ -6,6 +6,7 @@ benchmarks/run_maniskill.sh).
     python benchmarks/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
     python benchmarks/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
     python benchmarks/results_tables.py robot --trajectories runs/trajectories     # the ground-truth table
+    python benchmarks/results_tables.py pixels      # ManiSkill from pixels beside the state-based rows
 
 "task success" is the ground truth of `evaluate` (the formula on the physical trace, at the run's
 radius), "agreement" the fraction of episodes whose predicted verdict (plan robustness > 0) equals
@@ -118,6 +119,25 @@ ROBOT_ROWS = (  # (file prefix, label): the "robot does what the formula says" t
 )
 
 
+def pixels() -> int:
+    """Table II on ManiSkill from pixels (``ms_pixels_<task>[_s1]``) beside the state-based default
+    (``ms_descent_<task>[_s1]``): the same evaluation command, ``--obs pixels`` or not."""
+    print("| task | seed | observation | task success [95% CI] | SR [95% CI] | strict SR | NoC | agreement | "
+          "confusion sat-succ / sat-fail / viol-succ / viol-fail | plan s / episode | paper SR |")
+    print("|---|---:|---|---|---|---:|---:|---:|---|---:|---:|")
+    for t in ("phi1", "phi2", "phi3"):
+        for seed, suffix in ((0, ""), (1, "_s1")):
+            for obs, name in (("state features", f"ms_descent_{t}{suffix}"), ("**pixels**", f"ms_pixels_{t}{suffix}")):
+                d = load(name)
+                if d is None:
+                    continue
+                print(f"| {t} | {seed} | {obs} | {d['task_success_rate']:.2f} {fmt_ci(*d['task_success_rate_ci95'])} | "
+                      f"{d['success_rate']:.2f} {fmt_ci(*d['success_rate_ci95'])} | {d['strict_success_rate']:.2f} | "
+                      f"{d['noc_mean']:.2f} | {opt(d, 'verdict_agreement')} | {confusion(d)} | "
+                      f"{d['planning_time_s_per_episode']:.2f} | {PAPER_MS[t]:.2f} |")
+    return 0
+
+
 def confusion(d):
     c = d.get("verdict_confusion")
     if not c:
@@ -171,7 +191,8 @@ def ground_truth(paths, radii) -> int:
 def main(argv=None) -> int:
     global TRAJ_DIR, RADII
     ap = argparse.ArgumentParser(description="Markdown tables of docs/results/*.json")
-    ap.add_argument("mode", nargs="?", default="paper", help="paper (default) | maniskill [PREFIX] | gt FILE... | robot")
+    ap.add_argument("mode", nargs="?", default="paper",
+                    help="paper (default) | maniskill [PREFIX] | gt FILE... | robot | pixels")
     ap.add_argument("args", nargs="*", help="maniskill: the file prefix (ms_); gt: trajectories files")
     ap.add_argument("--trajectories", metavar="DIR", help="re-score DIR/<name>.pt at each --radius (extra columns)")
     ap.add_argument("--radius", type=float, nargs="+", help="radii for --trajectories (default 0.5) or gt (0.25 0.5)")
@@ -182,6 +203,8 @@ def main(argv=None) -> int:
         TRAJ_DIR, RADII = Path(a.trajectories), tuple(a.radius or [0.5])
     if a.mode == "maniskill":
         return maniskill(*a.args[:1])
+    if a.mode == "pixels":
+        return pixels()
     if a.mode == "robot":
         return robot(Path(a.trajectories) if a.trajectories else None)
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")
