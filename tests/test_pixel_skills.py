@@ -212,23 +212,29 @@ def test_the_scene_head_acts_and_values_as_its_teacher_on_the_scene():
 
 
 def test_pixel_skills_see_their_goal_from_the_scene_estimate(monkeypatch):
-    """sees_goal: the estimated cube inside the estimated goal disc (its centre within the disc
-    radius, on the table), by the independent distance test; not the env's flags."""
+    """sees_goal: the estimated cube hold_margin inside the estimated goal disc (on the table), by
+    the independent distance test; not the env's flags. The values keep the disc's own radius."""
     from torchrl_stl.envs.maniskill import ZONE_RADIUS
 
     lib = _scene_lib()
-    scene, _, cube, discs = _scene_parts()
-    scene[:16, :2] = discs[:16, 2] + 0.02  # inside the yellow disc
-    scene[16:24, :2] = discs[16:24, 2] + ZONE_RADIUS + 0.005  # just outside it
+    assert 0.005 <= lib.hold_margin < ZONE_RADIUS
+    scene, proprio, cube, discs = _scene_parts()
+    scene[:16, :2] = discs[:16, 2] + 0.02  # well inside the yellow disc
+    along_x = torch.tensor([1.0, 0.0])
+    scene[16:24, :2] = discs[16:24, 2] + (ZONE_RADIUS - lib.hold_margin / 2) * along_x  # inside, within the margin
+    scene[24:32, :2] = discs[24:32, 2] + (ZONE_RADIUS + 0.005) * along_x  # just outside it
     scene[:4, 2] = 0.2  # lifted: in no disc
     monkeypatch.setattr(lib, "scene", lambda obs: scene)
     goal = torch.eye(4)[torch.arange(64) % 4]
-    want = (((discs - scene[:, None, :2]).norm(dim=-1) < ZONE_RADIUS) & (scene[:, None, 2] < 0.025)
-            & (goal > 0)).any(-1)
+    dist = (discs - scene[:, None, :2]).norm(dim=-1)
+    want = ((dist < ZONE_RADIUS - lib.hold_margin) & (scene[:, None, 2] < 0.025) & (goal > 0)).any(-1)
     got = lib.sees_goal({}, goal)
     assert torch.equal(got, want) and not bool(got[:4].any())
     yellow = torch.eye(4)[[2] * 64]
-    assert bool(lib.sees_goal({}, yellow)[4:16].all()) and not bool(lib.sees_goal({}, yellow)[16:24].any())
+    seen = lib.sees_goal({}, yellow)
+    assert bool(seen[4:16].all()) and not bool(seen[16:32].any())
+    values = lib.from_scene(scene, proprio, yellow)["values"][:, 2]
+    assert bool((values[4:24] == 1).all()) and not bool((values[24:32] == 1).any())  # V = 1 inside the disc
 
 
 def test_the_hold_follows_what_pixel_skills_see_not_the_env_flags():

@@ -302,19 +302,25 @@ class PixelSkillLibrary(nn.Module):
         v = self.teacher.values(features, clamp=False)
         return torch.where(self._seen_inside(scene), torch.ones_like(v), v)
 
-    def _seen_inside(self, scene: torch.Tensor) -> torch.Tensor:
-        """``[*B, k]`` bool: the estimated cube lies in each estimated disc, on the table."""
+    hold_margin: float = 0.015
+    """Metres inside the estimated disc edge where :meth:`sees_goal` holds: the scene estimate errs
+    by about a centimetre (cube 0.5 cm, discs 0.8 cm, medians of the shipped run), so a hold at the
+    estimated edge would stop pushes short of the real disc. The values keep the disc's own radius."""
+
+    def _seen_inside(self, scene: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
+        """``[*B, k]`` bool: the estimated cube lies in each estimated disc (``margin`` metres
+        inside its edge), on the table."""
         zones = scene[..., SCENE_DIM:].unflatten(-1, (self.k, 2))
-        return ((zones - scene[..., None, :2]).norm(dim=-1) < self.scene_constants["zone_radius"]) \
+        return ((zones - scene[..., None, :2]).norm(dim=-1) < self.scene_constants["zone_radius"] - margin) \
             & (scene[..., 2:3] < self.scene_constants["on_table_z"])
 
     def sees_goal(self, obs, goal: torch.Tensor) -> torch.Tensor:
         """``[*B]`` bool: the goal (one-hot ``[*B, k]``) is reached as these skills see it: the scene
-        head's cube inside its goal disc, where their value is 1 (the direct head: the goal's value
-        at 0.99 or more). What ``SkillEnv``'s hold decides from, in place of the env's flags."""
+        head's cube :attr:`hold_margin` inside its goal disc (the direct head: the goal's value at
+        0.99 or more). What ``SkillEnv``'s hold decides from, in place of the env's flags."""
         goal = goal.to(torch.float32) > 0.5
         if self.teacher is not None:
-            return (self._seen_inside(self.scene(obs)) & goal).any(-1)
+            return (self._seen_inside(self.scene(obs), self.hold_margin) & goal).any(-1)
         return ((self.values(obs) >= 0.99) & goal).any(-1)
 
     def _actor(self, feat, proprio, goal, avoid):
