@@ -57,6 +57,11 @@ class DynamicsTrainConfig:
         checkpoint_every: epochs between writes of ``checkpoint.pt`` (and always at the end).
         stop_after_epochs: pause once this many epochs are done (checkpoint written, no model
             saved; ``--resume`` continues), e.g. to train in time slices; ``None``: never.
+        loss: ``"mse"`` (the paper's: the model predicts the mean next VFS) or ``"l1"`` (the median).
+            Where a skill's outcome is two-valued (the cube reaches the disc, V = 1, or not) the
+            mean lies between them, below a reach threshold of 0.9 however often the push succeeds;
+            the median is the likelier outcome. The held-out score that picks the best epoch is the
+            same loss; ``val_one_step_mse`` is reported either way.
         device: where the network and the data sit while training (``"cpu"``, ``"cuda"``,
             ``"cuda:N"``, ``"auto"``); the initial weights and the minibatch order are drawn on the
             CPU, so only the arithmetic differs between devices; the model is saved on the CPU.
@@ -75,13 +80,16 @@ class DynamicsTrainConfig:
     save_dtype: str = "float32"
     checkpoint_every: int = 1
     stop_after_epochs: int | None = None
+    loss: str = "mse"
     device: str = "cpu"
 
 
 CHECKPOINT = "checkpoint.pt"
 _CHECKPOINT_FORMAT = "torchrl_stl.train_dynamics/1"
 # what a resumed run must share with the checkpoint (the budget, threads and checkpointing may change)
-_RESUME_FIELDS = ("hidden", "ensemble", "lr", "weight_decay", "batch_size", "val_fraction", "seed", "save_dtype")
+_RESUME_FIELDS = ("hidden", "ensemble", "lr", "weight_decay", "batch_size", "val_fraction", "seed", "save_dtype",
+                  "loss")
+LOSSES = ("mse", "l1")
 
 
 class MeanChangeBaseline:
@@ -173,7 +181,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
 
     Returns:
         The metrics (as in the manifest); with ``cfg.stop_after_epochs`` reached first:
-        ``{"paused": True, "epochs_run": ..., "best_epoch": ..., "val_one_step_mse": ...}``.
+        ``{"paused": True, "epochs_run": ..., "best_epoch": ..., "val_one_step_<loss>": ...}``.
 
     Raises:
         ValueError: bad settings; ``resume`` with other settings or data than the checkpoint's.
@@ -187,6 +195,8 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
     if cfg.save_dtype not in ("float32", "bfloat16"):
         raise ValueError(f"save_dtype must be float32 or bfloat16, got {cfg.save_dtype!r}")
+    if cfg.loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {cfg.loss!r}")
     cfg = dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -206,7 +216,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
                 break
             row = t.epoch()
             bar.update(1)
-            bar.set_postfix(train=f"{row['train_mse']:.5f}", val=f"{row['val_mse']:.5f}")
+            bar.set_postfix(train=f"{row[f'train_{cfg.loss}']:.5f}", val=f"{row[f'val_{cfg.loss}']:.5f}")
             t.state["wall_s"] = wall0 + time.perf_counter() - t0
             if t.state["epoch"] % cfg.checkpoint_every == 0:
                 t.save_checkpoint()
@@ -216,7 +226,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         if paused:
             log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], t.ckpt_path)
             return {"paused": True, "epochs_run": t.state["epoch"], "best_epoch": t.state["best_epoch"],
-                    "val_one_step_mse": t.state["best"], "checkpoint": str(t.ckpt_path)}
+                    f"val_one_step_{cfg.loss}": t.state["best"], "checkpoint": str(t.ckpt_path)}
         return t.save_best(data)
 
 
@@ -292,24 +302,29 @@ class _Training:
         for i in range(0, x_tr.shape[0], cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
             if E == 1:
-                loss = ((net.predict_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]) ** 2).sum(-1).mean()
+                loss = self._error(net.predict_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean()
             else:  # every member on its own bootstrap-free shuffle of the same batch
-                loss = ((net.members_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]) ** 2).sum(-1).mean() * E
+                loss = self._error(net.members_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean() * E
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             self.opt.step()
             tot += float(loss.detach()) * idx.numel()
         net.eval()
         with torch.no_grad():
-            val = float(((net(self.x_va, self.a_va) - self.y_va) ** 2).mean())
+            val = float(self._error(net(self.x_va, self.a_va) - self.y_va).mean())
         self.sched.step(val)
         state["epoch"] += 1
-        row = {"epoch": state["epoch"], "train_mse": tot / x_tr.shape[0] / self.k / max(E, 1), "val_mse": val}
+        row = {"epoch": state["epoch"], f"train_{cfg.loss}": tot / x_tr.shape[0] / self.k / max(E, 1),
+               f"val_{cfg.loss}": val}
         state["history"].append(row)
         if val < state["best"] - 1e-7:
             state["best"], state["best_epoch"] = val, state["epoch"]
             state["best_state"] = {key: v.clone() for key, v in net.state_dict().items()}
         return row
+
+    def _error(self, diff: torch.Tensor) -> torch.Tensor:
+        """The training loss per element: squared (``mse``) or absolute (``l1``) error."""
+        return diff.abs() if self.cfg.loss == "l1" else diff**2
 
     def save_best(self, data) -> dict:
         """Saves the best model (manifest, history) to the run folder; returns its metrics."""
@@ -318,11 +333,15 @@ class _Training:
             raise ValueError(f"the held-out MSE was never finite in {state['epoch']} epochs (NaN or inf in {data}?)")
         self.net.load_state_dict(state["best_state"])
         self.model.to("cpu")  # saved (and shipped) on the CPU
-        self.x_va, self.y_va = self.x_va.cpu(), self.y_va.cpu()
-        metrics = {"val_one_step_mse": state["best"], "val_persistence_mse": float(((self.x_va - self.y_va) ** 2).mean()),
+        self.x_va, self.y_va, self.a_va = self.x_va.cpu(), self.y_va.cpu(), self.a_va.cpu()
+        with torch.no_grad():  # the best epoch's held-out MSE, whichever loss picked it
+            val_mse = float(((self.net(self.x_va, self.a_va) - self.y_va) ** 2).mean())
+        metrics = {"val_one_step_mse": val_mse, "val_persistence_mse": float(((self.x_va - self.y_va) ** 2).mean()),
                    "best_epoch": state["best_epoch"], "epochs_run": len(state["history"]),
                    "train_transitions": int(self.x_tr.shape[0]), "val_transitions": int(self.x_va.shape[0]),
                    "train_wall_s": state["wall_s"]}
+        if cfg.loss != "mse":
+            metrics[f"val_one_step_{cfg.loss}"] = state["best"]
         dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.save_dtype]
         self.model.save(out, dtype=dtype, manifest={
             "recipe": "torchrl_stl.recipes.train_dynamics", "command": "torchrl-stl train-dynamics",
