@@ -1,5 +1,6 @@
 """VFSDynamics, its training recipe, and VFSWorldModelEnv."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -205,3 +206,51 @@ def test_evaluate_dynamics_takes_the_model_of_the_skills_env(monkeypatch, capsys
     code = main(["evaluate-dynamics", "--skills", str(ms), "--env", "zones", "--episodes", "2"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "trained for --env maniskill" in err[0], err
+
+
+def _two_valued_dataset(path, n_eps=400, H=4, k=4, p=0.7, seed=0):
+    """Each step: the active skill's value jumps to 1 with probability ``p``, else to 0.3 (a push that
+    reaches the disc or not); the others stay. The mean next value is 0.3 + 0.7 p, the median 1."""
+    g = torch.Generator().manual_seed(seed)
+    z = torch.rand(n_eps, k, generator=g) * 0.5
+    vfs, sk = [z], []
+    for _ in range(H):
+        s = torch.randint(k, (n_eps,), generator=g)
+        hit = torch.rand(n_eps, generator=g) < p
+        z = z.clone()
+        z[torch.arange(n_eps), s] = torch.where(hit, torch.ones(n_eps), torch.full((n_eps,), 0.3))
+        vfs.append(z)
+        sk.append(s)
+    eps = TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1)}, [n_eps])
+    path.mkdir(parents=True, exist_ok=True)
+    trans = TensorDict({"vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
+                        "action": torch.nn.functional.one_hot(eps["skill"], k), "next": {"vfs": eps["vfs"][:, 1:]}},
+                       [n_eps, H]).reshape(-1)
+    _write_buffer(path / "transitions", trans)
+    _write_buffer(path / "episodes", eps)
+    (path / "meta.json").write_text(json.dumps({"k": k, "skill_names": list("abcd"), "horizon": H, "tau": 1,
+                                                "transitions": n_eps * H, "episodes": n_eps, "calls": []}))
+
+
+def test_l1_loss_predicts_the_likelier_outcome_and_mse_the_mean(tmp_path):
+    _two_valued_dataset(tmp_path / "data")
+    cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=80, patience=80, lr=3e-3, threads=1)
+    out = {}
+    for loss in ("mse", "l1"):
+        metrics = train_dynamics(dataclasses.replace(cfg, loss=loss), tmp_path / "data", tmp_path / loss, progress=False)
+        assert metrics["val_one_step_mse"] > 0 and (("val_one_step_l1" in metrics) == (loss == "l1"))
+        model = VFSDynamics.load(tmp_path / loss, k=4)
+        z = torch.rand(256, 4, generator=torch.Generator().manual_seed(5)) * 0.5
+        s = torch.arange(256) % 4
+        with torch.no_grad():
+            out[loss] = model.net(z, torch.nn.functional.one_hot(s, 4).float())[torch.arange(256), s]
+    mean = 0.3 + 0.7 * 0.7  # 0.79: under a 0.9 reach threshold although 70% of the pushes reach
+    assert abs(float(out["mse"].mean()) - mean) < 0.05 and float((out["mse"] >= 0.9).float().mean()) < 0.1
+    assert float((out["l1"] >= 0.9).float().mean()) > 0.9
+
+
+def test_unknown_dynamics_loss_is_an_error(tmp_path):
+    synthetic_dataset(tmp_path / "data", n_eps=20, H=2)
+    with pytest.raises(ValueError, match="loss must be one of mse, l1"):
+        train_dynamics(DynamicsTrainConfig(hidden=(8,), max_epochs=1, loss="huber"), tmp_path / "data",
+                       tmp_path / "m", progress=False)
