@@ -28,16 +28,10 @@ def synthetic_map(z, skill):
     return (hot * rise + (1 - hot) * decay).clamp(0, 1)
 
 
-def synthetic_dataset(path, n_eps=300, H=8, k=4, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    z = torch.rand(n_eps, k, generator=g)
-    vfs, sk = [z], []
-    for _ in range(H):
-        s = torch.randint(k, (n_eps,), generator=g)
-        z = synthetic_map(z, s)
-        vfs.append(z)
-        sk.append(s)
-    eps = TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1)}, [n_eps])
+def _write_dataset(path, vfs, sk, k):
+    """The episodes (``vfs`` and ``sk``: per-step lists) as a collected dataset folder; returns them."""
+    eps = TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1)}, [len(vfs[0])])
+    n_eps, H = eps["skill"].shape
     path.mkdir(parents=True, exist_ok=True)
     trans = TensorDict({"vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
                         "action": torch.nn.functional.one_hot(eps["skill"], k), "next": {"vfs": eps["vfs"][:, 1:]}},
@@ -47,6 +41,18 @@ def synthetic_dataset(path, n_eps=300, H=8, k=4, seed=0):
     (path / "meta.json").write_text(json.dumps({"k": k, "skill_names": list("abcd"), "horizon": H, "tau": 1,
                                                 "transitions": n_eps * H, "episodes": n_eps, "calls": []}))
     return eps
+
+
+def synthetic_dataset(path, n_eps=300, H=8, k=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    z = torch.rand(n_eps, k, generator=g)
+    vfs, sk = [z], []
+    for _ in range(H):
+        s = torch.randint(k, (n_eps,), generator=g)
+        z = synthetic_map(z, s)
+        vfs.append(z)
+        sk.append(s)
+    return _write_dataset(path, vfs, sk, k)
 
 
 @pytest.mark.parametrize("ensemble", [1, 3])
@@ -221,15 +227,7 @@ def _two_valued_dataset(path, n_eps=400, H=4, k=4, p=0.7, seed=0):
         z[torch.arange(n_eps), s] = torch.where(hit, torch.ones(n_eps), torch.full((n_eps,), 0.3))
         vfs.append(z)
         sk.append(s)
-    eps = TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1)}, [n_eps])
-    path.mkdir(parents=True, exist_ok=True)
-    trans = TensorDict({"vfs": eps["vfs"][:, :-1], "skill": eps["skill"],
-                        "action": torch.nn.functional.one_hot(eps["skill"], k), "next": {"vfs": eps["vfs"][:, 1:]}},
-                       [n_eps, H]).reshape(-1)
-    _write_buffer(path / "transitions", trans)
-    _write_buffer(path / "episodes", eps)
-    (path / "meta.json").write_text(json.dumps({"k": k, "skill_names": list("abcd"), "horizon": H, "tau": 1,
-                                                "transitions": n_eps * H, "episodes": n_eps, "calls": []}))
+    _write_dataset(path, vfs, sk, k)
 
 
 def test_l1_loss_predicts_the_likelier_outcome_and_mse_the_mean(tmp_path):
