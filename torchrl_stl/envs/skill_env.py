@@ -192,7 +192,9 @@ class SkillEnv(EnvBase):
         ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
         "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
         obs = self.skill_observation(low)
-        braked = self._braked_everywhere(low, obs, goal, avoid)
+        # where the goal is reached, once per step (for pixel skills an encoder pass)
+        at_goal = self.goal_reached(low, obs, goal) if self.on_reach == "hold" else None
+        braked = self._braked_everywhere(low, obs, goal, avoid, at_goal)
         if braked is not None:
             if escape is not None:  # the shield's only effect there: a running retreat counts down
                 escape["steps"] = (escape["steps"] - 1).clamp(min=0)
@@ -225,10 +227,8 @@ class SkillEnv(EnvBase):
                 else:
                     retreat = -self.skills.act(obs, worst)
                 action = torch.where(unsafe[..., None], retreat, action)
-        if self.on_reach == "hold":
-            at_goal = self.goal_reached(low, obs, goal)[..., None]
-            if bool(at_goal.any()):
-                action = torch.where(at_goal, self.env.brake_action(low), action)
+        if at_goal is not None and bool(at_goal.any()):
+            action = torch.where(at_goal[..., None], self.env.brake_action(low), action)
         return action
 
     def goal_reached(self, low: TensorDictBase, obs, goal: torch.Tensor) -> torch.Tensor:
@@ -247,17 +247,19 @@ class SkillEnv(EnvBase):
         return observation_of(self.skills, low)
 
     def _braked_everywhere(self, low: TensorDictBase, obs, goal: torch.Tensor,
-                           avoid: torch.Tensor) -> torch.Tensor | None:
+                           avoid: torch.Tensor, at_goal: torch.Tensor | None = None) -> torch.Tensor | None:
         """The brake action when every env of the batch holds at its goal and the shield cannot fire
         there, else ``None``: then the policy's action would be replaced anyway, so it is not computed
         (a plan's batch-1 episode spends most of its low-level steps holding at a goal).
 
         The shield cannot fire where the skills' own ``at_goal`` holds (the goal's value is then
         exactly 1, and no clamped value exceeds it) and the robot is inside no avoided zone; a
-        running retreat only counts down (``keep`` is then true and ``unsafe`` false)."""
+        running retreat only counts down (``keep`` is then true and ``unsafe`` false). ``at_goal``:
+        :meth:`goal_reached`, where the caller has it already."""
         if self.on_reach != "hold":
             return None
-        at_goal = self.goal_reached(low, obs, goal)
+        if at_goal is None:
+            at_goal = self.goal_reached(low, obs, goal)
         if not bool(at_goal.all()):
             return None
         if self.shield is not None and bool((avoid > 0.5).any()):

@@ -404,7 +404,7 @@ def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> Tens
             sk.append(s)
             if bar is not None:
                 bar.update(B)
-    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1).to(zone_pos.device),
+    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
                        "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B]).to("cpu")
 
 

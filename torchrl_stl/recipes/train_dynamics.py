@@ -246,11 +246,10 @@ class _Training:
         if options is not None and not options.has_avoid:
             options = None  # the paper's skills: the model reads the skill one-hot itself
         self.model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
-        self.device = dev = resolve_device(cfg.device)
-        if dev.type != "cpu":
-            self.model.to(dev)
-            self.x_tr, self.y_tr, self.a_tr = self.x_tr.to(dev), self.y_tr.to(dev), self.a_tr.to(dev)
-            self.x_va, self.y_va, self.a_va = self.x_va.to(dev), self.y_va.to(dev), self.a_va.to(dev)
+        dev = cfg.device  # resolved by train_dynamics
+        self.model.to(dev)
+        self.x_tr, self.y_tr, self.a_tr = self.x_tr.to(dev), self.y_tr.to(dev), self.a_tr.to(dev)
+        self.x_va, self.y_va, self.a_va = self.x_va.to(dev), self.y_va.to(dev), self.a_va.to(dev)
         self.net = self.model.net
         self.opt = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, factor=0.5,

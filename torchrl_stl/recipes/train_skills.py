@@ -11,6 +11,7 @@ as truncation (bootstrapped by GAE). Checkpoints every few batches and resumes a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -177,13 +178,14 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
         RunLockError: another live run is writing ``out``.
         SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
     """
+    cfg = dataclasses.replace(cfg, device=str(resolve_device(cfg.device)))
     with run_folder(out, cfg, recipe=RECIPE, command="train-skills", resume=resume, note=note) as ck:
         return _train_skills(cfg, out, ck, progress=progress)
 
 
 def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
-    device = resolve_device(cfg.device)
+    device = cfg.device  # resolved by train_skills
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
     env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
                         device=device, **cfg.env, **avoid)

@@ -21,7 +21,6 @@ from torchrl.record.loggers import get_logger
 from ..errors import OptionError
 from ..files import load_torch_file
 from ..modules.skills import SkillCheckpointError
-from .common import resolve_device
 from .evaluate_skills import evaluate_skills
 from .runlock import RunLock
 
@@ -148,7 +147,7 @@ class SkillTrainingRun:
         """Each skill's deterministic success rate (``eval_success_<name>``), their minimum and mean."""
         self.lib.eval()
         ev = evaluate_skills(self.lib, episodes=self.cfg.eval_episodes, seed=seed, env_kwargs=dict(self.cfg.env),
-                             env_name=self.cfg.env_name, device=resolve_device(getattr(self.cfg, "device", "cpu")),
+                             env_name=self.cfg.env_name, device=getattr(self.cfg, "device", "cpu"),
                              **self.eval_kwargs)
         self.lib.train()
         row = {f"eval_success_{name}": r["success_rate"] for name, r in ev["skills"].items()}
