@@ -46,7 +46,7 @@ def test_sharded_evaluation_equals_the_serial_one(tmp_path, capsys, ray_local):
     assert len({json.dumps(e["skills"]) + str(e["predicted_robustness"]) for e in serial["per_episode"]}) > 1
 
 
-def test_without_ray_the_error_names_the_extra(monkeypatch, capsys):
+def test_without_ray_the_error_names_the_extra(monkeypatch, capsys, tmp_path):
     real = builtins.__import__
 
     def no_ray(name, *a, **k):
@@ -56,6 +56,10 @@ def test_without_ray_the_error_names_the_extra(monkeypatch, capsys):
 
     monkeypatch.setattr(builtins, "__import__", no_ray)
     _one_line(capsys, main(["evaluate", *TINY, "--workers", "2"]), "torchrl-stl[distributed]")
+    # the push skill's simulator workers too, before any env is built
+    _one_line(capsys, main(["train-skills", "--env", "maniskill", "--workers", "2", "--out", str(tmp_path / "run")]),
+              "torchrl-stl[distributed]")
+    assert not (tmp_path / "run").exists()
 
 
 def test_option_errors_are_one_line(capsys):
@@ -132,7 +136,7 @@ def test_ray_collector_config_errors(capsys):
         SkillTrainConfig(num_envs=10, collector="ray", workers=3)
     with pytest.raises(ValueError, match="collector must be"):
         SkillTrainConfig(collector="mpi")
-    _one_line(capsys, main(["train-skills", "--env", "maniskill", "--workers", "2"]), "apply to --algo ppo")
+    _one_line(capsys, main(["train-skills", "--env", "maniskill", "--collector", "ray"]), "apply to --algo ppo")
 
 
 @pytest.mark.slow

@@ -53,8 +53,11 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
                    help="stop when the worst skill's eval success reaches this twice in a row")
     p.add_argument("--collector", choices=["single", "ray"],
                    help="ppo: single (default: one process) or ray (TorchRL's RayCollector; the distributed extra)")
-    p.add_argument("--workers", type=count(1, 10_000), help="--collector ray: collection workers (default 2)")
-    p.add_argument("--ray-address", metavar="ADDR", help="--collector ray: join this Ray cluster (default: local)")
+    p.add_argument("--workers", type=count(1, 10_000),
+                   help="ppo with --collector ray: collection workers (default 2); her: simulator workers that "
+                        "play the episodes while this process learns (default: none, one process)")
+    p.add_argument("--ray-address", metavar="ADDR", help="with --collector ray or her --workers: join this Ray "
+                                                          "cluster (default: a local instance)")
     p.add_argument("--device", type=device_name, metavar="DEVICE",
                    help="ppo: where the env, the networks and the updates run: cpu | cuda | cuda:N | auto "
                         "(default: the config's, else cpu)")
@@ -67,13 +70,17 @@ def run_train_skills(args) -> int:
                   early_stop_success=args.early_stop_success, env_name=args.env_name)
     with config_errors(args.config):
         if algo == "her":
-            cfg, run = load_her_config(args.config, **common), train_skills_her
+            if args.collector or args.device:
+                raise UserError("--collector / --device apply to --algo ppo (her: --workers N plays the episodes "
+                                "on N simulator workers)")
+            if args.ray_address and not args.workers:
+                raise UserError("--ray-address needs --workers N")
+            cfg, run = load_her_config(args.config, workers=args.workers, ray_address=args.ray_address,
+                                       **common), train_skills_her
         else:
             cfg, run = load_config(args.config, num_envs=args.num_envs, collector=args.collector, workers=args.workers,
                                    ray_address=args.ray_address, device=args.device, **common), train_skills
-    if algo == "her" and (args.collector or args.workers or args.ray_address or args.device):
-        raise UserError("--collector / --workers / --ray-address / --device apply to --algo ppo")
-    if getattr(cfg, "collector", "single") == "ray":
+    if getattr(cfg, "collector", "single") == "ray" or (algo == "her" and cfg.workers):
         require_ray()  # before any work: which extra to install
     torch.set_num_threads(cfg.threads)
     try:

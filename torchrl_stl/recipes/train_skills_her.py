@@ -99,6 +99,12 @@ class HERTrainConfig:
         policy_lr: learning rate of actor and V (``None``: ``lr``; a warm start wants a lower one).
         env_name: the low-level env (``"maniskill"``).
         env: extra keyword arguments of that env.
+        workers: ``0``: one process acts and learns, step by step. ``N >= 1``: N simulator
+            processes (Ray actors; the ``distributed`` extra) play the episodes with the learner's
+            latest weights while this process learns from them (:mod:`~torchrl_stl.recipes.her_workers`).
+        worker_steps: environment steps a worker plays per call (whole episodes; the weights it acts
+            with are at most two calls old).
+        ray_address: a Ray cluster to join (``None``: a local instance of ``workers`` CPUs).
     """
 
     total_frames: int = 400_000
@@ -136,6 +142,17 @@ class HERTrainConfig:
     policy_lr: float | None = None
     env_name: str = "maniskill"
     env: dict = field(default_factory=dict)
+    workers: int = 0
+    worker_steps: int = 200
+    ray_address: str | None = None
+
+    def __post_init__(self):
+        if not (isinstance(self.workers, int) and 0 <= self.workers):
+            raise ValueError(f"workers must be an integer >= 0, got {self.workers!r}")
+        if not (isinstance(self.worker_steps, int) and self.worker_steps >= 1):
+            raise ValueError(f"worker_steps must be an integer >= 1, got {self.worker_steps!r}")
+        if self.ray_address and not self.workers:
+            raise ValueError("ray_address needs workers >= 1")
 
 
 def load_her_config(path: str | None, **overrides) -> HERTrainConfig:
@@ -233,59 +250,97 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
 
 
 def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
+    if cfg.workers:
+        from .her_workers import train_with_workers
+
+        return train_with_workers(cfg, out, ck, progress=progress)
     torch.manual_seed(cfg.seed)
     env, lib, td3, store = _setup(cfg)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
-    run = SkillTrainingRun(out, cfg, lib, parts={"library": lib, "td3": td3, "store": store},
-                           generators={"gen": gen, "env": env.rng},
-                           state={"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []},
-                           recipe=RECIPE,
-                           command="torchrl-stl train-skills --env maniskill",
-                           eval_kwargs={"max_steps": cfg.max_steps, "avoid_prob": cfg.avoid_prob})
+    run = _training_run(cfg, out, lib, td3, store, gen, env.rng)
     if run.resume(ck):
         env.set_seed(_scene_seed(cfg, run.state))
     state = run.state
-    bar = progress_bar(total=cfg.total_frames, initial=state["frames"], desc="push skill", unit="step", disable=not progress,
-               dynamic_ncols=True, smoothing=0.05)
-    run.start_clock()
-    next_ckpt = (state["frames"] // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-    next_eval = (state["frames"] // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
     learner = _Learner(cfg, env, td3, store, gen, state)
-    stopped, last, chain = None, None, 0
-    while state["frames"] < cfg.total_frames and stopped is None:
+    schedule = _Schedule(cfg, run, learner, progress=progress)
+    last, chain = None, 0
+    while state["frames"] < cfg.total_frames and schedule.stopped is None:
         td, chain = _next_start(cfg, env, last, chain, gen)
         last, steps, success = learner.episode(td, lib)
-        state["episodes"] += 1
-        state["recent"] = (state["recent"] + [float(success)])[-100:]
-        bar.update(steps)
-        run.tick()
-        if next_eval is not None and state["frames"] >= next_eval:
-            next_eval += cfg.eval_every
-            previous = run.last_eval()
-            row = {"frames": state["frames"], "wall_s": state["wall_s"], "episodes": state["episodes"],
-                   "train_success_100": sum(state["recent"]) / len(state["recent"]), **learner.mean_losses()}
-            row.update(run.evaluate(100_000 + state["frames"]))
-            state["history"].append(row)
-            run.log(row, state["frames"])
-            stopped = run.early_stop(previous, row)
-        bar.set_postfix(train_sr=f"{sum(state['recent']) / len(state['recent']):.2f}",
-                        eval_min=f"{run.last_eval().get('eval_success_min', float('nan')):.2f}",
-                        fps=f"{state['frames'] / max(state['wall_s'], 1e-9):.0f}")
-        if state["frames"] >= next_ckpt:
-            next_ckpt += cfg.checkpoint_every
+        schedule.episode_done(steps, success)
+        if schedule.checkpoint_due():
             run.save("in progress", frames=state["frames"], updates=state["updates"])
             # a resumed run starts from a fresh scene: so does this one, so both go on alike
             env = learner.env = _fresh_scene(cfg, env, state)
             run.generators["env"] = env.rng
             last, chain = None, 0
-    bar.close()
-    if run.last_eval().get("frames") != state["frames"]:
-        state["history"].append({"frames": state["frames"], "wall_s": state["wall_s"],
-                                 **run.evaluate(100_000 + state["frames"])})
-    state["stopped"] = stopped or run.budget_reached()
-    run.save(state["stopped"], frames=state["frames"], updates=state["updates"])
+    result = schedule.finish()
     env.close()
-    return {**run.last_eval(), "frames": state["frames"], "wall_s": state["wall_s"]}
+    return result
+
+
+def _training_run(cfg: HERTrainConfig, out, lib, td3, store, gen, env_rng) -> SkillTrainingRun:
+    """The run folder's checkpointed pieces (the same for one process and for workers, so either
+    resumes the other's checkpoint)."""
+    return SkillTrainingRun(out, cfg, lib, parts={"library": lib, "td3": td3, "store": store},
+                            generators={"gen": gen, "env": env_rng},
+                            state={"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []},
+                            recipe=RECIPE, command="torchrl-stl train-skills --env maniskill",
+                            eval_kwargs={"max_steps": cfg.max_steps, "avoid_prob": cfg.avoid_prob})
+
+
+class _Schedule:
+    """What happens as frames go by: the progress bar, the evaluations (with early stop) and the
+    checkpoints' due points; :meth:`finish` evaluates and saves at the end."""
+
+    def __init__(self, cfg: HERTrainConfig, run: SkillTrainingRun, learner: "_Learner", *, progress: bool):
+        self.cfg, self.run, self.learner, self.state = cfg, run, learner, run.state
+        frames = self.state["frames"]
+        self.bar = progress_bar(total=cfg.total_frames, initial=frames, desc="push skill", unit="step",
+                                disable=not progress, dynamic_ncols=True, smoothing=0.05)
+        run.start_clock()
+        self.next_ckpt = (frames // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        self.next_eval = (frames // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
+        self.stopped: str | None = None
+
+    def episode_done(self, steps: int, success: bool) -> None:
+        """Counts an episode of ``steps`` steps (already in ``state["frames"]``); evaluates when due."""
+        state, run, cfg = self.state, self.run, self.cfg
+        state["episodes"] += 1
+        state["recent"] = (state["recent"] + [float(success)])[-100:]
+        self.bar.update(steps)
+        run.tick()
+        if self.next_eval is not None and state["frames"] >= self.next_eval:
+            self.next_eval += cfg.eval_every
+            previous = run.last_eval()
+            row = {"frames": state["frames"], "wall_s": state["wall_s"], "episodes": state["episodes"],
+                   "train_success_100": sum(state["recent"]) / len(state["recent"]), **self.learner.mean_losses()}
+            row.update(run.evaluate(100_000 + state["frames"]))
+            state["history"].append(row)
+            run.log(row, state["frames"])
+            self.stopped = run.early_stop(previous, row)
+        self.bar.set_postfix(train_sr=f"{sum(state['recent']) / len(state['recent']):.2f}",
+                             eval_min=f"{run.last_eval().get('eval_success_min', float('nan')):.2f}",
+                             fps=f"{state['frames'] / max(state['wall_s'], 1e-9):.0f}")
+
+    def checkpoint_due(self) -> bool:
+        """Whether a checkpoint is due now (then the next one is counted from here)."""
+        if self.state["frames"] < self.next_ckpt:
+            return False
+        while self.next_ckpt <= self.state["frames"]:
+            self.next_ckpt += self.cfg.checkpoint_every
+        return True
+
+    def finish(self) -> dict:
+        """The final evaluation (unless one was just made) and save; the final metrics."""
+        state, run = self.state, self.run
+        self.bar.close()
+        if run.last_eval().get("frames") != state["frames"]:
+            state["history"].append({"frames": state["frames"], "wall_s": state["wall_s"],
+                                     **run.evaluate(100_000 + state["frames"])})
+        state["stopped"] = self.stopped or run.budget_reached()
+        run.save(state["stopped"], frames=state["frames"], updates=state["updates"])
+        return {**run.last_eval(), "frames": state["frames"], "wall_s": state["wall_s"]}
 
 
 def _scene_seed(cfg: HERTrainConfig, state: dict) -> int:
@@ -319,6 +374,43 @@ def _next_start(cfg: HERTrainConfig, env, last, chain: int, gen):
     return env.reset(), 0
 
 
+def play_episode(cfg: HERTrainConfig, env, td, lib, gen: torch.Generator, *, frames: int,
+                 after_step: Callable[[], None] | None = None):
+    """One exploring episode of ``lib`` from ``td`` in ``env``: uniformly random actions while
+    ``frames`` (the run's frame count at its start, plus its own steps) is under ``cfg.warmup`` or
+    with probability ``cfg.random_eps``, else the skill's action plus Gaussian noise;
+    ``after_step`` is called after every step. Returns ``(last state, record, steps, success)``;
+    the record (``obs [L+1, D]``, ``action [L, A]``, ``goal_xy``, ``avoid``, ``goal_index``,
+    ``failed``) is what the episode store keeps."""
+    A = env.action_spec.shape[-1]
+    goal_xy = (td["zone_pos"][0, :, 0] * td["goal"][0][:, None]).sum(0)
+    avoid = td["avoid"] if "avoid" in td.keys() else None
+    obs_l, act_l, success, failed = [td["observation"][0]], [], False, False
+    for i in range(cfg.max_steps):
+        if frames + i < cfg.warmup or torch.rand((), generator=gen) < cfg.random_eps:
+            a = torch.rand(1, A, generator=gen) * 2 - 1
+        else:
+            with torch.no_grad():
+                a = lib.act(td["observation"], td["goal"], avoid)
+            a = (a + cfg.noise * torch.randn(a.shape, generator=gen)).clamp(-1, 1)
+        td["action"] = a
+        td = env.step(td)["next"]
+        obs_l.append(td["observation"][0])
+        act_l.append(a[0])
+        if after_step is not None:
+            after_step()
+        if bool(td["done"].any()):
+            success = bool((td["terminated"] & (td["reward"] > 0)).any())
+            failed = bool(td["terminated"].any()) and not success
+            break
+    if _avoids(cfg):
+        td.set("failed", torch.tensor([[failed]]))
+    record = {"obs": torch.stack(obs_l), "action": torch.stack(act_l), "goal_xy": goal_xy,
+              "avoid": None if avoid is None else avoid[0], "goal_index": int(td["goal"][0].argmax()),
+              "failed": failed}
+    return td, record, len(act_l), success
+
+
 class _Learner:
     """Acting and learning in one episode: exploration, the store, the updates per step."""
 
@@ -330,40 +422,30 @@ class _Learner:
         state.setdefault("loss_sums", {})
 
     def episode(self, td, lib):
-        """Runs one episode from ``td`` (stored for relabeling); returns its last state, its steps
-        and whether it reached the goal."""
-        cfg, state, gen, A = self.cfg, self.state, self.gen, self.env.action_spec.shape[-1]
-        goal_xy = (td["zone_pos"][0, :, 0] * td["goal"][0][:, None]).sum(0)
-        avoid = td["avoid"] if "avoid" in td.keys() else None
-        obs_l, act_l, success, failed = [td["observation"][0]], [], False, False
-        for _ in range(cfg.max_steps):
-            if state["frames"] < cfg.warmup or torch.rand((), generator=gen) < cfg.random_eps:
-                a = torch.rand(1, A, generator=gen) * 2 - 1
-            else:
-                with torch.no_grad():
-                    a = lib.act(td["observation"], td["goal"], avoid)
-                a = (a + cfg.noise * torch.randn(a.shape, generator=gen)).clamp(-1, 1)
-            td["action"] = a
-            td = self.env.step(td)["next"]
-            obs_l.append(td["observation"][0])
-            act_l.append(a[0])
-            state["frames"] += 1
-            if state["frames"] >= cfg.warmup and len(self.store):
-                state["update_debt"] += cfg.updates_per_step
-                while state["update_debt"] >= 1:
-                    self._record(self.update())
-                    state["update_debt"] -= 1
-            if bool(td["done"].any()):
-                success = bool((td["terminated"] & (td["reward"] > 0)).any())
-                failed = bool(td["terminated"].any()) and not success
-                break
-        if _avoids(cfg):
-            td.set("failed", torch.tensor([[failed]]))
-            self.store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy, avoid=None if avoid is None else avoid[0],
-                           goal_index=int(td["goal"][0].argmax()), failed=failed)
+        """Runs one episode from ``td`` (stored for relabeling), updating as it goes; returns its
+        last state, its steps and whether it reached the goal."""
+        last, record, steps, success = play_episode(self.cfg, self.env, td, lib, self.gen,
+                                                    frames=self.state["frames"], after_step=self.step_done)
+        self.store_episode(record)
+        return last, steps, success
+
+    def step_done(self) -> None:
+        """One more environment step: the frame count and the updates it pays for."""
+        state, cfg = self.state, self.cfg
+        state["frames"] += 1
+        if state["frames"] >= cfg.warmup and len(self.store):
+            state["update_debt"] += cfg.updates_per_step
+            while state["update_debt"] >= 1:
+                self._record(self.update())
+                state["update_debt"] -= 1
+
+    def store_episode(self, record: dict) -> None:
+        """Adds a :func:`play_episode` record to the store."""
+        if _avoids(self.cfg):
+            self.store.add(record["obs"], record["action"], record["goal_xy"], avoid=record["avoid"],
+                           goal_index=record["goal_index"], failed=record["failed"])
         else:
-            self.store.add(torch.stack(obs_l), torch.stack(act_l), goal_xy)
-        return td, len(act_l), success
+            self.store.add(record["obs"], record["action"], record["goal_xy"])
 
     def update(self) -> dict:
         if _avoids(self.cfg):
