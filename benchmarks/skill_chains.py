@@ -3,6 +3,11 @@ of random chains of distinct goals in a SkillEnv (ManiSkill: tau 50, the cube he
 
     python benchmarks/skill_chains.py --skills torchrl_stl/assets/maniskill/skills --chains 100 \\
         --json docs/bench_skill_chains_maniskill.json
+
+``--scene-noise S`` (ManiSkill state-based skills): the skills act on the scene as a perception
+estimate would give it, the cube's and the discs' positions off by Gaussian errors of std ``S``
+metres per axis that last (redrawn with probability ``--noise-switch`` per step), as the pixel
+skills' teacher acts on their estimate; success is judged on the true scene.
 """
 
 from __future__ import annotations
@@ -18,6 +23,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchrl_stl.recipes.evaluate_skills import wilson_interval  # noqa: E402
 from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
+
+
+class SeenThroughNoise:
+    """A state-based ManiSkill library whose actions come from a noisy view of the scene
+    (:func:`~torchrl_stl.envs.maniskill.with_scene_error`); everything else is the library's."""
+
+    def __init__(self, lib, sigma: float, switch: float, seed: int):
+        self.lib, self.sigma, self.switch = lib, float(sigma), float(switch)
+        self.gen, self.error = torch.Generator().manual_seed(seed), None
+
+    def __getattr__(self, name):
+        return getattr(self.lib, name)
+
+    def act(self, obs, skill, avoid=None, **kw):
+        from torchrl_stl.envs.maniskill import scene_noise, with_scene_error
+
+        f = obs if isinstance(obs, torch.Tensor) else obs["observation"]
+        if self.error is None or float(torch.rand((), generator=self.gen)) < self.switch:
+            self.error = scene_noise(f.shape[:-1], self.sigma, self.lib.k, self.gen)
+        return self.lib.act(with_scene_error(f, self.error), skill, avoid, **kw)
 
 
 @torch.no_grad()
@@ -44,10 +69,16 @@ def main(argv=None) -> int:
     p.add_argument("--length", type=int, default=3)
     p.add_argument("--tau", type=int)
     p.add_argument("--seed", type=int, default=123)
+    p.add_argument("--scene-noise", type=float, default=0.0, help="see the module docstring (metres)")
+    p.add_argument("--noise-switch", type=float, default=0.05)
     p.add_argument("--json")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    res = chains(load_skills(a.skills, env=a.env), a.chains, a.length, a.seed, a.tau)
+    skills = load_skills(a.skills, env=a.env)
+    if a.scene_noise:
+        skills = SeenThroughNoise(skills, a.scene_noise, a.noise_switch, a.seed)
+    res = chains(skills, a.chains, a.length, a.seed, a.tau)
+    res.update(scene_noise=a.scene_noise, noise_switch=a.noise_switch, skills=a.skills)
     print(json.dumps(res, indent=2))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")

@@ -173,3 +173,62 @@ def test_maniskill_defaults_are_the_reach_avoid_assets_and_paper_keeps_the_old_o
     assert man["data"]["tau"] == 50 and man["data"]["horizon"] == 6
     model = VFSDynamics.load(default_dynamics_path("maniskill"), k=lib.k, names=lib.names)
     assert model.options == OptionSet.reach_avoid(lib.names)  # over the (goal, avoid set) options
+
+
+def test_a_scene_error_moves_the_cube_and_disc_blocks_consistently():
+    from torchrl_stl.envs.maniskill import SCENE_DIM, features_of, scene_noise, scene_of, with_scene_error
+
+    gen = torch.Generator().manual_seed(0)
+    tcp, vel = torch.randn(5, 3, generator=gen), torch.randn(5, 3, generator=gen)
+    scene = torch.randn(5, SCENE_DIM + 2 * K, generator=gen) * 0.1
+    f = features_of(tcp, vel, scene)
+    err = scene_noise((5,), 0.01, K, gen)
+    assert bool((err[:, 2:SCENE_DIM] == 0).all()) and 0.005 < float(err[:, :2].std()) < 0.02
+    seen = with_scene_error(f, err)
+    torch.testing.assert_close(scene_of(seen), scene + err)
+    torch.testing.assert_close(seen[:, 0:3], tcp)  # the proprioception is what it is
+    torch.testing.assert_close(seen[:, 11:14], vel)
+    # the gripper-to-cube vector and each disc-minus-cube block follow the estimated cube
+    torch.testing.assert_close(seen[:, 6:9] - f[:, 6:9], torch.cat([err[:, :2], torch.zeros(5, 1)], -1))
+    blocks = (seen[:, SHARED:] - f[:, SHARED:]).unflatten(-1, (K, 2))
+    torch.testing.assert_close(blocks, err[:, SCENE_DIM:].unflatten(-1, (K, 2)) - err[:, None, :2])
+    torch.testing.assert_close(with_scene_error(f, torch.zeros_like(err)), f)
+
+
+def test_the_asymmetric_update_acts_on_the_actor_s_view_and_judges_on_the_state():
+    """actor_obs = obs is the plain update, bit for bit; another view changes the actor's step."""
+    import copy
+
+    torch.manual_seed(0)
+    lib = _lib(avoid_conditioned=True, avoid_aggregate="nearest")
+    base = _td3(lib)
+    n = 16
+    gen0 = torch.Generator().manual_seed(1)
+    obs, nobs = torch.randn(n, SHARED + K * BLOCK, generator=gen0), torch.randn(n, SHARED + K * BLOCK, generator=gen0)
+    goal = torch.nn.functional.one_hot(torch.randint(K, (n,), generator=gen0), K).float()
+    avoid, act = (torch.rand(n, K, generator=gen0) < 0.3).float(), torch.rand(n, 2, generator=gen0) * 2 - 1
+    reward = (torch.rand(n, generator=gen0) < 0.3).float()
+
+    def run(**views):
+        td3 = copy.deepcopy(base)
+        row = td3.update(obs, goal, act, nobs, reward, actor_turn=True, generator=torch.Generator().manual_seed(2),
+                         avoid=avoid, **views)
+        return row, [p.detach().clone() for p in td3.lib.actor_net.parameters()]
+
+    plain, same = run(), run(actor_obs=obs, next_actor_obs=nobs)
+    assert plain[0] == same[0] and all(torch.equal(a, b) for a, b in zip(plain[1], same[1]))
+    other = run(actor_obs=obs + 0.5, next_actor_obs=nobs + 0.5)
+    assert other[0]["loss_actor"] != plain[0]["loss_actor"]
+    assert not all(torch.equal(a, b) for a, b in zip(plain[1], other[1]))
+
+
+def test_obs_noise_needs_the_reach_avoid_layout():
+    import pytest
+
+    from torchrl_stl.recipes.train_skills_her import HERTrainConfig
+
+    with pytest.raises(ValueError, match="reach-avoid layout"):
+        HERTrainConfig(obs_noise=0.01)
+    with pytest.raises(ValueError, match="obs_noise must be"):
+        HERTrainConfig(obs_noise=-1.0, avoid_prob=0.5)
+    assert HERTrainConfig(obs_noise=0.01, avoid_prob=0.5).obs_noise == 0.01

@@ -26,7 +26,7 @@ from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
            "make_maniskill_env", "detour_features", "detour_on", "features_of", "scene_of", "SCENE_DIM",
-           "POLICY_FOV", "policy_camera_pixels",
+           "POLICY_FOV", "policy_camera_pixels", "scene_noise", "with_scene_error",
            "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
@@ -230,6 +230,23 @@ def scene_of(features: torch.Tensor) -> torch.Tensor:
     cube = features[..., 3:6]
     zones = features[..., SHARED_DIM:].unflatten(-1, (-1, 2)) + cube[..., None, :2]
     return torch.cat([cube, features[..., 9:11], features[..., 14:16], zones.flatten(-2)], -1)
+
+
+def scene_noise(shape, sigma: float, k: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Gaussian errors (std ``sigma`` metres) of a perception estimate of the scene (``[*shape, 7 +
+    2 k]``, :func:`scene_of`'s layout): on the cube's planar position and on each disc centre, zero
+    elsewhere (height, yaw and velocity)."""
+    n = torch.zeros(*shape, SCENE_DIM + 2 * k)
+    n[..., 0:2] = torch.randn(*shape, 2, generator=generator) * sigma
+    n[..., SCENE_DIM:] = torch.randn(*shape, 2 * k, generator=generator) * sigma
+    return n
+
+
+def with_scene_error(features: torch.Tensor, error: torch.Tensor) -> torch.Tensor:
+    """The ``"features"`` observation as an estimate that is off by ``error`` (``[*B, 7 + 2 k]``, see
+    :func:`scene_noise`) would see it: the cube's and the discs' blocks moved consistently, the
+    proprioception kept."""
+    return features_of(features[..., 0:3], features[..., 11:14], scene_of(features) + error.to(features.dtype))
 
 
 def detour_on(obs: torch.Tensor, cube: torch.Tensor, centres: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor,

@@ -100,23 +100,32 @@ class GoalTD3(nn.Module):
         return torch.tanh(net(obs, goal, avoid)[0])
 
     def update(self, obs, goal, action, next_obs, reward, *, actor_turn: bool, generator, avoid=None,
-               terminal=None, learn_policy: bool = True) -> dict:
+               terminal=None, learn_policy: bool = True, actor_obs=None, next_actor_obs=None) -> dict:
         """One update on a batch (``reward``: 1 where the step reached, terminal; ``terminal``: also
         terminal, a failure; ``avoid``: the avoid sets); the losses. ``learn_policy=False`` trains
-        the critics only (actor and V kept: a critic warm-up under a warm-started actor)."""
-        row = {"loss_qvalue": self._critic_step(obs, goal, action, next_obs, reward, generator, avoid, terminal)}
+        the critics only (actor and V kept: a critic warm-up under a warm-started actor).
+
+        ``actor_obs`` / ``next_actor_obs``: what the actor sees of ``obs`` / ``next_obs`` where that
+        differs from the state (an asymmetric actor-critic: e.g. a perception estimate with its
+        errors): the critics and V read the state, the actor acts, and is judged, on its own view."""
+        actor_obs = obs if actor_obs is None else actor_obs
+        next_actor_obs = next_obs if next_actor_obs is None else next_actor_obs
+        row = {"loss_qvalue": self._critic_step(obs, goal, action, next_obs, reward, generator, avoid, terminal,
+                                                next_actor_obs=next_actor_obs)}
         if not learn_policy:
             return row
-        pa = self.pi(self.lib.actor_net, obs, goal, avoid)
+        pa = self.pi(self.lib.actor_net, actor_obs, goal, avoid)
         if actor_turn:
-            row["loss_actor"] = self._actor_step(obs, goal, pa, avoid)
+            row["loss_actor"] = self._actor_step(obs, goal, pa, avoid, actor_obs=actor_obs)
         row["loss_v"] = self._value_step(obs, goal, pa.detach(), generator, avoid)
         return row
 
-    def _critic_step(self, obs, goal, action, next_obs, reward, generator, avoid=None, terminal=None) -> float:
+    def _critic_step(self, obs, goal, action, next_obs, reward, generator, avoid=None, terminal=None, *,
+                     next_actor_obs=None) -> float:
         with torch.no_grad():
             noise = (torch.randn(action.shape, generator=generator) * 0.2).clamp(-0.5, 0.5)
-            na = (self.pi(self.actor_target, next_obs, goal, avoid) + noise).clamp(-1, 1)
+            seen = next_obs if next_actor_obs is None else next_actor_obs
+            na = (self.pi(self.actor_target, seen, goal, avoid) + noise).clamp(-1, 1)
             nq = torch.minimum(self.q1_target(next_obs, goal, na, avoid), self.q2_target(next_obs, goal, na, avoid))
             # terminal on success (and on failure); the return of a 0/1 terminal reward lies in [0, 1]
             go_on = 1 - reward if terminal is None else (1 - reward) * (~terminal.bool()).to(reward.dtype)
@@ -128,11 +137,11 @@ class GoalTD3(nn.Module):
         self.opt_q.step()
         return float(lq.detach())
 
-    def _actor_step(self, obs, goal, pa, avoid=None) -> float:
+    def _actor_step(self, obs, goal, pa, avoid=None, *, actor_obs=None) -> float:
         la = -self.q1(obs, goal, pa, avoid).mean() + self.action_l2 * pa.square().mean()
         if self.actor_anchor is not None:
             with torch.no_grad():
-                pa0 = self.pi(self.actor_anchor, obs, goal, avoid)
+                pa0 = self.pi(self.actor_anchor, obs if actor_obs is None else actor_obs, goal, avoid)
             la = la + self.anchor * (pa - pa0).square().mean()
         self.opt_actor.zero_grad(set_to_none=True)
         la.backward()

@@ -38,7 +38,7 @@ from typing import Callable
 import torch
 
 from ..data import EpisodeStore
-from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS
+from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS, scene_noise, with_scene_error
 from ..envs.registry import make_goal_env
 from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
@@ -105,6 +105,14 @@ class HERTrainConfig:
         worker_steps: environment steps a worker plays per call (whole episodes; the weights it acts
             with are at most two calls old).
         ray_address: a Ray cluster to join (``None``: a local instance of ``workers`` CPUs).
+        obs_noise: ``> 0``: the actor sees the scene as a perception estimate would, its cube and
+            disc positions off by Gaussian errors of this std (metres; :func:`~torchrl_stl.envs.
+            maniskill.scene_noise`), while the critics and V read the true state (an asymmetric
+            actor-critic): a skill that pushes well from a camera's estimate (the pixel skills act
+            through the teacher on theirs). In the updates each sample draws its own error; while
+            acting an episode keeps one and redraws it with probability ``obs_noise_switch`` per step
+            (a camera's errors last).
+        obs_noise_switch: see ``obs_noise``.
     """
 
     total_frames: int = 400_000
@@ -145,6 +153,8 @@ class HERTrainConfig:
     workers: int = 0
     worker_steps: int = 200
     ray_address: str | None = None
+    obs_noise: float = 0.0
+    obs_noise_switch: float = 0.05
 
     def __post_init__(self):
         if not (isinstance(self.workers, int) and 0 <= self.workers):
@@ -153,6 +163,12 @@ class HERTrainConfig:
             raise ValueError(f"worker_steps must be an integer >= 1, got {self.worker_steps!r}")
         if self.ray_address and not self.workers:
             raise ValueError("ray_address needs workers >= 1")
+        if not (self.obs_noise >= 0 and 0 <= self.obs_noise_switch <= 1):
+            raise ValueError(f"obs_noise must be >= 0 and obs_noise_switch in [0, 1], got {self.obs_noise!r}, "
+                             f"{self.obs_noise_switch!r}")
+        if self.obs_noise and not (self.avoid_prob > 0 or self.workspace):
+            raise ValueError("obs_noise needs the reach-avoid layout (avoid_prob > 0 or workspace), where every "
+                             "disc keeps its block")
 
 
 def load_her_config(path: str | None, **overrides) -> HERTrainConfig:
@@ -386,12 +402,16 @@ def play_episode(cfg: HERTrainConfig, env, td, lib, gen: torch.Generator, *, fra
     goal_xy = (td["zone_pos"][0, :, 0] * td["goal"][0][:, None]).sum(0)
     avoid = td["avoid"] if "avoid" in td.keys() else None
     obs_l, act_l, success, failed = [td["observation"][0]], [], False, False
+    error = None
     for i in range(cfg.max_steps):
+        if cfg.obs_noise and (error is None or torch.rand((), generator=gen) < cfg.obs_noise_switch):
+            error = scene_noise(td["observation"].shape[:-1], cfg.obs_noise, lib.k, gen)
         if frames + i < cfg.warmup or torch.rand((), generator=gen) < cfg.random_eps:
             a = torch.rand(1, A, generator=gen) * 2 - 1
         else:
+            seen = td["observation"] if error is None else with_scene_error(td["observation"], error)
             with torch.no_grad():
-                a = lib.act(td["observation"], td["goal"], avoid)
+                a = lib.act(seen, td["goal"], avoid)
             a = (a + cfg.noise * torch.randn(a.shape, generator=gen)).clamp(-1, 1)
         td["action"] = a
         td = env.step(td)["next"]
@@ -469,9 +489,13 @@ class _Learner:
         hit = ((o2[:, CUBE_XY] - g).norm(dim=-1) < ZONE_RADIUS) & (o2[:, CUBE_Z] < ON_TABLE_Z)
         avoid = x["avoid"] if self.store.avoid_dim else None
         self.state["updates"] += 1
+        views = {}
+        if cfg.obs_noise:  # the actor's view: the state as an estimate with its errors sees it
+            views = {name: with_scene_error(o_, scene_noise(o_.shape[:-1], cfg.obs_noise, onehot.shape[-1], gen))
+                     for name, o_ in (("actor_obs", obs), ("next_actor_obs", nobs))}
         return self.td3.update(obs, onehot, a, nobs, hit.float(), avoid=avoid, terminal=x["failed"] & ~hit,
                                actor_turn=self.state["updates"] % cfg.policy_delay == 0, generator=gen,
-                               learn_policy=self.state["updates"] > cfg.critic_warmup)
+                               learn_policy=self.state["updates"] > cfg.critic_warmup, **views)
 
     _LOSSES = ("loss_qvalue", "loss_actor", "loss_v")
 
