@@ -70,15 +70,19 @@ def main(argv=None) -> int:
     p.add_argument("--tau", type=int)
     p.add_argument("--seed", type=int, default=123)
     p.add_argument("--scene-noise", type=float, default=0.0, help="see the module docstring (metres)")
+    p.add_argument("--teacher", help="pixel skills: act through this state-based library instead of their own "
+                                     "teacher (PixelSkillLibrary.with_teacher)")
     p.add_argument("--noise-switch", type=float, default=0.05)
     p.add_argument("--json")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     skills = load_skills(a.skills, env=a.env)
+    if a.teacher:
+        skills = skills.with_teacher(load_skills(a.teacher, env=a.env))
     if a.scene_noise:
         skills = SeenThroughNoise(skills, a.scene_noise, a.noise_switch, a.seed)
     res = chains(skills, a.chains, a.length, a.seed, a.tau)
-    res.update(scene_noise=a.scene_noise, noise_switch=a.noise_switch, skills=a.skills)
+    res.update(scene_noise=a.scene_noise, noise_switch=a.noise_switch, skills=a.skills, teacher=a.teacher)
     print(json.dumps(res, indent=2))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")

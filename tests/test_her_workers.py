@@ -136,3 +136,20 @@ def test_worker_option_errors(capsys):
         _cfg(worker_steps=0)
     with pytest.raises(ValueError, match="workers must be"):
         _cfg(workers=-1)
+
+
+def test_with_obs_noise_the_skill_acts_on_a_noisy_view():
+    """After the warm-up, with no exploration noise: the same scene and weights give other actions
+    once the actor sees the scene through errors of 2 cm (and the same ones without)."""
+    from torchrl_stl.recipes.her_workers import HERWorker
+
+    cfg = _cfg(random_eps=0.0, noise=0.0)
+    lib = _library(cfg)
+    first = {}
+    for sigma in (0.0, 0.0, 0.02):
+        w = HERWorker(vars(_cfg(random_eps=0.0, noise=0.0, obs_noise=sigma)), lib.config(), 0)
+        w.new_scene(0)
+        first.setdefault(sigma, []).append(w.play(lib.state_dict(), frames=cfg.warmup, steps=1)[0]["action"][:5])
+        w.close()
+    assert torch.equal(first[0.0][0], first[0.0][1])
+    assert not torch.allclose(first[0.0][0][:1], first[0.02][0][:1])  # the same first observation, another view

@@ -323,3 +323,23 @@ def test_the_keypoint_scene_head_round_trips(tmp_path):
         PixelSkillLibrary(NAMES, image_size=32, encoder="resnet")
     with pytest.raises(ValueError, match="3 convolutions"):
         PixelSkillLibrary(NAMES, image_size=32, channels=(4, 8), teacher=_teacher(), encoder="keypoints")
+
+
+def test_with_teacher_acts_through_the_new_teacher_and_keeps_the_estimate():
+    lib, other = _scene_lib(), _teacher(seed=5)
+    scene, proprio, _, _ = _scene_parts(16)
+    goal = torch.eye(4)[torch.arange(16) % 4]
+    new = lib.with_teacher(other)
+    assert all(torch.equal(a, b) for a, b in zip(new.encoder.parameters(), lib.encoder.parameters()))
+    from torchrl_stl.envs.maniskill import features_of
+
+    want, _ = other.actor_net(features_of(proprio[:, :3], proprio[:, 3:], scene), goal, None)
+    torch.testing.assert_close(new.from_scene(scene, proprio, goal)["action"], want)
+    assert not torch.allclose(lib.from_scene(scene, proprio, goal)["action"], want)  # the old one is kept
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    with pytest.raises(ValueError, match="architecture"):
+        lib.with_teacher(SkillLibrary(NAMES, 24, hidden=(8,), goal_select=(16, 4, 2), avoid_conditioned=True,
+                                      avoid_aggregate="nearest"))
+    with pytest.raises(ValueError, match="no scene head"):
+        PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16).with_teacher(other)

@@ -206,6 +206,22 @@ class PixelSkillLibrary(nn.Module):
         teacher.requires_grad_(False)
         return teacher
 
+    def with_teacher(self, teacher: SkillLibrary) -> "PixelSkillLibrary":
+        """A copy whose scene head acts through ``teacher`` (a state-based library of the same
+        architecture as the current one, e.g. one fine-tuned to push from noisy estimates); the
+        image encoder and the scene estimate are kept.
+
+        Raises:
+            ValueError: no scene head, or a teacher of another architecture.
+        """
+        if self.teacher is None:
+            raise ValueError("these pixel skills have no scene head (built without a teacher)")
+        if teacher.config() != self.teacher.config():
+            raise ValueError("the new teacher's architecture differs from the one these pixel skills were built with")
+        new = copy.deepcopy(self)
+        new.teacher.load_state_dict(teacher.state_dict())
+        return new
+
     # ----- what the networks read -----------------------------------------------------------------
     @property
     def in_keys(self) -> list[str]:
