@@ -13,9 +13,11 @@ run "zones phi2 100 episodes, batch 10, workers 1" $CLI evaluate --task phi2 --e
 run "zones phi2 100 episodes, batch 10, workers 2" $CLI evaluate --task phi2 --episodes 100 --batch 10 --workers 2 --json docs/results/scaling_zones_w2.json
 run "maniskill phi1 20 episodes, workers 1" $CLI evaluate --env maniskill --task phi1 --episodes 20 --json docs/results/scaling_ms_w1.json
 run "maniskill phi1 20 episodes, workers 2" $CLI evaluate --env maniskill --task phi1 --episodes 20 --workers 2 --json docs/results/scaling_ms_w2.json
+run "maniskill phi1 100 episodes, workers 1" $CLI evaluate --env maniskill --task phi1 --episodes 100 --json docs/results/scaling_ms100_w1.json
+run "maniskill phi1 100 episodes, workers 2" $CLI evaluate --env maniskill --task phi1 --episodes 100 --workers 2 --json docs/results/scaling_ms100_w2.json
 .venv/bin/python - <<'PY'
 import json
-for a, b in (("zones_w1", "zones_w2"), ("ms_w1", "ms_w2")):
+for a, b in (("zones_w1", "zones_w2"), ("ms_w1", "ms_w2"), ("ms100_w1", "ms100_w2")):
     x, y = (json.load(open(f"docs/results/scaling_{n}.json")) for n in (a, b))
     drop = lambda d: {k: v for k, v in d.items() if k not in ("wall_s", "planning_time_s_per_episode")}
     print(a, b, "equal:", drop(x) == drop(y), "recipe wall", round(x["wall_s"], 1), round(y["wall_s"], 1))
