@@ -108,13 +108,11 @@ class GoalTD3(nn.Module):
         ``actor_obs`` / ``next_actor_obs``: what the actor sees of ``obs`` / ``next_obs`` where that
         differs from the state (an asymmetric actor-critic: e.g. a perception estimate with its
         errors): the critics and V read the state, the actor acts, and is judged, on its own view."""
-        actor_obs = obs if actor_obs is None else actor_obs
-        next_actor_obs = next_obs if next_actor_obs is None else next_actor_obs
         row = {"loss_qvalue": self._critic_step(obs, goal, action, next_obs, reward, generator, avoid, terminal,
                                                 next_actor_obs=next_actor_obs)}
         if not learn_policy:
             return row
-        pa = self.pi(self.lib.actor_net, actor_obs, goal, avoid)
+        pa = self.pi(self.lib.actor_net, obs if actor_obs is None else actor_obs, goal, avoid)
         if actor_turn:
             row["loss_actor"] = self._actor_step(obs, goal, pa, avoid, actor_obs=actor_obs)
         row["loss_v"] = self._value_step(obs, goal, pa.detach(), generator, avoid)

@@ -28,9 +28,10 @@ import torch
 from ..modules.skills import SkillLibrary
 from .train_skills_her import (
     HERTrainConfig,
+    _fresh_scene,
     _Learner,
-    _make_env,
     _next_start,
+    _scene_seed,
     _Schedule,
     _setup,
     _training_run,
@@ -61,16 +62,11 @@ class HERWorker:
         self.env = self.gen = self.last = None
         self.chain = 0
 
-    def scene_seed(self, episodes: int) -> int:
-        return self.cfg.seed + 7919 * int(episodes) + 104_729 * (self.index + 1)
-
     def new_scene(self, episodes: int) -> None:
-        """A fresh simulator and exploration RNG, seeded from the run's episode count."""
-        if self.env is not None:
-            self.env.close()
-        seed = self.scene_seed(episodes)
-        self.env = _make_env(self.cfg)
-        self.env.set_seed(seed)
+        """A fresh simulator and exploration RNG, seeded from the run's episode count (and this
+        worker's index)."""
+        seed = _scene_seed(self.cfg, {"episodes": episodes}) + 104_729 * (self.index + 1)
+        self.env = _fresh_scene(self.cfg, self.env, seed)
         self.gen = torch.Generator().manual_seed(seed + 1)
         self.last, self.chain = None, 0
 

@@ -287,7 +287,7 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
         if schedule.checkpoint_due():
             run.save("in progress", frames=state["frames"], updates=state["updates"])
             # a resumed run starts from a fresh scene: so does this one, so both go on alike
-            env = learner.env = _fresh_scene(cfg, env, state)
+            env = learner.env = _fresh_scene(cfg, env, _scene_seed(cfg, state))
             run.generators["env"] = env.rng
             last, chain = None, 0
     result = schedule.finish()
@@ -363,13 +363,14 @@ def _scene_seed(cfg: HERTrainConfig, state: dict) -> int:
     return cfg.seed + 7919 * state["episodes"]
 
 
-def _fresh_scene(cfg: HERTrainConfig, env, state: dict):
-    """The env after a checkpoint, as a resumed run builds it: a new simulator, seeded from the
-    episode count, so a killed and resumed run goes on exactly as an uninterrupted one (one env
-    build, about a second, per checkpoint)."""
-    env.close()
+def _fresh_scene(cfg: HERTrainConfig, env, seed: int):
+    """The env after a checkpoint, as a resumed run builds it: ``env`` (if any) closed, a new
+    simulator seeded with ``seed`` (from the episode count, :func:`_scene_seed`), so a killed and
+    resumed run goes on exactly as an uninterrupted one (one env build, about a second, per checkpoint)."""
+    if env is not None:
+        env.close()
     env = _make_env(cfg)
-    env.set_seed(_scene_seed(cfg, state))
+    env.set_seed(seed)
     return env
 
 
