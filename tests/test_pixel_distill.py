@@ -136,6 +136,40 @@ def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path
     assert [r["loss"] for r in a["state"]["history"]] == [r["loss"] for r in b["state"]["history"]]
 
 
+def test_the_back_off_hold_clears_the_cube_without_moving_it():  # about 5 s: 20 rendered steps
+    """hold_action of the shipped pixel skills on rendered frames: with the gripper 4.5 cm from the
+    cube at the pushing height, backing off by 8 cm leaves the gripper about 8 cm from the true cube
+    and the cube where it was."""
+    import copy
+
+    from torchrl_stl.assets import asset_path
+    from torchrl_stl.envs.maniskill import TCP_START_XY, ManiSkillZonesEnv
+    from torchrl_stl.recipes.loading import load_library
+
+    if not (asset_path("maniskill", "pixel_skills") / "manifest.json").exists():
+        pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
+    lib = copy.deepcopy(load_library(asset_path("maniskill", "pixel_skills")))
+    lib.scene_constants["backoff"] = 0.08
+    env = ManiSkillZonesEnv(1, pixels=True, image_size=lib.image_size, seed=5, max_episode_steps=0)
+    try:
+        td = env.reset()
+        env.place_cube(torch.tensor([[TCP_START_XY[0] - 0.045, TCP_START_XY[1]]]))
+        for _ in range(8):  # down to the pushing height, in place
+            td["action"] = torch.zeros(1, 2)
+            td = env.step(td)["next"]
+        cube = td["cube_pos"].clone()
+        assert float((td["proprio"][0, :2] - cube[0]).norm()) < 0.06
+        with torch.no_grad():
+            for _ in range(12):
+                td["action"] = lib.hold_action(td.select("pixels", "proprio"))
+                td = env.step(td)["next"]
+        gap = float((td["proprio"][0, :2] - td["cube_pos"][0]).norm())
+        assert 0.065 < gap < 0.1, gap
+        assert float((td["cube_pos"] - cube).norm()) < 0.005
+    finally:
+        env.close()
+
+
 def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per colour, rendered
     """The shipped pixel push skills: nothing privileged among their inputs, and on a fresh sample of
     placements near what their manifest claims (100 episodes per colour there; 8 here, wide margins)."""

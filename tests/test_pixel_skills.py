@@ -150,11 +150,11 @@ def _teacher(seed=0):
                         avoid_aggregate="nearest")
 
 
-def _scene_lib(teacher=None, **kw):
+def _scene_lib(teacher=None, scene=None, **kw):
     torch.manual_seed(1)
     return PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,),
-                             coords=True, teacher=teacher or _teacher(), scene={"clearance": 0.08, "pass_radius": 0.1},
-                             **kw)
+                             coords=True, teacher=teacher or _teacher(),
+                             scene={"clearance": 0.08, "pass_radius": 0.1, **(scene or {})}, **kw)
 
 
 def _scene_parts(n=64, seed=0):
@@ -251,6 +251,47 @@ def test_the_hold_follows_what_pixel_skills_see_not_the_env_flags():
     state = SimpleNamespace(skills=SimpleNamespace())
     assert torch.equal(SkillEnv.goal_reached(pixel, low, None, goal), seen)
     assert torch.equal(SkillEnv.goal_reached(state, low, None, goal), torch.tensor([True, False, False]))
+
+
+def test_the_hold_backs_the_gripper_off_the_estimated_cube(monkeypatch, tmp_path):
+    """hold_action with the scene constant backoff: each step moves the gripper straight out from
+    the estimated cube, so far that it ends backoff metres from it (never past it), and not at all
+    once it is there; without backoff the env's brake holds (None). The constant is saved."""
+    lib = _scene_lib()
+    assert lib.hold_action({}) is None  # default: the env's brake
+    lib = _scene_lib(scene={"backoff": 0.08})
+    scene, proprio, cube, _ = _scene_parts()
+    dist = torch.linspace(0.0, 0.2, 64)[1:]
+    angle = torch.linspace(0.0, 6.28, 63)
+    proprio = proprio[1:].clone()
+    proprio[:, :2] = cube[1:, :2] + dist[:, None] * torch.stack([angle.cos(), angle.sin()], -1)
+    monkeypatch.setattr(lib, "_estimate", lambda obs: (scene[1:], proprio))
+    action = lib.hold_action({})
+    assert action.shape == (63, 2) and float(action.abs().max()) <= 1.0 + 1e-6
+    moved = proprio[:, :2] + action * lib.move_per_action  # the env moves the gripper by action x 5 cm
+    new = (moved - cube[1:, :2]).norm(dim=-1)
+    want = torch.where(dist < 0.08, torch.clamp(dist + 0.05, max=0.08), dist)
+    assert torch.allclose(new, want, atol=1e-5)
+    away = proprio[:, :2] - cube[1:, :2]
+    cross = away[:, 0] * action[:, 1] - away[:, 1] * action[:, 0]
+    assert torch.allclose(cross, torch.zeros(63), atol=1e-6) and bool(((away * action).sum(-1) >= 0).all())
+    lib.save(tmp_path / "lib")
+    assert PixelSkillLibrary.load(tmp_path / "lib").scene_constants["backoff"] == 0.08
+
+
+def test_the_hold_is_the_skills_own_where_they_have_one():
+    from types import SimpleNamespace
+
+    from torchrl_stl.envs.skill_env import SkillEnv
+
+    brake = torch.zeros(3, 2)
+    env = SimpleNamespace(brake_action=lambda low: brake)
+    own = torch.ones(3, 2)
+    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace(hold_action=lambda obs: own)),
+                                None, {}) is own
+    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace(hold_action=lambda obs: None)),
+                                None, {}) is brake
+    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace()), None, {}) is brake
 
 
 def test_the_scene_head_trains_perception_only_and_round_trips(tmp_path):

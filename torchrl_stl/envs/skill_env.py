@@ -46,7 +46,8 @@ class SkillEnv(EnvBase):
         on_reach: ``"continue"`` (the paper: the skill's policy keeps running after its goal is
             reached) or ``"hold"`` (the option ends at its goal: while the robot is inside a zone of
             the option's goal, the low-level env's ``brake_action`` replaces the policy, so the
-            robot stops there until the next high-level step).
+            robot stops there until the next high-level step; skills with a ``hold_action(obs)``
+            that returns an action hold with it instead, :meth:`hold_action`).
         options: the high-level actions (default ``OptionSet.reach(skills.names)``). Options with
             avoid sets need reach-avoid skills (``skills.avoid_conditioned``) or a ``shield``.
         shield: a value shield (GCRL-LTL's rule), for skills that do not avoid by themselves or as
@@ -228,8 +229,16 @@ class SkillEnv(EnvBase):
                     retreat = -self.skills.act(obs, worst)
                 action = torch.where(unsafe[..., None], retreat, action)
         if at_goal is not None and bool(at_goal.any()):
-            action = torch.where(at_goal[..., None], self.env.brake_action(low), action)
+            action = torch.where(at_goal[..., None], self.hold_action(low, obs), action)
         return action
+
+    def hold_action(self, low: TensorDictBase, obs) -> torch.Tensor:
+        """The action that holds at a reached goal: the skills' own ``hold_action(obs)`` where they
+        have one that returns an action (pixel skills that back the gripper off the cube), else the
+        low-level env's ``brake_action``."""
+        own = getattr(self.skills, "hold_action", None)
+        action = own(obs) if own is not None else None
+        return self.env.brake_action(low) if action is None else action
 
     def goal_reached(self, low: TensorDictBase, obs, goal: torch.Tensor) -> torch.Tensor:
         """``[*B]`` bool: the option's goal is reached, as the hold (``on_reach="hold"``) sees it.
@@ -267,7 +276,7 @@ class SkillEnv(EnvBase):
             skills_at_goal = getattr(self.skills, "at_goal", None)
             if skills_at_goal is None or not bool((skills_at_goal(obs, goal) & ~trapped).all()):
                 return None
-        return self.env.brake_action(low)
+        return self.hold_action(low, obs)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         option = tensordict["action"].argmax(-1)

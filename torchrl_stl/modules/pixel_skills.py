@@ -140,7 +140,9 @@ class PixelSkillLibrary(nn.Module):
             goal-position blocks (or its :meth:`~torchrl_stl.modules.SkillLibrary.config`): the scene
             head. Its weights are frozen and saved with the library.
         scene: the scene head's constants: ``zone_radius``, ``on_table_z`` (the values' inside
-            test), ``clearance`` and ``pass_radius`` (the detour).
+            test), ``clearance`` and ``pass_radius`` (the detour), ``backoff`` (metres the gripper
+            backs away from the cube while an option holds at its goal, :meth:`hold_action`; 0: it
+            stays where it is).
         encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
             the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
             an MLP they share; ``channels`` are its 3 convolutions).
@@ -181,7 +183,7 @@ class PixelSkillLibrary(nn.Module):
             self.scene_constants = None
         else:
             self.scene_constants = {"zone_radius": ZONE_RADIUS, "on_table_z": ON_TABLE_Z, "clearance": 0.0,
-                                    "pass_radius": 0.0, **dict(scene or {})}
+                                    "pass_radius": 0.0, "backoff": 0.0, **dict(scene or {})}
             if encoder == "conv":
                 self.scene_head = MLP(in_features=self.feature + self.proprio_dim, out_features=SCENE_DIM + 2 * self.k,
                                       num_cells=list(self.hidden), activation_class=nn.ReLU)
@@ -338,6 +340,27 @@ class PixelSkillLibrary(nn.Module):
         if self.teacher is not None:
             return (self._seen_inside(self.scene(obs), self.hold_margin) & goal).any(-1)
         return ((self.values(obs) >= 0.99) & goal).any(-1)
+
+    @property
+    def move_per_action(self) -> float:
+        """Metres the gripper moves per unit of action and low-level step: the env's ``action_scale``
+        (``meta["env"]``, default 0.5) of the controller's 10 cm; :meth:`hold_action` slows by it."""
+        return 0.1 * float(self.meta.get("env", {}).get("action_scale", 0.5))
+
+    def hold_action(self, obs) -> torch.Tensor | None:
+        """The action while an option holds at its goal (SkillEnv ``on_reach="hold"``), or ``None``
+        for the env's brake. With the scene constant ``backoff`` > 0, the gripper backs away from the
+        estimated cube, straight out from it in the plane, until it is ``backoff`` metres from its
+        centre, and then stays: the pushing gripper ends beside the cube, where it hides it from the
+        camera, and the next option's push starts from a clear view of it."""
+        backoff = 0.0 if self.scene_constants is None else float(self.scene_constants.get("backoff", 0.0))
+        if backoff <= 0.0:
+            return None
+        scene, proprio = self._estimate(obs)
+        away = proprio[..., :2] - scene[..., :2]
+        dist = away.norm(dim=-1, keepdim=True)
+        speed = ((backoff - dist) / self.move_per_action).clamp(0.0, 1.0)
+        return away / dist.clamp_min(1e-6) * speed
 
     def _actor(self, feat, proprio, goal, avoid):
         parts = [feat, proprio, goal.to(feat.dtype)]

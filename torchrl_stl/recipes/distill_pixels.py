@@ -100,6 +100,7 @@ class DistillConfig:
     value_weight: float = 1.0
     scene_weight: float = 1.0  # head="scene" only
     keypoint_weight: float = 0.0  # encoder="keypoints": cross-entropy of each heat map against its object's place
+    hold_backoff: float = 0.0  # head="scene": metres the hold backs the gripper off the cube (PixelSkillLibrary.hold_action)
     shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
     channels: tuple = (32, 64, 64)
     kernels: tuple = (5, 3, 3)
@@ -138,7 +139,7 @@ class DistillConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.image_size < 16:
             raise ValueError(f"image_size must be >= 16, got {self.image_size}")
-        for name in ("action_weight", "value_weight", "scene_weight", "keypoint_weight"):
+        for name in ("action_weight", "value_weight", "scene_weight", "keypoint_weight", "hold_backoff"):
             if float(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.head not in HEADS:
@@ -238,7 +239,8 @@ def _setup(cfg: DistillConfig):
             "gamma": teacher.meta.get("gamma"), "defaults": teacher.meta.get("defaults", {})}
     if cfg.workspace:
         meta["workspace"] = teacher.meta.get("workspace")
-    scene = {"clearance": ManiSkillZonesEnv.detour_clearance, "pass_radius": ManiSkillZonesEnv.detour_pass}
+    scene = {"clearance": ManiSkillZonesEnv.detour_clearance, "pass_radius": ManiSkillZonesEnv.detour_pass,
+             "backoff": float(cfg.hold_backoff)}
     student = PixelSkillLibrary(teacher.names, image_size=cfg.image_size, action_dim=teacher.action_dim,
                                 channels=cfg.channels, kernels=cfg.kernels, feature=cfg.feature, hidden=cfg.hidden,
                                 avoid_conditioned=True, coords=cfg.coords, encoder=cfg.encoder,
