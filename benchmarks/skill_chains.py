@@ -75,6 +75,8 @@ def main(argv=None) -> int:
     p.add_argument("--noise-switch", type=float, default=0.05)
     p.add_argument("--backoff", type=float, help="pixel skills: back the gripper this far (m) off the cube while "
                                                  "holding at a goal (the scene constant 'backoff')")
+    p.add_argument("--yaw-samples", type=int, help="pixel skills: act on the teacher's action averaged over this "
+                                                   "many cube yaws (the scene constant 'yaw_samples')")
     p.add_argument("--json")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -83,11 +85,13 @@ def main(argv=None) -> int:
         skills = skills.with_teacher(load_skills(a.teacher, env=a.env))
     if a.backoff is not None:
         skills.scene_constants["backoff"] = a.backoff
+    if a.yaw_samples is not None:
+        skills.scene_constants["yaw_samples"] = a.yaw_samples
     if a.scene_noise:
         skills = SeenThroughNoise(skills, a.scene_noise, a.noise_switch, a.seed)
     res = chains(skills, a.chains, a.length, a.seed, a.tau)
     res.update(scene_noise=a.scene_noise, noise_switch=a.noise_switch, skills=a.skills, teacher=a.teacher,
-               backoff=a.backoff)
+               backoff=a.backoff, yaw_samples=a.yaw_samples)
     print(json.dumps(res, indent=2))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")

@@ -279,6 +279,31 @@ def test_the_hold_backs_the_gripper_off_the_estimated_cube(monkeypatch, tmp_path
     assert PixelSkillLibrary.load(tmp_path / "lib").scene_constants["backoff"] == 0.08
 
 
+def test_yaw_samples_average_the_teachers_action_over_yaws():
+    """The scene constant yaw_samples = n: the action is the mean of the teacher's actions over the
+    n yaws k * 90 / n degrees (sin / cos of 4 x yaw), whatever yaw the estimate has; values unchanged."""
+    import math
+
+    from torchrl_stl.envs.maniskill import features_of
+
+    teacher = _teacher()
+    plain, free = _scene_lib(teacher), _scene_lib(teacher, scene={"yaw_samples": 6})
+    scene, proprio, _, _ = _scene_parts()
+    goal = torch.eye(4)[torch.arange(64) % 4]
+    want = []
+    for k in range(6):
+        s = scene.clone()
+        s[:, 3], s[:, 4] = math.sin(4 * k * (math.pi / 2) / 6), math.cos(4 * k * (math.pi / 2) / 6)
+        want.append(teacher.act(features_of(proprio[:, :3], proprio[:, 3:], s), goal))
+    got = torch.tanh(free.from_scene(scene, proprio, goal)["action"])
+    assert torch.allclose(got, torch.stack(want).mean(0), atol=1e-5)
+    turned = scene.clone()
+    turned[:, 3:5] = torch.randn(64, 2)
+    assert torch.allclose(torch.tanh(free.from_scene(turned, proprio, goal)["action"]), got, atol=1e-5)
+    assert not torch.allclose(torch.tanh(plain.from_scene(scene, proprio, goal)["action"]), got, atol=1e-3)
+    assert torch.equal(free.from_scene(scene, proprio, goal)["values"], plain.from_scene(scene, proprio, goal)["values"])
+
+
 def test_the_hold_is_the_skills_own_where_they_have_one():
     from types import SimpleNamespace
 

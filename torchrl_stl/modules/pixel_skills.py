@@ -142,7 +142,8 @@ class PixelSkillLibrary(nn.Module):
         scene: the scene head's constants: ``zone_radius``, ``on_table_z`` (the values' inside
             test), ``clearance`` and ``pass_radius`` (the detour), ``backoff`` (metres the gripper
             backs away from the cube while an option holds at its goal, :meth:`hold_action`; 0: it
-            stays where it is).
+            stays where it is), ``yaw_samples`` (n > 0: act on the teacher's action averaged over n
+            cube yaws instead of the estimated yaw; 0: the estimate's).
         encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
             the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
             an MLP they share; ``channels`` are its 3 convolutions).
@@ -183,7 +184,7 @@ class PixelSkillLibrary(nn.Module):
             self.scene_constants = None
         else:
             self.scene_constants = {"zone_radius": ZONE_RADIUS, "on_table_z": ON_TABLE_Z, "clearance": 0.0,
-                                    "pass_radius": 0.0, "backoff": 0.0, **dict(scene or {})}
+                                    "pass_radius": 0.0, "backoff": 0.0, "yaw_samples": 0, **dict(scene or {})}
             if encoder == "conv":
                 self.scene_head = MLP(in_features=self.feature + self.proprio_dim, out_features=SCENE_DIM + 2 * self.k,
                                       num_cells=list(self.hidden), activation_class=nn.ReLU)
@@ -287,8 +288,26 @@ class PixelSkillLibrary(nn.Module):
             raise ValueError("these pixel skills have no scene head (built without a teacher)")
         proprio = proprio.to(torch.float32)
         features = features_of(proprio[..., :3], proprio[..., 3:6], scene)
-        return {"action": self._scene_actor(scene, features, goal, avoid),
+        return {"action": self._yaw_free_actor(scene, proprio, goal, avoid) if self._yaw_samples
+                else self._scene_actor(scene, features, goal, avoid),
                 "values": self._scene_values(scene, features)}
+
+    @property
+    def _yaw_samples(self) -> int:
+        return int((self.scene_constants or {}).get("yaw_samples", 0))
+
+    def _yaw_free_actor(self, scene, proprio, goal, avoid):
+        """The scene constant ``yaw_samples`` = n > 0: the teacher's action averaged over n cube yaws
+        spread evenly over the cube's quarter turn, in place of the estimated yaw (a single frame
+        barely shows it); returned before tanh, as the other head's."""
+        turns = torch.arange(self._yaw_samples, dtype=scene.dtype, device=scene.device) * (2 * torch.pi / self._yaw_samples)
+        actions = []
+        for turn in turns:  # 4 x yaw over a full circle
+            s = scene.clone()
+            s[..., 3], s[..., 4] = torch.sin(turn), torch.cos(turn)
+            f = features_of(proprio[..., :3], proprio[..., 3:6], s)
+            actions.append(torch.tanh(self._scene_actor(s, f, goal, avoid)))
+        return torch.atanh(torch.stack(actions).mean(0).clamp(-0.999999, 0.999999))
 
     def scene(self, obs) -> torch.Tensor:
         """The scene head's estimate ``[*B, 7 + 2 k]`` (cube xyz, sin/cos of 4 x yaw, cube velocity
