@@ -32,6 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from torchrl_stl.envs.maniskill import SCENE_DIM, WORKSPACE, scene_of  # noqa: E402
 from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from skill_chains import run_chains, with_scene_constants  # noqa: E402
+
 PARTS = {"cube_xy": slice(0, 2), "cube_z": slice(2, 3), "yaw": slice(3, 5), "velocity": slice(5, 7),
          "discs": slice(SCENE_DIM, None)}
 
@@ -74,18 +77,14 @@ def trace(skills, n: int, length: int, seed: int, disc_median: bool = False) -> 
                       "goal": int(goal[0].argmax()), "action": action[0], **where})
         return action
 
+    def before_push(chain, pos):
+        if pos == 0:
+            clear()
+            print(f"chain {chain + 1}/{n}", file=sys.stderr, flush=True)
+        where.update(chain=chain, pos=pos)
+
     senv._low_action = logged
-    g = torch.Generator().manual_seed(seed)
-    pushes = []
-    for chain in range(n):
-        clear()
-        td = env.reset()
-        for pos, s in enumerate(torch.randperm(skills.k, generator=g)[:length]):
-            where.update(chain=chain, pos=pos)
-            td["action"] = torch.nn.functional.one_hot(s, skills.k)[None]
-            td = env.step(td)["next"]
-            pushes.append((chain, pos, int(s), bool(td["low_level", "inside"][0, :, s].any())))
-        print(f"chain {chain + 1}/{n}", file=sys.stderr, flush=True)
+    pushes = run_chains(env, skills.k, n, length, seed, before_push=before_push)
     env.env.close()
     return steps, pushes
 
@@ -167,8 +166,7 @@ def main(argv=None) -> int:
     if getattr(skills, "teacher", None) is None:
         print("pixel_chain_probe: needs pixel skills with a scene head", file=sys.stderr)
         return 2
-    if a.backoff is not None:
-        skills.scene_constants["backoff"] = a.backoff
+    with_scene_constants(skills, backoff=a.backoff)
     steps, pushes = trace(skills, a.chains, a.length, a.seed, a.disc_median)
     if a.trace:
         torch.save({"steps": steps, "pushes": pushes}, a.trace)

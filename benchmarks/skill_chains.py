@@ -46,16 +46,36 @@ class SeenThroughNoise:
 
 
 @torch.no_grad()
+def run_chains(env, k: int, n: int, length: int, seed: int, *, before_push=None) -> list[tuple[int, int, int, bool]]:
+    """``(chain, position, goal, reached)`` for each push of ``n`` random chains of ``length`` distinct
+    goals (drawn from ``seed``) in the SkillEnv ``env``; ``before_push(chain, position)`` is called
+    before each push (the probes' hook)."""
+    g = torch.Generator().manual_seed(seed)
+    pushes = []
+    for chain in range(n):
+        td = env.reset()
+        for pos, s in enumerate(torch.randperm(k, generator=g)[:length]):
+            if before_push is not None:
+                before_push(chain, pos)
+            td["action"] = torch.nn.functional.one_hot(s, k)[None]
+            td = env.step(td)["next"]
+            pushes.append((chain, pos, int(s), bool(td["low_level", "inside"][0, :, s].any())))
+    return pushes
+
+
+def with_scene_constants(skills, **constants):
+    """Pixel skills with the given scene constants (``None``: left as they are)."""
+    for name, value in constants.items():
+        if value is not None:
+            skills.scene_constants[name] = value
+    return skills
+
+
 def chains(skills, n: int, length: int, seed: int, tau: int | None) -> dict:
     env = make_skill_env(skills, 1, seed=seed, tau=tau)
-    g = torch.Generator().manual_seed(seed)
     hits = torch.zeros(length)
-    for _ in range(n):
-        td = env.reset()
-        for pos, s in enumerate(torch.randperm(skills.k, generator=g)[:length]):
-            td["action"] = torch.nn.functional.one_hot(s, skills.k)[None]
-            td = env.step(td)["next"]
-            hits[pos] += float(td["low_level", "inside"][0, :, s].any())
+    for _, pos, _, reached in run_chains(env, skills.k, n, length, seed):
+        hits[pos] += float(reached)
     env.env.close()
     return {f"skill_{i + 1}": {"success_rate": float(hits[i]) / n, "ci95": list(wilson_interval(int(hits[i]), n))}
             for i in range(length)} | {"chains": n, "tau": env.tau, "on_reach": env.on_reach, "seed": seed}
@@ -83,10 +103,8 @@ def main(argv=None) -> int:
     skills = load_skills(a.skills, env=a.env)
     if a.teacher:
         skills = skills.with_teacher(load_skills(a.teacher, env=a.env))
-    if a.backoff is not None:
-        skills.scene_constants["backoff"] = a.backoff
-    if a.yaw_samples is not None:
-        skills.scene_constants["yaw_samples"] = a.yaw_samples
+    if a.backoff is not None or a.yaw_samples is not None:
+        with_scene_constants(skills, backoff=a.backoff, yaw_samples=a.yaw_samples)
     if a.scene_noise:
         skills = SeenThroughNoise(skills, a.scene_noise, a.noise_switch, a.seed)
     res = chains(skills, a.chains, a.length, a.seed, a.tau)

@@ -293,8 +293,8 @@ class PixelSkillLibrary(nn.Module):
                 "values": self._scene_values(scene, features)}
 
     @property
-    def _yaw_samples(self) -> int:
-        return int((self.scene_constants or {}).get("yaw_samples", 0))
+    def _yaw_samples(self) -> int:  # the scene head only (from_scene), which always has its constants
+        return int(self.scene_constants.get("yaw_samples", 0))
 
     def _yaw_free_actor(self, scene, proprio, goal, avoid):
         """The scene constant ``yaw_samples`` = n > 0: the teacher's action averaged over n cube yaws
