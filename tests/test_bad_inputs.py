@@ -10,12 +10,13 @@ case where it says so.
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 
 import pytest
 import torch
 
-from torchrl_stl.assets import default_dynamics_path, default_skills_path
+from torchrl_stl.assets import asset_path, default_dynamics_path, default_skills_path
 from torchrl_stl.cli import main
 from torchrl_stl.recipes.train_skills import SkillTrainConfig
 
@@ -49,6 +50,15 @@ def _ppo_checkpoint(hidden=(16, 16)):
 def _tiny_skill_config(hidden):
     return _write("tiny.json", ('{"num_envs": 2, "rollout": 4, "total_frames": 8, "minibatch": 4, "hidden": %s}'
                                 % list(hidden)).encode())
+
+
+def _init_config(init: str, **fields):
+    """A distill-pixels config ``{d}/c.json`` that starts from ``init`` (``{d}`` and ``{pixel}``, the
+    shipped pixel skills, filled in)."""
+    def make(d):
+        pixel = asset_path("maniskill", "pixel_skills")
+        (d / "c.json").write_text(json.dumps({"init": init.format(d=d, pixel=pixel), **fields}))
+    return make
 
 
 # name -> (setup(d) or None, argv (with {d} {zs} {ms} {zd}), fragment of the one line)
@@ -130,6 +140,13 @@ CASES = {
                                         "hold_backoff"),
     "distill-config-unknown-field": (_write("c.json", b'{"chunk": 3}'),
                                      ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "chunk"),
+    "distill-init-missing": (_init_config("{d}/nothing"),
+                             ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "no skill checkpoint"),
+    "distill-init-other-architecture": (_init_config("{pixel}", head="scene", encoder="keypoints", channels=[8, 8, 8]),
+                                        ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"],
+                                        "its channels is [16, 32, 32]"),
+    "distill-init-direct-head": (_init_config("{pixel}"),
+                                 ["distill-pixels", "--out", "{d}/run", "--config", "{d}/c.json"], "its channels"),
     "distill-teacher-missing": (None, ["distill-pixels", "--out", "{d}/run", "--teacher", "{d}/nothing"],
                                 "no skill checkpoint"),
     "distill-truncated-checkpoint": (_write("run/checkpoint.pt", b"PK\x03\x04 half a zip"),

@@ -120,6 +120,35 @@ def test_tiny_scene_distillation_learns_where_things_are(tmp_path):
     assert lib.manifest["inputs"] == ["pixels", "proprio", "goal", "avoid"] and lib.config()["teacher"] is not None
 
 
+def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_teacher(tmp_path):
+    """``init``: the student starts with the shipped pixel skills' learned weights, while its frozen
+    teacher is the config's (here a perturbed copy of the state skills, which must win over the
+    teacher saved inside the init), and its meta records where it started and that run's cost."""
+    from torchrl_stl.assets import asset_path
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
+    from torchrl_stl.recipes.loading import load_skills
+
+    teacher = load_skills(env="maniskill")
+    with torch.no_grad():
+        for p in teacher.parameters():
+            p.add_(0.01)
+    teacher.save(tmp_path / "teacher")
+    init = asset_path("maniskill", "pixel_skills")
+    shipped = PixelSkillLibrary.load(init)
+    cfg = DistillConfig(init=str(init), teacher=str(tmp_path / "teacher"), head="scene", encoder="keypoints",
+                        channels=(16, 32, 32), hidden=(128, 128))
+    labeller, student = _setup(cfg)
+    ours, theirs = student.state_dict(), shipped.state_dict()
+    learned = [k for k in theirs if not k.startswith("teacher.")]
+    assert learned and all(torch.equal(ours[k], theirs[k]) for k in learned)
+    assert all(torch.equal(p, q) for p, q in zip(student.teacher.parameters(), labeller.parameters()))
+    assert not torch.equal(ours["teacher." + next(iter(teacher.state_dict()))],
+                           theirs["teacher." + next(iter(teacher.state_dict()))])
+    assert student.meta["init"]["frames"] == shipped.manifest["frames"]
+    assert student.meta["init"]["total_training_wall_s"] == pytest.approx(shipped.manifest["training_wall_s"])
+
+
 @pytest.mark.slow
 def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path):
     from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels

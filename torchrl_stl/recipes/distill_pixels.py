@@ -31,6 +31,12 @@ L2; ``value_mae``; with the scene head ``cube_err_cm`` and ``disc_err_cm``, the 
 estimated cube and disc centres in the plane). Every ``eval_every`` chunks the student is evaluated alone
 (:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` on fresh placements).
 
+A continued distillation (``init``: a pixel skills folder of the same architecture) starts the student
+from that folder's learned weights, keeps the config's teacher, and records the folder and its run's
+cost in the new skills' ``meta["init"]`` (``total_training_wall_s`` adds up the whole chain of runs).
+``configs/maniskill_pixels_chains.json`` continues the shipped skills on long relayed episodes, the
+state distribution of a plan's chained pushes.
+
 Resumable: ``checkpoint.pt`` (student, optimiser, counters, history, RNG states) is written after
 every chunk's updates; a resumed run drops chunks committed after it and re-collects them. Every
 chunk's envs are reseeded from the chunk index, so a resumed run collects what an uninterrupted one
@@ -80,6 +86,7 @@ class DistillConfig:
     """Options of :func:`distill_pixels` (``configs/maniskill_pixels.json`` holds the shipped run's)."""
 
     teacher: str | None = None  # skills folder (default: the shipped ManiSkill reach-avoid skills)
+    init: str | None = None  # pixel skills folder whose weights start the student (a continued distillation)
     image_size: int = 64
     workers: int = 2  # rendering processes (ParallelEnv); on CUDA the envs of the one GPU simulator
     chunk_steps: int = 250  # steps per worker and chunk
@@ -235,8 +242,15 @@ def _setup(cfg: DistillConfig):
     teacher = load_skills(cfg.teacher, env="maniskill") if cfg.teacher else load_skills(env="maniskill")
     if not getattr(teacher, "avoid_conditioned", False) or getattr(teacher, "goal_select", None) is None:
         raise ValueError("the teacher must be state-based reach-avoid push skills (goal-position blocks)")
+    start = PixelSkillLibrary.load(cfg.init) if cfg.init else None  # SkillCheckpointError: missing or corrupt
     meta = {"env_name": "maniskill", "env": cfg.env, "teacher": cfg.teacher or "shipped maniskill reach_avoid",
             "gamma": teacher.meta.get("gamma"), "defaults": teacher.meta.get("defaults", {})}
+    if start is not None:  # what the student starts from, with that run's cost (a distillation budget adds up)
+        man = start.manifest or {}
+        meta["init"] = {"skills": str(cfg.init), **{k: man[k] for k in ("git_commit", "frames", "updates",
+                                                                        "training_wall_s") if k in man}}
+        meta["init"]["total_training_wall_s"] = float(man.get("training_wall_s", 0.0)) + float(
+            (start.meta or {}).get("init", {}).get("total_training_wall_s", 0.0))
     if cfg.workspace:
         meta["workspace"] = teacher.meta.get("workspace")
     scene = {"clearance": ManiSkillZonesEnv.detour_clearance, "pass_radius": ManiSkillZonesEnv.detour_pass,
@@ -247,7 +261,23 @@ def _setup(cfg: DistillConfig):
                                 teacher=teacher if cfg.head == "scene" else None,
                                 scene=scene if cfg.head == "scene" else None,
                                 meta={k: v for k, v in meta.items() if v is not None})
+    if start is not None:
+        _start_from(student, start, cfg.init)
     return teacher, student
+
+
+def _start_from(student: PixelSkillLibrary, start: PixelSkillLibrary, path: str) -> None:
+    """Copies ``start``'s learned weights into ``student``; their architectures must agree (``ValueError``
+    naming the first difference). The frozen teacher inside stays the config's (the one that labels the
+    frames), and so do the scene constants."""
+    mine, theirs = student.config(), start.config()
+    for key in mine:
+        if key != "scene" and mine[key] != theirs.get(key):
+            raise ValueError(f"init {path}: its {key} is {theirs.get(key)!r}, the config's {mine[key]!r}; "
+                             "a continued distillation needs the same architecture and teacher")
+    learned = {k: v for k, v in start.state_dict().items() if not k.startswith("teacher.")}
+    missing, unexpected = student.load_state_dict(learned, strict=False)
+    assert not unexpected and all(k.startswith("teacher.") for k in missing), (missing, unexpected)
 
 
 def _make_envs(cfg: DistillConfig):
