@@ -275,3 +275,37 @@ def test_policy_camera_projection_matches_maniskills_camera():
     peak = int(t[0, 0].flatten().argmax())
     u, v = ref[1].tolist()
     assert abs(peak % 16 - (u - 0.5) / 4) <= 0.5 and abs(peak // 16 - (v - 0.5) / 4) <= 0.5
+
+
+def test_the_second_camera_renders_the_corner_view_its_pinhole_describes():
+    """second_camera=True: a second image, from CORNER_CAMERA, whose projection agrees with the
+    camera matrices ManiSkill reports for that sensor; the policy camera's image is unchanged."""
+    from torchrl_stl.envs.maniskill import CORNER_CAMERA, ManiSkillZonesEnv, policy_camera_pixels
+
+    two = ManiSkillZonesEnv(1, goal="random", seed=0, pixels=True, image_size=32, max_episode_steps=0,
+                            second_camera=True)
+    one = ManiSkillZonesEnv(1, goal="random", seed=0, pixels=True, image_size=32, max_episode_steps=0)
+    try:
+        a, b = two.reset(), one.reset()
+        params = two.raw.get_sensor_params()["corner_camera"]
+        K, E = params["intrinsic_cv"][0].double(), params["extrinsic_cv"][0].double()
+        assert a["pixels_corner"].shape == (1, 32, 32, 3) and a["pixels_corner"].dtype == torch.uint8
+        assert "pixels_corner" in two.observation_spec.keys() and "pixels_corner" not in b.keys()
+        assert torch.equal(a["pixels"], b["pixels"])  # the same scene from the policy camera
+        assert (a["pixels"].float() - a["pixels_corner"].float()).abs().mean() > 10  # another view
+    finally:
+        two.close()
+        one.close()
+    pts = torch.tensor([[-0.06, 0.0, 0.0], [0.05, -0.1, 0.02], [-0.2, 0.15, 0.001]], dtype=torch.float64)
+    ref = (K @ (E[:, :3] @ pts.T + E[:, 3:])).T
+    ref = ref[:, :2] / ref[:, 2:]
+    got = policy_camera_pixels(pts, 32, CORNER_CAMERA)
+    assert torch.allclose(got, ref, atol=0.4), (got, ref)
+    assert not torch.allclose(policy_camera_pixels(pts, 32), ref, atol=2.0)  # the policy camera's pinhole differs
+
+
+def test_a_second_camera_needs_pixels():
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    with pytest.raises(ValueError, match="needs pixels=True"):
+        ManiSkillZonesEnv(1, goal="random", second_camera=True)

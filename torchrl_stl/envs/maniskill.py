@@ -26,7 +26,7 @@ from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
            "make_maniskill_env", "detour_features", "detour_on", "features_of", "scene_of", "SCENE_DIM",
-           "POLICY_FOV", "policy_camera_pixels", "scene_noise", "with_scene_error",
+           "POLICY_FOV", "CORNER_CAMERA", "CAMERAS", "ENV_ID_TWO_CAMERAS", "policy_camera_pixels", "scene_noise", "with_scene_error",
            "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")
@@ -35,12 +35,19 @@ ZONE_COLORS = ("red", "green", "yellow", "blue")
 # frames from here, against 20% from the earlier view over the far corner.
 POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
 POLICY_FOV = 0.9  # its vertical field of view, radians
+# The second camera of ``second_camera=True`` (same field of view): over the far corner, opposite the arm.
+# Over chained pushes the policy camera misses the cube in 12% of the frames of a push, the two together
+# in 0.1% (benchmarks/pixel_second_camera.py).
+CORNER_CAMERA = ([0.3, 0.22, 0.5], [-0.02, 0.0, 0.0])
+CAMERAS = {"pixels": POLICY_CAMERA, "pixels_corner": CORNER_CAMERA}  # observation key -> (eye, target)
+_SENSORS = {"pixels": "base_camera", "pixels_corner": "corner_camera"}  # observation key -> ManiSkill sensor
 _RGBA = {"red": (0.85, 0.15, 0.15, 1), "green": (0.15, 0.7, 0.2, 1), "yellow": (0.9, 0.8, 0.1, 1),
          "blue": (0.15, 0.35, 0.85, 1)}
 # The cube: magenta, a colour of no disc, of neither the wooden table nor the grey and white gripper
 # (a white cube, as before, is a 3-pixel speck that the camera cannot tell from the fingers)
 CUBE_RGBA = (0.85, 0.1, 0.85, 1.0)
 ENV_ID = "PushCubeToZones-v1"
+ENV_ID_TWO_CAMERAS = "PushCubeToZonesTwoCameras-v1"  # the same task with the corner camera as a second sensor
 ZONE_RADIUS = 0.05
 TCP_START_XY = (0.012, 0.038)  # the Panda's rest pose puts the gripper about here, 18 cm up
 _REGISTERED = False
@@ -161,12 +168,26 @@ def register() -> None:
         def compute_normalized_dense_reward(self, obs, action, info):
             return self.compute_dense_reward(obs, action, info)
 
+    @register_env(ENV_ID_TWO_CAMERAS, max_episode_steps=100)
+    class PushCubeToZonesTwoCamerasEnv(PushCubeToZonesEnv):
+        """PushCubeToZones with a second sensor camera, :data:`CORNER_CAMERA` (``"corner_camera"``)."""
+
+        @property
+        def _default_sensor_configs(self):
+            from mani_skill.sensors.camera import CameraConfig
+            from mani_skill.utils import sapien_utils
+
+            corner = CameraConfig(_SENSORS["pixels_corner"], pose=sapien_utils.look_at(*CORNER_CAMERA), width=64,
+                                  height=64, fov=POLICY_FOV, near=0.01, far=10)
+            return [*super()._default_sensor_configs, corner]
+
     _REGISTERED = True
 
 
 def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_pos", sim_backend: str | None = None,
-                       obs_mode: str = "state", max_episode_steps: int | None = None, **kwargs):
-    """The raw ManiSkill ``PushCubeToZones-v1`` env (CPU backend: ``num_envs`` must be 1).
+                       obs_mode: str = "state", max_episode_steps: int | None = None, env_id: str = ENV_ID, **kwargs):
+    """The raw ManiSkill ``PushCubeToZones-v1`` env (CPU backend: ``num_envs`` must be 1); ``env_id``
+    :data:`ENV_ID_TWO_CAMERAS` adds the corner camera.
 
     ``max_episode_steps=None`` keeps the registered limit (100); ``0`` removes it (SkillEnv)."""
     import gymnasium as gym
@@ -179,7 +200,7 @@ def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_po
                          "use physx_cuda on a GPU, or process-parallel envs (torchrl ParallelEnv)")
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(max_episode_steps) if max_episode_steps > 0 else 10**9
-    return gym.make(ENV_ID, num_envs=num_envs, obs_mode=obs_mode, control_mode=control_mode,
+    return gym.make(env_id, num_envs=num_envs, obs_mode=obs_mode, control_mode=control_mode,
                     sim_backend=sim_backend, render_mode=None, **kwargs)
 
 
@@ -197,12 +218,13 @@ SCENE_DIM = 7  # the scene (scene_of) before the disc centres: cube xyz, yaw sin
 WORKSPACE = (-0.30, 0.12, -0.35, 0.35)
 
 
-def policy_camera_pixels(xyz: torch.Tensor, image_size: int) -> torch.Tensor:
-    """Where points (``[*B, 3]``, table frame) appear in the policy camera's ``image_size`` square
-    image: ``[*B, 2]``, (column, row) in pixels, 0 at the image's left and top edges (a pinhole at
-    :data:`POLICY_CAMERA`, looking at its target with z up, vertical field of view :data:`POLICY_FOV`).
-    Training labels for image-space perception (the keypoints of the pixel skills)."""
-    eye, target = (torch.tensor(v, dtype=xyz.dtype, device=xyz.device) for v in POLICY_CAMERA)
+def policy_camera_pixels(xyz: torch.Tensor, image_size: int, camera=POLICY_CAMERA) -> torch.Tensor:
+    """Where points (``[*B, 3]``, table frame) appear in a camera's ``image_size`` square image:
+    ``[*B, 2]``, (column, row) in pixels, 0 at the image's left and top edges (a pinhole at the
+    camera's eye, looking at its target with z up, vertical field of view :data:`POLICY_FOV`; the
+    camera is :data:`POLICY_CAMERA` unless another ``(eye, target)`` is given, such as
+    :data:`CORNER_CAMERA`). Training labels for image-space perception (the keypoints of the pixel skills)."""
+    eye, target = (torch.tensor(v, dtype=xyz.dtype, device=xyz.device) for v in camera)
     forward = (target - eye) / (target - eye).norm()
     left = torch.linalg.cross(torch.tensor([0.0, 0.0, 1.0], dtype=xyz.dtype, device=xyz.device), forward)
     left = left / left.norm()
@@ -300,6 +322,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             size with a CPU Vulkan driver, see docs/RESULTS.md) and ``"proprio"`` (the gripper's
             position and velocity, ``[N, 6]``: what a pixel-based skill may read besides the image).
         image_size: side of the square policy-camera image, pixels (``pixels=True``).
+        second_camera: ``pixels=True``: also observe ``"pixels_corner"``, the same size of image from
+            :data:`CORNER_CAMERA` (a second sensor; rendering costs about as much again).
         relay: goal-conditioned modes: when the goal is reached the episode goes on with a new goal
             (a disc the cube is not in; reward 1 on that step, not terminated) and a new avoid set,
             as skills are chained in a SkillEnv (data collection for the pixel skill).
@@ -326,7 +350,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
     def __init__(self, num_envs: int = 1, *, goal: str | None = None, seed: int | None = 0, obs: str = "features",
                  action_scale: float = 0.5, control: str = "planar", push_height: float = 0.015, pixels: bool = False,
                  avoid: str | None = None, avoid_prob: float = 0.5, workspace=None, image_size: int = 64,
-                 relay: bool = False, **kwargs):
+                 relay: bool = False, second_camera: bool = False, **kwargs):
         if obs not in ("features", "state"):
             raise ValueError(f"obs must be 'features' or 'state', got {obs!r}")
         if pixels:
@@ -339,9 +363,14 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
             cams.setdefault("width", int(image_size))
             cams.setdefault("height", int(image_size))
             kwargs["sensor_configs"] = cams
+            if second_camera:
+                kwargs["env_id"] = ENV_ID_TWO_CAMERAS
+        elif second_camera:
+            raise ValueError("second_camera=True is a second image: it needs pixels=True")
         if relay and goal is None:
             raise ValueError("relay=True needs a goal-conditioned env (goal='random' or a colour)")
         self.pixels, self.image_size, self.relay = bool(pixels), int(image_size), bool(relay)
+        self.pixel_keys = (("pixels", "pixels_corner") if second_camera else ("pixels",)) if pixels else ()
         if control not in ("planar", "xyz"):
             raise ValueError(f"control must be 'planar' or 'xyz', got {control!r}")
         self.control, self.push_height = control, float(push_height)
@@ -381,8 +410,9 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if workspace is not None:
             spec["lost"] = Categorical(2, shape=(*B, 1), dtype=torch.bool, device=device)
         if self.pixels:
-            shape = raw_obs["sensor_data"]["base_camera"]["rgb"].shape[1:]
-            spec["pixels"] = Bounded(0, 255, shape=(*B, *shape), dtype=torch.uint8, device=device)
+            for key in self.pixel_keys:
+                shape = raw_obs["sensor_data"][_SENSORS[key]]["rgb"].shape[1:]
+                spec[key] = Bounded(0, 255, shape=(*B, *shape), dtype=torch.uint8, device=device)
             spec["proprio"] = Unbounded(shape=(*B, 6), dtype=torch.float32, device=device)
         self.observation_spec = spec
         self.action_dim = 2 if control == "planar" else 3
@@ -446,7 +476,8 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         if self.workspace is not None:
             out["lost"] = self.is_lost(raw.obj.pose.p).reshape(*self.batch_size, 1)
         if self.pixels:
-            out["pixels"] = obs["sensor_data"]["base_camera"]["rgb"].reshape(*self.batch_size, *self._pixel_shape)
+            for key in self.pixel_keys:
+                out[key] = obs["sensor_data"][_SENSORS[key]]["rgb"].reshape(*self.batch_size, *self._pixel_shape)
             out["proprio"] = torch.cat([raw.agent.tcp.pose.p, raw.agent.tcp.linear_velocity], -1).to(
                 torch.float32).reshape(*self.batch_size, 6)
         return out
