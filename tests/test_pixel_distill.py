@@ -149,6 +149,28 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
     assert student.meta["init"]["total_training_wall_s"] == pytest.approx(shipped.manifest["training_wall_s"])
 
 
+def test_one_camera_skills_start_a_two_camera_student_that_estimates_the_same():
+    """init + second_camera: the widened student's scene estimate equals the one-camera skills' on any
+    frames, and the corner image changes nothing until it has been trained on."""
+    from torchrl_stl.assets import asset_path
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
+
+    init = asset_path("maniskill", "pixel_skills")
+    shipped = PixelSkillLibrary.load(init)
+    cfg = DistillConfig(init=str(init), head="scene", encoder="keypoints", channels=(16, 32, 32), hidden=(128, 128),
+                        second_camera=True)
+    _, student = _setup(cfg)
+    g = torch.Generator().manual_seed(0)
+    obs = {key: torch.randint(0, 256, (6, 64, 64, 3), generator=g, dtype=torch.uint8) for key in ("pixels", "pixels_corner")}
+    obs["proprio"] = 0.1 * torch.randn(6, 6, generator=g)
+    with torch.no_grad():
+        est = student.scene(obs)
+        assert torch.allclose(est, shipped.scene(obs), atol=1e-5)
+        assert torch.allclose(student.scene({**obs, "pixels_corner": torch.zeros_like(obs["pixels"])}), est, atol=1e-6)
+    assert student.second_camera and cfg.env == {"pixels": True, "image_size": 64, "second_camera": True}
+
+
 @pytest.mark.slow
 def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path):
     from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels

@@ -409,3 +409,32 @@ def test_with_teacher_acts_through_the_new_teacher_and_keeps_the_estimate():
                                       avoid_aggregate="nearest"))
     with pytest.raises(ValueError, match="no scene head"):
         PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16).with_teacher(other)
+
+
+def test_a_second_camera_is_read_and_nothing_privileged_is(tmp_path):
+    """second_camera: the networks read pixels_corner too (another corner image, another estimate),
+    still no privileged key; save/load keeps it; the wrong encoder and a missing image are clear errors."""
+    lib = PixelSkillLibrary(NAMES, image_size=32, channels=(4, 8, 8), hidden=(16,), teacher=_teacher(),
+                            encoder="keypoints", second_camera=True, scene={"clearance": 0.08, "pass_radius": 0.1})
+    assert lib.in_keys == ["pixels", "pixels_corner", "proprio", "goal", "avoid"]
+    assert not set(lib.in_keys) & set(PRIVILEGED_KEYS)
+    td = _frames(4)
+    td["pixels_corner"] = _frames(4, seed=3)["pixels"]
+    seen = observation_of(lib, td)
+    assert set(seen.keys()) == {"pixels", "pixels_corner", "proprio"}
+    with torch.no_grad():  # make the disc corrections (zero at start in a warm start) matter here
+        lib.scene_head[-1].weight.normal_(0, 0.3)
+    est = lib.scene(seen)
+    other = td.clone()
+    other["observation"], other["cube_pos"] = torch.randn(4, 24), torch.randn(4, 2)
+    assert torch.equal(lib.scene(observation_of(lib, other)), est)
+    other["pixels_corner"] = _frames(4, seed=4)["pixels"]
+    changed = lib.scene(observation_of(lib, other))
+    assert not torch.allclose(changed[:, :2], est[:, :2]) and not torch.allclose(changed[:, 7:], est[:, 7:])
+    lib.save(tmp_path / "two")
+    back = PixelSkillLibrary.load(tmp_path / "two")
+    assert back.second_camera and back.obs_keys == lib.obs_keys and torch.equal(back.scene(seen), est)
+    with pytest.raises(ValueError, match="pixels_corner"):
+        lib.scene(td.select("pixels", "proprio"))
+    with pytest.raises(ValueError, match="set encoder='keypoints'"):
+        PixelSkillLibrary(NAMES, image_size=32, teacher=_teacher(), second_camera=True)

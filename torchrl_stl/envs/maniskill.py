@@ -26,7 +26,8 @@ from .zone_task import ZoneTaskEnv, detour_target, first_clear, goal_outcome
 
 __all__ = ["ZONE_COLORS", "ZONE_RADIUS", "ENV_ID", "FEATURES", "WORKSPACE", "POLICY_CAMERA", "register",
            "make_maniskill_env", "detour_features", "detour_on", "features_of", "scene_of", "SCENE_DIM",
-           "POLICY_FOV", "CORNER_CAMERA", "CAMERAS", "ENV_ID_TWO_CAMERAS", "policy_camera_pixels", "scene_noise", "with_scene_error",
+           "POLICY_FOV", "CORNER_CAMERA", "CAMERAS", "ENV_ID_TWO_CAMERAS", "policy_camera_pixels", "scene_noise",
+           "with_scene_error",
            "ManiSkillZonesEnv"]
 
 ZONE_COLORS = ("red", "green", "yellow", "blue")

@@ -147,6 +147,10 @@ class PixelSkillLibrary(nn.Module):
         encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
             the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
             an MLP they share; ``channels`` are its 3 convolutions).
+        second_camera: the keypoint scene head also reads ``"pixels_corner"``, the image of
+            :data:`~torchrl_stl.envs.maniskill.CORNER_CAMERA` (``ManiSkillZonesEnv(second_camera=True)``):
+            a second keypoint encoder, whose keypoints the scene MLP reads beside the first's and the
+            proprioception, and which then corrects the discs' positions as well as the cube's.
         meta: free-form metadata (``env_name``, ``env``: the low-level env's config, ...).
     """
 
@@ -157,7 +161,7 @@ class PixelSkillLibrary(nn.Module):
                  channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3), feature: int = 256,
                  hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, coords: bool = False,
                  teacher: SkillLibrary | Mapping | None = None, scene: Mapping | None = None,
-                 encoder: str = "conv", meta: Mapping | None = None):
+                 encoder: str = "conv", second_camera: bool = False, meta: Mapping | None = None):
         super().__init__()
         self.names = tuple(names)
         self.k, self.image_size = len(self.names), int(image_size)
@@ -169,11 +173,17 @@ class PixelSkillLibrary(nn.Module):
             raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
         if encoder == "keypoints" and teacher is None:
             raise ValueError("the keypoint encoder feeds the scene head: give a teacher")
-        self.encoder_kind = encoder
+        self.encoder_kind, self.second_camera = encoder, bool(second_camera)
+        if self.second_camera and encoder != "keypoints":
+            raise ValueError("a second camera feeds the keypoint scene head: set encoder='keypoints'")
+        if self.second_camera:  # the instance's keys: the corner image too
+            self.obs_keys = ("pixels", "pixels_corner", "proprio")
         if encoder == "conv":
             self.encoder = PixelEncoder(self.image_size, self.channels, self.kernels, self.feature, self.coords)
         else:  # a keypoint for the cube, then one per disc
             self.encoder = KeypointEncoder(self.image_size, 1 + self.k, self.channels)
+            if self.second_camera:
+                self.encoder_corner = KeypointEncoder(self.image_size, 1 + self.k, self.channels)
         self.teacher = None if teacher is None else self._frozen_teacher(teacher)
         if self.teacher is None:
             extra = self.k * (2 if self.avoid_conditioned else 1)
@@ -191,7 +201,9 @@ class PixelSkillLibrary(nn.Module):
             else:  # image position (and which keypoint) -> table position, shared by the keypoints; the rest
                 points = 1 + self.k
                 self.to_table = MLP(in_features=2 + points, out_features=2, num_cells=[64, 64], activation_class=nn.ReLU)
-                self.scene_head = MLP(in_features=3 * points + self.proprio_dim, out_features=SCENE_DIM,
+                views = 2 if self.second_camera else 1  # with two, it corrects the discs too
+                self.scene_head = MLP(in_features=3 * points * views + self.proprio_dim,
+                                      out_features=SCENE_DIM + (2 * self.k if self.second_camera else 0),
                                       num_cells=list(self.hidden), activation_class=nn.ReLU)
         self.manifest: dict = {}
 
@@ -240,10 +252,21 @@ class PixelSkillLibrary(nn.Module):
             pixels, proprio = obs["pixels"], obs["proprio"]
         except (KeyError, TypeError, IndexError):
             raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
-        if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
-            raise ValueError(f"pixels of shape {tuple(pixels.shape[-3:])}; these skills see "
-                             f"{self.image_size} x {self.image_size} RGB images")
+        self._check_image(pixels, "pixels")
         return pixels, proprio.to(torch.float32)
+
+    def _check_image(self, pixels: torch.Tensor, key: str) -> None:
+        if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
+            raise ValueError(f"{key} of shape {tuple(pixels.shape[-3:])}; these skills see "
+                             f"{self.image_size} x {self.image_size} RGB images")
+
+    def _corner(self, obs) -> torch.Tensor:
+        try:
+            pixels = obs["pixels_corner"]
+        except (KeyError, TypeError, IndexError):
+            raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
+        self._check_image(pixels, "pixels_corner")
+        return pixels
 
     def _estimate(self, obs, maps: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """``(scene estimate, proprio)`` (the scene head); the keypoint encoder's log-probability maps
@@ -258,8 +281,17 @@ class PixelSkillLibrary(nn.Module):
         xy = self.to_table(torch.cat([points[..., :2], which], -1))            # [*B, 1 + k, 2]
         # a correction of the cube's position (where the gripper hides it, the keypoint is lost: the
         # gripper's position and the keypoints' confidences tell where it is), then its height, yaw, velocity
-        rest = self.scene_head(torch.cat([points.flatten(-2), proprio], -1))
-        return torch.cat([xy[..., 0, :] + rest[..., :2], rest[..., 2:], xy[..., 1:, :].flatten(-2)], -1), proprio
+        seen = [points.flatten(-2)]
+        if self.second_camera:  # the corner view's keypoints too; the head then corrects the discs as well
+            corner, logp_corner = self.encoder_corner.with_maps(self._corner(obs))
+            if maps is not None:
+                maps["maps_corner"] = logp_corner
+            seen.append(corner.flatten(-2))
+        rest = self.scene_head(torch.cat([*seen, proprio], -1))
+        discs = xy[..., 1:, :].flatten(-2)
+        if self.second_camera:
+            discs = discs + rest[..., SCENE_DIM:]
+        return torch.cat([xy[..., 0, :] + rest[..., :2], rest[..., 2:SCENE_DIM], discs], -1), proprio
 
     def forward_all(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None):
         """``(action before tanh [*B, action_dim], values before clamping [*B, k])`` with one
@@ -270,7 +302,8 @@ class PixelSkillLibrary(nn.Module):
     def outputs(self, obs, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """One encoder pass: ``action`` (before tanh), ``values`` (before clamping) and, with the
         scene head, ``scene`` (the estimate, :meth:`scene`); with the keypoint encoder ``maps``, the
-        log-probability heat maps (``[*B, 1 + k, h, w]``: the cube's, then each disc's)."""
+        log-probability heat maps (``[*B, 1 + k, h, w]``: the cube's, then each disc's; with a second
+        camera ``maps_corner``, its own)."""
         if self.teacher is None:
             feat, proprio = self._parts(obs)
             return {"action": self._actor(feat, proprio, goal, avoid),
@@ -425,23 +458,24 @@ class PixelSkillLibrary(nn.Module):
         """Raises :class:`SkillCheckpointError` unless ``env`` observes pixels of this size and proprio."""
         spec = env.observation_spec
         problems = [f"no {key!r} in its observations" for key in self.obs_keys if key not in spec.keys()]
-        if not problems:
-            shape = tuple(spec["pixels"].shape[-3:])
+        for key in [k for k in self.obs_keys if k.startswith("pixels") and k in spec.keys()]:
+            shape = tuple(spec[key].shape[-3:])
             if shape != (self.image_size, self.image_size, 3):
-                problems.append(f"pixels {shape} != {(self.image_size, self.image_size, 3)}")
+                problems.append(f"{key} {shape} != {(self.image_size, self.image_size, 3)}")
         colors = getattr(env, "colors", None)
         if colors is not None and tuple(colors) != self.names:
             problems.append(f"goals {tuple(colors)} != skills {self.names}")
         if problems:
             raise SkillCheckpointError("pixel skills do not fit this env: " + "; ".join(problems)
-                                       + " (build it with pixels=True and the skills' image_size)")
+                                       + " (build it with pixels=True, the skills' image_size"
+                                       + (" and second_camera=True)" if self.second_camera else ")"))
 
     # ----- persistence ----------------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
         return {"names": list(self.names), "image_size": self.image_size, "proprio_dim": self.proprio_dim,
                 "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
                 "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned,
-                "coords": self.coords, "encoder": self.encoder_kind,
+                "coords": self.coords, "encoder": self.encoder_kind, "second_camera": self.second_camera,
                 "teacher": None if self.teacher is None else self.teacher.config(), "scene": self.scene_constants}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:

@@ -60,7 +60,15 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import ParallelEnv
 
-from ..envs.maniskill import SCENE_DIM, ManiSkillZonesEnv, detour_features, policy_camera_pixels, scene_of
+from ..envs.maniskill import (
+    CAMERAS,
+    POLICY_CAMERA,
+    SCENE_DIM,
+    ManiSkillZonesEnv,
+    detour_features,
+    policy_camera_pixels,
+    scene_of,
+)
 from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from .collect import write_memmap
@@ -108,6 +116,7 @@ class DistillConfig:
     scene_weight: float = 1.0  # head="scene" only
     keypoint_weight: float = 0.0  # encoder="keypoints": cross-entropy of each heat map against its object's place
     hold_backoff: float = 0.0  # head="scene": metres the hold backs the gripper off the cube (PixelSkillLibrary.hold_action)
+    second_camera: bool = False  # encoder="keypoints": also read the corner camera's image (pixels_corner)
     shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
     channels: tuple = (32, 64, 64)
     kernels: tuple = (5, 3, 3)
@@ -126,7 +135,8 @@ class DistillConfig:
     @property
     def env(self) -> dict:
         """The low-level env config of the student (its skills' ``meta["env"]``)."""
-        return {"pixels": True, "image_size": int(self.image_size)}
+        extra = {"second_camera": True} if self.second_camera else {}
+        return {"pixels": True, "image_size": int(self.image_size), **extra}
 
     @property
     def frames_per_chunk(self) -> int:
@@ -155,6 +165,8 @@ class DistillConfig:
             raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
         if self.encoder == "keypoints" and self.head != "scene":
             raise ValueError("encoder 'keypoints' feeds the scene head: set head to 'scene'")
+        if self.second_camera and self.encoder != "keypoints":
+            raise ValueError("second_camera feeds the keypoint scene head: set encoder to 'keypoints' (and head to 'scene')")
 
     def beta(self, chunk: int) -> float:
         """Probability that the teacher acts in chunk ``chunk``."""
@@ -171,10 +183,14 @@ def load_distill_config(path: str | None, **overrides) -> DistillConfig:
 
 
 def _worker_env(seed: int, *, image_size: int, max_steps: int, avoid_prob: float, workspace: bool, num_envs: int = 1,
-                **kwargs):
+                second_camera: bool = False, **kwargs):
     return ManiSkillZonesEnv(num_envs, goal="random", avoid="random" if avoid_prob > 0 else None,
                              avoid_prob=avoid_prob, pixels=True, image_size=image_size, relay=True,
+                             second_camera=second_camera,
                              workspace=True if workspace else None, max_episode_steps=max_steps, seed=seed, **kwargs)
+
+
+_POLICY_KEYS = ("pixels", "proprio", "observation", "goal", "avoid", "inside", "cube_pos", "zone_pos")
 
 
 class DAggerPolicy(TensorDictModuleBase):
@@ -189,13 +205,14 @@ class DAggerPolicy(TensorDictModuleBase):
         generator: draws the teacher-or-student choice.
     """
 
-    in_keys = ["pixels", "proprio", "observation", "goal", "avoid", "inside", "cube_pos", "zone_pos"]
+    in_keys = list(_POLICY_KEYS)
     out_keys = ["action", "teacher_action", "value_target", "teacher_acted"]
 
     def __init__(self, student, teacher, *, goal_select, clearance: float, pass_radius: float,
                  generator: torch.Generator, beta: float = 1.0):
         super().__init__()
         self.student, self.teacher, self.beta, self.gen = student, teacher, float(beta), generator
+        self.in_keys = [*_POLICY_KEYS, *(k for k in getattr(student, "obs_keys", ()) if k not in _POLICY_KEYS)]
         self.detour = functools.partial(detour_features, goal_select=goal_select, clearance=clearance,
                                         pass_radius=pass_radius)
 
@@ -214,7 +231,7 @@ class DAggerPolicy(TensorDictModuleBase):
         if bool(use_teacher.all()):
             action = teacher
         else:
-            student = self.student.act(td.select("pixels", "proprio"), goal, avoid)
+            student = self.student.act(td.select(*self.student.obs_keys), goal, avoid)
             action = torch.where(use_teacher[:, None], teacher, student)
         td.set("action", action)
         td.set("teacher_action", teacher)
@@ -258,6 +275,7 @@ def _setup(cfg: DistillConfig):
     student = PixelSkillLibrary(teacher.names, image_size=cfg.image_size, action_dim=teacher.action_dim,
                                 channels=cfg.channels, kernels=cfg.kernels, feature=cfg.feature, hidden=cfg.hidden,
                                 avoid_conditioned=True, coords=cfg.coords, encoder=cfg.encoder,
+                                second_camera=cfg.second_camera,
                                 teacher=teacher if cfg.head == "scene" else None,
                                 scene=scene if cfg.head == "scene" else None,
                                 meta={k: v for k, v in meta.items() if v is not None})
@@ -268,29 +286,60 @@ def _setup(cfg: DistillConfig):
 
 def _start_from(student: PixelSkillLibrary, start: PixelSkillLibrary, path: str) -> None:
     """Copies ``start``'s learned weights into ``student``; their architectures must agree (``ValueError``
-    naming the first difference). The frozen teacher inside stays the config's (the one that labels the
+    naming the first difference), except that a one-camera ``start`` may start a two-camera student
+    (:func:`_add_second_camera`). The frozen teacher inside stays the config's (the one that labels the
     frames), and so do the scene constants."""
-    mine, theirs = student.config(), start.config()
+    mine, theirs = student.config(), dict(start.config())
+    theirs.setdefault("second_camera", False)
+    widened = mine["second_camera"] and not theirs["second_camera"]
     for key in mine:
-        if key != "scene" and mine[key] != theirs.get(key):
+        if key not in ("scene", *(["second_camera"] if widened else [])) and mine[key] != theirs.get(key):
             raise ValueError(f"init {path}: its {key} is {theirs.get(key)!r}, the config's {mine[key]!r}; "
                              "a continued distillation needs the same architecture and teacher")
     learned = {k: v for k, v in start.state_dict().items() if not k.startswith("teacher.")}
+    if widened:
+        learned = _add_second_camera(learned, student)
     missing, unexpected = student.load_state_dict(learned, strict=False)
     assert not unexpected and all(k.startswith("teacher.") for k in missing), (missing, unexpected)
+
+
+def _add_second_camera(learned: dict, student: PixelSkillLibrary) -> dict:
+    """One camera's learned weights widened to a two-camera student that computes the same estimate:
+    the corner encoder starts as a copy of the policy camera's (its colour detectors; its heat-map
+    loss then moves its maps onto the objects as that camera sees them), the scene MLP's first layer
+    gets zero weights for the corner keypoints (their columns sit between the policy camera's and the
+    proprioception's), and its last layer zero rows for the disc corrections."""
+    out = dict(learned)
+    for key, value in learned.items():
+        if key.startswith("encoder."):
+            out["encoder_corner." + key[len("encoder."):]] = value.clone()
+    layers = sorted({key.rsplit(".", 1)[0] for key in learned if key.startswith("scene_head.")},
+                    key=lambda name: int(name.split(".")[1]))
+    first, last = layers[0], layers[-1]
+    target = student.state_dict()
+    seen = 3 * (1 + student.k)
+    w = torch.zeros_like(target[first + ".weight"])
+    w[:, :seen], w[:, 2 * seen:] = learned[first + ".weight"][:, :seen], learned[first + ".weight"][:, seen:]
+    out[first + ".weight"] = w
+    for name in ("weight", "bias"):
+        grown = torch.zeros_like(target[f"{last}.{name}"])
+        grown[:SCENE_DIM] = out[f"{last}.{name}"]  # (already widened where the MLP has one layer)
+        out[f"{last}.{name}"] = grown
+    return out
 
 
 def _make_envs(cfg: DistillConfig):
     """``workers`` rendering processes (a ``ParallelEnv``) or, on CUDA, one GPU simulator of ``workers`` envs."""
     make = functools.partial(_worker_env, image_size=cfg.image_size, max_steps=cfg.max_steps,
-                             avoid_prob=cfg.avoid_prob, workspace=cfg.workspace)
+                             avoid_prob=cfg.avoid_prob, workspace=cfg.workspace, second_camera=cfg.second_camera)
     if torch.device(cfg.device).type == "cuda":
         return make(cfg.seed, num_envs=cfg.workers, sim_backend="physx_cuda")
     return ParallelEnv(cfg.workers, [functools.partial(make, cfg.seed + i) for i in range(cfg.workers)],
                        serial_for_single=True)
 
 
-_KEEP = ("pixels", "proprio", "goal", "avoid", "teacher_action", "value_target", "teacher_acted", "observation")
+_KEEP = ("pixels", "pixels_corner", "proprio", "goal", "avoid", "teacher_action", "value_target", "teacher_acted",
+         "observation")
 
 
 def _collect_chunk(cfg: DistillConfig, envs, policy: DAggerPolicy, chunk: int) -> TensorDict:
@@ -307,7 +356,7 @@ def _agreement(student, data: TensorDict) -> dict:
     student.eval()
     dev = next(student.parameters()).device
     with torch.no_grad():
-        outs = [{key: v.cpu() for key, v in student.outputs(part.select("pixels", "proprio").to(dev),
+        outs = [{key: v.cpu() for key, v in student.outputs(part.select(*student.obs_keys).to(dev),
                                                               part["goal"].to(dev), part["avoid"].to(dev)).items()}
                 for part in data.split(256)]
     student.train()
@@ -344,14 +393,15 @@ def scene_scale(k: int) -> torch.Tensor:
 
 
 def keypoint_targets(observation: torch.Tensor, image_size: int, stride: int, shape: tuple[int, int],
-                     sigma: float = 1.0) -> torch.Tensor:
+                     sigma: float = 1.0, camera=POLICY_CAMERA) -> torch.Tensor:
     """Where each keypoint's heat map should put its mass: ``[N, 1 + k, h, w]`` Gaussians (``sigma``
     cells) around the map cell the cube's centre (then each disc's, on the table) projects to in the
-    policy camera (:func:`~torchrl_stl.envs.maniskill.policy_camera_pixels`; a hidden object too)."""
+    camera (default the policy camera; :func:`~torchrl_stl.envs.maniskill.policy_camera_pixels`; a
+    hidden object too)."""
     scene = scene_of(observation)
     discs = scene[:, SCENE_DIM:].unflatten(-1, (-1, 2))
     discs = torch.cat([discs, torch.full_like(discs[..., :1], 1e-3)], -1)
-    uv = policy_camera_pixels(torch.cat([scene[:, None, :3], discs], 1), image_size)     # [N, 1 + k, 2]
+    uv = policy_camera_pixels(torch.cat([scene[:, None, :3], discs], 1), image_size, camera)  # [N, 1 + k, 2]
     h, w = shape
     cell = ((uv - 0.5) / stride).clamp(-1.0, max(h, w))  # map cell j is centred on pixel stride * j
     cols, rows = torch.arange(w, dtype=uv.dtype, device=uv.device), torch.arange(h, dtype=uv.dtype, device=uv.device)
@@ -362,18 +412,21 @@ def keypoint_targets(observation: torch.Tensor, image_size: int, stride: int, sh
 
 def _update(student, opt, batch: TensorDict, cfg: DistillConfig) -> float:
     batch = batch.to(cfg.device)
-    seen = batch.select("pixels", "proprio")
-    seen["pixels"] = random_shift(batch["pixels"], cfg.shift)
+    seen = batch.select(*student.obs_keys)
+    for key in [k for k in student.obs_keys if k.startswith("pixels")]:
+        seen[key] = random_shift(batch[key], cfg.shift)
     out = student.outputs(seen, batch["goal"], batch["avoid"])
     loss = cfg.action_weight * (torch.tanh(out["action"]) - batch["teacher_action"]).pow(2).sum(-1).mean() \
         + cfg.value_weight * (out["values"] - batch["value_target"]).pow(2).mean()
     if "scene" in out:
         err = (out["scene"] - scene_of(batch["observation"])) / scene_scale(student.k).to(out["scene"].device)
         loss = loss + cfg.scene_weight * err.pow(2).mean()
-    if "maps" in out and cfg.keypoint_weight > 0:
-        target = keypoint_targets(batch["observation"], student.image_size, student.encoder.stride,
-                                  tuple(out["maps"].shape[-2:]))
-        loss = loss - cfg.keypoint_weight * (target * out["maps"]).sum((-2, -1)).mean()
+    if cfg.keypoint_weight > 0:  # each camera's heat maps against where the objects project in it
+        for key, camera in (("maps", CAMERAS["pixels"]), ("maps_corner", CAMERAS["pixels_corner"])):
+            if key in out:
+                target = keypoint_targets(batch["observation"], student.image_size, student.encoder.stride,
+                                          tuple(out[key].shape[-2:]), camera=camera)
+                loss = loss - cfg.keypoint_weight * (target * out[key]).sum((-2, -1)).mean()
     opt.zero_grad()
     loss.backward()
     opt.step()
