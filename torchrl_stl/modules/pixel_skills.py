@@ -19,6 +19,10 @@ Two heads on the image encoder:
   makes the teacher's features, and the teacher's own (frozen) networks act and value on them, the
   detour around avoided discs included. Perception is then a regression with a dense target, which
   needs far fewer frames than learning the actions through the image.
+
+With ``second_camera=True`` the keypoint scene head also reads ``"pixels_corner"`` (the env's
+second camera, over the far corner): where the gripper hides the cube from one camera the other
+mostly sees it.
 """
 
 from __future__ import annotations
