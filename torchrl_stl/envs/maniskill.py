@@ -134,11 +134,7 @@ def register() -> None:
 
         @property
         def _default_sensor_configs(self):  # the policy camera: the disc area from the side, above
-            from mani_skill.sensors.camera import CameraConfig
-            from mani_skill.utils import sapien_utils
-
-            pose = sapien_utils.look_at(*POLICY_CAMERA)
-            return [CameraConfig("base_camera", pose=pose, width=64, height=64, fov=POLICY_FOV, near=0.01, far=10)]
+            return [_camera_config("pixels")]
 
         @property
         def _default_human_render_camera_configs(self):
@@ -175,14 +171,19 @@ def register() -> None:
 
         @property
         def _default_sensor_configs(self):
-            from mani_skill.sensors.camera import CameraConfig
-            from mani_skill.utils import sapien_utils
-
-            corner = CameraConfig(_SENSORS["pixels_corner"], pose=sapien_utils.look_at(*CORNER_CAMERA), width=64,
-                                  height=64, fov=POLICY_FOV, near=0.01, far=10)
-            return [*super()._default_sensor_configs, corner]
+            return [*super()._default_sensor_configs, _camera_config("pixels_corner")]
 
     _REGISTERED = True
+
+
+def _camera_config(key: str):
+    """The ManiSkill sensor of observation ``key`` (:data:`CAMERAS`): 64 x 64 until the env's
+    ``sensor_configs`` resize it, field of view :data:`POLICY_FOV`."""
+    from mani_skill.sensors.camera import CameraConfig
+    from mani_skill.utils import sapien_utils
+
+    return CameraConfig(_SENSORS[key], pose=sapien_utils.look_at(*CAMERAS[key]), width=64, height=64, fov=POLICY_FOV,
+                        near=0.01, far=10)
 
 
 def make_maniskill_env(num_envs: int = 1, *, control_mode: str = "pd_ee_delta_pos", sim_backend: str | None = None,

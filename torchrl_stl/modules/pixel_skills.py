@@ -252,24 +252,19 @@ class PixelSkillLibrary(nn.Module):
         return self.encoder(pixels), proprio
 
     def _inputs(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        return self._image(obs, "pixels"), self._read(obs, "proprio").to(torch.float32)
+
+    def _read(self, obs, key: str) -> torch.Tensor:
         try:
-            pixels, proprio = obs["pixels"], obs["proprio"]
+            return obs[key]
         except (KeyError, TypeError, IndexError):
             raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
-        self._check_image(pixels, "pixels")
-        return pixels, proprio.to(torch.float32)
 
-    def _check_image(self, pixels: torch.Tensor, key: str) -> None:
+    def _image(self, obs, key: str) -> torch.Tensor:
+        pixels = self._read(obs, key)
         if tuple(pixels.shape[-3:]) != (self.image_size, self.image_size, 3):
             raise ValueError(f"{key} of shape {tuple(pixels.shape[-3:])}; these skills see "
                              f"{self.image_size} x {self.image_size} RGB images")
-
-    def _corner(self, obs) -> torch.Tensor:
-        try:
-            pixels = obs["pixels_corner"]
-        except (KeyError, TypeError, IndexError):
-            raise ValueError(f"pixel skills read a tensordict with {', '.join(self.obs_keys)}") from None
-        self._check_image(pixels, "pixels_corner")
         return pixels
 
     def _estimate(self, obs, maps: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -287,7 +282,7 @@ class PixelSkillLibrary(nn.Module):
         # gripper's position and the keypoints' confidences tell where it is), then its height, yaw, velocity
         seen = [points.flatten(-2)]
         if self.second_camera:  # the corner view's keypoints too; the head then corrects the discs as well
-            corner, logp_corner = self.encoder_corner.with_maps(self._corner(obs))
+            corner, logp_corner = self.encoder_corner.with_maps(self._image(obs, "pixels_corner"))
             if maps is not None:
                 maps["maps_corner"] = logp_corner
             seen.append(corner.flatten(-2))
