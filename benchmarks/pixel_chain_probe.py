@@ -69,10 +69,10 @@ def trace(skills, n: int, length: int, seed: int, disc_median: bool = False) -> 
     steps, where = [], {}
     plain = senv._low_action
 
-    def logged(low, goal, avoid, escape=None):
+    def logged(low, goal, avoid, escape=None, held=None):
         obs = senv.skill_observation(low)
         est = skills.scene(obs)
-        action = plain(low, goal, avoid, escape)
+        action = plain(low, goal, avoid, escape, held)
         steps.append({"true": scene_of(low["observation"])[0], "est": est[0], "proprio": low["proprio"][0].float(),
                       "goal": int(goal[0].argmax()), "action": action[0], **where})
         return action

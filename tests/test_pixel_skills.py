@@ -279,6 +279,19 @@ def test_the_hold_backs_the_gripper_off_the_estimated_cube(monkeypatch, tmp_path
     assert PixelSkillLibrary.load(tmp_path / "lib").scene_constants["backoff"] == 0.08
 
 
+def test_hold_latch_is_a_saved_scene_constant_that_skill_env_reads(tmp_path):
+    """hold_latch: off by default (and for the direct head), on with the scene constant, kept by save /
+    load (SkillEnv's latch=None reads it: test_skill_env)."""
+    assert _scene_lib().hold_latch is False
+    assert PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16,
+                             hidden=(16,)).hold_latch is False
+    lib = _scene_lib(scene={"hold_latch": True})
+    assert lib.hold_latch is True
+    lib.save(tmp_path / "lib")
+    back = PixelSkillLibrary.load(tmp_path / "lib")
+    assert back.hold_latch is True
+
+
 def test_yaw_samples_average_the_teachers_action_over_yaws():
     """The scene constant yaw_samples = n: the action is the mean of the teacher's actions over the
     n yaws k * 90 / n degrees (sin / cos of 4 x yaw), whatever yaw the estimate has; values unchanged."""

@@ -287,3 +287,56 @@ def test_no_brake_shortcut_inside_an_avoided_zone_or_away_from_the_goal():
     assert env._braked_everywhere(away, away["observation"], g, a) is None
     assert SkillEnv(low, skills, tau=1, options=opts, shield=0.5)._braked_everywhere(
         at_red, at_red["observation"], g, a) is None  # on_reach="continue": the policy keeps acting
+
+
+class _Flicker:
+    """Skills whose goal test (a pixel library's ``sees_goal``) follows a script, one answer per
+    low-level step; everything else is the wrapped library's."""
+
+    def __init__(self, base, script, **attrs):
+        self.base, self.script, self.calls = base, list(script), 0
+        self.__dict__.update(attrs)
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def sees_goal(self, obs, goal):
+        seen = self.script[self.calls]
+        self.calls += 1
+        return torch.tensor([seen])
+
+
+@pytest.mark.parametrize("latch,attr,held_steps", [(True, None, [False, True, True, False, False, False]),
+                                                   (False, None, [False, True, False, False, False, False]),
+                                                   (None, True, [False, True, True, False, False, False]),
+                                                   (None, None, [False, True, False, False, False, False])])
+def test_a_latched_hold_keeps_holding_until_the_option_ends(skills, latch, attr, held_steps):
+    """The goal is seen at the 2nd of 3 low-level steps only: a latched hold holds from there to the
+    option's end, an unlatched one only where it is seen; the next option starts unlatched. latch=None
+    takes the skills' hold_latch."""
+    script = [False, True, False, False, False, False]
+    extra = {} if attr is None else {"hold_latch": attr}
+    flicker = _Flicker(skills, script, **extra)
+    low = ZoneEnv([1], goal=None, max_steps=None, seed=2)
+    env = SkillEnv(low, flicker, tau=3, on_reach="hold", latch=latch)
+    assert env.latch == (latch if latch is not None else bool(attr))
+    held = []
+    plain = env.hold_action
+
+    def hold(lowtd, obs):
+        held[-1] = True
+        return plain(lowtd, obs)
+
+    env.hold_action = hold
+
+    def action(*args, **kw):  # one per low-level step: False unless hold() replaces the policy
+        held.append(False)
+        return SkillEnv._low_action(env, *args, **kw)
+
+    env._low_action = action
+    td = env.reset()
+    for colour in (1, 2):
+        td["action"] = torch.nn.functional.one_hot(torch.tensor([colour]), env.num_options)
+        td = env.step(td)["next"]
+    assert held == held_steps
+    assert flicker.calls == 6

@@ -61,6 +61,11 @@ class SkillEnv(EnvBase):
             ``detour_observation(tensordict, goal, avoid)`` where it has one (ManiSkill: the goal
             block points at a waypoint around the avoided discs in the way), instead of the
             observation itself. The VFS and the records are unchanged. ``False``: never.
+        latch: with ``on_reach="hold"``, once an option sees its goal reached it holds there until
+            the option ends, even where a later step no longer sees it (the hold does not release
+            and hand a cube lying in the goal back to a policy that pushes it on). ``None``
+            (default): the skills' ``hold_latch`` attribute where they have one (pixel skills, whose
+            goal test is an estimate that flickers at the disc's edge), else ``False``.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -90,6 +95,7 @@ class SkillEnv(EnvBase):
         options: OptionSet | None = None,
         shield: float | None = None,
         detour: bool = True,
+        latch: bool | None = None,
     ):
         if getattr(env, "goal_conditioned", False):
             raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
@@ -119,6 +125,7 @@ class SkillEnv(EnvBase):
         if record is None:
             record = (self.position_key_of(env), "inside")
         self.record, self.on_reach = tuple(record), on_reach
+        self.latch = bool(getattr(skills, "hold_latch", False)) if latch is None else bool(latch)
         if hasattr(skills, "check_env"):
             skills.check_env(env)
         self._low_state_keys = [k for k in env.state_spec.keys(True, True)]
@@ -187,14 +194,19 @@ class SkillEnv(EnvBase):
     threshold's edge, and the policy take the robot straight back)."""
 
     def _low_action(self, low: TensorDictBase, goal: torch.Tensor, avoid: torch.Tensor,
-                    escape: dict | None = None) -> torch.Tensor:
+                    escape: dict | None = None, held: torch.Tensor | None = None) -> torch.Tensor:
         """The option's low-level action: its policy, the shield's retreat, or the brake at the goal.
 
         ``escape`` carries a triggered retreat across low-level steps (``{"steps": [*B] long,
-        "colour": [*B, k]}``, updated in place; ``None``: this step alone)."""
+        "colour": [*B, k]}``, updated in place; ``None``: this step alone). ``held`` (``[*B]`` bool,
+        updated in place; the option's ``latch``): where the option has seen its goal reached at
+        an earlier step, it holds whatever this step sees."""
         obs = self.skill_observation(low)
         # where the goal is reached, once per step (for pixel skills an encoder pass)
         at_goal = self.goal_reached(low, obs, goal) if self.on_reach == "hold" else None
+        if at_goal is not None and held is not None:
+            at_goal = at_goal | held
+            held.copy_(at_goal)
         braked = self._braked_everywhere(low, obs, goal, avoid, at_goal)
         if braked is not None:
             if escape is not None:  # the shield's only effect there: a running retreat counts down
@@ -286,9 +298,10 @@ class SkillEnv(EnvBase):
         trail = {key: [] for key in self.record}
         escape = {"steps": torch.zeros(goal.shape[:-1], dtype=torch.long, device=goal.device),
                   "colour": torch.zeros_like(goal)}
+        held = torch.zeros(goal.shape[:-1], dtype=torch.bool, device=goal.device) if self.latch else None
         with torch.no_grad():
             for _ in range(self.tau):
-                low["action"] = self._low_action(low, goal, avoid, escape)
+                low["action"] = self._low_action(low, goal, avoid, escape, held)
                 low = self.env._step(low)
                 for key in self.record:
                     trail[key].append(low[key])

@@ -147,7 +147,8 @@ class PixelSkillLibrary(nn.Module):
             test), ``clearance`` and ``pass_radius`` (the detour), ``backoff`` (metres the gripper
             backs away from the cube while an option holds at its goal, :meth:`hold_action`; 0: it
             stays where it is), ``yaw_samples`` (n > 0: act on the teacher's action averaged over n
-            cube yaws instead of the estimated yaw; 0: the estimate's).
+            cube yaws instead of the estimated yaw; 0: the estimate's), ``hold_latch`` (true: an
+            option that has seen its goal reached holds until it ends, :attr:`hold_latch`).
         encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
             the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
             an MLP they share; ``channels`` are its 3 convolutions).
@@ -375,6 +376,14 @@ class PixelSkillLibrary(nn.Module):
     """Metres inside the estimated disc edge where :meth:`sees_goal` holds: the scene estimate errs
     by about a centimetre (cube 0.5 cm, discs 0.8 cm, medians of the shipped run), so a hold at the
     estimated edge would stop pushes short of the real disc. The values keep the disc's own radius."""
+
+    @property
+    def hold_latch(self) -> bool:
+        """The scene constant ``hold_latch`` (default false): ``SkillEnv``'s hold latches, so an option
+        that has seen its goal reached (:meth:`sees_goal`) holds until it ends. The estimate flickers
+        at the disc's edge; without the latch a frame that no longer sees the cube inside hands it
+        back to the teacher, which pushes a cube it sees in the wrong place."""
+        return bool(self.scene_constants.get("hold_latch", False)) if self.scene_constants else False
 
     def _seen_inside(self, scene: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
         """``[*B, k]`` bool: the estimated cube lies in each estimated disc (``margin`` metres
