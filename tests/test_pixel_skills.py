@@ -292,6 +292,71 @@ def test_hold_latch_is_a_saved_scene_constant_that_skill_env_reads(tmp_path):
     assert back.hold_latch is True
 
 
+def test_the_edge_guard_never_pushes_the_cube_out_of_the_box(tmp_path):
+    """guard_edges with the scene constant edge_margin: the action loses its component towards an edge
+    only where the estimated cube is within the margin of that edge and the gripper beside it on the
+    inner side; a gripper on the outer side (getting behind the cube), a cube in the middle, a far
+    gripper and margin 0 keep the action. Checked case by case and, on random states, against a
+    per-edge rule written out here."""
+    from torchrl_stl.envs.maniskill import WORKSPACE
+
+    x0, x1, y0, y1 = WORKSPACE
+    plain, lib = _scene_lib(), _scene_lib(scene={"edge_margin": 0.03})
+    assert lib.meta.get("workspace", WORKSPACE) == WORKSPACE
+
+    def guard(cube, grip, action, which=lib):
+        scene = torch.zeros(1, 7 + 8)
+        scene[0, :2] = torch.tensor(cube)
+        proprio = torch.zeros(1, 6)
+        proprio[0, :2] = torch.tensor(grip)
+        return which.guard_edges(torch.tensor([action]), scene, proprio)[0].tolist()
+
+    near_x0 = (x0 + 0.01, 0.0)
+    assert guard(near_x0, (x0 + 0.055, 0.0), (-1.0, 0.5)) == [0.0, 0.5]  # pushing it out: cut
+    assert guard(near_x0, (x0 + 0.055, 0.0), (1.0, 0.5)) == [1.0, 0.5]  # pulling back: kept
+    assert guard(near_x0, (x0 - 0.035, 0.0), (-1.0, 0.0)) == [-1.0, 0.0]  # outer side: kept
+    assert guard(near_x0, (x0 - 0.035, 0.0), (1.0, 0.0)) == [1.0, 0.0]  # pushing it back in: kept
+    assert guard(near_x0, (x0 + 0.12, 0.0), (-1.0, 0.0)) == [-1.0, 0.0]  # gripper far from the cube
+    assert guard(near_x0, (x0 + 0.055, 0.0), (-1.0, 0.5), plain) == [-1.0, 0.5]  # no margin: no guard
+    assert guard((-0.05, 0.0), (0.0, 0.0), (-1.0, 0.0)) == [-1.0, 0.0]  # in the middle
+    corner = guard((x1 - 0.01, y1 - 0.01), (x1 - 0.04, y1 - 0.04), (0.7, 0.7))
+    assert corner == pytest.approx([0.0, 0.0], abs=1e-7)
+    assert guard((x1 - 0.01, 0.0), (x1 - 0.05, 0.0), (0.8, -0.3)) == pytest.approx([0.0, -0.3])
+
+    g = torch.Generator().manual_seed(3)
+    n = 2000
+    scene = torch.zeros(n, 7 + 8)
+    scene[:, 0] = torch.empty(n).uniform_(x0 - 0.02, x1 + 0.02, generator=g)
+    scene[:, 1] = torch.empty(n).uniform_(y0 - 0.02, y1 + 0.02, generator=g)
+    proprio = torch.zeros(n, 6)
+    proprio[:, :2] = scene[:, :2] + torch.empty(n, 2).uniform_(-0.09, 0.09, generator=g)
+    action = torch.empty(n, 2).uniform_(-1, 1, generator=g)
+    got = lib.guard_edges(action, scene, proprio)
+    for i in range(n):
+        (cx, cy), (gx, gy) = scene[i, :2].tolist(), proprio[i, :2].tolist()
+        want = action[i].tolist()
+        if ((cx - gx) ** 2 + (cy - gy) ** 2) ** 0.5 < lib.EDGE_REACH:
+            if cx - x0 < 0.03 and gx > cx and want[0] < 0:
+                want[0] = 0.0
+            if x1 - cx < 0.03 and gx < cx and want[0] > 0:
+                want[0] = 0.0
+            if cy - y0 < 0.03 and gy > cy and want[1] < 0:
+                want[1] = 0.0
+            if y1 - cy < 0.03 and gy < cy and want[1] > 0:
+                want[1] = 0.0
+        assert got[i].tolist() == pytest.approx(want, abs=1e-6), (i, scene[i, :2], proprio[i, :2], action[i])
+    # act() guards the teacher's action with the estimate it acted on
+    scene[:, 7:] = torch.rand(n, 8, generator=g) * 0.4 - 0.2  # the disc centres
+    for which in (plain, lib):
+        which._estimate = lambda obs, maps=None: (scene, proprio)
+    goal = torch.eye(4)[torch.arange(n) % 4]
+    acted = lib.act({"proprio": proprio}, goal)
+    assert torch.equal(acted, lib.guard_edges(plain.act({"proprio": proprio}, goal), scene, proprio))
+    assert not torch.equal(acted, plain.act({"proprio": proprio}, goal))
+    lib.save(tmp_path / "lib")
+    assert PixelSkillLibrary.load(tmp_path / "lib").scene_constants["edge_margin"] == 0.03
+
+
 def test_yaw_samples_average_the_teachers_action_over_yaws():
     """The scene constant yaw_samples = n: the action is the mean of the teacher's actions over the
     n yaws k * 90 / n degrees (sin / cos of 4 x yaw), whatever yaw the estimate has; values unchanged."""

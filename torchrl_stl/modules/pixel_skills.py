@@ -35,7 +35,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP, ConvNet
 
-from ..envs.maniskill import ON_TABLE_Z, SCENE_DIM, ZONE_RADIUS, detour_on, features_of
+from ..envs.maniskill import ON_TABLE_Z, SCENE_DIM, WORKSPACE, ZONE_RADIUS, detour_on, features_of
 from .skills import SkillCheckpointError, SkillLibrary, read_library, write_library
 
 __all__ = ["PixelSkillLibrary", "PixelEncoder", "KeypointEncoder", "PIXEL_KIND", "PRIVILEGED_KEYS", "ENCODERS"]
@@ -148,7 +148,9 @@ class PixelSkillLibrary(nn.Module):
             backs away from the cube while an option holds at its goal, :meth:`hold_action`; 0: it
             stays where it is), ``yaw_samples`` (n > 0: act on the teacher's action averaged over n
             cube yaws instead of the estimated yaw; 0: the estimate's), ``hold_latch`` (true: an
-            option that has seen its goal reached holds until it ends, :attr:`hold_latch`).
+            option that has seen its goal reached holds until it ends, :attr:`hold_latch`),
+            ``edge_margin`` (metres: no push of the cube towards a box edge it is that close to,
+            :meth:`guard_edges`; 0: none).
         encoder: ``"conv"`` (:class:`PixelEncoder`) or ``"keypoints"`` (:class:`KeypointEncoder`, with
             the scene head only: a keypoint for the cube, then one per disc, mapped to the table by
             an MLP they share; ``channels`` are its 3 convolutions).
@@ -443,9 +445,36 @@ class PixelSkillLibrary(nn.Module):
         if avoid is not None and not self.avoid_conditioned and bool((avoid > 0.5).any()):
             raise ValueError("these pixel skills are not avoid-conditioned")
         if self.teacher is not None:
-            return torch.tanh(self.outputs(obs, goal, avoid if self.avoid_conditioned else None)["action"])
+            out = self.outputs(obs, goal, avoid if self.avoid_conditioned else None)
+            return self.guard_edges(torch.tanh(out["action"]), out["scene"], obs["proprio"].to(torch.float32))
         feat, proprio = self._parts(obs)
         return torch.tanh(self._actor(feat, proprio, goal, avoid if self.avoid_conditioned else None))
+
+    EDGE_REACH = 0.07
+    """Metres between the gripper and the estimated cube within which :meth:`guard_edges` counts the
+    gripper as pushing it (a push holds the gripper about 4.5 cm from the cube's centre)."""
+
+    def guard_edges(self, action: torch.Tensor, scene: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        """The scene constant ``edge_margin`` = m > 0: where the estimated cube is within m metres of an
+        edge of the reachable box (``meta["workspace"]``, else :data:`~torchrl_stl.envs.maniskill.WORKSPACE`)
+        and the gripper is beside it on the inner side (within :attr:`EDGE_REACH`), the action loses its
+        component towards that edge, so the gripper cannot push the cube out of the box, from which
+        no push brings it back. Every other action, and a gripper on the outer side (getting behind
+        the cube to push it back in), is left as it is. ``m`` = 0 (default): the action unchanged."""
+        margin = 0.0 if self.scene_constants is None else float(self.scene_constants.get("edge_margin", 0.0))
+        if margin <= 0.0:
+            return action
+        x0, x1, y0, y1 = (float(v) for v in self.meta.get("workspace", WORKSPACE))
+        cube, grip = scene[..., :2].to(action.dtype), proprio[..., :2].to(action.dtype)
+        normals = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]], dtype=action.dtype,
+                               device=action.device)  # outward, for the edges x0, x1, y0, y1
+        room = torch.stack([cube[..., 0] - x0, x1 - cube[..., 0], cube[..., 1] - y0, y1 - cube[..., 1]], -1)
+        gap = cube - grip
+        ahead = (gap[..., None, :] * normals).sum(-1) > 0  # the cube lies further out than the gripper
+        near = gap.norm(dim=-1, keepdim=True) < self.EDGE_REACH
+        outward = (action[..., None, :] * normals).sum(-1)
+        cut = torch.where((room < margin) & ahead & near & (outward > 0), outward, torch.zeros_like(outward))
+        return action - (cut[..., None] * normals).sum(-2)
 
     def values(self, obs, *, clamp: bool = True) -> torch.Tensor:
         """The VFS from pixels: ``[*B, k]`` reach values (clamped to [0, 1])."""
