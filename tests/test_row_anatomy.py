@@ -1,0 +1,53 @@
+"""benchmarks/row_anatomy.py on synthetic rows: the paired count and where the cube left the box."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import row_anatomy  # noqa: E402
+
+COLOURS = ("red", "green", "yellow", "blue")
+
+
+def _row():
+    """Two episodes, tau 4, two options: the first succeeds; in the second the cube rests in red,
+    then the green option knocks it out of the box at its 3rd step."""
+    tau, steps = 4, 8
+    discs = torch.tensor([[0.0, 0.0], [0.0, 0.2], [-0.2, 0.0], [-0.2, 0.2]])
+    cube = torch.zeros(2, steps + 1, 2)
+    cube[0, :5] = torch.linspace(-0.1, 0.0, 5)[:, None] * torch.tensor([1.0, 0.0])
+    cube[0, 5:] = torch.tensor([0.0, 0.2])
+    cube[1, :] = torch.tensor([0.0, 0.0])
+    cube[1, 6:] = torch.tensor([[0.11, 0.0], [0.2, 0.0], [0.3, 0.0]])
+    traj = {"robot_pos": cube, "zone_pos": discs[None, :, None].expand(2, 4, 1, 2), "colors": COLOURS,
+            "tau": tau, "radius": 0.05}
+    row = [{"skills": ["red", "green"], "task_success": True}, {"skills": ["red", "green"], "task_success": False}]
+    return row, traj
+
+
+def test_the_cube_knocked_out_at_a_push_start_is_found():
+    row, traj = _row()
+    got = row_anatomy.anatomy(row, traj, start_steps=3)
+    assert got["failed"] == 1 and got["lost"] == 1 and got["lost_at_push_start"] == 1
+    assert got["lost_episodes"][0] == {"episode": 1, "step": 7, "option": 1, "kind": "lost_at_push_start",
+                                       "exit": [0.2, 0.0]}
+    assert row_anatomy.anatomy(row, traj, start_steps=2)["lost_mid_push"] == 1
+
+
+def test_paired_counts_and_a_mismatched_row_is_one_line(tmp_path):
+    row, traj = _row()
+    base = [{"task_success": False}, {"task_success": True}]
+    assert row_anatomy.paired(row, base) == {"won": 1, "lost": 1}
+    (tmp_path / "a.json").write_text(json.dumps({"per_episode": row}))
+    (tmp_path / "b.json").write_text(json.dumps({"per_episode": base[:1]}))
+    script = Path(row_anatomy.__file__)
+    run = subprocess.run([sys.executable, str(script), str(tmp_path / "a.json"), "--baseline", str(tmp_path / "b.json")],
+                         capture_output=True, text=True)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "same episodes" in run.stderr
+    run = subprocess.run([sys.executable, str(script), str(tmp_path / "missing.json")], capture_output=True, text=True)
+    assert run.returncode == 2 and run.stderr.startswith("error:") and run.stderr.count("\n") == 1
