@@ -1,4 +1,5 @@
-"""benchmarks/row_anatomy.py on synthetic rows: the paired count and where the cube left the box."""
+"""Benchmark tools on synthetic inputs: row_anatomy (the paired count, where the cube left the box) and
+with_scene_constants (a copy of pixel skills with changed constants)."""
 
 import json
 import subprocess
@@ -51,3 +52,28 @@ def test_paired_counts_and_a_mismatched_row_is_one_line(tmp_path):
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "same episodes" in run.stderr
     run = subprocess.run([sys.executable, str(script), str(tmp_path / "missing.json")], capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.startswith("error:") and run.stderr.count("\n") == 1
+
+
+def test_with_scene_constants_copies_the_weights_and_changes_only_the_constants(tmp_path):
+    import with_scene_constants
+
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    teacher = SkillLibrary(COLOURS, obs_dim=24, hidden=(16,), goal_select=(16, 4, 2), obs_features=16,
+                           avoid_conditioned=True, avoid_aggregate="nearest")
+    lib = PixelSkillLibrary(COLOURS, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,),
+                            teacher=teacher, scene={"clearance": 0.08, "pass_radius": 0.1})
+    lib.save(tmp_path / "src", manifest={"training_wall_s": 12.5, "recipe": "r"})
+    assert with_scene_constants.main([str(tmp_path / "src"), str(tmp_path / "out"), "backoff=0.08",
+                                      "hold_latch=true", "edge_margin=0.04"]) == 0
+    out = PixelSkillLibrary.load(tmp_path / "out")
+    assert out.scene_constants == {**lib.scene_constants, "backoff": 0.08, "hold_latch": True, "edge_margin": 0.04}
+    assert all(torch.equal(a, b) for a, b in zip(out.state_dict().values(), lib.state_dict().values()))
+    assert out.manifest["training_wall_s"] == 12.5 and out.manifest["recipe"] == "r"
+    assert out.manifest["meta"]["scene_constants_from"]["changed"]["backoff"] == 0.08
+    script = Path(with_scene_constants.__file__)
+    for bad, words in (("foo=1", "unknown scene constant"), ("hold_latch=maybe", "not a valid value")):
+        run = subprocess.run([sys.executable, str(script), str(tmp_path / "src"), str(tmp_path / "x"), bad],
+                             capture_output=True, text=True)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and words in run.stderr
