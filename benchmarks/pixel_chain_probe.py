@@ -10,7 +10,7 @@ action recorded, then three summaries:
 * **which error moves the action**: the teacher's action on the true scene against its action when
   one part of the scene (cube position, height, yaw, velocity, discs) comes from the estimate.
 
-    python benchmarks/pixel_chain_probe.py --skills torchrl_stl/assets/maniskill/pixel_skills --chains 60 \\
+    python benchmarks/pixel_chain_probe.py --skills data/pixel_skills_one_camera --chains 60 \\
         --json docs/results/bench_pixel_chain_probe.json
 
 ``--backoff M`` sets the skills' hold back-off (``PixelSkillLibrary.hold_action``); ``--disc-median``

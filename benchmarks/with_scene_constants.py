@@ -1,7 +1,7 @@
 """A copy of saved pixel skills with some scene constants changed (the hold, the edge guard, ...):
 the learned weights and everything else as they were; the manifest records what changed.
 
-    python benchmarks/with_scene_constants.py data/pixel_skills_two_cameras runs/pixel_skills_2cam_hold \\
+    python benchmarks/with_scene_constants.py torchrl_stl/assets/maniskill/pixel_skills runs/pixel_skills_2cam_hold \\
         backoff=0.08 hold_latch=true
 
 Constants (``PixelSkillLibrary``'s ``scene``): ``backoff`` (m), ``hold_latch`` (true / false),

@@ -2,6 +2,7 @@
 over pixel skills, and the distillation recipe (agreement, resume)."""
 
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,6 +14,8 @@ from maniskill_probe import requires_vulkan  # noqa: E402
 pytestmark = requires_vulkan()
 
 NAMES = ("red", "green", "yellow", "blue")
+# the one-camera pixel skills (the shipped ones before the second camera), kept in the repository
+ONE_CAMERA = Path(__file__).resolve().parents[1] / "data" / "pixel_skills_one_camera"
 TINY = dict(workers=1, chunk_steps=30, chunks=3, teacher_chunks=3, updates_per_chunk=40, batch=32, eval_every=0,
             eval_episodes=1, eval_max_steps=3, max_steps=40, channels=(8, 16), kernels=(5, 3), feature=32,
             hidden=(64,), image_size=32, lr=1e-3, logger="")
@@ -124,7 +127,6 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
     """``init``: the student starts with the shipped pixel skills' learned weights, while its frozen
     teacher is the config's (here a perturbed copy of the state skills, which must win over the
     teacher saved inside the init), and its meta records where it started and that run's cost."""
-    from torchrl_stl.assets import asset_path
     from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
     from torchrl_stl.recipes.loading import load_skills
@@ -134,7 +136,7 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
         for p in teacher.parameters():
             p.add_(0.01)
     teacher.save(tmp_path / "teacher")
-    init = asset_path("maniskill", "pixel_skills")
+    init = ONE_CAMERA
     shipped = PixelSkillLibrary.load(init)
     cfg = DistillConfig(init=str(init), teacher=str(tmp_path / "teacher"), head="scene", encoder="keypoints",
                         channels=(16, 32, 32), hidden=(128, 128))
@@ -152,11 +154,10 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
 def test_one_camera_skills_start_a_two_camera_student_that_estimates_the_same():
     """init + second_camera: the widened student's scene estimate equals the one-camera skills' on any
     frames, and the corner image changes nothing until it has been trained on."""
-    from torchrl_stl.assets import asset_path
     from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
 
-    init = asset_path("maniskill", "pixel_skills")
+    init = ONE_CAMERA
     shipped = PixelSkillLibrary.load(init)
     cfg = DistillConfig(init=str(init), head="scene", encoder="keypoints", channels=(16, 32, 32), hidden=(128, 128),
                         second_camera=True)
@@ -201,7 +202,7 @@ def test_the_back_off_hold_clears_the_cube_without_moving_it():  # about 5 s: 20
         pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
     lib = copy.deepcopy(load_library(asset_path("maniskill", "pixel_skills")))
     lib.scene_constants["backoff"] = 0.08
-    env = ManiSkillZonesEnv(1, pixels=True, image_size=lib.image_size, seed=5, max_episode_steps=0)
+    env = ManiSkillZonesEnv(1, seed=5, max_episode_steps=0, **lib.meta["env"])  # the skills' cameras
     try:
         td = env.reset()
         env.place_cube(torch.tensor([[TCP_START_XY[0] - 0.045, TCP_START_XY[1]]]))
@@ -212,7 +213,7 @@ def test_the_back_off_hold_clears_the_cube_without_moving_it():  # about 5 s: 20
         assert float((td["proprio"][0, :2] - cube[0]).norm()) < 0.06
         with torch.no_grad():
             for _ in range(12):
-                td["action"] = lib.hold_action(td.select("pixels", "proprio"))
+                td["action"] = lib.hold_action(td.select(*lib.obs_keys))
                 td = env.step(td)["next"]
         gap = float((td["proprio"][0, :2] - td["cube_pos"][0]).norm())
         assert 0.065 < gap < 0.1, gap
@@ -234,7 +235,9 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     lib = load_library(asset_path("maniskill", "pixel_skills"))
     man = lib.manifest
     assert man["observation"] == "pixels" and not set(man["inputs"]) & set(PRIVILEGED_KEYS)
-    assert man["training_wall_s"] <= 2 * 3600 and man["recipe"] == "torchrl_stl.recipes.distill_pixels"
+    # the whole distillation, with the runs a continued one started from (meta.init), within 2 hours
+    total = man["training_wall_s"] + man["meta"].get("init", {}).get("total_training_wall_s", 0.0)
+    assert total <= 2 * 3600 and man["recipe"] == "torchrl_stl.recipes.distill_pixels"
     claimed = man["evaluation"]
     res = evaluate_skills(lib, episodes=8, max_steps=claimed["max_steps"], seed=2026,
                           avoid_prob=claimed["avoid_prob"])["skills"]
