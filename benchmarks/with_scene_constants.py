@@ -46,10 +46,9 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     lib.scene_constants.update(changes)
-    manifest = {k: v for k, v in lib.manifest.items() if k not in lib.config() and k != "git_commit"}
-    manifest.setdefault("meta", {})
-    manifest["meta"] = {**manifest["meta"], "scene_constants_from": {"skills": a.src, "changed": changes}}
-    lib.meta = manifest["meta"]
+    # the training record carries over; the architecture, meta and commit are written afresh by save
+    manifest = {k: v for k, v in lib.manifest.items() if k not in lib.config() and k not in ("meta", "git_commit")}
+    lib.meta = {**(lib.meta or {}), "scene_constants_from": {"skills": a.src, "changed": changes}}
     lib.save(a.out, manifest=manifest)
     print(json.dumps({"out": a.out, "scene": lib.scene_constants}))
     return 0
