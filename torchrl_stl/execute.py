@@ -28,6 +28,8 @@ class EpisodeBatch:
         zone_pos, start_heading: the layouts, for plots and metrics (heading 0 where the env has none).
         plan_time_s: ``[n_plans]`` wall time of every planning call (each covers the whole batch).
         evaluations: candidate trajectories scored per episode.
+        planned_skills: ``[B, H]`` the first plan's actions (open loop: the executed ones), the
+            plan ``predicted_vfs`` and ``predicted_robustness`` are of.
     """
 
     skills: torch.Tensor
@@ -40,6 +42,7 @@ class EpisodeBatch:
     start_heading: torch.Tensor
     plan_time_s: list = field(default_factory=list)
     evaluations: int = 0
+    planned_skills: torch.Tensor | None = None
 
     def to(self, device) -> "EpisodeBatch":
         """The same batch with every tensor on ``device`` (itself where they are there already)."""
@@ -104,5 +107,5 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
         skills=torch.stack(executed, 1), vfs=torch.stack(realised, 1), predicted_vfs=first.trajectory,
         predicted_robustness=first.robustness, robot_pos=torch.cat(trail, 1), inside=torch.cat(inside, 1),
         zone_pos=zone_pos, start_heading=heading, plan_time_s=times,
-        evaluations=first.evaluations * (horizon if closed_loop else 1),
+        evaluations=first.evaluations * (horizon if closed_loop else 1), planned_skills=first.skills,
     )

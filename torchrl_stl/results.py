@@ -44,6 +44,13 @@ class EpisodeRecord(TypedDict):
     """That formula's robustness (metres for ZoneEnv; positive: success)."""
     skills: list[str]
     """The executed options, one label per high-level step."""
+    success_probability: float | None
+    """The first plan's success probability under the dynamics' held-out errors (``None``: the
+    model has none; :class:`~torchrl_stl.modules.DynamicsErrors`)."""
+    vfs: list[list[float]]
+    """The realised VFS at every high-level step, ``[H + 1][k]`` (the start first)."""
+    planned_options: list[int]
+    """The first plan's option indices (open loop: the executed ones)."""
 
 
 class EvaluationResult(TypedDict):
@@ -77,6 +84,10 @@ class EvaluationResult(TypedDict):
     verdict_confusion: Confusion
     realised_verdict_agreement: float
     realised_verdict_confusion: Confusion
+    success_probability_mean: float | None
+    """Mean of the plans' success probabilities (``None`` where the dynamics have no held-out errors)."""
+    brier_score: float | None
+    """Mean squared gap between each plan's success probability and its task success."""
     planning_time_s_per_episode: float
     planning_calls: int
     evaluations_per_episode: float
@@ -101,6 +112,8 @@ class PlanResult(TypedDict):
     paper: bool
     needed_steps: int
     predicted_robustness: float
+    success_probability: float | None
+    """The plan's success probability under the dynamics' held-out errors (``None``: none saved)."""
     realised_robustness: float
     satisfied: bool
     """The formula holds on the realised VFS trajectory."""

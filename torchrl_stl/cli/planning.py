@@ -135,6 +135,10 @@ def run_evaluate(args) -> int:
           f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted "
           f"{res['verdict_agreement']:.2f}, "
           f"realised VFS {res['realised_verdict_agreement']:.2f}")
+    if res["success_probability_mean"] is not None:
+        print(f"  success probability of the plans (the model's held-out errors): mean "
+              f"{res['success_probability_mean']:.2f} against task success {res['task_success_rate']:.2f}; Brier "
+              f"score {res['brier_score']:.3f} (the predicted verdict's: {1 - res['verdict_agreement']:.3f})")
     print(f"  ({METRICS_LEGEND})")
     if args.trajectories:
         print(f"  trajectories {args.trajectories}")
@@ -196,6 +200,9 @@ def run_plan(args) -> int:
           f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
     print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
           f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
+    if res["success_probability"] is not None:
+        print(f"chance     {res['success_probability']:.2f} that the plan satisfies the formula (sampled with the "
+              f"model's held-out errors)")
     print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
           f"(robustness {res['physical_robustness']:+.3f} m; reach = inside a zone, avoid = outside, "
           f"bounds x tau = {res['tau']})")

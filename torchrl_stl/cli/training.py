@@ -171,6 +171,10 @@ def add_train_dynamics(sub, name: str, help_text: str) -> None:
     t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
     t.add_argument("--loss", choices=["mse", "l1"],
                    help="mse (default: the mean next VFS) or l1 (the median: the likelier of a push's outcomes)")
+    t.add_argument("--error-folds", type=int, metavar="K",
+                   help="measure the held-out errors behind the plans' success probabilities on every transition, "
+                        "with K >= 2 cross-fitted models (K times the training cost); default 0: on the "
+                        "validation split")
     add_device_argument(t, "the network and the data")
     t.set_defaults(func=run_train_dynamics)
 
@@ -179,8 +183,8 @@ def _dynamics_config(args) -> DynamicsTrainConfig:
     data = read_json_config(args.config, "DynamicsTrainConfig")
     if args.hidden:
         data["hidden"] = args.hidden
-    data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed", "loss")
-                 if getattr(args, key) is not None})
+    data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed", "loss",
+                                                         "error_folds") if getattr(args, key) is not None})
     if args.device != "cpu" or "device" not in data:
         data["device"] = args.device
     if "hidden" in data:

@@ -13,6 +13,7 @@ from torch import nn
 
 from ..errors import UserError
 from ..files import load_torch_file, read_json_object
+from .errors_model import ERRORS_FILE, DynamicsErrors
 from .options import OptionSet
 from .skills import git_commit
 
@@ -151,6 +152,7 @@ class VFSDynamics(TensorDictModule):
         if self.names is not None and len(self.names) != k:
             raise ValueError(f"{len(self.names)} names for k = {k} skills")
         self.manifest: dict = {}
+        self.errors: DynamicsErrors | None = None  # held-out one-step errors (success probabilities)
 
     def with_options(self, options) -> "VFSDynamics":
         """A copy of this skill-only model that takes ``options`` (one-hot over ``options.n``) and
@@ -165,7 +167,7 @@ class VFSDynamics(TensorDictModule):
         new = VFSDynamics(self.k, self.net.hidden, ensemble=self.net.ensemble, in_keys=self.in_keys,
                           out_keys=self.out_keys, names=self.names, options=options, option_features="goal")
         new.net.load_state_dict(self.net.state_dict())
-        new.manifest = self.manifest
+        new.manifest, new.errors = self.manifest, self.errors
         return new
 
     @property
@@ -188,7 +190,8 @@ class VFSDynamics(TensorDictModule):
                 "in_keys": [str(k) for k in self.in_keys], "out_keys": [str(k) for k in self.out_keys]}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None, dtype: torch.dtype | None = None) -> Path:
-        """Writes ``dynamics.pt`` (optionally cast to ``dtype``, e.g. bfloat16) and ``manifest.json``."""
+        """Writes ``dynamics.pt`` (optionally cast to ``dtype``, e.g. bfloat16), ``manifest.json``
+        and, where the model has them, its held-out errors (``errors.pt``, :attr:`errors`)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         state = {k: (v.to("cpu", dtype) if dtype is not None and v.is_floating_point() else v.cpu())
@@ -197,6 +200,12 @@ class VFSDynamics(TensorDictModule):
         man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit()}
         man.update(manifest or {})
         man["stored_dtype"] = str(dtype or torch.float32)
+        if self.errors is not None:
+            self.errors.save(d)
+            man["errors"] = {**man.get("errors", {}), **self.errors.summary()}
+        elif (d / ERRORS_FILE).exists():
+            (d / ERRORS_FILE).unlink()  # a stale pool of another model
+            man.pop("errors", None)
         (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
         return d
 
@@ -215,12 +224,15 @@ class VFSDynamics(TensorDictModule):
         data = load_torch_file(d / "dynamics.pt", DynamicsCheckpointError, what="dynamics checkpoint",
                                keys=("config", "state_dict"), map_location=map_location)
         try:
-            return cls._from_saved(d, data, manifest, k=k, names=names, keys=keys)
+            model = cls._from_saved(d, data, manifest, k=k, names=names, keys=keys)
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
             if isinstance(e, DynamicsCheckpointError):
                 raise
             raise DynamicsCheckpointError(f"{d / 'dynamics.pt'}: not a valid dynamics checkpoint ({type(e).__name__}: "
                                           f"{str(e).splitlines()[0] if str(e) else e!r})") from None
+        if (d / ERRORS_FILE).exists():
+            model.errors = _load_errors(d / ERRORS_FILE, model.k)
+        return model
 
     @classmethod
     def _from_saved(cls, d: Path, data: dict, manifest: dict, *, k, names, keys) -> "VFSDynamics":
@@ -239,3 +251,16 @@ class VFSDynamics(TensorDictModule):
         model.manifest = manifest
         model.manifest_path = str(d / "manifest.json")
         return model
+
+
+def _load_errors(path: Path, k: int) -> DynamicsErrors:
+    """The held-out errors saved beside a model (:class:`DynamicsCheckpointError` if unusable)."""
+    state = load_torch_file(path, DynamicsCheckpointError, what="dynamics errors file",
+                            keys=("pred", "goal", "error", "neighbours"), map_location="cpu")
+    try:
+        errors = DynamicsErrors.from_state_dict(state)
+    except (TypeError, ValueError, RuntimeError) as e:
+        raise DynamicsCheckpointError(f"{path}: not a valid dynamics errors file ({str(e).splitlines()[0]})") from None
+    if errors.k != k:
+        raise DynamicsCheckpointError(f"{path} holds the errors of a k = {errors.k} model, not k = {k}")
+    return errors

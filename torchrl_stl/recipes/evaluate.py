@@ -492,12 +492,36 @@ def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[
     roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
     physical = physical_robustness(template.formula, ep.robot_pos, ep.zone_pos, tau=cfg.tau,
                                    radius=cfg.metric_radius, roles=roles)
+    prob = plan_success_probability(run.dynamics, stl, ep, seed=cfg.seed)
     return [{"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
              "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
              "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
              "predicted_robustness": float(predicted[i]),
              "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
-             "skills": [run.options.label(s) for s in ep.skills[i].tolist()]} for i in range(B)], roles
+             "skills": [run.options.label(s) for s in ep.skills[i].tolist()],
+             "success_probability": None if prob is None else float(prob[i]),
+             "vfs": [[round(float(v), 4) for v in row] for row in ep.vfs[i]],
+             "planned_options": ep.planned_skills[i].tolist()} for i in range(B)], roles
+
+
+def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, seed: int = 0) -> torch.Tensor | None:
+    """``[B]`` the first plans' success probabilities under the dynamics' held-out errors
+    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them."""
+    errors = getattr(dynamics, "errors", None)
+    if errors is None or ep.planned_skills is None:
+        return None
+    return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
+                                      seed=seed)
+
+
+def _probability_summary(prob: list, task_ok: torch.Tensor) -> dict:
+    """The plans' success probabilities against the ground truth: their mean (to set beside the
+    task success rate) and Brier score (the 0/1 verdict's is ``1 - verdict_agreement``)."""
+    if any(p is None for p in prob):
+        return {"success_probability_mean": None, "brier_score": None}
+    p = torch.tensor(prob, dtype=torch.float64)
+    return {"success_probability_mean": float(p.mean()),
+            "brier_score": float(((p - task_ok.double()) ** 2).mean())}
 
 
 def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], evaluations: int,
@@ -529,6 +553,7 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
         "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
         "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
         "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
+        **_probability_summary([p["success_probability"] for p in per], task_ok),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
         "evaluations_per_episode": evaluations / n, "wall_s": wall,
         "config": dataclasses.asdict(cfg), "per_episode": per,

@@ -26,7 +26,7 @@ from ..results import PlanResult
 from ..stl import parse
 from ..viz import COLOR_HEX, plot_zones
 from .common import check_output_path
-from .evaluate import PlanningOptions, make_planner, resolve_planner, save_trajectories
+from .evaluate import PlanningOptions, make_planner, plan_success_probability, resolve_planner, save_trajectories
 from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
 
 __all__ = ["PlanConfig", "plan_and_run", "plot_episode"]
@@ -101,6 +101,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     first_visit = {name: _first(inside[:, c]) for c, name in enumerate(skills.names)}
     realised = float(phi.robustness(ep.vfs[0]))
     physical = float(physical_robustness(phi, ep.robot_pos, ep.zone_pos, tau=cfg.tau, radius=cfg.metric_radius)[0])
+    prob = plan_success_probability(dynamics, objective, ep, seed=cfg.seed)
     if cfg.trajectories:
         save_trajectories(cfg.trajectories, robot_pos=ep.robot_pos, zone_pos=ep.zone_pos, colors=skills.names,
                           roles=torch.full((1, 3), -1, dtype=torch.long), tau=cfg.tau, horizon=cfg.horizon,
@@ -110,6 +111,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "plan": [options.label(i) for i in ep.skills[0].tolist()], "avoid": avoid_mode, "shield": cfg.shield,
         "detour": cfg.detour, "paper": cfg.paper,
         "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
+        "success_probability": None if prob is None else float(prob[0]),
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 
 from ..envs.registry import spec_of
 from ..modules.dynamics import VFSDynamics
+from ..modules.errors_model import DynamicsErrors
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from .collect import CollectConfig, collect, load_dataset
@@ -62,6 +63,12 @@ class DynamicsTrainConfig:
             mean lies between them, below a reach threshold of 0.9 however often the push succeeds;
             the median is the likelier outcome. The held-out score that picks the best epoch is the
             same loss; ``val_one_step_mse`` is reported either way.
+        error_folds: how the held-out one-step errors saved with the model
+            (:class:`~torchrl_stl.modules.DynamicsErrors`: the plans' success probabilities) are
+            measured. ``0``: on the validation split (few transitions on a small dataset); ``K >= 2``:
+            cross-fitted, ``K`` more models of the same settings, each trained for the best epoch's
+            number of epochs on all episodes but one of ``K`` folds, measured on that fold, so every
+            transition gives one error (``K`` times the training cost).
         device: where the network and the data sit while training (``"cpu"``, ``"cuda"``,
             ``"cuda:N"``, ``"auto"``); the initial weights and the minibatch order are drawn on the
             CPU, so only the arithmetic differs between devices; the model is saved on the CPU.
@@ -81,6 +88,7 @@ class DynamicsTrainConfig:
     checkpoint_every: int = 1
     stop_after_epochs: int | None = None
     loss: str = "mse"
+    error_folds: int = 0
     device: str = "cpu"
 
 
@@ -197,6 +205,8 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         raise ValueError(f"save_dtype must be float32 or bfloat16, got {cfg.save_dtype!r}")
     if cfg.loss not in LOSSES:
         raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {cfg.loss!r}")
+    if cfg.error_folds == 1 or cfg.error_folds < 0:
+        raise ValueError(f"error_folds must be 0 (the validation split) or at least 2, got {cfg.error_folds}")
     cfg = dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -227,7 +237,34 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
             log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], t.ckpt_path)
             return {"paused": True, "epochs_run": t.state["epoch"], "best_epoch": t.state["best_epoch"],
                     f"val_one_step_{cfg.loss}": t.state["best"], "checkpoint": str(t.ckpt_path)}
-        return t.save_best(data)
+        errors = None
+        if cfg.error_folds:
+            errors = _cross_fitted_errors(cfg, eps, meta, out, epochs=max(1, t.state["best_epoch"]))
+        return t.save_best(data, errors=errors)
+
+
+def _cross_fitted_errors(cfg: DynamicsTrainConfig, eps: TensorDict, meta: dict, out: Path, *,
+                         epochs: int) -> DynamicsErrors:
+    """Every transition's one-step error under a model that never saw its episode: ``K`` models,
+    each trained ``epochs`` epochs on the other folds at the configured learning rate (no early stopping
+    and no learning-rate schedule: its fold is what it is measured on, so the fold steers nothing)."""
+    K, n = cfg.error_folds, eps.shape[0]
+    if n < K:
+        raise ValueError(f"error_folds = {K} needs at least {K} episodes, the data has {n}")
+    folds = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1)).chunk(K)
+    parts = []
+    for i, fold in enumerate(folds):
+        rest = torch.cat([f for j, f in enumerate(folds) if j != i])
+        torch.manual_seed(cfg.seed + 100 + i)
+        t = _Training(cfg, eps, meta, out)
+        t.set_data(eps[rest], eps[fold])
+        for _ in range(epochs):
+            t.epoch(schedule=False)
+        t.model.to("cpu")
+        t.model.net.eval()
+        parts.append(DynamicsErrors.from_transitions(t.model, t.x_va.cpu(), t.a_va.cpu(), t.y_va.cpu()))
+    return DynamicsErrors(torch.cat([p.pred for p in parts]), torch.cat([p.goal for p in parts]),
+                          torch.cat([p.error for p in parts]))
 
 
 class _Training:
@@ -237,19 +274,13 @@ class _Training:
         self.cfg, self.meta, self.out, self.ckpt_path = cfg, meta, out, out / CHECKPOINT
         k = self.k = meta["k"]
         options = OptionSet.from_config(meta["options"]) if meta.get("options") else None
-        n = options.n if options is not None else k
+        self.n_actions = options.n if options is not None else k
         tr_idx, va_idx = _split(eps, cfg.val_fraction, cfg.seed)
-        self.x_tr, s_tr, self.y_tr = _episodes_to_transitions(eps[tr_idx], k)
-        self.x_va, s_va, self.y_va = _episodes_to_transitions(eps[va_idx], k)
-        self.a_tr = torch.nn.functional.one_hot(s_tr, n).float()
-        self.a_va = torch.nn.functional.one_hot(s_va, n).float()
         if options is not None and not options.has_avoid:
             options = None  # the paper's skills: the model reads the skill one-hot itself
         self.model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
-        dev = cfg.device  # resolved by train_dynamics
-        self.model.to(dev)
-        self.x_tr, self.y_tr, self.a_tr = self.x_tr.to(dev), self.y_tr.to(dev), self.a_tr.to(dev)
-        self.x_va, self.y_va, self.a_va = self.x_va.to(dev), self.y_va.to(dev), self.a_va.to(dev)
+        self.model.to(cfg.device)  # resolved by train_dynamics
+        self.set_data(eps[tr_idx], eps[va_idx])
         self.net = self.model.net
         self.opt = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, factor=0.5,
@@ -258,6 +289,15 @@ class _Training:
         self.data_id = _data_identity(eps, meta)
         self.state = {"epoch": 0, "best": float("inf"), "best_epoch": -1, "best_state": None, "history": [],
                       "wall_s": 0.0}
+
+    def set_data(self, train: TensorDict, val: TensorDict) -> None:
+        """The training and held-out episodes, as transitions on the training device."""
+        k, n, dev = self.k, self.n_actions, self.cfg.device
+        self.x_tr, s_tr, self.y_tr = _episodes_to_transitions(train, k)
+        self.x_va, s_va, self.y_va = _episodes_to_transitions(val, k)
+        self.a_tr = torch.nn.functional.one_hot(s_tr, n).float().to(dev)
+        self.a_va = torch.nn.functional.one_hot(s_va, n).float().to(dev)
+        self.x_tr, self.y_tr, self.x_va, self.y_va = (x.to(dev) for x in (self.x_tr, self.y_tr, self.x_va, self.y_va))
 
     def resume_or_start(self, resume: bool, note: Callable[[str], None]) -> None:
         """Loads the checkpoint with ``resume`` (saying so), or notes why training starts fresh."""
@@ -291,8 +331,9 @@ class _Training:
             "rng": {"torch": torch.get_rng_state(), "minibatch": self.g.get_state()},
             "config": dataclasses.asdict(self.cfg), "data": self.data_id})
 
-    def epoch(self) -> dict:
-        """One pass over the training transitions, then the held-out MSE; returns the history row."""
+    def epoch(self, *, schedule: bool = True) -> dict:
+        """One pass over the training transitions, then the held-out MSE; returns the history row.
+        ``schedule``: let the held-out score step the learning-rate schedule."""
         cfg, net, E, state = self.cfg, self.net, self.cfg.ensemble, self.state
         x_tr, a_tr, y_tr = self.x_tr, self.a_tr, self.y_tr
         net.train()
@@ -311,7 +352,8 @@ class _Training:
         net.eval()
         with torch.no_grad():
             val = float(self._error(net(self.x_va, self.a_va) - self.y_va).mean())
-        self.sched.step(val)
+        if schedule:
+            self.sched.step(val)
         state["epoch"] += 1
         row = {"epoch": state["epoch"], f"train_{cfg.loss}": tot / x_tr.shape[0] / self.k / max(E, 1),
                f"val_{cfg.loss}": val}
@@ -325,7 +367,7 @@ class _Training:
         """The training loss per element: squared (``mse``) or absolute (``l1``) error."""
         return diff.abs() if self.cfg.loss == "l1" else diff**2
 
-    def save_best(self, data) -> dict:
+    def save_best(self, data, *, errors: DynamicsErrors | None = None) -> dict:
         """Saves the best model (manifest, history) to the run folder; returns its metrics."""
         cfg, state, meta, out = self.cfg, self.state, self.meta, self.out
         if state["best_state"] is None:
@@ -342,7 +384,15 @@ class _Training:
         if cfg.loss != "mse":
             metrics[f"val_one_step_{cfg.loss}"] = state["best"]
         dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.save_dtype]
+        if errors is None:
+            errors = DynamicsErrors.from_transitions(self.model, self.x_va, self.a_va, self.y_va)
+            source = "held-out episodes of the training data (the validation split, which also picked the best epoch)"
+        else:
+            source = (f"held-out episodes, cross-fitted: {cfg.error_folds} models trained {state['best_epoch']} epochs "
+                      f"on all but one fold, each measured on its fold")
+        self.model.errors = errors
         self.model.save(out, dtype=dtype, manifest={
+            "errors": {"source": source},
             "recipe": "torchrl_stl.recipes.train_dynamics", "command": "torchrl-stl train-dynamics",
             "training_config": dataclasses.asdict(cfg), "data": {"path": str(data), **{key: meta.get(key) for key in (
                 "transitions", "episodes", "horizon", "tau", "skill_names")}},

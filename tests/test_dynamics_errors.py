@@ -1,0 +1,227 @@
+"""DynamicsErrors: a plan's success probability from the dynamics' held-out one-step errors.
+
+The reference is a synthetic world whose outcome probabilities are known in closed form: every
+option's goal value jumps to 1 with probability p, else to 0.3 (a push that reaches its disc or
+not), independently of the state. The MSE model predicts the mean (0.79 for p = 0.7), under the
+0.9 reach threshold, so its predicted robustness says "violated" for every plan; the sampled
+success probability must match the closed-form chance instead.
+"""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+from test_dynamics import _two_valued_dataset
+
+from torchrl_stl.modules import DynamicsCheckpointError, DynamicsErrors, VFSDynamics
+from torchrl_stl.modules.errors_model import ERRORS_FILE
+from torchrl_stl.modules.planners import STLObjective
+from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+from torchrl_stl.stl import parse
+
+NAMES = ("a", "b", "c", "d")
+
+
+@pytest.fixture(scope="module")
+def two_valued_model(tmp_path_factory):
+    d = tmp_path_factory.mktemp("errors")
+    _two_valued_dataset(d / "data", n_eps=4000, H=4, p=0.7)
+    cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=60, patience=60, lr=3e-3, threads=1)
+    train_dynamics(cfg, d / "data", d / "model", progress=False)
+    return d / "model"
+
+
+def _probability(model, formula, plan, *, samples=2000, seed=0):
+    obj = STLObjective(parse(formula, signals=NAMES))
+    vfs0 = torch.full((1, 4), 0.2)
+    return float(model.errors.success_probability(model, obj, vfs0, torch.tensor([plan]), samples=samples,
+                                                  seed=seed)[0])
+
+
+def test_train_dynamics_saves_the_held_out_errors(two_valued_model):
+    man = json.loads((two_valued_model / "manifest.json").read_text())
+    model = VFSDynamics.load(two_valued_model)
+    assert (two_valued_model / ERRORS_FILE).exists() and model.errors is not None
+    assert man["errors"]["transitions"] == man["metrics"]["val_transitions"] == len(model.errors)
+    assert "held-out" in man["errors"]["source"] and sum(man["errors"]["per_goal"]) == len(model.errors)
+
+
+@pytest.mark.parametrize("formula, plan, chance", [
+    ("F[0,1] (a > 0.9)", [0], 0.7),                                  # one push
+    ("F[0,2] (a > 0.9)", [0, 0], 1 - 0.3**2),                        # a second try
+    ("F[0,2] (a > 0.9) & F[0,2] (b > 0.9)", [0, 1], 0.7**2),         # two different pushes
+    ("F[0,4] (a > 0.9) & F[0,4] (b > 0.9)", [0, 0, 1, 1], (1 - 0.3**2) ** 2),
+    ("F[0,2] (a > 0.9)", [1, 2], 0.0),                               # never pushed
+])
+def test_success_probability_matches_the_closed_form_chance(two_valued_model, formula, plan, chance):
+    model = VFSDynamics.load(two_valued_model)
+    with torch.no_grad():  # the mean model calls every one of these plans violated
+        mean = model.net(torch.full((1, 4), 0.2), torch.eye(4)[[0]])[0, 0]
+    assert float(mean) < 0.9
+    assert _probability(model, formula, plan) == pytest.approx(chance, abs=0.06)
+
+
+def test_rollouts_are_seeded_and_start_at_the_given_vfs(two_valued_model):
+    model = VFSDynamics.load(two_valued_model)
+    vfs0, plan = torch.rand(3, 4) * 0.5, torch.tensor([[0, 1, 2], [3, 3, 3], [1, 0, 1]])
+    a = model.errors.rollouts(model, vfs0, plan, samples=32, seed=4)
+    b = model.errors.rollouts(model, vfs0, plan, samples=32, seed=4)
+    c = model.errors.rollouts(model, vfs0, plan, samples=32, seed=5)
+    assert a.shape == (3, 32, 4, 4) and torch.equal(a, b) and not torch.equal(a, c)
+    assert torch.equal(a[:, :, 0], vfs0[:, None].expand(3, 32, 4)) and float(a.min()) >= 0 and float(a.max()) <= 1
+
+
+def test_errors_are_drawn_from_the_nearest_transitions_of_the_same_goal():
+    class Still:  # a model that predicts no change (only its call, device and sizes are read)
+        k, options = 2, None
+
+        class net:  # noqa: N801
+            n_actions = 2
+
+            def __new__(cls, v, a):
+                return v
+
+            @staticmethod
+            def parameters():
+                return iter([torch.zeros(1)])
+
+    # goal 0's pool (keyed by the predicted goal value; this model predicts no change): two predicted
+    # low (+0.5), one reached (-0.7), one at 0.6 (+0.1), and none keyed by the other value
+    errs = DynamicsErrors(torch.tensor([[0.0, 0.9], [0.05, 0.0], [1.0, 0.0], [0.6, 0.1], [0.0, 0.0]]),
+                          torch.tensor([0, 0, 0, 0, 1]),
+                          torch.tensor([[0.5, 0.0], [0.5, 0.0], [-0.7, 0.0], [0.1, 0.0], [0.0, 0.25]]),
+                          neighbours=2, share=0.0)
+    traj = errs.rollouts(Still, torch.tensor([[0.0, 0.0], [0.98, 0.0]]), torch.tensor([[0], [0]]), samples=50)
+    assert torch.allclose(traj[0, :, 1], torch.tensor([0.5, 0.0]))  # near 0: the +0.5 errors only
+    # near 1 the two nearest goal values are 1.0 (-0.7) and 0.6 (+0.1): both are drawn
+    assert {round(x, 2) for x in traj[1, :, 1, 0].tolist()} == {0.28, 1.0}
+    other = errs.rollouts(Still, torch.tensor([[0.0, 0.0]]), torch.tensor([[1]]), samples=5)
+    assert torch.allclose(other[0, :, 1], torch.tensor([0.0, 0.25]))  # goal 1's own error
+    wide = DynamicsErrors(errs.pred, errs.goal, errs.error, neighbours=1, share=1.0)  # the whole goal pool
+    drawn = wide.rollouts(Still, torch.tensor([[0.0, 0.0]]), torch.tensor([[0]]), samples=400)[0, :, 1, 0]
+    assert {round(x, 2) for x in drawn.tolist()} == {0.0, 0.1, 0.5}  # -0.7 clamps to 0
+
+
+def test_bad_pools_are_errors():
+    with pytest.raises(ValueError, match="need N >= 1"):
+        DynamicsErrors(torch.zeros(0, 2), torch.zeros(0), torch.zeros(0, 2))
+    with pytest.raises(ValueError, match="neighbours must be >= 1"):
+        DynamicsErrors(torch.zeros(1, 2), torch.zeros(1), torch.zeros(1, 2), neighbours=0)
+    with pytest.raises(ValueError, match="share must be in"):
+        DynamicsErrors(torch.zeros(1, 2), torch.zeros(1), torch.zeros(1, 2), share=1.5)
+
+
+def test_saving_without_errors_removes_a_stale_pool(two_valued_model, tmp_path):
+    model = VFSDynamics.load(two_valued_model)
+    model.save(tmp_path / "m")
+    assert (tmp_path / "m" / ERRORS_FILE).exists()
+    model.errors = None
+    model.save(tmp_path / "m")
+    assert not (tmp_path / "m" / ERRORS_FILE).exists()
+    assert "errors" not in json.loads((tmp_path / "m" / "manifest.json").read_text())
+    assert VFSDynamics.load(tmp_path / "m").errors is None
+
+
+@pytest.mark.parametrize("damage", ["garbage", "wrong_k", "bad_shapes"])
+def test_a_damaged_errors_file_is_a_one_line_error(two_valued_model, tmp_path, damage):
+    model = VFSDynamics.load(two_valued_model)
+    model.save(tmp_path / "m")
+    path = tmp_path / "m" / ERRORS_FILE
+    if damage == "garbage":
+        path.write_bytes(b"not a torch file")
+    else:
+        state = model.errors.state_dict()
+        if damage == "wrong_k":
+            state = {**state, "pred": state["pred"][:, :3], "error": state["error"][:, :3]}
+        else:
+            state = {**state, "error": state["error"][:2]}
+        torch.save(state, path)
+    with pytest.raises(DynamicsCheckpointError) as e:
+        VFSDynamics.load(tmp_path / "m")
+    assert ERRORS_FILE in str(e.value) and "\n" not in str(e.value)
+
+
+def test_evaluate_reports_the_plans_success_probability_against_the_ground_truth(tmp_path):
+    """On ZoneEnv with a tiny model given held-out errors: every episode gets a probability in
+    [0, 1] and the summary its mean and Brier score, which equals the records' own."""
+    from torchrl_stl.recipes.loading import load_dynamics
+
+    model = load_dynamics(None)
+    k, n = model.k, model.n_actions
+    g = torch.Generator().manual_seed(0)
+    vfs = torch.rand(64, k, generator=g)
+    act = torch.eye(n)[torch.randint(n, (64,), generator=g)]
+    with torch.no_grad():
+        nxt = (model.net(vfs, act) + 0.1 * torch.randn(64, k, generator=g)).clamp(0, 1)
+    model.errors = DynamicsErrors.from_transitions(model, vfs, act, nxt)
+    res = evaluate(EvaluateConfig(task="phi1", episodes=4, horizon=3, tau=4, candidates=8, batch=2),
+                   dynamics=model, progress=False)
+    probs = [e["success_probability"] for e in res["per_episode"]]
+    assert all(0.0 <= p <= 1.0 for p in probs)
+    ok = [float(e["task_success"]) for e in res["per_episode"]]
+    assert res["brier_score"] == pytest.approx(sum((p - o) ** 2 for p, o in zip(probs, ok)) / 4)
+    assert res["success_probability_mean"] == pytest.approx(sum(probs) / 4)
+    assert all(len(e["vfs"]) == 4 and len(e["planned_options"]) == 3 for e in res["per_episode"])
+    plain = evaluate(dataclasses.replace(EvaluateConfig(task="phi1", episodes=2, horizon=3, tau=4, candidates=8,
+                                                        batch=2)), progress=False)
+    assert plain["brier_score"] is None and plain["per_episode"][0]["success_probability"] is None
+
+
+def test_cross_fitted_errors_cover_every_transition_and_match_the_chance(tmp_path):
+    _two_valued_dataset(tmp_path / "data", n_eps=1000, H=4, p=0.7)
+    cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1, error_folds=3)
+    metrics = train_dynamics(cfg, tmp_path / "data", tmp_path / "model", progress=False)
+    model = VFSDynamics.load(tmp_path / "model")
+    man = json.loads((tmp_path / "model" / "manifest.json").read_text())
+    assert len(model.errors) == 4000 and man["errors"]["transitions"] == 4000 and "cross-fitted" in man["errors"]["source"]
+    assert metrics["val_transitions"] == 400  # the model itself is trained and picked as without folds
+    assert _probability(model, "F[0,2] (a > 0.9) & F[0,2] (b > 0.9)", [0, 1]) == pytest.approx(0.49, abs=0.06)
+
+
+@pytest.mark.parametrize("folds", [1, -2])
+def test_bad_error_folds_are_errors(tmp_path, folds):
+    _two_valued_dataset(tmp_path / "data", n_eps=20, H=2)
+    with pytest.raises(ValueError, match="error_folds must be 0"):
+        train_dynamics(DynamicsTrainConfig(hidden=(8,), max_epochs=1, error_folds=folds), tmp_path / "data",
+                       tmp_path / "m", progress=False)
+
+
+def test_cli_error_folds_error_is_one_line_exit_2(tmp_path, capsys):
+    from torchrl_stl.cli import main
+
+    _two_valued_dataset(tmp_path / "data", n_eps=20, H=2)
+    code = main(["train-dynamics", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "m"), "--hidden", "8",
+                 "--max-epochs", "1", "--error-folds", "1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "error_folds must be 0" in err
+
+
+def test_the_chance_is_the_same_from_every_start_where_the_prediction_is_not(tmp_path):
+    """A push lands (value 1) with probability 0.7 or leaves the value where it was: the mean
+    prediction 0.7 + 0.3 z depends on the start z, the chance does not, and neither may the
+    sampled one (the errors are drawn by the predicted value: landing from 0.1 needs +0.27, from
+    0.5 only +0.15)."""
+    g = torch.Generator().manual_seed(1)
+    n_eps, H, k = 3000, 2, 4
+    z = torch.rand(n_eps, k, generator=g) * 0.6
+    vfs, sk = [z], []
+    for _ in range(H):
+        s = torch.randint(k, (n_eps,), generator=g)
+        hit = torch.rand(n_eps, generator=g) < 0.7
+        z = z.clone()
+        z[torch.arange(n_eps), s] = torch.where(hit, torch.ones(n_eps), z[torch.arange(n_eps), s])
+        vfs.append(z)
+        sk.append(s)
+    from test_dynamics import _write_dataset
+
+    _write_dataset(tmp_path / "data", vfs, sk, k)
+    train_dynamics(DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1, error_folds=3),
+                   tmp_path / "data", tmp_path / "model", progress=False)
+    model = VFSDynamics.load(tmp_path / "model")
+    obj = STLObjective(parse("F[0,1] (a > 0.9)", signals=NAMES))
+    for start in (0.05, 0.3, 0.55):
+        vfs0 = torch.tensor([[start, 0.3, 0.3, 0.3]])
+        p = float(model.errors.success_probability(model, obj, vfs0, torch.tensor([[0]]), samples=2000)[0])
+        assert p == pytest.approx(0.7, abs=0.07), start
