@@ -225,3 +225,25 @@ def test_the_chance_is_the_same_from_every_start_where_the_prediction_is_not(tmp
         vfs0 = torch.tensor([[start, 0.3, 0.3, 0.3]])
         p = float(model.errors.success_probability(model, obj, vfs0, torch.tensor([[0]]), samples=2000)[0])
         assert p == pytest.approx(0.7, abs=0.07), start
+
+
+def test_evaluate_dynamics_save_errors_attaches_fresh_errors_and_plan_reports_the_chance(tmp_path, capsys):
+    """``evaluate-dynamics --save-errors`` keeps the errors on its fresh episodes beside the model
+    (weights untouched); ``plan`` with that model then prints the plan's chance."""
+    import shutil
+
+    from torchrl_stl.cli import main
+    from torchrl_stl.recipes.loading import default_dynamics_path
+
+    shutil.copytree(default_dynamics_path("zones"), tmp_path / "m")
+    weights = (tmp_path / "m" / "dynamics.pt").read_bytes()
+    assert main(["evaluate-dynamics", "--model", str(tmp_path / "m"), "--episodes", "3", "--horizon", "2",
+                 "--save-errors"]) == 0
+    assert "held-out errors (6 transitions)" in capsys.readouterr().out
+    man = json.loads((tmp_path / "m" / "manifest.json").read_text())
+    assert man["errors"]["transitions"] == 6 and "fresh episodes" in man["errors"]["source"]
+    assert (tmp_path / "m" / "dynamics.pt").read_bytes() == weights
+    assert len(VFSDynamics.load(tmp_path / "m").errors) == 6
+    assert main(["plan", "F[0,2] (red > 0.9)", "--dynamics", str(tmp_path / "m"), "--horizon", "2", "--tau", "4",
+                 "--candidates", "8"]) == 0
+    assert "that the plan satisfies the formula" in capsys.readouterr().out

@@ -229,6 +229,9 @@ def add_evaluate_dynamics(sub, name: str, help_text: str) -> None:
     e.add_argument("--json")
     e.add_argument("--update-manifest", action="store_true",
                    help="record the result under 'evaluation' in the model folder's manifest.json")
+    e.add_argument("--save-errors", action="store_true",
+                   help="keep the model's one-step errors on the fresh episodes in its folder (errors.pt): plan and "
+                        "evaluate then report each plan's success probability")
     e.set_defaults(func=run_evaluate_dynamics)
 
 
@@ -236,7 +239,7 @@ def run_evaluate_dynamics(args) -> int:
     try:
         model, res = evaluate_dynamics_on_fresh_episodes(args.model, env=args.env, data=args.data,
                                                          episodes=args.episodes, horizon=args.horizon, seed=args.seed,
-                                                         skills=args.skills)
+                                                         skills=args.skills, save_errors=args.save_errors)
     except (FileNotFoundError, ValueError) as err:
         raise UserError(str(err)) from None
     for part in ("one_step", f"open_loop_{res['horizon']}"):
@@ -247,6 +250,8 @@ def run_evaluate_dynamics(args) -> int:
     write_json(args.json, res)
     if args.update_manifest:
         record_evaluation(model.manifest_path, res)
+    if args.save_errors:
+        print(f"held-out errors ({len(model.errors)} transitions) saved in {Path(model.manifest_path).parent}")
     return 0
 
 

@@ -435,7 +435,7 @@ def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, h
 
 def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str | None = None, data=None,
                                         episodes: int = 500, horizon: int = 24, seed: int = 987,
-                                        skills: str | None = None):
+                                        skills: str | None = None, save_errors: bool = False):
     """``torchrl-stl evaluate-dynamics``: :func:`evaluate_dynamics` on freshly collected episodes.
 
     Args:
@@ -448,6 +448,8 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
         horizon: high-level steps per episode, and of the open-loop test.
         seed: the collection's seed.
         skills: the skill folder (``None``: the shipped asset).
+        save_errors: also keep the model's one-step errors on the fresh episodes in its folder
+            (:func:`save_held_out_errors`): they give its plans' success probabilities.
 
     Returns:
         ``(model, result)``: the loaded :class:`~torchrl_stl.modules.VFSDynamics` and the result of
@@ -469,4 +471,26 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
     if not data:
         fit_eps, fresh = fresh[episodes:], fresh[:episodes]
     fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.n_actions)
-    return model, evaluate_dynamics(model, fresh[:episodes], baseline=fit, horizon=horizon)
+    res = evaluate_dynamics(model, fresh[:episodes], baseline=fit, horizon=horizon)
+    if save_errors:
+        save_held_out_errors(model, fresh[:episodes], source=f"{episodes} fresh episodes of {horizon} options "
+                                                              f"(evaluate-dynamics, seed {seed})")
+    return model, res
+
+
+def save_held_out_errors(model: VFSDynamics, eps: TensorDict, *, source: str) -> DynamicsErrors:
+    """Measures ``model``'s one-step errors on the episodes ``eps`` (which it must not have been
+    trained on) and writes them beside it (``errors.pt``; the manifest's ``"errors"`` says from
+    what), leaving its weights as they are. Returns them."""
+    x, s, y = _episodes_to_transitions(eps, model.k)
+    errors = DynamicsErrors.from_transitions(model, x, torch.nn.functional.one_hot(s, model.n_actions).float(), y)
+    folder = Path(model.manifest_path).parent
+    errors.save(folder)
+    model.errors = errors
+    manifest = json.loads(Path(model.manifest_path).read_text())
+    manifest["errors"] = {"source": source, **errors.summary()}
+    tmp = Path(model.manifest_path).with_name("manifest.json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
+    tmp.replace(model.manifest_path)
+    model.manifest = manifest
+    return errors
