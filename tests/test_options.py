@@ -201,3 +201,11 @@ def test_shipped_option_dynamics_meet_their_manifest(tmp_path):
     assert res["open_loop_24"]["model_mse"] < res["open_loop_24"]["persistence_mse"]
     assert res["one_step"]["model_mse"] < 1.5 * man["evaluation"]["one_step"]["model_mse"]
     assert man["data"]["transitions"] >= 40_000
+    # its held-out errors (the plans' success probabilities): as large as on these fresh episodes
+    from torchrl_stl.modules import DynamicsErrors
+    from torchrl_stl.recipes.train_dynamics import _episodes_to_transitions
+
+    x, s, y = _episodes_to_transitions(fresh, 4)
+    now = DynamicsErrors.from_transitions(model, x, torch.nn.functional.one_hot(s, 32).float(), y).summary()
+    assert model.errors is not None and man["errors"]["transitions"] == len(model.errors) >= 10_000
+    assert 0.67 < now["mean_abs_error"] / man["errors"]["mean_abs_error"] < 1.5
