@@ -7,7 +7,6 @@ not), independently of the state. The MSE model predicts the mean (0.79 for p = 
 success probability must match the closed-form chance instead.
 """
 
-import dataclasses
 import json
 
 import pytest
@@ -164,8 +163,9 @@ def test_evaluate_reports_the_plans_success_probability_against_the_ground_truth
     assert res["brier_score"] == pytest.approx(sum((p - o) ** 2 for p, o in zip(probs, ok)) / 4)
     assert res["success_probability_mean"] == pytest.approx(sum(probs) / 4)
     assert all(len(e["vfs"]) == 4 and len(e["planned_options"]) == 3 for e in res["per_episode"])
-    plain = evaluate(dataclasses.replace(EvaluateConfig(task="phi1", episodes=2, horizon=3, tau=4, candidates=8,
-                                                        batch=2)), progress=False)
+    model.errors = None
+    plain = evaluate(EvaluateConfig(task="phi1", episodes=2, horizon=3, tau=4, candidates=8, batch=2),
+                     dynamics=model, progress=False)
     assert plain["brier_score"] is None and plain["per_episode"][0]["success_probability"] is None
 
 
@@ -247,3 +247,84 @@ def test_evaluate_dynamics_save_errors_attaches_fresh_errors_and_plan_reports_th
     assert main(["plan", "F[0,2] (red > 0.9)", "--dynamics", str(tmp_path / "m"), "--horizon", "2", "--tau", "4",
                  "--candidates", "8"]) == 0
     assert "that the plan satisfies the formula" in capsys.readouterr().out
+
+
+def _sure_or_risky_model(tmp_path):
+    """Skill a lands (value 1) four times out of five, else leaves 0; skill b surely ends at 0.88.
+    Under "a > 0.9 or b > 0.9" the mean of a (0.8) loses to b's 0.88, the chance (0.8 against 0) not."""
+    g = torch.Generator().manual_seed(2)
+    n_eps, H, k = 2000, 2, 4
+    z = torch.rand(n_eps, k, generator=g) * 0.5
+    vfs, sk = [z], []
+    for _ in range(H):
+        s = torch.randint(2, (n_eps,), generator=g)
+        lands = torch.rand(n_eps, generator=g) < 0.8
+        z = z.clone()
+        rows = torch.arange(n_eps)
+        z[rows, s] = torch.where(s == 0, torch.where(lands, 1.0, 0.0), torch.full((n_eps,), 0.88))
+        vfs.append(z)
+        sk.append(s)
+    from test_dynamics import _write_dataset
+
+    _write_dataset(tmp_path / "data", vfs, sk, k)
+    train_dynamics(DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1, error_folds=3),
+                   tmp_path / "data", tmp_path / "model", progress=False)
+    return VFSDynamics.load(tmp_path / "model")
+
+
+def test_the_chance_planner_picks_the_likely_plan_where_the_mean_planner_picks_the_sure_miss(tmp_path):
+    from torchrl_stl.envs import VFSWorldModelEnv
+    from torchrl_stl.modules.planners import ChancePlanner, ExhaustivePlanner
+
+    model = _sure_or_risky_model(tmp_path)
+    env = VFSWorldModelEnv(model)
+    obj = STLObjective(parse("F[1,1] (a > 0.9 | b > 0.9)", signals=NAMES))
+    z0 = torch.full((1, 4), 0.2)
+    mean_plan = ExhaustivePlanner(env, obj, horizon=1, choices=torch.tensor([0, 1])).plan(z0)
+    chance = ChancePlanner(env, obj, horizon=1, choices=torch.tensor([0, 1]))
+    plan = chance.plan(z0)
+    assert mean_plan.skills.tolist() == [[1]] and float(mean_plan.robustness) < 0  # the sure 0.88
+    assert plan.skills.tolist() == [[0]] and float(chance.last_chance[0]) == pytest.approx(0.8, abs=0.08)
+    assert float(plan.robustness) < float(mean_plan.robustness)  # it reports the mean's robustness, lower
+
+
+def test_the_chance_planner_needs_held_out_errors_and_a_small_search(tmp_path):
+    from torchrl_stl.envs import VFSWorldModelEnv
+    from torchrl_stl.modules.planners import ChancePlanner, PlanningError
+
+    obj = STLObjective(parse("F[0,2] (a > 0.9)", signals=NAMES))
+    with pytest.raises(PlanningError, match="held-out errors"):
+        ChancePlanner(VFSWorldModelEnv(VFSDynamics(4, hidden=(8,))), obj, horizon=2)
+    model = VFSDynamics(4, hidden=(8,))
+    model.errors = DynamicsErrors(torch.rand(8, 4), torch.arange(8) % 4, torch.zeros(8, 4))
+    with pytest.raises(PlanningError, match="max_sequences"):
+        ChancePlanner(VFSWorldModelEnv(model), obj, horizon=24)
+
+
+def test_cli_chance_planner_without_errors_is_one_line_exit_2(tmp_path, capsys):
+    import shutil
+
+    from torchrl_stl.cli import main
+    from torchrl_stl.recipes.loading import default_dynamics_path
+
+    shutil.copytree(default_dynamics_path("zones"), tmp_path / "m")
+    (tmp_path / "m" / ERRORS_FILE).unlink()
+    code = main(["plan", "F[0,2] (red > 0.9)", "--planner", "chance", "--dynamics", str(tmp_path / "m"),
+                 "--horizon", "2", "--tau", "4"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "held-out errors" in err
+
+
+def test_the_nearest_window_is_the_exact_nearest_set():
+    """Against a brute-force reference on random sorted keys with clusters and ties."""
+    from torchrl_stl.modules.errors_model import _nearest_window
+
+    g = torch.Generator().manual_seed(3)
+    for _ in range(30):
+        keys = torch.cat([torch.rand(40, generator=g), torch.ones(15), torch.full((5,), 0.5)]).sort().values
+        q = torch.rand(50, generator=g) * 1.2 - 0.1
+        for m in (1, 3, 17, 60):
+            lo = _nearest_window(keys, q, m)
+            got = torch.stack([(keys[int(a) : int(a) + m] - x).abs().max() for a, x in zip(lo, q)])
+            want = (keys[None] - q[:, None]).abs().sort(1).values[:, m - 1]  # the m-th nearest distance
+            assert torch.allclose(got, want), (m, got - want)

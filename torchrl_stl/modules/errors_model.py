@@ -94,24 +94,32 @@ class DynamicsErrors:
         return cls(pred, goal, next_vfs - pred, neighbours=neighbours, share=share)
 
     # ----- sampling -----------------------------------------------------------------------------
+    def _sorted(self, gi: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+        """Goal ``gi``'s pool (all of it where the goal has none), sorted by the predicted goal
+        value: ``(keys [C], errors [C, k])``, cached per device."""
+        cache = self.__dict__.setdefault("_by_goal", {})
+        key = (gi, str(device))
+        if key not in cache:
+            cand = (self.goal == gi).nonzero().squeeze(1)
+            if cand.numel() == 0:
+                cand = torch.arange(len(self))
+            keys, order = self.pred[cand, gi].sort()
+            cache[key] = (keys.contiguous().to(device), self.error[cand[order]].to(device))
+        return cache[key]
+
     def _draw(self, pred: torch.Tensor, goal: torch.Tensor, g: torch.Generator) -> torch.Tensor:
-        """One held-out error per row of ``pred [N, k]`` (goal ``[N]``): uniform among the same-goal
-        pool entries nearest in the predicted goal value (all entries where the goal has none)."""
+        """One held-out error per row of ``pred [N, k]`` (goal ``[N]``): uniform among the ``m``
+        same-goal pool entries nearest in the predicted goal value (in the pool sorted by it, the
+        ``m`` nearest are a window, found by bisection)."""
         out = torch.empty_like(pred)
-        pool_pred, pool_err = self.pred.to(pred.device), self.error.to(pred.device)
-        pool_goal = self.goal.to(pred.device)
         for gi in goal.unique().tolist():
             rows = (goal == gi).nonzero().squeeze(1)
-            cand = (pool_goal == gi).nonzero().squeeze(1)
-            if cand.numel() == 0:
-                cand = torch.arange(len(self), device=pred.device)
-            nn_ = min(max(self.neighbours, math.ceil(self.share * cand.numel())), cand.numel())
-            for s in range(0, rows.numel(), 4096):  # bounded distance matrices
-                r = rows[s : s + 4096]
-                d = (pred[r, gi, None] - pool_pred[cand, gi][None]).abs()  # [R, C]
-                near = d.topk(nn_, dim=1, largest=False).indices  # [R, nn]
-                pick = torch.randint(nn_, (r.numel(), 1), generator=g).to(pred.device)
-                out[r] = pool_err[cand[near.gather(1, pick).squeeze(1)]]
+            keys, errs = self._sorted(gi, pred.device)
+            c = keys.numel()
+            m = min(max(self.neighbours, math.ceil(self.share * c)), c)
+            lo = _nearest_window(keys, pred[rows, gi].contiguous(), m)
+            pick = torch.randint(m, (rows.numel(),), generator=g).to(pred.device)
+            out[rows] = errs[lo + pick]
         return out
 
     @torch.no_grad()
@@ -167,3 +175,19 @@ class DynamicsErrors:
         return {"file": ERRORS_FILE, "transitions": len(self), "neighbours": self.neighbours, "share": self.share,
                 "per_goal": torch.bincount(self.goal, minlength=self.k).tolist(),
                 "mean_abs_error": float(self.error.abs().mean())}
+
+
+def _nearest_window(keys: torch.Tensor, q: torch.Tensor, m: int) -> torch.Tensor:
+    """``[Q]`` the start of the window ``keys[lo : lo + m]`` of the ``m`` entries of the sorted
+    ``keys [C]`` nearest to each query ``q [Q]``: the first ``lo`` whose left end is no farther
+    from the query than the entry just past its right end."""
+    c = keys.numel()
+    pos = torch.searchsorted(keys, q)
+    lo_l, lo_r = (pos - m).clamp(0, c - m), pos.clamp(0, c - m)
+    while bool((lo_l < lo_r).any()):
+        mid = (lo_l + lo_r) // 2
+        right = (mid + m).clamp(max=c - 1)
+        ok = (mid + m >= c) | (q - keys[mid] <= keys[right] - q)
+        lo_r = torch.where(ok, mid, lo_r)
+        lo_l = torch.where(ok, lo_l, mid + 1)
+    return lo_l

@@ -1,7 +1,8 @@
 """Skill-sequence planners over a VFS model env (TorchRL ``MPCPlannerBase`` subclasses).
 
 The search (random shooting, categorical CEM, categorical MPPI, exhaustive, gradient ascent on
-relaxed sequences) is separate from the objective (STL robustness of the whole predicted trajectory;
+relaxed sequences, the likeliest sequence under the model's held-out errors) is separate from the
+objective (STL robustness of the whole predicted trajectory;
 or the VFS baseline's reference MSE).
 
 The seam: anything implementing :class:`Planner` (``plan(vfs, *, prefix=None, horizon=None) -> Plan``
@@ -12,6 +13,7 @@ CLI's ``--planner``).
 
 from .base import Plan, PlanningError, SkillSequencePlanner
 from .cem import CategoricalCEMPlanner
+from .chance import ChancePlanner
 from .exhaustive import ExhaustivePlanner, all_sequences
 from .gradient import GradientPlanner
 from .mppi import CategoricalMPPIPlanner
@@ -21,8 +23,8 @@ from .random_shooting import RandomShootingPlanner
 from .registry import PLANNERS, get_planner, planner_factory, planner_names, register_planner
 
 __all__ = [
-    "CategoricalCEMPlanner", "CategoricalMPPIPlanner", "ExhaustivePlanner", "GradientPlanner", "all_sequences", "Plan",
-    "Planner",
+    "CategoricalCEMPlanner", "CategoricalMPPIPlanner", "ChancePlanner", "ExhaustivePlanner", "GradientPlanner",
+    "all_sequences", "Plan", "Planner",
     "PlanningError", "PLANNERS", "RandomShootingPlanner", "ReferenceMSEObjective", "RetargetablePlanner",
     "STLObjective", "SkillSequencePlanner", "check_planner", "get_planner", "planner_factory", "planner_names",
     "reference_trajectory", "register_planner",

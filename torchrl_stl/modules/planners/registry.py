@@ -117,6 +117,7 @@ def call_factory(factory: Callable, env, objective, **options):
 
 def _register_builtins() -> None:
     from .cem import CategoricalCEMPlanner
+    from .chance import ChancePlanner
     from .exhaustive import ExhaustivePlanner
     from .gradient import GradientPlanner
     from .mppi import CategoricalMPPIPlanner
@@ -127,6 +128,7 @@ def _register_builtins() -> None:
     register_planner("mppi", planner_factory(CategoricalMPPIPlanner))
     register_planner("exhaustive", planner_factory(ExhaustivePlanner, ignore=("batch", "iterations")))
     register_planner("grad", planner_factory(GradientPlanner, ignore=("batch", "iterations")))
+    register_planner("chance", planner_factory(ChancePlanner, ignore=("batch", "iterations", "num_candidates")))
 
 
 _register_builtins()

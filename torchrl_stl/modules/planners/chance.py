@@ -1,0 +1,85 @@
+"""The most likely plan: every sequence scored by its chance of satisfying the formula.
+
+A planner on a mean model maximises the robustness of the *mean* predicted trajectory. Where an
+option's outcome is two-valued (a push lands or misses), the mean plan is not the likeliest one: a
+sure option that ends at 0.88 beats, on the mean, one that reaches 1 four times out of five and
+0 otherwise, under a reach threshold of 0.9 it never meets. The :class:`ChancePlanner` scores
+every sequence (as :class:`~torchrl_stl.modules.planners.ExhaustivePlanner` does) by its chance
+under the dynamics' held-out errors (:class:`~torchrl_stl.modules.DynamicsErrors`), in two rounds
+so that noise does not pick the winner: all sequences with ``screen_samples`` sampled trajectories
+each, then the ``finalists`` best again with ``samples``; among the finalists within one standard
+error of the best chance the one whose mean trajectory is most robust wins (the plan reports that
+robustness, as every planner does; :attr:`ChancePlanner.last_chance` holds the chance).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .base import PlanningError
+from .exhaustive import ExhaustivePlanner, all_sequences
+
+__all__ = ["ChancePlanner"]
+
+
+class ChancePlanner(ExhaustivePlanner):
+    """Exhaustive search for the sequence most likely to satisfy the objective.
+
+    Keyword Args:
+        screen_samples: sampled trajectories per sequence in the first round.
+        finalists: sequences scored again in the second round.
+        samples: sampled trajectories per finalist.
+        max_sequences, and the rest: as :class:`~torchrl_stl.modules.planners.ExhaustivePlanner`.
+
+    Raises:
+        PlanningError: the model env's dynamics have no held-out errors.
+    """
+
+    def __init__(self, env, objective, *, horizon: int = 6, screen_samples: int = 32, finalists: int = 32,
+                 samples: int = 1024, max_sequences: int = 20_000, seed: int = 0, **kwargs):
+        super().__init__(env, objective, horizon=horizon, max_sequences=max_sequences, seed=seed, **kwargs)
+        self.dynamics = env.dynamics
+        if getattr(self.dynamics, "errors", None) is None:
+            raise PlanningError("the chance planner needs dynamics with held-out errors (errors.pt beside the model: "
+                                "train-dynamics saves them, evaluate-dynamics --save-errors adds them)")
+        self.screen_samples, self.finalists, self.samples = int(screen_samples), int(finalists), int(samples)
+        self.seed = int(seed)
+        self._calls = 0
+
+    def chance(self, z0: torch.Tensor, seqs: torch.Tensor, prefix: torch.Tensor | None, samples: int) -> torch.Tensor:
+        """``[B, N]``: the share of ``samples`` sampled trajectories of each sequence ``seqs [B, N, H]``
+        (choice indices) from ``z0 [B, k]`` that satisfy the objective (after the prefix, if any)."""
+        B, N, H = seqs.shape
+        k = z0.shape[-1]
+        actions = self.to_actions(seqs)  # [B, N, H]
+        out = torch.empty(B, N, device=z0.device)
+        per = max(1, self.chunk_size // max(1, samples * B))  # sequences per chunk, for every row at once
+        for i in range(0, N, per):
+            n = min(per, N - i)
+            self._calls += 1
+            start = z0[:, None].expand(B, n, k).reshape(B * n, k)
+            traj = self.dynamics.errors.rollouts(self.dynamics, start, actions[:, i : i + n].reshape(B * n, H),
+                                                 samples=samples, seed=self.seed * 1_000_003 + self._calls)
+            traj = traj.to(z0.device).reshape(B, n * samples, H + 1, k)  # row b's candidates stay in row b
+            score = self.objective(self._with_prefix(traj, prefix))  # [B, n * samples]
+            out[:, i : i + n] = (score > 0).float().reshape(B, n, samples).mean(-1)
+        return out
+
+    def search(self, z0, H, prefix):
+        B = z0.shape[0]
+        seqs = all_sequences(self.k, H, device=z0.device).expand(B, -1, -1)
+        robust = self.score(z0, seqs, prefix)
+        chance = self.chance(z0, seqs, prefix, self.screen_samples)
+        m = min(self.finalists, seqs.shape[1])
+        top = (chance + 1e-3 * torch.sigmoid(robust)).topk(m, dim=1).indices  # [B, m]
+        final_seqs = seqs.gather(1, top[..., None].expand(-1, -1, H))
+        final = self.chance(z0, final_seqs, prefix, self.samples)
+        # statistical ties (within a standard error of the best chance) go to the mean's robustness
+        lead = final.max(1, keepdim=True).values
+        se = (lead * (1 - lead) / self.samples).sqrt()
+        tied = final >= lead - se
+        best = robust.gather(1, top).masked_fill(~tied, float("-inf")).argmax(1)
+        rows = torch.arange(B, device=z0.device)
+        self.last_chance = final[rows, best]
+        evaluations = seqs.shape[1] * (1 + self.screen_samples) + m * self.samples
+        return final_seqs[rows, best], robust.gather(1, top)[rows, best], evaluations
