@@ -76,6 +76,7 @@ def test_demo_runs_small(tmp_path, capsys):
         model = "satisfied on the model" if r["predicted_robustness"] > 0 else "violated on the model"
         task = "task SUCCESS" if r["task_success"] else "task failed"
         assert model in block and task in block and f"realised VFS {r['realised_robustness']:+.3f}" in block
+        assert f"chance {r['success_probability']:.2f}" in block  # the shipped dynamics carry their errors
 
 
 def test_zones_picture(tmp_path, capsys):

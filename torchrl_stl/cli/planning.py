@@ -250,9 +250,10 @@ def _print_case(name: str, words: str, entry: dict, *, first: bool, paper: bool)
     print(f"{name}: {words}\n  {entry['formula']}")
     print(f"  plan {' -> '.join(entry['plan'][: steps])}")
     print(f"  robustness predicted {entry['predicted_robustness']:+.3f} "
-          f"({'satisfied' if entry['predicted_robustness'] > 0 else 'violated'} on the model), realised VFS "
-          f"{entry['realised_robustness']:+.3f}; task {'SUCCESS' if entry['task_success'] else 'failed'} on the "
-          f"physical trace ({entry['wall_s']:.1f} s)")
+          f"({'satisfied' if entry['predicted_robustness'] > 0 else 'violated'} on the model"
+          + (f", chance {entry['success_probability']:.2f}" if entry.get("success_probability") is not None else "")
+          + f"), realised VFS {entry['realised_robustness']:+.3f}; task "
+          f"{'SUCCESS' if entry['task_success'] else 'failed'} on the physical trace ({entry['wall_s']:.1f} s)")
     visits = sorted(((s, n) for n, s in entry["first_visit_step"].items() if s))
     print("  zones entered: " + (", ".join(f"{n} at low-level step {s}" for s, n in visits) or "none"))
     if "figure" in entry:

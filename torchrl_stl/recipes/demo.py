@@ -121,7 +121,8 @@ def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | Non
                      task_success_rate_ci95=list(wilson_interval(ok, cfg.seeds)),
                      verdict_agreement=sum((x["predicted_robustness"] > 0) == x["task_success"] for x in runs) / cfg.seeds,
                      per_seed=[{"seed": cfg.seed + n + 100 * r, "task_success": x["task_success"],
-                                "predicted_robustness": x["predicted_robustness"], "plan": x["plan"]}
+                                "predicted_robustness": x["predicted_robustness"],
+                                "success_probability": x["success_probability"], "plan": x["plan"]}
                                for r, x in enumerate(runs)])
         if on_case is not None:
             on_case(name, words, entry)
