@@ -164,7 +164,7 @@ def test_registry_and_make_planner_errors(registered):
         register_planner("vfs", GreedyPlanner)
     env = VFSWorldModelEnv(SyntheticDynamics(3))
     obj = STLObjective("F[0,2] (a > 0.5)", ("a", "b", "c"))
-    known = f"rs, cem, mppi, exhaustive, grad, {registered}"
+    known = f"rs, cem, mppi, exhaustive, grad, chance, {registered}"
     with pytest.raises(ValueError, match=f"unknown planner 'nope'; choose from {known}"):
         make_planner("nope", env, obj, candidates=8, horizon=3)
     with pytest.raises(TypeError, match="is not a planner"):
