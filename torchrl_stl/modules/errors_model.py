@@ -66,6 +66,7 @@ class DynamicsErrors:
             raise ValueError(f"neighbours must be >= 1, got {neighbours}")
         if not 0.0 <= self.share <= 1.0:
             raise ValueError(f"share must be in [0, 1], got {share}")
+        self._by_goal: dict = {}  # (goal, device) -> the goal's pool sorted by predicted value
 
     @property
     def k(self) -> int:
@@ -97,8 +98,7 @@ class DynamicsErrors:
     def _sorted(self, gi: int, device) -> tuple[torch.Tensor, torch.Tensor]:
         """Goal ``gi``'s pool (all of it where the goal has none), sorted by the predicted goal
         value: ``(keys [C], errors [C, k])``, cached per device."""
-        cache = self.__dict__.setdefault("_by_goal", {})
-        key = (gi, str(device))
+        cache, key = self._by_goal, (gi, str(device))
         if key not in cache:
             cand = (self.goal == gi).nonzero().squeeze(1)
             if cand.numel() == 0:

@@ -78,8 +78,9 @@ class ChancePlanner(ExhaustivePlanner):
         lead = final.max(1, keepdim=True).values
         se = (lead * (1 - lead) / self.samples).sqrt()
         tied = final >= lead - se
-        best = robust.gather(1, top).masked_fill(~tied, float("-inf")).argmax(1)
+        final_robust = robust.gather(1, top)
+        best = final_robust.masked_fill(~tied, float("-inf")).argmax(1)
         rows = torch.arange(B, device=z0.device)
         self.last_chance = final[rows, best]
         evaluations = seqs.shape[1] * (1 + self.screen_samples) + m * self.samples
-        return final_seqs[rows, best], robust.gather(1, top)[rows, best], evaluations
+        return final_seqs[rows, best], final_robust[rows, best], evaluations
