@@ -13,6 +13,9 @@ action recorded, then three summaries:
     python benchmarks/pixel_chain_probe.py --skills data/pixel_skills_one_camera --chains 60 \\
         --json docs/results/bench_pixel_chain_probe.json
 
+``--members A B ...`` makes the skills an ensemble of scene estimates
+(``PixelSkillLibrary.with_members``: the median of their own and A's, B's, ... estimates) and adds each
+estimator's own errors on the same frames (``member_errors``: the skills' own first).
 ``--backoff M`` sets the skills' hold back-off (``PixelSkillLibrary.hold_action``); ``--disc-median``
 replaces the disc estimates by their running median over the episode (the discs do not move; a
 probe of temporal fusion, batch 1 only).
@@ -73,8 +76,9 @@ def trace(skills, n: int, length: int, seed: int, disc_median: bool = False) -> 
         obs = senv.skill_observation(low)
         est = skills.scene(obs)
         action = plain(low, goal, avoid, escape, held)
+        own = [m._own_estimate(obs)[0][0] for m in (skills, *skills.members)] if len(skills.members) else []
         steps.append({"true": scene_of(low["observation"])[0], "est": est[0], "proprio": low["proprio"][0].float(),
-                      "goal": int(goal[0].argmax()), "action": action[0], **where})
+                      "goal": int(goal[0].argmax()), "action": action[0], "own": own, **where})
         return action
 
     def before_push(chain, pos):
@@ -141,13 +145,21 @@ def summarise(skills, steps: list, pushes: list, length: int) -> dict:
         moved[name] = {"mean": round(float(d.mean()), 3), "frac_over_0.5": round(float((d > 0.5).float().mean()), 3)}
     d = (action(est) - reference).norm(dim=-1)
     moved["all"] = {"mean": round(float(d.mean()), 3), "frac_over_0.5": round(float((d > 0.5).float().mean()), 3)}
+    members = {}
+    if steps and steps[0]["own"]:
+        for i in range(len(steps[0]["own"])):
+            e = torch.stack([r["own"][i] for r in steps])
+            members[f"estimator_{i}"] = {
+                "cube_error": quantiles((true[inside, :2] - e[inside, :2]).norm(dim=-1)),
+                "disc_error": quantiles((true[:, SCENE_DIM:] - e[:, SCENE_DIM:]).unflatten(-1, (skills.k, 2))
+                                        .norm(dim=-1)[inside].flatten())}
     return {"chains": n,
             "success": [sum(ok for _, p, _, ok in pushes if p == pos) / n for pos in range(length)],
             "failures": {f"skill_{pos + 1}": kinds[pos] for pos in range(length)},
             "cube_error": quantiles((true[inside, :2] - est[inside, :2]).norm(dim=-1)),
             "disc_error": quantiles(discs[inside].flatten()),
             "yaw_estimate_norm_p50": round(float(est[:, 3:5].norm(dim=-1).median()), 3),
-            "action_moved_by": moved}
+            "action_moved_by": moved, **({"member_errors": members} if members else {})}
 
 
 def main(argv=None) -> int:
@@ -158,6 +170,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=123)
     p.add_argument("--backoff", type=float, help="the hold's back-off from the cube (m)")
     p.add_argument("--disc-median", action="store_true")
+    p.add_argument("--members", nargs="+", default=[], help="pixel skills whose scene estimates join the skills' own")
     p.add_argument("--trace", help="save every step's record here (torch.save)")
     p.add_argument("--json")
     a = p.parse_args(argv)
@@ -166,12 +179,15 @@ def main(argv=None) -> int:
     if getattr(skills, "teacher", None) is None:
         print("pixel_chain_probe: needs pixel skills with a scene head", file=sys.stderr)
         return 2
+    if a.members:
+        skills = skills.with_members(*(load_skills(m, env="maniskill") for m in a.members))
     with_scene_constants(skills, backoff=a.backoff)
     steps, pushes = trace(skills, a.chains, a.length, a.seed, a.disc_median)
     if a.trace:
         torch.save({"steps": steps, "pushes": pushes}, a.trace)
     res = summarise(skills, steps, pushes, a.length) | {"seed": a.seed, "backoff": a.backoff,
-                                                         "disc_median": a.disc_median, "skills": a.skills}
+                                                         "disc_median": a.disc_median, "skills": a.skills,
+                                                         "members": a.members}
     print(json.dumps(res, indent=2))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")

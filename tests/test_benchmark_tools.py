@@ -77,3 +77,36 @@ def test_with_scene_constants_copies_the_weights_and_changes_only_the_constants(
         run = subprocess.run([sys.executable, str(script), str(tmp_path / "src"), str(tmp_path / "x"), bad],
                              capture_output=True, text=True)
         assert run.returncode == 2 and run.stderr.count("\n") == 1 and words in run.stderr
+
+
+def test_ensemble_pixel_skills_saves_the_median_estimator_and_refuses_unfit_folders(tmp_path):
+    import ensemble_pixel_skills
+
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    teacher = SkillLibrary(COLOURS, obs_dim=24, hidden=(16,), goal_select=(16, 4, 2), obs_features=16,
+                           avoid_conditioned=True, avoid_aggregate="nearest")
+    libs = []
+    for seed in range(3):
+        torch.manual_seed(seed)
+        libs.append(PixelSkillLibrary(COLOURS, image_size=32, channels=(4, 8, 8), hidden=(16,), teacher=teacher,
+                                      encoder="keypoints", scene={"clearance": 0.08, "pass_radius": 0.1}))
+        libs[-1].save(tmp_path / f"s{seed}", manifest={"training_wall_s": 10.0 + seed})
+    assert ensemble_pixel_skills.main([str(tmp_path / "ens"), *(str(tmp_path / f"s{i}") for i in range(3))]) == 0
+    ens = PixelSkillLibrary.load(tmp_path / "ens")
+    g = torch.Generator().manual_seed(0)
+    obs = {"pixels": torch.randint(0, 256, (5, 32, 32, 3), generator=g, dtype=torch.uint8),
+           "proprio": torch.randn(5, 6, generator=g)}
+    want = torch.stack([lib.scene(obs) for lib in libs]).median(0).values
+    torch.testing.assert_close(ens.scene(obs), want)
+    assert ens.manifest["training_wall_s"] == 10.0 and len(ens.meta["ensemble_of"]) == 3
+    assert ens.meta["ensemble_training_wall_s"] == 33.0
+    script = Path(ensemble_pixel_skills.__file__)
+    direct = PixelSkillLibrary(COLOURS, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,))
+    direct.save(tmp_path / "direct")
+    for folders, words in (([tmp_path / "s0"], "at least two"), ([tmp_path / "s0", tmp_path / "nope"], "nope"),
+                           ([tmp_path / "s0", tmp_path / "direct"], "no scene head")):
+        run = subprocess.run([sys.executable, str(script), str(tmp_path / "x"), *map(str, folders)],
+                             capture_output=True, text=True)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and words in run.stderr, run.stderr

@@ -172,6 +172,19 @@ def test_one_camera_skills_start_a_two_camera_student_that_estimates_the_same():
     assert student.second_camera and cfg.env == {"pixels": True, "image_size": 64, "second_camera": True}
 
 
+def test_an_ensemble_cannot_start_a_distillation(tmp_path):
+    """init from an ensemble of scene estimates (with_members): one clear error, nothing half-loaded."""
+    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
+
+    one = PixelSkillLibrary.load(ONE_CAMERA)
+    one.with_members(PixelSkillLibrary.load(ONE_CAMERA)).save(tmp_path / "ens")
+    cfg = DistillConfig(init=str(tmp_path / "ens"), head="scene", encoder="keypoints", channels=(16, 32, 32),
+                        hidden=(128, 128))
+    with pytest.raises(ValueError, match="an ensemble of scene estimates"):
+        _setup(cfg)
+
+
 @pytest.mark.slow
 def test_distillation_resumed_after_a_chunk_equals_an_uninterrupted_run(tmp_path):
     from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels

@@ -516,3 +516,86 @@ def test_a_second_camera_is_read_and_nothing_privileged_is(tmp_path):
         lib.scene(td.select("pixels", "proprio"))
     with pytest.raises(ValueError, match="set encoder='keypoints'"):
         PixelSkillLibrary(NAMES, image_size=32, teacher=_teacher(), second_camera=True)
+
+
+def _kp_lib(seed, second_camera=False, size=32):
+    torch.manual_seed(seed)
+    return PixelSkillLibrary(NAMES, image_size=size, channels=(4, 8, 8), hidden=(16,), teacher=_teacher(),
+                             encoder="keypoints", second_camera=second_camera,
+                             scene={"clearance": 0.08, "pass_radius": 0.1}, meta={"env": {"pixels": True}})
+
+
+def _two_camera_frames(n=6):
+    td = _frames(n)
+    td["pixels_corner"] = _frames(n, seed=5)["pixels"]
+    return td
+
+
+def test_an_ensemble_acts_on_the_median_of_its_members_estimates():
+    """with_members: the scene is the coordinate-wise median of the estimates (the mean of two), and
+    the actions, values and hold are the first library's teacher on that scene; no privileged key is read."""
+    a, b, c = _kp_lib(1), _kp_lib(2), _kp_lib(3)
+    for lib in (b, c):  # make the members' corrections differ noticeably
+        with torch.no_grad():
+            lib.scene_head[-1].weight.normal_(0, 0.3)
+    td = _frames(6)
+    obs = observation_of(a, td)
+    ea, eb, ec = a.scene(obs), b.scene(obs), c.scene(obs)
+    two, three = a.with_members(b), a.with_members(b, c)
+    assert not len(a.members) and len(three.members) == 2  # the original is left alone
+    torch.testing.assert_close(two.scene(obs), (ea + eb) / 2)
+    median = torch.stack([ea, eb, ec]).median(0).values
+    torch.testing.assert_close(three.scene(obs), median)
+    assert not torch.allclose(median, ea)
+    goal, avoid = torch.eye(4)[[0, 1, 2, 3, 0, 1]], torch.eye(4)[[1, 2, 3, 0, 2, 3]]
+    want = a.from_scene(median, obs["proprio"], goal, avoid)
+    torch.testing.assert_close(three.act(obs, goal, avoid), torch.tanh(want["action"]))
+    torch.testing.assert_close(three.values(obs, clamp=False), want["values"])
+    assert three.in_keys == a.in_keys and not set(three.in_keys) & set(PRIVILEGED_KEYS)
+    other = td.clone()
+    other["observation"], other["cube_pos"] = torch.randn(6, 24), torch.randn(6, 2)
+    assert torch.equal(three.scene(observation_of(three, other)), three.scene(obs))
+    # four: the mean of the middle two
+    d = _kp_lib(4)
+    every = torch.stack([ea, eb, ec, d.scene(obs)]).sort(0).values
+    torch.testing.assert_close(three.with_members(d).scene(obs), (every[1] + every[2]) / 2)
+
+
+def test_an_ensemble_saves_loads_and_reads_every_members_camera(tmp_path):
+    one, two = _kp_lib(1), _kp_lib(2, second_camera=True)
+    ens = one.with_members(two, _kp_lib(3))
+    assert ens.in_keys == ["pixels", "proprio", "pixels_corner", "goal", "avoid"]
+    assert ens.meta["env"] == {"pixels": True, "second_camera": True} and "second_camera" not in one.meta["env"]
+    obs = observation_of(ens, _two_camera_frames())
+    est = ens.scene(obs)
+    import json
+
+    path = ens.save(tmp_path / "ens")
+    assert json.loads((path / "manifest.json").read_text())["inputs"] == ens.in_keys
+    back = PixelSkillLibrary.load(path)
+    assert len(back.members) == 2 and back.obs_keys == ens.obs_keys and torch.equal(back.scene(obs), est)
+    with pytest.raises(ValueError, match="pixels_corner"):
+        ens.scene(obs.select("pixels", "proprio"))
+
+
+def test_an_ensemble_of_unfit_members_is_a_clear_error(tmp_path):
+    a = _kp_lib(1)
+    direct = PixelSkillLibrary(NAMES, image_size=32, channels=(8, 8), kernels=(3, 3), feature=16, hidden=(16,))
+    with pytest.raises(ValueError, match="no scene head"):
+        a.with_members(direct)
+    with pytest.raises(ValueError, match="needs a scene head"):
+        direct.with_members(a)
+    with pytest.raises(ValueError, match="64 x 64 images"):
+        a.with_members(_kp_lib(2, size=64))
+    with pytest.raises(ValueError, match="members of its own"):
+        a.with_members(_kp_lib(2).with_members(_kp_lib(3)))
+    from torchrl_stl.modules.skills import SkillLibrary
+
+    torch.manual_seed(0)
+    other_goals = PixelSkillLibrary(("red", "green", "yellow", "white"), image_size=32, channels=(4, 8, 8),
+                                    hidden=(16,), encoder="keypoints",
+                                    teacher=SkillLibrary(("red", "green", "yellow", "white"), 24, hidden=(32,),
+                                                         goal_select=(16, 4, 2), avoid_conditioned=True,
+                                                         avoid_aggregate="nearest"))
+    with pytest.raises(ValueError, match="ensemble member must be"):
+        a.with_members(other_goals)

@@ -158,6 +158,10 @@ class PixelSkillLibrary(nn.Module):
             :data:`~torchrl_stl.envs.maniskill.CORNER_CAMERA` (``ManiSkillZonesEnv(second_camera=True)``):
             a second keypoint encoder, whose keypoints the scene MLP reads beside the first's and the
             proprioception, and which then corrects the discs' positions as well as the cube's.
+        members: configs of other scene-head pixel skills (:meth:`config`) whose estimates join this
+            library's own: the scene it acts on is the coordinate-wise median of all of them (the mean
+            of two), :meth:`with_members`. Their weights are saved with the library; only their
+            estimates are used (the teacher, the scene constants and the hold stay this library's).
         meta: free-form metadata (``env_name``, ``env``: the low-level env's config, ...).
     """
 
@@ -168,7 +172,8 @@ class PixelSkillLibrary(nn.Module):
                  channels: Sequence[int] = (32, 64, 64), kernels: Sequence[int] = (5, 3, 3), feature: int = 256,
                  hidden: Sequence[int] = (256, 256), avoid_conditioned: bool = True, coords: bool = False,
                  teacher: SkillLibrary | Mapping | None = None, scene: Mapping | None = None,
-                 encoder: str = "conv", second_camera: bool = False, meta: Mapping | None = None):
+                 encoder: str = "conv", second_camera: bool = False, members: Sequence[Mapping] | None = None,
+                 meta: Mapping | None = None):
         super().__init__()
         self.names = tuple(names)
         self.k, self.image_size = len(self.names), int(image_size)
@@ -212,7 +217,43 @@ class PixelSkillLibrary(nn.Module):
                 self.scene_head = MLP(in_features=3 * points * views + self.proprio_dim,
                                       out_features=SCENE_DIM + (2 * self.k if self.second_camera else 0),
                                       num_cells=list(self.hidden), activation_class=nn.ReLU)
+        self.members = nn.ModuleList([self._member(c) for c in (members or ())])
+        if len(self.members):  # the instance's keys: every member's images too
+            self.obs_keys = tuple(dict.fromkeys([*self.obs_keys, *(k for m in self.members for k in m.obs_keys)]))
         self.manifest: dict = {}
+
+    def _member(self, config: Mapping) -> "PixelSkillLibrary":
+        """A member of the scene ensemble, built from its config and checked to estimate the same scene."""
+        if self.teacher is None:
+            raise ValueError("an ensemble of scene estimates needs a scene head (build the library with a teacher)")
+        member = config if isinstance(config, PixelSkillLibrary) else PixelSkillLibrary(**dict(config))
+        if member.teacher is None or tuple(member.names) != self.names or member.proprio_dim != self.proprio_dim:
+            raise ValueError(f"an ensemble member must be scene-head pixel skills of {self.names} "
+                             f"(got {member.names}, {'a scene head' if member.teacher is not None else 'no scene head'})")
+        if member.image_size != self.image_size:
+            raise ValueError(f"an ensemble member sees {member.image_size} x {member.image_size} images, "
+                             f"these skills {self.image_size} x {self.image_size}")
+        if len(member.members):
+            raise ValueError("an ensemble member has members of its own: list them all in one ensemble")
+        member.requires_grad_(False)
+        return member
+
+    def with_members(self, *others: "PixelSkillLibrary") -> "PixelSkillLibrary":
+        """A copy that acts on the coordinate-wise median of its own scene estimate and ``others'``
+        (the mean of two): independently distilled estimators err in different frames, and the median
+        of three ignores one that is far off. The teacher, the scene constants and the hold are this
+        library's; the env must render every member's cameras (``meta["env"]`` says so).
+
+        Raises:
+            ValueError: no scene head here or in a member, other goals, or a member that is an
+                ensemble itself.
+        """
+        new = copy.deepcopy(self)
+        new.members = nn.ModuleList([*new.members, *(new._member(copy.deepcopy(o)) for o in others)])
+        new.obs_keys = tuple(dict.fromkeys([*new.obs_keys, *(k for m in new.members for k in m.obs_keys)]))
+        if "pixels_corner" in new.obs_keys:
+            new.meta["env"] = {**new.meta.get("env", {}), "second_camera": True}
+        return new
 
     def _frozen_teacher(self, teacher) -> SkillLibrary:
         if isinstance(teacher, Mapping):
@@ -272,7 +313,16 @@ class PixelSkillLibrary(nn.Module):
 
     def _estimate(self, obs, maps: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """``(scene estimate, proprio)`` (the scene head); the keypoint encoder's log-probability maps
-        go to ``maps["maps"]`` where ``maps`` is given."""
+        go to ``maps["maps"]`` where ``maps`` is given. With :attr:`members`, the estimate is the
+        coordinate-wise median of this library's and theirs (the maps stay this library's)."""
+        scene, proprio = self._own_estimate(obs, maps)
+        if not len(self.members):
+            return scene, proprio
+        every = torch.stack([scene, *(m._own_estimate(obs)[0] for m in self.members)]).sort(0).values
+        n = every.shape[0]
+        return (every[(n - 1) // 2] + every[n // 2]) / 2, proprio
+
+    def _own_estimate(self, obs, maps: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         pixels, proprio = self._inputs(obs)
         if self.encoder_kind == "conv":
             return self.scene_head(torch.cat([self.encoder(pixels), proprio], -1)), proprio
@@ -505,7 +555,7 @@ class PixelSkillLibrary(nn.Module):
         if problems:
             raise SkillCheckpointError("pixel skills do not fit this env: " + "; ".join(problems)
                                        + " (build it with pixels=True, the skills' image_size"
-                                       + (" and second_camera=True)" if self.second_camera else ")"))
+                                       + (" and second_camera=True)" if "pixels_corner" in self.obs_keys else ")"))
 
     # ----- persistence ----------------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
@@ -513,7 +563,8 @@ class PixelSkillLibrary(nn.Module):
                 "action_dim": self.action_dim, "channels": list(self.channels), "kernels": list(self.kernels),
                 "feature": self.feature, "hidden": list(self.hidden), "avoid_conditioned": self.avoid_conditioned,
                 "coords": self.coords, "encoder": self.encoder_kind, "second_camera": self.second_camera,
-                "teacher": None if self.teacher is None else self.teacher.config(), "scene": self.scene_constants}
+                "teacher": None if self.teacher is None else self.teacher.config(), "scene": self.scene_constants,
+                **({"members": [m.config() for m in self.members]} if len(self.members) else {})}
 
     def save(self, directory: str | Path, *, manifest: dict | None = None) -> Path:
         """Writes ``skills.pt`` and ``manifest.json`` (``kind``, the architecture, ``observation":

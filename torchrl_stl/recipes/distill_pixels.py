@@ -289,6 +289,9 @@ def _start_from(student: PixelSkillLibrary, start: PixelSkillLibrary, path: str)
     naming the first difference), except that a one-camera ``start`` may start a two-camera student
     (:func:`_add_second_camera`). The frozen teacher inside stays the config's (the one that labels the
     frames), and so do the scene constants."""
+    if len(start.members):
+        raise ValueError(f"init {path}: an ensemble of scene estimates (PixelSkillLibrary.with_members); "
+                         "continue one of its members instead")
     mine, theirs = student.config(), dict(start.config())
     theirs.setdefault("second_camera", False)
     widened = mine["second_camera"] and not theirs["second_camera"]
