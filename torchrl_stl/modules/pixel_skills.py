@@ -217,10 +217,15 @@ class PixelSkillLibrary(nn.Module):
                 self.scene_head = MLP(in_features=3 * points * views + self.proprio_dim,
                                       out_features=SCENE_DIM + (2 * self.k if self.second_camera else 0),
                                       num_cells=list(self.hidden), activation_class=nn.ReLU)
-        self.members = nn.ModuleList([self._member(c) for c in (members or ())])
-        if len(self.members):  # the instance's keys: every member's images too
-            self.obs_keys = tuple(dict.fromkeys([*self.obs_keys, *(k for m in self.members for k in m.obs_keys)]))
+        self.members = nn.ModuleList()
+        self._add_members(members or ())
         self.manifest: dict = {}
+
+    def _add_members(self, members) -> None:
+        """Appends ensemble members (configs or libraries, :meth:`_member`); the instance's keys then
+        include every member's images."""
+        self.members.extend(self._member(m) for m in members)
+        self.obs_keys = tuple(dict.fromkeys([*self.obs_keys, *(k for m in self.members for k in m.obs_keys)]))
 
     def _member(self, config: Mapping) -> "PixelSkillLibrary":
         """A member of the scene ensemble, built from its config and checked to estimate the same scene."""
@@ -249,8 +254,7 @@ class PixelSkillLibrary(nn.Module):
                 ensemble itself.
         """
         new = copy.deepcopy(self)
-        new.members = nn.ModuleList([*new.members, *(new._member(copy.deepcopy(o)) for o in others)])
-        new.obs_keys = tuple(dict.fromkeys([*new.obs_keys, *(k for m in new.members for k in m.obs_keys)]))
+        new._add_members(copy.deepcopy(o) for o in others)
         if "pixels_corner" in new.obs_keys:
             new.meta["env"] = {**new.meta.get("env", {}), "second_camera": True}
         return new
