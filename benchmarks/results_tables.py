@@ -121,8 +121,9 @@ ROBOT_ROWS = (  # (file prefix, label): the "robot does what the formula says" t
 
 def pixels() -> int:
     """Table II on ManiSkill from pixels beside the state-based default (``ms_descent_<task>[_s1]``):
-    one camera (``ms_pixels_<task>[_s1]``) and the shipped two cameras (``ms_pixels_2cam_<task>[_s1]``);
-    the same evaluation command, ``--obs pixels`` or not."""
+    one camera (``ms_pixels_<task>[_s1]``), two cameras continued from it (``ms_pixels_2cam_<task>[_s1]``)
+    and the shipped two cameras distilled from scratch (``ms_pixels_2cam_scratch_<task>[_s1]``); the same
+    evaluation command, ``--obs pixels`` or not."""
     print("| task | seed | observation | task success [95% CI] | SR [95% CI] | strict SR | NoC | agreement | "
           "confusion sat-succ / sat-fail / viol-succ / viol-fail | plan s / episode | paper SR |")
     print("|---|---:|---|---|---|---:|---:|---:|---|---:|---:|")
@@ -130,7 +131,9 @@ def pixels() -> int:
         for seed, suffix in ((0, ""), (1, "_s1")):
             for obs, name in (("state features", f"ms_descent_{t}{suffix}"),
                               ("pixels, one camera", f"ms_pixels_{t}{suffix}"),
-                              ("**pixels, two cameras (shipped)**", f"ms_pixels_2cam_{t}{suffix}")):
+                              ("pixels, two cameras, continued", f"ms_pixels_2cam_{t}{suffix}"),
+                              ("**pixels, two cameras from scratch (shipped)**",
+                               f"ms_pixels_2cam_scratch_{t}{suffix}")):
                 d = load(name)
                 if d is None:
                     continue
