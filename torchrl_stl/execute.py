@@ -17,15 +17,18 @@ class EpisodeBatch:
     """What happened in a batch of executed episodes.
 
     Attributes:
-        skills: ``[B, H]`` executed skill indices.
+        skills: ``[B, H]`` executed option indices.
         vfs: ``[B, H + 1, k]`` realised VFS at the high-level steps.
         predicted_vfs: ``[B, H + 1, k]`` the first plan's predicted VFS trajectory.
         predicted_robustness: ``[B]`` objective of the first plan.
-        robot_pos: ``[B, H * tau + 1, 2]`` low-level trail (start included) of the tracked position
-            (the env's ``position_key``: the robot in ZoneEnv, the cube in ManiSkill); sample index =
-            low-level step, the physical trace of :func:`torchrl_stl.metrics.task_success`.
-        inside: ``[B, H * tau, C]`` low-level inside flags (the env's physical radius).
-        zone_pos, start_heading: the layouts, for plots and metrics (heading 0 where the env has none).
+        regions: ``[B, H * tau + 1, k]`` the env contract's region signal at every low-level step
+            (start included; sample index = low-level step), in the skills' order, positive where
+            the region of that skill's goal holds: the physical trace of
+            :func:`torchrl_stl.metrics.task_success`.
+        position: ``[B, H * tau + 1, 2]`` the contract's 2-D position at the same steps, or ``None``
+            where it has none (pictures only).
+        layout: the contract's ``layout`` at the start (a dict of ``[B, ...]`` tensors, for
+            pictures), or ``None``.
         plan_time_s: ``[n_plans]`` wall time of every planning call (each covers the whole batch).
         evaluations: candidate trajectories scored per episode.
         planned_skills: ``[B, H]`` the first plan's actions (open loop: the executed ones), the
@@ -36,10 +39,9 @@ class EpisodeBatch:
     vfs: torch.Tensor
     predicted_vfs: torch.Tensor
     predicted_robustness: torch.Tensor
-    robot_pos: torch.Tensor
-    inside: torch.Tensor
-    zone_pos: torch.Tensor
-    start_heading: torch.Tensor
+    regions: torch.Tensor
+    position: torch.Tensor | None = None
+    layout: dict | None = None
     plan_time_s: list = field(default_factory=list)
     evaluations: int = 0
     planned_skills: torch.Tensor | None = None
@@ -48,11 +50,19 @@ class EpisodeBatch:
         """The same batch with every tensor on ``device`` (itself where they are there already)."""
         moved = {f.name: getattr(self, f.name).to(device) for f in fields(self)
                  if isinstance(getattr(self, f.name), torch.Tensor)}
+        if self.layout is not None:
+            moved["layout"] = {key: v.to(device) for key, v in self.layout.items()}
         return replace(self, **moved)
 
     @property
     def tau(self) -> int:
-        return self.inside.shape[1] // self.skills.shape[1]
+        """Low-level steps per high-level step."""
+        return (self.regions.shape[1] - 1) // self.skills.shape[1]
+
+    @property
+    def inside(self) -> torch.Tensor:
+        """``[B, H * tau, k]`` bool: which regions hold after every low-level step (start excluded)."""
+        return self.regions[:, 1:] > 0
 
 
 @torch.no_grad()
@@ -65,7 +75,7 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
     by the predicted suffix over the remaining (shrinking) horizon; execute the first skill.
 
     Args:
-        skill_env: a :class:`~torchrl_stl.envs.SkillEnv` (its batch = the episodes).
+        skill_env: a :class:`~torchrl_stl.envs.SkillEnv` with a VFS transform (its batch = the episodes).
         planner: any :class:`~torchrl_stl.modules.planners.Planner` (``plan(vfs, *, prefix=None,
             horizon=None) -> Plan`` and ``reset()``; e.g. a ``SkillSequencePlanner``) whose
             objective fits the batch; anything else is a ``TypeError`` before the env is touched.
@@ -78,12 +88,13 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
     """
     check_planner(planner)
     td = skill_env.reset(tensordict, set_state=True) if tensordict is not None else skill_env.reset()
+    base = getattr(skill_env, "base_env", skill_env)
     n_actions = skill_env.action_spec.shape[-1]
-    pos_key = skill_env.position_key_of(skill_env.env)
-    zone_pos = td["zone_pos"].clone()
-    heading = (td["robot_heading"].clone() if "robot_heading" in td.keys()
-               else torch.zeros(td.batch_size, device=zone_pos.device))
-    realised, trail, inside, executed, times = [td["vfs"]], [td[pos_key][:, None]], [], [], []
+    layout = base.contract.layout(td) if base.contract.layout is not None else None
+    layout = None if layout is None else {key: v.clone() for key, v in layout.items()}
+    has_pos = "position" in td["low_level"].keys()
+    realised, executed, times = [td["vfs"]], [], []
+    regions, position = [td["low_level", "regions"][:, :1]], [td["low_level", "position"][:, :1]] if has_pos else []
     planner.reset()
     first = None
     for t in range(horizon):
@@ -98,14 +109,15 @@ def run_episodes(skill_env, planner, *, horizon: int, closed_loop: bool = False,
         td["action"] = torch.nn.functional.one_hot(skill, n_actions)
         td = skill_env.step(td)["next"]
         realised.append(td["vfs"])
-        trail.append(td["low_level", pos_key])
-        inside.append(td["low_level", "inside"])
+        regions.append(td["low_level", "regions"])
+        if has_pos:
+            position.append(td["low_level", "position"])
         executed.append(skill)
         if progress is not None:
             progress(t + 1, horizon)
     return EpisodeBatch(
         skills=torch.stack(executed, 1), vfs=torch.stack(realised, 1), predicted_vfs=first.trajectory,
-        predicted_robustness=first.robustness, robot_pos=torch.cat(trail, 1), inside=torch.cat(inside, 1),
-        zone_pos=zone_pos, start_heading=heading, plan_time_s=times,
+        predicted_robustness=first.robustness, regions=torch.cat(regions, 1),
+        position=torch.cat(position, 1) if has_pos else None, layout=layout, plan_time_s=times,
         evaluations=first.evaluations * (horizon if closed_loop else 1), planned_skills=first.skills,
     )

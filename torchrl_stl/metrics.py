@@ -1,10 +1,12 @@
 """Episode metrics of the paper's experiments: SR, NoC, strict SR (batched over episodes), and
 ground-truth task success: the task's formula evaluated on the physical low-level trace.
 
-SR and NoC count zone contacts of the tracked position (the robot in ZoneEnv, the cube in
-ManiSkill); the STL verdict of an evaluation is read on the VFS (skill values sampled every tau
-low-level steps). :func:`task_success` asks the question a user means: did the tracked position do
-what the formula says, at every low-level step? See :func:`physical_formula` for the convention.
+Everything here reads the env contract's region signal (:class:`~torchrl_stl.envs.EnvContract`:
+``[E, T, C]``, positive where a region holds, recorded at every low-level step), never an env's
+geometry. SR and NoC count region contacts; the STL verdict of an evaluation is read on the VFS
+(skill values sampled every tau low-level steps). :func:`task_success` asks the question a user
+means: did the robot do what the formula says, at every low-level step? See
+:func:`physical_formula` for the convention.
 """
 
 from __future__ import annotations
@@ -16,16 +18,8 @@ import torch
 from .stl.ast import Formula, Interval, Predicate
 from .tasks import ROLES, RoleSTLObjective
 
-__all__ = ["inside_zones", "visited_in_order", "steps_inside", "episode_metrics", "mean_ci",
-           "physical_signal", "physical_formula", "physical_robustness", "task_success",
-           "verdict_agreement", "verdict_confusion"]
-
-
-def inside_zones(robot_pos: torch.Tensor, zone_pos: torch.Tensor, radius: float = 0.25) -> torch.Tensor:
-    """``robot_pos [B, T, 2]``, ``zone_pos [B, C, Z, 2]`` -> ``[B, T, C]`` bool: within ``radius``
-    of a zone of the colour (the physical radius 0.25; the original evaluation's effective 0.5)."""
-    d = (robot_pos[:, :, None, None, :] - zone_pos[:, None]).norm(dim=-1)  # [B, T, C, Z]
-    return (d <= radius).any(-1)
+__all__ = ["visited_in_order", "steps_inside", "episode_metrics", "mean_ci", "region_trace",
+           "physical_formula", "physical_robustness", "task_success", "verdict_agreement", "verdict_confusion"]
 
 
 def visited_in_order(inside: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
@@ -80,51 +74,30 @@ def mean_ci(x: torch.Tensor | Sequence[float], z: float = 1.96) -> tuple[float, 
 
 
 # ----- ground truth: the formula on the physical trace --------------------------------------------
-def physical_signal(pos: torch.Tensor, zone_pos: torch.Tensor, radius: float) -> torch.Tensor:
-    """Per colour, ``radius - distance to the nearest zone of that colour`` (positive inside).
-
-    The boundary agrees with :func:`inside_zones` (``dist <= radius`` is inside): where the tracked
-    position is inside, the channel is at least the smallest positive normal float of the dtype,
-    elsewhere it is strictly negative; so "inside" is exactly "channel > 0".
-
-    Args:
-        pos: ``[E, T, 2]`` tracked positions (the robot in ZoneEnv, the cube in ManiSkill).
-        zone_pos: ``[E, C, Z, 2]`` zone centres (``C`` colours, ``Z`` zones per colour).
-        radius: zone radius (ZoneEnv 0.25, ManiSkill 0.05).
-
-    Returns:
-        ``[E, T, C]`` signed margins, in ``pos``' floating dtype.
+def region_trace(regions: torch.Tensor) -> torch.Tensor:
+    """A region trace as the ground truth's signal: ``[E, T, C]`` floating, positive where a region
+    holds (a bool trace becomes ``+1`` / ``-1``; a floating one, e.g. a signed margin, is kept).
 
     Examples:
-        >>> pos = torch.tensor([[[0.0, 0.0], [0.25, 0.0], [1.0, 0.0]]])
-        >>> zones = torch.zeros(1, 1, 1, 2)  # one colour, one zone at the origin
-        >>> (physical_signal(pos, zones, 0.25)[0, :, 0] > 0).tolist()
-        [True, True, False]
-        >>> inside_zones(pos, zones, 0.25)[0, :, 0].tolist()
-        [True, True, False]
+        >>> region_trace(torch.tensor([[[True, False]]]))
+        tensor([[[ 1., -1.]]])
     """
-    if pos.dim() != 3 or pos.shape[-1] != 2:
-        raise ValueError(f"pos must be [E, T, 2], got {tuple(pos.shape)}")
-    if zone_pos.dim() != 4 or zone_pos.shape[-1] != 2 or zone_pos.shape[0] != pos.shape[0]:
-        raise ValueError(f"zone_pos must be [E, C, Z, 2] with E = {pos.shape[0]}, got {tuple(zone_pos.shape)}")
-    if not pos.is_floating_point():
-        pos = pos.float()
-    zone_pos = zone_pos.to(pos.dtype)
-    d = (pos[:, :, None, None, :] - zone_pos[:, None]).norm(dim=-1).amin(-1)  # [E, T, C]
-    inside = d <= radius  # the same test as inside_zones
-    margin = radius - d
-    tiny = torch.finfo(margin.dtype).tiny
-    return torch.where(inside, margin.clamp(min=tiny), margin.clamp(max=-tiny))
+    regions = torch.as_tensor(regions)
+    if regions.dim() != 3:
+        raise ValueError(f"regions must be [E, T, C], got {tuple(regions.shape)}")
+    if regions.dtype == torch.bool:
+        return regions.float() * 2.0 - 1.0
+    return regions if regions.is_floating_point() else regions.float()
 
 
 def physical_formula(formula: Formula, tau: int) -> Formula:
-    """The formula as a statement about zones on the low-level trace (of :func:`physical_signal`).
+    """The formula as a statement about regions on the low-level trace (of :func:`region_trace`).
 
-    Convention: a lower-bound predicate (``x > c``, ``x >= c``: "the skill value of colour x is
-    high") becomes ``x > 0``, *inside* a zone of colour x; an upper-bound predicate (``x < c``,
-    ``x <= c``) becomes ``x < 0``, *outside every* zone of colour x; every time bound ``a`` (in
+    Convention: a lower-bound predicate (``x > c``, ``x >= c``: "the skill value of x is
+    high") becomes ``x > 0``, region x *holds*; an upper-bound predicate (``x < c``,
+    ``x <= c``) becomes ``x < 0``, region x does *not* hold; every time bound ``a`` (in
     high-level steps) becomes ``a * tau`` low-level steps (``inf`` stays unbounded). The thresholds
-    ``c`` are dropped: they are the VFS's proxy for "at the zone". The rewritten formula reads a
+    ``c`` are dropped: they are the VFS's proxy for "in the region". The rewritten formula reads a
     trace sampled at every low-level step (sample index = low-level step, the start included);
     it holds when its robustness at t = 0 is > 0. Works on the tree (channels and bindings kept).
 
@@ -148,35 +121,34 @@ def physical_formula(formula: Formula, tau: int) -> Formula:
                             interval=lambda iv: Interval(iv.lo * tau, None if iv.hi is None else iv.hi * tau))
 
 
-def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *, tau: int, radius: float,
-                        roles: torch.Tensor | None = None, signals: Sequence[str] | None = None) -> torch.Tensor:
+def physical_robustness(formula: Formula, regions: torch.Tensor, *, tau: int, roles: torch.Tensor | None = None,
+                        signals: Sequence[str] | None = None) -> torch.Tensor:
     """Robustness at t = 0 of :func:`physical_formula` on the physical trace (> 0: the task holds).
 
     Args:
         formula: the task as planned (thresholds and time bounds in high-level steps). Either over
-            colour channels (bound to the colour order of ``zone_pos``, or pass ``signals``), or a
-            role template over ``i, j, k`` (pass ``roles``).
-        pos: ``[E, H * tau + 1, 2]`` tracked positions, start included (sample index = low-level step).
-        zone_pos: ``[E, C, Z, 2]`` zone centres.
+            region (skill) channels (bound to the order of ``regions``' last dimension, or pass
+            ``signals``), or a role template over ``i, j, k`` (pass ``roles``).
+        regions: ``[E, H * tau + 1, C]`` the region signal at every low-level step, start included
+            (:attr:`~torchrl_stl.execute.EpisodeBatch.regions`): bool, or floating and positive
+            where a region holds (:func:`region_trace`).
         tau: low-level steps per high-level step.
-        radius: zone radius of the inside test (see :func:`physical_signal`).
-        roles: ``[E, 3]`` colour index bound to roles ``i, j, k`` per episode (as
+        roles: ``[E, 3]`` region index bound to roles ``i, j, k`` per episode (as
             :class:`~torchrl_stl.tasks.RoleSTLObjective`; ``-1`` for roles the template does not read).
-        signals: the colour names in ``zone_pos`` order, for an unbound colour formula.
+        signals: the region names in ``regions`` order, for an unbound formula.
 
     Returns:
-        ``[E]`` robustness (units: metres of margin to the zone boundaries).
+        ``[E]`` robustness (in the units of the signal: for ZoneEnv metres of margin to the zone
+        boundaries; ``+-1`` for a bool signal).
 
     Examples:
         >>> from torchrl_stl.stl import parse
-        >>> pos = torch.tensor([[[2.0, 0.0], [1.0, 0.0], [0.1, 0.0]]])   # moves into the zone at step 2
-        >>> zones = torch.tensor([[[[0.0, 0.0]], [[5.0, 5.0]]]])       # colours a, b: one zone each
+        >>> holds = torch.tensor([[[False, False], [False, False], [True, False]]])  # a holds from step 2
         >>> phi = parse("F[0,1] (a > 0.9) & G[0,1] (b < 0.2)", signals=("a", "b"))
-        >>> physical_robustness(phi, pos, zones, tau=2, radius=0.25)
-        tensor([0.1500])
+        >>> physical_robustness(phi, holds, tau=2)
+        tensor([1.])
     """
-
-    sig = physical_signal(pos, zone_pos, radius)  # [E, T, C]
+    sig = region_trace(regions)  # [E, T, C]
     phys = physical_formula(formula, tau)
     if roles is None:
         return phys.robustness(sig, signals=signals)
@@ -187,13 +159,13 @@ def physical_robustness(formula: Formula, pos: torch.Tensor, zone_pos: torch.Ten
     for r in phys.bind(ROLES).channels:
         col = roles[:, ROLES.index(r)]
         if (col < 0).any() or (col >= C).any():
-            raise ValueError(f"role {r!r} is read by the formula but bound to a colour outside 0..{C - 1} "
+            raise ValueError(f"role {r!r} is read by the formula but bound to a region outside 0..{C - 1} "
                              f"in some episode")
-    return RoleSTLObjective(phys, roles.clamp(0, C - 1))(sig)  # unused roles (-1) read any colour
+    return RoleSTLObjective(phys, roles.clamp(0, C - 1))(sig)  # unused roles (-1) read any region
 
 
-def task_success(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *, tau: int, radius: float,
-                 roles: torch.Tensor | None = None, signals: Sequence[str] | None = None) -> torch.Tensor:
+def task_success(formula: Formula, regions: torch.Tensor, *, tau: int, roles: torch.Tensor | None = None,
+                 signals: Sequence[str] | None = None) -> torch.Tensor:
     """Ground-truth task success: the formula holds on the physical trace (``[E]`` bool).
 
     :func:`physical_robustness` ``> 0``; the arguments are the same.
@@ -201,13 +173,12 @@ def task_success(formula: Formula, pos: torch.Tensor, zone_pos: torch.Tensor, *,
     Examples:
         >>> from torchrl_stl.tasks import make_task
         >>> task = make_task("phi1", horizon=2)                 # F[0,2] (i > 0.9) & G[0,2] (j < 0.2)
-        >>> pos = torch.tensor([[[0.6, 0.0], [0.3, 0.0], [0.0, 0.0]]] * 2)  # tau 1: 3 samples
-        >>> zones = torch.tensor([[[[0.0, 0.0]], [[0.0, 5.0]]]] * 2)      # colour 0 at the origin, 1 far away
+        >>> holds = torch.tensor([[[False, False], [False, False], [True, False]]] * 2)  # tau 1: 3 samples
         >>> roles = torch.tensor([[0, 1, -1], [1, 0, -1]])    # row 0: reach 0, avoid 1; row 1: the reverse
-        >>> task_success(task.formula, pos, zones, tau=1, radius=0.25, roles=roles)
+        >>> task_success(task.formula, holds, tau=1, roles=roles)
         tensor([ True, False])
     """
-    return physical_robustness(formula, pos, zone_pos, tau=tau, radius=radius, roles=roles, signals=signals) > 0
+    return physical_robustness(formula, regions, tau=tau, roles=roles, signals=signals) > 0
 
 
 def _verdicts(robustness, success) -> tuple[torch.Tensor, torch.Tensor]:

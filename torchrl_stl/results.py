@@ -78,7 +78,6 @@ class EvaluationResult(TypedDict):
     realised_satisfaction_rate: float
     task_success_rate: float
     task_success_rate_ci95: list[float]
-    task_success_radius: float
     verdict_agreement: float
     """Share of episodes whose predicted verdict equals the task success."""
     verdict_confusion: Confusion
@@ -128,7 +127,6 @@ class PlanResult(TypedDict):
     env: str
     horizon: int
     tau: int
-    metric_radius: float
     rendered: str | None
     episode: Any
     """The :class:`~torchrl_stl.execute.EpisodeResult` (tensors: VFS, trace, options)."""

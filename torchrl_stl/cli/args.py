@@ -9,7 +9,7 @@ import math
 import sys
 from pathlib import Path
 
-from ..envs.registry import ENV_NAMES
+from ..envs.contract import EnvContractError, env_names, get_env
 from ..errors import UserError, one_line
 from ..files import read_json_object
 from ..recipes.loading import AVOID_MODES
@@ -98,12 +98,25 @@ def add_device_argument(p, what: str = "the skills, the dynamics, the planner an
                         "ManiSkill on CUDA runs its GPU simulator")
 
 
+def env_name(text: str) -> str:
+    """An ``--env`` value: a registered env name or an entry point ``package.module:attribute``
+    (checked here: an unknown one is a one-line usage error)."""
+    try:
+        get_env(text)
+    except EnvContractError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
-    """``--env zones|maniskill`` (``envs.registry.ENV_NAMES``), default ``None``: the env of the
-    given ``--skills``, else zones. Given with ``--skills``, it must be the skills' env
+    """``--env NAME|package.module:attribute`` (a registered env, :func:`~torchrl_stl.envs.register_env`,
+    or an entry point naming an :class:`~torchrl_stl.envs.EnvContract`), default ``None``: the env of
+    the given ``--skills``, else zones. Given with ``--skills``, it must be the skills' env
     (:func:`~torchrl_stl.recipes.loading.load_skills`)."""
     kwargs.setdefault("default", None)
-    p.add_argument("--env", choices=list(ENV_NAMES), help=f"{help} (default: the --skills' env, else zones)", **kwargs)
+    p.add_argument("--env", type=env_name, metavar="ENV",
+                   help=f"{help}: {' | '.join(env_names())} or package.module:attribute (an EnvContract) "
+                        f"(default: the --skills' env, else zones)", **kwargs)
 
 
 @contextlib.contextmanager

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from ..distributed import require_ray
-from ..envs.registry import env_defaults
+from ..envs.contract import get_env
 from ..errors import UserError
 from ..modules.planners import PlanningError
 from ..modules.planners.precision import DTYPES
@@ -23,7 +23,8 @@ from ..recipes.evaluate import (
     planner_choices,
 )
 from ..recipes.loading import AVOID_MODES
-from ..recipes.plan import PlanConfig, plan_and_run, plot_episode
+from ..recipes.plan import PlanConfig, plan_and_run
+from ..viz import plot_episode
 from ..stl import STLSyntaxError
 from .args import (
     add_device_argument,
@@ -67,8 +68,6 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
     p.add_argument("--eps-avoid", type=number(0.0, 1.0),
                    help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
-    p.add_argument("--metric-radius", type=number(0.0, None, open_low=True),
-                   help="SR / NoC contact radius (default: the env's zone radius)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=list(DTYPES), help=DTYPE_HELP)
@@ -81,7 +80,7 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--dynamics")
     p.add_argument("--json")
     p.add_argument("--trajectories", metavar="PATH",
-                   help="write the physical traces (torch.save dict: robot_pos, zone_pos, roles, ...) here")
+                   help="write the physical traces (torch.save dict: regions, position, layout, roles, ...) here")
     p.add_argument("--workers", type=count(1, 10_000), default=1,
                    help="run the batches on N Ray workers (the distributed extra); the same result as 1, faster")
     p.add_argument("--ray-address", metavar="ADDR",
@@ -98,7 +97,7 @@ def run_evaluate(args) -> int:
                          paper=args.paper,
                          switch_penalty=args.switch_penalty, sticky=args.sticky,
                          eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
-                         metric_radius=args.metric_radius, seed=args.seed, batch=args.batch, dtype=args.dtype,
+                         seed=args.seed, batch=args.batch, dtype=args.dtype,
                          on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                          trajectories=args.trajectories, device=args.device)
     torch.set_num_threads(1)
@@ -112,7 +111,7 @@ def run_evaluate(args) -> int:
         raise UserError("--ray-address needs --workers N > 1")
     if args.workers > 1:
         require_ray()  # before any work: which extra to install
-        batch = args.batch or env_defaults(args.env or "zones")["batch"]
+        batch = args.batch or get_env(args.env or "zones").settings["batch"]
         if -(-args.episodes // batch) < args.workers:
             note(f"--workers {args.workers}: the {args.episodes} episodes make {-(-args.episodes // batch)} batch(es) "
                  f"of --batch {batch}; a smaller --batch keeps every worker busy")
@@ -204,13 +203,15 @@ def run_plan(args) -> int:
         print(f"chance     {res['success_probability']:.2f} that the plan satisfies the formula (sampled with the "
               f"model's held-out errors)")
     print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
-          f"(robustness {res['physical_robustness']:+.3f} m; reach = inside a zone, avoid = outside, "
+          f"(robustness {res['physical_robustness']:+.3f}; reach = the region holds, avoid = it does not, "
           f"bounds x tau = {res['tau']})")
     visits = ", ".join(f"{n} at step {s}" for n, s in sorted(
         ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
-    print(f"visits     {visits or 'none'} (low-level steps; zone radius {res['metric_radius']})")
+    print(f"visits     {visits or 'none'} (low-level steps of the first entry into each region)")
     if args.plot:
-        print(f"picture    {plot_episode(res, args.plot, steps=max(1, steps))}")
+        picture = plot_episode(res, args.plot, steps=max(1, steps))
+        print(f"picture    {picture}" if picture else f"picture    none: env {res['env']} has no 2-D position "
+                                                          f"(EnvContract.position)")
     if res["rendered"]:
         print(f"rendered   {res['rendered']}")
     if args.trajectories:

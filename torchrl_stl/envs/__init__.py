@@ -1,9 +1,13 @@
-"""Environments: ZoneEnv (pure torch), its gymnasium front-end, and (later) SkillEnv, VFS world model.
+"""Environments: the env contract and its registry, ZoneEnv (pure torch), its gymnasium front-end,
+SkillEnv (the option env over any env that meets the contract) and the VFS world model.
 
 Importing this module registers ``gymnasium.make("torchrl_stl/Zones-v0")``; without importing it
 first, ``gymnasium.make("torchrl_stl.envs:torchrl_stl/Zones-v0")`` does the import itself.
 """
 
+from .contract import (DEFAULT_SETTINGS, EnvContract, EnvContractError, env_names, env_reference, get_env,
+                       is_registered, register_env, unregister_env)
+from .registry import contract_of, maniskill_contract, zones_contract
 from .skill_env import SkillEnv
 from .world_model import VFSWorldModelEnv
 from .zone_task import ZoneTaskEnv
@@ -12,5 +16,7 @@ from .zones_gym import ZonesGymEnv, register_gymnasium
 
 register_gymnasium()
 
-__all__ = ["SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv",
+__all__ = ["DEFAULT_SETTINGS", "EnvContract", "EnvContractError", "env_names", "env_reference", "get_env",
+           "is_registered", "register_env", "unregister_env", "contract_of", "maniskill_contract", "zones_contract",
+           "SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv",
            "pseudo_lidar", "yaw_rate"]

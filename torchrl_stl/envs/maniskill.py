@@ -604,6 +604,13 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         return detour_features(tensordict, goal, avoid, goal_select=self.goal_select,
                                clearance=self.detour_clearance, pass_radius=self.detour_pass)
 
+    @property
+    def contract(self):
+        """This env's :class:`~torchrl_stl.envs.EnvContract` (the registered ``"maniskill"`` one)."""
+        from .contract import get_env
+
+        return get_env("maniskill")
+
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The action that holds the end effector where it is (SkillEnv ``on_reach="hold"``)."""
         return torch.zeros((*self.batch_size, self.action_dim), device=self.device)

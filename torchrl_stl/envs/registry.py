@@ -1,28 +1,79 @@
-"""The low-level envs by name (``zones`` or ``maniskill``): one :class:`EnvSpec` each.
+"""The built-in envs as instances of the env contract: ``zones`` (ZoneEnv) and ``maniskill``.
 
-A spec holds everything the recipes need to know about an env: how to build it, its execution and
-task defaults, whether its episodes share one simulator, and how to draw it. Recipes look it up
-once (:func:`env_spec`, or :func:`spec_of` for a skill library) instead of branching on the name.
+Both are registered when :mod:`torchrl_stl.envs` is imported (ManiSkill lazily: its contract is
+built, and the optional extra imported, only when it is asked for). Their region signal is the
+signed margin "zone radius minus the distance of the tracked body (the robot, or the cube) to the
+nearest zone of each colour", positive inside: the physical ground truth of every metric.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Mapping
-
 import torch
 
-from .zones import ZoneEnv
+from .contract import EnvContract, EnvContractError, get_env, register_env
+from .zone_task import disc_margin
+from .zones import ZONE_COLORS, ZoneConstants, ZoneEnv
 
-__all__ = ["EnvSpec", "ENV_SPECS", "ENV_NAMES", "ENV_DEFAULTS", "env_spec", "spec_of", "env_defaults",
-           "make_goal_env", "make_low_env"]
-
-
-def _make_zones(batch: int, *, goal, max_steps: int | None, seed: int, **kwargs):
-    return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, **kwargs)
+__all__ = ["zones_contract", "maniskill_contract", "contract_of", "env_of"]
 
 
-def _make_maniskill(batch: int, *, goal, max_steps: int | None, seed: int, device=None, **kwargs):
+class _DiscSignal:
+    """The region signal of a zone env: :func:`~torchrl_stl.envs.zone_task.disc_margin` of the tracked body."""
+
+    def __init__(self, position_key: str, radius: float):
+        self.position_key, self.radius = position_key, float(radius)
+
+    def __call__(self, td) -> torch.Tensor:
+        return disc_margin(td[self.position_key], td["zone_pos"], self.radius)
+
+
+def _brake(env, td):
+    return env.brake_action(td)
+
+
+def _retreat(env, td, regions):
+    return env.retreat_action(td, regions)
+
+
+def _detour(env, td, goal, avoid):
+    return env.detour_observation(td, goal, avoid)
+
+
+def _zone_layout(td) -> dict:
+    heading = td["robot_heading"] if "robot_heading" in td.keys() else torch.zeros(td.batch_size, device=td.device)
+    return {"zone_pos": td["zone_pos"], "heading": heading}
+
+
+def _draw_zones(ax, layout, *, names, arena: float, zone_radius: float):
+    from ..viz import draw_zone_layout
+
+    draw_zone_layout(ax, layout["zone_pos"], names=names, arena=arena, zone_radius=zone_radius)
+
+
+def _make_zones(batch: int, *, seed: int, device="cpu", **kwargs):
+    return ZoneEnv([batch], goal=None, max_steps=None, seed=seed, device=device, **kwargs)
+
+
+def _make_zones_goal(batch: int, *, goal, max_steps, seed: int, device="cpu", **kwargs):
+    return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, device=device, **kwargs)
+
+
+def zones_contract(*, colors=ZONE_COLORS, radius: float = ZoneConstants.zone_radius) -> EnvContract:
+    """ZoneEnv's contract: regions = the zone colours, region ``c`` holds while the robot's centre
+    is within ``radius`` of a zone of colour ``c`` (the env's own ``"inside"`` test)."""
+    from functools import partial
+
+    return EnvContract(
+        "zones", tuple(colors), make_env=_make_zones, make_goal_env=_make_zones_goal,
+        region_signal=_DiscSignal("robot_pos", radius), hold_action=_brake, retreat_action=_retreat,
+        position="robot_pos", layout=_zone_layout,
+        draw=partial(_draw_zones, arena=2.4, zone_radius=ZoneConstants.zone_radius),
+        defaults={"tau": 100, "horizon": 24, "batch": 100, "on_reach": "continue", "shield": None,
+                  "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2},
+        picture={"arena": 2.4, "zone_radius": ZoneConstants.zone_radius, "heading": True})
+
+
+def _make_maniskill(batch: int, *, seed: int, device="cpu", goal=None, max_steps=None, **kwargs):
     from .maniskill import ManiSkillZonesEnv  # optional: needs the maniskill extra
 
     if device is not None and torch.device(device).type == "cuda":
@@ -32,101 +83,57 @@ def _make_maniskill(batch: int, *, goal, max_steps: int | None, seed: int, devic
     return ManiSkillZonesEnv(batch, goal=goal, seed=seed, **kwargs)
 
 
-@dataclass(frozen=True)
-class EnvSpec:
-    """What the recipes know about one low-level env.
-
-    Attributes:
-        name: the env's name (``--env``, ``skills.meta["env_name"]``).
-        factory: ``factory(batch, *, goal, max_steps, seed, **env_kwargs)`` builds the batched,
-            goal-conditioned env (``max_steps``: the time limit; ``None`` keeps the env's own,
-            ``0`` none, as ManiSkill's ``max_episode_steps``).
-        defaults: execution and task defaults: ``tau`` (low-level steps per skill), ``horizon``
-            (high-level steps), ``metric_radius`` (the SR / NoC contact test), ``batch`` (episodes
-            per batch), ``on_reach`` (SkillEnv), ``shield`` (value shield, ``None``: none),
-            ``skill_max_steps`` (a skill evaluation's episode length), ``eps_reach`` /
-            ``eps_avoid`` (the task templates' thresholds). A skill library's own
-            ``meta["defaults"]`` override them (:meth:`defaults_for`).
-        low_env_kwargs: keyword arguments of the goal-free env under a SkillEnv.
-        one_simulator: its episodes share one simulator, re-seeded per episode, one env per
-            process (ManiSkill's CPU backend: building a scene costs far more than a reset).
-        arena: half-width of the square drawn as the walls.
-        zone_radius: the zones' radius in pictures.
-        heading: whether pictures show the robot's heading.
-        skill_algo: how ``train-skills`` trains its skills by default: ``"ppo"`` (many cheap
-            batched steps) or ``"her"`` (TD3 + hindsight relabeling, for an expensive simulator).
-    """
-
-    name: str
-    factory: Callable
-    defaults: Mapping = field(default_factory=dict)
-    low_env_kwargs: Mapping = field(default_factory=dict)
-    one_simulator: bool = False
-    arena: float = 2.4
-    zone_radius: float = 0.25
-    heading: bool = True
-    skill_algo: str = "ppo"
-
-    def make(self, batch: int, *, goal=None, max_steps: int | None = None, seed: int, **kwargs):
-        """The batched env (see ``factory``)."""
-        return self.factory(batch, goal=goal, max_steps=max_steps, seed=seed, **kwargs)
-
-    def make_low(self, batch: int, *, seed: int, **kwargs):
-        """The goal-free env under a :class:`~torchrl_stl.envs.SkillEnv`: no goal, no time limit."""
-        return self.factory(batch, goal=None, max_steps=None, seed=seed, **{**kwargs, **self.low_env_kwargs})
-
-    def defaults_for(self, skills=None) -> dict:
-        """The env's :attr:`defaults`, updated with ``skills.meta["defaults"]`` (the skills' own)."""
-        own = {} if skills is None else skills.meta.get("defaults", {})
-        return {**self.defaults, **own}
-
-    def plot_geometry(self) -> dict:
-        """Keyword arguments of :func:`~torchrl_stl.viz.plot_zones` for this env."""
-        return {"arena": self.arena, "zone_radius": self.zone_radius}
+def _make_maniskill_low(batch: int, *, seed: int, device="cpu", **kwargs):
+    return _make_maniskill(batch, seed=seed, device=device, **{"max_episode_steps": 0, **kwargs})
 
 
-ENV_SPECS = {
-    "zones": EnvSpec(
-        "zones", _make_zones,
-        defaults={"tau": 100, "horizon": 24, "metric_radius": 0.25, "batch": 100, "on_reach": "continue",
-                  "shield": None, "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2}),
+def maniskill_contract(*, radius: float = 0.05) -> EnvContract:
+    """The ManiSkill push-to-zones task's contract: regions = the disc colours, region ``c`` holds
+    while the cube's centre is within ``radius`` of the disc of colour ``c``. The env itself is
+    built only when asked for (the ``maniskill`` extra)."""
+    from functools import partial
+
+    from .maniskill import ZONE_COLORS as MANISKILL_COLORS  # the module imports ManiSkill itself lazily
+
     # ManiSkill pushes are short: V_j < 0.2 would be false at almost every start, which would leave
     # G(avoid) no say in the plan, so its avoid threshold is higher (docs/RESULTS.md)
-    "maniskill": EnvSpec(
-        "maniskill", _make_maniskill,
-        defaults={"tau": 50, "horizon": 6, "metric_radius": 0.05, "batch": 1, "on_reach": "hold", "shield": None,
-                  "skill_max_steps": 50, "eps_reach": 0.9, "eps_avoid": 0.7},
-        low_env_kwargs={"max_episode_steps": 0}, one_simulator=True, arena=0.3, zone_radius=0.05, heading=False,
-        skill_algo="her"),
-}
-ENV_NAMES = tuple(ENV_SPECS)
-ENV_DEFAULTS = {name: dict(spec.defaults) for name, spec in ENV_SPECS.items()}
+    return EnvContract(
+        "maniskill", MANISKILL_COLORS, make_env=_make_maniskill_low, make_goal_env=_make_maniskill,
+        region_signal=_DiscSignal("cube_pos", radius), hold_action=_brake, detour_observation=_detour,
+        position="cube_pos", layout=_zone_layout, draw=partial(_draw_zones, arena=0.3, zone_radius=radius),
+        defaults={"tau": 50, "horizon": 6, "batch": 1, "on_reach": "hold", "shield": None, "skill_max_steps": 50,
+                  "eps_reach": 0.9, "eps_avoid": 0.7},
+        one_simulator=True, skill_algo="her", picture={"arena": 0.3, "zone_radius": radius, "heading": False})
 
 
-def env_spec(name: str) -> EnvSpec:
-    """The spec of env ``name``; ``ValueError`` naming the known ones otherwise."""
-    if name not in ENV_SPECS:
-        raise ValueError(f"unknown env {name!r}; choose from {ENV_NAMES}")
-    return ENV_SPECS[name]
+def contract_of(skills, env=None) -> EnvContract:
+    """The contract of the env a skill library is for: ``env`` if given (a name, an entry point or
+    a contract), else the one its ``meta["env_name"]`` names.
+
+    Raises:
+        EnvContractError: skills that do not say their env (and no ``env``), or whose env is not
+            registered; or skills whose goals are not regions of the env.
+    """
+    if env is None:
+        name = getattr(skills, "meta", {}).get("env_name")
+        if name is None:
+            raise EnvContractError("these skills do not say which env they are for (no meta['env_name']): "
+                                   "pass the env (env=..., --env NAME)")
+        try:
+            contract = get_env(name)
+        except EnvContractError as e:
+            raise EnvContractError(f"the skills were trained on env {name!r}, which is not available here: {e}") \
+                from None
+    else:
+        contract = get_env(env)
+    contract.indices_of(skills.names)  # their goals must be regions of the env
+    return contract
 
 
-def spec_of(skills) -> EnvSpec:
-    """The spec of the env a skill library was trained on (``skills.meta["env_name"]``, ZoneEnv if unset)."""
-    return env_spec(skills.meta.get("env_name", "zones"))
+def env_of(skills, env=None) -> str:
+    """The name of :func:`contract_of` (what results record as ``"env"``)."""
+    return contract_of(skills, env).name
 
 
-def env_defaults(name: str) -> dict:
-    """The defaults of env ``name`` (:attr:`EnvSpec.defaults`)."""
-    return dict(env_spec(name).defaults)
-
-
-def make_goal_env(name: str, batch: int, *, goal, max_steps: int | None, seed: int, **kwargs):
-    """A batched low-level env: ``ZoneEnv([batch], ...)`` or ``ManiSkillZonesEnv(batch, ...)`` (:meth:`EnvSpec.make`)."""
-    return env_spec(name).make(batch, goal=goal, max_steps=max_steps, seed=seed, **kwargs)
-
-
-def make_low_env(name: str, batch: int, *, seed: int, **kwargs):
-    """The goal-free low-level env under a SkillEnv (:meth:`EnvSpec.make_low`); ManiSkill's CPU
-    backend runs one env per process, so ``batch`` must be 1 there."""
-    return env_spec(name).make_low(batch, seed=seed, **kwargs)
-
+register_env(zones_contract())
+register_env(maniskill_contract, name="maniskill")

@@ -15,13 +15,47 @@ from typing import Sequence
 import torch
 from torchrl.envs import EnvBase
 
-__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear", "detour_target"]
+__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear", "detour_target", "disc_margin"]
 
 
 def check_goal(goal: str | None, colors: Sequence[str]) -> None:
     """``ValueError`` unless ``goal`` is ``None``, ``"random"`` or one of ``colors``."""
     if goal is not None and goal != "random" and goal not in colors:
         raise ValueError(f"goal must be None, 'random' or one of {tuple(colors)}, got {goal!r}")
+
+
+def disc_margin(pos: torch.Tensor, zone_pos: torch.Tensor, radius: float) -> torch.Tensor:
+    """Per colour, ``radius - distance to the nearest zone of that colour`` (positive inside): the
+    region signal of the zone envs.
+
+    Inside is ``dist <= radius`` (the envs' own ``"inside"`` test): where the body is inside, the
+    channel is at least the smallest positive normal float of the dtype, elsewhere strictly
+    negative, so "inside" is exactly "channel > 0".
+
+    Args:
+        pos: ``[*B, 2]`` tracked positions (the robot in ZoneEnv, the cube in ManiSkill).
+        zone_pos: ``[*B, C, Z, 2]`` zone centres (``C`` colours, ``Z`` zones per colour).
+        radius: zone radius (ZoneEnv 0.25, ManiSkill 0.05).
+
+    Returns:
+        ``[*B, C]`` signed margins, in ``pos``' floating dtype.
+
+    Examples:
+        >>> pos = torch.tensor([[0.0, 0.0], [0.25, 0.0], [1.0, 0.0]])
+        >>> zones = torch.zeros(3, 1, 1, 2)  # one colour, one zone at the origin
+        >>> (disc_margin(pos, zones, 0.25)[:, 0] > 0).tolist()
+        [True, True, False]
+    """
+    if pos.shape[-1] != 2 or zone_pos.dim() != pos.dim() + 2 or zone_pos.shape[-1] != 2 \
+            or zone_pos.shape[:-3] != pos.shape[:-1]:
+        raise ValueError(f"pos must be [*B, 2] and zone_pos [*B, C, Z, 2], got {tuple(pos.shape)} and "
+                         f"{tuple(zone_pos.shape)}")
+    if not pos.is_floating_point():
+        pos = pos.float()
+    d = (pos[..., None, None, :] - zone_pos.to(pos.dtype)).norm(dim=-1).amin(-1)  # [*B, C]
+    margin = radius - d
+    tiny = torch.finfo(margin.dtype).tiny
+    return torch.where(d <= radius, margin.clamp(min=tiny), margin.clamp(max=-tiny))
 
 
 def goal_outcome(inside: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

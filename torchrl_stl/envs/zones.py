@@ -414,6 +414,16 @@ class ZoneEnv(ZoneTaskEnv):
         state.update(self._outcome(reached, reward, time_out))
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
 
+    @property
+    def contract(self):
+        """This env's :class:`~torchrl_stl.envs.EnvContract`: the registered ``"zones"`` one, or for
+        other colours the same with these regions."""
+        from .contract import get_env
+        from .registry import zones_contract
+
+        registered = get_env("zones")
+        return registered if registered.regions == tuple(self.colors) else zones_contract(colors=self.colors)
+
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """An action that stops the robot where it is (``[*B, 2]``).
 

@@ -1,16 +1,16 @@
 """Recipe: collect VFS transitions with uniformly random skills (``torchrl-stl collect``).
 
-Runs a batched SkillEnv over random layouts of the skills' low-level env (ZoneEnv, or ManiSkill
-one episode at a time); every episode executes ``horizon`` random options (the skills' goals, with
+Runs a batched SkillEnv over random layouts of the skills' low-level env (any env that meets the
+:class:`~torchrl_stl.envs.EnvContract`: ZoneEnv, ManiSkill one episode at a time, or the user's); every episode executes ``horizon`` random options (the skills' goals, with
 an avoid set for reach-avoid skills) of ``tau`` low-level steps each. Two on-disk TorchRL replay
 buffers (memory-mapped) are written under ``out/``:
 
 * ``transitions``: one entry per high-level step: ``vfs`` ``[k]``, ``action`` (one-hot over the
   options), ``skill`` (the option's index), ``("next", "vfs")`` ``[k]``, ``episode`` (index),
   ``t`` (step);
-* ``episodes``: one entry per episode: ``vfs`` ``[H+1, k]``, ``skill`` ``[H]``, ``robot_pos``
-  ``[H+1, 2]`` (the tracked position: the robot, or ManiSkill's cube), ``zone_pos`` ``[C, Z, 2]``
-  (for multi-step evaluation and plots);
+* ``episodes``: one entry per episode: ``vfs`` ``[H+1, k]``, ``skill`` ``[H]``, ``regions``
+  ``[H+1, k]`` (the contract's region signal at the high-level steps) and, where the contract has a
+  2-D position, ``position`` ``[H+1, 2]`` (for multi-step evaluation and plots);
 * ``meta.json``: what the data is (skills, options, horizon, tau, counts) and one record per call.
 
 Re-running with the same ``out`` extends the dataset (new seeds continue the old ones).
@@ -49,7 +49,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
-from ..envs.registry import spec_of
+from ..envs.registry import contract_of
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from .common import resolve_device
@@ -330,17 +330,17 @@ def _check_compatible(out: Path, meta: dict, skills, options, cfg: CollectConfig
 
 
 # ----- one batch --------------------------------------------------------------------------------
-def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, one_simulator: bool):
+def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, contract):
     """The batch's high-level env: a new one seeded ``seed``, or (one simulator, e.g. ManiSkill's
     CPU backend) the same one re-seeded."""
-    if env is None or not one_simulator:
-        return make_skill_env(skills, B, seed=seed, tau=cfg.tau, on_reach=cfg.on_reach, options=options,
-                              device=cfg.device)
+    if env is None or not contract.one_simulator:
+        return make_skill_env(skills, B, seed=seed, env=contract, tau=cfg.tau, on_reach=cfg.on_reach,
+                              options=options, device=cfg.device)
     env.set_seed(seed)
     return env
 
 
-def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, progress: bool,
+def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, options, contract, *, progress: bool,
                          workers: int, ray_address: str | None) -> int:
     """:func:`_run_batches` on Ray actors: batches run anywhere, and are committed in order."""
     from ..distributed import map_ordered, ray_session
@@ -366,7 +366,7 @@ def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, opti
     try:
         with ray_session(workers, ray_address):
             map_ordered(_worker_state, _worker_batch, items, workers=workers,
-                        state_args=(skills, options, cfg, spec_of(skills).one_simulator, H),
+                        state_args=(skills, options, cfg, contract, H),
                         on_result=commit_ready)
     finally:
         bar.close()
@@ -374,38 +374,42 @@ def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, opti
     return added[0]
 
 
-def _worker_state(skills, options, cfg: CollectConfig, one_simulator: bool, horizon: int) -> dict:
-    return {"skills": skills, "options": options, "cfg": cfg, "one": one_simulator, "H": horizon, "env": None}
+def _worker_state(skills, options, cfg: CollectConfig, contract, horizon: int) -> dict:
+    return {"skills": skills, "options": options, "cfg": cfg, "contract": contract, "H": horizon, "env": None}
 
 
 def _worker_batch(state: dict, item) -> TensorDict:
     _, B, seed = item
     state["env"] = _env_for_batch(state["env"], state["skills"], state["options"], state["cfg"], B, seed,
-                                  state["one"])
+                                  state["contract"])
     return _run_batch(state["env"], B=B, horizon=state["H"], n_opt=state["options"].n, seed=seed, bar=None)
 
 
 def _run_batch(env, *, B: int, horizon: int, n_opt: int, seed: int, bar) -> TensorDict:
     """``B`` episodes of ``horizon`` uniformly random options; everything random is drawn from
     ``seed`` (the env was built or re-seeded with it)."""
-    pos_key = env.position_key_of(env.env)
     g = torch.Generator().manual_seed(seed)
     with torch.random.fork_rng(devices=[]):  # nothing may depend on the batches that ran before
         torch.manual_seed(seed)
         td = env.reset()
-        vfs, pos, sk = [td["vfs"]], [td[pos_key]], []
-        zone_pos = td["zone_pos"]
+        low = td["low_level"]
+        has_pos = "position" in low.keys()
+        vfs, regions, pos, sk = [td["vfs"]], [low["regions"][:, -1]], [low["position"][:, -1]] if has_pos else [], []
         for _ in range(horizon):
             s = torch.randint(n_opt, (B,), generator=g)
             td["action"] = torch.nn.functional.one_hot(s, n_opt)
             td = env.step(td)["next"]
             vfs.append(td["vfs"])
-            pos.append(td[pos_key])
+            regions.append(td["low_level", "regions"][:, -1])
+            if has_pos:
+                pos.append(td["low_level", "position"][:, -1])
             sk.append(s)
             if bar is not None:
                 bar.update(B)
-    return TensorDict({"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1),
-                       "robot_pos": torch.stack(pos, 1), "zone_pos": zone_pos}, [B]).to("cpu")
+    eps = {"vfs": torch.stack(vfs, 1), "skill": torch.stack(sk, 1), "regions": torch.stack(regions, 1)}
+    if has_pos:
+        eps["position"] = torch.stack(pos, 1)
+    return TensorDict(eps, [B]).to("cpu")
 
 
 def _commit_batch(out: Path, prog: dict, b: int, eps: TensorDict) -> None:
@@ -470,14 +474,16 @@ def _finalize(out: Path, prog: dict, meta: dict, skills, options) -> dict:
 
 # ----- the recipe -------------------------------------------------------------------------------
 @torch.no_grad()
-def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
+def collect(cfg: CollectConfig, out: str | Path, *, skills=None, resume: bool = False, progress: bool = True,
             note: Callable[[str], None] | None = None, workers: int = 1, ray_address: str | None = None) -> dict:
     """Collects ``cfg.transitions`` transitions into ``out`` (extending what is there), committing
     each batch of ``cfg.num_envs`` episodes as it finishes (see the module docstring).
 
     Args:
-        cfg: what to collect.
+        cfg: what to collect (``cfg.env`` may be an :class:`~torchrl_stl.envs.EnvContract`).
         out: the dataset folder (created if missing; locked while this runs).
+        skills: the skills as an object (any :class:`~torchrl_stl.modules.Skills`) instead of
+            ``cfg.skills``; their ``meta["env_name"]`` or ``cfg.env`` names the env.
         resume: finish the interrupted call in ``out`` (with its own settings: ``cfg`` must agree
             on every field but ``threads``); with nothing interrupted, an empty ``out`` starts
             fresh and a complete one is left as it is.
@@ -508,9 +514,11 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
     existed = out.is_dir() and any(out.iterdir())
     with RunLock(out, command="collect", note=note):
         device = resolve_device(cfg.device)
-        skills = load_skills(cfg.skills, env=cfg.env).to(device)
-        spec = spec_of(skills)
-        cfg = dataclasses.replace(resolve_defaults(cfg, skills, ("tau", "on_reach")),
+        if skills is not None and cfg.skills:
+            raise ValueError(f"give the skills either as a path (cfg.skills = {cfg.skills!r}) or as an object, not both")
+        skills = (load_skills(cfg.skills, env=cfg.env) if skills is None else skills).to(device)
+        spec = contract_of(skills, cfg.env)
+        cfg = dataclasses.replace(resolve_defaults(cfg, skills, ("tau", "on_reach"), env=spec), env=spec.name,
                                   num_envs=1 if spec.one_simulator and device.type == "cpu" else cfg.num_envs,
                                   device=str(device))  # ManiSkill's CPU backend: one env; its GPU one: N
         options = default_options(skills)
@@ -522,10 +530,11 @@ def collect(cfg: CollectConfig, out: str | Path, *, resume: bool = False, progre
         this_run = {"added_transitions": 0, "wall_s": 0.0, "resumed": prog["sessions"] > 1, "nothing_to_do": False}
         t0 = time.perf_counter()
         if workers > 1:
-            this_run["added_transitions"] = _run_batches_sharded(out, prog, cfg, skills, options, progress=progress,
-                                                                 workers=workers, ray_address=ray_address)
+            this_run["added_transitions"] = _run_batches_sharded(out, prog, cfg, skills, options, spec,
+                                                                 progress=progress, workers=workers,
+                                                                 ray_address=ray_address)
         else:
-            this_run["added_transitions"] = _run_batches(out, prog, cfg, skills, options, progress=progress)
+            this_run["added_transitions"] = _run_batches(out, prog, cfg, skills, options, spec, progress=progress)
         meta = _finalize(out, prog, meta, skills, options)
         this_run["wall_s"] = time.perf_counter() - t0
         log.info("collected %d transitions in %.1f s", this_run["added_transitions"], this_run["wall_s"])
@@ -570,7 +579,7 @@ def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, re
         return prog
     n_eps = -(-cfg.transitions // cfg.horizon)
     call = len(meta["calls"])
-    prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": spec_of(skills).name,
+    prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": cfg.env,
             "skill_names": list(skills.names), "options": options.config(),
             "seed0": cfg.seed + 1000 * call, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
             "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
@@ -579,10 +588,10 @@ def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, re
     return prog
 
 
-def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, progress: bool) -> int:
+def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, contract, *, progress: bool) -> int:
     """Runs and commits the call's remaining batches; returns the transitions added."""
     n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
-    one_simulator = spec_of(skills).one_simulator
+    one_simulator = contract.one_simulator
     t0, wall0 = time.perf_counter(), prog["wall_s"]
     bar = progress_bar(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
                disable=not progress)
@@ -590,7 +599,7 @@ def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, *, 
     try:
         for b in range(prog["batches_done"], prog["batches"]):
             B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-            env = _env_for_batch(env, skills, options, cfg, B, seed0 + b, one_simulator)
+            env = _env_for_batch(env, skills, options, cfg, B, seed0 + b, contract)
             eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
             prog["wall_s"] = wall0 + time.perf_counter() - t0
             _commit_batch(out, prog, b, eps)

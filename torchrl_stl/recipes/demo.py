@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from ..viz import plot_episode
 from .evaluate_skills import wilson_interval
 from .loading import load_skills, resolve
-from .plan import PlanConfig, plan_and_run, plot_episode
+from .plan import PlanConfig, plan_and_run
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]
 

@@ -2,12 +2,14 @@
 
 Every episode draws a fresh random layout and random distinct colours for the roles i, j, k of
 the task template (seeded), plans with the chosen planner on the learned VFS dynamics, executes
-the skills in the real low-level env (ZoneEnv or ManiSkill; open or closed loop) and scores SR, strict SR, NoC, the
-realised robustness, and the ground-truth task success (the formula on the physical low-level trace,
-:func:`torchrl_stl.metrics.task_success`). Episodes run in batches: one planning call plans every episode of a batch.
+the skills in the real low-level env (any env that meets the :class:`~torchrl_stl.envs.EnvContract`:
+ZoneEnv, ManiSkill or the user's own; open or closed loop) and scores SR, strict SR, NoC, the
+realised robustness, and the ground-truth task success (the formula on the env's own region
+signal at every low-level step, :func:`torchrl_stl.metrics.task_success`). Episodes run in
+batches: one planning call plans every episode of a batch.
 
-``--trajectories PATH`` keeps the physical traces (:data:`TRAJECTORY_KEYS`) for re-scoring, e.g. at
-another zone radius (:func:`trajectories_task_success`).
+``--trajectories PATH`` keeps the physical traces (:data:`TRAJECTORY_KEYS`) for re-scoring
+(:func:`trajectories_task_success`) and pictures.
 """
 
 from __future__ import annotations
@@ -22,10 +24,11 @@ import torch
 from torchrl.modules.planners import MPCPlannerBase
 
 from ..envs import VFSWorldModelEnv
-from ..envs.registry import spec_of
+from ..envs.contract import EnvContract
+from ..envs.registry import contract_of
 from ..errors import OptionError
 from ..execute import run_episodes
-from ..metrics import episode_metrics, inside_zones, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
+from ..metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
 from ..modules.planners.precision import resolve_dtype, torch_dtype
 from ..modules.planners.protocol import implements
@@ -41,11 +44,12 @@ from .loading import adopt_skill_env, execution_options, load_assets, make_skill
 __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
            "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
-# The keys of a --trajectories file (torch.save of a dict).
-TRAJECTORY_KEYS = ("robot_pos", "zone_pos", "colors", "roles", "tau", "horizon", "radius", "task", "formula")
+# The keys of a --trajectories file (torch.save of a dict); "position" and "layout" may be None.
+TRAJECTORY_KEYS = ("regions", "names", "roles", "tau", "horizon", "task", "formula", "env", "position", "layout")
 
-METRICS_LEGEND = ("SR = reach zones entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
-                  "in avoid zones; task success = the formula on the physical trace (reach: inside, avoid: outside)")
+METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
+                  "in avoid regions; task success = the formula on the physical trace (reach: the region holds, "
+                  "avoid: it does not)")
 
 
 @dataclass
@@ -66,9 +70,8 @@ class PlanningOptions:
     paper: bool = False
     seed: int = 0
     dtype: str = "auto"
-    metric_radius: float | None = None
     on_reach: str | None = None
-    env: str | None = None
+    env: str | EnvContract | None = None
     skills: str | None = None
     dynamics: str | None = None
     trajectories: str | None = None
@@ -109,13 +112,14 @@ class EvaluateConfig(PlanningOptions):
             ``skills`` / ``dynamics`` are given), and :data:`PAPER_SETTING` for the fields left ``None``.
         eps_reach, eps_avoid: predicate thresholds (``None``: the env's; ZoneEnv 0.9 / 0.2 as the paper,
             ManiSkill 0.9 / 0.7).
-        metric_radius: radius of the SR / NoC contact test (``None``: the env's physical zone radius,
-            ZoneEnv 0.25 (the original code's effective 0.5 is an option), ManiSkill 0.05).
         seed: seed of layouts, colours and planners.
         batch: episodes per planning batch (``None``: the env's; ManiSkill's CPU backend runs 1).
         on_reach: SkillEnv ``on_reach`` (``None``: the env's; ManiSkill holds the cube in the disc).
-        env: whose shipped assets to use when ``skills`` / ``dynamics`` are not given (``None``: zones);
-            with ``skills``, the env they must have been trained for (``None``: theirs).
+        env: the low-level env: a registered name (``zones``, ``maniskill``, or one added with
+            :func:`~torchrl_stl.envs.register_env`), an entry point ``package.module:attribute`` or an
+            :class:`~torchrl_stl.envs.EnvContract`. Whose shipped assets to use when ``skills`` /
+            ``dynamics`` are not given (``None``: zones); with ``skills``, the env they run in
+            (``None``: the one they were trained for). Results record its name.
         dtype: ``float32`` or ``bfloat16`` model inference, or ``auto`` (the faster of the two on
             this machine, measured once: :mod:`~torchrl_stl.modules.planners.precision`; results record
             the one used).
@@ -151,32 +155,36 @@ def resolve_setting(cfg):
     return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
 
 
-def save_trajectories(path: str | Path, *, robot_pos: torch.Tensor, zone_pos: torch.Tensor, colors: Sequence[str],
-                      roles: torch.Tensor, tau: int, horizon: int, radius: float, task: str, formula: str) -> Path:
+def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequence[str], roles: torch.Tensor, tau: int,
+                      horizon: int, task: str, formula: str, env: str, position: torch.Tensor | None = None,
+                      layout: dict | None = None) -> Path:
     """Writes the physical traces of a batch of episodes (``torch.save`` of a dict of :data:`TRAJECTORY_KEYS`).
 
     Args:
-        robot_pos: ``[E, H * tau + 1, 2]`` tracked positions, start included (the cube in ManiSkill).
-        zone_pos: ``[E, C, Z, 2]`` zone centres.
-        colors: the ``C`` colour names.
-        roles: ``[E, 3]`` colour index bound to roles ``i, j, k`` (``-1``: the role is not used).
+        regions: ``[E, H * tau + 1, k]`` the region signal, start included
+            (:attr:`~torchrl_stl.execute.EpisodeBatch.regions`).
+        names: the ``k`` region (skill) names.
+        roles: ``[E, 3]`` region index bound to roles ``i, j, k`` (``-1``: the role is not used).
         tau, horizon: low-level steps per skill, high-level steps.
-        radius: the zone radius of the metrics.
         task, formula: the task name and the formula (template) text.
+        env: the env's name.
+        position: ``[E, H * tau + 1, 2]`` the 2-D positions, or ``None``.
+        layout: the episodes' layouts (a dict of ``[E, ...]`` tensors), or ``None``.
 
     Returns:
         The path.
     """
-    E = robot_pos.shape[0]
-    if robot_pos.shape != (E, horizon * tau + 1, 2):
-        raise ValueError(f"robot_pos must be [E, H * tau + 1, 2] = [{E}, {horizon * tau + 1}, 2], "
-                         f"got {tuple(robot_pos.shape)}")
-    if zone_pos.shape[:2] != (E, len(colors)) or roles.shape != (E, 3):
-        raise ValueError(f"zone_pos {tuple(zone_pos.shape)} / roles {tuple(roles.shape)} do not match E = {E}, "
-                         f"C = {len(colors)}")
-    data = {"robot_pos": robot_pos.detach().cpu().float(), "zone_pos": zone_pos.detach().cpu().float(),
-            "colors": [str(c) for c in colors], "roles": roles.detach().cpu().long(), "tau": int(tau),
-            "horizon": int(horizon), "radius": float(radius), "task": str(task), "formula": str(formula)}
+    E = regions.shape[0]
+    if regions.shape != (E, horizon * tau + 1, len(names)):
+        raise ValueError(f"regions must be [E, H * tau + 1, k] = [{E}, {horizon * tau + 1}, {len(names)}], "
+                         f"got {tuple(regions.shape)}")
+    if roles.shape != (E, 3):
+        raise ValueError(f"roles {tuple(roles.shape)} do not match E = {E}")
+    cpu = (lambda x: None if x is None else x.detach().cpu())
+    data = {"regions": cpu(regions).float(), "names": [str(c) for c in names], "roles": cpu(roles).long(),
+            "tau": int(tau), "horizon": int(horizon), "task": str(task), "formula": str(formula), "env": str(env),
+            "position": None if position is None else cpu(position).float(),
+            "layout": None if layout is None else {key: cpu(v) for key, v in layout.items()}}
     torch.save(data, path)
     return Path(path)
 
@@ -190,38 +198,32 @@ def load_trajectories(path: str | Path) -> dict:
     return data
 
 
-def trajectories_task_success(data: dict, *, radius: float | None = None) -> dict:
-    """Ground-truth task success of a ``--trajectories`` record, re-scored at ``radius``.
+def trajectories_task_success(data: dict) -> dict:
+    """Ground-truth task success of a ``--trajectories`` record, recomputed from its region trace.
 
     Args:
         data: the dict of :func:`load_trajectories`.
-        radius: zone radius (``None``: the record's).
 
     Returns:
-        ``{"task_success": [E] bool, "physical_robustness": [E], "task_success_rate": float, "radius": float}``.
+        ``{"task_success": [E] bool, "physical_robustness": [E], "task_success_rate": float}``.
 
     Examples:
-        >>> data = {"robot_pos": torch.tensor([[[0.6, 0.0], [0.3, 0.0], [0.1, 0.0]]]),
-        ...         "zone_pos": torch.tensor([[[[0.0, 0.0]], [[0.0, 5.0]]]]), "colors": ["red", "blue"],
-        ...         "roles": torch.tensor([[-1, -1, -1]]), "tau": 1, "horizon": 2, "radius": 0.05,
+        >>> data = {"regions": torch.tensor([[[-1.0, -1.0], [-1.0, -1.0], [0.5, -1.0]]]), "names": ["red", "blue"],
+        ...         "roles": torch.tensor([[-1, -1, -1]]), "tau": 1, "horizon": 2,
         ...         "task": "F[0,2] (red > 0.9)", "formula": "F[0,2] (red > 0.9)"}
         >>> trajectories_task_success(data)["task_success_rate"]
-        0.0
-        >>> trajectories_task_success(data, radius=0.25)["task_success_rate"]
         1.0
     """
-    r = float(data["radius"] if radius is None else radius)
     roles = torch.as_tensor(data["roles"], dtype=torch.long)
     if (roles >= 0).any():  # a role template
         phi = parse(data["formula"], signals=ROLES)
-        rho = physical_robustness(phi, data["robot_pos"], data["zone_pos"], tau=int(data["tau"]), radius=r,
-                                  roles=roles)
+        rho = physical_robustness(phi, data["regions"], tau=int(data["tau"]), roles=roles)
     else:
-        phi = parse(data["formula"], signals=tuple(data["colors"]))
-        rho = physical_robustness(phi, data["robot_pos"], data["zone_pos"], tau=int(data["tau"]), radius=r)
+        phi = parse(data["formula"], signals=tuple(data["names"]))
+        rho = physical_robustness(phi, data["regions"], tau=int(data["tau"]))
     ok = rho > 0
     return {"task_success": ok, "physical_robustness": rho,
-            "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan"), "radius": r}
+            "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan")}
 
 
 def planner_choices(*, baseline: bool = False) -> list[str]:
@@ -359,20 +361,25 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
                                on_result=lambda i, _: bar.update(batches[i][1]))
     else:
         outs = []
-        for b0, B, assign in batches:
-            outs.append(run.batch(b0, B, assign, skill_env))
-            bar.update(B)
-        run.close()
+        try:
+            for b0, B, assign in batches:
+                outs.append(run.batch(b0, B, assign, skill_env))
+                bar.update(B)
+        finally:  # the simulator is closed on an error too
+            run.close()
     bar.close()
     wall = time.perf_counter() - t_start
     per = [r for out in outs for r in out["records"]]
     times = [t for out in outs for t in out["plan_time_s"]]
     evals = sum(out["evaluations"] for out in outs)
     if cfg.trajectories:
-        robot_pos, zone_pos, roles = (torch.cat([out[key] for out in outs]) for key in ("robot_pos", "zone_pos", "roles"))
-        save_trajectories(cfg.trajectories, robot_pos=robot_pos, zone_pos=zone_pos, colors=skills.names, roles=roles,
-                          tau=cfg.tau, horizon=cfg.horizon, radius=cfg.metric_radius, task=cfg.task,
-                          formula=str(run.template.formula))
+        regions, roles = (torch.cat([out[key] for out in outs]) for key in ("regions", "roles"))
+        position = None if outs[0]["position"] is None else torch.cat([out["position"] for out in outs])
+        layout = None if outs[0]["layout"] is None else {
+            key: torch.cat([out["layout"][key] for out in outs]) for key in outs[0]["layout"]}
+        save_trajectories(cfg.trajectories, regions=regions, names=skills.names, roles=roles, tau=cfg.tau,
+                          horizon=cfg.horizon, task=cfg.task, formula=str(run.template.formula),
+                          env=run.contract.name, position=position, layout=layout)
     return _summary(run, per, times=times, evaluations=evals, wall=wall)
 
 
@@ -400,6 +407,7 @@ class _Evaluation:
     """What :func:`evaluate` resolves once: the config, the assets, the task and how to plan."""
 
     cfg: EvaluateConfig
+    contract: EnvContract
     skills: object
     dynamics: object
     options: object
@@ -416,8 +424,8 @@ class _Evaluation:
         ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=self.cfg.horizon,
                           closed_loop=self.cfg.closed_loop).to("cpu")  # scored and recorded on the CPU
         records, roles = _score_batch(self, ep, assign, stl)
-        return {"records": records, "robot_pos": ep.robot_pos, "zone_pos": ep.zone_pos, "roles": roles,
-                "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
+        return {"records": records, "regions": ep.regions, "position": ep.position, "layout": ep.layout,
+                "roles": roles, "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
 
     def close(self) -> None:
         if self.shared_env is not None:
@@ -426,13 +434,13 @@ class _Evaluation:
 
     def env_for(self, B: int, b0: int, skill_env=None):
         """The high-level env of the batch starting at episode ``b0``: the given one, a fresh one, or
-        the one simulator every batch shares (:attr:`~torchrl_stl.envs.registry.EnvSpec.one_simulator`)."""
+        the one simulator every batch shares (:attr:`~torchrl_stl.envs.EnvContract.one_simulator`)."""
         cfg = self.cfg
         if skill_env is not None:
             return skill_env
-        kw = dict(tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield, detour=cfg.detour,
-                  device=cfg.device)
-        if not spec_of(self.skills).one_simulator:
+        kw = dict(env=self.contract, tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield,
+                  detour=cfg.detour, device=cfg.device)
+        if not self.contract.one_simulator:
             return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
         if self.shared_env is None:
             self.shared_env = make_skill_env(self.skills, B, seed=cfg.seed * 100_003, **kw)
@@ -466,22 +474,23 @@ def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Eval
         if cfg.episodes % cfg.batch:
             raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
-    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env)
+    contract = contract_of(skills, cfg.env) if skill_env is None else getattr(skill_env, "base_env", skill_env).contract
+    cfg = dataclasses.replace(cfg, env=contract.name)  # the config records the env by name
+    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env, env=contract)
     skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
-    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "metric_radius", "batch", "on_reach", "eps_reach",
-                                         "eps_avoid"))
-    if spec_of(skills).one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
+    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "batch", "on_reach", "eps_reach", "eps_avoid"), env=contract)
+    if contract.one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
         raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
-                          f"the one {spec_of(skills).name} simulator, built for --batch envs")
+                          f"the one {contract.name} simulator, built for --batch envs")
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    return _Evaluation(cfg, skills, dynamics, options, template, factory, ready, baseline)
+    return _Evaluation(cfg, contract, skills, dynamics, options, template, factory, ready, baseline)
 
 
 def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[dict], torch.Tensor]:
     """The per-episode records of a batch, and its ``[B, 3]`` role colours (``-1``: role unused)."""
     cfg, template, skills = run.cfg, run.template, run.skills
     B = assign.shape[0]
-    inside = inside_zones(ep.robot_pos[:, 1:], ep.zone_pos, cfg.metric_radius)
+    inside = ep.inside
     reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
     avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
     reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
@@ -490,8 +499,7 @@ def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[
     predicted = stl(ep.predicted_vfs[:, None])[:, 0]
     roles = assign.clone()
     roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
-    physical = physical_robustness(template.formula, ep.robot_pos, ep.zone_pos, tau=cfg.tau,
-                                   radius=cfg.metric_radius, roles=roles)
+    physical = physical_robustness(template.formula, ep.regions, tau=cfg.tau, roles=roles)
     prob = plan_success_probability(run.dynamics, stl, ep, seed=cfg.seed)
     return [{"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
              "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
@@ -538,7 +546,7 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
     predicted_rho = [p["predicted_robustness"] for p in per]
     realised_rho = [p["realised_robustness"] for p in per]
     return EvaluationResult(**{
-        "env": spec_of(run.skills).name,
+        "env": run.contract.name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
         "switch_penalty": cfg.switch_penalty,
@@ -548,7 +556,6 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
         "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
         "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
         "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
-        "task_success_radius": cfg.metric_radius,
         "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
         "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
         "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),

@@ -7,7 +7,7 @@ import math
 import torch
 from tensordict import TensorDict
 
-from ..envs.registry import env_spec, spec_of
+from ..envs.registry import contract_of
 from ..modules.skills import observation_of
 from ..results import SkillEvaluation
 
@@ -55,7 +55,7 @@ def evaluate_skills(
     layouts and avoid sets are drawn on the CPU, so every device evaluates the same episodes.
     """
     env_kwargs = dict(env_kwargs or skills.meta.get("env", {}))
-    spec = env_spec(env_name) if env_name else spec_of(skills)
+    spec = contract_of(skills, env_name)
     k = skills.k
     if spec.one_simulator:  # one simulator for every batch, so every batch has the same size
         # the CPU backend runs one env per process; the GPU one (ManiSkill on CUDA) a batch of them
@@ -73,14 +73,16 @@ def evaluate_skills(
         goals = goals_all[start : start + batch]
         n = goals.numel()
         if not spec.one_simulator:
-            env = spec.make(n, goal="random", max_steps=None, seed=seed + start, device=device, **env_kwargs)
+            env = spec.make_goal(n, goal="random", max_steps=None, seed=seed + start, device=device, **env_kwargs)
         else:  # one simulator, reset per episode (building a ManiSkill scene costs far more than a reset)
             if reused is None:
-                reused = spec.make(n, goal="random", max_steps=max_steps + 1, seed=seed, device=device, **env_kwargs)
+                reused = spec.make_goal(n, goal="random", max_steps=max_steps + 1, seed=seed, device=device,
+                                        **env_kwargs)
             env = reused
         skills.check_env(env)
         av = avoid_prob > 0 and getattr(skills, "avoid_conditioned", False)
-        steps, violated, lost = _run_batch(env, skills, goals, avoid_all[start : start + n], max_steps, av)
+        steps, violated, lost = _run_batch(env, skills, goals, avoid_all[start : start + n], max_steps, av,
+                                           regions=lambda td: spec.signal(td, spec.indices_of(skills.names)) > 0)
         has_lost |= lost is not None
         lost = torch.zeros(n, dtype=torch.bool) if lost is None else lost
         steps_all[start : start + n] = steps
@@ -94,11 +96,13 @@ def evaluate_skills(
     return {"skills": out, "max_steps": max_steps, "seed": seed, "avoid_prob": avoid_prob}
 
 
-def _run_batch(env, skills, goals: torch.Tensor, avoid: torch.Tensor, max_steps: int, avoid_input: bool):
+def _run_batch(env, skills, goals: torch.Tensor, avoid: torch.Tensor, max_steps: int, avoid_input: bool, *,
+               regions):
     """One batch of episodes on ``env`` (its device): each skill ``goals[b]`` from a fresh layout,
     avoiding ``avoid[b]``, for up to ``max_steps``. Returns ``(steps, violated, lost)`` on the CPU:
     steps to reach (``-1``: never), entered an avoid zone first, lost the cube first (``None`` where
-    the env has no ``out_of_workspace``); ``avoid_input``: the skills read the avoid set."""
+    the env has no ``out_of_workspace``); ``avoid_input``: the skills read the avoid set; ``regions``:
+    ``td -> [n, k]`` bool, which skills' regions hold (the env contract's signal)."""
     n, k, dev = goals.numel(), skills.k, env.device
     goal = torch.nn.functional.one_hot(goals, k).float().to(dev)
     avoid = avoid.to(dev)
@@ -112,10 +116,11 @@ def _run_batch(env, skills, goals: torch.Tensor, avoid: torch.Tensor, max_steps:
     for t in range(max_steps):
         td["action"] = skills.act(observation_of(skills, td), td["goal"], av)
         td = env.step(td)["next"]
-        violated |= (td["inside"] & avoid).any(-1) & ~reached
+        inside = regions(td)
+        violated |= (inside & avoid).any(-1) & ~reached
         if lost_fn is not None:
             lost |= lost_fn(td).reshape(n) & ~reached
-        hit = (td["inside"] & (goal > 0.5)).any(-1) & ~reached & ~violated
+        hit = (inside & (goal > 0.5)).any(-1) & ~reached & ~violated
         steps[hit] = t + 1
         reached |= hit
         if bool((reached | violated).all()):

@@ -10,9 +10,10 @@ from torchrl.envs import TransformedEnv
 
 from ..assets import default_dynamics_path, default_skills_path
 from ..envs import SkillEnv
-from ..envs.registry import spec_of
+from ..envs.contract import EnvContract, get_env
+from ..envs.registry import contract_of
 from ..errors import OptionError
-from ..modules.dynamics import VFSDynamics
+from ..modules.dynamics import DynamicsCheckpointError, VFSDynamics
 from ..modules.options import OptionSet
 from ..modules.skills import SkillCheckpointError, SkillLibrary
 from ..tasks import ROLES
@@ -47,28 +48,40 @@ def load_library(path: str | Path):
     return PixelSkillLibrary.load(path) if library_kind(path) == PIXEL_KIND else SkillLibrary.load(path)
 
 
-def load_skills(path: str | None = None, *, env: str | None = None, paper: bool = False):
+def load_skills(path: str | None = None, *, env: str | EnvContract | None = None, paper: bool = False):
     """A skill library: ``path``, a ``train-skills`` run folder, or the shipped asset of ``env``
     (with ``paper``: the paper's reach skills).
 
     Args:
         path: the skills folder, or ``None`` (the shipped asset).
-        env: with ``path``: the env the skills must have been trained for (``None``: any);
-            without: whose shipped skills (``None``: zones).
+        env: with ``path``: the env the skills must have been trained for (``None``: the one their
+            manifest names, which must be registered); without: whose shipped skills (``None``: zones).
         paper: the paper's shipped skills.
 
     Raises:
         SkillCheckpointError: (a :class:`~torchrl_stl.errors.UserError`) a missing, corrupt or
             incompatible checkpoint, or skills trained for another env than ``env``.
+        EnvContractError: (a ``UserError``) skills whose env is not registered.
     """
-    p = Path(path) if path else default_skills_path(env or "zones", paper=paper)
+    if path:
+        p = Path(path)
+    else:
+        name = "zones" if env is None else get_env(env).name
+        p = default_skills_path(name, paper=paper)
+        if not p.exists():
+            raise SkillCheckpointError(f"env {name!r} has no shipped skills: give them (--skills PATH, or skills=...)")
     if p.is_dir() and (p / "skills").is_dir() and not (p / "skills.pt").exists():
         p = p / "skills"
     lib = load_library(p)
-    theirs = spec_of(lib).name
-    if path and env is not None and theirs != env:
-        raise SkillCheckpointError(f"--skills {p} were trained for --env {theirs} (their manifest's env_name), "
-                                   f"not --env {env}; drop --env or give skills trained for {env}")
+    theirs = lib.meta.get("env_name")
+    if path and env is not None:
+        mine = get_env(env).name
+        if theirs is not None and get_env(theirs).name != mine:
+            raise SkillCheckpointError(f"--skills {p} were trained for --env {theirs} (their manifest's env_name), "
+                                       f"not --env {mine}; drop --env or give skills trained for {mine}")
+        contract_of(lib, env)  # their goals are regions of the env
+    else:
+        contract_of(lib)  # the env they name is known here
     return lib
 
 
@@ -81,7 +94,12 @@ def load_dynamics(path: str | None = None, *, skills=None, env: str | None = Non
             mismatched checkpoint.
     """
     if env is None:
-        env = spec_of(skills).name if skills is not None else "zones"
+        env = contract_of(skills).name if skills is not None else "zones"
+    else:
+        env = get_env(env).name
+    if not path and not default_dynamics_path(env, paper=paper).exists():
+        raise DynamicsCheckpointError(f"env {env!r} has no shipped dynamics model: give one (--dynamics PATH, "
+                                      f"or dynamics=...)")
     return VFSDynamics.load(Path(path) if path else default_dynamics_path(env, paper=paper),
                             k=None if skills is None else skills.k, names=None if skills is None else skills.names)
 
@@ -105,7 +123,8 @@ def load_assets(cfg, *, skills=None, dynamics=None):
     if skills is None:
         skills = load_skills(cfg.skills, env=cfg.env, paper=cfg.paper)
     if dynamics is None:
-        return skills, load_dynamics(cfg.dynamics, skills=skills, paper=cfg.paper)
+        env = contract_of(skills, cfg.env).name
+        return skills, load_dynamics(cfg.dynamics, skills=skills, env=env, paper=cfg.paper)
     if dynamics.k != skills.k:
         raise ValueError(f"the dynamics model is over k = {dynamics.k} skills, the skill library has {skills.k}")
     if getattr(dynamics, "names", None) and tuple(dynamics.names) != tuple(skills.names):
@@ -141,7 +160,7 @@ def adopt_skill_env(cfg, skill_env, *, keys=("tau", "on_reach")):
     return dataclasses.replace(cfg, **{key: own[key] for key in keys if key != "shield"})
 
 
-def execution_options(cfg, skills, dynamics, *, skill_env=None):
+def execution_options(cfg, skills, dynamics, *, skill_env=None, env=None):
     """The value shield, options, dynamics over them and avoid mode of a ``plan`` / ``evaluate`` run.
 
     The shield is the given ``skill_env``'s, else ``cfg.shield`` (``"off"``: none; ``None``: the
@@ -153,7 +172,7 @@ def execution_options(cfg, skills, dynamics, *, skill_env=None):
     if skill_env is not None:
         shield = getattr(skill_env, "base_env", skill_env).shield
     else:
-        shield = None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield")
+        shield = None if cfg.shield == "off" else resolve(cfg.shield, skills, "shield", env)
     options, dynamics, avoid_mode = option_setup(skills, dynamics, avoid=cfg.avoid, shield=shield)
     if skill_env is not None:
         check_skill_env_options(skill_env, options)
@@ -168,17 +187,17 @@ def check_skill_env_options(skill_env, options) -> None:
                          f"({options.n}); build it with options=recipes.loading.option_setup(...)[0]")
 
 
-def resolve(value, skills, key: str):
-    """``value``; else the skills' default ``key`` (:meth:`~torchrl_stl.envs.registry.EnvSpec.defaults_for`:
+def resolve(value, skills, key: str, env=None):
+    """``value``; else the skills' default ``key`` (:meth:`~torchrl_stl.envs.EnvContract.defaults_for`:
     the skills' own ``meta["defaults"]``, written by the recipe that trained them, e.g. reach-avoid
-    skills hold at the goal; else their env's)."""
-    return value if value is not None else spec_of(skills).defaults_for(skills)[key]
+    skills hold at the goal; else their env's, or ``env``'s)."""
+    return value if value is not None else contract_of(skills, env).defaults_for(skills)[key]
 
 
-def resolve_defaults(cfg, skills, keys):
+def resolve_defaults(cfg, skills, keys, env=None):
     """``cfg`` with its ``None`` fields among ``keys`` filled from the skills' defaults (one lookup,
-    :meth:`~torchrl_stl.envs.registry.EnvSpec.defaults_for`)."""
-    defaults = spec_of(skills).defaults_for(skills)
+    :meth:`~torchrl_stl.envs.EnvContract.defaults_for`; ``env``: the env, default ``cfg.env`` or the skills')."""
+    defaults = contract_of(skills, env if env is not None else getattr(cfg, "env", None)).defaults_for(skills)
     return dataclasses.replace(cfg, **{key: defaults[key] for key in keys if getattr(cfg, key) is None})
 
 
@@ -190,19 +209,30 @@ def default_options(skills):
     return OptionSet.reach(skills.names)
 
 
-def make_skill_env(skills, batch: int, *, seed: int, tau: int | None = None, on_reach: str | None = None,
+def make_skill_env(skills, batch: int, *, seed: int, env=None, tau: int | None = None, on_reach: str | None = None,
                    max_steps: int | None = None, options=None, shield: float | None = None, detour: bool = True,
                    device="cpu"):
     """The high-level env over the skills: ``TransformedEnv(SkillEnv(low, skills), VFSTransform(skills))``
-    on the low-level env the skills were trained for (``skills.meta["env_name"]``, with its config),
-    with no goal and no time limit, recording the tracked position and the zone flags.
+    on a fresh low-level env of ``env`` (an :class:`~torchrl_stl.envs.EnvContract`, a registered
+    name or an entry point; ``None``: the env the skills were trained for, ``skills.meta["env_name"]``,
+    with their env config ``skills.meta["env"]``), with no goal and no time limit.
 
     ``tau`` and ``on_reach`` default to the skills' (:func:`resolve`); ``options`` (default: one per
     skill), ``shield`` and ``detour`` are passed to :class:`~torchrl_stl.envs.SkillEnv`; the low-level
-    env runs on ``device`` (ManiSkill on CUDA: its GPU simulator), where the skills must be too."""
-    low = spec_of(skills).make_low(batch, seed=seed, device=device, **skills.meta.get("env", {}))
-    senv = SkillEnv(low, skills, tau=resolve(tau, skills, "tau"), on_reach=resolve(on_reach, skills, "on_reach"),
-                    max_steps=max_steps, record=(getattr(low, "position_key", "robot_pos"), "inside"),
+    env runs on ``device`` (ManiSkill on CUDA: its GPU simulator), where the skills must be too.
+
+    Examples:
+        >>> from torchrl_stl.envs import get_env
+        >>> from torchrl_stl.modules import SkillLibrary
+        >>> skills = SkillLibrary(("black", "red", "white", "yellow"), 69)
+        >>> senv = make_skill_env(skills, 2, seed=0, env="zones", tau=5)
+        >>> senv.reset()["vfs"].shape
+        torch.Size([2, 4])
+    """
+    contract = contract_of(skills, env)
+    low = contract.make(batch, seed=seed, device=device, **skills.meta.get("env", {}))
+    senv = SkillEnv(low, skills, contract=contract, tau=resolve(tau, skills, "tau", contract),
+                    on_reach=resolve(on_reach, skills, "on_reach", contract), max_steps=max_steps,
                     options=options, shield=shield, detour=detour)
     return TransformedEnv(senv, VFSTransform(skills))
 
