@@ -4,6 +4,8 @@ hand-built traces and references written from the definitions (issue 17).
 The traces have several reach and avoid colours, several zones per colour and contacts exactly at
 the radius; the references are plain Python over lists (``math.hypot`` distances, the definition of
 "visited in order" as the existence of increasing steps, sums by hand), never the code under test.
+The metrics read the env contract's region trace; the traces here are ZoneEnv's (the signed disc
+margin of :func:`~torchrl_stl.envs.zone_task.disc_margin`, built from the positions).
 """
 
 import itertools
@@ -14,12 +16,12 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
+from torchrl_stl.envs.zone_task import disc_margin
 from torchrl_stl.metrics import (
     episode_metrics,
-    inside_zones,
     mean_ci,
     physical_robustness,
-    physical_signal,
+    region_trace,
     steps_inside,
     task_success,
     verdict_agreement,
@@ -35,6 +37,16 @@ EPS = 2.0**-12  # a float32-exact step off the boundary near 2.0
 
 # colour c has two zones: (2c, 0) and (2c, 3); every coordinate below is exact in float32
 ZONES = torch.tensor([[[2.0 * c, 0.0], [2.0 * c, 3.0]] for c in range(4)])[None]  # [1, 4, 2, 2]
+
+
+def margins(pos, zones, radius=R):
+    """``pos [E, T, 2]``, ``zones [E, C, Z, 2]`` -> ``[E, T, C]``: ZoneEnv's region trace (the signed disc margin)."""
+    return disc_margin(pos, zones[:, None].expand(-1, pos.shape[1], -1, -1, -1), radius)
+
+
+def inside_zones(pos, zones, radius=R):
+    """``[E, T, C]`` bool: the regions that hold (margin > 0)."""
+    return margins(pos, zones, radius) > 0
 
 
 def ref_inside(points, zones, radius):
@@ -56,7 +68,7 @@ def ref_noc(inside, avoid):
     return sum(1 for row in inside if any(row[c] for c in cols))
 
 
-# ----- inside_zones: the contact radius -------------------------------------------------------------
+# ----- the disc margin's inside test: the contact radius -------------------------------------------
 def test_contacts_exactly_at_the_radius_are_inside_and_just_beyond_are_not():
     pts = [
         (2.0 + R, 0.0),        # colour 1, zone 0: exactly at the radius (right)
@@ -71,8 +83,7 @@ def test_contacts_exactly_at_the_radius_are_inside_and_just_beyond_are_not():
     assert got == ref_inside(pts, ZONES[0], R)
     assert got == [[False, True, False, False], [False, False, True, False], [False] * 4, [False] * 4,
                    [False, False, False, True], [False] * 4]
-    # the default is the physical radius; the original evaluation's 0.5 sees more contacts
-    assert inside_zones(pos, ZONES).tolist() == inside_zones(pos, ZONES, R).tolist()
+    # a wider radius (the original evaluation's 0.5) sees more contacts
     wide = inside_zones(pos, ZONES, 0.5)[0].tolist()
     assert wide == ref_inside(pts, ZONES[0], 0.5) and wide[2][1] and wide[3][0]
 
@@ -201,9 +212,9 @@ def test_mean_ci_by_hand():
 
 
 # ----- ground truth --------------------------------------------------------------------------------
-def test_physical_signal_values_by_hand():
+def test_disc_margin_values_by_hand():
     pts = [(2.0 + R, 0.0), (0.5, 0.0), (6.0, 3.1), (9.0, 9.0)]
-    sig = physical_signal(torch.tensor([pts]), ZONES, R)[0]
+    sig = margins(torch.tensor([pts]), ZONES, R)[0]
     for t, (x, y) in enumerate(pts):
         for c in range(4):
             d = min(math.hypot(x - 2 * c, y), math.hypot(x - 2 * c, y - 3))
@@ -214,25 +225,40 @@ def test_physical_signal_values_by_hand():
                 assert sig[t, c] < 0 and sig[t, c] == pytest.approx(want, abs=1e-6)
     assert sig[0, 1] == torch.finfo(torch.float32).tiny  # at the radius: the smallest positive margin
     assert sig.dtype == torch.float32
-    sig64 = physical_signal(torch.tensor([pts], dtype=torch.float64), ZONES, R)
+    sig64 = margins(torch.tensor([pts], dtype=torch.float64), ZONES, R)
     assert sig64.dtype == torch.float64 and sig64[0, 0, 1] == torch.finfo(torch.float64).tiny
-    mixed = physical_signal(torch.tensor([pts]), ZONES.double(), R)  # the layout follows pos' dtype
+    mixed = margins(torch.tensor([pts]), ZONES.double(), R)  # the layout follows pos' dtype
     assert mixed.dtype == torch.float32 and torch.equal(mixed, sig[None])
-    ints = physical_signal(torch.tensor([[[2, 0], [9, 9]]]), ZONES, R)  # integer positions are cast
+    ints = margins(torch.tensor([[[2, 0], [9, 9]]]), ZONES, R)  # integer positions are cast
     assert ints.is_floating_point() and ints[0, 0, 1] > 0 and (ints[0, 1] < 0).all()
+    # one position and its layout, no batch dimension
+    one = disc_margin(torch.tensor(pts[0]), ZONES[0], R)
+    assert one.shape == (4,) and torch.equal(one, sig[0])
 
 
-def test_physical_signal_rejects_bad_shapes():
+def test_disc_margin_rejects_bad_shapes():
     with pytest.raises(ValueError):
-        physical_signal(torch.zeros(2, 3), ZONES, R)
+        disc_margin(torch.zeros(2, 3), ZONES[0], R)  # positions are not 2-D
     with pytest.raises(ValueError):
-        physical_signal(torch.zeros(1, 3, 3), ZONES, R)
+        disc_margin(torch.zeros(2, 2), ZONES, R)  # 2 positions, 1 layout
     with pytest.raises(ValueError):
-        physical_signal(torch.zeros(2, 3, 2), ZONES, R)  # 2 episodes, 1 layout
+        disc_margin(torch.zeros(1, 2), ZONES[0], R)  # the layout has no batch dimension
     with pytest.raises(ValueError):
-        physical_signal(torch.zeros(1, 3, 2), ZONES[0], R)
+        disc_margin(torch.zeros(1, 2), torch.zeros(1, 4, 2, 3), R)  # zone centres are not 2-D
     with pytest.raises(ValueError):
-        physical_signal(torch.zeros(1, 3, 2), torch.zeros(1, 4, 2, 3), R)
+        disc_margin(torch.zeros(1, 2), torch.zeros(1, 4, 2), R)  # no Z (zones per colour) dimension
+
+
+def test_region_trace_of_bool_and_float_signals():
+    holds = torch.tensor([[[True, False], [False, True]]])
+    assert region_trace(holds).tolist() == [[[1.0, -1.0], [-1.0, 1.0]]]
+    margin = torch.tensor([[[0.2, -0.1]]], dtype=torch.float64)
+    assert region_trace(margin) is margin  # a floating signal is kept as it is
+    ints = region_trace(torch.tensor([[[1, -1]]]))
+    assert ints.is_floating_point() and ints.tolist() == [[[1.0, -1.0]]]
+    for bad in (torch.zeros(3, 2), torch.zeros(1, 2, 3, 4)):
+        with pytest.raises(ValueError):
+            region_trace(bad)
 
 
 def test_task_success_with_a_contact_exactly_at_the_radius():
@@ -244,20 +270,24 @@ def test_task_success_with_a_contact_exactly_at_the_radius():
     beyond = [(9.0, 9.0), (2.0 + R + EPS, 0.0), (9.0, 9.0), (9.0, 9.0), (9.0, 9.0)]
     pos = torch.tensor([reach_at_r, touch_avoid, beyond])
     zones = ZONES.expand(3, -1, -1, -1)
-    assert task_success(phi, pos, zones, tau=tau, radius=R).tolist() == [True, False, False]
-    rho = physical_robustness(phi, pos, zones, tau=tau, radius=R)
+    regions = margins(pos, zones)
+    assert task_success(phi, regions, tau=tau).tolist() == [True, False, False]
+    rho = physical_robustness(phi, regions, tau=tau)
     assert rho[0] == torch.finfo(torch.float32).tiny  # min(margin at the radius, the avoid margin)
     assert rho[1] < 0 and rho[2] == pytest.approx(-EPS, rel=1e-3)
+    # the same trace as bool flags: the verdicts agree, the robustness is +-1
+    assert task_success(phi, regions > 0, tau=tau).tolist() == [True, False, False]
+    assert physical_robustness(phi, regions > 0, tau=tau).tolist() == [1.0, -1.0, -1.0]
     # the time bound is scaled by tau: F[0,1] covers low-level steps 0..2 only
     late = parse("F[0,1] (red > 0.9)", signals=colors)
     pos2 = torch.tensor([[(9.0, 9.0)] * 3 + [(2.0, 0.0), (9.0, 9.0)]])
-    assert task_success(late, pos2, ZONES, tau=2, radius=R).tolist() == [False]
-    assert task_success(late, pos2, ZONES, tau=3, radius=R).tolist() == [True]
+    assert task_success(late, margins(pos2, ZONES), tau=2).tolist() == [False]
+    assert task_success(late, margins(pos2, ZONES), tau=3).tolist() == [True]
     # signals= binds an unbound colour formula to the zone order
     unbound = parse("F[0,2] (white > 0.9)")
     pos3 = torch.tensor([[(9.0, 9.0), (4.0, 3.0), (9.0, 9.0)]])
-    assert task_success(unbound, pos3, ZONES, tau=1, radius=R, signals=colors).tolist() == [True]
-    assert task_success(unbound, pos3, ZONES, tau=1, radius=R, signals=colors[::-1]).tolist() == [False]
+    assert task_success(unbound, margins(pos3, ZONES), tau=1, signals=colors).tolist() == [True]
+    assert task_success(unbound, margins(pos3, ZONES), tau=1, signals=colors[::-1]).tolist() == [False]
 
 
 def test_role_bound_ground_truth_per_episode():
@@ -265,24 +295,24 @@ def test_role_bound_ground_truth_per_episode():
     path = [(0.0, 0.0), (2.0, 3.0), (9.0, 9.0)]  # colour 0 then colour 1, never 2 or 3
     pos = torch.tensor([path] * 4)
     zones = ZONES.expand(4, -1, -1, -1)
+    regions = margins(pos, zones)
     roles = torch.tensor([[0, 1, 2], [1, 0, 2], [0, 1, 3], [0, 1, 0]])
-    assert task_success(task.formula, pos, zones, tau=1, radius=R, roles=roles).tolist() == [True, False, True, False]
+    assert task_success(task.formula, regions, tau=1, roles=roles).tolist() == [True, False, True, False]
     with pytest.raises(ValueError):
-        task_success(task.formula, pos, zones, tau=1, radius=R, roles=roles[:, :2])
+        task_success(task.formula, regions, tau=1, roles=roles[:, :2])
     with pytest.raises(ValueError):
-        task_success(task.formula, pos, zones, tau=1, radius=R, roles=torch.tensor([[0, 1, 4]] * 4))
+        task_success(task.formula, regions, tau=1, roles=torch.tensor([[0, 1, 4]] * 4))
     with pytest.raises(ValueError):
-        task_success(task.formula, pos, zones, tau=1, radius=R, roles=torch.tensor([[0, -1, 2]] * 4))
+        task_success(task.formula, regions, tau=1, roles=torch.tensor([[0, -1, 2]] * 4))
     phi1 = make_task("phi1", horizon=2)  # reads i and j only: k may be -1
     roles1 = torch.tensor([[0, 3, -1]] * 4)
-    assert task_success(phi1.formula, pos, zones, tau=1, radius=R, roles=roles1).tolist() == [True] * 4
+    assert task_success(phi1.formula, regions, tau=1, roles=roles1).tolist() == [True] * 4
 
 
 @pytest.mark.parametrize("tau", [0, -1, 1.5, True])
 def test_tau_must_be_a_positive_integer(tau):
     with pytest.raises(ValueError):
-        task_success(parse("F[0,1] (a > 0.5)", signals=("a",)), torch.zeros(1, 3, 2), torch.zeros(1, 1, 1, 2),
-                     tau=tau, radius=R)
+        task_success(parse("F[0,1] (a > 0.5)", signals=("a",)), torch.zeros(1, 3, 1), tau=tau)
 
 
 def test_verdicts_by_hand():
@@ -322,7 +352,8 @@ def test_metrics_stay_on_the_device_of_their_inputs():
         assert out.device == dev and out.shape == (2,)
     assert steps_inside(inside, torch.zeros(2, 0, dtype=torch.long, device=dev)).device == dev
     assert visited_in_order(inside, torch.zeros(2, 0, dtype=torch.long, device=dev)).device == dev
-    assert inside_zones(torch.zeros(2, 3, 2, device=dev), torch.zeros(2, 4, 2, 2, device=dev)).device == dev
+    assert disc_margin(torch.zeros(2, 3, 2, device=dev), torch.zeros(2, 3, 4, 2, 2, device=dev), R).device == dev
+    assert region_trace(inside).device == dev
 
 
 def test_mean_ci_of_two_values():
@@ -345,10 +376,11 @@ def test_role_indices_against_the_colour_count_not_the_trace_length():
     may hold anything (it is never read); roles given as a float array are indices all the same."""
     task = make_task("phi1", horizon=5)  # reads i and j
     pos = torch.tensor([[(9.0, 9.0), (2.0, 0.0), (9.0, 9.0), (9.0, 9.0), (9.0, 9.0), (9.0, 9.0)]])
+    regions = margins(pos, ZONES)
     for bad in ([[0, 4, -1]], [[5, 1, -1]]):
         with pytest.raises(ValueError):
-            task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor(bad))
-    assert task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[1, 0, 9]])).tolist() == [True]
-    assert task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[0, 1, 9]])).tolist() == [False]
-    as_float = task_success(task.formula, pos, ZONES, tau=1, radius=R, roles=torch.tensor([[1.0, 0.0, -1.0]]))
+            task_success(task.formula, regions, tau=1, roles=torch.tensor(bad))
+    assert task_success(task.formula, regions, tau=1, roles=torch.tensor([[1, 0, 9]])).tolist() == [True]
+    assert task_success(task.formula, regions, tau=1, roles=torch.tensor([[0, 1, 9]])).tolist() == [False]
+    as_float = task_success(task.formula, regions, tau=1, roles=torch.tensor([[1.0, 0.0, -1.0]]))
     assert as_float.tolist() == [True]
