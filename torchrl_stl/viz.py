@@ -163,8 +163,8 @@ def plot_episode(res: dict, path, *, contract=None, steps: int | None = None, ti
     import matplotlib  # optional: only pictures need it
 
     matplotlib.use("Agg")
-    from pathlib import Path
     import textwrap
+    from pathlib import Path
 
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle

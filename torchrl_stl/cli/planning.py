@@ -24,8 +24,8 @@ from ..recipes.evaluate import (
 )
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run
-from ..viz import plot_episode
 from ..stl import STLSyntaxError
+from ..viz import plot_episode
 from .args import (
     add_device_argument,
     add_execution_arguments,

@@ -6,12 +6,11 @@ import time
 
 import torch
 
+from ..envs.zones_figures import ZonesPictureConfig, plot_value_maps, zones_picture
 from ..errors import UserError
 from ..recipes.common import write_json
 from ..recipes.evaluate_skills import evaluate_skills
 from ..recipes.loading import load_skills, resolve
-from ..recipes.value_maps import plot_value_maps
-from ..recipes.zones_picture import ZonesPictureConfig, zones_picture
 from .args import add_device_argument, add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
 
 __all__ = ["PARSERS"]

@@ -5,8 +5,17 @@ Importing this module registers ``gymnasium.make("torchrl_stl/Zones-v0")``; with
 first, ``gymnasium.make("torchrl_stl.envs:torchrl_stl/Zones-v0")`` does the import itself.
 """
 
-from .contract import (DEFAULT_SETTINGS, EnvContract, EnvContractError, env_names, env_reference, get_env,
-                       is_registered, register_env, unregister_env)
+from .contract import (
+                       DEFAULT_SETTINGS,
+                       EnvContract,
+                       EnvContractError,
+                       env_names,
+                       env_reference,
+                       get_env,
+                       is_registered,
+                       register_env,
+                       unregister_env,
+)
 from .registry import contract_of, maniskill_contract, zones_contract
 from .skill_env import SkillEnv
 from .world_model import VFSWorldModelEnv

@@ -11,6 +11,7 @@ from torchrl.envs import EnvBase
 
 from ..modules.options import OptionSet
 from ..modules.skills import observation_of
+from ..modules.skills_contract import check_skills
 from ._specs import done_spec
 
 __all__ = ["SkillEnv"]
@@ -108,6 +109,7 @@ class SkillEnv(EnvBase):
         if getattr(env, "goal_conditioned", False):
             raise ValueError("SkillEnv needs a low-level env without a goal (e.g. ZoneEnv(goal=None)); "
                              "the skills supply the goals")
+        check_skills(skills)
         contract = self.contract_for(env, skills, contract)
         if on_reach not in ("continue", "hold"):
             raise ValueError(f"on_reach must be 'continue' or 'hold', got {on_reach!r}")

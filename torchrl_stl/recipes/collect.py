@@ -1,8 +1,9 @@
 """Recipe: collect VFS transitions with uniformly random skills (``torchrl-stl collect``).
 
 Runs a batched SkillEnv over random layouts of the skills' low-level env (any env that meets the
-:class:`~torchrl_stl.envs.EnvContract`: ZoneEnv, ManiSkill one episode at a time, or the user's); every episode executes ``horizon`` random options (the skills' goals, with
-an avoid set for reach-avoid skills) of ``tau`` low-level steps each. Two on-disk TorchRL replay
+:class:`~torchrl_stl.envs.EnvContract`: ZoneEnv, ManiSkill one episode at a time, or the user's);
+every episode executes ``horizon`` random options (the skills' goals, with an avoid set for
+reach-avoid skills) of ``tau`` low-level steps each. Two on-disk TorchRL replay
 buffers (memory-mapped) are written under ``out/``:
 
 * ``transitions``: one entry per high-level step: ``vfs`` ``[k]``, ``action`` (one-hot over the

@@ -180,7 +180,9 @@ def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequenc
                          f"got {tuple(regions.shape)}")
     if roles.shape != (E, 3):
         raise ValueError(f"roles {tuple(roles.shape)} do not match E = {E}")
-    cpu = (lambda x: None if x is None else x.detach().cpu())
+    def cpu(x):
+        return None if x is None else x.detach().cpu()
+
     data = {"regions": cpu(regions).float(), "names": [str(c) for c in names], "roles": cpu(roles).long(),
             "tau": int(tau), "horizon": int(horizon), "task": str(task), "formula": str(formula), "env": str(env),
             "position": None if position is None else cpu(position).float(),

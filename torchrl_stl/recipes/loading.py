@@ -224,7 +224,7 @@ def make_skill_env(skills, batch: int, *, seed: int, env=None, tau: int | None =
     Examples:
         >>> from torchrl_stl.envs import get_env
         >>> from torchrl_stl.modules import SkillLibrary
-        >>> skills = SkillLibrary(("black", "red", "white", "yellow"), 69)
+        >>> skills = SkillLibrary(("black", "red", "white", "yellow"), 45)
         >>> senv = make_skill_env(skills, 2, seed=0, env="zones", tau=5)
         >>> senv.reset()["vfs"].shape
         torch.Size([2, 4])
