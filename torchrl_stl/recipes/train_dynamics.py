@@ -23,7 +23,7 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 
-from ..envs.registry import spec_of
+from ..envs.registry import contract_of
 from ..modules.dynamics import VFSDynamics
 from ..modules.errors_model import DynamicsErrors
 from ..modules.options import OptionSet
@@ -460,7 +460,7 @@ def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env:
     """
     lib = load_skills(skills, env=env)  # skills of another env than --env: an error
     model = load_dynamics(model, skills=lib)  # default: the shipped model of the skills' env, checked against them
-    env = spec_of(lib).name
+    env = contract_of(lib, env).name
     data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
     if data:
         _, fit_eps, _ = load_dataset(data)
