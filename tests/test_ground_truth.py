@@ -2,7 +2,9 @@
 
 Every expectation comes from hand-built traces and an independent reference written as explicit
 Python loops over low-level steps (``math.hypot`` distances, ``any`` / ``all`` over the scaled
-windows), never the STL engine.
+windows), never the STL engine. The metrics read the env contract's region trace; the traces here
+are ZoneEnv's (and ManiSkill's): the signed disc margin of the tracked position
+(:func:`~torchrl_stl.envs.zone_task.disc_margin`), built from hand-placed positions.
 """
 
 import json
@@ -13,11 +15,10 @@ import pytest
 import torch
 
 from torchrl_stl.cli import main
+from torchrl_stl.envs.zone_task import disc_margin
 from torchrl_stl.metrics import (
-    inside_zones,
     physical_formula,
     physical_robustness,
-    physical_signal,
     task_success,
     verdict_agreement,
     verdict_confusion,
@@ -40,6 +41,16 @@ def layout(E=1):
 def trace(points):
     """``[1, T, 2]`` from a list of (x, y)."""
     return torch.tensor([points], dtype=torch.float32)
+
+
+def regions_of(pos, zones, radius=R):
+    """``pos [E, T, 2]``, ``zones [E, C, Z, 2]`` -> ``[E, T, C]``: the zone envs' region trace (the disc margin)."""
+    return disc_margin(pos, zones[:, None].expand(-1, pos.shape[1], -1, -1, -1), radius)
+
+
+def ref_dist_inside(pos, zones, radius):
+    """``[E, T, C]`` bool: the zone envs' own inside test (``dist <= radius``, in float32 as the envs)."""
+    return ((pos[:, :, None, None, :] - zones[:, None]).norm(dim=-1) <= radius).any(-1)
 
 
 def at_zone(c, n=0):
@@ -87,7 +98,7 @@ def ref_template(name, inside, roles, H, tau):
 
 def success(text, pos, zones=None, *, tau, radius=R):
     zones = layout(pos.shape[0]) if zones is None else zones
-    return task_success(parse(text, signals=COLORS), pos, zones, tau=tau, radius=radius).tolist()
+    return task_success(parse(text, signals=COLORS), regions_of(pos, zones, radius), tau=tau).tolist()
 
 
 # ----- the rewrite ----------------------------------------------------------------------------------
@@ -167,17 +178,20 @@ def test_one_step_avoid_touch_fails_G(touch):
 def test_boundary_distance_equal_to_radius_is_inside():
     zones = torch.zeros(1, 1, 1, 2)
     pos = trace([(0.25, 0.0), (0.0, -0.25), (0.5, 0.0), (0.25 + 1e-6, 0.0)])
-    flags = inside_zones(pos, zones, 0.25)[0, :, 0].tolist()
+    flags = [row[0] for row in ref_inside(pos[0], zones[0], 0.25)]
     assert flags == [True, True, False, False]
-    sig = physical_signal(pos, zones, 0.25)[0, :, 0]
+    assert ref_dist_inside(pos, zones, 0.25)[0, :, 0].tolist() == flags
+    sig = regions_of(pos, zones, 0.25)[0, :, 0]
     assert (sig > 0).tolist() == flags and (sig < 0).tolist() == [not f for f in flags]
     for t, want in enumerate(flags):
-        one = pos[:, t:t + 1]
-        assert task_success(parse("F[0,0] (a > 0.9)", signals=("a",)), one, zones, tau=1, radius=0.25).tolist() == [want]
-        assert task_success(parse("G[0,0] (a < 0.2)", signals=("a",)), one, zones, tau=1, radius=0.25).tolist() == [not want]
+        one = regions_of(pos[:, t:t + 1], zones, 0.25)
+        assert task_success(parse("F[0,0] (a > 0.9)", signals=("a",)), one, tau=1).tolist() == [want]
+        assert task_success(parse("G[0,0] (a < 0.2)", signals=("a",)), one, tau=1).tolist() == [not want]
+        # a bool region trace gives the same verdicts
+        assert task_success(parse("F[0,0] (a > 0.9)", signals=("a",)), one > 0, tau=1).tolist() == [want]
 
 
-def test_physical_signal_agrees_with_inside_zones_on_many_boundary_points():
+def test_disc_margin_agrees_with_the_inside_test_on_many_boundary_points():
     g = torch.Generator().manual_seed(0)
     E, T = 8, 50
     zones = (torch.rand(E, 4, 2, 2, generator=g) * 4).round(decimals=1)
@@ -187,8 +201,8 @@ def test_physical_signal_agrees_with_inside_zones_on_many_boundary_points():
     scale = torch.tensor([0.0, 0.5, 1.0, 1.0, 1.0, 1.5])[torch.randint(0, 6, (E, T), generator=g)]
     pos = centre + 0.25 * scale[..., None] * unit[torch.randint(0, 5, (E, T), generator=g)]
     for radius in (0.25, 0.5):
-        flags = inside_zones(pos, zones, radius)
-        sig = physical_signal(pos, zones, radius)
+        flags = ref_dist_inside(pos, zones, radius)
+        sig = regions_of(pos, zones, radius)
         assert torch.equal(sig > 0, flags) and torch.equal(sig < 0, ~flags)
 
 
@@ -199,7 +213,7 @@ def test_maniskill_shaped_layout_and_radius():
     pos = trace(pts)
     colors = ("red", "green", "yellow", "blue")
     phi = parse("F[0,1] (red > 0.9) & F[1,3] (green > 0.9) & G[0,3] (blue < 0.7)", signals=colors)
-    rho = physical_robustness(phi, pos, zones, tau=5, radius=0.05)
+    rho = physical_robustness(phi, regions_of(pos, zones, 0.05), tau=5)
     ins = ref_inside(pos[0], zones[0], 0.05)
     want = ref_F(ins, 0, 0, 1, 5) and ref_F(ins, 1, 1, 3, 5) and ref_G_out(ins, 3, 0, 3, 5)
     assert want and bool(rho[0] > 0) and math.isclose(float(rho[0]), 0.01, abs_tol=1e-6)  # 4 cm from red's centre
@@ -216,23 +230,23 @@ def test_role_templates_bind_different_colours_per_row():
     pos = trace(pts).expand(4, -1, -1).clone()
     task = make_task("phi2", horizon=H)  # F[0,3] i & F[3,6] j & G[0,6] k, with tau 2: steps 0..6, 6..12
     roles = torch.tensor([[1, 3, 0], [3, 1, 0], [1, 3, 2], [1, 0, 3]])
-    got = task_success(task.formula, pos, layout(4), tau=tau, radius=R, roles=roles).tolist()
+    got = task_success(task.formula, regions_of(pos, layout(4)), tau=tau, roles=roles).tolist()
     ins = ref_inside(pos[0], layout()[0])
     want = [ref_template("phi2", ins, r.tolist(), H, tau) for r in roles]
     assert got == want == [True, False, True, False]
     for b, r in enumerate(roles.tolist()):  # same verdict as the formula instantiated over colours
         phi = task.instantiate(COLORS, dict(zip(ROLES, r)))
-        assert bool(task_success(phi, pos[b:b + 1], layout(1), tau=tau, radius=R)[0]) == want[b]
+        assert bool(task_success(phi, regions_of(pos[b:b + 1], layout(1)), tau=tau)[0]) == want[b]
 
 
 def test_unused_roles_may_be_minus_one_but_used_ones_may_not():
     task = make_task("phi1", horizon=2)
-    pos = trace([FAR] * 5)
-    assert task_success(task.formula, pos, layout(), tau=2, radius=R, roles=torch.tensor([[0, 1, -1]])).tolist() == [False]
+    regions = regions_of(trace([FAR] * 5), layout())
+    assert task_success(task.formula, regions, tau=2, roles=torch.tensor([[0, 1, -1]])).tolist() == [False]
     with pytest.raises(ValueError, match="role 'j'"):
-        task_success(task.formula, pos, layout(), tau=2, radius=R, roles=torch.tensor([[0, -1, 2]]))
+        task_success(task.formula, regions, tau=2, roles=torch.tensor([[0, -1, 2]]))
     with pytest.raises(ValueError, match="roles must be"):
-        task_success(task.formula, pos, layout(), tau=2, radius=R, roles=torch.tensor([0, 1, 2]))
+        task_success(task.formula, regions, tau=2, roles=torch.tensor([0, 1, 2]))
 
 
 @pytest.mark.parametrize("name", ["phi1", "phi2", "phi3"])
@@ -256,7 +270,7 @@ def test_paper_templates_against_the_loop_reference(name):
     task = make_task(name, horizon=H)
     if name == "phi1":
         roles[:, 2] = -1
-    got = task_success(task.formula, pos, zones, tau=tau, radius=R, roles=roles).tolist()
+    got = task_success(task.formula, regions_of(pos, zones), tau=tau, roles=roles).tolist()
     want = [ref_template(name, ref_inside(pos[e], zones[e]), roles[e].tolist(), H, tau) for e in range(E)]
     assert got == want
     assert 0 < sum(want) < E  # both outcomes are exercised
@@ -280,11 +294,16 @@ def run(capsys, *argv):
     return code, out.out, out.err
 
 
-def check_file_against_reference(data, per_episode=None):
-    E, H, tau = data["robot_pos"].shape[0], data["horizon"], data["tau"]
+def check_file_against_reference(data, per_episode=None, *, radius=R):
+    E, H, tau = data["regions"].shape[0], data["horizon"], data["tau"]
     assert set(data) == set(TRAJECTORY_KEYS)
-    assert data["robot_pos"].shape == (E, H * tau + 1, 2)
-    assert data["zone_pos"].shape[:2] == (E, len(data["colors"])) and data["roles"].shape == (E, 3)
+    assert data["regions"].shape == (E, H * tau + 1, len(data["names"]))
+    assert data["position"].shape == (E, H * tau + 1, 2)
+    assert data["layout"]["zone_pos"].shape[:2] == (E, len(data["names"])) and data["roles"].shape == (E, 3)
+    # the recorded region trace is the zone geometry of the recorded positions (the loop reference)
+    for e in range(E):
+        want = ref_inside(data["position"][e], data["layout"]["zone_pos"][e], radius)
+        assert (data["regions"][e] > 0).tolist() == want
     rescored = trajectories_task_success(data)
     if per_episode is not None:
         assert rescored["task_success"].tolist() == [p["task_success"] for p in per_episode]
@@ -297,19 +316,19 @@ def test_evaluate_trajectories_round_trip(tmp_path, capsys, task):
     pt, js = tmp_path / "traj.pt", tmp_path / "e.json"
     code, out, _ = run(capsys, "evaluate", "--task", task, "--episodes", "2", "--candidates", "8", "--horizon", "3",
                        "--tau", "5", "--trajectories", str(pt), "--json", str(js))
-    assert code == 0 and "task success" in out and "SR = reach zones entered in order" in out
+    assert code == 0 and "task success" in out and "SR = reach regions entered in order" in out
     res = json.loads(js.read_text())
     data = load_trajectories(pt)
-    assert (data["tau"], data["horizon"], data["radius"], data["task"]) == (5, 3, 0.25, task)
+    assert (data["tau"], data["horizon"], data["task"], data["env"]) == (5, 3, task, "zones")
     eps = {key: res["config"][key] for key in ("eps_reach", "eps_avoid")}  # the skills' defaults
     assert data["formula"] == res["formula"] == str(make_task(task, horizon=3, **eps).formula)
-    assert data["colors"] == list(COLORS)
+    assert data["names"] == list(COLORS)
     used = make_task(task).roles
     for e, p in enumerate(res["per_episode"]):  # roles: the episode's colours, -1 for unused roles
         assert data["roles"][e].tolist() == [COLORS.index(p["colors"][r]) if r in used else -1 for r in ROLES]
     check_file_against_reference(data, res["per_episode"])
     for e, p in enumerate(res["per_episode"]):
-        ins = ref_inside(data["robot_pos"][e], data["zone_pos"][e])
+        ins = ref_inside(data["position"][e], data["layout"]["zone_pos"][e])
         assert p["task_success"] == ref_template(task, ins, data["roles"][e].tolist(), 3, 5)
     n_ok = sum(p["task_success"] for p in res["per_episode"])
     assert res["task_success_rate"] == n_ok / 2 and len(res["task_success_rate_ci95"]) == 2
@@ -317,10 +336,7 @@ def test_evaluate_trajectories_round_trip(tmp_path, capsys, task):
     assert res["verdict_agreement"] == verdict_agreement(pred, [p["task_success"] for p in res["per_episode"]])
     assert sum(res["verdict_confusion"].values()) == 2
     # the start position is sample 0: the trail begins where the env reset the robot
-    assert torch.isfinite(data["robot_pos"]).all()
-    # re-scoring at another radius only widens the zones
-    wide = trajectories_task_success(data, radius=0.5)
-    assert wide["radius"] == 0.5 and wide["task_success"].shape == (2,)
+    assert torch.isfinite(data["position"]).all() and torch.isfinite(data["regions"]).all()
 
 
 def test_plan_trajectories_round_trip(tmp_path, capsys):
@@ -330,11 +346,12 @@ def test_plan_trajectories_round_trip(tmp_path, capsys):
     assert code == 0 and "physical trace" in out
     res = json.loads(js.read_text())
     data = load_trajectories(pt)
-    assert data["robot_pos"].shape == (1, 21, 2) and data["roles"].tolist() == [[-1, -1, -1]]
+    assert data["regions"].shape == (1, 21, 4) and data["position"].shape == (1, 21, 2)
+    assert data["roles"].tolist() == [[-1, -1, -1]] and data["env"] == "zones"
     assert data["formula"] == res["formula"] and data["tau"] == 5 and data["horizon"] == 4
     rescored = check_file_against_reference(data)
     assert rescored["task_success"].tolist() == [res["task_success"]]
-    ins = ref_inside(data["robot_pos"][0], data["zone_pos"][0])
+    ins = ref_inside(data["position"][0], data["layout"]["zone_pos"][0])
     assert res["task_success"] == (ref_F(ins, 1, 0, 3, 5) and ref_G_out(ins, 0, 0, 4, 5))
 
 
@@ -380,5 +397,6 @@ def test_maniskill_evaluate_trajectories(tmp_path, capsys):
                        "8", "--horizon", "3", "--tau", "5", "--trajectories", str(pt), "--json", str(js))
     assert code == 0
     res, data = json.loads(js.read_text()), load_trajectories(pt)
-    assert data["radius"] == 0.05 and data["zone_pos"].shape == (2, 4, 1, 2) and data["robot_pos"].shape == (2, 16, 2)
-    check_file_against_reference(data, res["per_episode"])
+    assert data["env"] == "maniskill" and data["layout"]["zone_pos"].shape == (2, 4, 1, 2)
+    assert data["position"].shape == (2, 16, 2) and data["regions"].shape == (2, 16, 4)
+    check_file_against_reference(data, res["per_episode"], radius=0.05)  # the cube's trail, 5 cm discs
