@@ -30,9 +30,13 @@ __all__ = sorted(_EXPORTS)
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-        globals()[name] = value
-        return value
+        module = importlib.import_module(f"{__name__}.{_EXPORTS[name]}")
+        # every name of that module at once: importing it set the package attribute of the module's
+        # own name (``collect``, ``evaluate``, ...) to the module, which the function of that name replaces
+        for other, where in _EXPORTS.items():
+            if where == _EXPORTS[name]:
+                globals()[other] = getattr(module, other)
+        return globals()[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
