@@ -2,9 +2,10 @@
 are known in advance (issue 17).
 
 The stub env moves the tracked position of episode ``b`` to the point ``(skill, t + 1)`` during
-high-level step ``t`` (``tau`` low-level samples on the straight line) and sets the VFS to a code of
-the step and skill, so every executed skill, every realised VFS and every trail sample can be
-written down by hand. The stub planner's plan at call ``n`` is a fixed table of ``n``, so which
+high-level step ``t`` (``tau`` low-level samples on the straight line), records a region signal in
+which the executed skill's region holds at the last sample of the step, and sets the VFS to a code
+of the step and skill, so every executed skill, every realised VFS, every trail sample and every
+region sample can be written down by hand. Its env contract gives the layout (ZoneEnv's). The stub planner's plan at call ``n`` is a fixed table of ``n``, so which
 step of which plan was executed shows in the skills.
 """
 
@@ -14,10 +15,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from torchrl_stl.envs import EnvContract, get_env
 from torchrl_stl.execute import EpisodeBatch, run_episodes
 from torchrl_stl.modules.planners import Plan
 
-B, K, TAU, C = 3, 4, 2, 3  # episodes, skills, low-level steps per skill, colours
+B, K, TAU, C = 3, 4, 2, 3  # episodes, skills, low-level steps per skill, colours of the layout
+START_REGIONS = torch.tensor([[0.3, -1.0, -1.0, -1.0], [-1.0] * 4, [-1.0, -1.0, -1.0, 0.7]])  # [B, K] at the reset
 
 
 class _Spec:
@@ -25,8 +28,11 @@ class _Spec:
         self.shape = torch.Size([n])
 
 
-class _Low:
-    position_key = "cube_pos"  # not the default "robot_pos": the loop must ask the env
+def stub_contract(layout=True):
+    """The stub's env contract: its regions are the skills, its layout ZoneEnv's (zone centres and heading)."""
+    return EnvContract("stub", ("a", "b", "c", "d"), make_env=lambda batch, *, seed, device="cpu": None,
+                       region_signal="regions", position="cube_pos",
+                       layout=get_env("zones").layout if layout else None)
 
 
 def vfs_code(t, skill):
@@ -40,21 +46,26 @@ def vfs_code(t, skill):
 class StubSkillEnv:
     """A SkillEnv stand-in: what ``run_episodes`` reads, with hand-computable contents."""
 
-    def __init__(self, heading=True):
-        self.env, self.action_spec = _Low(), _Spec(K)
-        self.heading, self.resets = heading, []
+    def __init__(self, heading=True, position=True, layout=True):
+        self.action_spec, self.contract = _Spec(K), stub_contract(layout)
+        self.heading, self.position, self.resets = heading, position, []
         self.start = torch.tensor([[0.5, -1.0], [1.5, -2.0], [2.5, -3.0]])
         self.zones = torch.arange(B * C * 1 * 2, dtype=torch.float32).reshape(B, C, 1, 2)
 
-    @staticmethod
-    def position_key_of(env):
-        return env.position_key
+    def low_level(self, regions, position):
+        rec = {"regions": regions}
+        if self.position:  # a contract without a position records none
+            rec["position"] = position
+        return TensorDict(rec, [B, TAU])
 
     def reset(self, tensordict=None, **kwargs):
         self.resets.append((tensordict, kwargs))
+        # every low-level record holds the start (SkillEnv's reset); "robot_pos" is a decoy the loop must not read
+        low = self.low_level(START_REGIONS[:, None].expand(B, TAU, K).clone(),
+                             self.start[:, None].expand(B, TAU, 2).clone())
         td = TensorDict({"vfs": torch.full((B, K), -1.0), "cube_pos": self.start.clone(),
-                         "robot_pos": torch.full((B, 2), 99.0), "zone_pos": self.zones.clone(), "t": torch.zeros(B)},
-                        [B])
+                         "robot_pos": torch.full((B, 2), 99.0), "zone_pos": self.zones.clone(), "t": torch.zeros(B),
+                         "low_level": low}, [B])
         if self.heading:
             td["robot_heading"] = torch.tensor([0.1, 0.2, 0.3])
         return td
@@ -66,11 +77,10 @@ class StubSkillEnv:
         start, goal = td["cube_pos"], torch.stack([skill.float(), torch.full((B,), t + 1.0)], -1)
         frac = torch.arange(1, TAU + 1, dtype=torch.float32) / TAU
         trail = start[:, None] + frac[None, :, None] * (goal - start)[:, None]  # [B, TAU, 2]
-        inside = torch.zeros(B, TAU, C, dtype=torch.bool)
-        inside[:, -1, :] = torch.nn.functional.one_hot(skill % C, C).bool()
+        regions = torch.full((B, TAU, K), -0.5)
+        regions[torch.arange(B), -1, skill] = 0.25  # the skill's region holds at the step's last sample
         nxt = TensorDict({"vfs": vfs_code(t, skill), "cube_pos": goal, "zone_pos": td["zone_pos"],
-                          "t": td["t"] + 1, "low_level": TensorDict({"cube_pos": trail, "inside": inside}, [B, TAU])},
-                         [B])
+                          "t": td["t"] + 1, "low_level": self.low_level(regions, trail)}, [B])
         return td.set("next", nxt)
 
 
@@ -99,23 +109,23 @@ class StubPlanner:
 
 
 def expected_run(H, skills_per_step):
-    """Realised VFS ``[B, H + 1, K]``, trail ``[B, H * TAU + 1, 2]`` and inside ``[B, H * TAU, C]`` of
-    executing ``skills_per_step [B, H]`` in the stub env, written out from its definition."""
+    """Realised VFS ``[B, H + 1, K]``, trail ``[B, H * TAU + 1, 2]`` and regions ``[B, H * TAU + 1, K]``
+    of executing ``skills_per_step [B, H]`` in the stub env, written out from its definition."""
     env = StubSkillEnv()
-    vfs, trail, inside = [torch.full((B, K), -1.0)], [env.start.clone()], []
+    vfs, trail, regions = [torch.full((B, K), -1.0)], [env.start.clone()], [START_REGIONS.clone()]
     pos = env.start.clone()
     for t in range(H):
         s = skills_per_step[:, t]
         goal = torch.stack([s.float(), torch.full((B,), t + 1.0)], -1)
         for j in range(1, TAU + 1):
             trail.append(pos + j / TAU * (goal - pos))
-            flags = torch.zeros(B, C, dtype=torch.bool)
+            sig = torch.full((B, K), -0.5)
             if j == TAU:
-                flags[torch.arange(B), s % C] = True
-            inside.append(flags)
+                sig[torch.arange(B), s] = 0.25
+            regions.append(sig)
         pos = goal
         vfs.append(vfs_code(t, s))
-    return torch.stack(vfs, 1), torch.stack(trail, 1), torch.stack(inside, 1)
+    return torch.stack(vfs, 1), torch.stack(trail, 1), torch.stack(regions, 1)
 
 
 @pytest.mark.parametrize("H", [1, 4])
@@ -132,14 +142,16 @@ def test_open_loop_executes_the_one_plan_step_by_step(H):
     assert torch.equal(call["vfs"], torch.full((B, K), -1.0))  # Z(s_0), the reset's VFS
     plan = plan_table(0, H)
     assert torch.equal(out.skills, plan)  # column t of the first plan at step t
-    vfs, trail, inside = expected_run(H, plan)
+    vfs, trail, regions = expected_run(H, plan)
     assert torch.equal(out.vfs, vfs)
-    assert torch.allclose(out.robot_pos, trail) and out.robot_pos.shape == (B, H * TAU + 1, 2)
-    assert torch.equal(out.inside, inside)
+    assert torch.allclose(out.position, trail) and out.position.shape == (B, H * TAU + 1, 2)
+    assert torch.equal(out.regions, regions) and out.regions.shape == (B, H * TAU + 1, K)
+    assert torch.equal(out.inside, regions[:, 1:] > 0)  # after every low-level step, the start excluded
     assert torch.equal(out.predicted_vfs, torch.zeros(B, H + 1, K))  # the first plan's trajectory
     assert torch.equal(out.predicted_robustness, torch.tensor([0.5, -0.5, 1.0]))
-    assert torch.equal(out.zone_pos, env.zones)
-    assert torch.equal(out.start_heading, torch.tensor([0.1, 0.2, 0.3]))
+    assert set(out.layout) == {"zone_pos", "heading"}
+    assert torch.equal(out.layout["zone_pos"], env.zones)
+    assert torch.equal(out.layout["heading"], torch.tensor([0.1, 0.2, 0.3]))
     assert len(out.plan_time_s) == 1 and 0 <= out.plan_time_s[0] <= wall  # the planning call's duration
     assert out.evaluations == 7
     assert out.tau == TAU and isinstance(out.tau, int)
@@ -155,10 +167,10 @@ def test_closed_loop_replans_from_the_real_vfs_and_executes_each_plan_s_first_st
     assert len(planner.calls) == H and planner.resets == 1
     expected_skills = torch.stack([plan_table(n, H - n)[:, 0] for n in range(H)], 1)
     assert torch.equal(out.skills, expected_skills)  # the first step of every new plan
-    vfs, trail, inside = expected_run(H, expected_skills)
+    vfs, trail, regions = expected_run(H, expected_skills)
     assert torch.equal(out.vfs, vfs)
-    assert torch.allclose(out.robot_pos, trail)
-    assert torch.equal(out.inside, inside)
+    assert torch.allclose(out.position, trail)
+    assert torch.equal(out.regions, regions)
     for n, call in enumerate(planner.calls):
         assert call["horizon"] == H - n  # the remaining, shrinking horizon
         assert torch.equal(call["vfs"], vfs[:, n])  # the real VFS after n steps
@@ -185,7 +197,7 @@ def test_reset_tensordict_and_missing_heading():
     out = run_episodes(env, planner, horizon=2, tensordict=given)
     (td, kwargs), = env.resets
     assert td is given and kwargs == {"set_state": True}
-    assert torch.equal(out.start_heading, torch.zeros(B))
+    assert torch.equal(out.layout["heading"], torch.zeros(B))  # ZoneEnv's layout without a heading
     env2 = StubSkillEnv()
     run_episodes(env2, StubPlanner(), horizon=2)
     assert env2.resets == [(None, {})]
@@ -196,3 +208,20 @@ def test_a_non_planner_is_refused_before_the_env_is_touched():
     with pytest.raises(TypeError):
         run_episodes(env, object(), horizon=2)
     assert env.resets == []
+
+
+def test_a_contract_without_position_or_layout():
+    """Position and layout are optional in the env contract: the episodes then have none, the
+    region trace is all the same."""
+    H = 2
+    out = run_episodes(StubSkillEnv(position=False, layout=False), StubPlanner(), horizon=H)
+    assert out.position is None and out.layout is None
+    _, _, regions = expected_run(H, plan_table(0, H))
+    assert torch.equal(out.regions, regions) and out.tau == TAU
+
+
+def test_episode_batch_to_moves_the_layout():
+    out = run_episodes(StubSkillEnv(), StubPlanner(), horizon=2)
+    moved = out.to("cpu")
+    assert torch.equal(moved.regions, out.regions) and torch.equal(moved.layout["zone_pos"], out.layout["zone_pos"])
+    assert moved.layout is not out.layout  # a new dict: the batch's own is untouched
