@@ -9,8 +9,17 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_stl.cli import main
-from torchrl_stl.envs import (EnvContract, EnvContractError, ZoneEnv, contract_of, env_names, env_reference, get_env,
-                              register_env, unregister_env)
+from torchrl_stl.envs import (
+    EnvContract,
+    EnvContractError,
+    ZoneEnv,
+    contract_of,
+    env_names,
+    env_reference,
+    get_env,
+    register_env,
+    unregister_env,
+)
 from torchrl_stl.errors import UserError
 from torchrl_stl.modules import SkillLibrary
 

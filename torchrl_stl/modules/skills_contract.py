@@ -63,10 +63,11 @@ def check_skills(skills) -> None:
     """``SkillsContractError`` naming the missing members unless ``skills`` meets :class:`Skills`.
 
     Examples:
-        >>> check_skills(object())
-        Traceback (most recent call last):
-        ...
-        torchrl_stl.modules.skills_contract.SkillsContractError: skills must have names, meta, k, values, act, to (a object lacks names, meta, k, values, act, to)
+        >>> try:
+        ...     check_skills(object())
+        ... except SkillsContractError as e:
+        ...     print(e)
+        skills must have names, meta, k, values, act, to (a object lacks names, meta, k, values, act, to)
     """
     missing = [m for m in _MEMBERS if not hasattr(skills, m)]
     if missing:
