@@ -6,7 +6,8 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_stl.envs import SkillEnv, ZoneEnv
+from torchrl_stl.envs import SkillEnv, ZoneEnv, get_env
+from torchrl_stl.envs.zone_task import disc_margin
 from torchrl_stl.modules import OptionSet, ScriptedZoneController, SkillLibrary
 from torchrl_stl.transforms import VFSTransform
 
@@ -34,19 +35,54 @@ def test_tau_low_level_steps_match_manual_execution(skills):
     td["action"] = torch.nn.functional.one_hot(torch.tensor([0, 2, 3]), 4)
     nxt = env.step(td)["next"]
     assert (nxt["elapsed_steps"] == start["elapsed_steps"] + 12).all()
-    assert nxt["low_level", "robot_pos"].shape == (3, 12, 2)
-    assert nxt["low_level", "inside"].shape == (3, 12, 4)
+    assert nxt["low_level", "position"].shape == (3, 12, 2)
+    assert nxt["low_level", "regions"].shape == (3, 12, 4) and nxt["low_level", "regions"].dtype == torch.float32
+    assert set(nxt["low_level"].keys()) == {"position", "regions"}  # nothing else unless asked for (record=)
     # the same skills run by hand on the low-level env give the same trajectory
     ll = start.select("robot_pos", "robot_heading", "robot_vel", "zone_pos", "elapsed_steps", "observation", "inside")
     goal = td["action"].float()
-    trail = []
+    trail, margins, inside = [], [], []
     for _ in range(12):
         ll["action"] = skills.act(ll["observation"], goal)
         ll = low.step(ll)["next"]
         trail.append(ll["robot_pos"])
-    assert torch.allclose(nxt["low_level", "robot_pos"], torch.stack(trail, 1))
+        margins.append(disc_margin(ll["robot_pos"], ll["zone_pos"], 0.25))
+        inside.append(ll["inside"])
+    assert torch.allclose(nxt["low_level", "position"], torch.stack(trail, 1))
+    # the region signal: the signed disc margin in metres, > 0 exactly where ZoneEnv's own "inside" holds
+    assert torch.allclose(nxt["low_level", "regions"], torch.stack(margins, 1))
+    assert torch.equal(nxt["low_level", "regions"] > 0, torch.stack(inside, 1))
     assert torch.allclose(nxt["vfs"], skills.values(ll["observation"]))
     assert (nxt["skill_step"] == 1).all()
+
+
+def test_reset_records_hold_the_start_and_record_adds_keys(skills):
+    low = ZoneEnv([2], goal=None, max_steps=None, seed=1)
+    env = SkillEnv(low, skills, tau=5, record=("robot_pos", "inside"))
+    check_env_specs(env)
+    td = env.reset()
+    assert set(td["low_level"].keys()) == {"position", "regions", "robot_pos", "inside"}
+    assert torch.equal(td["low_level", "position"], td["robot_pos"][:, None].expand(2, 5, 2))
+    assert torch.equal(td["low_level", "regions"] > 0, td["inside"][:, None].expand(2, 5, 4))
+    td["action"] = torch.nn.functional.one_hot(torch.tensor([0, 1]), 4)
+    nxt = env.step(td)["next"]
+    assert torch.equal(nxt["low_level", "robot_pos"], nxt["low_level", "position"])
+    assert torch.equal(nxt["low_level", "inside"], nxt["low_level", "regions"] > 0)
+    assert torch.equal(nxt["low_level", "robot_pos"][:, -1], nxt["robot_pos"])
+
+
+def test_regions_follow_the_skills_order(skills):
+    """The region signal is recorded in the skills' order, whatever the contract's order: a
+    contract naming ZoneEnv's regions in reverse (its signal reversed too) records the same trace."""
+    low = ZoneEnv([3], goal=None, max_steps=None, seed=6)
+    assert SkillEnv(low, skills, tau=2).contract is get_env("zones")  # the env's own
+    reverse = get_env("zones").replace(name="zones_reversed", regions=COLORS[::-1],
+                                       region_signal=lambda td: disc_margin(td["robot_pos"], td["zone_pos"], 0.25)
+                                       .flip(-1))
+    env = SkillEnv(low, skills, contract=reverse, tau=2)
+    assert env.contract is reverse
+    td = env.reset()
+    assert torch.equal(td["low_level", "regions"][:, 0], disc_margin(td["robot_pos"], td["zone_pos"], 0.25))
 
 
 def test_no_reset_on_reaching_and_truncation(skills):
@@ -61,7 +97,7 @@ def test_no_reset_on_reaching_and_truncation(skills):
     roll = env.rollout(10, policy=lambda td: td.set("action", torch.nn.functional.one_hot(
         torch.ones(16, dtype=torch.long), 4)))
     assert roll.shape == (16, 3)  # stops at the high-level time limit
-    inside_red = roll["next", "low_level", "inside"][..., 1]  # [16, 3, 100]
+    inside_red = roll["next", "low_level", "regions"][..., 1] > 0  # [16, 3, 100]
     assert inside_red.any(-1).any(-1).float().mean() > 0.5
     assert (roll["next", "elapsed_steps"][:, -1] == 300).all()
 
@@ -115,33 +151,31 @@ def test_avoid_options_need_avoid_skills_or_a_shield(skills):
     SkillEnv(low, skills, options=OptionSet.reach_avoid(COLORS), shield=0.85)  # fine
 
 
-class _NoRetreatZoneEnv(ZoneEnv):
-    retreat_action = None  # an env without a safe action of its own
-
-
-@pytest.mark.parametrize("env_cls", [ZoneEnv, _NoRetreatZoneEnv])
-def test_shield_retreats_when_an_avoided_value_dominates(env_cls):
+@pytest.mark.parametrize("retreat", [True, False], ids=["ZoneEnv", "no_retreat_action"])
+def test_shield_retreats_when_an_avoided_value_dominates(retreat):
     """Against the rule computed by hand on the same observations: act with the goal's skill unless
     an avoided colour's value exceeds max(threshold, the goal's value); then retreat from that
-    colour: the env's retreat action (ZoneEnv), else the negated action of that colour's skill."""
+    colour: the contract's retreat action (ZoneEnv's), else (a contract without a safe action of
+    its own) the negated action of that colour's skill."""
     from torchrl_stl.assets import default_skills_path
 
     skills = SkillLibrary.load(default_skills_path(paper=True))
     opts = OptionSet.reach_avoid(COLORS)
-    low = env_cls([64], goal=None, max_steps=None, seed=7)
-    env = SkillEnv(low, skills, tau=1, options=opts, shield=0.3)
+    low = ZoneEnv([64], goal=None, max_steps=None, seed=7)
+    contract = get_env("zones") if retreat else get_env("zones").replace(retreat_action=None)
+    env = SkillEnv(low, skills, contract=contract, tau=1, options=opts, shield=0.3)
     td = env.reset()
     option = torch.tensor([opts.index(g, [c for c in range(4) if c != g][: 1 + g % 3]) for g in torch.arange(64) % 4])
     goal, avoid = opts.goal_onehot(option), opts.avoid_mask(option)
     obs = td["observation"]
-    got = env._low_action(td, goal, avoid)
+    got = env._low_action(td, goal, avoid, env.regions(td))
     v = skills.values(obs)
     retreats = 0
     for b in range(64):
         av = [c for c in range(4) if avoid[b, c] > 0]
         worst = max(av, key=lambda c: float(v[b, c]))
         if float(v[b, worst]) > max(0.3, float(v[b, int(goal[b].argmax())])):
-            if env_cls is ZoneEnv:
+            if retreat:
                 want = low.retreat_action(td[b : b + 1], torch.eye(4)[[worst]])[0]
             else:
                 want = -skills.act(obs[b : b + 1], torch.eye(4)[[worst]])[0]
@@ -166,14 +200,15 @@ def test_shield_gets_the_robot_out_of_an_avoided_zone_whatever_the_values():
     inside_at = td["zone_pos"][torch.arange(8), colour, 0] + 0.1
     td = env.reset(td.select("zone_pos").set("robot_pos", inside_at), set_state=True)
     assert bool(td["inside"][torch.arange(8), colour].all())
+    assert bool((env.regions(td)[torch.arange(8), colour] > 0).all())
     goal = (colour + 1) % 4
     option = torch.tensor([opts.index(int(g), [int(c)]) for g, c in zip(goal, colour)])
-    got = env._low_action(td, opts.goal_onehot(option), opts.avoid_mask(option))
+    got = env._low_action(td, opts.goal_onehot(option), opts.avoid_mask(option), env.regions(td))
     want = low.retreat_action(td, torch.nn.functional.one_hot(colour, 4))
     assert torch.allclose(got, want)
     # outside every avoided zone the same shield leaves the policy alone
     free = env.reset()
-    got = env._low_action(free, opts.goal_onehot(option), opts.avoid_mask(option))
+    got = env._low_action(free, opts.goal_onehot(option), opts.avoid_mask(option), env.regions(free))
     assert torch.allclose(got, skills.act(free["observation"], opts.goal_onehot(option)), atol=1e-6)
 
 
@@ -195,13 +230,13 @@ def test_a_triggered_retreat_lasts_retreat_steps():
     option = torch.tensor([opts.index(int(g), [int(c)]) for g, c in zip(goal, colour)])
     g, a = opts.goal_onehot(option), opts.avoid_mask(option)
     escape = {"steps": torch.zeros(4, dtype=torch.long), "colour": torch.zeros(4, 4)}
-    env._low_action(trapped, g, a, escape)  # fires: inside an avoided zone
+    env._low_action(trapped, g, a, env.regions(trapped), escape)  # fires: inside an avoided zone
     assert escape["steps"].tolist() == [env.retreat_steps] * 4
     policy = skills.act(free["observation"], g)
     retreat = low.retreat_action(free, torch.nn.functional.one_hot(colour, 4))
     for _ in range(env.retreat_steps):
-        assert torch.allclose(env._low_action(free, g, a, escape), retreat)
-    assert torch.allclose(env._low_action(free, g, a, escape), policy, atol=1e-6)
+        assert torch.allclose(env._low_action(free, g, a, env.regions(free), escape), retreat)
+    assert torch.allclose(env._low_action(free, g, a, env.regions(free), escape), policy, atol=1e-6)
 
 
 @pytest.mark.parametrize("batch,shield", [(1, 0.5), (1, None), (3, 0.5)])
@@ -258,11 +293,12 @@ def test_at_the_goal_a_running_retreat_counts_down_as_in_the_full_rule():
     g, a = opts.goal_onehot(option), opts.avoid_mask(option)
     for shortcut in (True, False):
         env = SkillEnv(low, skills, tau=1, options=opts, shield=0.5, on_reach="hold")
-        assert env._braked_everywhere(at_goal, at_goal["observation"], g, a) is not None
+        regions = env.regions(at_goal)
+        assert env._braked_everywhere(at_goal, at_goal["observation"], g, a, regions) is not None
         if not shortcut:
             env._braked_everywhere = lambda *args: None
         escape = {"steps": torch.tensor([3, 0]), "colour": torch.eye(4)[[2, 3]]}
-        action = env._low_action(at_goal, g, a, escape)
+        action = env._low_action(at_goal, g, a, regions, escape)
         assert torch.equal(action, low.brake_action(at_goal))
         assert escape["steps"].tolist() == [2, 0]
 
@@ -279,14 +315,15 @@ def test_no_brake_shortcut_inside_an_avoided_zone_or_away_from_the_goal():
     at_red = low.reset(td.select("zone_pos").set("robot_pos", red), set_state=True)
     reach_red = opts.index(1, [2])
     g, a = opts.goal_onehot(torch.tensor([reach_red])), opts.avoid_mask(torch.tensor([reach_red]))
-    assert env._braked_everywhere(at_red, at_red["observation"], g, a) is not None
+    at_red_regions = env.regions(at_red)
+    assert env._braked_everywhere(at_red, at_red["observation"], g, a, at_red_regions) is not None
     # the same place with red avoided too (the robot is inside an avoided zone): the full rule
-    assert env._braked_everywhere(at_red, at_red["observation"], g, torch.ones_like(a)) is None
+    assert env._braked_everywhere(at_red, at_red["observation"], g, torch.ones_like(a), at_red_regions) is None
     away = low.reset(td.select("zone_pos"), set_state=True)
-    assert not bool(away["inside"].any())
-    assert env._braked_everywhere(away, away["observation"], g, a) is None
+    assert not bool(away["inside"].any()) and not bool((env.regions(away) > 0).any())
+    assert env._braked_everywhere(away, away["observation"], g, a, env.regions(away)) is None
     assert SkillEnv(low, skills, tau=1, options=opts, shield=0.5)._braked_everywhere(
-        at_red, at_red["observation"], g, a) is None  # on_reach="continue": the policy keeps acting
+        at_red, at_red["observation"], g, a, at_red_regions) is None  # on_reach="continue": the policy keeps acting
 
 
 class _Flicker:
