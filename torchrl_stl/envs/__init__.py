@@ -16,6 +16,7 @@ from .contract import (
                        register_env,
                        unregister_env,
 )
+from .goal_env import RegionGoalEnv, make_region_goal_env
 from .registry import contract_of, maniskill_contract, zones_contract
 from .skill_env import SkillEnv
 from .world_model import VFSWorldModelEnv
@@ -26,6 +27,7 @@ from .zones_gym import ZonesGymEnv, register_gymnasium
 register_gymnasium()
 
 __all__ = ["DEFAULT_SETTINGS", "EnvContract", "EnvContractError", "env_names", "env_reference", "get_env",
-           "is_registered", "register_env", "unregister_env", "contract_of", "maniskill_contract", "zones_contract",
+           "is_registered", "register_env", "unregister_env", "contract_of", "RegionGoalEnv",
+           "make_region_goal_env", "maniskill_contract", "zones_contract",
            "SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv",
            "pseudo_lidar", "yaw_rate"]

@@ -89,8 +89,9 @@ class EnvContract:
             low-level step.
         make_goal_env: ``make_goal_env(batch, *, goal, max_steps, seed, device="cpu", **env_kwargs)``:
             the goal-conditioned env that ``train-skills`` trains on (``goal``: ``"random"`` per
-            episode or a region name; reward 1 on reaching it). ``None``: the env has no goal mode
-            of its own (skills are then brought as objects).
+            episode or a region name; reward 1 on reaching it). ``None``: the generic one,
+            :class:`~torchrl_stl.envs.RegionGoalEnv` over :attr:`make_env` (goals, rewards and
+            terminations from the region signal).
         hold_action: ``(env, td) -> [*B, A]`` an action that keeps the robot where it is (a brake),
             for skills that hold at their goal (``on_reach="hold"``); ``env`` is the low-level env.
             ``None``: such options are refused.
@@ -180,10 +181,14 @@ class EnvContract:
         return env
 
     def make_goal(self, batch: int, *, goal, max_steps: int | None, seed: int, device="cpu", **kwargs):
-        """The goal-conditioned env of skill training (:attr:`make_goal_env`)."""
-        if self.make_goal_env is None:
-            raise EnvContractError(f"env {self.name!r} has no goal-conditioned mode (EnvContract.make_goal_env): "
-                                   f"train its skills yourself and pass them as an object")
+        """The goal-conditioned env of skill training (:attr:`make_goal_env`, else a
+        :class:`~torchrl_stl.envs.RegionGoalEnv`; ``avoid="random", avoid_prob=p`` in ``kwargs``
+        turn avoid sets on)."""
+        if self.make_goal_env is None:  # the generic one, from the region signal
+            from .goal_env import make_region_goal_env
+
+            return make_region_goal_env(self, int(batch), goal=goal, max_steps=max_steps, seed=seed, device=device,
+                                        **kwargs)
         return self.make_goal_env(int(batch), goal=goal, max_steps=max_steps, seed=seed, device=device, **kwargs)
 
     def signal(self, td: TensorDictBase, indices: torch.Tensor | None = None) -> torch.Tensor:
