@@ -6,12 +6,17 @@ import pytest
 import torch
 
 from torchrl_stl.cli import main
-from torchrl_stl.metrics import episode_metrics, inside_zones, visited_in_order
+from torchrl_stl.envs import ZoneConstants
+from torchrl_stl.envs.zone_task import disc_margin
+from torchrl_stl.metrics import episode_metrics, visited_in_order
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 from torchrl_stl.tasks import RoleSTLObjective, make_task
 
 
-def _inside(pos, zones, radius: float) -> list[list[bool]]:
+R = ZoneConstants.zone_radius  # ZoneEnv's regions: within 0.25 of a zone of the colour
+
+
+def _inside(pos, zones, radius: float = R) -> list[list[bool]]:
     """``inside[t][c]``: position ``t`` within ``radius`` of a zone of colour ``c`` (plain Python)."""
     return [[any(((x - zx) ** 2 + (y - zy) ** 2) ** 0.5 <= radius for zx, zy in colour) for colour in zones]
             for x, y in pos]
@@ -42,10 +47,12 @@ def test_evaluate_tiny(task, planner, closed, tmp_path):
     assert res["episodes"] == 3 and len(res["per_episode"]) == 3
     # every episode's SR / NoC against the definitions on the recorded physical trace
     traj, template = torch.load(tmp_path / "t.pt", weights_only=True), make_task(task)
-    names = traj["colors"]
+    names = traj["names"]
+    assert traj["env"] == "zones" and res["env"] == "zones"
     for e, ep in enumerate(res["per_episode"]):
         assert len(set(ep["colors"].values())) == 3 and len(ep["skills"]) == 24
-        inside = _inside(traj["robot_pos"][e, 1:].tolist(), traj["zone_pos"][e].tolist(), res["task_success_radius"])
+        inside = _inside(traj["position"][e, 1:].tolist(), traj["layout"]["zone_pos"][e].tolist())
+        assert (traj["regions"][e, 1:] > 0).tolist() == inside  # the recorded trace is the geometry
         success, noc = _reference_metrics(inside, [names.index(ep["colors"][r]) for r in template.reach],
                                           [names.index(ep["colors"][r]) for r in template.avoid])
         assert (ep["success"], ep["noc"], ep["strict_success"]) == (success, noc, success and noc == 0)
@@ -79,12 +86,12 @@ def test_plan_cli_and_plot(tmp_path, capsys):
     assert len(data["plan"]) == 24
     # the ground truth by hand: red within 3 x 20 low-level steps, then black within 60 more
     traj = torch.load(tr, weights_only=True)
-    red, black = traj["colors"].index("red"), traj["colors"].index("black")
-    inside = _inside(traj["robot_pos"][0].tolist(), traj["zone_pos"][0].tolist(), data["metric_radius"])
+    red, black = traj["names"].index("red"), traj["names"].index("black")
+    inside = _inside(traj["position"][0].tolist(), traj["layout"]["zone_pos"][0].tolist())
     ok = any(inside[t1][red] and any(inside[t2][black] for t2 in range(t1, t1 + 61)) for t1 in range(61))
     assert data["task_success"] == ok
     assert f"task       {'SUCCESS' if ok else 'failed'}" in out
-    first = {c: next((t for t, row in enumerate(inside[1:], 1) if row[i]), None) for i, c in enumerate(traj["colors"])}
+    first = {c: next((t for t, row in enumerate(inside[1:], 1) if row[i]), None) for i, c in enumerate(traj["names"])}
     assert data["first_visit_step"] == first
 
 
@@ -109,10 +116,10 @@ def test_metrics_against_hand_cases():
     assert visited_in_order(inside, torch.tensor([[0, 1, -1]])).item()
     m = episode_metrics(inside, torch.tensor([[2]]), torch.tensor([[0]]))
     assert m["success"].item() and m["noc"].item() == 1 and not m["strict_success"].item()
-    pos = torch.tensor([[[0.0, 0.0], [0.3, 0.0]]])
-    zones = torch.tensor([[[[0.0, 0.2], [5.0, 5.0]]]])  # one colour, two zones
-    assert inside_zones(pos, zones, 0.25)[0, :, 0].tolist() == [True, False]
-    assert inside_zones(pos, zones, 0.5)[0, :, 0].tolist() == [True, True]
+    pos = torch.tensor([[0.0, 0.0], [0.3, 0.0]])
+    zones = torch.tensor([[[0.0, 0.2], [5.0, 5.0]]]).expand(2, 1, 2, 2)  # one colour, two zones
+    assert (disc_margin(pos, zones, 0.25)[:, 0] > 0).tolist() == [True, False]
+    assert (disc_margin(pos, zones, 0.5)[:, 0] > 0).tolist() == [True, True]
 
 
 def test_role_objective_matches_instantiated_formula():
