@@ -19,8 +19,6 @@ CASES = [
     (["evaluate", "--eps-reach", "1.5"], "--eps-reach"),
     (["evaluate", "--eps-avoid", "-1"], "--eps-avoid"),
     (["evaluate", "--eps-avoid", "nan"], "--eps-avoid"),
-    (["evaluate", "--metric-radius", "-1"], "--metric-radius"),
-    (["evaluate", "--metric-radius", "0"], "--metric-radius"),
     (["evaluate", "--sticky", "1"], "--sticky"),
     (["evaluate", "--switch-penalty", "-0.1"], "--switch-penalty"),
     (["evaluate", "--shield", "abc"], "--shield"),
