@@ -93,6 +93,8 @@ class EvaluationResult(TypedDict):
     wall_s: float
     config: dict[str, Any]
     """The resolved :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (every default filled in)."""
+    sources: dict[str, str]
+    """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
     per_episode: list[EpisodeRecord]
 
 
@@ -128,6 +130,8 @@ class PlanResult(TypedDict):
     horizon: int
     tau: int
     rendered: str | None
+    sources: dict[str, str]
+    """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
     episode: Any
     """The :class:`~torchrl_stl.execute.EpisodeResult` (tensors: VFS, trace, options)."""
     skill_names: tuple[str, ...]

@@ -24,6 +24,7 @@ from ..recipes.evaluate import (
 )
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run
+from ..recipes.setup import resolve_setup
 from ..stl import STLSyntaxError
 from ..viz import plot_episode
 from .args import (
@@ -57,6 +58,8 @@ def add_planning_arguments(p, *, baseline: bool) -> None:
     add_execution_arguments(p)
     add_option_arguments(p, DEFAULT_SETTING)
     add_device_argument(p)
+    p.add_argument("--explain", action="store_true",
+                   help="print the resolved setup (every option's value and where it came from) and exit")
 
 
 # ----- evaluate ---------------------------------------------------------------------------------
@@ -101,6 +104,8 @@ def run_evaluate(args) -> int:
                          on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
                          trajectories=args.trajectories, device=args.device)
     torch.set_num_threads(1)
+    if args.explain and cfg.planner != "ltl2action":
+        return _explain(cfg, baseline=True)
     if cfg.planner == "ltl2action" and args.workers > 1:
         raise UserError("--workers runs the planners' batches; --planner ltl2action runs in one process")
     if cfg.planner == "ltl2action":
@@ -185,6 +190,8 @@ def run_plan(args) -> int:
                      seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
                      dynamics=args.dynamics, render=args.render, trajectories=args.trajectories, device=args.device)
     torch.set_num_threads(1)
+    if args.explain:
+        return _explain(cfg)
     try:
         res = plan_and_run(cfg)
     except STLSyntaxError as e:
@@ -219,6 +226,15 @@ def run_plan(args) -> int:
     out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
     out["needed_steps"] = "inf" if need == float("inf") else need
     write_json(args.json, out)
+    return 0
+
+
+def _explain(cfg, *, baseline: bool = False) -> int:
+    """``--explain``: the resolved setup, one line per option (value, where it came from)."""
+    setup = resolve_setup(cfg, allow_vfs=baseline)
+    print(f"env        {setup.env.name} (regions: {', '.join(setup.env.regions)})")
+    print(f"skills     {', '.join(setup.skills.names)}; {setup.options.n} options")
+    print(setup.explain())
     return 0
 
 

@@ -21,27 +21,26 @@ from pathlib import Path
 from typing import Sequence
 
 import torch
-from torchrl.modules.planners import MPCPlannerBase
 
 from ..envs import VFSWorldModelEnv
 from ..envs.contract import EnvContract
-from ..envs.registry import contract_of
 from ..errors import OptionError
 from ..execute import run_episodes
 from ..metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
-from ..modules.planners.precision import resolve_dtype, torch_dtype
-from ..modules.planners.protocol import implements
-from ..modules.planners.registry import call_factory, name_of
+from ..modules.planners.precision import torch_dtype
+from ..modules.planners.registry import call_factory
 from ..progress import progress_bar
 from ..results import EpisodeRecord, EvaluationResult
 from ..stl import parse
 from ..tasks import ROLES, RoleSTLObjective, make_task
-from .common import check_output_path, resolve_device
+from .common import check_output_path
 from .evaluate_skills import wilson_interval
-from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
+from .loading import make_skill_env, option_choices
+from .setup import DEFAULT_SETTING, PAPER_SETTING, Setup, resolve_planner, resolve_setting, resolve_setup
 
 __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
+           "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
            "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
 
 # The keys of a --trajectories file (torch.save of a dict); "position" and "layout" may be None.
@@ -138,21 +137,6 @@ class EvaluateConfig(PlanningOptions):
     eps_avoid: float | None = None
     batch: int | None = None
     chunk_rows: int = 200_000
-
-
-# The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
-# "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
-DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
-                   "sticky": 0.9}
-PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
-                 "sticky": 0.0}
-
-
-def resolve_setting(cfg):
-    """``cfg`` with its ``None`` planner / candidates / closed_loop / avoid filled from
-    :data:`DEFAULT_SETTING` (or :data:`PAPER_SETTING` with ``cfg.paper``)."""
-    setting = PAPER_SETTING if cfg.paper else DEFAULT_SETTING
-    return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
 
 
 def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequence[str], roles: torch.Tensor, tau: int,
@@ -266,37 +250,6 @@ def make_planner(planner, env, objective, *, candidates: int, horizon: int, iter
                        switch_penalty=switch_penalty, sticky=sticky, batch=batch)
     check_planner(out)
     return out
-
-
-def resolve_planner(cfg, planner=None):
-    """What a recipe plans with: ``cfg`` resolved (:func:`resolve_setting`) with its ``planner``
-    field naming it, and either a factory (name or callable) or a ready planner object.
-
-    Args:
-        cfg: an :class:`EvaluateConfig` or :class:`~torchrl_stl.recipes.plan.PlanConfig`.
-        planner: ``None`` (``cfg.planner``); a registered name (replaces ``cfg.planner``); a
-            factory (a callable or a planner class, see :func:`make_planner`), named by its
-            registered name or its ``__name__``; or a ready planner object (a
-            :class:`~torchrl_stl.modules.planners.RetargetablePlanner`), named by its class.
-
-    Returns:
-        ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
-    """
-    device = resolve_device(cfg.device)
-    # "auto": the faster one on this device, recorded
-    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype, device.type), device=str(device))
-    if planner is None or isinstance(planner, str):
-        cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
-        if cfg.planner != "vfs" or not isinstance(cfg, EvaluateConfig):
-            get_planner(cfg.planner)  # unknown names fail before the assets load
-        return cfg, cfg.planner, None
-    if not isinstance(planner, type) and (implements(planner, "plan") or isinstance(planner, MPCPlannerBase)):
-        check_planner(planner, need_set_objective=True)
-        return resolve_setting(dataclasses.replace(cfg, planner=type(planner).__name__)), None, planner
-    if callable(planner):
-        label = name_of(planner) or getattr(planner, "__name__", type(planner).__name__)
-        return resolve_setting(dataclasses.replace(cfg, planner=label)), planner, None
-    raise TypeError(f"planner must be a registered name, a factory or a planner object, got {type(planner).__name__}")
 
 
 def _reference_for(template, assign, horizon, k, level):
@@ -417,6 +370,7 @@ class _Evaluation:
     factory: object
     ready: object
     baseline: bool
+    setup: Setup | None = None
     shared_env: object = None
 
     def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
@@ -466,26 +420,21 @@ class _Evaluation:
 
 
 def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Evaluation:
-    """Resolves the config (setting, skill env, assets, options, the skills' defaults) and the task."""
+    """Resolves the config once (:func:`~torchrl_stl.recipes.setup.resolve_setup`) and the task."""
     check_output_path(cfg.trajectories, option="--trajectories")  # before the long run
     name = cfg.planner if planner is None else planner
     baseline = isinstance(name, str) and name == "vfs"
-    cfg, factory, ready = resolve_planner(cfg, planner)
-    if skill_env is not None:
-        cfg = adopt_skill_env(cfg, skill_env, keys=("tau", "on_reach", "batch", "shield"))
-        if cfg.episodes % cfg.batch:
-            raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
-    skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
-    contract = contract_of(skills, cfg.env) if skill_env is None else getattr(skill_env, "base_env", skill_env).contract
-    cfg = dataclasses.replace(cfg, env=contract.name)  # the config records the env by name
-    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env, env=contract)
-    skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
-    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "batch", "on_reach", "eps_reach", "eps_avoid"), env=contract)
+    setup = resolve_setup(cfg, planner=planner, skills=skills, dynamics=dynamics, skill_env=skill_env,
+                          allow_vfs=True, adopt=("tau", "on_reach", "batch", "shield"))
+    cfg, contract = setup.cfg, setup.env
+    if skill_env is not None and cfg.episodes % cfg.batch:
+        raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
     if contract.one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
         raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
                           f"the one {contract.name} simulator, built for --batch envs")
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    return _Evaluation(cfg, contract, skills, dynamics, options, template, factory, ready, baseline)
+    return _Evaluation(cfg, contract, setup.skills, setup.dynamics, setup.options, template, setup.factory,
+                       setup.ready, baseline, setup=setup)
 
 
 def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[dict], torch.Tensor]:
@@ -565,5 +514,6 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
         **_probability_summary([p["success_probability"] for p in per], task_ok),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
         "evaluations_per_episode": evaluations / n, "wall_s": wall,
-        "config": dataclasses.asdict(cfg), "per_episode": per,
+        "config": dataclasses.asdict(cfg), "sources": dict(run.setup.sources) if run.setup else {},
+        "per_episode": per,
     })

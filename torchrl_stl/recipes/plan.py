@@ -11,13 +11,11 @@ the verdict on the VFS it reports the ground truth: the formula on the physical 
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import torch
 
 from ..envs import VFSWorldModelEnv
-from ..envs.registry import contract_of
 from ..execute import run_episodes
 from ..metrics import physical_robustness
 from ..modules.planners import STLObjective
@@ -25,8 +23,9 @@ from ..modules.planners.precision import torch_dtype
 from ..results import PlanResult
 from ..stl import parse
 from .common import check_output_path
-from .evaluate import PlanningOptions, make_planner, plan_success_probability, resolve_planner, save_trajectories
-from .loading import adopt_skill_env, execution_options, load_assets, make_skill_env, option_choices, resolve_defaults
+from .evaluate import PlanningOptions, make_planner, plan_success_probability, save_trajectories
+from .loading import make_skill_env, option_choices
+from .setup import resolve_setup
 
 __all__ = ["PlanConfig", "plan_and_run"]
 
@@ -64,18 +63,11 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         The summary dict.
     """
     check_output_path(cfg.trajectories, option="--trajectories")  # before the run
-    cfg, factory, ready = resolve_planner(cfg, planner)
-    if skill_env is not None:
-        cfg = adopt_skill_env(cfg, skill_env, keys=("tau", "on_reach", "shield"))
-        if skill_env.batch_size[0] != 1:
-            raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
-    skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
-    contract = contract_of(skills, cfg.env) if skill_env is None else getattr(skill_env, "base_env", skill_env).contract
-    cfg = dataclasses.replace(cfg, env=contract.name)
-    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env, env=contract)
-    skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
-    avoid_mode = cfg.avoid
-    cfg = resolve_defaults(cfg, skills, ("horizon", "tau", "on_reach"), env=contract)
+    if skill_env is not None and skill_env.batch_size[0] != 1:
+        raise ValueError(f"plan runs one episode: the given skill_env has batch {skill_env.batch_size[0]}")
+    setup = resolve_setup(cfg, planner=planner, skills=skills, dynamics=dynamics, skill_env=skill_env)
+    cfg, contract, skills, dynamics, options = setup.cfg, setup.env, setup.skills, setup.dynamics, setup.options
+    factory, ready, avoid_mode = setup.factory, setup.ready, setup.cfg.avoid
     phi = parse(cfg.formula, signals=skills.names)
     objective = STLObjective(phi)
     choices = option_choices(options, avoid_mode, phi)
@@ -120,6 +112,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations, "dtype": cfg.dtype,
         "env": contract.name, "horizon": cfg.horizon, "tau": cfg.tau, "rendered": rendered,
+        "sources": dict(setup.sources),
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
                                                              for i in ep.skills[0].tolist()],
     }

@@ -1,0 +1,187 @@
+"""One setup, resolved once: what a ``plan`` or ``evaluate`` loop needs, from its config.
+
+:func:`resolve_setup` turns a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions` config (and
+objects given in place of names and folders) into a :class:`Setup`: the env contract, the skills,
+the dynamics over the options they execute, the planner (a factory or a ready object), the device
+and dtype, and the config with every default filled in, together with where each value came from
+(:attr:`Setup.sources`, printed by ``--explain``). The loops below it read the setup, never the
+config's ``None`` fields again. The order of resolution is fixed: the planner setting (default or
+the paper's), a given high-level env, the assets, the env, the options (avoid mode and shield),
+then the execution defaults (the skills' own, else the env's, else the library's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from torchrl.modules.planners import MPCPlannerBase
+
+from ..envs.contract import DEFAULT_SETTINGS, EnvContract
+from ..envs.registry import contract_of
+from ..modules.planners import check_planner, get_planner
+from ..modules.planners.precision import resolve_dtype
+from ..modules.planners.protocol import implements
+from ..modules.planners.registry import name_of
+from .common import resolve_device
+from .loading import adopt_skill_env, execution_options, load_assets
+
+__all__ = ["Setup", "resolve_setup", "resolve_setting", "resolve_planner", "DEFAULT_SETTING", "PAPER_SETTING"]
+
+# The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
+# "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
+DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
+                   "sticky": 0.9}
+PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
+                 "sticky": 0.0}
+
+
+@dataclass
+class Setup:
+    """Everything a plan / evaluate loop needs, resolved once (:func:`resolve_setup`).
+
+    Attributes:
+        cfg: the config with every default filled in (``env`` by name).
+        env: the low-level env's :class:`~torchrl_stl.envs.EnvContract`.
+        skills: the skills (on :attr:`device`).
+        dynamics: the VFS dynamics over :attr:`options` (on :attr:`device`).
+        options: the high-level actions the skills execute (:class:`~torchrl_stl.modules.OptionSet`).
+        factory: the planner factory (a registered name or a callable), or ``None``.
+        ready: a ready planner object, or ``None`` (exactly one of the two is set).
+        skill_env: the high-level env given in place of fresh ones, or ``None``.
+        sources: for every resolved field, where its value came from (``"given"``, ``"default
+            setting"``, ``"the skills' defaults"``, ``"env zones"``, ...).
+    """
+
+    cfg: object
+    env: EnvContract
+    skills: object
+    dynamics: object
+    options: object
+    factory: object = None
+    ready: object = None
+    skill_env: object = None
+    sources: dict = field(default_factory=dict)
+
+    def explain(self) -> str:
+        """One line per config field: its value and where it came from."""
+        width = max(len(f.name) for f in dataclasses.fields(self.cfg))
+        lines = []
+        for f in dataclasses.fields(self.cfg):
+            value = getattr(self.cfg, f.name)
+            lines.append(f"{f.name:<{width}}  {value!r:<24}  {self.sources.get(f.name, 'config default')}")
+        return "\n".join(lines)
+
+
+def resolve_setting(cfg):
+    """``cfg`` with its ``None`` planner / candidates / closed_loop / avoid filled from
+    :data:`DEFAULT_SETTING` (or :data:`PAPER_SETTING` with ``cfg.paper``)."""
+    setting = PAPER_SETTING if cfg.paper else DEFAULT_SETTING
+    return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
+
+
+def resolve_planner(cfg, planner=None, *, allow_vfs: bool = False):
+    """What a recipe plans with: ``cfg`` resolved (:func:`resolve_setting`, device, dtype) with
+    its ``planner`` field naming it, and either a factory (name or callable) or a ready planner object.
+
+    Args:
+        cfg: a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions` config.
+        planner: ``None`` (``cfg.planner``); a registered name (replaces ``cfg.planner``); a
+            factory (a callable or a planner class, see :func:`~torchrl_stl.recipes.make_planner`),
+            named by its registered name or its ``__name__``; or a ready planner object (a
+            :class:`~torchrl_stl.modules.planners.RetargetablePlanner`), named by its class.
+        allow_vfs: ``"vfs"`` (the paper's VFS baseline, evaluate only) is a known name.
+
+    Returns:
+        ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
+    """
+    device = resolve_device(cfg.device)
+    # "auto": the faster one on this device, recorded
+    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype, device.type), device=str(device))
+    if planner is None or isinstance(planner, str):
+        cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
+        if cfg.planner != "vfs" or not allow_vfs:
+            get_planner(cfg.planner)  # unknown names fail before the assets load
+        return cfg, cfg.planner, None
+    if not isinstance(planner, type) and (implements(planner, "plan") or isinstance(planner, MPCPlannerBase)):
+        check_planner(planner, need_set_objective=True)
+        return resolve_setting(dataclasses.replace(cfg, planner=type(planner).__name__)), None, planner
+    if callable(planner):
+        label = name_of(planner) or getattr(planner, "__name__", type(planner).__name__)
+        return resolve_setting(dataclasses.replace(cfg, planner=label)), planner, None
+    raise TypeError(f"planner must be a registered name, a factory or a planner object, got {type(planner).__name__}")
+
+
+def _note_changes(before, after, source: str, sources: dict) -> None:
+    for f in dataclasses.fields(after):
+        if getattr(before, f.name) != getattr(after, f.name):
+            sources[f.name] = source
+
+
+_EXECUTION_KEYS = ("horizon", "tau", "batch", "on_reach", "eps_reach", "eps_avoid")
+
+
+def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=None, allow_vfs: bool = False,
+                  adopt=("tau", "on_reach", "shield")) -> Setup:
+    """Resolves a ``plan`` / ``evaluate`` config once (see the module docstring).
+
+    Args:
+        cfg: the config (a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions`); ``cfg.env`` a
+            registered name, an entry point or an :class:`~torchrl_stl.envs.EnvContract`.
+        planner: see :func:`resolve_planner`.
+        skills: any :class:`~torchrl_stl.modules.Skills` in place of ``cfg.skills``.
+        dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` in place of ``cfg.dynamics``.
+        skill_env: a high-level env used in place of fresh ones; its settings named in ``adopt``
+            fill the config's (or must equal them).
+        allow_vfs: ``planner="vfs"`` (evaluate's baseline) is allowed.
+        adopt: the config fields taken from ``skill_env``.
+
+    Returns:
+        The :class:`Setup`.
+    """
+    sources = {f.name: "given" for f in dataclasses.fields(cfg) if getattr(cfg, f.name) is not None}
+    for f in dataclasses.fields(cfg):  # a field left at its class default was not given
+        if f.default is not dataclasses.MISSING and getattr(cfg, f.name) == f.default and f.default is not None:
+            sources[f.name] = "config default"
+    before = cfg
+    cfg, factory, ready = resolve_planner(cfg, planner, allow_vfs=allow_vfs)
+    _note_changes(before, cfg, "paper setting (--paper)" if cfg.paper else "default setting", sources)
+    for key, label in (("device", "resolved"), ("dtype", "measured fastest here")):
+        if getattr(before, key) != getattr(cfg, key):
+            sources[key] = f"{label} ({getattr(before, key)})"
+    if skill_env is not None:
+        before, cfg = cfg, adopt_skill_env(cfg, skill_env, keys=adopt)
+        _note_changes(before, cfg, "the given skill_env", sources)
+    given_env = cfg.env
+    skills, dynamics = load_assets(cfg, skills=skills, dynamics=dynamics)
+    if skill_env is not None:
+        contract = getattr(skill_env, "base_env", skill_env).contract
+    else:
+        contract = contract_of(skills, given_env)
+    sources["env"] = "given" if given_env is not None else "the skills' meta['env_name']"
+    sources.setdefault("skills", "shipped asset")
+    sources.setdefault("dynamics", "shipped asset")
+    cfg = dataclasses.replace(cfg, env=contract.name)  # the config records the env by name
+    before = cfg
+    cfg, options, dynamics = execution_options(cfg, skills, dynamics, skill_env=skill_env, env=contract)
+    if before.avoid is None:
+        sources["avoid"] = "the skills: 'formula' where they can avoid, else 'none'"
+    if before.shield is None:
+        sources["shield"] = "the given skill_env" if skill_env is not None else _default_source("shield", skills,
+                                                                                                contract)
+    skills, dynamics = skills.to(cfg.device), dynamics.to(cfg.device)  # nn.Module.to: in place
+    defaults = contract.defaults_for(skills)
+    fill = {key: defaults[key] for key in _EXECUTION_KEYS if hasattr(cfg, key) and getattr(cfg, key) is None}
+    cfg = dataclasses.replace(cfg, **fill)
+    for key in fill:
+        sources[key] = _default_source(key, skills, contract)
+    return Setup(cfg=cfg, env=contract, skills=skills, dynamics=dynamics, options=options, factory=factory,
+                 ready=ready, skill_env=skill_env, sources=sources)
+
+
+def _default_source(key: str, skills, contract: EnvContract) -> str:
+    if key in getattr(skills, "meta", {}).get("defaults", {}):
+        return "the skills' defaults (meta['defaults'])"
+    if key in contract.defaults:
+        return f"the env's defaults ({contract.name})"
+    return "library default" if key in DEFAULT_SETTINGS else "config default"
