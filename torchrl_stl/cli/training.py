@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from ..distributed import require_ray
-from ..envs.registry import ENV_NAMES, env_spec
+from ..envs.contract import env_names, get_env
 from ..errors import UserError, one_line
 from ..recipes.collect import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
@@ -25,6 +25,7 @@ from .args import (
     config_errors,
     count,
     device_name,
+    env_name,
     note,
     number,
     read_json_config,
@@ -43,7 +44,9 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--total-frames", type=count(1))
     p.add_argument("--num-envs", type=count(1, 100_000))
-    p.add_argument("--env", choices=list(ENV_NAMES), dest="env_name", help="low-level env (default zones)")
+    p.add_argument("--env", type=env_name, metavar="ENV", dest="env_name",
+                   help=f"low-level env: {' | '.join(env_names())} or package.module:attribute (an EnvContract; "
+                        f"trained on its RegionGoalEnv where it has no goal mode of its own) (default zones)")
     p.add_argument("--algo", choices=["ppo", "her"],
                    help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
                         "relabeling, HERTrainConfig; --num-envs does not apply)")
@@ -65,7 +68,7 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
 
 
 def run_train_skills(args) -> int:
-    algo = args.algo or env_spec(args.env_name or "zones").skill_algo
+    algo = args.algo or get_env(args.env_name or "zones").skill_algo
     common = dict(total_frames=args.total_frames, seed=args.seed, logger=args.logger,
                   early_stop_success=args.early_stop_success, env_name=args.env_name)
     with config_errors(args.config):
