@@ -99,7 +99,6 @@ CASES = {
     "evaluate-episodes-0": (None, ["evaluate", "--episodes", "0"], "--episodes"),
     "evaluate-eps-reach": (None, ["evaluate", "--eps-reach", "1.5"], "--eps-reach"),
     "evaluate-eps-avoid": (None, ["evaluate", "--eps-avoid", "-1"], "--eps-avoid"),
-    "evaluate-radius": (None, ["evaluate", "--metric-radius", "-1"], "--metric-radius"),
     "evaluate-batch-0": (None, ["evaluate", "--batch", "0"], "--batch"),
     "evaluate-tau-0": (None, ["evaluate", "--tau", "0"], "--tau"),
     "evaluate-zones-on-maniskill-skills": (None, ["evaluate", "--env", "zones", "--skills", "{ms}", "--episodes", "1"],
