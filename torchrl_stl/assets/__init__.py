@@ -32,6 +32,15 @@ def asset_path(*parts: str) -> Path:
 _DEFAULT = {"zones": ("reach_avoid", "dynamics_reach_avoid"), "maniskill": ("reach_avoid", "dynamics_reach_avoid")}
 
 
+# the shipped pixel-based assets per env (``--obs pixels``): (skills folder, dynamics folder)
+PIXEL_ASSETS = {"maniskill": ("pixel_skills", "dynamics_pixels")}
+
+
+def pixel_asset_envs() -> list[str]:
+    """The envs that ship pixel-based skills (``--obs pixels``)."""
+    return list(PIXEL_ASSETS)
+
+
 def default_skills_path(env: str = "zones", *, paper: bool = False) -> Path:
     """Folder of the shipped skills of ``env`` (``"zones"`` or ``"maniskill"``): the default ones,
     or with ``paper`` the paper's reach skills."""

@@ -137,7 +137,7 @@ def add_obs_argument(p) -> None:
     """``--obs features|pixels``: what the shipped ManiSkill skills read (see :func:`apply_obs`)."""
     p.add_argument("--obs", choices=["features", "pixels"],
                    help="maniskill: the shipped skills that read the state features (default) or only the camera "
-                        "image and the gripper's proprioception (pixels; implies --env maniskill)")
+                        "image and the gripper's proprioception (pixels; the shipped pixel skills are maniskill's)")
 
 
 def apply_obs(args, *, dynamics: bool = True) -> None:
@@ -146,18 +146,22 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
     that read features, or a checkout without the pixel assets."""
     if getattr(args, "obs", None) != "pixels":
         return
-    from ..assets import asset_path
+    from ..assets import PIXEL_ASSETS, asset_path
     from ..modules.pixel_skills import PIXEL_KIND
     from ..recipes.loading import library_kind
 
-    if args.env not in (None, "maniskill"):
-        raise UserError(f"--obs pixels: only --env maniskill has pixel skills, not --env {args.env}")
-    args.env = "maniskill"
-    wanted = [("skills", "pixel_skills")] + ([("dynamics", "dynamics_pixels")] if dynamics else [])
+    shipping = list(PIXEL_ASSETS)
+    env = args.env if args.env is not None else shipping[0]
+    if env not in PIXEL_ASSETS and getattr(args, "skills", None) is None:
+        raise UserError(f"--obs pixels: only --env {' | '.join(shipping)} ship pixel skills, not --env {env}; "
+                        f"give --skills of your own")
+    args.env = env
+    skills_folder, dynamics_folder = PIXEL_ASSETS.get(env, (None, None))
+    wanted = [("skills", skills_folder)] + ([("dynamics", dynamics_folder)] if dynamics else [])
     for option, folder in wanted:
         given = getattr(args, option, None)
-        if given is None:
-            path = asset_path("maniskill", folder)
+        if given is None and folder is not None:
+            path = asset_path(env, folder)
             if not (path / "manifest.json").exists():
                 raise UserError(f"--obs pixels: this checkout ships no {path.name} asset; distil the skills with "
                                 f"`torchrl-stl distill-pixels` and pass them as --{option}")

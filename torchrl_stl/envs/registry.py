@@ -45,7 +45,7 @@ def _zone_layout(td) -> dict:
 
 
 def _draw_zones(ax, layout, *, names, arena: float, zone_radius: float):
-    from ..viz import draw_zone_layout
+    from .zone_drawing import draw_zone_layout
 
     draw_zone_layout(ax, layout["zone_pos"], names=names, arena=arena, zone_radius=zone_radius)
 

@@ -16,8 +16,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unbounded
 
-from ..viz import figure_to_rgb, plot_zones
+from ..viz import figure_to_rgb
 from ._specs import done_spec
+from .zone_drawing import plot_zones
 from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
 
 __all__ = ["ZoneEnv", "ZoneConstants", "ZONE_COLORS", "pseudo_lidar", "yaw_rate"]
@@ -468,7 +469,7 @@ class ZoneEnv(ZoneTaskEnv):
     # ----- rendering ----------------------------------------------------------------------------
     def render(self, tensordict: TensorDictBase, *, index: int = 0, trail=None, mode: str = "rgb_array"):
         """Top-down picture of env ``index`` of ``tensordict``: an RGB array (``[H, W, 3]`` uint8)
-        or, with ``mode="figure"``, a matplotlib figure. See :func:`torchrl_stl.viz.plot_zones`."""
+        or, with ``mode="figure"``, a matplotlib figure. See :func:`torchrl_stl.envs.zone_drawing.plot_zones`."""
         td = tensordict.reshape(-1)[index] if tensordict.batch_dims else tensordict
         fig = plot_zones(td["zone_pos"], td["robot_pos"], td["robot_heading"], colors=self.colors, trail=trail)
         return fig if mode == "figure" else figure_to_rgb(fig)

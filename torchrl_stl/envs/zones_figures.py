@@ -13,7 +13,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from ..viz import COLOR_HEX, plot_zones
+from ..viz import COLOR_HEX
+from .zone_drawing import plot_zones
 from .zones import ZONE_COLORS, ZoneEnv
 
 __all__ = ["value_grid", "plot_value_maps", "ZonesPictureConfig", "zones_picture"]
