@@ -39,7 +39,7 @@ PLAN_OPTIONS = {
     "--sticky": ["0", "0.9"],
     "--switch-penalty": ["0", "0.01"],
 }
-EVAL_OPTIONS = {**PLAN_OPTIONS, "--eps-reach": ["0.9", "0.8"], "--metric-radius": ["0.25", "0.5"],
+EVAL_OPTIONS = {**PLAN_OPTIONS, "--eps-reach": ["0.9", "0.8"],
                 "--batch": ["1", "2"]}
 
 
