@@ -53,7 +53,7 @@ def _np(x):
     return np.asarray(x)
 
 
-def plot_episode(res: dict, path, *, contract=None, steps: int | None = None, title: str | None = None):
+def plot_episode(res: dict, path, *, contract, steps: int | None = None, title: str | None = None):
     """The paper's Fig. 4 style for any env: its layout (the contract's ``draw``), one trail segment
     per executed option (in its goal's colour), the start; and below, the realised VFS against the
     predicted one. Without a ``draw`` the trail is drawn alone, with a dot of a region's colour
@@ -63,7 +63,7 @@ def plot_episode(res: dict, path, *, contract=None, steps: int | None = None, ti
         res: what :func:`~torchrl_stl.recipes.plan_and_run` returns (``episode``, ``skill_names``,
             ``goals``, ``formula``, ``env``).
         path: the PNG to write.
-        contract: the env's :class:`~torchrl_stl.envs.EnvContract` (default: ``res["env"]``'s).
+        contract: the env's :class:`~torchrl_stl.envs.EnvContract` (``get_env(res["env"])``).
         steps: draw only the first ``steps`` high-level steps.
         title: the picture's title (default: the formula).
 
@@ -79,9 +79,6 @@ def plot_episode(res: dict, path, *, contract=None, steps: int | None = None, ti
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
 
-    from .envs.contract import get_env
-
-    contract = get_env(contract if contract is not None else res["env"])
     ep, names = res["episode"], res["skill_names"]
     if ep.position is None:
         return None
@@ -98,6 +95,7 @@ def plot_episode(res: dict, path, *, contract=None, steps: int | None = None, ti
         for c, name in enumerate(names):
             ax.plot(trail[holds[:, c], 0], trail[holds[:, c], 1], ".", ms=5, color=colour[name], label=name)
         ax.legend(fontsize=7, loc="best")
+        ax.margins(0.08)
     for t in range(H):
         seg = trail[t * tau: (t + 1) * tau + 1]
         ax.plot(seg[:, 0], seg[:, 1], "-", lw=1.8, color=colour.get(goals[t], "#1f3b8f"))

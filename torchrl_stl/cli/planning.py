@@ -216,7 +216,7 @@ def run_plan(args) -> int:
         ((n, s) for n, s in res["first_visit_step"].items() if s), key=lambda x: x[1]))
     print(f"visits     {visits or 'none'} (low-level steps of the first entry into each region)")
     if args.plot:
-        picture = plot_episode(res, args.plot, steps=max(1, steps))
+        picture = plot_episode(res, args.plot, contract=get_env(res["env"]), steps=max(1, steps))
         print(f"picture    {picture}" if picture else f"picture    none: env {res['env']} has no 2-D position "
                                                           f"(EnvContract.position)")
     if res["rendered"]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from ..envs.contract import get_env
 from ..viz import plot_episode
 from .evaluate_skills import wilson_interval
 from .loading import load_skills, resolve
@@ -115,7 +116,7 @@ def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | Non
         entry["wall_s"] = wall
         if cfg.plot:
             steps = max(1, int(min(res["needed_steps"], 24)))
-            entry["figure"] = str(plot_episode(res, out / f"case_{name}.png", steps=steps,
+            entry["figure"] = str(plot_episode(res, out / f"case_{name}.png", contract=get_env(res["env"]), steps=steps,
                                                title=f"{name}: {res['formula']}"))
         ok = sum(x["task_success"] for x in runs)
         entry.update(seeds=cfg.seeds, task_success_rate=ok / cfg.seeds,
