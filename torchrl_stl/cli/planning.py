@@ -135,8 +135,8 @@ def run_evaluate(args) -> int:
           f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
           f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
     tlo, thi = res["task_success_rate_ci95"]
-    print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the physical trace, "
-          f"radius {res['task_success_radius']})   verdict (rho > 0) = task success: predicted "
+    print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the env's region signal, "
+          f"env {res['env']})   verdict (rho > 0) = task success: predicted "
           f"{res['verdict_agreement']:.2f}, "
           f"realised VFS {res['realised_verdict_agreement']:.2f}")
     if res["success_probability_mean"] is not None:
