@@ -10,7 +10,8 @@ from torchrl_stl.cli import main
 from torchrl_stl.modules.planners import PLANNERS
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-TIMINGS = ("planning_time_s_per_episode", "wall_s")
+TIMINGS = ("planning_time_s_per_episode", "wall_s", "sources")  # sources: where each value came from (here a
+# given skill_env, there the CLI's options), not what was run
 
 
 def _pieces_blocks() -> list[str]:

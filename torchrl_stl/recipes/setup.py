@@ -146,6 +146,8 @@ def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=No
     before = cfg
     cfg, factory, ready = resolve_planner(cfg, planner, allow_vfs=allow_vfs)
     _note_changes(before, cfg, "paper setting (--paper)" if cfg.paper else "default setting", sources)
+    if planner is not None:
+        sources["planner"] = "given"
     for key, label in (("device", "resolved"), ("dtype", "measured fastest here")):
         if getattr(before, key) != getattr(cfg, key):
             sources[key] = f"{label} ({getattr(before, key)})"
