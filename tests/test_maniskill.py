@@ -147,8 +147,9 @@ def test_library_pieces_serve_unchanged():
     from torchrl.envs import TransformedEnv
     from torchrl.envs.utils import check_env_specs
 
-    from torchrl_stl.envs import SkillEnv
-    from torchrl_stl.envs.maniskill import ZONE_COLORS
+    from torchrl_stl.envs import SkillEnv, get_env
+    from torchrl_stl.envs.maniskill import ZONE_COLORS, ZONE_RADIUS
+    from torchrl_stl.envs.zone_task import disc_margin
     from torchrl_stl.modules import SkillLibrary
     from torchrl_stl.transforms import VFSTransform
 
@@ -158,13 +159,19 @@ def test_library_pieces_serve_unchanged():
                            goal_select=low.goal_select, obs_features=low.shared_dim, goal_onehot=False)
         check_env_specs(TransformedEnv(low, VFSTransform(lib)))
         senv = SkillEnv(low, lib, tau=4, on_reach="hold")
-        assert senv.record == ("cube_pos", "inside")  # the env's tracked position by default
+        assert senv.contract is get_env("maniskill") and senv.record == ()  # the env's own contract
         check_env_specs(senv)
         env = TransformedEnv(senv, VFSTransform(lib))
         check_env_specs(env)
         roll = env.rollout(2)
         assert roll["next", "vfs"].shape == (1, 2, 4)
-        assert roll["next", "low_level", "cube_pos"].shape == (1, 2, 4, 2)
+        assert roll["next", "low_level", "position"].shape == (1, 2, 4, 2)
+        assert roll["next", "low_level", "regions"].shape == (1, 2, 4, 4)
+        # the tracked body is the cube: its position, and its 5 cm disc margin as the region signal
+        last = roll["next"]
+        assert torch.equal(roll["next", "low_level", "position"][:, :, -1], last["cube_pos"])
+        torch.testing.assert_close(roll["next", "low_level", "regions"][:, :, -1],
+                                   disc_margin(last["cube_pos"], last["zone_pos"], ZONE_RADIUS))
     finally:
         low.close()
 
@@ -208,7 +215,7 @@ def test_pipeline_runs_one_short_episode(tmp_path):
                    progress=False)
     res = evaluate(EvaluateConfig(task="phi1", episodes=2, candidates=16, horizon=2, tau=3, skills=str(tmp_path / "skills"),
                                   dynamics=str(tmp_path / "dyn")), progress=False)
-    assert res["env"] == "maniskill" and res["episodes"] == 2 and res["config"]["metric_radius"] == 0.05
+    assert res["env"] == "maniskill" and res["episodes"] == 2 and res["config"]["env"] == "maniskill"
     assert len(res["per_episode"][0]["skills"]) == 2
 
 
