@@ -7,8 +7,9 @@ STAMP  := $(VENV)/.installed
 MS_STAMP := $(VENV)/.installed-maniskill
 MUT_STAMP := $(VENV)/.installed-mutation
 DIST_STAMP := $(VENV)/.installed-distributed
+DOCS_STAMP := $(VENV)/.installed-docs
 
-.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed
+.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed docs
 
 setup: $(STAMP)
 
@@ -33,6 +34,17 @@ $(DIST_STAMP): $(STAMP)
 
 distributed: $(DIST_STAMP)
 
+# The documentation site (mkdocs.yml; the API reference comes from the docstrings, docs/hooks/ adapts
+# them): built with --strict, so a broken reference or link fails; `make test` builds it first.
+$(DOCS_STAMP): $(STAMP)
+	$(PIP) install -c constraints.txt mkdocs==1.6.1 mkdocs-material==9.8.1 mkdocstrings==1.0.8 \
+		mkdocstrings-python==2.0.11 griffelib==2.4.1 mkdocs-autorefs==1.4.5 pymdown-extensions==14.0 \
+		mkdocs-include-markdown-plugin==7.3.2
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir build/site
+
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
 
@@ -44,7 +56,7 @@ lint: $(STAMP)
 # Ray instance, are built once); `$(PY) -m pytest` alone runs serially
 PYTEST := OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -n auto --dist loadfile
 
-test: lint $(STAMP) $(MS_STAMP) $(DIST_STAMP)
+test: lint docs $(STAMP) $(MS_STAMP) $(DIST_STAMP)
 	$(PYTEST)
 
 test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP)

@@ -21,7 +21,8 @@ class EpisodeStore:
 
     Args:
         max_steps: the longest episode ``T``.
-        obs_dim, action_dim: sizes.
+        obs_dim: the observation size ``D``.
+        action_dim: the action size ``A``.
         capacity: transitions kept (a ring of ``capacity // T`` episodes).
         achieved: the observation columns of the achieved position (ManiSkill's features: the cube's x, y).
         avoid_dim: size of the per-episode avoid multi-hot (0: none stored).

@@ -496,7 +496,9 @@ class Const(Formula):
 
 
 true = Const(True)
+"""The formula that always holds (robustness +inf)."""
 false = Const(False)
+"""The formula that never holds (robustness -inf)."""
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -802,5 +804,8 @@ class _TemporalBuilder:
 
 
 F = _TemporalBuilder("F", lambda c, iv: Eventually(c, iv), 1)
+"""Builds :class:`Eventually`: ``F(phi)``, ``F(phi, (a, b))`` or ``F[a, b](phi)``."""
 G = _TemporalBuilder("G", lambda c, iv: Always(c, iv), 1)
+"""Builds :class:`Always`: ``G(phi)``, ``G(phi, (a, b))`` or ``G[a, b](phi)``."""
 U = _TemporalBuilder("U", lambda a, b, iv: Until(a, b, iv), 2)
+"""Builds :class:`Until`: ``U(phi, psi)``, ``U(phi, psi, (a, b))`` or ``U[a, b](phi, psi)``."""
