@@ -80,6 +80,4 @@ plugins:
               - docs/hooks/griffe_docstrings.py:SphinxDocstrings:
                   packages: [torchrl_stl]
                   # references to objects that do not exist (yet): code, no link, until the docstring is fixed
-                  known_broken:
-                    torchrl_stl.results.PlanResult.episode: [torchrl_stl.execute.EpisodeResult]
-                    torchrl_stl.recipes.setup.Setup: [device]
+                  known_broken: {}

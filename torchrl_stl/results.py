@@ -133,7 +133,7 @@ class PlanResult(TypedDict):
     sources: dict[str, str]
     """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
     episode: Any
-    """The :class:`~torchrl_stl.execute.EpisodeResult` (tensors: VFS, trace, options)."""
+    """The :class:`~torchrl_stl.execute.EpisodeBatch` (tensors: VFS, trace, options)."""
     skill_names: tuple[str, ...]
     goals: list[str]
 

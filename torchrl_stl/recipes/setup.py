@@ -43,8 +43,8 @@ class Setup:
     Attributes:
         cfg: the config with every default filled in (``env`` by name).
         env: the low-level env's :class:`~torchrl_stl.envs.EnvContract`.
-        skills: the skills (on :attr:`device`).
-        dynamics: the VFS dynamics over :attr:`options` (on :attr:`device`).
+        skills: the skills (on ``cfg.device``).
+        dynamics: the VFS dynamics over :attr:`options` (on ``cfg.device``).
         options: the high-level actions the skills execute (:class:`~torchrl_stl.modules.OptionSet`).
         factory: the planner factory (a registered name or a callable), or ``None``.
         ready: a ready planner object, or ``None`` (exactly one of the two is set).
