@@ -49,10 +49,11 @@ def test_sharded_evaluation_equals_the_serial_one(tmp_path, capsys, ray_local):
 def test_without_ray_the_error_names_the_extra(monkeypatch, capsys, tmp_path):
     real = builtins.__import__
 
-    def no_ray(name, *a, **k):
-        if name == "ray" or name.startswith("ray."):
+    def no_ray(name, globals=None, locals=None, fromlist=(), level=0):
+        # absolute imports only: torchrl's own relative ``from .ray import RayLogger`` is not the extra
+        if level == 0 and (name == "ray" or name.startswith("ray.")):
             raise ImportError("No module named 'ray'")
-        return real(name, *a, **k)
+        return real(name, globals, locals, fromlist, level)
 
     monkeypatch.setattr(builtins, "__import__", no_ray)
     _one_line(capsys, main(["evaluate", *TINY, "--workers", "2"]), "torchrl-stl[distributed]")
@@ -106,14 +107,15 @@ def test_ray_workers_act_with_the_learner_s_weights(ray_local):
     from torchrl.collectors.distributed import RayCollector
 
     from torchrl_stl.distributed import ray_session
-    from torchrl_stl.envs.registry import make_goal_env
+    from torchrl_stl.envs import get_env
     from torchrl_stl.recipes.train_skills import SkillTrainConfig, make_library
 
-    env = make_goal_env("zones", 8, goal="random", max_steps=50, seed=0)
+    make_goal_env = get_env("zones").make_goal  # the zones contract's goal-conditioned env
+    env = make_goal_env(8, goal="random", max_steps=50, seed=0)
     lib = make_library(SkillTrainConfig(num_envs=8, hidden=(16, 16)), env)
     actor = lib.make_actor(env.action_spec_unbatched)
     with ray_session(2):
-        makers = [functools.partial(make_goal_env, "zones", 4, goal="random", max_steps=50, seed=w) for w in range(2)]
+        makers = [functools.partial(make_goal_env, 4, goal="random", max_steps=50, seed=w) for w in range(2)]
         col = RayCollector(makers, actor, frames_per_batch=64, total_frames=128, sync=True,
                            remote_configs={"num_cpus": 1}, collector_kwargs={"auto_register_policy_transforms": False})
         it = iter(col)
