@@ -11,6 +11,7 @@ means: did the robot do what the formula says, at every low-level step? See
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import torch
@@ -18,7 +19,7 @@ import torch
 from .stl.ast import Formula, Interval, Predicate
 from .tasks import ROLES, RoleSTLObjective
 
-__all__ = ["visited_in_order", "steps_inside", "episode_metrics", "mean_ci", "region_trace",
+__all__ = ["visited_in_order", "steps_inside", "episode_metrics", "mean_ci", "wilson_interval", "region_trace",
            "physical_formula", "physical_robustness", "task_success", "verdict_agreement", "verdict_confusion"]
 
 
@@ -60,6 +61,22 @@ def episode_metrics(inside: torch.Tensor, reach: torch.Tensor, avoid: torch.Tens
     success = visited_in_order(inside, reach)
     noc = steps_inside(inside, avoid)
     return {"success": success, "noc": noc, "strict_success": success & (noc == 0)}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate (``(0, 1)`` for no trials).
+
+    Examples:
+        >>> [round(x, 3) for x in wilson_interval(9, 10)]
+        [0.596, 0.982]
+    """
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def mean_ci(x: torch.Tensor | Sequence[float], z: float = 1.96) -> tuple[float, float, float]:

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Callable
 
 from ..envs.contract import get_env
+from ..metrics import wilson_interval
 from ..viz import plot_episode
-from .evaluate_skills import wilson_interval
 from .loading import load_skills, resolve
 from .plan import PlanConfig, plan_and_run
 

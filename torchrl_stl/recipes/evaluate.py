@@ -17,8 +17,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Sequence
 
 import torch
 
@@ -26,29 +24,21 @@ from ..envs import VFSWorldModelEnv
 from ..envs.contract import EnvContract
 from ..errors import OptionError
 from ..execute import run_episodes
-from ..metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion
 from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
 from ..modules.planners.precision import torch_dtype
 from ..modules.planners.registry import call_factory
 from ..progress import progress_bar
 from ..results import EpisodeRecord, EvaluationResult
-from ..stl import parse
+from ..scoring import METRICS_LEGEND, episode_records, summarize_records
 from ..tasks import ROLES, RoleSTLObjective, make_task
+from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
 from .common import check_output_path
-from .evaluate_skills import wilson_interval
 from .loading import make_skill_env, option_choices
 from .setup import DEFAULT_SETTING, PAPER_SETTING, Setup, resolve_planner, resolve_setting, resolve_setup
 
 __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
            "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
            "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
-
-# The keys of a --trajectories file (torch.save of a dict); "position" and "layout" may be None.
-TRAJECTORY_KEYS = ("regions", "names", "roles", "tau", "horizon", "task", "formula", "env", "position", "layout")
-
-METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
-                  "in avoid regions; task success = the formula on the physical trace (reach: the region holds, "
-                  "avoid: it does not)")
 
 
 @dataclass
@@ -137,79 +127,6 @@ class EvaluateConfig(PlanningOptions):
     eps_avoid: float | None = None
     batch: int | None = None
     chunk_rows: int = 200_000
-
-
-def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequence[str], roles: torch.Tensor, tau: int,
-                      horizon: int, task: str, formula: str, env: str, position: torch.Tensor | None = None,
-                      layout: dict | None = None) -> Path:
-    """Writes the physical traces of a batch of episodes (``torch.save`` of a dict of :data:`TRAJECTORY_KEYS`).
-
-    Args:
-        regions: ``[E, H * tau + 1, k]`` the region signal, start included
-            (:attr:`~torchrl_stl.execute.EpisodeBatch.regions`).
-        names: the ``k`` region (skill) names.
-        roles: ``[E, 3]`` region index bound to roles ``i, j, k`` (``-1``: the role is not used).
-        tau, horizon: low-level steps per skill, high-level steps.
-        task, formula: the task name and the formula (template) text.
-        env: the env's name.
-        position: ``[E, H * tau + 1, 2]`` the 2-D positions, or ``None``.
-        layout: the episodes' layouts (a dict of ``[E, ...]`` tensors), or ``None``.
-
-    Returns:
-        The path.
-    """
-    E = regions.shape[0]
-    if regions.shape != (E, horizon * tau + 1, len(names)):
-        raise ValueError(f"regions must be [E, H * tau + 1, k] = [{E}, {horizon * tau + 1}, {len(names)}], "
-                         f"got {tuple(regions.shape)}")
-    if roles.shape != (E, 3):
-        raise ValueError(f"roles {tuple(roles.shape)} do not match E = {E}")
-    def cpu(x):
-        return None if x is None else x.detach().cpu()
-
-    data = {"regions": cpu(regions).float(), "names": [str(c) for c in names], "roles": cpu(roles).long(),
-            "tau": int(tau), "horizon": int(horizon), "task": str(task), "formula": str(formula), "env": str(env),
-            "position": None if position is None else cpu(position).float(),
-            "layout": None if layout is None else {key: cpu(v) for key, v in layout.items()}}
-    torch.save(data, path)
-    return Path(path)
-
-
-def load_trajectories(path: str | Path) -> dict:
-    """Reads a ``--trajectories`` file (see :func:`save_trajectories`); checks its keys."""
-    data = torch.load(path, weights_only=True)
-    missing = [k for k in TRAJECTORY_KEYS if k not in data]
-    if missing:
-        raise ValueError(f"{path}: not a trajectories file (missing {missing})")
-    return data
-
-
-def trajectories_task_success(data: dict) -> dict:
-    """Ground-truth task success of a ``--trajectories`` record, recomputed from its region trace.
-
-    Args:
-        data: the dict of :func:`load_trajectories`.
-
-    Returns:
-        ``{"task_success": [E] bool, "physical_robustness": [E], "task_success_rate": float}``.
-
-    Examples:
-        >>> data = {"regions": torch.tensor([[[-1.0, -1.0], [-1.0, -1.0], [0.5, -1.0]]]), "names": ["red", "blue"],
-        ...         "roles": torch.tensor([[-1, -1, -1]]), "tau": 1, "horizon": 2,
-        ...         "task": "F[0,2] (red > 0.9)", "formula": "F[0,2] (red > 0.9)"}
-        >>> trajectories_task_success(data)["task_success_rate"]
-        1.0
-    """
-    roles = torch.as_tensor(data["roles"], dtype=torch.long)
-    if (roles >= 0).any():  # a role template
-        phi = parse(data["formula"], signals=ROLES)
-        rho = physical_robustness(phi, data["regions"], tau=int(data["tau"]), roles=roles)
-    else:
-        phi = parse(data["formula"], signals=tuple(data["names"]))
-        rho = physical_robustness(phi, data["regions"], tau=int(data["tau"]))
-    ok = rho > 0
-    return {"task_success": ok, "physical_robustness": rho,
-            "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan")}
 
 
 def planner_choices(*, baseline: bool = False) -> list[str]:
@@ -379,7 +296,9 @@ class _Evaluation:
         stl = RoleSTLObjective(self.template.formula, assign)
         ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=self.cfg.horizon,
                           closed_loop=self.cfg.closed_loop).to("cpu")  # scored and recorded on the CPU
-        records, roles = _score_batch(self, ep, assign, stl)
+        records, roles = episode_records(ep, template=self.template, assign=assign, objective=stl,
+                                         options=self.options, names=self.skills.names, dynamics=self.dynamics,
+                                         seed=self.cfg.seed)
         return {"records": records, "regions": ep.regions, "position": ep.position, "layout": ep.layout,
                 "roles": roles, "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
 
@@ -437,81 +356,15 @@ def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Eval
                        setup.ready, baseline, setup=setup)
 
 
-def _score_batch(run: _Evaluation, ep, assign: torch.Tensor, stl) -> tuple[list[dict], torch.Tensor]:
-    """The per-episode records of a batch, and its ``[B, 3]`` role colours (``-1``: role unused)."""
-    cfg, template, skills = run.cfg, run.template, run.skills
-    B = assign.shape[0]
-    inside = ep.inside
-    reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
-    avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
-    reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
-    m = episode_metrics(inside, reach, avoid)
-    realised = stl(ep.vfs[:, None])[:, 0]
-    predicted = stl(ep.predicted_vfs[:, None])[:, 0]
-    roles = assign.clone()
-    roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
-    physical = physical_robustness(template.formula, ep.regions, tau=cfg.tau, roles=roles)
-    prob = plan_success_probability(run.dynamics, stl, ep, seed=cfg.seed)
-    return [{"colors": {r: skills.names[int(assign[i, j])] for j, r in enumerate(ROLES)},
-             "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
-             "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
-             "predicted_robustness": float(predicted[i]),
-             "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
-             "skills": [run.options.label(s) for s in ep.skills[i].tolist()],
-             "success_probability": None if prob is None else float(prob[i]),
-             "vfs": [[round(float(v), 4) for v in row] for row in ep.vfs[i]],
-             "planned_options": ep.planned_skills[i].tolist()} for i in range(B)], roles
-
-
-def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, seed: int = 0) -> torch.Tensor | None:
-    """``[B]`` the first plans' success probabilities under the dynamics' held-out errors
-    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them."""
-    errors = getattr(dynamics, "errors", None)
-    if errors is None or ep.planned_skills is None:
-        return None
-    return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
-                                      seed=seed)
-
-
-def _probability_summary(prob: list, task_ok: torch.Tensor) -> dict:
-    """The plans' success probabilities against the ground truth: their mean (to set beside the
-    task success rate) and Brier score (the 0/1 verdict's is ``1 - verdict_agreement``)."""
-    if any(p is None for p in prob):
-        return {"success_probability_mean": None, "brier_score": None}
-    p = torch.tensor(prob, dtype=torch.float64)
-    return {"success_probability_mean": float(p.mean()),
-            "brier_score": float(((p - task_ok.double()) ** 2).mean())}
-
-
 def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], evaluations: int,
              wall: float) -> EvaluationResult:
     """The evaluation's summary (what ``--json`` writes) from the per-episode records."""
     cfg, n = run.cfg, len(per)
-    succ = sum(p["success"] for p in per)
-    strict = sum(p["strict_success"] for p in per)
-    noc = mean_ci([p["noc"] for p in per])
-    rr = mean_ci([p["realised_robustness"] for p in per])
-    pr = mean_ci([p["predicted_robustness"] for p in per])
-    task_ok = torch.tensor([p["task_success"] for p in per], dtype=torch.bool)
-    n_ok = int(task_ok.sum())
-    predicted_rho = [p["predicted_robustness"] for p in per]
-    realised_rho = [p["realised_robustness"] for p in per]
     return EvaluationResult(**{
         "env": run.contract.name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
-        "switch_penalty": cfg.switch_penalty,
-        "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
-        "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
-        "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
-        "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
-        "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
-        "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
-        "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
-        "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
-        "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
-        "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
-        **_probability_summary([p["success_probability"] for p in per], task_ok),
+        "switch_penalty": cfg.switch_penalty, **summarize_records(per),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
         "evaluations_per_episode": evaluations / n, "wall_s": wall,
         "config": dataclasses.asdict(cfg), "sources": dict(run.setup.sources) if run.setup else {},

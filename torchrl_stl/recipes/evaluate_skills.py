@@ -8,21 +8,11 @@ import torch
 from tensordict import TensorDict
 
 from ..envs.registry import contract_of
+from ..metrics import wilson_interval
 from ..modules.skills import observation_of
 from ..results import SkillEvaluation
 
 __all__ = ["evaluate_skills", "wilson_interval"]
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 @torch.no_grad()

@@ -21,9 +21,11 @@ from ..metrics import physical_robustness
 from ..modules.planners import STLObjective
 from ..modules.planners.precision import torch_dtype
 from ..results import PlanResult
+from ..scoring import plan_success_probability
 from ..stl import parse
+from ..trajectories import save_trajectories
 from .common import check_output_path
-from .evaluate import PlanningOptions, make_planner, plan_success_probability, save_trajectories
+from .evaluate import PlanningOptions, make_planner
 from .loading import make_skill_env, option_choices
 from .setup import resolve_setup
 

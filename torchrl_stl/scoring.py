@@ -1,0 +1,114 @@
+"""Scoring executed episodes: one record per episode (SR, NoC, the verdicts, the ground truth on
+the region signal, the plan's chance) and the summary of a set of records."""
+
+from __future__ import annotations
+
+import torch
+
+from .metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion, wilson_interval
+from .tasks import ROLES
+
+__all__ = ["METRICS_LEGEND", "episode_records", "summarize_records", "plan_success_probability"]
+
+METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
+                  "in avoid regions; task success = the formula on the physical trace (reach: the region holds, "
+                  "avoid: it does not)")
+
+
+def episode_records(ep, *, template, assign: torch.Tensor, objective, options, names, dynamics=None,
+                    seed: int = 0) -> tuple[list[dict], torch.Tensor]:
+    """The per-episode records of a batch of executed episodes, and its ``[B, 3]`` role bindings.
+
+    Args:
+        ep: the :class:`~torchrl_stl.execute.EpisodeBatch` (on the CPU).
+        template: the :class:`~torchrl_stl.tasks.TaskTemplate` (its formula over roles ``i, j, k``).
+        assign: ``[B, 3]`` region index bound to each role, per episode.
+        objective: the batch's :class:`~torchrl_stl.tasks.RoleSTLObjective` (the verdicts on the VFS).
+        options: the executed :class:`~torchrl_stl.modules.OptionSet` (labels of the options).
+        names: the skills' names, in the VFS order.
+        dynamics: the dynamics model (its held-out errors give each plan's chance), or ``None``.
+        seed: seed of the chance's samples.
+
+    Returns:
+        ``(records, roles)``: one dict per episode (the keys of
+        :class:`~torchrl_stl.results.EpisodeRecord`), and ``assign`` with ``-1`` for the roles the
+        formula does not read.
+    """
+    B = assign.shape[0]
+    reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
+    avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+    reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
+    m = episode_metrics(ep.inside, reach, avoid)
+    realised = objective(ep.vfs[:, None])[:, 0]
+    predicted = objective(ep.predicted_vfs[:, None])[:, 0]
+    roles = assign.clone()
+    roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
+    physical = physical_robustness(template.formula, ep.regions, tau=ep.tau, roles=roles)
+    prob = plan_success_probability(dynamics, objective, ep, seed=seed) if dynamics is not None else None
+    return [{"colors": {r: names[int(assign[i, j])] for j, r in enumerate(ROLES)},
+             "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
+             "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
+             "predicted_robustness": float(predicted[i]),
+             "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
+             "skills": [options.label(s) for s in ep.skills[i].tolist()],
+             "success_probability": None if prob is None else float(prob[i]),
+             "vfs": [[round(float(v), 4) for v in row] for row in ep.vfs[i]],
+             "planned_options": ep.planned_skills[i].tolist()} for i in range(B)], roles
+
+
+def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, seed: int = 0) -> torch.Tensor | None:
+    """``[B]`` the first plans' success probabilities under the dynamics' held-out errors
+    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them."""
+    errors = getattr(dynamics, "errors", None)
+    if errors is None or ep.planned_skills is None:
+        return None
+    return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
+                                      seed=seed)
+
+
+def _probability_summary(prob: list, task_ok: torch.Tensor) -> dict:
+    """The plans' success probabilities against the ground truth: their mean (to set beside the
+    task success rate) and Brier score (the 0/1 verdict's is ``1 - verdict_agreement``)."""
+    if any(p is None for p in prob):
+        return {"success_probability_mean": None, "brier_score": None}
+    p = torch.tensor(prob, dtype=torch.float64)
+    return {"success_probability_mean": float(p.mean()),
+            "brier_score": float(((p - task_ok.double()) ** 2).mean())}
+
+
+def summarize_records(per: list[dict]) -> dict:
+    """The rates, intervals and verdict agreements of a set of episode records (:func:`episode_records`).
+
+    Every rate is counted from the records themselves: ``task_success_rate`` from each episode's
+    ground truth (``task_success``), ``success_rate`` from SR, never one from the other.
+
+    Examples:
+        >>> recs = [{"success": True, "strict_success": True, "noc": 0, "realised_robustness": 0.1,
+        ...          "predicted_robustness": 0.2, "task_success": False, "success_probability": None}] * 2
+        >>> s = summarize_records(recs)
+        >>> s["success_rate"], s["task_success_rate"], s["verdict_agreement"]
+        (1.0, 0.0, 0.0)
+    """
+    n = len(per)
+    succ = sum(p["success"] for p in per)
+    strict = sum(p["strict_success"] for p in per)
+    noc = mean_ci([p["noc"] for p in per])
+    rr = mean_ci([p["realised_robustness"] for p in per])
+    pr = mean_ci([p["predicted_robustness"] for p in per])
+    task_ok = torch.tensor([p["task_success"] for p in per], dtype=torch.bool)
+    n_ok = int(task_ok.sum())
+    predicted_rho = [p["predicted_robustness"] for p in per]
+    realised_rho = [p["realised_robustness"] for p in per]
+    return {
+        "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
+        "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
+        "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
+        "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
+        "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
+        "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
+        "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
+        "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
+        "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
+        "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
+        **_probability_summary([p["success_probability"] for p in per], task_ok),
+    }
