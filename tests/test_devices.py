@@ -48,16 +48,25 @@ def test_episode_batch_moves_every_tensor_and_keeps_the_rest():
     B, H, tau, k = 2, 3, 4, 4
     ep = EpisodeBatch(skills=torch.zeros(B, H, dtype=torch.long), vfs=torch.rand(B, H + 1, k),
                       predicted_vfs=torch.rand(B, H + 1, k), predicted_robustness=torch.rand(B),
-                      robot_pos=torch.rand(B, H * tau + 1, 2), inside=torch.zeros(B, H * tau, k, dtype=torch.bool),
-                      zone_pos=torch.rand(B, k, 2, 2), start_heading=torch.zeros(B), plan_time_s=[0.1], evaluations=7)
+                      regions=torch.randn(B, H * tau + 1, k), position=torch.rand(B, H * tau + 1, 2),
+                      layout={"zone_pos": torch.rand(B, k, 2, 2), "heading": torch.zeros(B)}, plan_time_s=[0.1],
+                      evaluations=7)
     moved = ep.to("meta")  # a device every machine has; only shapes and dtypes survive
     for f in dataclasses.fields(EpisodeBatch):
         old, new = getattr(ep, f.name), getattr(moved, f.name)
         if isinstance(old, torch.Tensor):
             assert new.device.type == "meta" and new.shape == old.shape and new.dtype == old.dtype
+        elif f.name == "layout":  # the layout's tensors move too
+            assert set(new) == set(old)
+            for key in old:
+                assert new[key].device.type == "meta" and new[key].shape == old[key].shape
         else:
             assert new == old
     assert moved.tau == tau and ep.vfs.device.type == "cpu"  # the original is untouched
+    assert ep.layout["zone_pos"].device.type == "cpu" and moved.inside.shape == (B, H * tau, k)
+    # an env without position or layout: nothing to move there
+    bare = dataclasses.replace(ep, position=None, layout=None).to("meta")
+    assert bare.position is None and bare.layout is None and bare.regions.device.type == "meta"
 
 
 def test_auto_device_is_recorded_as_the_one_used(tmp_path):
