@@ -1,0 +1,260 @@
+"""gymnasium-robotics' PointMaze (Medium) as a torchrl_stl environment: a user's env, brought by contract.
+
+Nothing here is private to torchrl_stl: the env is TorchRL's ``GymWrapper`` over a gymnasium vector env of
+``PointMaze_Medium-v3`` (a force-actuated ball in a MuJoCo maze), a small transform adds the region flags,
+and :data:`contract` tells the library what it needs (the region names, their per-step flags, a brake).
+
+The maze (``gymnasium_robotics.envs.maze.maps.MEDIUM_MAZE``, 1 m cells, x to the east, y to the north;
+cell ``(row i, col j)`` has its centre at ``x = j - 3.5, y = 3.5 - i``)::
+
+         x: -3  -2  -1   0   1   2   3
+    y= 3    +---+---+---+---+---+---+
+            | nw    | # | # | ne    |      row 1
+    y= 2    +       +---+---+       +
+            |       | # |           |      row 2
+    y= 1    +---+   +---+---+   +---+
+            | # |   |centre |   | # |      row 3
+    y= 0    +---+   +---+---+   +---+
+            | sw    | # |   | se    |      row 4
+    y=-1    +   +---+---+   +---+   +
+            |   | # |       | # |   |      row 5
+    y=-2    +   +---+   +---+---+   +
+            |           | # |       |      row 6
+    y=-3    +---+---+---+---+---+---+
+
+The regions (axis-aligned boxes ``(x0, x1, y0, y1)`` in metres, a ball's centre inside holds):
+the four 2 m x 2 m corner rooms and the 2 m x 1 m centre corridor. The rooms ``sw`` and ``se`` enclose
+one wall block each; the centre corridor joins ``nw``, ``ne`` and ``se``, and a loop through ``sw``
+(``(3,2) -> sw -> (6,3) -> (5,3) -> (4,4)``) goes around it, so that "reach se, never the centre" has a way.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import gymnasium as gym
+import gymnasium_robotics
+import numpy as np
+import torch
+from gymnasium_robotics.envs.maze.maps import MEDIUM_MAZE, RESET
+from tensordict import TensorDictBase
+from torchrl.data import Categorical, Unbounded
+from torchrl.envs import DoubleToFloat, ExcludeTransform, GymEnv, GymWrapper, SerialEnv, Transform, TransformedEnv
+
+from torchrl_stl.envs import EnvContract
+
+gym.register_envs(gymnasium_robotics)
+
+MAZE_ID = "PointMaze_Medium-v3"
+MAZE_MAP = tuple(tuple(int(c) for c in row) for row in MEDIUM_MAZE)  # 1: wall, 0: free
+SCALE = 1.0  # PointMaze's maze_size_scaling (metres per cell)
+ROWS, COLS = len(MAZE_MAP), len(MAZE_MAP[0])
+X_CENTRE, Y_CENTRE = COLS / 2 * SCALE, ROWS / 2 * SCALE  # the maze's x_map_center / y_map_center
+
+REGIONS = {  # name: (x0, x1, y0, y1)
+    "nw": (-3.0, -1.0, 1.0, 3.0),
+    "ne": (1.0, 3.0, 1.0, 3.0),
+    "se": (1.0, 3.0, -3.0, -1.0),
+    "sw": (-3.0, -1.0, -3.0, -1.0),
+    "hub": (-1.0, 0.0, 0.0, 1.0),
+}
+NAMES = tuple(REGIONS)
+BOXES = torch.tensor(list(REGIONS.values()), dtype=torch.float32)  # [R, 4]
+
+MAX_SPEED = 5.0  # PointEnv clips the ball's velocity to +-5 m/s per axis
+DT = 0.01  # MuJoCo timestep, one env step (frame_skip 1)
+BRAKE_GAIN = 3.0  # hold action -BRAKE_GAIN * velocity: about dead-beat (100 N per unit action on a 4.2 kg ball)
+
+
+# ----- the maze's geometry ---------------------------------------------------------------------
+def cell_centre(i: int, j: int) -> tuple[float, float]:
+    """The xy centre of cell (row i, column j) (gymnasium_robotics' ``Maze.cell_rowcol_to_xy``)."""
+    return (j + 0.5) * SCALE - X_CENTRE, Y_CENTRE - (i + 0.5) * SCALE
+
+
+def cell_of(pos: torch.Tensor) -> torch.Tensor:
+    """``[*B]`` long: the flat index ``i * COLS + j`` of the cell holding each xy position ``[*B, 2]``."""
+    i = torch.floor((Y_CENTRE - pos[..., 1]) / SCALE).long().clamp(0, ROWS - 1)
+    j = torch.floor((pos[..., 0] + X_CENTRE) / SCALE).long().clamp(0, COLS - 1)
+    return i * COLS + j
+
+
+FREE = [(i, j) for i in range(ROWS) for j in range(COLS) if MAZE_MAP[i][j] == 0]
+
+
+def neighbours(i: int, j: int) -> list[tuple[int, int]]:
+    """The free 4-neighbours of a cell."""
+    return [(i + di, j + dj) for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1))
+            if 0 <= i + di < ROWS and 0 <= j + dj < COLS and MAZE_MAP[i + di][j + dj] == 0]
+
+
+def cells_in(box) -> list[tuple[int, int]]:
+    """The free cells whose centre lies in a box ``(x0, x1, y0, y1)``."""
+    x0, x1, y0, y1 = box
+    return [(i, j) for i, j in FREE if x0 <= cell_centre(i, j)[0] <= x1 and y0 <= cell_centre(i, j)[1] <= y1]
+
+
+def bfs(sources, blocked=frozenset(), *, through: bool = True) -> dict:
+    """Cell-step distances to ``sources`` over the free cells, around the ``blocked`` ones: the cells
+    that can reach a source without crossing a blocked cell get that path's length; with ``through``,
+    the blocked cells (and those behind them) then get their shortest path through them."""
+    dist = {c: 0 for c in sources}
+    queue = deque(sources)
+    while queue:
+        c = queue.popleft()
+        for n in neighbours(*c):
+            if n not in dist and n not in blocked:
+                dist[n] = dist[c] + 1
+                queue.append(n)
+    if not through:
+        return dist
+    queue = deque(sorted(dist, key=dist.get))  # then into (and past) the blocked cells
+    while queue:
+        c = queue.popleft()
+        for n in neighbours(*c):
+            if n not in dist:
+                dist[n] = dist[c] + 1
+                queue.append(n)
+    return dist
+
+
+def in_regions(pos: torch.Tensor) -> torch.Tensor:
+    """``[*B, R]`` bool: which region boxes hold each xy position ``[*B, 2]`` (the env's ground truth)."""
+    b = BOXES.to(pos.device)
+    x, y = pos[..., None, 0], pos[..., None, 1]
+    return (x >= b[:, 0]) & (x <= b[:, 1]) & (y >= b[:, 2]) & (y <= b[:, 3])
+
+
+# ----- the TorchRL env -------------------------------------------------------------------------
+class RegionFlags(Transform):
+    """Adds ``"position"`` (the ball's xy, ``[*B, 2]``) and ``"in_region"`` (``[*B, R]`` bool: the
+    region boxes holding it) to every tensordict, from the env's ``"observation"`` (x, y, vx, vy)."""
+
+    def __init__(self):
+        super().__init__(in_keys=["observation"], out_keys=["position", "in_region"])
+
+    def _call(self, td: TensorDictBase) -> TensorDictBase:
+        pos = td["observation"][..., :2]
+        td.set("position", pos.clone())
+        td.set("in_region", in_regions(pos))
+        return td
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        B = observation_spec.shape
+        obs = observation_spec["observation"]
+        observation_spec["position"] = Unbounded((*B, 2), dtype=obs.dtype, device=obs.device)
+        observation_spec["in_region"] = Categorical(2, (*B, len(NAMES)), dtype=torch.bool, device=obs.device)
+        return observation_spec
+
+
+GYM_KWARGS = {"continuing_task": True, "reset_target": False, "max_episode_steps": 2 ** 31 - 1}
+
+
+def start_map(starts: str) -> list:
+    """PointMaze's ``maze_map`` with the start cells marked ``"r"`` (gymnasium-robotics draws a
+    reset among those): ``"corridors"``, the free cells outside every region; ``"anywhere"``, every
+    free cell (the map as it is)."""
+    if starts == "anywhere":
+        return [list(row) for row in MAZE_MAP]
+    if starts != "corridors":
+        raise ValueError(f"starts must be 'corridors' or 'anywhere', got {starts!r}")
+    inside = set().union(*[cells_in(box) for box in REGIONS.values()])
+    return [[RESET if MAZE_MAP[i][j] == 0 and (i, j) not in inside else MAZE_MAP[i][j] for j in range(COLS)]
+            for i in range(ROWS)]
+
+
+def _base_env(batch: int, backend: str, device, starts: str):
+    """The batched GymEnv of the maze, without the example's transforms (see :func:`make_maze_env`)."""
+    kwargs = {**GYM_KWARGS, "maze_map": start_map(starts)}
+    if backend == "vector":
+        vec = gym.make_vec(MAZE_ID, num_envs=batch, vectorization_mode="sync",
+                           vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.DISABLED}, **kwargs)
+        return GymWrapper(vec, device=device)
+    if backend == "serial":
+        return SerialEnv(batch, lambda: GymEnv(MAZE_ID, device=device, **kwargs))
+    if backend == "async":
+        return GymEnv(MAZE_ID, num_envs=batch, device=device, **kwargs)
+    raise ValueError(f"backend must be 'vector', 'serial' or 'async', got {backend!r}")
+
+
+def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "corridors", backend: str = "vector"):
+    """The batched maze env: batch size ``[batch]``; keys ``"observation"`` (float32 x, y, vx, vy),
+    ``"position"`` (x, y), ``"in_region"`` (``[batch, 5]`` bool, :data:`NAMES`' order); action: the
+    ball's force in ``[-1, 1]^2``. No goal, no time limit (a continuing task: the maze's own target is
+    never reached-and-moved, and an episode ends only when reset). Starts are uniform over the
+    ``starts`` cells (:func:`start_map`; by default the corridors, so that no formula is decided at
+    its first step) plus PointMaze's +-0.25 m noise, seeded by ``seed`` (``set_seed`` re-seeds).
+
+    ``backend``: ``"vector"`` (TorchRL's ``GymWrapper`` over one synchronous gymnasium vector env
+    with autoreset disabled: partial resets by the ``"_reset"`` mask go to gymnasium's ``reset_mask``;
+    the fastest), ``"serial"`` (``SerialEnv`` of ``GymEnv``), ``"async"`` (``GymEnv(num_envs=batch)``:
+    one process per env; it ignores a partial ``"_reset"`` of envs that are not done).
+    """
+    env = TransformedEnv(_base_env(batch, backend, device, starts),
+                         ExcludeTransform("achieved_goal", "desired_goal"))
+    env.append_transform(DoubleToFloat())
+    env.append_transform(RegionFlags())
+    env.set_seed(seed)
+    return env
+
+
+def hold_action(env, td: TensorDictBase) -> torch.Tensor:
+    """Brakes the ball: a force against its velocity (about dead-beat at :data:`BRAKE_GAIN`)."""
+    return (-BRAKE_GAIN * td["observation"][..., 2:4]).clamp(-1.0, 1.0)
+
+
+def layout(td: TensorDictBase) -> dict:
+    """Nothing changes between episodes: the maze is fixed (pictures draw :data:`MAZE_MAP`)."""
+    return {}
+
+
+def draw(ax, layout: dict, *, names) -> None:
+    """Draws the maze's walls and the region boxes on a matplotlib axis."""
+    from matplotlib.patches import Rectangle
+
+    for i in range(ROWS):
+        for j in range(COLS):
+            if MAZE_MAP[i][j] == 1:
+                x, y = cell_centre(i, j)
+                ax.add_patch(Rectangle((x - SCALE / 2, y - SCALE / 2), SCALE, SCALE, color="0.35", zorder=0))
+    colours = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
+    for n, (name, (x0, x1, y0, y1)) in enumerate(REGIONS.items()):
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=True, alpha=0.15, color=colours[n % len(colours)],
+                               zorder=0))
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2, name, ha="center", va="center", fontsize=8)
+    ax.set_xlim(-X_CENTRE, X_CENTRE)
+    ax.set_ylim(-Y_CENTRE, Y_CENTRE)
+    ax.set_aspect("equal")
+
+
+contract = EnvContract(
+    name="pointmaze",
+    regions=NAMES,
+    make_env=make_maze_env,
+    region_signal="in_region",
+    hold_action=hold_action,
+    position="position",
+    layout=layout,
+    draw=draw,
+    # tau: a good controller (scripted.py, 3.5 m/s) goes between any two regions in at most ~230 steps,
+    # and around an avoided region in at most ~370
+    defaults={"tau": 400, "horizon": 6, "batch": 16, "skill_max_steps": 800},
+)
+
+
+def steps_per_second(batch: int, backend: str = "vector", steps: int = 200, seed: int = 0) -> float:
+    """Env steps per second (batch x steps / wall time) of random actions in :func:`make_maze_env`."""
+    env = make_maze_env(batch, seed=seed, backend=backend)
+    td = env.reset()
+    t = time.perf_counter()
+    for _ in range(steps):
+        td["action"] = torch.rand(batch, 2) * 2 - 1
+        td = env.step(td)["next"]
+    rate = batch * steps / (time.perf_counter() - t)
+    env.close()
+    return rate
+
