@@ -127,7 +127,13 @@ def test_evaluate_json_is_the_cli_json(tmp_path, capsys):
                                             "dynamics": load_dynamics(skills=skills)}):
         res = json.loads(json.dumps(evaluate(cfg, progress=False, **kwargs)))
         assert res["planner"] == "cem"
-        assert {k: v for k, v in res.items() if k not in TIMINGS} == {k: v for k, v in cli.items() if k not in TIMINGS}
+        # where a value came from differs only where the call gives what the CLI left to the default
+        skip = TIMINGS if not kwargs else (*TIMINGS, "sources")
+        assert {k: v for k, v in res.items() if k not in skip} == {k: v for k, v in cli.items() if k not in skip}
+        if kwargs:
+            assert res["sources"]["planner"] == "given" and cli["sources"]["planner"] == "default setting"
+            assert {k: v for k, v in res["sources"].items() if k != "planner"} == \
+                {k: v for k, v in cli["sources"].items() if k != "planner"}
 
 
 def test_skill_env_object_is_used_for_every_batch():
