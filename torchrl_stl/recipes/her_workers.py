@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 
 from ..modules.skills import SkillLibrary
+from ..seeding import derive_seed
 from .train_skills_her import (
     HERTrainConfig,
     _fresh_scene,
@@ -63,11 +64,11 @@ class HERWorker:
         self.chain = 0
 
     def new_scene(self, episodes: int) -> None:
-        """A fresh simulator and exploration RNG, seeded from the run's episode count (and this
-        worker's index)."""
-        seed = _scene_seed(self.cfg, {"episodes": episodes}) + 104_729 * (self.index + 1)
-        self.env = _fresh_scene(self.cfg, self.env, seed)
-        self.gen = torch.Generator().manual_seed(seed + 1)
+        """A fresh simulator and exploration RNG, seeded from the run's episode count and this
+        worker's index (children of the run's seed: :func:`~torchrl_stl.seeding.derive_seed`)."""
+        scene = _scene_seed(self.cfg, {"episodes": episodes})
+        self.env = _fresh_scene(self.cfg, self.env, derive_seed(scene, "worker", self.index))
+        self.gen = torch.Generator().manual_seed(derive_seed(scene, "worker-explore", self.index))
         self.last, self.chain = None, 0
 
     def play(self, weights: dict, frames: int, steps: int) -> list[dict]:

@@ -26,6 +26,7 @@ from torchrl.objectives.value import GAE
 from ..envs.registry import make_goal_env
 from ..modules.skills import SkillLibrary
 from ..progress import progress_bar
+from ..seeding import derive_seed
 from .common import config_from_json, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
@@ -215,7 +216,8 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
 
 def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, total: int, stack):
     """TorchRL's ``Collector`` over ``env``, or a ``RayCollector`` over ``cfg.workers`` envs of
-    ``num_envs / workers`` each (its Ray session entered on ``stack``)."""
+    ``num_envs / workers`` each (its Ray session entered on ``stack``; worker ``w``'s env seeded
+    ``derive_seed(cfg.seed, "ray-worker", w)``)."""
     if cfg.collector == "single":
         return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total,
                          auto_register_policy_transforms=False)
@@ -227,7 +229,8 @@ def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, to
     per = cfg.num_envs // cfg.workers
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
     makers = [functools.partial(make_goal_env, cfg.env_name, per, goal="random", max_steps=cfg.max_steps,
-                                seed=cfg.seed + 7_919 * (w + 1), **cfg.env, **avoid) for w in range(cfg.workers)]
+                                seed=derive_seed(cfg.seed, "ray-worker", w), **cfg.env, **avoid)
+              for w in range(cfg.workers)]
     collector = RayCollector(makers, actor, frames_per_batch=frames_per_batch, total_frames=total, sync=True,
                              remote_configs={"num_cpus": 1}, collector_kwargs={"auto_register_policy_transforms": False})
     stack.callback(collector.shutdown)

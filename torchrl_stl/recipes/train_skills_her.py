@@ -43,6 +43,7 @@ from ..envs.registry import make_goal_env
 from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
 from ..progress import progress_bar
+from ..seeding import derive_seed
 from .common import config_from_json
 from .training import SkillTrainingRun, run_folder
 
@@ -360,7 +361,9 @@ class _Schedule:
 
 
 def _scene_seed(cfg: HERTrainConfig, state: dict) -> int:
-    return cfg.seed + 7919 * state["episodes"]
+    """The seed of the fresh scene a run starts (or resumes) with after ``state["episodes"]`` episodes:
+    a child of ``cfg.seed`` (:func:`~torchrl_stl.seeding.derive_seed`), so no two runs share one."""
+    return derive_seed(cfg.seed, "her-scene", state["episodes"])
 
 
 def _fresh_scene(cfg: HERTrainConfig, env, seed: int):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import torch
 
+from ...seeding import derive_seed
 from .base import PlanningError
 from .exhaustive import ExhaustivePlanner, all_sequences
 
@@ -29,6 +30,8 @@ class ChancePlanner(ExhaustivePlanner):
         screen_samples: sampled trajectories per sequence in the first round.
         finalists: sequences scored again in the second round.
         samples: sampled trajectories per finalist.
+        seed: the sampled trajectories' seed (each chunk of them draws from its own child of it,
+            :func:`~torchrl_stl.seeding.derive_seed`); any integer in ``[0, 2**64 - 1]``.
         max_sequences, and the rest: as :class:`~torchrl_stl.modules.planners.ExhaustivePlanner`.
 
     Raises:
@@ -59,7 +62,7 @@ class ChancePlanner(ExhaustivePlanner):
             self._calls += 1
             start = z0[:, None].expand(B, n, k).reshape(B * n, k)
             traj = self.dynamics.errors.rollouts(self.dynamics, start, actions[:, i : i + n].reshape(B * n, H),
-                                                 samples=samples, seed=self.seed * 1_000_003 + self._calls)
+                                                 samples=samples, seed=derive_seed(self.seed, "chance", self._calls))
             traj = traj.to(z0.device).reshape(B, n * samples, H + 1, k)  # row b's candidates stay in row b
             score = self.objective(self._with_prefix(traj, prefix))  # [B, n * samples]
             out[:, i : i + n] = (score > 0).float().reshape(B, n, samples).mean(-1)
