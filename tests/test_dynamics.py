@@ -168,6 +168,9 @@ def test_collect_reloads_extends_and_samples(tmp_path):
     assert meta["transitions"] == 80 and meta["episodes"] == 20 and len(meta["calls"]) == 2
     trans, eps, _ = load_dataset(tmp_path / "d")
     assert trans.shape == (80,) and eps["vfs"].shape == (20, 5, 4)
+    # the physical trace at the high-level steps: the contract's region signal and the 2-D position
+    assert eps["regions"].shape == (20, 5, 4) and eps["position"].shape == (20, 5, 2)
+    assert "robot_pos" not in eps.keys() and "zone_pos" not in eps.keys()
     assert not torch.equal(eps["vfs"][:10], eps["vfs"][10:])  # the second call drew new layouts
     # transitions are consistent with the episodes they came from
     e, t = trans["episode"], trans["t"]
