@@ -52,7 +52,7 @@ class LTL2ActionConfig:
         lmbda: GAE lambda (0.95).
         lr: Adam learning rate (3e-4, constant).
         epochs: PPO epochs per batch (10).
-        minibatch: PPO minibatch size (2048).
+        minibatch: PPO minibatch size (2048; at most a batch, ``num_envs * rollout``).
         clip: PPO clip epsilon, also for the value (0.2).
         entropy: entropy bonus coefficient (0.003).
         critic_coeff: value loss weight (0.5).
@@ -67,7 +67,7 @@ class LTL2ActionConfig:
         eval_every: batches between in-distribution evaluations (0: only at the end).
         eval_formulas: fresh sampler formulas (one episode each) per evaluation.
         final_eval_formulas: formulas of the evaluation written into the manifest.
-        checkpoint_every: batches between checkpoints (and policy exports).
+        checkpoint_every: batches between checkpoints (and policy exports; ``>= 1``, and always at the end).
         seed: seed of env, sampler and networks.
         threads: torch intra-op threads.
         sampler: the task sampler (:data:`~torchrl_stl.ltl.SAMPLERS`): ``"until"`` (the original's
@@ -356,15 +356,24 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
     (resumable), ``history.csv``, ``ltl2action/`` (``policy.pt`` + ``manifest.json``).
 
     ``base`` replaces ZoneEnv by another env factory (see :func:`make_ltl_env`; tests). The caller
-    sets torch's thread count (the CLI: ``cfg.threads``)."""
+    sets torch's thread count (the CLI: ``cfg.threads``).
+
+    Raises:
+        OptionError: settings no run can train with (a minibatch larger than a batch, no epoch,
+            ``checkpoint_every < 1``: :func:`~torchrl_stl.recipes.train_skills.check_ppo_settings`),
+            before anything is written.
+        RunLockError: another live run is writing ``out``.
+        ValueError: ``resume`` with a checkpoint of other settings.
+    """
     from torchrl.collectors import Collector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
 
     from ..progress import progress_bar
     from .runlock import RunLock
-    from .train_skills import ppo_epochs
+    from .train_skills import check_ppo_settings, ppo_epochs
 
+    check_ppo_settings(cfg)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)

@@ -24,6 +24,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from ..envs.registry import make_goal_env
+from ..errors import OptionError
 from ..modules.skills import SkillLibrary
 from ..progress import progress_bar
 from ..seeding import derive_seed
@@ -31,7 +32,7 @@ from .common import config_from_json, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
-__all__ = ["SkillTrainConfig", "train_skills", "load_config"]
+__all__ = ["SkillTrainConfig", "train_skills", "load_config", "check_ppo_settings"]
 
 RECIPE = "torchrl_stl.recipes.train_skills"
 
@@ -49,7 +50,7 @@ class SkillTrainConfig:
         lmbda: GAE lambda.
         lr: Adam learning rate (linearly annealed to 0 when ``anneal_lr``).
         epochs: PPO epochs per batch.
-        minibatch: PPO minibatch size.
+        minibatch: PPO minibatch size (at most a batch, ``num_envs * rollout``).
         clip: PPO clip epsilon.
         entropy: entropy bonus coefficient.
         critic_coeff: critic loss weight.
@@ -58,12 +59,12 @@ class SkillTrainConfig:
         activation: activation of actor and critic.
         goal_lidar: also feed the goal colour's lidar to the networks (SkillLibrary ``goal_select``).
         anneal_lr: anneal the learning rate linearly.
-        eval_every: batches between deterministic evaluations (0: never).
+        eval_every: batches between deterministic evaluations (0: only at the end).
         eval_episodes: episodes per skill per evaluation.
         eval_max_steps: low-level steps an evaluation episode may take.
         early_stop_success: stop once the worst skill's evaluation success reaches this on two
             evaluations in a row (``None``: train for ``total_frames``).
-        checkpoint_every: batches between checkpoints.
+        checkpoint_every: batches between checkpoints (``>= 1``; and always at the end).
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
         logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
@@ -147,6 +148,37 @@ def load_config(path: str | None, **overrides) -> SkillTrainConfig:
     return config_from_json(SkillTrainConfig, path, **overrides)
 
 
+def _count(name: str, value, low: int, what: str = "") -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise OptionError(f"{name} must be an integer >= {low}{what}, got {value!r}")
+
+
+def check_ppo_settings(cfg, *, checkpoint_unit: str = "batches") -> None:
+    """Refuses, in one line and before any work, PPO settings no run can train with: a minibatch
+    larger than a batch (``num_envs * rollout``: no update would run), no epoch, or
+    ``checkpoint_every`` / ``eval_every`` out of range (``checkpoint_every = 0`` divided by zero
+    after the first batch). :func:`train_skills` and
+    :func:`~torchrl_stl.recipes.train_ltl2action.train_ltl2action` call it.
+
+    Args:
+        cfg: a config with ``num_envs``, ``rollout``, ``minibatch``, ``epochs``, ``checkpoint_every``
+            and ``eval_every`` (:class:`SkillTrainConfig`, ``LTL2ActionConfig``).
+        checkpoint_unit: what ``checkpoint_every`` counts, for the message.
+
+    Raises:
+        OptionError: the first setting out of range.
+    """
+    for name in ("num_envs", "rollout", "epochs", "minibatch"):
+        _count(name, getattr(cfg, name), 1)
+    _count("checkpoint_every", cfg.checkpoint_every, 1, f" ({checkpoint_unit} between checkpoints)")
+    _count("eval_every", cfg.eval_every, 0, " (0: evaluate only at the end)")
+    frames = cfg.num_envs * cfg.rollout
+    if cfg.minibatch > frames:
+        raise OptionError(f"minibatch = {cfg.minibatch} is larger than a batch (num_envs * rollout = {cfg.num_envs} * "
+                          f"{cfg.rollout} = {frames} frames), so no PPO update would run; use minibatch <= {frames} "
+                          f"or more num_envs / rollout")
+
+
 def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
     """The goal-conditioned actor / critic library for ``env``, described for the recipes that load it."""
     layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "goal": "one-hot appended, colour order"}
@@ -176,9 +208,11 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
     ``out`` is locked while this runs (:func:`~.training.run_folder`; ``note`` gets its one-line notes).
 
     Raises:
+        OptionError: settings no run can train with (:func:`check_ppo_settings`), before any work.
         RunLockError: another live run is writing ``out``.
         SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
     """
+    check_ppo_settings(cfg)
     cfg = dataclasses.replace(cfg, device=str(resolve_device(cfg.device)))
     with run_folder(out, cfg, recipe=RECIPE, command="train-skills", resume=resume, note=note) as ck:
         return _train_skills(cfg, out, ck, progress=progress)

@@ -40,6 +40,7 @@ import torch
 from ..data import EpisodeStore
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS, scene_noise, with_scene_error
 from ..envs.registry import make_goal_env
+from ..errors import OptionError
 from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
 from ..progress import progress_bar
@@ -81,10 +82,10 @@ class HERTrainConfig:
         hidden: hidden widths of all networks.
         activation: activation of all networks.
         capacity: transitions the episode store keeps (oldest episodes dropped).
-        eval_every: frames between deterministic evaluations (0: only at the end).
+        eval_every: frames between deterministic evaluations (``>= 0``; 0: only at the end).
         eval_episodes: episodes per skill per evaluation.
         early_stop_success: stop once the worst skill's evaluation success reaches this twice in a row.
-        checkpoint_every: frames between checkpoints.
+        checkpoint_every: frames between checkpoints (``>= 1``; and always at the end).
         seed: seed of env, networks and sampling.
         threads: torch intra-op threads.
         logger: TorchRL logger backend (``"csv"``, ``"tensorboard"`` or ``""``).
@@ -258,12 +259,24 @@ def train_skills_her(cfg: HERTrainConfig, out: str | Path, *, resume: bool = Fal
     ``out`` is locked while this runs (:func:`~.training.run_folder`; ``note`` gets its one-line notes).
 
     Raises:
+        OptionError: ``checkpoint_every < 1`` or ``eval_every < 0``, before any work.
         RunLockError: another live run is writing ``out``.
         SkillCheckpointError: ``resume`` with a corrupt checkpoint or one of other settings.
     """
+    _check_schedule(cfg)
     with run_folder(out, cfg, recipe=RECIPE, command="train-skills --env maniskill", resume=resume,
                     note=note) as ck:
         return _train_skills_her(cfg, out, ck, progress=progress)
+
+
+def _check_schedule(cfg: HERTrainConfig) -> None:
+    """One-line errors for a checkpoint or evaluation interval the schedule cannot count with
+    (``checkpoint_every = 0`` divided by zero)."""
+    for name, low, what in (("checkpoint_every", 1, " (frames between checkpoints)"),
+                            ("eval_every", 0, " (0: evaluate only at the end)")):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise OptionError(f"{name} must be an integer >= {low}{what}, got {value!r}")
 
 
 def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
