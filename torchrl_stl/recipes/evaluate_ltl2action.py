@@ -31,7 +31,7 @@ from typing import Literal
 
 import torch
 
-__all__ = ["DEFAULT_POLICY", "LTL_TASKS", "SAMPLER_TASKS", "PHRASINGS", "evaluate_ltl2action", "ltl_task"]
+__all__ = ["LTL_TASKS", "SAMPLER_TASKS", "PHRASINGS", "evaluate_ltl2action", "ltl_task"]
 
 # the closest untimed LTL formula of each STL task template, over the roles i, j, k
 LTL_TASKS = {
@@ -43,8 +43,6 @@ LTL_TASKS = {
 # the same tasks in the forms of the training sampler (until chains), where there is one
 SAMPLER_TASKS = {**LTL_TASKS, "phi1": "!j U i", "phi2": "!k U (i & (!k U j))"}
 PHRASINGS = {"paper": LTL_TASKS, "sampler": SAMPLER_TASKS}
-
-DEFAULT_POLICY = "torchrl_stl/assets/zones/ltl2action"
 
 
 def ltl_task(task: str, colors: dict[str, str], phrasing: str = "paper"):
@@ -73,6 +71,7 @@ def ltl_task(task: str, colors: dict[str, str], phrasing: str = "paper"):
 
 
 def default_policy_path() -> str:
+    """The shipped policy folder (``torchrl_stl/assets/zones/ltl2action``), wherever the package is."""
     from pathlib import Path
 
     return str(Path(__file__).resolve().parents[1] / "assets" / "zones" / "ltl2action")
@@ -102,6 +101,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
 
     from ..envs.registry import env_defaults
     from ..progress import progress_bar
+    from ..seeding import derive_seed
     from ..tasks import ROLES, make_task
     from .common import check_output_path
     from .evaluate import save_trajectories
@@ -116,11 +116,12 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         policy = load_ltl2action(cfg.skills or default_policy_path())
     meta = policy.meta
     d = env_defaults("zones")
-    horizon, tau = cfg.horizon or d["horizon"], cfg.tau or d["tau"]
-    radius = cfg.metric_radius or d["metric_radius"]
-    batch = cfg.batch or d["batch"]
-    template = make_task(cfg.task, horizon=horizon, eps_reach=cfg.eps_reach or d["eps_reach"],
-                         eps_avoid=cfg.eps_avoid or d["eps_avoid"])
+    horizon, tau, radius, batch, eps_reach, eps_avoid = (
+        d[key] if value is None else value for key, value in (
+            ("horizon", cfg.horizon), ("tau", cfg.tau), ("metric_radius", cfg.metric_radius), ("batch", cfg.batch),
+            ("eps_reach", cfg.eps_reach), ("eps_avoid", cfg.eps_avoid)))
+    _check_settings(horizon=horizon, tau=tau, batch=batch, metric_radius=radius)
+    template = make_task(cfg.task, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
     colors = tuple(meta["props"])
     k = len(colors)
     g = torch.Generator().manual_seed(cfg.seed)
@@ -135,7 +136,8 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         bound = [{r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)} for i in range(B)]
         formulas = [ltl_task(cfg.task, b, phrasing) for b in bound]  # what the policy sees
         untimed = [ltl_task(cfg.task, b) for b in bound]              # what the untimed success scores
-        env = make_ltl_env(B, sampler=None, max_steps=None, seed=cfg.seed * 100_003 + b0,
+        # the layouts of evaluate's batch b0 (the same child seed), so that the rows compare episode by episode
+        env = make_ltl_env(B, sampler=None, max_steps=None, seed=derive_seed(cfg.seed, "episodes", b0),
                            max_nodes=meta["max_nodes"], max_props=meta["max_props"], progression=progression,
                            env_kwargs=meta.get("env", {}))
         if tuple(env.base_env.colors) != colors:
@@ -155,6 +157,19 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     return _summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
                     phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau, radius=radius,
                     wall_s=time.perf_counter() - t_start)
+
+
+def _check_settings(**counts) -> None:
+    """One-line errors for a count below 1 (``horizon``, ``tau``, ``batch``) or a contact radius
+    ``metric_radius`` not above 0: given as 0 they are refused, not replaced by the env's default."""
+    from ..errors import OptionError
+
+    radius = counts.pop("metric_radius")
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise OptionError(f"{name} must be an integer >= 1, got {value!r}")
+    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not radius > 0:
+        raise OptionError(f"metric_radius must be > 0, got {radius!r}")
 
 
 def _drive(env, policy, formulas, steps: int, mode):

@@ -1,0 +1,91 @@
+"""``evaluate --planner ltl2action``: a field given as 0 is kept (or refused), never replaced by the
+env's default (issue 37, item 4: ``cfg.eps_avoid or d["eps_avoid"]`` made an explicit 0 the default
+0.2); any seed a user may pass draws its layouts (item 1: ``seed * 100_003 + b0`` overflowed torch's
+64 bits); the dead ``DEFAULT_POLICY`` constant is gone (item 7)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_stl.envs import ZoneEnv
+from torchrl_stl.errors import OptionError
+from torchrl_stl.recipes.evaluate import EvaluateConfig, load_trajectories
+from torchrl_stl.recipes.evaluate_ltl2action import evaluate_ltl2action
+from torchrl_stl.seeding import derive_seed
+from torchrl_stl.tasks import make_task
+
+TINY = dict(task="phi1", episodes=2, horizon=2, tau=3, batch=2)
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tmp_path_factory):
+    """An untrained LTL2Action policy folder (as tests/test_ltl2action.py's)."""
+    from torchrl_stl.ltl import LTLVocabulary
+    from torchrl_stl.modules.ltl2action import make_ltl2action_modules
+    from torchrl_stl.recipes.train_ltl2action import save_ltl2action
+
+    folder = tmp_path_factory.mktemp("l2a")
+    base = ZoneEnv([1])
+    meta = {"props": list(base.colors), "max_props": 13, "max_nodes": 32, "obs_dim": base.obs_dim, "action_dim": 2,
+            "encoder": "rgcn", "impl": "scatter", "env": {}, "sampler": "until"}
+    torch.manual_seed(0)
+    av, _, _ = make_ltl2action_modules(base.obs_dim, LTLVocabulary(base.colors).size, base.action_spec_unbatched)
+    save_ltl2action(folder, av, meta, {"frames": 0, "status": "untrained (test)"})
+    return folder
+
+
+def _run(policy, **fields):
+    return evaluate_ltl2action(EvaluateConfig(**{**TINY, "skills": str(policy), **fields}), progress=False)
+
+
+@pytest.mark.parametrize("field", ["eps_reach", "eps_avoid"])
+def test_a_threshold_of_0_is_kept(tiny_policy, field):
+    res = _run(tiny_policy, **{field: 0.0})
+    thresholds = {"eps_reach": 0.9, "eps_avoid": 0.2, field: 0.0}
+    assert res["formula"] == str(make_task("phi1", horizon=2, **thresholds).formula)
+    assert ("(i > 0.0)" if field == "eps_reach" else "(j < 0.0)") in res["formula"]
+
+
+def test_fields_left_none_take_the_envs_defaults(tiny_policy):
+    res = _run(tiny_policy, horizon=None, tau=1, batch=None, metric_radius=None, episodes=1)
+    assert (res["horizon"], res["task_success_radius"]) == (24, 0.25)
+    assert res["formula"] == str(make_task("phi1", horizon=24, eps_reach=0.9, eps_avoid=0.2).formula)
+    assert _run(tiny_policy, horizon=1, tau=None, episodes=1)["tau"] == 100
+
+
+@pytest.mark.parametrize("field,value,fragment", [
+    ("horizon", 0, "horizon must be an integer >= 1, got 0"),
+    ("tau", 0, "tau must be an integer >= 1, got 0"),
+    ("batch", 0, "batch must be an integer >= 1, got 0"),
+    ("horizon", -3, "horizon must be an integer >= 1, got -3"),
+    ("metric_radius", 0.0, "metric_radius must be > 0, got 0.0"),
+    ("metric_radius", -0.1, "metric_radius must be > 0, got -0.1"),
+])
+def test_a_count_or_radius_of_0_is_refused_not_defaulted(tiny_policy, field, value, fragment):
+    """A horizon, tau or batch of 0 (or a contact radius of 0) cannot run: one line, not the default."""
+    with pytest.raises(OptionError, match=fragment) as e:
+        _run(tiny_policy, **{field: value})
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("seed", [90210, 2**62, 2**63 - 1])
+def test_any_seed_draws_the_layouts_of_its_own_child_seeds(tiny_policy, tmp_path, seed):
+    """Batch ``b0``'s layouts come from ``derive_seed(seed, "episodes", b0)`` (the seed ``evaluate``
+    draws the same episodes from); the roles from a generator seeded with ``seed`` itself."""
+    traj = tmp_path / "t.pt"
+    res = _run(tiny_policy, seed=seed, episodes=4, trajectories=str(traj))
+    assert res["episodes"] == 4 and res["seed"] == seed
+    zone_pos = load_trajectories(traj)["zone_pos"]
+    for b0 in (0, 2):
+        env = ZoneEnv([2], goal=None, max_steps=None, seed=derive_seed(seed, "episodes", b0))
+        assert torch.equal(zone_pos[b0 : b0 + 2], env.reset()["zone_pos"])
+
+
+def test_the_dead_default_policy_constant_is_gone():
+    """``DEFAULT_POLICY`` was a path relative to the working directory that nothing read
+    (``default_policy_path()`` is the one in use)."""
+    import torchrl_stl.recipes.evaluate_ltl2action as m
+
+    assert not hasattr(m, "DEFAULT_POLICY") and "DEFAULT_POLICY" not in m.__all__
+    assert m.default_policy_path().endswith("assets/zones/ltl2action")
