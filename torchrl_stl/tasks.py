@@ -112,12 +112,23 @@ class AvoidScopes:
             stay out of on the way to ``g``. A goal is not allowed when the formula only ever keeps
             the robot away from it (a detour into a forbidden colour), unless no goal would be left.
             Colours bound to no channel are waypoints: every constraint applies.
+
+        Raises:
+            ValueError: ``assignment`` is not ``[B, len(channels)]`` colour indices in ``[0, k)`` (a
+                negative index, such as the ``-1`` of an unused role in evaluate's records, would
+                otherwise pick the last colour silently).
         """
         channels = tuple(channels)
         if assignment is None:
             assignment = torch.arange(len(channels))[None]
         assignment = torch.as_tensor(assignment, dtype=torch.long)
         k = len(channels) if k is None else int(k)
+        if assignment.dim() != 2 or assignment.shape[1] != len(channels):
+            raise ValueError(f"assignment must be [B, {len(channels)}] (a colour per channel of {channels}), "
+                             f"got {tuple(assignment.shape)}")
+        outside = assignment[(assignment < 0) | (assignment >= k)]
+        if outside.numel():
+            raise ValueError(f"assignment must hold colour indices in [0, {k}), got {outside.unique().tolist()}")
         B = assignment.shape[0]
         avoid = torch.zeros(B, k, k, dtype=torch.bool)
         allowed = torch.ones(B, k, dtype=torch.bool)
