@@ -5,8 +5,9 @@ The stub env moves the tracked position of episode ``b`` to the point ``(skill, 
 high-level step ``t`` (``tau`` low-level samples on the straight line), records a region signal in
 which the executed skill's region holds at the last sample of the step, and sets the VFS to a code
 of the step and skill, so every executed skill, every realised VFS, every trail sample and every
-region sample can be written down by hand. Its env contract gives the layout (ZoneEnv's). The stub planner's plan at call ``n`` is a fixed table of ``n``, so which
-step of which plan was executed shows in the skills.
+region sample can be written down by hand. Its env contract gives the layout (ZoneEnv's). The
+stub planner's plan at call ``n`` is a fixed table of ``n``, so which step of which plan was
+executed shows in the skills.
 """
 
 import time

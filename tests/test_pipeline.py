@@ -12,7 +12,6 @@ from torchrl_stl.metrics import episode_metrics, visited_in_order
 from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
 from torchrl_stl.tasks import RoleSTLObjective, make_task
 
-
 R = ZoneConstants.zone_radius  # ZoneEnv's regions: within 0.25 of a zone of the colour
 
 
