@@ -89,3 +89,27 @@ def test_the_dead_default_policy_constant_is_gone():
 
     assert not hasattr(m, "DEFAULT_POLICY") and "DEFAULT_POLICY" not in m.__all__
     assert m.default_policy_path().endswith("assets/zones/ltl2action")
+
+
+def test_the_summary_counts_each_rate_from_its_own_per_episode_key():
+    """Item 9's pattern (a headline number checked only where it is computed): with records whose SR,
+    strict SR, task success and untimed success all differ, each rate of the summary is the mean of
+    its own key (a summary that counted the task success from the SR successes would pass a test on
+    episodes where the two agree)."""
+    from torchrl_stl.recipes.evaluate_ltl2action import _summary
+    from torchrl_stl.recipes.evaluate_skills import wilson_interval
+
+    keys = ("success", "strict_success", "task_success", "untimed_success")
+    rows = [(1, 1, 1, 1), (1, 0, 1, 0), (1, 0, 0, 1), (0, 0, 0, 1), (1, 0, 0, 0)]  # 4, 1, 2 and 3 of 5
+    per = [{**dict(zip(keys, map(bool, r))), "noc": 2 * i} for i, r in enumerate(rows)]
+    cfg = EvaluateConfig(task="phi1", episodes=len(per))
+    res = _summary(per, cfg=cfg, template=make_task("phi1", horizon=2), progression="on", deterministic=True,
+                   manifest={}, horizon=2, tau=3, radius=0.25, wall_s=0.0)
+    rates = {"success": "success_rate", "strict_success": "strict_success_rate", "task_success": "task_success_rate",
+             "untimed_success": "untimed_success_rate"}
+    assert len({res[r] for r in rates.values()}) == 4  # all different, so a swap shows
+    for key, rate in rates.items():
+        count = sum(p[key] for p in per)
+        assert res[rate] == count / len(per)
+        assert res[rate + "_ci95"] == pytest.approx(list(wilson_interval(count, len(per))))
+    assert res["noc_mean"] == 4.0 and res["per_episode"] is per and res["episodes"] == 5
