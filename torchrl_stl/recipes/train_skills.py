@@ -23,7 +23,7 @@ from torchrl.collectors import Collector
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from ..envs.registry import make_goal_env
+from ..envs.contract import get_env
 from ..errors import OptionError
 from ..modules.skills import SkillLibrary
 from ..progress import progress_bar
@@ -180,8 +180,12 @@ def check_ppo_settings(cfg, *, checkpoint_unit: str = "batches") -> None:
 
 
 def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
-    """The goal-conditioned actor / critic library for ``env``, described for the recipes that load it."""
-    layout = {"obs_dim": env.obs_dim, "colors": list(env.colors), "goal": "one-hot appended, colour order"}
+    """The goal-conditioned actor / critic library for ``env`` (ZoneEnv's goal mode, or any env's
+    :class:`~torchrl_stl.envs.RegionGoalEnv`: the skills read its ``"observation"`` and a goal
+    one-hot over its regions), described for the recipes that load it."""
+    names = tuple(getattr(env, "colors", None) or env.names)
+    obs_dim = int(env.observation_spec["observation"].shape[-1])
+    layout = {"obs_dim": obs_dim, "colors": list(names), "goal": "one-hot appended, goal order"}
     select = None
     if hasattr(env, "num_bins"):  # ZoneEnv: the goal colour's lidar is an input of its own
         layout.update(agent_dim=env.agent_dim, num_bins=env.num_bins)
@@ -196,7 +200,7 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
         if select is None:
             raise ValueError("inside_value needs the goal lidar (goal_lidar=True, env 'zones')")
         inside = math.exp(-env.lidar_gain * env.zone_radius)
-    return SkillLibrary(env.colors, env.obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
+    return SkillLibrary(names, obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
                         activation=cfg.activation, goal_select=select, avoid_conditioned=cfg.avoid_prob > 0,
                         inside_threshold=inside, meta=meta)
 
@@ -222,7 +226,7 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
     torch.manual_seed(cfg.seed)
     device = cfg.device  # resolved by train_skills
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
-    env = make_goal_env(cfg.env_name, cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
+    env = get_env(cfg.env_name).make_goal(cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
                         device=device, **cfg.env, **avoid)
     lib = make_library(cfg, env)
     if cfg.init_from and ck is None:
@@ -262,7 +266,7 @@ def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, to
     stack.enter_context(ray_session(cfg.workers, cfg.ray_address))
     per = cfg.num_envs // cfg.workers
     avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
-    makers = [functools.partial(make_goal_env, cfg.env_name, per, goal="random", max_steps=cfg.max_steps,
+    makers = [functools.partial(get_env(cfg.env_name).make_goal, per, goal="random", max_steps=cfg.max_steps,
                                 seed=derive_seed(cfg.seed, "ray-worker", w), **cfg.env, **avoid)
               for w in range(cfg.workers)]
     collector = RayCollector(makers, actor, frames_per_batch=frames_per_batch, total_frames=total, sync=True,

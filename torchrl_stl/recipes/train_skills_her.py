@@ -38,8 +38,8 @@ from typing import Callable
 import torch
 
 from ..data import EpisodeStore
+from ..envs.contract import get_env
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS, scene_noise, with_scene_error
-from ..envs.registry import make_goal_env
 from ..errors import OptionError
 from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
@@ -210,7 +210,7 @@ def _make_env(cfg: HERTrainConfig):
         extra.update(avoid="random", avoid_prob=cfg.avoid_prob)
     if cfg.workspace:
         extra["workspace"] = True
-    return make_goal_env(cfg.env_name, 1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env, **extra)
+    return get_env(cfg.env_name).make_goal(1, goal="random", max_steps=0, seed=cfg.seed, **cfg.env, **extra)
 
 
 def _setup(cfg: HERTrainConfig):
