@@ -169,7 +169,7 @@ def train_with_workers(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *,
     torch.manual_seed(cfg.seed)
     env, lib, td3, store = _setup(cfg)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
-    run = _training_run(cfg, out, lib, td3, store, gen, torch.Generator())
+    run = _training_run(cfg, out, lib, td3, store, gen)
     run.resume(ck)
     state = run.state
     learner = _Learner(cfg, env, td3, store, gen, state)

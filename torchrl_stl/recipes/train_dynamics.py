@@ -343,7 +343,7 @@ class _Training:
             idx = perm[i : i + cfg.batch_size]
             if E == 1:
                 loss = self._error(net.predict_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean()
-            else:  # every member on its own bootstrap-free shuffle of the same batch
+            else:  # every member on the same minibatch (no bootstrap; they differ by their initial weights)
                 loss = self._error(net.members_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean() * E
             self.opt.zero_grad(set_to_none=True)
             loss.backward()

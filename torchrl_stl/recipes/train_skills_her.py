@@ -71,7 +71,8 @@ class HERTrainConfig:
         action_l2: penalty on the squared (pre-noise) actions, keeps the pusher smooth. Values here
             live in [0, 1] (HER's own 1.0 was for returns in [-50, 0]): keep it small or the
             cheapest policy, not moving, wins.
-        polyak: target networks' soft update weight (TorchRL SoftUpdate ``tau``).
+        polyak: the target networks' soft-update weight (TD3's ``tau``): after every actor update,
+            ``target += polyak * (online - target)`` for the actor and both critics.
         policy_delay: critic updates per actor update (TD3).
         chain_prob: probability that an episode continues from where the previous one ended, with a
             new goal (a disc the cube is not in), as skills run in a SkillEnv: one after another.
@@ -287,8 +288,8 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
     torch.manual_seed(cfg.seed)
     env, lib, td3, store = _setup(cfg)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
-    run = _training_run(cfg, out, lib, td3, store, gen, env.rng)
-    if run.resume(ck):
+    run = _training_run(cfg, out, lib, td3, store, gen)
+    if run.resume(ck):  # the scene the uninterrupted run started at this checkpoint (_fresh_scene)
         env.set_seed(_scene_seed(cfg, run.state))
     state = run.state
     learner = _Learner(cfg, env, td3, store, gen, state)
@@ -302,18 +303,19 @@ def _train_skills_her(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *, 
             run.save("in progress", frames=state["frames"], updates=state["updates"])
             # a resumed run starts from a fresh scene: so does this one, so both go on alike
             env = learner.env = _fresh_scene(cfg, env, _scene_seed(cfg, state))
-            run.generators["env"] = env.rng
             last, chain = None, 0
     result = schedule.finish()
     env.close()
     return result
 
 
-def _training_run(cfg: HERTrainConfig, out, lib, td3, store, gen, env_rng) -> SkillTrainingRun:
+def _training_run(cfg: HERTrainConfig, out, lib, td3, store, gen) -> SkillTrainingRun:
     """The run folder's checkpointed pieces (the same for one process and for workers, so either
-    resumes the other's checkpoint)."""
+    resumes the other's checkpoint). The env's own RNG is not among them: after a checkpoint
+    every run, resumed or not, goes on in a fresh scene seeded from the episode count
+    (:func:`_scene_seed`)."""
     return SkillTrainingRun(out, cfg, lib, parts={"library": lib, "td3": td3, "store": store},
-                            generators={"gen": gen, "env": env_rng},
+                            generators={"gen": gen},
                             state={"frames": 0, "episodes": 0, "updates": 0, "wall_s": 0.0, "history": [], "recent": []},
                             recipe=RECIPE, command="torchrl-stl train-skills --env maniskill",
                             eval_kwargs={"max_steps": cfg.max_steps, "avoid_prob": cfg.avoid_prob})

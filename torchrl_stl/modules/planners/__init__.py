@@ -29,11 +29,3 @@ __all__ = [
     "STLObjective", "SkillSequencePlanner", "check_planner", "get_planner", "planner_factory", "planner_names",
     "reference_trajectory", "register_planner",
 ]
-
-
-def __getattr__(name: str):
-    if name == "MPPIPlanner":  # the deprecated alias: mppi.py warns
-        from . import mppi
-
-        return mppi.__getattr__(name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

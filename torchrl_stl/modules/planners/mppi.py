@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import torch
 
 from .cem import CategoricalCEMPlanner
@@ -14,10 +12,8 @@ __all__ = ["CategoricalMPPIPlanner"]
 class CategoricalMPPIPlanner(CategoricalCEMPlanner):
     """Like :class:`CategoricalCEMPlanner`, but the refit weights *every* candidate by
     ``softmax(temperature * (score - max) / spread)``, where ``spread`` is the robust scale (the
-    interquartile range) of the iteration's scores, so the temperature is unit-free.
-
-    (Formerly ``MPPIPlanner``, a name that ``torchrl.modules.MPPIPlanner``, the continuous-action
-    MPPI, also has; ``MPPIPlanner`` remains a deprecated alias.)
+    interquartile range) of the iteration's scores, so the temperature is unit-free. (Not
+    ``torchrl.modules.MPPIPlanner``, the continuous-action MPPI.)
 
     Keyword Args:
         temperature: inverse temperature of the weighting (higher: greedier).
@@ -40,11 +36,3 @@ class CategoricalMPPIPlanner(CategoricalCEMPlanner):
         w = torch.softmax(self.temperature * (s - s.amax(1, keepdim=True)) / spread, dim=1)  # [B, N]
         freq = torch.einsum("bn,bnhk->bhk", w, torch.nn.functional.one_hot(seqs, self.k).float())
         return (1 - self.alpha) * probs + self.alpha * freq
-
-
-def __getattr__(name: str):
-    if name == "MPPIPlanner":
-        warnings.warn("MPPIPlanner is deprecated (it shadows torchrl.modules.MPPIPlanner); use CategoricalMPPIPlanner",
-                      DeprecationWarning, stacklevel=2)
-        return CategoricalMPPIPlanner
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
