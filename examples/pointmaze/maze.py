@@ -30,6 +30,7 @@ one wall block each; the centre corridor joins ``nw``, ``ne`` and ``se``, and a 
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -120,24 +121,106 @@ def bfs(sources, blocked=frozenset(), *, through: bool = True) -> dict:
 
 
 def in_regions(pos: torch.Tensor) -> torch.Tensor:
-    """``[*B, R]`` bool: which region boxes hold each xy position ``[*B, 2]`` (the env's ground truth)."""
+    """``[*B, R]`` bool: which region boxes hold each xy position ``[*B, 2]`` (strictly inside)."""
     b = BOXES.to(pos.device)
     x, y = pos[..., None, 0], pos[..., None, 1]
-    return (x >= b[:, 0]) & (x <= b[:, 1]) & (y >= b[:, 2]) & (y <= b[:, 3])
+    return (x > b[:, 0]) & (x < b[:, 1]) & (y > b[:, 2]) & (y < b[:, 3])
+
+
+GRID = 0.1  # m: the resolution of the distance fields of region_distance
+
+
+def _distance_fields() -> torch.Tensor:
+    """``[R, ROWS / GRID, COLS / GRID]``: for each region, the length of a shortest path through the
+    free cells (8-connected grid of ``GRID`` m, no corner cutting; Dijkstra) from each grid node to the
+    region's nearest inside node; ``inf`` in the walls."""
+    import heapq
+
+    n_y, n_x = round(ROWS * SCALE / GRID), round(COLS * SCALE / GRID)
+    xs = -X_CENTRE + GRID * (torch.arange(n_x) + 0.5)
+    ys = Y_CENTRE - GRID * (torch.arange(n_y) + 0.5)  # row a of the grid: y = ys[a] (north first, as the map)
+    free = [[MAZE_MAP[int(a * GRID / SCALE)][int(b * GRID / SCALE)] == 0 for b in range(n_x)] for a in range(n_y)]
+    steps = [(da, db, math.hypot(da, db) * GRID) for da in (-1, 0, 1) for db in (-1, 0, 1) if da or db]
+    fields = torch.full((len(NAMES), n_y, n_x), math.inf)
+    for r, (x0, x1, y0, y1) in enumerate(REGIONS.values()):
+        dist = {(a, b): 0.0 for a in range(n_y) for b in range(n_x)
+                if free[a][b] and x0 < xs[b] < x1 and y0 < ys[a] < y1}
+        heap = [(0.0, node) for node in dist]
+        while heap:
+            d, (a, b) = heapq.heappop(heap)
+            if d > dist[(a, b)]:
+                continue
+            for da, db, w in steps:
+                na, nb = a + da, b + db
+                if not (0 <= na < n_y and 0 <= nb < n_x and free[na][nb] and free[a][nb] and free[na][b]):
+                    continue
+                if d + w < dist.get((na, nb), math.inf):
+                    dist[(na, nb)] = d + w
+                    heapq.heappush(heap, (d + w, (na, nb)))
+        for (a, b), d in dist.items():
+            fields[r, a, b] = d
+    return fields
+
+
+def _filled(fields: torch.Tensor) -> torch.Tensor:
+    """The fields with every wall node given the mean of its free neighbours (repeatedly, outwards), so
+    that bilinear interpolation next to a wall never reads an ``inf``."""
+    f = fields.clone()
+    while not torch.isfinite(f).all():
+        ok = torch.isfinite(f)
+        pad = torch.nn.functional.pad(torch.where(ok, f, torch.zeros_like(f)), (1, 1, 1, 1))
+        cnt = torch.nn.functional.pad(ok.float(), (1, 1, 1, 1))
+        s = sum(pad[:, 1 + da:pad.shape[1] - 1 + da, 1 + db:pad.shape[2] - 1 + db]
+                for da in (-1, 0, 1) for db in (-1, 0, 1))
+        n = sum(cnt[:, 1 + da:cnt.shape[1] - 1 + da, 1 + db:cnt.shape[2] - 1 + db]
+                for da in (-1, 0, 1) for db in (-1, 0, 1))
+        f = torch.where(ok | (n == 0), f, s / n.clamp(min=1))
+    return f
+
+
+FIELDS = _filled(_distance_fields())[None]  # [1, R, H, W], for grid_sample
+
+
+def region_distance(pos: torch.Tensor) -> torch.Tensor:
+    """``[*B, R]`` the length (m) of a shortest path through the maze from each xy position ``[*B, 2]``
+    to each region's box, 0 inside (the distance fields of :func:`_distance_fields`, interpolated
+    bilinearly; never less than the straight distance to the box)."""
+    B = pos.shape[:-1]
+    p = pos.reshape(-1, 2)
+    # grid_sample's (x, y) in [-1, 1] over the whole map; the fields' rows run north to south
+    g = torch.stack([p[:, 0] / X_CENTRE, -p[:, 1] / Y_CENTRE], -1).view(1, -1, 1, 2)
+    via = torch.nn.functional.grid_sample(FIELDS.to(pos.device, pos.dtype), g, mode="bilinear",
+                                          padding_mode="border", align_corners=False)[0, :, :, 0].T
+    via = via - GRID / 2  # from the nearest inside node to the box's side
+    b = BOXES.to(pos.device, pos.dtype)
+    gap = ((b[:, [0, 2]] - p[:, None]).clamp(min=0) + (p[:, None] - b[:, [1, 3]]).clamp(min=0)).norm(dim=-1)
+    return torch.where(gap > 0, torch.maximum(via, gap), torch.zeros_like(gap)).reshape(*B, len(NAMES))
+
+
+def region_margin(pos: torch.Tensor) -> torch.Tensor:
+    """``[*B, R]`` the signed distance (m) of each xy position to each region: inside, the distance to
+    the box's nearest side (> 0); outside, minus :func:`region_distance` (the way through the maze)."""
+    b = BOXES.to(pos.device)
+    x, y = pos[..., None, 0], pos[..., None, 1]
+    inner = torch.stack([x - b[:, 0], b[:, 1] - x, y - b[:, 2], b[:, 3] - y], -1).amin(-1)
+    return torch.where(inner > 0, inner, -region_distance(pos))
 
 
 # ----- the TorchRL env -------------------------------------------------------------------------
 class RegionFlags(Transform):
-    """Adds ``"position"`` (the ball's xy, ``[*B, 2]``) and ``"in_region"`` (``[*B, R]`` bool: the
-    region boxes holding it) to every tensordict, from the env's ``"observation"`` (x, y, vx, vy)."""
+    """Adds, from the env's ``"observation"`` (x, y, vx, vy), ``"position"`` (the ball's xy,
+    ``[*B, 2]``), ``"in_region"`` (``[*B, R]`` bool: the region boxes holding it) and
+    ``"region_margin"`` (``[*B, R]`` float, :func:`region_margin`: positive exactly where
+    ``"in_region"`` holds) to every tensordict."""
 
     def __init__(self):
-        super().__init__(in_keys=["observation"], out_keys=["position", "in_region"])
+        super().__init__(in_keys=["observation"], out_keys=["position", "in_region", "region_margin"])
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         pos = td["observation"][..., :2]
         td.set("position", pos.clone())
         td.set("in_region", in_regions(pos))
+        td.set("region_margin", region_margin(pos))
         return td
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -148,6 +231,7 @@ class RegionFlags(Transform):
         obs = observation_spec["observation"]
         observation_spec["position"] = Unbounded((*B, 2), dtype=obs.dtype, device=obs.device)
         observation_spec["in_region"] = Categorical(2, (*B, len(NAMES)), dtype=torch.bool, device=obs.device)
+        observation_spec["region_margin"] = Unbounded((*B, len(NAMES)), dtype=obs.dtype, device=obs.device)
         return observation_spec
 
 
@@ -235,14 +319,14 @@ contract = EnvContract(
     name="pointmaze",
     regions=NAMES,
     make_env=make_maze_env,
-    region_signal="in_region",
+    region_signal="region_margin",  # > 0 exactly where "in_region" holds; robustness in metres
     hold_action=hold_action,
     position="position",
     layout=layout,
     draw=draw,
     # tau: a good controller (scripted.py, 3.5 m/s) goes between any two regions in at most ~230 steps,
     # and around an avoided region in at most ~370
-    defaults={"tau": 400, "horizon": 6, "batch": 16, "skill_max_steps": 800},
+    defaults={"tau": 400, "horizon": 6, "batch": 32, "skill_max_steps": 800},
 )
 
 

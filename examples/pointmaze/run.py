@@ -82,15 +82,16 @@ def main(argv=None) -> dict:
                                              threads=torch.get_num_threads()),
                          out / "data", out / "dynamics", progress=False)
     summary["train_dynamics_s"] = round(time.perf_counter() - t, 1)
-    summary["dynamics"] = {k: dyn[k] for k in ("best_val_loss", "epochs") if k in dyn}
+    summary["dynamics"] = {k: dyn[k] for k in ("val_one_step_mse", "val_persistence_mse", "epochs_run") if k in dyn}
 
     per = {}
     for name in args.formulas.split(","):
         t = time.perf_counter()
         res = evaluate(EvaluateConfig(task=FORMULAS[name], env=maze.contract.name, episodes=mode["episodes"],
                                       dynamics=str(out / "dynamics"), seed=args.seed), skills=skills, progress=False)
-        per[name] = {"task_success_rate": res["task_success_rate"], "sr": res.get("sr"),
-                     "planner": res["planner"], "wall_s": round(time.perf_counter() - t, 1)}
+        per[name] = {key: res[key] for key in ("task_success_rate", "success_rate", "verdict_agreement", "noc_mean",
+                                                "realised_robustness_mean", "planning_time_s_per_episode", "planner")}
+        per[name]["wall_s"] = round(time.perf_counter() - t, 1)
         print(f"{name:15s} {FORMULAS[name]:70s} task success {res['task_success_rate']:.2f} "
               f"({per[name]['wall_s']} s)", flush=True)
     summary["formulas"] = per

@@ -6,7 +6,8 @@ reference for the PPO skills).
 avoided regions it precomputes, by breadth-first search over the maze's free cells, the next cell
 towards the goal (the avoided regions' cells are blocked unless the goal cannot be reached without
 them); the action steers the ball to the centre of that cell at a capped speed. The value of a goal
-is ``exp(-d / length)`` of ``d``, the path length to the goal's box (0 inside: the value is 1 there).
+is ``exp(-d / length)`` of ``d``, the path length to the goal's box (``maze.region_distance``; 0
+inside: the value is 1 there).
 """
 
 from __future__ import annotations
@@ -27,23 +28,24 @@ class WaypointSkills(torch.nn.Module):
     Args:
         speed: cruise speed (m/s; PointMaze caps it at 5).
         gain: velocity-tracking gain (action per m/s of velocity error).
-        length: the value's length scale (m): ``V = exp(-path length / length)``.
+        length: the value's length scale (m): ``V = exp(-path length / length)``. Short enough that a
+            ball parked in one region sees every other region's value under the avoid threshold
+            0.2 (the nearest pair, ``nw``'s entry cell and ``hub``, is 0.71 m apart: V = 0.17).
     """
 
     avoid_conditioned = True  # act() honours avoid sets (where the goal can be reached without them)
 
-    def __init__(self, speed: float = 3.5, gain: float = 2.0, length: float = 0.75):
+    def __init__(self, speed: float = 3.5, gain: float = 2.0, length: float = 0.4):
         super().__init__()
         self.names = maze.NAMES
         self.meta = {"env_name": maze.contract.name}
         self.speed, self.gain, self.length = float(speed), float(gain), float(length)
         R, C = len(maze.NAMES), maze.ROWS * maze.COLS
         goal_cells = [set(maze.cells_in(box)) for box in maze.REGIONS.values()]
-        region_cells = goal_cells
         # table[g, avoid bits, cell] = (waypoint x, y, remaining path after it, 1 where the cell is in the goal)
         table = torch.zeros(R, 2 ** R, C, 4)
         for g, bits in itertools.product(range(R), range(2 ** R)):
-            blocked = set().union(*[region_cells[r] for r in range(R) if bits >> r & 1 and r != g]) - goal_cells[g]
+            blocked = set().union(*[goal_cells[r] for r in range(R) if bits >> r & 1 and r != g]) - goal_cells[g]
             around = maze.bfs(goal_cells[g], frozenset(blocked), through=False)
             dist = maze.bfs(goal_cells[g], frozenset(blocked))  # where the avoid set cuts the goal off: through it
             for i, j in maze.FREE:
@@ -56,7 +58,6 @@ class WaypointSkills(torch.nn.Module):
                 table[g, bits, c] = torch.tensor([*maze.cell_centre(*nxt), float(dist[nxt]), 0.0])
         self.register_buffer("table", table)
         self.register_buffer("bit", 2 ** torch.arange(R))
-        self.register_buffer("boxes", maze.BOXES.clone())
 
     @property
     def k(self) -> int:
@@ -66,22 +67,8 @@ class WaypointSkills(torch.nn.Module):
         """``[*B, 4]`` the table row of each position's cell for its goal and avoid bits."""
         return self.table[goal_idx, bits, maze.cell_of(pos)]
 
-    def path_length(self, pos: torch.Tensor) -> torch.Tensor:
-        """``[*B, k]`` the path length (m) from each position to each region's box (nothing avoided)."""
-        B = pos.shape[:-1]
-        R = self.k
-        g = torch.arange(R, device=pos.device).expand(*B, R)
-        p = pos[..., None, :].expand(*B, R, 2)
-        row = self._lookup(p, g, torch.zeros_like(g))
-        lo, hi = self.boxes[:, [0, 2]], self.boxes[:, [1, 3]]
-        gap = ((lo - p).clamp(min=0) + (p - hi).clamp(min=0)).norm(dim=-1)  # to the box itself
-        via = (row[..., :2] - p).norm(dim=-1) + (row[..., 2] - 0.5).clamp(min=0) * maze.SCALE
-        last = row[..., 2] == 0  # the waypoint is in the goal: the box is next
-        d = torch.where(last, gap, via)
-        return torch.where(gap == 0, torch.zeros_like(d), d)
-
     def values(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.exp(-self.path_length(obs[..., :2]) / self.length)
+        return torch.exp(-maze.region_distance(obs[..., :2]) / self.length)
 
     def act(self, obs: torch.Tensor, goal: torch.Tensor, avoid: torch.Tensor | None = None) -> torch.Tensor:
         pos, vel = obs[..., :2], obs[..., 2:4]
