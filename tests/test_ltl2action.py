@@ -271,7 +271,8 @@ def test_ltl_task_translation():
 
 @pytest.mark.parametrize("task", ["phi1", "phi3"])
 def test_evaluate_ltl2action_scores_like_the_metrics(tiny_policy, task, tmp_path):
-    from torchrl_stl.metrics import episode_metrics, inside_zones
+    from torchrl_stl.envs.zone_task import disc_margin
+    from torchrl_stl.metrics import episode_metrics
     from torchrl_stl.recipes.evaluate import EvaluateConfig, load_trajectories, trajectories_task_success
     from torchrl_stl.recipes.evaluate_ltl2action import evaluate_ltl2action
 
@@ -281,13 +282,16 @@ def test_evaluate_ltl2action_scores_like_the_metrics(tiny_policy, task, tmp_path
     assert res["episodes"] == 3 and 0 <= res["success_rate"] <= 1 and res["planner"] == "ltl2action"
     assert res["policy_frames"] == 0 and res["policy_status"] == "untrained (test)"
     data = load_trajectories(traj)
-    assert data["robot_pos"].shape == (3, 41, 2)
+    assert data["position"].shape == (3, 41, 2) and data["regions"].shape == (3, 41, 4)
     again = trajectories_task_success(data)
     assert again["task_success"].tolist() == [p["task_success"] for p in res["per_episode"]]
     # the robot moved, and SR / NoC are those of the metrics on the trace
-    assert (data["robot_pos"][:, -1] - data["robot_pos"][:, 0]).norm(dim=-1).max() > 0.01
+    assert (data["position"][:, -1] - data["position"][:, 0]).norm(dim=-1).max() > 0.01
     roles = data["roles"]
-    inside = inside_zones(data["robot_pos"][:, 1:], data["zone_pos"], 0.25)
+    # the region trace is the robot's 0.25 m disc test, recomputed here from its positions
+    zone_pos = data["layout"]["zone_pos"][:, None].expand(-1, 41, -1, -1, -1)
+    inside = disc_margin(data["position"], zone_pos, 0.25)[:, 1:] > 0
+    assert torch.equal(inside, data["regions"][:, 1:] > 0)
     reach = roles[:, :3 if task == "phi3" else 1]
     avoid = roles[:, 1:2] if task == "phi1" else roles[:, :0]
     m = episode_metrics(inside, reach, avoid)
@@ -338,7 +342,8 @@ def test_sampler_phrasing_is_the_until_form_and_untimed_success_scores_the_paper
     assert bool(finite_trace_holds(until, truth, colors)[0]) and not bool(finite_trace_holds(paper, truth, colors)[0])
     assign = torch.tensor([[1, 0, 2]])  # i = red, j = black, k = white
     template = make_task("phi1", horizon=2)
-    recs, _ = _score(template, [until], assign, path, zone_pos, colors=colors, tau=4, radius=0.25, untimed=[paper])
+    regions = torch.where(truth, 1.0, -1.0)
+    recs, _ = _score(template, [until], assign, regions, colors=colors, tau=4, untimed=[paper])
     assert recs[0]["untimed_success"] is False and recs[0]["formula"] == str(until)
     out = tmp_path / "r.json"
     r = run_cli(capsys, "evaluate", "--planner", "ltl2action", "--task", "phi1", "--episodes", "2", "--horizon", "2",

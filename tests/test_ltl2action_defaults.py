@@ -48,8 +48,8 @@ def test_a_threshold_of_0_is_kept(tiny_policy, field):
 
 
 def test_fields_left_none_take_the_envs_defaults(tiny_policy):
-    res = _run(tiny_policy, horizon=None, tau=1, batch=None, metric_radius=None, episodes=1)
-    assert (res["horizon"], res["task_success_radius"]) == (24, 0.25)
+    res = _run(tiny_policy, horizon=None, tau=1, batch=None, episodes=1)
+    assert (res["horizon"], res["env"]) == (24, "zones")
     assert res["formula"] == str(make_task("phi1", horizon=24, eps_reach=0.9, eps_avoid=0.2).formula)
     assert _run(tiny_policy, horizon=1, tau=None, episodes=1)["tau"] == 100
 
@@ -59,11 +59,9 @@ def test_fields_left_none_take_the_envs_defaults(tiny_policy):
     ("tau", 0, "tau must be an integer >= 1, got 0"),
     ("batch", 0, "batch must be an integer >= 1, got 0"),
     ("horizon", -3, "horizon must be an integer >= 1, got -3"),
-    ("metric_radius", 0.0, "metric_radius must be > 0, got 0.0"),
-    ("metric_radius", -0.1, "metric_radius must be > 0, got -0.1"),
 ])
-def test_a_count_or_radius_of_0_is_refused_not_defaulted(tiny_policy, field, value, fragment):
-    """A horizon, tau or batch of 0 (or a contact radius of 0) cannot run: one line, not the default."""
+def test_a_count_of_0_is_refused_not_defaulted(tiny_policy, field, value, fragment):
+    """A horizon, tau or batch of 0 cannot run: one line, not the default."""
     with pytest.raises(OptionError, match=fragment) as e:
         _run(tiny_policy, **{field: value})
     assert "\n" not in str(e.value)
@@ -76,7 +74,7 @@ def test_any_seed_draws_the_layouts_of_its_own_child_seeds(tiny_policy, tmp_path
     traj = tmp_path / "t.pt"
     res = _run(tiny_policy, seed=seed, episodes=4, trajectories=str(traj))
     assert res["episodes"] == 4 and res["seed"] == seed
-    zone_pos = load_trajectories(traj)["zone_pos"]
+    zone_pos = load_trajectories(traj)["layout"]["zone_pos"]
     for b0 in (0, 2):
         env = ZoneEnv([2], goal=None, max_steps=None, seed=derive_seed(seed, "episodes", b0))
         assert torch.equal(zone_pos[b0 : b0 + 2], env.reset()["zone_pos"])
@@ -104,7 +102,7 @@ def test_the_summary_counts_each_rate_from_its_own_per_episode_key():
     per = [{**dict(zip(keys, map(bool, r))), "noc": 2 * i} for i, r in enumerate(rows)]
     cfg = EvaluateConfig(task="phi1", episodes=len(per))
     res = _summary(per, cfg=cfg, template=make_task("phi1", horizon=2), progression="on", deterministic=True,
-                   manifest={}, horizon=2, tau=3, radius=0.25, wall_s=0.0)
+                   manifest={}, horizon=2, tau=3, wall_s=0.0)
     rates = {"success": "success_rate", "strict_success": "strict_success_rate", "task_success": "task_success_rate",
              "untimed_success": "untimed_success_rate"}
     assert len({res[r] for r in rates.values()}) == 4  # all different, so a swap shows

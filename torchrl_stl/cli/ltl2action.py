@@ -120,7 +120,7 @@ def print_summary(res: dict) -> None:
     tlo, thi = res["task_success_rate_ci95"]
     ulo, uhi = res["untimed_success_rate_ci95"]
     print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (timed STL formula on the physical "
-          f"trace, radius {res['task_success_radius']})   untimed (LTL) success {res['untimed_success_rate']:.3f} "
+          f"trace, env {res['env']})   untimed (LTL) success {res['untimed_success_rate']:.3f} "
           f"[{ulo:.3f}, {uhi:.3f}]")
 
 

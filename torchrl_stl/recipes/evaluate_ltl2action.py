@@ -84,7 +84,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
 
     Args:
         cfg: an :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (``task``, ``episodes``, ``horizon``,
-            ``tau``, ``metric_radius``, ``seed``, ``batch``, ``trajectories``; ``skills`` names the policy
+            ``tau``, ``seed``, ``batch``, ``trajectories``; ``skills`` names the policy
             folder, default the shipped asset). Planner options do not apply.
         policy: a loaded :class:`~torchrl_stl.recipes.train_ltl2action.LTL2ActionPolicy` instead.
         progression: ``"on"`` or ``"off"`` (see the module docstring).
@@ -99,12 +99,12 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     """
     from torchrl.envs.utils import ExplorationType
 
-    from ..envs.registry import env_defaults
+    from ..envs.contract import get_env
     from ..progress import progress_bar
     from ..seeding import derive_seed
     from ..tasks import ROLES, make_task
+    from ..trajectories import save_trajectories
     from .common import check_output_path
-    from .evaluate import save_trajectories
     from .train_ltl2action import load_ltl2action, make_ltl_env
 
     check_output_path(cfg.trajectories, option="--trajectories")
@@ -115,18 +115,19 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     if policy is None:
         policy = load_ltl2action(cfg.skills or default_policy_path())
     meta = policy.meta
-    d = env_defaults("zones")
-    horizon, tau, radius, batch, eps_reach, eps_avoid = (
+    contract = get_env("zones")  # the policy's env: its region signal is the ground truth
+    d = contract.settings
+    horizon, tau, batch, eps_reach, eps_avoid = (
         d[key] if value is None else value for key, value in (
-            ("horizon", cfg.horizon), ("tau", cfg.tau), ("metric_radius", cfg.metric_radius), ("batch", cfg.batch),
-            ("eps_reach", cfg.eps_reach), ("eps_avoid", cfg.eps_avoid)))
-    _check_settings(horizon=horizon, tau=tau, batch=batch, metric_radius=radius)
+            ("horizon", cfg.horizon), ("tau", cfg.tau), ("batch", cfg.batch), ("eps_reach", cfg.eps_reach),
+            ("eps_avoid", cfg.eps_avoid)))
+    _check_settings(horizon=horizon, tau=tau, batch=batch)
     template = make_task(cfg.task, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
     colors = tuple(meta["props"])
     k = len(colors)
     g = torch.Generator().manual_seed(cfg.seed)
     steps = horizon * tau
-    per, kept = [], {"robot_pos": [], "zone_pos": [], "roles": []}
+    per, kept = [], {"regions": [], "position": [], "layout": [], "roles": []}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} ltl2action", unit="episode", disable=not progress)
     t_start = time.perf_counter()
@@ -142,46 +143,47 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
                            env_kwargs=meta.get("env", {}))
         if tuple(env.base_env.colors) != colors:
             raise ValueError(f"the policy's propositions {colors} are not the env's colours {env.base_env.colors}")
-        robot_pos, zone_pos = _drive(env, policy, formulas, steps, mode)
-        recs, roles = _score(template, formulas, assign, robot_pos, zone_pos, colors=colors, tau=tau, radius=radius,
-                             untimed=untimed)
+        contract = env.base_env.contract  # ZoneEnv's, over the policy's colours
+        regions, position, layout = _drive(env, policy, formulas, steps, mode, contract)
+        recs, roles = _score(template, formulas, assign, regions, colors=colors, tau=tau, untimed=untimed)
         per.extend(recs)
-        for key, val in (("robot_pos", robot_pos), ("zone_pos", zone_pos), ("roles", roles)):
+        for key, val in (("regions", regions), ("position", position), ("layout", layout), ("roles", roles)):
             kept[key].append(val)
         bar.update(B)
     bar.close()
     if cfg.trajectories:
-        save_trajectories(cfg.trajectories, robot_pos=torch.cat(kept["robot_pos"]), zone_pos=torch.cat(kept["zone_pos"]),
-                          colors=colors, roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, radius=radius,
-                          task=cfg.task, formula=str(template.formula))
+        layout = {key: torch.cat([lay[key] for lay in kept["layout"]]) for key in kept["layout"][0]}
+        save_trajectories(cfg.trajectories, regions=torch.cat(kept["regions"]), names=colors,
+                          roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, task=cfg.task,
+                          formula=str(template.formula), env=contract.name, position=torch.cat(kept["position"]),
+                          layout=layout)
     return _summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
-                    phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau, radius=radius,
+                    phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau,
                     wall_s=time.perf_counter() - t_start)
 
 
 def _check_settings(**counts) -> None:
-    """One-line errors for a count below 1 (``horizon``, ``tau``, ``batch``) or a contact radius
-    ``metric_radius`` not above 0: given as 0 they are refused, not replaced by the env's default."""
+    """One-line errors for a count below 1 (``horizon``, ``tau``, ``batch``): given as 0 they are
+    refused, not replaced by the env's default."""
     from ..errors import OptionError
 
-    radius = counts.pop("metric_radius")
     for name, value in counts.items():
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise OptionError(f"{name} must be an integer >= 1, got {value!r}")
-    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not radius > 0:
-        raise OptionError(f"metric_radius must be > 0, got {radius!r}")
 
 
-def _drive(env, policy, formulas, steps: int, mode):
-    """Runs the policy ``steps`` low-level steps on ``formulas``; returns ``(robot_pos [B, steps + 1, 2], zone_pos)``.
-    A decided formula is replaced by the last undecided one (see the module docstring)."""
+def _drive(env, policy, formulas, steps: int, mode, contract):
+    """Runs the policy ``steps`` low-level steps on ``formulas``; returns the contract's region
+    signal ``[B, steps + 1, C]``, its position ``[B, steps + 1, 2]`` (start included) and the
+    layout. A decided formula is replaced by the last undecided one (see the module docstring)."""
     from torchrl.envs.utils import set_exploration_type, step_mdp
 
     from ..ltl import FormulaTable
 
     transform = env.transform
     td = transform.set_formulas(env.reset(), formulas)
-    pos = [td["robot_pos"].clone()]
+    layout = {key: v.clone() for key, v in contract.layout(td).items()}
+    sig, pos = [contract.signal(td)], [contract.position(td).clone()]
     with set_exploration_type(mode):
         for _ in range(steps):
             td = env.step(policy.actor(td))
@@ -189,30 +191,30 @@ def _drive(env, policy, formulas, steps: int, mode):
             new = nxt["ltl_id"]
             decided = (new == FormulaTable.TRUE_ID) | (new == FormulaTable.FALSE_ID)
             transform.write_ids(nxt, torch.where(decided, td["ltl_id"], new))
-            pos.append(nxt["robot_pos"].clone())
+            sig.append(contract.signal(nxt))
+            pos.append(contract.position(nxt).clone())
             td = step_mdp(td)
-    robot_pos = torch.stack(pos, 1)  # [B, steps + 1, 2]
-    return robot_pos, td["zone_pos"]
+    return torch.stack(sig, 1), torch.stack(pos, 1), layout
 
 
-def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int, radius: float, untimed=None):
+def _score(template, formulas, assign, regions, *, colors, tau: int, untimed=None):
     """Per-episode records (SR, strict SR, NoC, timed task success, untimed success of the ``untimed``
     formulas, default ``formulas``) and the roles ``[B, 3]``."""
     from ..ltl import finite_trace_holds
-    from ..metrics import episode_metrics, inside_zones, physical_robustness
+    from ..metrics import episode_metrics, physical_robustness
     from ..tasks import ROLES
 
     B = assign.shape[0]
     unused = [j for j, r in enumerate(ROLES) if r not in template.roles]
-    inside = inside_zones(robot_pos[:, 1:], zone_pos, radius)
+    truth = regions > 0  # [B, steps + 1, C], start included
+    inside = truth[:, 1:]
     reach = assign.gather(1, torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long))
     avoid_idx = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
     avoid = assign.gather(1, avoid_idx) if avoid_idx.numel() else avoid_idx
     m = episode_metrics(inside, reach, avoid)
     roles = assign.clone()
     roles[:, unused] = -1
-    physical = physical_robustness(template.formula, robot_pos, zone_pos, tau=tau, radius=radius, roles=roles)
-    truth = inside_zones(robot_pos, zone_pos, radius)  # [B, steps + 1, C], start included
+    physical = physical_robustness(template.formula, regions, tau=tau, roles=roles)
     scored = formulas if untimed is None else untimed
     untimed = torch.stack([finite_trace_holds(f, truth[i : i + 1], colors)[0] for i, f in enumerate(scored)])
     recs = [{"colors": {r: colors[int(assign[i, j])] for j, r in enumerate(ROLES)},
@@ -223,11 +225,10 @@ def _score(template, formulas, assign, robot_pos, zone_pos, *, colors, tau: int,
     return recs, roles
 
 
-def _summary(per: list, *, cfg, template, progression, deterministic, manifest, horizon, tau, radius, wall_s,
+def _summary(per: list, *, cfg, template, progression, deterministic, manifest, horizon, tau, wall_s,
              phrasing: str = "paper") -> dict:
     """The result dict of :func:`evaluate_ltl2action` from its per-episode records."""
-    from ..metrics import mean_ci
-    from .evaluate_skills import wilson_interval
+    from ..metrics import mean_ci, wilson_interval
 
     n = len(per)
 
@@ -247,7 +248,7 @@ def _summary(per: list, *, cfg, template, progression, deterministic, manifest, 
         "policy_status": manifest.get("status"), "episodes": n, "horizon": horizon, "tau": tau,
         "success_rate": sr, "success_rate_ci95": sr_ci, "strict_success_rate": strict,
         "strict_success_rate_ci95": strict_ci, "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],
-        "task_success_rate": ts, "task_success_rate_ci95": ts_ci, "task_success_radius": radius,
+        "task_success_rate": ts, "task_success_rate_ci95": ts_ci,
         "untimed_success_rate": us, "untimed_success_rate_ci95": us_ci,
         "wall_s": wall_s, "seed": cfg.seed, "per_episode": per,
     }
