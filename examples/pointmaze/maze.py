@@ -1,31 +1,30 @@
 """gymnasium-robotics' PointMaze (Medium) as a torchrl_stl environment: a user's env, brought by contract.
 
 Nothing here is private to torchrl_stl: the env is TorchRL's ``GymWrapper`` over a gymnasium vector env of
-``PointMaze_Medium-v3`` (a force-actuated ball in a MuJoCo maze), a small transform adds the region flags,
-and :data:`contract` tells the library what it needs (the region names, their per-step flags, a brake).
+``PointMaze_Medium-v3`` (a force-actuated ball in a MuJoCo maze, 1 step = 10 ms, speed capped at 5 m/s),
+a small transform adds the region keys, and :data:`contract` tells the library what it needs (the region
+names, their per-step signal, a brake, a picture).
 
-The maze (``gymnasium_robotics.envs.maze.maps.MEDIUM_MAZE``, 1 m cells, x to the east, y to the north;
-cell ``(row i, col j)`` has its centre at ``x = j - 3.5, y = 3.5 - i``)::
+The maze is ``gymnasium_robotics.envs.maze.maps.MEDIUM_MAZE`` (1 m cells; cell ``(row i, col j)`` has its
+centre at ``x = j - 3.5, y = 3.5 - i``, gymnasium-robotics' ``cell_rowcol_to_xy``); ``#`` wall,
+``W`` nw, ``E`` ne, ``e`` se, ``w`` sw, ``H`` hub, ``r`` the corridor cells where episodes start::
 
-         x: -3  -2  -1   0   1   2   3
-    y= 3    +---+---+---+---+---+---+
-            | nw    | # | # | ne    |      row 1
-    y= 2    +       +---+---+       +
-            |       | # |           |      row 2
-    y= 1    +---+   +---+---+   +---+
-            | # |   |centre |   | # |      row 3
-    y= 0    +---+   +---+---+   +---+
-            | sw    | # |   | se    |      row 4
-    y=-1    +   +---+---+   +---+   +
-            |   | # |       | # |   |      row 5
-    y=-2    +   +---+   +---+---+   +
-            |           | # |       |      row 6
-    y=-3    +---+---+---+---+---+---+
+      col  0 1 2 3 4 5 6 7
+    row 0  # # # # # # # #    y =  3.5
+        1  # W W # # E E #    y =  2.5
+        2  # W W # r E E #    y =  1.5
+        3  # # r H r # # #    y =  0.5
+        4  # r r # r r r #    y = -0.5
+        5  # w # r r # e #    y = -1.5
+        6  # w w r # e e #    y = -2.5
+        7  # # # # # # # #    y = -3.5
+    x =   -3.5  ...  3.5
 
-The regions (axis-aligned boxes ``(x0, x1, y0, y1)`` in metres, a ball's centre inside holds):
-the four 2 m x 2 m corner rooms and the 2 m x 1 m centre corridor. The rooms ``sw`` and ``se`` enclose
-one wall block each; the centre corridor joins ``nw``, ``ne`` and ``se``, and a loop through ``sw``
-(``(3,2) -> sw -> (6,3) -> (5,3) -> (4,4)``) goes around it, so that "reach se, never the centre" has a way.
+The regions are axis-aligned boxes ``(x0, x1, y0, y1)`` in metres (:data:`REGIONS`); a region holds while
+the ball's centre is strictly inside its box. ``nw``, ``ne`` (2 x 2 m rooms) and ``se`` (the far end of
+the south-east corridor) are dead ends; ``hub`` (one cell) is the door between the west and the east
+halves, and the loop ``(3,2) -> (4,2) -> sw -> (6,3) -> (5,3) -> (4,4) -> (3,4)`` goes around it through
+``sw``: "reach ne, never the hub" has a way (via sw), "never the hub nor sw" from the west has none.
 """
 
 from __future__ import annotations
@@ -36,7 +35,6 @@ from collections import deque
 
 import gymnasium as gym
 import gymnasium_robotics
-import numpy as np
 import torch
 from gymnasium_robotics.envs.maze.maps import MEDIUM_MAZE, RESET
 from tensordict import TensorDictBase
@@ -304,7 +302,7 @@ def draw(ax, layout: dict, *, names) -> None:
         for j in range(COLS):
             if MAZE_MAP[i][j] == 1:
                 x, y = cell_centre(i, j)
-                ax.add_patch(Rectangle((x - SCALE / 2, y - SCALE / 2), SCALE, SCALE, color="0.35", zorder=0))
+                ax.add_patch(Rectangle((x - SCALE / 2, y - SCALE / 2), SCALE, SCALE, color="0.35", zorder=1))
     colours = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
     for n, (name, (x0, x1, y0, y1)) in enumerate(REGIONS.items()):
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=True, alpha=0.15, color=colours[n % len(colours)],
