@@ -73,7 +73,7 @@ def plan_latency(device: torch.device, settings, repeats: int) -> list[dict]:
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.envs import VFSWorldModelEnv
     from torchrl_stl.modules import SkillLibrary, VFSDynamics
-    from torchrl_stl.recipes.evaluate import make_planner
+    from torchrl_stl.recipes.evaluation import make_planner
     from torchrl_stl.tasks import RoleSTLObjective, make_task
 
     skills = SkillLibrary.load(default_skills_path("zones"))

@@ -39,7 +39,7 @@ def train(workers: int, frames: int, warmup: int, tmp: Path) -> dict:
 
 
 def collect_rate(workers: int, transitions: int, tmp: Path) -> dict:
-    from torchrl_stl.recipes.collect import CollectConfig, collect
+    from torchrl_stl.recipes.collection import CollectConfig, collect
 
     cfg = CollectConfig(transitions=transitions, horizon=6, skills="torchrl_stl/assets/maniskill/reach_avoid")
     t = time.perf_counter()

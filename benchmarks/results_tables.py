@@ -54,7 +54,7 @@ def rescored(name, d, radius):
     where it was measured at that radius, else "-"."""
     p = None if TRAJ_DIR is None else TRAJ_DIR / f"{name}.pt"
     if p is not None and p.exists():
-        from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+        from torchrl_stl.recipes.evaluation import load_trajectories, trajectories_task_success
 
         return f"{trajectories_task_success(load_trajectories(p), radius=radius)['task_success_rate']:.2f}"
     if d.get("task_success_radius") is not None and abs(d["task_success_radius"] - radius) < 1e-12:
@@ -170,7 +170,7 @@ def robot(traj_dir: Path | None) -> int:
             half = "-"
             p = None if traj_dir is None else traj_dir / f"{name}.pt"
             if p is not None and p.exists():
-                from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+                from torchrl_stl.recipes.evaluation import load_trajectories, trajectories_task_success
 
                 half = f"{trajectories_task_success(load_trajectories(p), radius=0.5)['task_success_rate']:.2f}"
             ts = opt(d, "task_success_rate")
@@ -182,7 +182,7 @@ def robot(traj_dir: Path | None) -> int:
 
 def ground_truth(paths, radii) -> int:
     """Task success of ``evaluate --trajectories`` files at each radius (a Markdown table)."""
-    from torchrl_stl.recipes.evaluate import load_trajectories, trajectories_task_success
+    from torchrl_stl.recipes.evaluation import load_trajectories, trajectories_task_success
 
     print("| file | task | episodes | " + " | ".join(f"task success r={r:g}" for r in radii) + " |")
     print("|---|---|---:|" + "---:|" * len(radii))

@@ -69,7 +69,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_module_level_imports_have_no_cycle():
     graph = _graph()
-    assert "torchrl_stl.recipes.evaluate" in graph["torchrl_stl.cli.planning"]  # the parser sees relative imports
+    assert "torchrl_stl.recipes.evaluation" in graph["torchrl_stl.cli.planning"]  # the parser sees relative imports
     assert _cycle(graph) is None
 
 

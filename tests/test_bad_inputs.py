@@ -18,7 +18,7 @@ import torch
 
 from torchrl_stl.assets import asset_path, default_dynamics_path, default_skills_path
 from torchrl_stl.cli import main
-from torchrl_stl.recipes.train_skills import SkillTrainConfig
+from torchrl_stl.recipes.skill_training import SkillTrainConfig
 
 F = "F[0,3] (red > 0.9)"
 TINY_PLAN = ["--candidates", "4", "--horizon", "4", "--tau", "5"]

@@ -72,7 +72,7 @@ def test_episode_batch_moves_every_tensor_and_keeps_the_rest():
 def test_auto_device_is_recorded_as_the_one_used(tmp_path):
     from test_dynamics import synthetic_dataset
 
-    from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+    from torchrl_stl.recipes.dynamics_training import DynamicsTrainConfig, train_dynamics
 
     synthetic_dataset(tmp_path / "data", n_eps=40, H=4)
     cfg = DynamicsTrainConfig(hidden=(16,), max_epochs=2, patience=5, threads=1, device="auto")
@@ -107,7 +107,7 @@ def _planned_under_watch(planner: str, device: str):
     from torchrl_stl.envs import VFSWorldModelEnv
     from torchrl_stl.modules import SkillLibrary, VFSDynamics
     from torchrl_stl.modules.planners import STLObjective
-    from torchrl_stl.recipes.evaluate import make_planner
+    from torchrl_stl.recipes.evaluation import make_planner
     from torchrl_stl.stl import parse
 
     skills = SkillLibrary.load(default_skills_path("zones"))
@@ -140,7 +140,7 @@ def test_a_plan_on_cuda_does_its_work_on_the_gpu(planner):
 @pytest.mark.gpu
 @needs_cuda
 def test_evaluate_on_cuda_succeeds_like_the_cpu(tmp_path):
-    from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+    from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 
     cfg = EvaluateConfig(task="phi1", episodes=16, batch=16, candidates=1000, seed=3, device="cuda")
     gpu = evaluate(cfg, progress=False)
@@ -156,7 +156,7 @@ def test_evaluate_on_cuda_succeeds_like_the_cpu(tmp_path):
 def test_dynamics_train_on_cuda_as_well_as_on_the_cpu(tmp_path):
     from test_dynamics import synthetic_dataset
 
-    from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+    from torchrl_stl.recipes.dynamics_training import DynamicsTrainConfig, train_dynamics
 
     synthetic_dataset(tmp_path / "data")
     cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1)
@@ -168,7 +168,7 @@ def test_dynamics_train_on_cuda_as_well_as_on_the_cpu(tmp_path):
 @pytest.mark.gpu
 @needs_cuda
 def test_ppo_skill_training_on_cuda_checkpoints_and_resumes(tmp_path):
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig, train_skills
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig, train_skills
 
     cfg = SkillTrainConfig(num_envs=64, rollout=16, total_frames=64 * 16 * 2, minibatch=256, hidden=(32, 32),
                            eval_every=0, eval_episodes=8, eval_max_steps=50, checkpoint_every=1, logger="",

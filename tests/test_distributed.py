@@ -9,7 +9,7 @@ import json
 import pytest
 
 from torchrl_stl.cli import main
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_workers_need_names_and_paths():
 
 
 def _tiny_ray_cfg(total_batches: int):
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig
 
     return SkillTrainConfig(num_envs=16, rollout=8, total_frames=total_batches * 128, minibatch=64, epochs=1,
                             hidden=(16, 16), max_steps=20, eval_every=0, eval_episodes=2, eval_max_steps=10,
@@ -87,7 +87,7 @@ def _tiny_ray_cfg(total_batches: int):
 def test_ray_collector_training_checkpoints_and_resumes(tmp_path, ray_local):
     import torch
 
-    from torchrl_stl.recipes.train_skills import train_skills
+    from torchrl_stl.recipes.skill_training import train_skills
 
     first = train_skills(_tiny_ray_cfg(2), tmp_path / "run", progress=False)
     assert (first["batch"], first["frames"]) == (2, 256)
@@ -108,7 +108,7 @@ def test_ray_workers_act_with_the_learner_s_weights(ray_local):
 
     from torchrl_stl.distributed import ray_session
     from torchrl_stl.envs import get_env
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig, make_library
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig, make_library
 
     make_goal_env = get_env("zones").make_goal  # the zones contract's goal-conditioned env
     env = make_goal_env(8, goal="random", max_steps=50, seed=0)
@@ -132,7 +132,7 @@ def test_ray_workers_act_with_the_learner_s_weights(ray_local):
 
 
 def test_ray_collector_config_errors(capsys):
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig
 
     with pytest.raises(ValueError, match="multiple of workers"):
         SkillTrainConfig(num_envs=10, collector="ray", workers=3)
@@ -145,7 +145,7 @@ def test_ray_collector_config_errors(capsys):
 def test_sharded_collection_equals_the_serial_one(tmp_path, ray_local):
     import torch
 
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
 
     cfg = CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5)  # 4 batches of 4 episodes
     collect(cfg, tmp_path / "serial", progress=False)

@@ -11,8 +11,8 @@ from torchrl.envs.utils import check_env_specs
 
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules import DynamicsCheckpointError, VFSDynamics
-from torchrl_stl.recipes.collect import _write_buffer
-from torchrl_stl.recipes.train_dynamics import (
+from torchrl_stl.recipes.collection import _write_buffer
+from torchrl_stl.recipes.dynamics_training import (
     DynamicsTrainConfig,
     MeanChangeBaseline,
     evaluate_dynamics,
@@ -138,7 +138,7 @@ def test_world_model_env_is_not_batch_locked():
 def test_shipped_dynamics_meet_their_manifest(tmp_path, name):
     from torchrl_stl.assets import asset_path, default_skills_path
     from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
 
     path = asset_path("zones", name)
     man = json.loads((path / "manifest.json").read_text())
@@ -160,7 +160,7 @@ def test_shipped_dynamics_meet_their_manifest(tmp_path, name):
 
 
 def test_collect_reloads_extends_and_samples(tmp_path):
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset, open_buffer
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset, open_buffer
 
     cfg = CollectConfig(transitions=40, horizon=4, num_envs=5, tau=5, seed=1)
     collect(cfg, tmp_path / "d", progress=False)
@@ -187,7 +187,7 @@ def test_evaluate_dynamics_takes_the_model_of_the_skills_env(monkeypatch, capsys
     than --env: one line."""
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.cli import main
-    from torchrl_stl.recipes import train_dynamics as TD
+    from torchrl_stl.recipes import dynamics_training as TD
 
     seen = {}
 

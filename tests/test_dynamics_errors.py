@@ -16,8 +16,8 @@ from test_dynamics import _two_valued_dataset
 from torchrl_stl.modules import DynamicsCheckpointError, DynamicsErrors, VFSDynamics
 from torchrl_stl.modules.errors_model import ERRORS_FILE
 from torchrl_stl.modules.planners import STLObjective
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
-from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+from torchrl_stl.recipes.dynamics_training import DynamicsTrainConfig, train_dynamics
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 from torchrl_stl.stl import parse
 
 NAMES = ("a", "b", "c", "d")

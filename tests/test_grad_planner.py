@@ -23,7 +23,7 @@ from torchrl_stl.modules.planners import (
     planner_names,
 )
 from torchrl_stl.objectives import STLRobustnessLoss
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate, make_planner
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate, make_planner
 from torchrl_stl.stl import STLRobustnessModule, parse
 from torchrl_stl.tasks import ROLES, RoleSTLObjective, make_task
 

@@ -23,7 +23,7 @@ from torchrl_stl.metrics import (
     verdict_agreement,
     verdict_confusion,
 )
-from torchrl_stl.recipes.evaluate import TRAJECTORY_KEYS, load_trajectories, trajectories_task_success
+from torchrl_stl.recipes.evaluation import TRAJECTORY_KEYS, load_trajectories, trajectories_task_success
 from torchrl_stl.stl import parse
 from torchrl_stl.tasks import ROLES, make_task
 

@@ -20,8 +20,8 @@ import pytest
 import torch
 
 from torchrl_stl.cli import main
-from torchrl_stl.recipes import collect as C
-from torchrl_stl.recipes import train_dynamics as TD
+from torchrl_stl.recipes import collection as C
+from torchrl_stl.recipes import dynamics_training as TD
 from torchrl_stl.recipes.runlock import LOCK_NAME, RunLock, RunLockError
 
 CFG = C.CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5)  # 16 episodes in 4 batches
@@ -418,8 +418,8 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
 _SIGKILL_AFTER = """
 import os, signal, sys
 import torch
-from torchrl_stl.recipes import collect as C
-from torchrl_stl.recipes import train_dynamics as TD
+from torchrl_stl.recipes import collection as C
+from torchrl_stl.recipes import dynamics_training as TD
 what, n, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 count = [0]
 def die():
@@ -464,7 +464,7 @@ def test_sigkilled_runs_resume_to_the_same_results(tmp_path, uninterrupted, data
 
 # ----- train-skills (PPO): a killed run resumes bit for bit --------------------------------------------------------
 def _ppo_cfg():
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig
 
     # 16 envs x 8 steps, episodes of at most 20 steps: resets (and their draws) happen inside the run
     return SkillTrainConfig(num_envs=16, rollout=8, total_frames=6 * 128, minibatch=64, epochs=2, hidden=(16, 16),
@@ -480,7 +480,7 @@ def _logs(run: Path) -> dict:
 def test_train_skills_killed_between_checkpoints_resumes_bit_identical(tmp_path, monkeypatch):
     """Killed in batch 6 (checkpoint at batch 4, batch 5 already logged): the resumed run's weights,
     history and logs equal the uninterrupted run's; the rows batch 5 wrote before the kill are trimmed."""
-    from torchrl_stl.recipes import train_skills as TS
+    from torchrl_stl.recipes import skill_training as TS
 
     whole = TS.train_skills(_ppo_cfg(), tmp_path / "whole", progress=False)
     real, calls = TS.ppo_epochs, {"n": 0}
@@ -513,7 +513,7 @@ def test_train_skills_killed_between_checkpoints_resumes_bit_identical(tmp_path,
 
 
 def test_trim_logs_keeps_rows_up_to_the_step(tmp_path):
-    from torchrl_stl.recipes.train_skills import SkillTrainConfig
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig
     from torchrl_stl.recipes.training import SkillTrainingRun
 
     run = SkillTrainingRun(tmp_path, SkillTrainConfig(logger="csv"), None, parts={}, generators={}, state={},

@@ -236,7 +236,7 @@ def test_shipped_asset_meets_its_manifest_on_a_small_sample():
     policy = load_ltl2action(ASSET)
     n = 60
     res = in_distribution_success(policy.actor, formulas=n, seed=4242, max_steps=man["training_config"]["max_steps"])
-    from torchrl_stl.recipes.evaluate_skills import wilson_interval
+    from torchrl_stl.recipes.skill_evaluation import wilson_interval
 
     p = man["in_distribution_success"]
     lo, hi = wilson_interval(round(res["success_rate"] * n), n, z=2.576)  # 99%
@@ -273,8 +273,8 @@ def test_ltl_task_translation():
 def test_evaluate_ltl2action_scores_like_the_metrics(tiny_policy, task, tmp_path):
     from torchrl_stl.envs.zone_task import disc_margin
     from torchrl_stl.metrics import episode_metrics
-    from torchrl_stl.recipes.evaluate import EvaluateConfig, load_trajectories, trajectories_task_success
     from torchrl_stl.recipes.evaluate_ltl2action import evaluate_ltl2action
+    from torchrl_stl.recipes.evaluation import EvaluateConfig, load_trajectories, trajectories_task_success
 
     traj = tmp_path / "t.pt"
     cfg = EvaluateConfig(task=task, episodes=3, horizon=2, tau=20, skills=str(tiny_policy), trajectories=str(traj))

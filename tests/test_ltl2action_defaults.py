@@ -10,8 +10,8 @@ import torch
 
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.errors import OptionError
-from torchrl_stl.recipes.evaluate import EvaluateConfig, load_trajectories
 from torchrl_stl.recipes.evaluate_ltl2action import evaluate_ltl2action
+from torchrl_stl.recipes.evaluation import EvaluateConfig, load_trajectories
 from torchrl_stl.seeding import derive_seed
 from torchrl_stl.tasks import make_task
 
@@ -95,7 +95,7 @@ def test_the_summary_counts_each_rate_from_its_own_per_episode_key():
     its own key (a summary that counted the task success from the SR successes would pass a test on
     episodes where the two agree)."""
     from torchrl_stl.recipes.evaluate_ltl2action import _summary
-    from torchrl_stl.recipes.evaluate_skills import wilson_interval
+    from torchrl_stl.recipes.skill_evaluation import wilson_interval
 
     keys = ("success", "strict_success", "task_success", "untimed_success")
     rows = [(1, 1, 1, 1), (1, 0, 1, 0), (1, 0, 0, 1), (0, 0, 0, 1), (1, 0, 0, 0)]  # 4, 1, 2 and 3 of 5

@@ -198,9 +198,9 @@ def test_pipeline_runs_one_short_episode(tmp_path):
     """collect -> train dynamics -> evaluate on ManiSkill with a tiny untrained library."""
     from torchrl_stl.envs.maniskill import ZONE_COLORS
     from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.collect import CollectConfig, collect
-    from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
-    from torchrl_stl.recipes.train_dynamics import DynamicsTrainConfig, train_dynamics
+    from torchrl_stl.recipes.collection import CollectConfig, collect
+    from torchrl_stl.recipes.dynamics_training import DynamicsTrainConfig, train_dynamics
+    from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 
     low = _env(goal=None)
     lib = SkillLibrary(ZONE_COLORS, low.obs_dim, action_dim=2, hidden=(8, 8), goal_select=low.goal_select,
@@ -266,7 +266,7 @@ def test_rgb_pixels_show_the_discs():
 def test_shipped_push_skill_meets_its_manifest():
     from torchrl_stl.assets import default_skills_path
     from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+    from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 
     lib = SkillLibrary.load(default_skills_path("maniskill", paper=True))  # the reach-only push skill (--paper)
     man = lib.manifest
@@ -284,8 +284,8 @@ def test_shipped_push_skill_meets_its_manifest():
 def test_shipped_push_dynamics_meet_their_manifest(tmp_path):
     from torchrl_stl.assets import asset_path, default_skills_path
     from torchrl_stl.modules import SkillLibrary, VFSDynamics
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
-    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, evaluate_dynamics
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, evaluate_dynamics
 
     path = default_skills_path("maniskill", paper=True)  # the reach-only push skill and its dynamics (--paper)
     skills = SkillLibrary.load(path)

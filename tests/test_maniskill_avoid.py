@@ -95,7 +95,7 @@ def test_shipped_reach_avoid_push_skill_meets_its_manifest():  # about 10 s
     manifest claims (100 episodes per colour there; 12 here, so the margins are wide)."""
     from torchrl_stl.assets import default_skills_path
     from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+    from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 
     lib = SkillLibrary.load(default_skills_path("maniskill"))
     man = lib.manifest

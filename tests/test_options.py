@@ -182,8 +182,8 @@ def test_shipped_option_dynamics_meet_their_manifest(tmp_path):
 
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.modules import SkillLibrary
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
-    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, evaluate_dynamics
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, evaluate_dynamics
 
     skills = SkillLibrary.load(default_skills_path())
     model = VFSDynamics.load(default_dynamics_path(), k=skills.k, names=skills.names)
@@ -203,7 +203,7 @@ def test_shipped_option_dynamics_meet_their_manifest(tmp_path):
     assert man["data"]["transitions"] >= 40_000
     # its held-out errors (the plans' success probabilities): as large as on these fresh episodes
     from torchrl_stl.modules import DynamicsErrors
-    from torchrl_stl.recipes.train_dynamics import _episodes_to_transitions
+    from torchrl_stl.recipes.dynamics_training import _episodes_to_transitions
 
     x, s, y = _episodes_to_transitions(fresh, 4)
     now = DynamicsErrors.from_transitions(model, x, torch.nn.functional.one_hot(s, 32).float(), y).summary()

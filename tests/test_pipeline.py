@@ -9,7 +9,7 @@ from torchrl_stl.cli import main
 from torchrl_stl.envs import ZoneConstants
 from torchrl_stl.envs.zone_task import disc_margin
 from torchrl_stl.metrics import episode_metrics, visited_in_order
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 from torchrl_stl.tasks import RoleSTLObjective, make_task
 
 R = ZoneConstants.zone_radius  # ZoneEnv's regions: within 0.25 of a zone of the colour

@@ -240,8 +240,8 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     placements near what their manifest claims (100 episodes per colour there; 8 here, wide margins)."""
     from torchrl_stl.assets import asset_path
     from torchrl_stl.modules.pixel_skills import PRIVILEGED_KEYS
-    from torchrl_stl.recipes.evaluate_skills import evaluate_skills
     from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 
     if not (asset_path("maniskill", "pixel_skills") / "manifest.json").exists():
         pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
@@ -267,9 +267,9 @@ def test_shipped_pixel_dynamics_meet_their_manifest(tmp_path):  # about 2 min: 4
     than persistence, and within twice the one-step error their manifest claims."""
     from torchrl_stl.assets import asset_path
     from torchrl_stl.modules import VFSDynamics
-    from torchrl_stl.recipes.collect import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
+    from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, _episodes_to_transitions, evaluate_dynamics
     from torchrl_stl.recipes.loading import load_library
-    from torchrl_stl.recipes.train_dynamics import MeanChangeBaseline, _episodes_to_transitions, evaluate_dynamics
 
     path = asset_path("maniskill", "dynamics_pixels")
     if not (path / "manifest.json").exists():

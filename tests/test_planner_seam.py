@@ -21,7 +21,7 @@ from torchrl_stl.modules.planners import (
     planner_names,
     register_planner,
 )
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate, make_planner
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate, make_planner
 from torchrl_stl.recipes.loading import load_dynamics, load_skills, make_skill_env, option_setup
 
 from mocks import SyntheticDynamics

@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl_stl.assets import default_skills_path
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.modules import SkillLibrary
-from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 
 COLORS = ("black", "red", "white", "yellow")
 

@@ -1,10 +1,10 @@
 """The typed results declare exactly the keys the recipes return (a new key or a rename must be
 declared in torchrl_stl.results, where users read what a result holds)."""
 
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
-from torchrl_stl.recipes.evaluate_skills import evaluate_skills
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 from torchrl_stl.recipes.loading import load_skills
 from torchrl_stl.recipes.plan import PlanConfig, plan_and_run
+from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 from torchrl_stl.results import Confusion, EpisodeRecord, EvaluationResult, PlanResult, SkillEvaluation, SkillRecord
 
 

@@ -82,7 +82,7 @@ def _ray_worker_seeds(monkeypatch, seed: int, workers: int) -> list[int]:
     import torchrl.collectors.distributed as dist
 
     import torchrl_stl.distributed
-    from torchrl_stl.recipes import train_skills as T
+    from torchrl_stl.recipes import skill_training as T
 
     made = {}
 

@@ -10,8 +10,8 @@ from tensordict import TensorDict
 from torchrl_stl.assets import default_skills_path
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.modules import SkillCheckpointError, SkillLibrary
-from torchrl_stl.recipes.evaluate_skills import evaluate_skills
-from torchrl_stl.recipes.train_skills import SkillTrainConfig, load_config, train_skills
+from torchrl_stl.recipes.skill_evaluation import evaluate_skills
+from torchrl_stl.recipes.skill_training import SkillTrainConfig, load_config, train_skills
 
 COLORS = ("black", "red", "white", "yellow")
 

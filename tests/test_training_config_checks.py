@@ -12,8 +12,8 @@ import pytest
 
 from torchrl_stl.cli import main
 from torchrl_stl.errors import OptionError, UserError
+from torchrl_stl.recipes.skill_training import SkillTrainConfig, train_skills
 from torchrl_stl.recipes.train_ltl2action import LTL2ActionConfig, train_ltl2action
-from torchrl_stl.recipes.train_skills import SkillTrainConfig, train_skills
 from torchrl_stl.recipes.train_skills_her import HERTrainConfig, train_skills_her
 
 from mocks import LineEnv

@@ -15,7 +15,7 @@ import os
 import pytest
 import torch
 
-from torchrl_stl.recipes.train_skills import SkillTrainConfig, train_skills
+from torchrl_stl.recipes.skill_training import SkillTrainConfig, train_skills
 
 
 def _weights_summary(folder) -> tuple[float, float]:

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torchrl_stl.modules import OptionSet, SkillLibrary
-from torchrl_stl.recipes.evaluate import EvaluateConfig, evaluate
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 from torchrl_stl.recipes.loading import option_choices
 from torchrl_stl.tasks import ROLES, avoid_scopes, make_task
 

@@ -54,7 +54,7 @@ class EpisodeRecord(TypedDict):
 
 
 class EvaluationResult(TypedDict):
-    """What :func:`~torchrl_stl.recipes.evaluate.evaluate` returns (``evaluate --json``)."""
+    """What :func:`~torchrl_stl.recipes.evaluation.evaluate` returns (``evaluate --json``)."""
 
     env: str
     task: str
@@ -92,7 +92,7 @@ class EvaluationResult(TypedDict):
     evaluations_per_episode: float
     wall_s: float
     config: dict[str, Any]
-    """The resolved :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (every default filled in)."""
+    """The resolved :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig` (every default filled in)."""
     sources: dict[str, str]
     """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
     per_episode: list[EpisodeRecord]
@@ -139,7 +139,7 @@ class PlanResult(TypedDict):
 
 
 class SkillRecord(TypedDict):
-    """One skill's deterministic evaluation (:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills`)."""
+    """One skill's deterministic evaluation (:func:`~torchrl_stl.recipes.skill_evaluation.evaluate_skills`)."""
 
     success_rate: float
     ci95: list[float]
@@ -151,7 +151,7 @@ class SkillRecord(TypedDict):
 
 
 class SkillEvaluation(TypedDict):
-    """What :func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` returns."""
+    """What :func:`~torchrl_stl.recipes.skill_evaluation.evaluate_skills` returns."""
 
     skills: dict[str, SkillRecord]
     max_steps: int

@@ -13,7 +13,7 @@ from ..modules.planners import PlanningError
 from ..modules.planners.precision import DTYPES
 from ..recipes.common import check_output_path, write_json
 from ..recipes.demo import DemoConfig, run_demo
-from ..recipes.evaluate import (
+from ..recipes.evaluation import (
     DEFAULT_SETTING,
     METRICS_LEGEND,
     PAPER_SETTING,

@@ -9,8 +9,8 @@ import torch
 from ..envs.zones_figures import ZonesPictureConfig, plot_value_maps, zones_picture
 from ..errors import UserError
 from ..recipes.common import write_json
-from ..recipes.evaluate_skills import evaluate_skills
 from ..recipes.loading import load_skills, resolve
+from ..recipes.skill_evaluation import evaluate_skills
 from .args import add_device_argument, add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
 
 __all__ = ["PARSERS"]

@@ -11,11 +11,11 @@ import torch
 from ..distributed import require_ray
 from ..envs.contract import env_names, get_env
 from ..errors import UserError, one_line
-from ..recipes.collect import CollectConfig, collect, interrupted_collection
+from ..recipes.collection import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
+from ..recipes.dynamics_training import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
 from ..recipes.runlock import RunLockError
-from ..recipes.train_dynamics import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
-from ..recipes.train_skills import load_config, train_skills
+from ..recipes.skill_training import load_config, train_skills
 from ..recipes.train_skills_her import load_her_config, train_skills_her
 from .args import (
     add_device_argument,

@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import importlib
 
-# public name -> the recipe module that defines it
+# public name -> the recipe module that defines it (no module is named like a function it exports,
+# so ``torchrl_stl.recipes.collect`` is always the function)
 _EXPORTS = {
-    "CollectConfig": "collect", "collect": "collect", "load_dataset": "collect",
-    "DynamicsTrainConfig": "train_dynamics", "train_dynamics": "train_dynamics",
-    "evaluate_dynamics_on_fresh_episodes": "train_dynamics",
-    "EvaluateConfig": "evaluate", "PlanningOptions": "evaluate", "evaluate": "evaluate", "make_planner": "evaluate",
-    "load_trajectories": "evaluate", "trajectories_task_success": "evaluate",
+    "CollectConfig": "collection", "collect": "collection", "load_dataset": "collection",
+    "DynamicsTrainConfig": "dynamics_training", "train_dynamics": "dynamics_training",
+    "evaluate_dynamics_on_fresh_episodes": "dynamics_training",
+    "EvaluateConfig": "evaluation", "PlanningOptions": "evaluation", "evaluate": "evaluation",
+    "make_planner": "evaluation", "load_trajectories": "evaluation", "trajectories_task_success": "evaluation",
     "PlanConfig": "plan", "plan_and_run": "plan",
-    "SkillTrainConfig": "train_skills", "train_skills": "train_skills",
-    "evaluate_skills": "evaluate_skills",
+    "SkillTrainConfig": "skill_training", "train_skills": "skill_training",
+    "evaluate_skills": "skill_evaluation",
     "DemoConfig": "demo", "run_demo": "demo",
+    "Setup": "setup", "resolve_setup": "setup",
     "load_skills": "loading", "load_dynamics": "loading", "make_skill_env": "loading", "option_setup": "loading",
     "option_choices": "loading", "AVOID_MODES": "loading",
 }
@@ -30,13 +32,9 @@ __all__ = sorted(_EXPORTS)
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        module = importlib.import_module(f"{__name__}.{_EXPORTS[name]}")
-        # every name of that module at once: importing it set the package attribute of the module's
-        # own name (``collect``, ``evaluate``, ...) to the module, which the function of that name replaces
-        for other, where in _EXPORTS.items():
-            if where == _EXPORTS[name]:
-                globals()[other] = getattr(module, other)
-        return globals()[name]
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

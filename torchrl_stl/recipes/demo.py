@@ -55,7 +55,7 @@ class DemoConfig:
     Attributes:
         planner: a registered planner name (``cem``, ``mppi``, ``rs``, ... see
             :func:`~torchrl_stl.modules.planners.register_planner`; ``None``: the default setting's,
-            see :data:`~torchrl_stl.recipes.evaluate.DEFAULT_SETTING`).
+            see :data:`~torchrl_stl.recipes.evaluation.DEFAULT_SETTING`).
         candidates: candidate sequences per plan (``None``: the setting's).
         closed_loop: re-plan after every high-level step (``None``: closed loop, which did better on
             these tight time windows, docs/RESULTS.md; with ``paper`` open loop).

@@ -29,7 +29,7 @@ Before learning on a fresh chunk, the student's agreement with the teacher on it
 (``agreement``: the fraction of its frames where the two actions are within 0.25 of each other, in
 L2; ``value_mae``; with the scene head ``cube_err_cm`` and ``disc_err_cm``, the median errors of the
 estimated cube and disc centres in the plane). Every ``eval_every`` chunks the student is evaluated alone
-(:func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills` on fresh placements).
+(:func:`~torchrl_stl.recipes.skill_evaluation.evaluate_skills` on fresh placements).
 
 A continued distillation (``init``: a pixel skills folder of the same architecture) starts the student
 from that folder's learned weights, keeps the config's teacher, and records the folder and its run's
@@ -71,7 +71,7 @@ from ..envs.maniskill import (
 )
 from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
-from .collect import write_memmap
+from .collection import write_memmap
 from .common import config_from_json, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder

@@ -28,7 +28,7 @@ from ..modules.dynamics import VFSDynamics
 from ..modules.errors_model import DynamicsErrors
 from ..modules.options import OptionSet
 from ..progress import progress_bar
-from .collect import CollectConfig, collect, load_dataset
+from .collection import CollectConfig, collect, load_dataset
 from .common import resolve_device
 from .loading import load_dynamics, load_skills
 from .runlock import RunLock
@@ -179,7 +179,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
 
     Args:
         cfg: the training settings.
-        data: a collected dataset folder (:func:`~torchrl_stl.recipes.collect.collect`).
+        data: a collected dataset folder (:func:`~torchrl_stl.recipes.collection.collect`).
         out: the model folder (``dynamics.pt``, ``manifest.json``, ``history.json``,
             ``checkpoint.pt``).
         resume: continue from ``out/checkpoint.pt`` (with none, start fresh and say so).
@@ -393,7 +393,7 @@ class _Training:
         self.model.errors = errors
         self.model.save(out, dtype=dtype, manifest={
             "errors": {"source": source},
-            "recipe": "torchrl_stl.recipes.train_dynamics", "command": "torchrl-stl train-dynamics",
+            "recipe": "torchrl_stl.recipes.dynamics_training", "command": "torchrl-stl train-dynamics",
             "training_config": dataclasses.asdict(cfg), "data": {"path": str(data), **{key: meta.get(key) for key in (
                 "transitions", "episodes", "horizon", "tau", "skill_names")}},
             "val_episode_indices_seed": cfg.seed, "metrics": metrics,

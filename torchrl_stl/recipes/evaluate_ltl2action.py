@@ -83,7 +83,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     """Runs ``cfg.episodes`` episodes of ``cfg.task`` with the LTL2Action policy; returns the summary.
 
     Args:
-        cfg: an :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig` (``task``, ``episodes``, ``horizon``,
+        cfg: an :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig` (``task``, ``episodes``, ``horizon``,
             ``tau``, ``seed``, ``batch``, ``trajectories``; ``skills`` names the policy
             folder, default the shipped asset). Planner options do not apply.
         policy: a loaded :class:`~torchrl_stl.recipes.train_ltl2action.LTL2ActionPolicy` instead.

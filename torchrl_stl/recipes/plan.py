@@ -25,7 +25,7 @@ from ..scoring import plan_success_probability
 from ..stl import parse
 from ..trajectories import save_trajectories
 from .common import check_output_path
-from .evaluate import PlanningOptions, make_planner
+from .evaluation import PlanningOptions, make_planner
 from .loading import make_skill_env, option_choices
 from .setup import resolve_setup
 
@@ -35,8 +35,8 @@ __all__ = ["PlanConfig", "plan_and_run"]
 @dataclass
 class PlanConfig(PlanningOptions):
     """Options of ``plan``: the formula, a ManiSkill render path, and the options it shares with
-    ``evaluate`` (:class:`~torchrl_stl.recipes.evaluate.PlanningOptions`, documented on
-    :class:`~torchrl_stl.recipes.evaluate.EvaluateConfig`; ``trajectories`` writes the one episode
+    ``evaluate`` (:class:`~torchrl_stl.recipes.evaluation.PlanningOptions`, documented on
+    :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig`; ``trajectories`` writes the one episode
     in evaluate's format, E = 1, roles -1)."""
 
     formula: str = "F[0,2] G[0,5] (red > 0.9)"
@@ -47,12 +47,12 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     """Plans and executes one episode; returns a JSON-able summary (``"episode"`` holds the raw batch).
 
     With only ``cfg`` this is ``torchrl-stl plan``; the keywords swap in objects, as in
-    :func:`~torchrl_stl.recipes.evaluate.evaluate`.
+    :func:`~torchrl_stl.recipes.evaluation.evaluate`.
 
     Args:
         cfg: the options.
         planner: ``None`` (``cfg.planner``), a registered name, a factory (see
-            :func:`~torchrl_stl.recipes.evaluate.evaluate`; called once, with ``batch=1``), or a
+            :func:`~torchrl_stl.recipes.evaluation.evaluate`; called once, with ``batch=1``), or a
             ready :class:`~torchrl_stl.modules.planners.RetargetablePlanner` (its
             ``set_objective(objective, choices=...)`` is called with the formula's objective).
         skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.

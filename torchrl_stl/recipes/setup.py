@@ -1,6 +1,6 @@
 """One setup, resolved once: what a ``plan`` or ``evaluate`` loop needs, from its config.
 
-:func:`resolve_setup` turns a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions` config (and
+:func:`resolve_setup` turns a :class:`~torchrl_stl.recipes.evaluation.PlanningOptions` config (and
 objects given in place of names and folders) into a :class:`Setup`: the env contract, the skills,
 the dynamics over the options they execute, the planner (a factory or a ready object), the device
 and dtype, and the config with every default filled in, together with where each value came from
@@ -85,7 +85,7 @@ def resolve_planner(cfg, planner=None, *, allow_vfs: bool = False):
     its ``planner`` field naming it, and either a factory (name or callable) or a ready planner object.
 
     Args:
-        cfg: a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions` config.
+        cfg: a :class:`~torchrl_stl.recipes.evaluation.PlanningOptions` config.
         planner: ``None`` (``cfg.planner``); a registered name (replaces ``cfg.planner``); a
             factory (a callable or a planner class, see :func:`~torchrl_stl.recipes.make_planner`),
             named by its registered name or its ``__name__``; or a ready planner object (a
@@ -126,7 +126,7 @@ def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=No
     """Resolves a ``plan`` / ``evaluate`` config once (see the module docstring).
 
     Args:
-        cfg: the config (a :class:`~torchrl_stl.recipes.evaluate.PlanningOptions`); ``cfg.env`` a
+        cfg: the config (a :class:`~torchrl_stl.recipes.evaluation.PlanningOptions`); ``cfg.env`` a
             registered name, an entry point or an :class:`~torchrl_stl.envs.EnvContract`.
         planner: see :func:`resolve_planner`.
         skills: any :class:`~torchrl_stl.modules.Skills` in place of ``cfg.skills``.

@@ -34,7 +34,7 @@ from .training import SkillTrainingRun, run_folder
 
 __all__ = ["SkillTrainConfig", "train_skills", "load_config", "check_ppo_settings"]
 
-RECIPE = "torchrl_stl.recipes.train_skills"
+RECIPE = "torchrl_stl.recipes.skill_training"
 
 
 @dataclass

@@ -360,7 +360,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
 
     Raises:
         OptionError: settings no run can train with (a minibatch larger than a batch, no epoch,
-            ``checkpoint_every < 1``: :func:`~torchrl_stl.recipes.train_skills.check_ppo_settings`),
+            ``checkpoint_every < 1``: :func:`~torchrl_stl.recipes.skill_training.check_ppo_settings`),
             before anything is written.
         RunLockError: another live run is writing ``out``.
         ValueError: ``resume`` with a checkpoint of other settings.
@@ -371,7 +371,7 @@ def train_ltl2action(cfg: LTL2ActionConfig, out: str | Path, *, resume: bool = F
 
     from ..progress import progress_bar
     from .runlock import RunLock
-    from .train_skills import check_ppo_settings, ppo_epochs
+    from .skill_training import check_ppo_settings, ppo_epochs
 
     check_ppo_settings(cfg)
     out = Path(out)

@@ -1,7 +1,7 @@
 """What the skill-training recipes share: the run folder, resume, checkpoints, the library save,
 logging, evaluation and early stopping (:class:`SkillTrainingRun`).
 
-A training loop (PPO in :mod:`~torchrl_stl.recipes.train_skills`, TD3 + HER in
+A training loop (PPO in :mod:`~torchrl_stl.recipes.skill_training`, TD3 + HER in
 :mod:`~torchrl_stl.recipes.train_skills_her`) builds its env, library and learner, hands the
 stateful parts to a :class:`SkillTrainingRun`, and calls it at its checkpoints and evaluations.
 """
@@ -21,8 +21,8 @@ from torchrl.record.loggers import get_logger
 from ..errors import OptionError
 from ..files import load_torch_file
 from ..modules.skills import SkillCheckpointError
-from .evaluate_skills import evaluate_skills
 from .runlock import RunLock
+from .skill_evaluation import evaluate_skills
 
 __all__ = ["SkillTrainingRun", "CHECKPOINT", "checked_checkpoint", "run_folder"]
 
@@ -52,7 +52,7 @@ class SkillTrainingRun:
         state: the loop's counters and history (``frames``, ``wall_s``, ``history``, ...), replaced
             by the checkpoint's on resume.
         recipe, command: what the manifest names as the producer.
-        eval_kwargs: further keyword arguments of :func:`~torchrl_stl.recipes.evaluate_skills.evaluate_skills`.
+        eval_kwargs: further keyword arguments of :func:`~torchrl_stl.recipes.skill_evaluation.evaluate_skills`.
     """
 
     def __init__(self, out: str | Path, cfg, lib, *, parts: Mapping[str, Any], generators: Mapping[str, torch.Generator],
@@ -187,7 +187,12 @@ def _step_of(line: str) -> float:
         return float("-inf")
 
 
-ALGO_OF_RECIPE = {"torchrl_stl.recipes.train_skills": "ppo", "torchrl_stl.recipes.train_skills_her": "her"}
+ALGO_OF_RECIPE = {"torchrl_stl.recipes.skill_training": "ppo", "torchrl_stl.recipes.train_skills_her": "her"}
+# recipe modules renamed since (their functions are exported by name from torchrl_stl.recipes): run
+# folders and manifests written before keep the old module path
+RENAMED_RECIPES = {"torchrl_stl.recipes.train_skills": "torchrl_stl.recipes.skill_training",
+                   "torchrl_stl.recipes.train_dynamics": "torchrl_stl.recipes.dynamics_training",
+                   "torchrl_stl.recipes.collect": "torchrl_stl.recipes.collection"}
 
 
 def checked_checkpoint(path: Path, cfg, recipe: str) -> dict:
@@ -204,7 +209,8 @@ def checked_checkpoint(path: Path, cfg, recipe: str) -> dict:
     if not isinstance(saved, dict):
         raise SkillCheckpointError(f"{path}: not a train-skills checkpoint (its config is not a dict)")
     theirs = ck.get("recipe") or ("torchrl_stl.recipes.train_skills_her" if "her_ratio" in saved
-                                  else "torchrl_stl.recipes.train_skills")
+                                  else "torchrl_stl.recipes.skill_training")
+    theirs = RENAMED_RECIPES.get(theirs, theirs)
     if theirs != recipe:
         raise SkillCheckpointError(
             f"--resume: {path} is a {ALGO_OF_RECIPE.get(theirs, theirs)} run (env {saved.get('env_name')!r}), "
