@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from torchrl_stl.envs import get_env
-from torchrl_stl.recipes import EvaluateConfig, evaluate, load_trajectories, trajectories_task_success
+from torchrl_stl.recipes import EvaluateConfig, evaluate, load_skills, load_trajectories, trajectories_task_success
 
 # name -> (template with {r} = eps_reach and {a} = eps_avoid, what it exercises, feasible by construction)
 TEMPLATES = {
@@ -64,7 +64,7 @@ def template_text(name: str, *, horizon: int, eps_reach: float, eps_avoid: float
 
 def run_template(name: str, args, out: Path) -> dict:
     contract = get_env(args.env)
-    settings = contract.settings
+    settings = contract.defaults_for(load_skills(env=args.env))  # the shipped skills' thresholds, as evaluate's
     horizon = args.horizon or settings["horizon"]
     text = template_text(name, horizon=horizon, eps_reach=args.eps_reach or settings["eps_reach"],
                          eps_avoid=args.eps_avoid or settings["eps_avoid"])
