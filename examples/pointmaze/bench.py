@@ -1,6 +1,7 @@
 """Steps per second of the ways to batch the maze in TorchRL, and whether each resets a subset.
 
     OMP_NUM_THREADS=1 taskset -c 0 python examples/pointmaze/bench.py [--batch 16,64] [--backends vector,serial]
+        [--frame_skip 4]
 
 ``vector``: ``GymWrapper`` over one ``gymnasium.vector.SyncVectorEnv`` (autoreset disabled);
 ``serial``: ``SerialEnv`` of ``GymEnv``; ``async``: ``GymEnv(num_envs=N)`` (one process per env);
@@ -65,6 +66,7 @@ def main():
     p.add_argument("--batch", default="16,64")
     p.add_argument("--backends", default="gymnasium,vector,serial")
     p.add_argument("--env_steps", type=int, default=20_000, help="env steps per measurement (batch x steps)")
+    p.add_argument("--frame_skip", type=int, default=1, help="MuJoCo steps per env step (TorchRL backends)")
     args = p.parse_args()
     torch.set_num_threads(1)
     out = {}
@@ -72,7 +74,11 @@ def main():
         row = {} if backend == "gymnasium" else {"partial_reset": partial_reset(backend)}
         for n in map(int, args.batch.split(",")):
             steps = max(20, args.env_steps // n)
-            rate = gymnasium_rate(n, steps) if backend == "gymnasium" else maze.steps_per_second(n, backend, steps)
+            if backend == "gymnasium":
+                rate = gymnasium_rate(n, steps)
+            else:  # in MuJoCo steps (10 ms each), whatever the frame skip
+                k = args.frame_skip
+                rate = k * maze.steps_per_second(n, backend, max(1, steps // k), frame_skip=k)
             row[f"N={n}"] = round(rate)
         out[backend] = row
         print(backend, row, flush=True)

@@ -209,16 +209,22 @@ class RegionFlags(Transform):
     """Adds, from the env's ``"observation"`` (x, y, vx, vy), ``"position"`` (the ball's xy,
     ``[*B, 2]``), ``"in_region"`` (``[*B, R]`` bool: the region boxes holding it) and
     ``"region_margin"`` (``[*B, R]`` float, :func:`region_margin`: positive exactly where
-    ``"in_region"`` holds) to every tensordict."""
+    ``"in_region"`` holds) to every tensordict; with ``observe_margins`` the margins (divided by
+    :data:`MARGIN_SCALE`) are appended to ``"observation"`` too."""
 
-    def __init__(self):
+    def __init__(self, observe_margins: bool = False):
         super().__init__(in_keys=["observation"], out_keys=["position", "in_region", "region_margin"])
+        self.observe_margins = bool(observe_margins)
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
-        pos = td["observation"][..., :2]
+        obs = td["observation"]
+        pos = obs[..., :2]
+        margin = region_margin(pos)
         td.set("position", pos.clone())
         td.set("in_region", in_regions(pos))
-        td.set("region_margin", region_margin(pos))
+        td.set("region_margin", margin)
+        if self.observe_margins:
+            td.set("observation", torch.cat([obs, margin / MARGIN_SCALE], -1))
         return td
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -227,10 +233,16 @@ class RegionFlags(Transform):
     def transform_observation_spec(self, observation_spec):
         B = observation_spec.shape
         obs = observation_spec["observation"]
+        R = len(NAMES)
         observation_spec["position"] = Unbounded((*B, 2), dtype=obs.dtype, device=obs.device)
-        observation_spec["in_region"] = Categorical(2, (*B, len(NAMES)), dtype=torch.bool, device=obs.device)
-        observation_spec["region_margin"] = Unbounded((*B, len(NAMES)), dtype=obs.dtype, device=obs.device)
+        observation_spec["in_region"] = Categorical(2, (*B, R), dtype=torch.bool, device=obs.device)
+        observation_spec["region_margin"] = Unbounded((*B, R), dtype=obs.dtype, device=obs.device)
+        if self.observe_margins:
+            observation_spec["observation"] = Unbounded((*B, obs.shape[-1] + R), dtype=obs.dtype, device=obs.device)
         return observation_spec
+
+
+MARGIN_SCALE = 5.0  # m: the margins in an observation are divided by this (the maze's paths are <= ~9 m)
 
 
 GYM_KWARGS = {"continuing_task": True, "reset_target": False, "max_episode_steps": 2 ** 31 - 1}
@@ -249,37 +261,45 @@ def start_map(starts: str) -> list:
             for i in range(ROWS)]
 
 
-def _base_env(batch: int, backend: str, device, starts: str):
+def _base_env(batch: int, backend: str, device, starts: str, frame_skip: int):
     """The batched GymEnv of the maze, without the example's transforms (see :func:`make_maze_env`)."""
     kwargs = {**GYM_KWARGS, "maze_map": start_map(starts)}
     if backend == "vector":
         vec = gym.make_vec(MAZE_ID, num_envs=batch, vectorization_mode="sync",
                            vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.DISABLED}, **kwargs)
-        return GymWrapper(vec, device=device)
+        return GymWrapper(vec, device=device, frame_skip=frame_skip)
     if backend == "serial":
-        return SerialEnv(batch, lambda: GymEnv(MAZE_ID, device=device, **kwargs))
+        return SerialEnv(batch, lambda: GymEnv(MAZE_ID, device=device, frame_skip=frame_skip, **kwargs))
     if backend == "async":
-        return GymEnv(MAZE_ID, num_envs=batch, device=device, **kwargs)
+        return GymEnv(MAZE_ID, num_envs=batch, device=device, frame_skip=frame_skip, **kwargs)
     raise ValueError(f"backend must be 'vector', 'serial' or 'async', got {backend!r}")
 
 
-def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "corridors", backend: str = "vector"):
+def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "corridors", frame_skip: int = 1,
+                  observe_margins: bool = False, backend: str = "vector"):
     """The batched maze env: batch size ``[batch]``; keys ``"observation"`` (float32 x, y, vx, vy),
-    ``"position"`` (x, y), ``"in_region"`` (``[batch, 5]`` bool, :data:`NAMES`' order); action: the
-    ball's force in ``[-1, 1]^2``. No goal, no time limit (a continuing task: the maze's own target is
-    never reached-and-moved, and an episode ends only when reset). Starts are uniform over the
-    ``starts`` cells (:func:`start_map`; by default the corridors, so that no formula is decided at
-    its first step) plus PointMaze's +-0.25 m noise, seeded by ``seed`` (``set_seed`` re-seeds).
+    ``"position"`` (x, y), ``"in_region"`` (``[batch, 5]`` bool, :data:`NAMES`' order) and
+    ``"region_margin"`` (``[batch, 5]``, metres, :func:`region_margin`); action: the ball's force in
+    ``[-1, 1]^2``. No goal, no time limit (a continuing task: the maze's own target is never
+    reached-and-moved, and an episode ends only when reset). Starts are uniform over the ``starts``
+    cells (:func:`start_map`; by default the corridors, so that no formula is decided at its first
+    step) plus PointMaze's +-0.25 m noise, seeded by ``seed`` (``set_seed`` re-seeds).
 
-    ``backend``: ``"vector"`` (TorchRL's ``GymWrapper`` over one synchronous gymnasium vector env
-    with autoreset disabled: partial resets by the ``"_reset"`` mask go to gymnasium's ``reset_mask``;
-    the fastest), ``"serial"`` (``SerialEnv`` of ``GymEnv``), ``"async"`` (``GymEnv(num_envs=batch)``:
-    one process per env; it ignores a partial ``"_reset"`` of envs that are not done).
+    Args:
+        frame_skip: each env step repeats its action this many MuJoCo steps of 10 ms (TorchRL's
+            ``frame_skip``): fewer decisions per crossing (``tau`` counts env steps).
+        observe_margins: append the region margins (divided by :data:`MARGIN_SCALE`) to
+            ``"observation"`` (4 + 5 features): a hint of the way through the maze for learned skills.
+        backend: ``"vector"`` (TorchRL's ``GymWrapper`` over one synchronous gymnasium vector env with
+            autoreset disabled: partial resets by the ``"_reset"`` mask go to gymnasium's
+            ``reset_mask``; the fastest), ``"serial"`` (``SerialEnv`` of ``GymEnv``) or ``"async"``
+            (``GymEnv(num_envs=batch)``: one process per env; a ``"_reset"`` of envs that are not done
+            raises).
     """
-    env = TransformedEnv(_base_env(batch, backend, device, starts),
+    env = TransformedEnv(_base_env(batch, backend, device, starts, int(frame_skip)),
                          ExcludeTransform("achieved_goal", "desired_goal"))
     env.append_transform(DoubleToFloat())
-    env.append_transform(RegionFlags())
+    env.append_transform(RegionFlags(observe_margins))
     env.set_seed(seed)
     return env
 
@@ -328,9 +348,10 @@ contract = EnvContract(
 )
 
 
-def steps_per_second(batch: int, backend: str = "vector", steps: int = 200, seed: int = 0) -> float:
-    """Env steps per second (batch x steps / wall time) of random actions in :func:`make_maze_env`."""
-    env = make_maze_env(batch, seed=seed, backend=backend)
+def steps_per_second(batch: int, backend: str = "vector", steps: int = 200, seed: int = 0, **kwargs) -> float:
+    """Env steps per second (batch x steps / wall time) of random actions in :func:`make_maze_env`
+    (with ``kwargs``); with ``frame_skip=k`` each env step is k MuJoCo steps."""
+    env = make_maze_env(batch, seed=seed, backend=backend, **kwargs)
     td = env.reset()
     t = time.perf_counter()
     for _ in range(steps):
