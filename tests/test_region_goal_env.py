@@ -103,3 +103,22 @@ def test_a_collector_resets_only_the_episodes_that_ended():
 def test_zone_env_keeps_its_own_goal_mode():
     env = get_env("zones").make_goal(3, goal="random", max_steps=10, seed=0)
     assert isinstance(env, ZoneEnv)
+
+
+def test_shaping_is_the_potential_difference_of_the_goal_signal():
+    """shaping c: reward = reached + c * (gamma * phi(s') - phi(s)), phi the goal's signal (0 after a
+    terminal step); with a bool signal phi is +-1."""
+    margin = EnvContract("line_m", ("left", "mid", "right"), make_env=_line_env,
+                         region_signal=lambda td: torch.cat([2 - td["observation"], 1 - (td["observation"] - 5).abs(),
+                                                             td["observation"] - 8], -1))
+    env = RegionGoalEnv(_line_env(16, seed=0), margin, goal="right", max_steps=50, seed=0, shaping=0.5, gamma=0.9)
+    td = env.reset()
+    for _ in range(6):
+        td["action"] = torch.ones(16, 1)
+        nxt = env.step(td)["next"]
+        x0, x1, term = td["observation"][:, 0], nxt["observation"][:, 0], nxt["terminated"][:, 0]
+        expect = (x1 > 8).float() + 0.5 * (torch.where(term, 0.0, 0.9 * (x1 - 8)) - (x0 - 8))
+        assert torch.allclose(nxt["reward"][:, 0], expect, atol=1e-5)
+        td = nxt
+    with pytest.raises(ValueError, match="shaping"):
+        RegionGoalEnv(_line_env(2, seed=0), margin, shaping=-1.0)

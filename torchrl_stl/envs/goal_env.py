@@ -46,6 +46,11 @@ class RegionGoalEnv(EnvBase):
             and no ``"avoid"`` key).
         max_steps: time limit of an episode (``None``: none).
         seed: seed of the goal and avoid draws (the base env keeps its own).
+        shaping: ``c > 0`` adds potential-based shaping ``c * (gamma * phi(s') - phi(s))`` to the
+            reward, with ``phi`` the goal region's signal (for a signed margin such as a distance to
+            the region, this rewards progress towards it; it leaves the optimal policies unchanged,
+            Ng et al. 1999). Meant for a floating region signal; 0 (default): none.
+        gamma: the discount of the shaping (the learner's).
 
     Examples:
         >>> from torchrl_stl.envs import get_env
@@ -60,13 +65,15 @@ class RegionGoalEnv(EnvBase):
 
     def __init__(self, env: EnvBase, contract: EnvContract | str, *, goal: str = "random",
                  names: Sequence[str] | None = None, avoid_prob: float = 0.0, max_steps: int | None = 500,
-                 seed: int = 0):
+                 seed: int = 0, shaping: float = 0.0, gamma: float = 0.99):
         contract = get_env(contract)
         names = tuple(contract.regions if names is None else names)
         if goal != "random" and goal not in names:
             raise ValueError(f"goal must be 'random' or one of {names}, got {goal!r}")
         if not 0.0 <= avoid_prob <= 1.0:
             raise ValueError(f"avoid_prob must be in [0, 1], got {avoid_prob}")
+        if shaping < 0 or not 0 < gamma <= 1:
+            raise ValueError(f"shaping must be >= 0 and gamma in (0, 1], got {shaping} and {gamma}")
         if max_steps is not None and max_steps < 1:
             raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
         if len(env.batch_size) != 1:
@@ -74,6 +81,7 @@ class RegionGoalEnv(EnvBase):
         super().__init__(device=env.device, batch_size=env.batch_size)
         self.env, self.contract, self.names = env, contract, names
         self.goal, self.avoid_prob, self.max_steps = goal, float(avoid_prob), max_steps
+        self.shaping, self.gamma = float(shaping), float(gamma)
         self._index = contract.indices_of(names).to(env.device)
         self.rng = torch.Generator().manual_seed(int(seed))
         self._base_state = list(env.state_spec.keys(True, True))
@@ -180,7 +188,8 @@ class RegionGoalEnv(EnvBase):
         keys = [k for k in (*self._base_state, *self._base_obs) if k in tensordict.keys(True, True)]
         nxt = self.env.step(tensordict.select(*keys, "action")).get("next")
         goal = tensordict.get("goal")
-        holds = self._holds(nxt)
+        signal = self.contract.signal(nxt, self._index)
+        holds = signal > 0
         reached = (holds & (goal > 0.5)).any(-1, keepdim=True)
         failed = torch.zeros_like(reached)
         if self.avoids:
@@ -193,18 +202,23 @@ class RegionGoalEnv(EnvBase):
         if self.avoids:
             out.set("avoid", tensordict.get("avoid"))
         out.set("step_count", steps)
-        out.update({"reward": reached.float(), "terminated": terminated, "truncated": truncated & ~terminated,
+        reward = reached.float()
+        if self.shaping:
+            before = (self.contract.signal(tensordict, self._index) * goal).sum(-1, keepdim=True)
+            after = (signal * goal).sum(-1, keepdim=True)
+            reward = reward + self.shaping * (torch.where(terminated, 0.0, self.gamma * after) - before)
+        out.update({"reward": reward, "terminated": terminated, "truncated": truncated & ~terminated,
                     "done": terminated | truncated})
         return out
 
 
 def make_region_goal_env(contract: EnvContract, batch: int, *, goal="random", max_steps: int | None = 500,
                          seed: int = 0, device="cpu", avoid: str | None = None, avoid_prob: float = 0.5,
-                         **env_kwargs) -> RegionGoalEnv:
+                         shaping: float = 0.0, gamma: float = 0.99, **env_kwargs) -> RegionGoalEnv:
     """:class:`RegionGoalEnv` over ``contract.make(batch, ...)`` (what :meth:`EnvContract.make_goal`
     builds for a contract without a goal mode of its own). ``avoid="random"`` turns avoid sets on
     (with ``avoid_prob``), as the built-in envs' goal modes do."""
     base = contract.make(batch, seed=seed, device=device, **env_kwargs)
     return RegionGoalEnv(base, contract, goal=goal, max_steps=max_steps, seed=seed,
-                         avoid_prob=avoid_prob if avoid == "random" else 0.0)
+                         avoid_prob=avoid_prob if avoid == "random" else 0.0, shaping=shaping, gamma=gamma)
 

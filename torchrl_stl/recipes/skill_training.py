@@ -86,6 +86,9 @@ class SkillTrainConfig:
         ray_address: a Ray cluster to join (``None``: a local instance of ``workers`` CPUs).
         env_name: the low-level env: ``"zones"`` (ZoneEnv) or ``"maniskill"`` (PushCubeToZones-v1).
         env: extra keyword arguments of that env (ZoneEnv: num_bins, colors, yaw_model, ...).
+        shaping: envs trained through a :class:`~torchrl_stl.envs.RegionGoalEnv` (no goal mode of
+            their own): potential-based shaping of the reward by the goal region's signal
+            (``RegionGoalEnv(shaping=...)``, with ``gamma``); 0: sparse reward only.
         device: where the env, the networks and the PPO updates run (``"cpu"``, ``"cuda"``,
             ``"cuda:N"``, ``"auto"``; the single collector only). The initial weights are drawn on the
             CPU; a run may resume on another device (its last bits then differ).
@@ -125,6 +128,7 @@ class SkillTrainConfig:
     ray_address: str | None = None
     env_name: str = "zones"
     env: dict = field(default_factory=dict)
+    shaping: float = 0.0
     device: str = "cpu"
 
 
@@ -179,6 +183,15 @@ def check_ppo_settings(cfg, *, checkpoint_unit: str = "batches") -> None:
                           f"or more num_envs / rollout")
 
 
+def _goal_env_options(cfg: SkillTrainConfig) -> dict:
+    """What the goal env is built with beyond the env's own options: the avoid sets, and the
+    shaping of a RegionGoalEnv (only where it is asked for: the built-in goal modes have none)."""
+    out = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
+    if cfg.shaping:
+        out.update(shaping=cfg.shaping, gamma=cfg.gamma)
+    return out
+
+
 def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
     """The goal-conditioned actor / critic library for ``env`` (ZoneEnv's goal mode, or any env's
     :class:`~torchrl_stl.envs.RegionGoalEnv`: the skills read its ``"observation"`` and a goal
@@ -225,7 +238,7 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
     device = cfg.device  # resolved by train_skills
-    avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
+    avoid = _goal_env_options(cfg)
     env = get_env(cfg.env_name).make_goal(cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
                         device=device, **cfg.env, **avoid)
     lib = make_library(cfg, env)
@@ -265,7 +278,7 @@ def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, to
 
     stack.enter_context(ray_session(cfg.workers, cfg.ray_address))
     per = cfg.num_envs // cfg.workers
-    avoid = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
+    avoid = _goal_env_options(cfg)
     makers = [functools.partial(get_env(cfg.env_name).make_goal, per, goal="random", max_steps=cfg.max_steps,
                                 seed=derive_seed(cfg.seed, "ray-worker", w), **cfg.env, **avoid)
               for w in range(cfg.workers)]
