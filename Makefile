@@ -8,8 +8,9 @@ MS_STAMP := $(VENV)/.installed-maniskill
 MUT_STAMP := $(VENV)/.installed-mutation
 DIST_STAMP := $(VENV)/.installed-distributed
 DOCS_STAMP := $(VENV)/.installed-docs
+EX_STAMP := $(VENV)/.installed-examples
 
-.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed docs
+.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed docs examples
 
 setup: $(STAMP)
 
@@ -34,6 +35,13 @@ $(DIST_STAMP): $(STAMP)
 
 distributed: $(DIST_STAMP)
 
+# The optional examples extra (gymnasium-robotics and MuJoCo): examples/pointmaze and its test
+$(EX_STAMP): $(STAMP)
+	$(PIP) install -c constraints.txt -e ".[test,examples]"
+	touch $(EX_STAMP)
+
+examples: $(EX_STAMP)
+
 # The documentation site (mkdocs.yml; the API reference comes from the docstrings, docs/hooks/ adapts
 # them): built with --strict, so a broken reference or link fails; `make test` builds it first.
 $(DOCS_STAMP): $(STAMP)
@@ -56,10 +64,10 @@ lint: $(STAMP)
 # Ray instance, are built once); `$(PY) -m pytest` alone runs serially
 PYTEST := OMP_NUM_THREADS=1 MS_SKIP_ASSET_DOWNLOAD_PROMPT=1 $(PY) -m pytest -q -n auto --dist loadfile
 
-test: lint docs $(STAMP) $(MS_STAMP) $(DIST_STAMP)
+test: lint docs $(STAMP) $(MS_STAMP) $(DIST_STAMP) $(EX_STAMP)
 	$(PYTEST)
 
-test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP)
+test-slow: $(STAMP) $(MS_STAMP) $(DIST_STAMP) $(EX_STAMP)
 	$(PYTEST) -m slow
 
 # the CUDA checks (tests/test_devices.py; each is skipped, with the reason, where there is no GPU)
