@@ -124,6 +124,16 @@ CASES = {
                                                   "read the state features, not pixels"),
     "collect-obs-pixels-feature-skills": (None, ["collect", "--obs", "pixels", "--skills", "{ms}", "--out",
                                                  "{d}/data"], "read the state features, not pixels"),
+    # ----- train-skills (each fails before a run folder is written) -----
+    "train-skills-minibatch": (_write("c.json", b'{"num_envs": 16, "rollout": 8, "minibatch": 100000}'),
+                               ["train-skills", "--out", "{d}/run", "--config", "{d}/c.json"],
+                               "minibatch = 100000 is larger than a batch"),
+    "train-skills-checkpoint-every-0": (_write("c.json", b'{"checkpoint_every": 0}'),
+                                        ["train-skills", "--out", "{d}/run", "--config", "{d}/c.json"],
+                                        "checkpoint_every"),
+    "evaluate-negative-seed": (None, ["evaluate", "--seed", "-1", "--episodes", "1"], "seed -1"),
+    "plan-env-unknown": (None, ["plan", "F[0,2] (red > 0.9)", "--env", "nope"], "unknown env 'nope'"),
+    "evaluate-env-entry-point": (None, ["evaluate", "--env", "no_such_pkg.mod:contract"], "cannot import"),
     # ----- distill-pixels (each fails before a simulator is built) -----
     "distill-chunks-0": (None, ["distill-pixels", "--out", "{d}/run", "--chunks", "0"], "--chunks"),
     "distill-image-size": (None, ["distill-pixels", "--out", "{d}/run", "--image-size", "8"], "--image-size"),

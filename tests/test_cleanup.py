@@ -62,7 +62,7 @@ def test_a_her_checkpoint_with_the_old_env_rng_still_resumes(tmp_path):
 def test_stale_comments_are_corrected():
     her = (ROOT / "torchrl_stl" / "recipes" / "train_skills_her.py").read_text()
     assert "SoftUpdate" not in her  # GoalTD3 lerps its targets itself
-    dyn = (ROOT / "torchrl_stl" / "recipes" / "train_dynamics.py").read_text()
+    dyn = (ROOT / "torchrl_stl" / "recipes" / "dynamics_training.py").read_text()
     assert "own bootstrap-free shuffle" not in dyn  # every member trains on the same minibatch
 
 

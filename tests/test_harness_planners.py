@@ -514,18 +514,6 @@ def test_random_shooting_keeps_its_other_candidates_when_warm_starting():
     assert torch.equal(obj.seqs[0, 1:], fresh[0, 1:])  # the rest: the generator's draws
 
 
-def test_the_deprecated_alias_warns_at_the_caller():
-    import warnings
-
-    import torchrl_stl.modules.planners.mppi as mppi
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        assert mppi.MPPIPlanner is CategoricalMPPIPlanner
-    (w,) = caught
-    assert w.category is DeprecationWarning and w.filename != mppi.__file__  # the caller's line, not mppi's
-
-
 # ----- CEM's candidates, iteration by iteration ---------------------------------------------------
 class SeqRecorder(TableObjective):
     """A TableObjective that also records the candidate sequences of every call ([B, N, H])."""

@@ -72,11 +72,12 @@ def test_skill_env_hands_pixel_skills_only_their_keys():
         assert torch.equal(td["vfs"], lib.values(td.select("pixels", "proprio")))
         opts = senv.options
         goal, avoid = opts.goal_onehot(torch.tensor([5])), opts.avoid_mask(torch.tensor([5]))
-        a = senv._low_action(td, goal, avoid)
+        regions = senv.regions(td)  # the ground truth (the shield's "inside"), not what the skills read
+        a = senv._low_action(td, goal, avoid, regions)
         fake = td.clone()
         fake["observation"] = torch.randn_like(fake["observation"])
         fake["cube_pos"] = fake["cube_pos"] + 0.1
-        assert torch.equal(senv._low_action(fake, goal, avoid), a)
+        assert torch.equal(senv._low_action(fake, goal, avoid, regions), a)
     finally:
         env.close()
 

@@ -245,12 +245,13 @@ def test_the_hold_follows_what_pixel_skills_see_not_the_env_flags():
     from torchrl_stl.envs.skill_env import SkillEnv
 
     goal = torch.eye(4)[[0, 1, 2]]
-    low = TensorDict({"inside": torch.tensor([[True, False, False, False]] * 3)}, [3])
+    low = TensorDict({}, [3])
+    regions = torch.tensor([[1.0, -1.0, -1.0, -1.0]] * 3)  # the contract's signal: region 0 holds
     seen = torch.tensor([False, True, False])
     pixel = SimpleNamespace(skills=SimpleNamespace(sees_goal=lambda obs, g: seen))
     state = SimpleNamespace(skills=SimpleNamespace())
-    assert torch.equal(SkillEnv.goal_reached(pixel, low, None, goal), seen)
-    assert torch.equal(SkillEnv.goal_reached(state, low, None, goal), torch.tensor([True, False, False]))
+    assert torch.equal(SkillEnv.goal_reached(pixel, low, None, goal, regions), seen)
+    assert torch.equal(SkillEnv.goal_reached(state, low, None, goal, regions), torch.tensor([True, False, False]))
 
 
 def test_the_hold_backs_the_gripper_off_the_estimated_cube(monkeypatch, tmp_path):
@@ -388,13 +389,16 @@ def test_the_hold_is_the_skills_own_where_they_have_one():
     from torchrl_stl.envs.skill_env import SkillEnv
 
     brake = torch.zeros(3, 2)
-    env = SimpleNamespace(brake_action=lambda low: brake)
+    env = SimpleNamespace()
+    contract = SimpleNamespace(hold_action=lambda e, low: brake if e is env else None)  # the contract's, given the env
     own = torch.ones(3, 2)
-    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace(hold_action=lambda obs: own)),
-                                None, {}) is own
-    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace(hold_action=lambda obs: None)),
-                                None, {}) is brake
-    assert SkillEnv.hold_action(SimpleNamespace(env=env, skills=SimpleNamespace()), None, {}) is brake
+
+    def senv(skills):
+        return SimpleNamespace(env=env, contract=contract, skills=skills)
+
+    assert SkillEnv.hold_action(senv(SimpleNamespace(hold_action=lambda obs: own)), None, {}) is own
+    assert SkillEnv.hold_action(senv(SimpleNamespace(hold_action=lambda obs: None)), None, {}) is brake
+    assert SkillEnv.hold_action(senv(SimpleNamespace()), None, {}) is brake
 
 
 def test_the_scene_head_trains_perception_only_and_round_trips(tmp_path):

@@ -215,18 +215,6 @@ def test_mpc_planner_base_without_plan_reset_is_refused():
     check_planner(RandomShootingPlanner(env, STLObjective("F[0,2] (a > 0.5)", ("a", "b", "c")), horizon=3))
 
 
-def test_deprecated_mppi_alias_warns():
-    import torchrl_stl.modules.planners as planners
-    import torchrl_stl.modules.planners.mppi as mppi
-
-    with pytest.deprecated_call(match="CategoricalMPPIPlanner"):
-        from torchrl_stl.modules.planners import MPPIPlanner
-    assert MPPIPlanner is CategoricalMPPIPlanner
-    with pytest.deprecated_call():
-        assert mppi.MPPIPlanner is CategoricalMPPIPlanner
-    assert "MPPIPlanner" not in planners.__all__
-
-
 def test_planner_keys_are_its_own():
     env = VFSWorldModelEnv(SyntheticDynamics(3))
     obj = STLObjective("F[0,2] (a > 0.5)", ("a", "b", "c"))
@@ -237,14 +225,3 @@ def test_planner_keys_are_its_own():
     assert scores.shape == (2, 8) and scores.device == env.device
     td = planner(TensorDict({"vfs": torch.rand(2, 3)}, [2]))
     assert td["act"].shape == (2, 3) and "action" not in td.keys()
-
-
-def test_the_deprecation_warning_points_at_the_caller():
-    import warnings
-
-    import torchrl_stl.modules.planners.mppi as mppi
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        mppi.MPPIPlanner  # noqa: B018
-    assert len(caught) == 1 and caught[0].filename == __file__

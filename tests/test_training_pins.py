@@ -51,5 +51,6 @@ def test_tiny_her_run_is_pinned(tmp_path):
         res = train_skills_her(cfg, tmp_path / "her", progress=False)
     except RuntimeError as e:  # no usable Vulkan device
         pytest.skip(str(e))
-    assert _weights_summary(tmp_path / "her" / "skills") == (_near(10.075622359261615), _near(131.25998514968904))
-    assert (res["frames"], res["episodes"], res["loss_v"]) == (300, 6, _near(0.1322855297724406))
+    # pinned again when the scenes after a checkpoint came to be seeded with derive_seed (issue 37, item 2)
+    assert _weights_summary(tmp_path / "her" / "skills") == (_near(9.434150781249627), _near(131.08734487090774))
+    assert (res["frames"], res["episodes"], res["loss_v"]) == (300, 6, _near(0.15012637277444205))

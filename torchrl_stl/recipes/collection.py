@@ -30,7 +30,8 @@ When every batch is in, the parts are appended to the two buffers (each written 
 ``<name>.tmp/``, swapped in through ``<name>.old/``), ``meta.json`` is replaced, and
 ``progress.json`` and ``parts/`` are removed. ``collect --resume`` finishes an interrupted call
 (its own config, up to its requested count); batch ``b`` of a call always uses the seed
-``seed + 1000 * call + b``, so a resumed collection equals an uninterrupted one. Leftovers of a
+``derive_seed(seed, "collect", call, b)`` (:func:`batch_seed`), so a resumed collection equals an
+uninterrupted one, and no two calls or seeds replay each other's episodes. Leftovers of a
 killed write (temp and scratch folders, uncommitted parts) are removed with a one-line note.
 """
 
@@ -53,6 +54,7 @@ from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from ..envs.registry import contract_of
 from ..modules.options import OptionSet
 from ..progress import progress_bar
+from ..seeding import derive_seed
 from .common import resolve_device
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
 from .runlock import RunLock
@@ -79,7 +81,7 @@ class CollectConfig:
             episodes of one committed batch.
         tau: low-level steps per skill execution (``None``: the env's default).
         on_reach: SkillEnv ``on_reach`` (``None``: the env's default).
-        seed: base seed (batch b of call c into a folder uses ``seed + 1000 * c + b``).
+        seed: base seed (batch b of call c into a folder uses ``derive_seed(seed, "collect", c, b)``).
         skills: skill folder (default: the shipped asset).
         threads: torch threads.
         env: whose shipped skills to use when ``skills`` is not given (``None``: zones); with
@@ -341,13 +343,22 @@ def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, 
     return env
 
 
+def batch_seed(prog: dict, b: int) -> int:
+    """The seed of batch ``b`` of the call that ``prog`` (its ``progress.json``) describes: a child
+    of the call's seed and index (:func:`~torchrl_stl.seeding.derive_seed`); a progress file of an
+    older version (``seed0``) keeps its ``seed0 + b``, so its resume still equals the uninterrupted run."""
+    if "seed0" in prog:
+        return prog["seed0"] + b
+    return derive_seed(prog["seed"], "collect", prog["call"], b)
+
+
 def _run_batches_sharded(out: Path, prog: dict, cfg: CollectConfig, skills, options, contract, *, progress: bool,
                          workers: int, ray_address: str | None) -> int:
     """:func:`_run_batches` on Ray actors: batches run anywhere, and are committed in order."""
     from ..distributed import map_ordered, ray_session
 
-    n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
-    items = [(b, min(cfg.num_envs, n_eps - b * cfg.num_envs), seed0 + b)
+    n_eps, H = prog["episodes"], cfg.horizon
+    items = [(b, min(cfg.num_envs, n_eps - b * cfg.num_envs), batch_seed(prog, b))
              for b in range(prog["batches_done"], prog["batches"])]
     t0, wall0 = time.perf_counter(), prog["wall_s"]
     bar = progress_bar(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
@@ -506,6 +517,7 @@ def collect(cfg: CollectConfig, out: str | Path, *, skills=None, resume: bool = 
         RunLockError: another live run is writing ``out``.
     """
     note = note or log.warning
+    derive_seed(cfg.seed)  # any seed in [0, 2**64 - 1]; else a one-line error before any work
     if cfg.transitions < 1 or cfg.horizon < 1 or cfg.num_envs < 1:
         raise ValueError(f"transitions, horizon and num_envs must be positive (got {cfg.transitions}, "
                          f"{cfg.horizon}, {cfg.num_envs})")
@@ -582,7 +594,7 @@ def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, re
     call = len(meta["calls"])
     prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": cfg.env,
             "skill_names": list(skills.names), "options": options.config(),
-            "seed0": cfg.seed + 1000 * call, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
+            "seed": cfg.seed, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
             "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
             "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
     _write_json_atomic(out / PROGRESS, prog)
@@ -591,7 +603,7 @@ def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, re
 
 def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, contract, *, progress: bool) -> int:
     """Runs and commits the call's remaining batches; returns the transitions added."""
-    n_eps, H, seed0 = prog["episodes"], cfg.horizon, prog["seed0"]
+    n_eps, H = prog["episodes"], cfg.horizon
     one_simulator = contract.one_simulator
     t0, wall0 = time.perf_counter(), prog["wall_s"]
     bar = progress_bar(total=n_eps * H, initial=prog["episodes_done"] * H, desc="collect", unit="transition",
@@ -600,8 +612,8 @@ def _run_batches(out: Path, prog: dict, cfg: CollectConfig, skills, options, con
     try:
         for b in range(prog["batches_done"], prog["batches"]):
             B = min(cfg.num_envs, n_eps - b * cfg.num_envs)
-            env = _env_for_batch(env, skills, options, cfg, B, seed0 + b, contract)
-            eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=seed0 + b, bar=bar)
+            env = _env_for_batch(env, skills, options, cfg, B, batch_seed(prog, b), contract)
+            eps = _run_batch(env, B=B, horizon=H, n_opt=options.n, seed=batch_seed(prog, b), bar=bar)
             prog["wall_s"] = wall0 + time.perf_counter() - t0
             _commit_batch(out, prog, b, eps)
             added += B * H

@@ -71,6 +71,7 @@ from ..envs.maniskill import (
 )
 from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
+from ..seeding import derive_seed
 from .collection import write_memmap
 from .common import config_from_json, resolve_device
 from .loading import load_skills
@@ -347,8 +348,8 @@ _KEEP = ("pixels", "pixels_corner", "proprio", "goal", "avoid", "teacher_action"
 
 def _collect_chunk(cfg: DistillConfig, envs, policy: DAggerPolicy, chunk: int) -> TensorDict:
     """One chunk: the envs reseeded from the chunk index and reset, ``chunk_steps`` steps each."""
-    envs.set_seed(cfg.seed + 100_003 * (chunk + 1))
-    policy.gen.manual_seed(cfg.seed + 7_919 * (chunk + 1))
+    envs.set_seed(derive_seed(cfg.seed, "distill-chunk", chunk))
+    policy.gen.manual_seed(derive_seed(cfg.seed, "distill-policy", chunk))
     policy.beta = cfg.beta(chunk)
     roll = envs.rollout(cfg.chunk_steps, policy, break_when_any_done=False)
     return roll.select(*_KEEP, strict=False).reshape(-1).to("cpu").clone()  # stored on the CPU

@@ -99,7 +99,6 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     """
     from torchrl.envs.utils import ExplorationType
 
-    from ..envs.contract import get_env
     from ..progress import progress_bar
     from ..seeding import derive_seed
     from ..tasks import ROLES, make_task
@@ -115,13 +114,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     if policy is None:
         policy = load_ltl2action(cfg.skills or default_policy_path())
     meta = policy.meta
-    contract = get_env("zones")  # the policy's env: its region signal is the ground truth
-    d = contract.settings
-    horizon, tau, batch, eps_reach, eps_avoid = (
-        d[key] if value is None else value for key, value in (
-            ("horizon", cfg.horizon), ("tau", cfg.tau), ("batch", cfg.batch), ("eps_reach", cfg.eps_reach),
-            ("eps_avoid", cfg.eps_avoid)))
-    _check_settings(horizon=horizon, tau=tau, batch=batch)
+    horizon, tau, batch, eps_reach, eps_avoid = _settings(cfg)
     template = make_task(cfg.task, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
     colors = tuple(meta["props"])
     k = len(colors)
@@ -160,6 +153,20 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     return _summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
                     phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau,
                     wall_s=time.perf_counter() - t_start)
+
+
+def _settings(cfg) -> tuple:
+    """``(horizon, tau, batch, eps_reach, eps_avoid)``: the config's, else ZoneEnv's defaults (the
+    policy's env); counts checked (:func:`_check_settings`)."""
+    from ..envs.contract import get_env
+
+    d = get_env("zones").settings
+    horizon, tau, batch, eps_reach, eps_avoid = (
+        d[key] if value is None else value for key, value in (
+            ("horizon", cfg.horizon), ("tau", cfg.tau), ("batch", cfg.batch), ("eps_reach", cfg.eps_reach),
+            ("eps_avoid", cfg.eps_avoid)))
+    _check_settings(horizon=horizon, tau=tau, batch=batch)
+    return horizon, tau, batch, eps_reach, eps_avoid
 
 
 def _check_settings(**counts) -> None:

@@ -30,6 +30,7 @@ from ..modules.planners.registry import call_factory
 from ..progress import progress_bar
 from ..results import EpisodeRecord, EvaluationResult
 from ..scoring import METRICS_LEGEND, episode_records, summarize_records
+from ..seeding import derive_seed
 from ..tasks import ROLES, RoleSTLObjective, make_task
 from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
 from .common import check_output_path
@@ -316,10 +317,10 @@ class _Evaluation:
         kw = dict(env=self.contract, tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield,
                   detour=cfg.detour, device=cfg.device)
         if not self.contract.one_simulator:
-            return make_skill_env(self.skills, B, seed=cfg.seed * 100_003 + b0, **kw)
+            return make_skill_env(self.skills, B, seed=derive_seed(cfg.seed, "episodes", b0), **kw)
         if self.shared_env is None:
-            self.shared_env = make_skill_env(self.skills, B, seed=cfg.seed * 100_003, **kw)
-        self.shared_env.set_seed(cfg.seed * 100_003 + b0)  # each batch its own layouts, whoever runs it
+            self.shared_env = make_skill_env(self.skills, B, seed=derive_seed(cfg.seed, "episodes", 0), **kw)
+        self.shared_env.set_seed(derive_seed(cfg.seed, "episodes", b0))  # each batch its own layouts, whoever runs it
         return self.shared_env
 
     def planner_for(self, assign: torch.Tensor, stl, B: int, b0: int):
@@ -332,7 +333,8 @@ class _Evaluation:
             return self.ready
         return make_planner(self.factory, VFSWorldModelEnv(self.dynamics, device=cfg.device), objective,
                             candidates=cfg.candidates,
-                            horizon=cfg.horizon, iterations=cfg.iterations, seed=cfg.seed + b0,
+                            horizon=cfg.horizon, iterations=cfg.iterations,
+                            seed=derive_seed(cfg.seed, "planner", b0),
                             dtype=torch_dtype(cfg.dtype),
                             switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
                             chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)

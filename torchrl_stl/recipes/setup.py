@@ -23,6 +23,7 @@ from ..modules.planners import check_planner, get_planner
 from ..modules.planners.precision import resolve_dtype
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import name_of
+from ..seeding import derive_seed
 from .common import resolve_device
 from .loading import adopt_skill_env, execution_options, load_assets
 
@@ -143,6 +144,7 @@ def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=No
     for f in dataclasses.fields(cfg):  # a field left at its class default was not given
         if f.default is not dataclasses.MISSING and getattr(cfg, f.name) == f.default and f.default is not None:
             sources[f.name] = "config default"
+    derive_seed(cfg.seed)  # any seed in [0, 2**64 - 1]; else a one-line error before any work
     before = cfg
     cfg, factory, ready = resolve_planner(cfg, planner, allow_vfs=allow_vfs)
     _note_changes(before, cfg, "paper setting (--paper)" if cfg.paper else "default setting", sources)

@@ -1,0 +1,34 @@
+"""The headline numbers are counted from the per-episode ground truth, not from a proxy: on
+episodes whose SR and task success differ, the reported task success rate is the ground truth's
+(recomputed here from the saved physical traces)."""
+
+import torch
+
+from torchrl_stl.recipes import EvaluateConfig, evaluate, load_trajectories, trajectories_task_success
+from torchrl_stl.scoring import summarize_records
+
+
+def _rec(success, strict, task, realised=0.1, predicted=0.2):
+    return {"success": success, "strict_success": strict, "noc": 0, "realised_robustness": realised,
+            "predicted_robustness": predicted, "task_success": task, "success_probability": None}
+
+
+def test_each_rate_is_its_own_key_s_mean():
+    per = [_rec(True, True, False), _rec(True, False, False), _rec(False, False, True), _rec(True, True, True)]
+    s = summarize_records(per)
+    assert (s["success_rate"], s["strict_success_rate"], s["task_success_rate"]) == (0.75, 0.5, 0.5)
+    assert s["verdict_agreement"] == 0.5  # predicted robustness > 0 everywhere: agrees where the task held
+
+
+def test_evaluate_reports_the_ground_truth_where_sr_differs(tmp_path):
+    traj = tmp_path / "t.pt"
+    # a tight deadline: the robot often reaches i after step 1 (SR counts it, the formula does not)
+    res = evaluate(EvaluateConfig(task="F[0,1] (i > 0.9)", episodes=12, batch=12, horizon=4, tau=40, seed=3,
+                                  trajectories=str(traj)), progress=False)
+    per = res["per_episode"]
+    assert any(p["success"] != p["task_success"] for p in per), "no episode tells SR from the ground truth"
+    truth = trajectories_task_success(load_trajectories(traj))
+    assert truth["task_success"].tolist() == [p["task_success"] for p in per]
+    assert res["task_success_rate"] == float(truth["task_success"].double().mean())
+    assert res["success_rate"] == sum(p["success"] for p in per) / len(per) != res["task_success_rate"]
+    assert torch.tensor([p["predicted_robustness"] for p in per]).numel() == 12
