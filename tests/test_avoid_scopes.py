@@ -28,8 +28,15 @@ SCOPES = [
     ("F (red > 0.9 & G[0,5] (white < 0.5)) & F[0,3] (red > 0.9)", {"red": ("white",)}, ("white",)),
     # a negated F is a G
     ("!F (red > 0.5) & F (black > 0.9)", {"black": ("red",)}, ("red",)),
-    # a disjunction's other branch is not ordered by the until: conservative
-    ("(yellow < 0.2) U (red > 0.9) | F (black > 0.9)", {"red": ("yellow",), "black": ("yellow",)}, ("yellow",)),
+    # a disjunction's other branch is a way of its own: the until binds only the goals of its branch
+    ("(yellow < 0.2) U (red > 0.9) | F (black > 0.9)", {"red": ("yellow",), "black": ()}, ()),
+    # response: the antecedent is no region to keep out of for the consequent, which starts inside it
+    ("F[0,8] (red > 0.9) & G[0,12] ((red > 0.9) -> F[0,8] (black > 0.9))", {"red": (), "black": ()}, ()),
+    # ... while a constraint in the consequent's own branch still binds it
+    ("G[0,12] ((red > 0.9) -> ((white < 0.2) U[0,8] (black > 0.9))) & F[0,8] (red > 0.9)",
+     {"red": (), "black": ("white",)}, ()),
+    # a negated conjunction is a choice too: never both at once obliges neither
+    ("G[0,10] !(white > 0.5 & yellow > 0.5) & F[0,5] (red > 0.9)", {"red": ()}, ()),
     # the until's left side binds goals nested after its release only through its right side
     ("(white < 0.5) U (red > 0.9 & F (black > 0.9)) & F (yellow > 0.9)",
      {"red": ("white",), "black": (), "yellow": ("white",)}, ("white",)),

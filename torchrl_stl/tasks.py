@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from .stl import Formula, Predicate, STLRobustnessModule, parse
-from .stl.ast import Always, Eventually, Implies, Not, Until
+from .stl.ast import Always, And, Const, Eventually, Implies, Not, Or, Until
 
 __all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid", "AvoidScopes",
            "avoid_scopes"]
@@ -78,6 +78,23 @@ def implied_avoid(formula: Formula) -> tuple[str, ...]:
     return tuple(sorted(found))
 
 
+def _is_choice(node, positive: bool) -> bool:
+    """Whether ``node`` (read with ``positive`` polarity) is a choice between several ways to hold:
+    a disjunction (``a | b``, ``a -> b`` = ``!a | b``, a negated conjunction ``!(a & b)``) of at
+    least two branches that are not constants. A constraint in one branch is no obligation for a
+    goal outside that branch (:func:`avoid_scopes`: ``G (i -> F j)`` may hold by reaching ``j``, so
+    the option to ``j`` does not keep out of ``i``, where it starts)."""
+    if isinstance(node, Implies):
+        branches = (node.lhs, node.rhs) if positive else ()
+    elif isinstance(node, Or):
+        branches = node.children() if positive else ()
+    elif isinstance(node, And):
+        branches = node.children() if not positive else ()
+    else:
+        return False
+    return sum(not isinstance(b, Const) for b in branches) >= 2
+
+
 @dataclass(frozen=True)
 class AvoidScopes:
     """Which colours a formula keeps away from while each goal is pursued (:func:`avoid_scopes`).
@@ -85,8 +102,9 @@ class AvoidScopes:
     Attributes:
         union: every channel the formula says to stay away from at some time (:func:`implied_avoid`).
         per_goal: for each channel the formula says to reach, the channels to avoid on the way there.
-        avoid_only: channels that are avoided and never to be reached: an option heading for one of
-            them is a detour towards a zone the task forbids.
+        avoid_only: channels that must be avoided (a constraint in no branch of a disjunction) and
+            are never to be reached: an option heading for one of them is a detour towards a zone
+            the task forbids.
     """
 
     union: tuple[str, ...]
@@ -176,11 +194,12 @@ def avoid_scopes(formula: Formula) -> AvoidScopes:
     constraints: list = []             # (channel, enclosing bodies, until id or None)
     # stack entries: node, positive, safety scope (None | ("G",) | ("U", id)), bodies chain,
     # body of the nearest temporal ancestor, untils whose right side encloses the node, released untils
-    stack = [(formula, True, None, (), None, (), frozenset())]
+    # and the choices on the way: ((choice id, branch), ...) (:func:`_is_choice`)
+    stack = [(formula, True, None, (), None, (), frozenset(), ())]
     fresh = iter(range(1, 1 << 62))
     visited = 0
     while stack:
-        node, positive, scope, bodies, body, in_rhs, released = stack.pop()
+        node, positive, scope, bodies, body, in_rhs, released, path = stack.pop()
         visited += 1
         if visited > _MAX_SCOPED_NODES:
             union = implied_avoid(formula)  # the same union, without the per-goal bookkeeping
@@ -188,41 +207,50 @@ def avoid_scopes(formula: Formula) -> AvoidScopes:
         if isinstance(node, Predicate):
             if node.greater == positive:
                 reach.setdefault(node.channel, []).append(
-                    (body if positive else None, released if positive else frozenset()))
+                    (body if positive else None, released if positive else frozenset(), path))
             elif scope is not None:
-                constraints.append(
-                    (node.channel, bodies if positive else (), scope[1] if positive and scope[0] == "U" else None))
+                constraints.append((node.channel, bodies if positive else (),
+                                    scope[1] if positive and scope[0] == "U" else None, path))
+        elif _is_choice(node, positive):
+            c = next(fresh)
+            for i, child in enumerate(node.children()):
+                lhs = isinstance(node, Implies) and i == 0  # read negated: !lhs | rhs
+                stack.append((child, positive != lhs, scope, () if lhs else bodies, None if lhs else body,
+                              () if lhs else in_rhs, frozenset() if lhs else released, path + ((c, i),)))
         elif isinstance(node, Not):
-            stack.append((node.child, not positive, scope, (), None, (), frozenset()))
+            stack.append((node.child, not positive, scope, (), None, (), frozenset(), path))
         elif isinstance(node, Implies):
-            stack.append((node.lhs, not positive, scope, (), None, (), frozenset()))
-            stack.append((node.rhs, positive, scope, bodies, body, in_rhs, released))
+            stack.append((node.lhs, not positive, scope, (), None, (), frozenset(), path))
+            stack.append((node.rhs, positive, scope, bodies, body, in_rhs, released, path))
         elif isinstance(node, (Always, Eventually)):
             b = next(fresh)
             now_released = released | frozenset(in_rhs)
             child_scope = ("G",) if isinstance(node, Always) and positive else scope
             if isinstance(node, Eventually) and not positive:
                 child_scope = ("G",)
-            stack.append((node.child, positive, child_scope, bodies + (b,), b, (), now_released))
+            stack.append((node.child, positive, child_scope, bodies + (b,), b, (), now_released, path))
         elif isinstance(node, Until):
             b_lhs, b_rhs, u = next(fresh), next(fresh), next(fresh)
             now_released = released | frozenset(in_rhs)
             lhs_scope = ("U", u) if positive else scope
-            stack.append((node.lhs, positive, lhs_scope, bodies + (b_lhs,), b_lhs, (), now_released))
-            stack.append((node.rhs, positive, scope, bodies + (b_rhs,), b_rhs, (u,), now_released))
+            stack.append((node.lhs, positive, lhs_scope, bodies + (b_lhs,), b_lhs, (), now_released, path))
+            stack.append((node.rhs, positive, scope, bodies + (b_rhs,), b_rhs, (u,), now_released, path))
         else:
-            stack.extend((child, positive, scope, bodies, body, in_rhs, released) for child in node.children())
-    union = tuple(sorted({channel for channel, _, _ in constraints}))
+            stack.extend((child, positive, scope, bodies, body, in_rhs, released, path) for child in node.children())
+    union = tuple(sorted({channel for channel, _, _, _ in constraints}))
     per_goal = {}
     for goal, occurrences in reach.items():
         bound = []
-        for channel, enclosing, until in constraints:
+        for channel, enclosing, until, where in constraints:
+            # a constraint in a branch of a choice binds only the goals pursued in that same branch
             exempt = all((b is not None and b in enclosing) or (until is not None and until in rel)
-                         for b, rel in occurrences)
+                         or not set(where) <= set(at) for b, rel, at in occurrences)
             if not exempt and channel != goal and channel not in bound:
                 bound.append(channel)
         per_goal[goal] = tuple(sorted(bound))
-    return AvoidScopes(union, per_goal, _avoid_only(union, formula, reach))
+    # only an obligation (a constraint in no branch of a choice) forbids heading for its region
+    obliged = tuple(sorted({channel for channel, _, _, where in constraints if not where}))
+    return AvoidScopes(union, per_goal, _avoid_only(obliged, formula, reach))
 
 
 def _avoid_only(union, formula, reach=None) -> tuple[str, ...]:
