@@ -244,19 +244,6 @@ def test_shipped_asset_meets_its_manifest_on_a_small_sample():
 
 
 # ----- the evaluate harness ------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def tiny_policy(tmp_path_factory):
-    from torchrl_stl.recipes.train_ltl2action import save_ltl2action
-
-    folder = tmp_path_factory.mktemp("l2a")
-    base = ZoneEnv([1])
-    meta = {"props": list(base.colors), "max_props": 13, "max_nodes": 32, "obs_dim": base.obs_dim, "action_dim": 2,
-            "encoder": "rgcn", "impl": "scatter", "env": {}, "sampler": "until"}
-    torch.manual_seed(0)
-    av, _, _ = make_ltl2action_modules(base.obs_dim, LTLVocabulary(base.colors).size, base.action_spec_unbatched)
-    save_ltl2action(folder, av, meta, {"frames": 0, "status": "untrained (test)"})
-    return folder
-
 
 def test_ltl_task_translation():
     from torchrl_stl.recipes.evaluate_ltl2action import ltl_task

@@ -18,22 +18,6 @@ from torchrl_stl.tasks import make_task
 TINY = dict(task="phi1", episodes=2, horizon=2, tau=3, batch=2)
 
 
-@pytest.fixture(scope="module")
-def tiny_policy(tmp_path_factory):
-    """An untrained LTL2Action policy folder (as tests/test_ltl2action.py's)."""
-    from torchrl_stl.ltl import LTLVocabulary
-    from torchrl_stl.modules.ltl2action import make_ltl2action_modules
-    from torchrl_stl.recipes.train_ltl2action import save_ltl2action
-
-    folder = tmp_path_factory.mktemp("l2a")
-    base = ZoneEnv([1])
-    meta = {"props": list(base.colors), "max_props": 13, "max_nodes": 32, "obs_dim": base.obs_dim, "action_dim": 2,
-            "encoder": "rgcn", "impl": "scatter", "env": {}, "sampler": "until"}
-    torch.manual_seed(0)
-    av, _, _ = make_ltl2action_modules(base.obs_dim, LTLVocabulary(base.colors).size, base.action_spec_unbatched)
-    save_ltl2action(folder, av, meta, {"frames": 0, "status": "untrained (test)"})
-    return folder
-
 
 def _run(policy, **fields):
     return evaluate_ltl2action(EvaluateConfig(**{**TINY, "skills": str(policy), **fields}), progress=False)
