@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     p.add_argument("out")
     p.add_argument("skills", nargs="+", help="pixel skills folders with scene heads; the first one acts")
     a = p.parse_args(argv)
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
 
     try:
         if len(a.skills) < 2:

@@ -4,7 +4,7 @@ run's recorded chunks (issue 14): which encoder generalises to layouts it has no
     python benchmarks/pixel_scene_probe.py --data runs/pixel_skills_v3b/data --encoder keypoints \
         --train-chunks 14 --test-chunks 4 --updates 1600 --json docs/bench_pixel_scene_probe.json
 
-Trains a fresh scene-head :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary` (the shipped
+Trains a fresh scene-head :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary` (the shipped
 state-based teacher frozen inside it) with the recipe's own loss (``distill_pixels._update``, the
 settings of ``configs/maniskill_pixels.json``) on the first ``--train-chunks`` chunks, and reports
 every ``--every`` updates the median planar errors of the estimated cube and disc centres on the next
@@ -55,7 +55,7 @@ def main() -> None:
     torch.set_num_threads(2)
 
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import _agreement, _update, load_distill_config
     from torchrl_stl.recipes.loading import load_skills
 

@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     p.add_argument("out")
     p.add_argument("set", nargs="+", metavar="NAME=VALUE")
     a = p.parse_args(argv)
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
 
     try:
         changes = {}

@@ -57,7 +57,7 @@ def test_paired_counts_and_a_mismatched_row_is_one_line(tmp_path):
 def test_with_scene_constants_copies_the_weights_and_changes_only_the_constants(tmp_path):
     import with_scene_constants
 
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.modules.skills import SkillLibrary
 
     teacher = SkillLibrary(COLOURS, obs_dim=24, hidden=(16,), goal_select=(16, 4, 2), obs_features=16,
@@ -82,7 +82,7 @@ def test_with_scene_constants_copies_the_weights_and_changes_only_the_constants(
 def test_ensemble_pixel_skills_saves_the_median_estimator_and_refuses_unfit_folders(tmp_path):
     import ensemble_pixel_skills
 
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.modules.skills import SkillLibrary
 
     teacher = SkillLibrary(COLOURS, obs_dim=24, hidden=(16,), goal_select=(16, 4, 2), obs_features=16,

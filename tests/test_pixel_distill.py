@@ -56,7 +56,7 @@ def test_pixels_proprio_and_relay():
 def test_skill_env_hands_pixel_skills_only_their_keys():
     from torchrl.envs.utils import check_env_specs
 
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.loading import default_options, make_skill_env
 
     torch.manual_seed(0)
@@ -128,7 +128,7 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
     """``init``: the student starts with the shipped pixel skills' learned weights, while its frozen
     teacher is the config's (here a perturbed copy of the state skills, which must win over the
     teacher saved inside the init), and its meta records where it started and that run's cost."""
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
     from torchrl_stl.recipes.loading import load_skills
 
@@ -155,7 +155,7 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
 def test_one_camera_skills_start_a_two_camera_student_that_estimates_the_same():
     """init + second_camera: the widened student's scene estimate equals the one-camera skills' on any
     frames, and the corner image changes nothing until it has been trained on."""
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
 
     init = ONE_CAMERA
@@ -175,7 +175,7 @@ def test_one_camera_skills_start_a_two_camera_student_that_estimates_the_same():
 
 def test_an_ensemble_cannot_start_a_distillation(tmp_path):
     """init from an ensemble of scene estimates (with_members): one clear error, nothing half-loaded."""
-    from torchrl_stl.modules.pixel_skills import PixelSkillLibrary
+    from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
 
     one = PixelSkillLibrary.load(ONE_CAMERA)
@@ -240,7 +240,7 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     """The shipped pixel push skills: nothing privileged among their inputs, and on a fresh sample of
     placements near what their manifest claims (100 episodes per colour there; 8 here, wide margins)."""
     from torchrl_stl.assets import asset_path
-    from torchrl_stl.modules.pixel_skills import PRIVILEGED_KEYS
+    from torchrl_stl.envs.maniskill.pixel_skills import PRIVILEGED_KEYS
     from torchrl_stl.recipes.loading import load_library
     from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 

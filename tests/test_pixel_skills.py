@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_stl.modules.pixel_skills import PIXEL_KIND, PRIVILEGED_KEYS, PixelSkillLibrary
+from torchrl_stl.envs.maniskill.pixel_skills import PIXEL_KIND, PRIVILEGED_KEYS, PixelSkillLibrary
 from torchrl_stl.modules.skills import SkillCheckpointError, observation_of
 
 NAMES = ("red", "green", "yellow", "blue")
@@ -435,7 +435,7 @@ def test_scene_head_errors():
 def test_keypoints_are_the_expected_positions_of_their_maps():
     """The spatial softmax: a map that is sharp on a blob gives the blob's centre, x along the image's
     columns and y along its rows, in [-1, 1]; the peak probability says how sharp the map is."""
-    from torchrl_stl.modules.pixel_skills import KeypointEncoder
+    from torchrl_stl.envs.maniskill.pixel_skills import KeypointEncoder
 
     enc = KeypointEncoder(32, 2, channels=(4, 4, 4))
     side = enc.conv(torch.zeros(1, 3, 32, 32)).shape[-1]  # 8: strides 2, 2, 1

@@ -147,7 +147,7 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
     if getattr(args, "obs", None) != "pixels":
         return
     from ..assets import PIXEL_ASSETS, asset_path
-    from ..modules.pixel_skills import PIXEL_KIND
+    from ..envs.maniskill.pixel_skills import PIXEL_KIND
     from ..recipes.loading import library_kind
 
     shipping = list(PIXEL_ASSETS)

@@ -17,7 +17,6 @@ from torchrl.data import Binary, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from ._specs import done_spec
-from .contract import EnvContract, get_env
 
 __all__ = ["RegionGoalEnv", "make_region_goal_env"]
 
@@ -37,7 +36,7 @@ class RegionGoalEnv(EnvBase):
 
     Args:
         env: the base env (batch ``[N]``; no time limit of its own is needed).
-        contract: its :class:`~torchrl_stl.envs.EnvContract` (or a registered name).
+        contract: its :class:`~torchrl_stl.envs.EnvContract` (``get_env(name)`` for a registered one).
 
     Keyword Args:
         goal: ``"random"`` (per episode) or a region name (every episode).
@@ -63,10 +62,9 @@ class RegionGoalEnv(EnvBase):
 
     _supports_set_state = True
 
-    def __init__(self, env: EnvBase, contract: EnvContract | str, *, goal: str = "random",
+    def __init__(self, env: EnvBase, contract, *, goal: str = "random",
                  names: Sequence[str] | None = None, avoid_prob: float = 0.0, max_steps: int | None = 500,
                  seed: int = 0, shaping: float = 0.0, gamma: float = 0.99):
-        contract = get_env(contract)
         names = tuple(contract.regions if names is None else names)
         if goal != "random" and goal not in names:
             raise ValueError(f"goal must be 'random' or one of {names}, got {goal!r}")
@@ -212,7 +210,7 @@ class RegionGoalEnv(EnvBase):
         return out
 
 
-def make_region_goal_env(contract: EnvContract, batch: int, *, goal="random", max_steps: int | None = 500,
+def make_region_goal_env(contract, batch: int, *, goal="random", max_steps: int | None = 500,
                          seed: int = 0, device="cpu", avoid: str | None = None, avoid_prob: float = 0.5,
                          shaping: float = 0.0, gamma: float = 0.99, **env_kwargs) -> RegionGoalEnv:
     """:class:`RegionGoalEnv` over ``contract.make(batch, ...)`` (what :meth:`EnvContract.make_goal`

@@ -11,66 +11,10 @@ from __future__ import annotations
 import torch
 
 from .contract import EnvContract, EnvContractError, get_env, register_env
-from .zone_task import disc_margin
-from .zones import ZONE_COLORS, ZoneConstants, ZoneEnv
+from .zone_task import DiscSignal, brake_with_env, detour_with_env, draw_zones, zone_layout
+from .zones import zones_contract
 
-__all__ = ["zones_contract", "maniskill_contract", "contract_of", "env_of"]
-
-
-class _DiscSignal:
-    """The region signal of a zone env: :func:`~torchrl_stl.envs.zone_task.disc_margin` of the tracked body."""
-
-    def __init__(self, position_key: str, radius: float):
-        self.position_key, self.radius = position_key, float(radius)
-
-    def __call__(self, td) -> torch.Tensor:
-        return disc_margin(td[self.position_key], td["zone_pos"], self.radius)
-
-
-def _brake(env, td):
-    return env.brake_action(td)
-
-
-def _retreat(env, td, regions):
-    return env.retreat_action(td, regions)
-
-
-def _detour(env, td, goal, avoid):
-    return env.detour_observation(td, goal, avoid)
-
-
-def _zone_layout(td) -> dict:
-    heading = td["robot_heading"] if "robot_heading" in td.keys() else torch.zeros(td.batch_size, device=td.device)
-    return {"zone_pos": td["zone_pos"], "heading": heading}
-
-
-def _draw_zones(ax, layout, *, names, arena: float, zone_radius: float):
-    from .zone_drawing import draw_zone_layout
-
-    draw_zone_layout(ax, layout["zone_pos"], names=names, arena=arena, zone_radius=zone_radius)
-
-
-def _make_zones(batch: int, *, seed: int, device="cpu", **kwargs):
-    return ZoneEnv([batch], goal=None, max_steps=None, seed=seed, device=device, **kwargs)
-
-
-def _make_zones_goal(batch: int, *, goal, max_steps, seed: int, device="cpu", **kwargs):
-    return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, device=device, **kwargs)
-
-
-def zones_contract(*, colors=ZONE_COLORS, radius: float = ZoneConstants.zone_radius) -> EnvContract:
-    """ZoneEnv's contract: regions = the zone colours, region ``c`` holds while the robot's centre
-    is within ``radius`` of a zone of colour ``c`` (the env's own ``"inside"`` test)."""
-    from functools import partial
-
-    return EnvContract(
-        "zones", tuple(colors), make_env=_make_zones, make_goal_env=_make_zones_goal,
-        region_signal=_DiscSignal("robot_pos", radius), hold_action=_brake, retreat_action=_retreat,
-        position="robot_pos", layout=_zone_layout,
-        draw=partial(_draw_zones, arena=2.4, zone_radius=ZoneConstants.zone_radius),
-        defaults={"tau": 100, "horizon": 24, "batch": 100, "on_reach": "continue", "shield": None,
-                  "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2},
-        picture={"arena": 2.4, "zone_radius": ZoneConstants.zone_radius, "heading": True})
+__all__ = ["zones_contract", "maniskill_contract", "contract_of", "env_of"]  # zones_contract: from .zones
 
 
 def _make_maniskill(batch: int, *, seed: int, device="cpu", goal=None, max_steps=None, **kwargs):
@@ -99,8 +43,8 @@ def maniskill_contract(*, radius: float = 0.05) -> EnvContract:
     # G(avoid) no say in the plan, so its avoid threshold is higher (docs/RESULTS.md)
     return EnvContract(
         "maniskill", MANISKILL_COLORS, make_env=_make_maniskill_low, make_goal_env=_make_maniskill,
-        region_signal=_DiscSignal("cube_pos", radius), hold_action=_brake, detour_observation=_detour,
-        position="cube_pos", layout=_zone_layout, draw=partial(_draw_zones, arena=0.3, zone_radius=radius),
+        region_signal=DiscSignal("cube_pos", radius), hold_action=brake_with_env, detour_observation=detour_with_env,
+        position="cube_pos", layout=zone_layout, draw=partial(draw_zones, arena=0.3, zone_radius=radius),
         defaults={"tau": 50, "horizon": 6, "batch": 1, "on_reach": "hold", "shield": None, "skill_max_steps": 50,
                   "eps_reach": 0.9, "eps_avoid": 0.7},
         one_simulator=True, skill_algo="her", picture={"arena": 0.3, "zone_radius": radius, "heading": False})

@@ -15,7 +15,8 @@ from typing import Sequence
 import torch
 from torchrl.envs import EnvBase
 
-__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear", "detour_target", "disc_margin"]
+__all__ = ["ZoneTaskEnv", "check_goal", "goal_outcome", "first_clear", "detour_target", "disc_margin", "DiscSignal",
+           "brake_with_env", "retreat_with_env", "detour_with_env", "zone_layout", "draw_zones"]
 
 
 def check_goal(goal: str | None, colors: Sequence[str]) -> None:
@@ -213,3 +214,42 @@ class ZoneTaskEnv(EnvBase):
         reached) and ``done``, each ``[*B, 1]``."""
         truncated = time_out & ~reached
         return {"reward": reward, "terminated": reached, "truncated": truncated, "done": reached | truncated}
+
+
+# ----- the pieces of the zone envs' contracts (torchrl_stl.envs.registry) ---------------------------
+class DiscSignal:
+    """The region signal of a zone env (its contract's): :func:`disc_margin` of the tracked body."""
+
+    def __init__(self, position_key: str, radius: float):
+        self.position_key, self.radius = position_key, float(radius)
+
+    def __call__(self, td) -> torch.Tensor:
+        return disc_margin(td[self.position_key], td["zone_pos"], self.radius)
+
+
+def brake_with_env(env, td):
+    """A zone env's contract ``hold_action``: the env's own brake."""
+    return env.brake_action(td)
+
+
+def retreat_with_env(env, td, regions):
+    """A zone env's contract ``retreat_action``: the env's own retreat."""
+    return env.retreat_action(td, regions)
+
+
+def detour_with_env(env, td, goal, avoid):
+    """A zone env's contract ``detour_observation``: the env's own detour."""
+    return env.detour_observation(td, goal, avoid)
+
+
+def zone_layout(td) -> dict:
+    """A zone env's contract ``layout``: the zone centres and the start heading (0 without one)."""
+    heading = td["robot_heading"] if "robot_heading" in td.keys() else torch.zeros(td.batch_size, device=td.device)
+    return {"zone_pos": td["zone_pos"], "heading": heading}
+
+
+def draw_zones(ax, layout, *, names, arena: float, zone_radius: float):
+    """A zone env's contract ``draw``: the walls and the discs of ``layout``."""
+    from .zone_drawing import draw_zone_layout
+
+    draw_zone_layout(ax, layout["zone_pos"], names=names, arena=arena, zone_radius=zone_radius)

@@ -19,9 +19,18 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, OneHot, Unboun
 from ..viz import figure_to_rgb
 from ._specs import done_spec
 from .zone_drawing import plot_zones
-from .zone_task import ZoneTaskEnv, first_clear, goal_outcome
+from .zone_task import (
+    DiscSignal,
+    ZoneTaskEnv,
+    brake_with_env,
+    draw_zones,
+    first_clear,
+    goal_outcome,
+    retreat_with_env,
+    zone_layout,
+)
 
-__all__ = ["ZoneEnv", "ZoneConstants", "ZONE_COLORS", "pseudo_lidar", "yaw_rate"]
+__all__ = ["ZoneEnv", "ZoneConstants", "ZONE_COLORS", "pseudo_lidar", "yaw_rate", "zones_contract"]
 
 ZONE_COLORS = ("black", "red", "white", "yellow")
 
@@ -420,7 +429,6 @@ class ZoneEnv(ZoneTaskEnv):
         """This env's :class:`~torchrl_stl.envs.EnvContract`: the registered ``"zones"`` one, or for
         other colours the same with these regions."""
         from .contract import get_env
-        from .registry import zones_contract
 
         registered = get_env("zones")
         return registered if registered.regions == tuple(self.colors) else zones_contract(colors=self.colors)
@@ -473,3 +481,29 @@ class ZoneEnv(ZoneTaskEnv):
         td = tensordict.reshape(-1)[index] if tensordict.batch_dims else tensordict
         fig = plot_zones(td["zone_pos"], td["robot_pos"], td["robot_heading"], colors=self.colors, trail=trail)
         return fig if mode == "figure" else figure_to_rgb(fig)
+
+
+# ----- its contract ------------------------------------------------------------------------------
+def _make_zones(batch: int, *, seed: int, device="cpu", **kwargs):
+    return ZoneEnv([batch], goal=None, max_steps=None, seed=seed, device=device, **kwargs)
+
+
+def _make_zones_goal(batch: int, *, goal, max_steps, seed: int, device="cpu", **kwargs):
+    return ZoneEnv([batch], goal=goal, max_steps=max_steps, seed=seed, device=device, **kwargs)
+
+
+def zones_contract(*, colors=ZONE_COLORS, radius: float = ZoneConstants.zone_radius):
+    """ZoneEnv's contract: regions = the zone colours, region ``c`` holds while the robot's centre
+    is within ``radius`` of a zone of colour ``c`` (the env's own ``"inside"`` test)."""
+    from functools import partial
+
+    from .contract import EnvContract
+
+    return EnvContract(
+        "zones", tuple(colors), make_env=_make_zones, make_goal_env=_make_zones_goal,
+        region_signal=DiscSignal("robot_pos", radius), hold_action=brake_with_env, retreat_action=retreat_with_env,
+        position="robot_pos", layout=zone_layout,
+        draw=partial(draw_zones, arena=2.4, zone_radius=ZoneConstants.zone_radius),
+        defaults={"tau": 100, "horizon": 24, "batch": 100, "on_reach": "continue", "shield": None,
+                  "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2},
+        picture={"arena": 2.4, "zone_radius": ZoneConstants.zone_radius, "heading": True})

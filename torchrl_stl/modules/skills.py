@@ -22,11 +22,12 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from ..errors import UserError
 from ..files import load_torch_file, read_json_object
+from ..networks import ACTIVATIONS, with_goal_block
 
 __all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block",
            "with_goal_block", "observation_of"]
 
-_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+_ACTIVATIONS = ACTIVATIONS
 
 
 class SkillCheckpointError(UserError, ValueError):
@@ -178,20 +179,6 @@ def nearest_block(blocks: torch.Tensor, avoid: torch.Tensor) -> tuple[torch.Tens
     empty = ~on.any(-1, keepdim=True)
     block = (blocks * pick[..., None]).sum(-2) * (~empty).to(blocks.dtype)
     return block, empty.to(blocks.dtype)
-
-
-def with_goal_block(observation: torch.Tensor, goal_index: torch.Tensor, value: torch.Tensor, *, offset: int,
-                    size: int) -> torch.Tensor:
-    """``observation [B, D]`` with the block of each row's goal colour (``goal_index [B]``) set to
-    ``value [B, w]`` (its first ``w <= size`` columns; the blocks of :class:`GoalConditioned`'s
-    ``select = (offset, groups, size)``); a new tensor.
-
-    Examples:
-        >>> with_goal_block(torch.zeros(1, 5), torch.tensor([1]), torch.tensor([[7.0, 8.0]]), offset=1, size=2)
-        tensor([[0., 0., 0., 7., 8.]])
-    """
-    cols = offset + goal_index[:, None] * size + torch.arange(value.shape[-1], device=observation.device)
-    return observation.scatter(-1, cols, value)
 
 
 class SkillLibrary(nn.Module):

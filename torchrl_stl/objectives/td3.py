@@ -17,7 +17,8 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-from ..modules.skills import _ACTIVATIONS, with_goal_block
+from ..networks import ACTIVATIONS as _ACTIVATIONS
+from ..networks import with_goal_block
 
 __all__ = ["GoalQNet", "GoalTD3"]
 

@@ -1,7 +1,7 @@
 """Recipe: distil the state-based ManiSkill push skills into pixel-based ones (``torchrl-stl distill-pixels``).
 
 DAgger (teacher-student). A privileged teacher (the shipped reach-avoid push skills, which read the
-cube's and the discs' positions) labels every frame; a :class:`~torchrl_stl.modules.pixel_skills.
+cube's and the discs' positions) labels every frame; a :class:`~torchrl_stl.envs.maniskill.pixel_skills.
 PixelSkillLibrary` student, which reads only the camera image, the gripper's proprioception, the
 goal and the avoid set, learns to match it:
 
@@ -19,7 +19,7 @@ goal and the avoid set, learns to match it:
   ``action_weight * MSE(student action, teacher action) + value_weight * MSE(student values, value
   targets)`` on images shifted at random by up to ``shift`` pixels (:func:`random_shift`); with
   ``head="scene"`` (the student estimates the scene and acts through the frozen teacher, see
-  :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`) plus ``scene_weight`` times the
+  :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary`) plus ``scene_weight`` times the
   squared error of its scene estimate against the simulator's, each quantity in units of
   :data:`SCENE_SCALE`; with ``encoder="keypoints"`` plus ``keypoint_weight`` times the cross-entropy of
   each keypoint's heat map against a Gaussian around where its object projects in the camera
@@ -69,7 +69,7 @@ from ..envs.maniskill import (
     policy_camera_pixels,
     scene_of,
 )
-from ..modules.pixel_skills import ENCODERS, PixelSkillLibrary
+from ..envs.maniskill.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from ..seeding import derive_seed
 from .collection import write_memmap
@@ -200,7 +200,7 @@ class DAggerPolicy(TensorDictModuleBase):
     ``teacher_acted``.
 
     Args:
-        student: the :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`.
+        student: the :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary`.
         teacher: the state-based skills (reach-avoid, goal-position blocks).
         goal_select, clearance, pass_radius: the detour of the teacher's features (the env's).
         generator: draws the teacher-or-student choice.

@@ -27,7 +27,7 @@ import torch
 
 from ..modules.skills import SkillLibrary
 from ..seeding import derive_seed
-from .train_skills_her import (
+from .her_learner import (
     HERTrainConfig,
     _fresh_scene,
     _Learner,

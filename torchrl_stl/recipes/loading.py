@@ -42,8 +42,8 @@ def library_kind(path: str | Path, error=SkillCheckpointError) -> str | None:
 
 def load_library(path: str | Path):
     """The skill library saved in ``path``: a :class:`~torchrl_stl.modules.SkillLibrary`, or a
-    :class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary` where its manifest says so."""
-    from ..modules.pixel_skills import PIXEL_KIND, PixelSkillLibrary
+    :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary` where its manifest says so."""
+    from ..envs.maniskill.pixel_skills import PIXEL_KIND, PixelSkillLibrary
 
     return PixelSkillLibrary.load(path) if library_kind(path) == PIXEL_KIND else SkillLibrary.load(path)
 

@@ -22,7 +22,7 @@ class VFSTransform(Transform):
 
     Args:
         skills: a :class:`~torchrl_stl.modules.SkillLibrary` (anything with ``values(obs)`` and ``k``),
-            or skills with ``obs_keys`` (:class:`~torchrl_stl.modules.pixel_skills.PixelSkillLibrary`),
+            or skills with ``obs_keys`` (:class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary`),
             which get the sub-tensordict of those keys.
         in_keys: the observation key(s) (fixed to the skills' ``obs_keys`` where they have them).
         out_keys: the VFS key(s).

@@ -9,7 +9,7 @@ import math
 import torch
 from tensordict import TensorDictBase
 
-from ...modules.skills import with_goal_block
+from ...networks import with_goal_block
 from ..zone_task import detour_target
 from .task import ON_TABLE_Z, POLICY_CAMERA, POLICY_FOV
 

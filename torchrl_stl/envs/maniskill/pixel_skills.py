@@ -35,8 +35,9 @@ import torch
 from torch import nn
 from torchrl.modules import MLP, ConvNet
 
-from ..envs.maniskill import ON_TABLE_Z, SCENE_DIM, WORKSPACE, ZONE_RADIUS, detour_on, features_of
-from .skills import SkillCheckpointError, SkillLibrary, read_library, write_library
+from ...modules.skills import SkillCheckpointError, SkillLibrary, read_library, write_library
+from .layout import ON_TABLE_Z, SCENE_DIM, WORKSPACE, detour_on, features_of
+from .task import ZONE_RADIUS
 
 __all__ = ["PixelSkillLibrary", "PixelEncoder", "KeypointEncoder", "PIXEL_KIND", "PRIVILEGED_KEYS", "ENCODERS"]
 
