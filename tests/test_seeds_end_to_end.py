@@ -51,3 +51,22 @@ def test_collect_seeds_of_other_calls_and_seeds_do_not_replay_each_other(tmp_pat
     assert not torch.equal(a, b)
     both = _episodes(tmp_path / "a", seed=0)  # a second call into the same folder
     assert both.shape[0] == 2 * a.shape[0] and not torch.equal(both[: a.shape[0]], both[a.shape[0]:])
+
+
+def test_maniskill_seeds_beyond_32_bits_are_deterministic():
+    os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+    pytest.importorskip("mani_skill")
+    from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+
+    def first_layout(seed):
+        try:
+            env = ManiSkillZonesEnv(1, seed=seed)
+        except RuntimeError as e:  # no usable Vulkan device here
+            pytest.skip(str(e))
+        try:
+            return env.reset()["zone_pos"].clone()
+        finally:
+            env.close()
+
+    assert torch.equal(first_layout(2**40), first_layout(2**40))
+    assert torch.equal(first_layout(3), first_layout(3)) and not torch.equal(first_layout(3), first_layout(4))

@@ -113,7 +113,7 @@ class ManiSkillZonesEnv(ZoneTaskEnv):
         self._seed, self.obs_mode, self.action_scale = seed, obs, float(action_scale)
         self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
         # ManiSkill seeds NumPy, which takes 32 bits: a larger seed goes in as a child of it
-        raw_obs, _ = self._env.reset(seed=None if seed is None or int(seed) < 2**32 else derive_seed(int(seed)))
+        raw_obs, _ = self._env.reset(seed=seed if seed is None or int(seed) < 2**32 else derive_seed(int(seed)))
         self.obs_dim = SHARED_DIM + ZONE_BLOCK * self.num_colors if obs == "features" else raw_obs.shape[-1]
         # goal-position skills read the shared features and the goal's zone block (SkillLibrary)
         self.goal_select = (SHARED_DIM, self.num_colors, ZONE_BLOCK) if obs == "features" else None
