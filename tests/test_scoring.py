@@ -32,3 +32,17 @@ def test_evaluate_reports_the_ground_truth_where_sr_differs(tmp_path):
     assert res["task_success_rate"] == float(truth["task_success"].double().mean())
     assert res["success_rate"] == sum(p["success"] for p in per) / len(per) != res["task_success_rate"]
     assert torch.tensor([p["predicted_robustness"] for p in per]).numel() == 12
+
+
+def test_an_infeasible_formula_is_said_plainly(capsys):
+    """Two disjoint regions at once: no plan satisfies it on the model; every episode says so, and
+    plan prints one line naming the best robustness found."""
+    from torchrl_stl.cli import main
+
+    res = evaluate(EvaluateConfig(task="F[0,3] (i > 0.9 & j > 0.9)", episodes=4, batch=4, horizon=3, tau=20),
+                   progress=False)
+    assert all(p["infeasible"] and p["predicted_robustness"] <= 0 and not p["task_success"] for p in res["per_episode"])
+    assert res["predicted_infeasible_rate"] == 1.0 and res["task_success_rate"] == 0.0
+    assert main(["plan", "F[0,3] (red > 0.9 & white > 0.9)", "--horizon", "3", "--tau", "20"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("infeasible")]
+    assert len(lines) == 1 and "best predicted robustness -" in lines[0]

@@ -38,6 +38,9 @@ class EpisodeRecord(TypedDict):
     """The formula's robustness on the realised VFS trajectory."""
     predicted_robustness: float
     """The planner's predicted robustness of the plan it executed first."""
+    infeasible: bool
+    """The planner found no plan that satisfies the formula on its model (predicted robustness <= 0):
+    its verdict is "violated" before the episode runs."""
     task_success: bool
     """Ground truth: the formula on the physical trace (reach = inside, avoid = outside, bounds x tau)."""
     physical_robustness: float
@@ -76,6 +79,8 @@ class EvaluationResult(TypedDict):
     realised_robustness_mean: float
     predicted_robustness_mean: float
     realised_satisfaction_rate: float
+    predicted_infeasible_rate: float
+    """Share of episodes whose planner found no satisfying plan (:attr:`EpisodeRecord.infeasible`)."""
     task_success_rate: float
     task_success_rate_ci95: list[float]
     verdict_agreement: float

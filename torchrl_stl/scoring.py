@@ -48,7 +48,7 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
     return [{"colors": {r: names[int(assign[i, j])] for j, r in enumerate(ROLES)},
              "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
              "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
-             "predicted_robustness": float(predicted[i]),
+             "predicted_robustness": float(predicted[i]), "infeasible": bool(predicted[i] <= 0),
              "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
              "skills": [options.label(s) for s in ep.skills[i].tolist()],
              "success_probability": None if prob is None else float(prob[i]),
@@ -105,6 +105,7 @@ def summarize_records(per: list[dict]) -> dict:
         "noc_mean": noc[0], "noc_ci95": [max(0.0, noc[1]), noc[2]],  # normal interval, clipped at 0
         "realised_robustness_mean": rr[0], "predicted_robustness_mean": pr[0],
         "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
+        "predicted_infeasible_rate": sum(p["predicted_robustness"] <= 0 for p in per) / n,
         "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
         "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
         "verdict_confusion": verdict_confusion(predicted_rho, task_ok),

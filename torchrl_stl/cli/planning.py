@@ -132,7 +132,8 @@ def run_evaluate(args) -> int:
     print(f"  SR {res['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]   strict SR {res['strict_success_rate']:.3f}   "
           f"NoC {res['noc_mean']:.1f} [{res['noc_ci95'][0]:.1f}, {res['noc_ci95'][1]:.1f}]")
     print(f"  robustness: predicted {res['predicted_robustness_mean']:+.3f}, realised "
-          f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%)"
+          f"{res['realised_robustness_mean']:+.3f} (satisfied in {100 * res['realised_satisfaction_rate']:.0f}%; "
+          f"no satisfying plan found in {100 * res['predicted_infeasible_rate']:.0f}%)"
           f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
     tlo, thi = res["task_success_rate_ci95"]
     print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the env's region signal, "
@@ -204,6 +205,9 @@ def run_plan(args) -> int:
     shown = res["plan"][: max(1, steps)]
     print(f"plan       {_runs(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
           f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
+    if res["predicted_robustness"] <= 0:
+        print(f"infeasible no plan found satisfies the formula on the model: best predicted robustness "
+              f"{res['predicted_robustness']:+.3f} (executed anyway)")
     print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
           f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
     if res["success_probability"] is not None:
