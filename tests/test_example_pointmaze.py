@@ -37,16 +37,22 @@ def _sources() -> list[Path]:
 
 
 # ----- the public API only --------------------------------------------------------------------
-PRIVATE_IMPORT = re.compile(r"from\s+torchrl_stl(\.\w+)*\s+import\s+\(?[^)]*?\b_\w+", re.S)
+IMPORT = re.compile(r"from\s+torchrl_stl[.\w]*\s+import\s+(\([^)]*\)|[^\n]*)")  # the imported names
+PRIVATE_NAME = re.compile(r"(?<![\w.])_\w+")
 PRIVATE_PATH = re.compile(r"\btorchrl_stl(\.\w+)*\._\w+")
+
+
+def _private_imports(text: str) -> list[str]:
+    """``from torchrl_stl... import _x`` (and ``torchrl_stl.x._y`` anywhere), as written."""
+    hits = [m.group(0) for m in IMPORT.finditer(text) if PRIVATE_NAME.search(m.group(1).split("#")[0])]
+    return hits + [m.group(0) for m in PRIVATE_PATH.finditer(text)]
 
 
 def test_the_examples_import_no_private_torchrl_stl_name():
     found = []
     for path in _sources():
         text = path.read_text()
-        for pattern in (PRIVATE_IMPORT, PRIVATE_PATH):
-            found += [f"{path.relative_to(ROOT)}: {m.group(0)!r}" for m in pattern.finditer(text)]
+        found += [f"{path.relative_to(ROOT)}: {hit!r}" for hit in _private_imports(text)]
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "torchrl_stl":
                 parts = node.module.split(".") + [a.name for a in node.names]
@@ -104,9 +110,11 @@ def test_the_examples_assign_nothing_into_torchrl_stl():
 def test_the_checks_catch_what_they_look_for(tmp_path):
     """The two checks above, on lines that break them."""
     bad = ["from torchrl_stl.envs import _specs", "from torchrl_stl.recipes.loading import resolve, _private",
-           "x = torchrl_stl.envs._specs.done_spec"]
-    assert all(PRIVATE_IMPORT.search(s) or PRIVATE_PATH.search(s) for s in bad)
-    assert not PRIVATE_IMPORT.search("from torchrl_stl.recipes import collect, evaluate")
+           "from torchrl_stl.recipes import (\n    collect,\n    _hidden,\n)", "x = torchrl_stl.envs._specs.done_spec",
+           "from torchrl_stl.envs._specs import done_spec"]
+    assert all(_private_imports(s) for s in bad)
+    assert not _private_imports("from torchrl_stl.recipes import (\n    collect,\n)\n\nimport maze\n\n__all__ = []")
+    assert not _private_imports("from torchrl_stl.modules import SkillLibrary  # _not this\nx._y = 1")
     tree = ast.parse("from torchrl_stl import envs\nimport torchrl_stl.recipes as r\n"
                      "envs.get_env = None\nr.collect = 1\nsetattr(envs, 'x', 2)\ny = envs.get_env\n")
     modules = _module_names(tree)

@@ -29,6 +29,7 @@ halves, and the loop ``(3,2) -> (4,2) -> sw -> (6,3) -> (5,3) -> (4,4) -> (3,4)`
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from collections import deque
@@ -44,6 +45,21 @@ from torchrl.envs import DoubleToFloat, ExcludeTransform, GymEnv, GymWrapper, Se
 from torchrl_stl.envs import EnvContract
 
 gym.register_envs(gymnasium_robotics)
+
+
+def _return_freed_envs_to_the_os() -> None:
+    """Each PointMaze env holds an 11.5 MB MuJoCo model (its skybox texture). glibc serves blocks that
+    large from the heap once one has been freed (its dynamic mmap threshold), and keeps the freed
+    heap: every batch of envs built for an evaluation then adds ~12 MB per env to the process for
+    good (a training run with periodic evaluations grew past 10 GB). A fixed threshold (``mallopt``
+    ``M_MMAP_THRESHOLD``) keeps them in ``mmap``, which ``free`` returns to the OS. Not glibc: nothing."""
+    try:
+        ctypes.CDLL(None).mallopt(-3, 4 << 20)  # M_MMAP_THRESHOLD = -3, 4 MiB
+    except (OSError, AttributeError):
+        pass
+
+
+_return_freed_envs_to_the_os()
 
 MAZE_ID = "PointMaze_Medium-v3"
 MAZE_MAP = tuple(tuple(int(c) for c in row) for row in MEDIUM_MAZE)  # 1: wall, 0: free
@@ -209,32 +225,46 @@ class RegionFlags(Transform):
     """Adds, from the env's ``"observation"`` (x, y, vx, vy), ``"position"`` (the ball's xy,
     ``[*B, 2]``), ``"in_region"`` (``[*B, R]`` bool: the region boxes holding it) and
     ``"region_margin"`` (``[*B, R]`` float, :func:`region_margin`: positive exactly where
-    ``"in_region"`` holds) to every tensordict; with ``observe_margins`` the margins (divided by
-    :data:`MARGIN_SCALE`) are appended to ``"observation"`` too."""
+    ``"in_region"`` holds) and ``"velocity"`` (``[*B, 2]``) to every tensordict; with ``scaled``
+    the ``"observation"`` becomes ``[x, y] / POS_SCALE, [vx, vy] / MAX_SPEED`` (about unit range, for
+    learned skills), and with ``observe_margins`` the margins (divided by :data:`MARGIN_SCALE`) are
+    appended to it."""
 
-    def __init__(self, observe_margins: bool = False):
-        super().__init__(in_keys=["observation"], out_keys=["position", "in_region", "region_margin"])
-        self.observe_margins = bool(observe_margins)
+    def __init__(self, observe_margins: bool = False, scaled: bool = False):
+        super().__init__(in_keys=["observation"], out_keys=["position", "velocity", "in_region", "region_margin"])
+        self.observe_margins, self.scaled = bool(observe_margins), bool(scaled)
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         obs = td["observation"]
-        pos = obs[..., :2]
+        pos, vel = obs[..., :2], obs[..., 2:4]
         margin = region_margin(pos)
         td.set("position", pos.clone())
+        td.set("velocity", vel.clone())
         td.set("in_region", in_regions(pos))
         td.set("region_margin", margin)
+        if self.scaled:
+            obs = torch.cat([pos / POS_SCALE, vel / MAX_SPEED], -1)
         if self.observe_margins:
-            td.set("observation", torch.cat([obs, margin / MARGIN_SCALE], -1))
+            obs = torch.cat([obs, margin / MARGIN_SCALE], -1)
+        td.set("observation", obs)
         return td
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)
+
+    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
+        # a reset without a "_reset" mask resets every env: TorchRL's GymWrapper over a vector env with
+        # autoreset disabled reads the missing mask as None and fails (torchrl 0.14, GymWrapper._replace_reset)
+        if tensordict is not None and "_reset" not in tensordict.keys():
+            return None
+        return tensordict
 
     def transform_observation_spec(self, observation_spec):
         B = observation_spec.shape
         obs = observation_spec["observation"]
         R = len(NAMES)
         observation_spec["position"] = Unbounded((*B, 2), dtype=obs.dtype, device=obs.device)
+        observation_spec["velocity"] = Unbounded((*B, 2), dtype=obs.dtype, device=obs.device)
         observation_spec["in_region"] = Categorical(2, (*B, R), dtype=torch.bool, device=obs.device)
         observation_spec["region_margin"] = Unbounded((*B, R), dtype=obs.dtype, device=obs.device)
         if self.observe_margins:
@@ -243,6 +273,7 @@ class RegionFlags(Transform):
 
 
 MARGIN_SCALE = 5.0  # m: the margins in an observation are divided by this (the maze's paths are <= ~9 m)
+POS_SCALE = 3.0  # m: a scaled observation's x, y are divided by this (the free cells lie in [-3, 3]^2)
 
 
 GYM_KWARGS = {"continuing_task": True, "reset_target": False, "max_episode_steps": 2 ** 31 - 1}
@@ -276,9 +307,9 @@ def _base_env(batch: int, backend: str, device, starts: str, frame_skip: int):
 
 
 def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "corridors", frame_skip: int = 1,
-                  observe_margins: bool = False, backend: str = "vector"):
+                  observe_margins: bool = False, scaled: bool = False, backend: str = "vector"):
     """The batched maze env: batch size ``[batch]``; keys ``"observation"`` (float32 x, y, vx, vy),
-    ``"position"`` (x, y), ``"in_region"`` (``[batch, 5]`` bool, :data:`NAMES`' order) and
+    ``"position"`` (x, y), ``"velocity"`` (vx, vy), ``"in_region"`` (``[batch, 5]`` bool, :data:`NAMES`' order) and
     ``"region_margin"`` (``[batch, 5]``, metres, :func:`region_margin`); action: the ball's force in
     ``[-1, 1]^2``. No goal, no time limit (a continuing task: the maze's own target is never
     reached-and-moved, and an episode ends only when reset). Starts are uniform over the ``starts``
@@ -290,6 +321,8 @@ def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "cor
             ``frame_skip``): fewer decisions per crossing (``tau`` counts env steps).
         observe_margins: append the region margins (divided by :data:`MARGIN_SCALE`) to
             ``"observation"`` (4 + 5 features): a hint of the way through the maze for learned skills.
+        scaled: the observation's x, y divided by :data:`POS_SCALE` and vx, vy by :data:`MAX_SPEED`
+            (about unit range: what learned skills read best).
         backend: ``"vector"`` (TorchRL's ``GymWrapper`` over one synchronous gymnasium vector env with
             autoreset disabled: partial resets by the ``"_reset"`` mask go to gymnasium's
             ``reset_mask``; the fastest), ``"serial"`` (``SerialEnv`` of ``GymEnv``) or ``"async"``
@@ -299,14 +332,14 @@ def make_maze_env(batch: int, *, seed: int = 0, device="cpu", starts: str = "cor
     env = TransformedEnv(_base_env(batch, backend, device, starts, int(frame_skip)),
                          ExcludeTransform("achieved_goal", "desired_goal"))
     env.append_transform(DoubleToFloat())
-    env.append_transform(RegionFlags(observe_margins))
+    env.append_transform(RegionFlags(observe_margins, scaled))
     env.set_seed(seed)
     return env
 
 
 def hold_action(env, td: TensorDictBase) -> torch.Tensor:
     """Brakes the ball: a force against its velocity (about dead-beat at :data:`BRAKE_GAIN`)."""
-    return (-BRAKE_GAIN * td["observation"][..., 2:4]).clamp(-1.0, 1.0)
+    return (-BRAKE_GAIN * td["velocity"]).clamp(-1.0, 1.0)
 
 
 def layout(td: TensorDictBase) -> dict:
