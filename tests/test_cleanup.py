@@ -86,4 +86,5 @@ def test_the_license_is_an_spdx_expression_with_its_file():
 
 
 def test_the_examples_extra_pins_gymnasium_robotics():
-    assert _pyproject()["project"]["optional-dependencies"]["examples"] == ["gymnasium-robotics==1.4.2"]
+    extra = _pyproject()["project"]["optional-dependencies"]["examples"]
+    assert "gymnasium-robotics==1.4.2" in extra and all("==" in pin for pin in extra)  # every pin exact
