@@ -128,6 +128,9 @@ def test_the_checks_catch_what_they_look_for(tmp_path):
 def test_the_pointmaze_quick_run_ends_with_a_json_summary(tmp_path):
     if importlib.util.find_spec("gymnasium_robotics") is None:
         pytest.skip("gymnasium_robotics is not installed (the examples extra: make examples)")
+    if not (EXAMPLES / "pointmaze" / "skills" / "skills.pt").exists():
+        pytest.skip("the example's PPO skills are not shipped yet (examples/pointmaze/skills: the full run, "
+                    "python examples/pointmaze/run.py, trains them; it has not finished)")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, str(RUN), "--quick", "--out", str(tmp_path)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=840)
