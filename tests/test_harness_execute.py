@@ -226,3 +226,42 @@ def test_episode_batch_to_moves_the_layout():
     moved = out.to("cpu")
     assert torch.equal(moved.regions, out.regions) and torch.equal(moved.layout["zone_pos"], out.layout["zone_pos"])
     assert moved.layout is not out.layout  # a new dict: the batch's own is untouched
+
+
+def test_receding_horizon_plans_a_window_ahead_and_takes_the_verdict_from_the_plan_that_reaches_the_end():
+    N, H = 6, 2  # an episode of 6 steps, plans of at most 2
+    env, planner = StubSkillEnv(), StubPlanner(evaluations=3)
+    out = run_episodes(env, planner, horizon=N, plan_horizon=H, closed_loop=True)
+    assert len(planner.calls) == N
+    horizons = [min(H, N - n) for n in range(N)]
+    assert [c["horizon"] for c in planner.calls] == horizons == [2, 2, 2, 2, 2, 1]
+    expected_skills = torch.stack([plan_table(n, horizons[n])[:, 0] for n in range(N)], 1)
+    assert torch.equal(out.skills, expected_skills)
+    vfs, _, regions = expected_run(N, expected_skills)
+    assert torch.equal(out.vfs, vfs) and torch.equal(out.regions, regions)
+    for n, call in enumerate(planner.calls):
+        assert torch.equal(call["prefix"], vfs[:, : n + 1])  # every plan is scored with the realised prefix
+    # the verdict: the plan made at step N - H = 4 (call 4, the first that reaches the end), joined to the
+    # realised prefix and the executed skills before it
+    v = N - H
+    assert out.verdict_step == v
+    assert torch.equal(out.predicted_vfs[:, : v], vfs[:, :v])
+    assert torch.equal(out.predicted_vfs[:, v:], torch.full((B, H + 1, K), float(v)))  # call 4's trajectory
+    assert out.predicted_vfs.shape == (B, N + 1, K)
+    assert torch.equal(out.planned_skills, torch.cat((expected_skills[:, :v], plan_table(v, H)), 1))
+    assert torch.equal(out.predicted_robustness, torch.tensor([0.5, -0.5, 1.0]) + v)
+    assert out.evaluations == 3 * N
+
+
+def test_a_plan_horizon_at_least_the_episode_changes_nothing():
+    a = run_episodes(StubSkillEnv(), StubPlanner(), horizon=3, closed_loop=True)
+    b = run_episodes(StubSkillEnv(), StubPlanner(), horizon=3, closed_loop=True, plan_horizon=5)
+    assert torch.equal(a.skills, b.skills) and torch.equal(a.predicted_vfs, b.predicted_vfs)
+    assert a.verdict_step == b.verdict_step == 0
+
+
+def test_a_receding_horizon_needs_the_closed_loop():
+    with pytest.raises(ValueError, match="receding horizon.*closed_loop=True"):
+        run_episodes(StubSkillEnv(), StubPlanner(), horizon=6, plan_horizon=2)
+    with pytest.raises(ValueError, match="plan_horizon must be >= 1"):
+        run_episodes(StubSkillEnv(), StubPlanner(), horizon=6, plan_horizon=0, closed_loop=True)

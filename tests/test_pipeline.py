@@ -96,9 +96,13 @@ def test_plan_cli_and_plot(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, fragment", [
     (["plan", "F[0,3] (red > 0.9"], "bad formula"),
-    (["plan", "F[0,30] (red > 0.9)"], "needs 30 high-level steps"),
+    (["plan", "F[0,30] (red > 0.9)", "--episode-steps", "20"], "needs 30 high-level steps"),
+    (["plan", "F[0,30] (red > 0.9)", "--open-loop"], "runs by receding horizon"),
+    (["evaluate", "--task", "F[0,30] (i > 0.9)", "--episodes", "1", "--planner", "vfs"], "plans whole episodes"),
+    (["evaluate", "--task", "F[0,30] (i > 0.9)", "--episodes", "1", "--open-loop"], "runs by receding horizon"),
     (["plan", "F[0,3] (blue > 0.9)"], "unknown channel 'blue'"),
-    (["plan", "F[0,3] (red > 0.9)", "--horizon", "2"], "needs 3 high-level steps"),
+    (["plan", "F[0,3] (red > 0.9)", "--horizon", "2", "--episode-steps", "2"], "needs 3 high-level steps"),
+    (["plan", "F[0,3] (red > 0.9)", "--episode-steps", "0"], "--episode-steps"),
     (["evaluate", "--task", "F[0,3] (i > 0.9", "--episodes", "1"], "expected ')'"),
     (["plan", "F[0,3] (red > 0.9)", "--skills", "/nonexistent"], "no skill checkpoint"),
 ])

@@ -64,6 +64,13 @@ class EvaluationResult(TypedDict):
     formula: str
     planner: str
     closed_loop: bool
+    horizon: int
+    """High-level steps one plan covers."""
+    episode_steps: int
+    """High-level steps an episode runs (the formula's horizon where it is longer than ``horizon``)."""
+    receding_horizon: bool
+    """``episode_steps > horizon``: plans of ``horizon`` steps, re-planned after every step; the
+    verdict is the plan that reaches the episode's end."""
     avoid: str | None
     shield: float | None
     detour: bool
@@ -133,6 +140,8 @@ class PlanResult(TypedDict):
     dtype: str
     env: str
     horizon: int
+    episode_steps: int
+    """High-level steps the episode ran (above ``horizon``: by receding horizon)."""
     tau: int
     rendered: str | None
     sources: dict[str, str]

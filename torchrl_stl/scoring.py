@@ -58,9 +58,11 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
 
 def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, seed: int = 0) -> torch.Tensor | None:
     """``[B]`` the first plans' success probabilities under the dynamics' held-out errors
-    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them."""
+    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them (or a
+    receding-horizon episode, whose verdict plan is made mid-episode)."""
     errors = getattr(dynamics, "errors", None)
-    if errors is None or ep.planned_skills is None:
+    # a receding-horizon verdict plan starts mid-episode, from the realised prefix: no chance from the start
+    if errors is None or ep.planned_skills is None or getattr(ep, "verdict_step", 0):
         return None
     return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
                                       seed=seed)

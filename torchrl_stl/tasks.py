@@ -313,13 +313,15 @@ class RoleSTLObjective(STLRobustnessModule):
         assignment: ``[B, 3]`` channel index of each role (unused roles may hold anything).
 
     Keyword Args:
-        approx, temperature: as in :class:`~torchrl_stl.stl.STLRobustnessModule`.
+        approx, temperature, pending: as in :class:`~torchrl_stl.stl.STLRobustnessModule`.
     """
 
-    def __init__(self, formula: Formula, assignment: torch.Tensor, *, approx: str = "hard", temperature: float = 10.0):
+    def __init__(self, formula: Formula, assignment: torch.Tensor, *, approx: str = "hard", temperature: float = 10.0,
+                 pending: bool = False):
         if assignment.dim() != 2 or assignment.shape[1] != len(ROLES):
             raise ValueError(f"assignment must be [B, {len(ROLES)}], got {tuple(assignment.shape)}")
-        super().__init__(formula.bind(ROLES), approx=approx, temperature=temperature, channels=assignment)
+        super().__init__(formula.bind(ROLES), approx=approx, temperature=temperature, channels=assignment,
+                         pending=pending)
 
     @property
     def assignment(self) -> torch.Tensor:

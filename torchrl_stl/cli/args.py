@@ -193,6 +193,10 @@ def add_option_arguments(p, setting: dict) -> None:
     """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield``, ``--switch-penalty``, ``--sticky``
     and ``--paper`` (plan and evaluate); ``setting``: the defaults the help names."""
     add_loop_arguments(p, closed_help="re-plan after every high-level step", open_help="execute the first plan")
+    p.add_argument("--episode-steps", type=count(1, 100_000), metavar="N",
+                   help="high-level steps an episode runs (default: --horizon, or the formula's horizon where it is "
+                        "longer); above --horizon the episode runs by receding horizon: plans of --horizon steps, "
+                        "re-planned after every step")
     p.add_argument("--avoid", choices=AVOID_MODES,
                    help="formula: each goal's option avoids what the formula keeps away from (default with "
                         "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")

@@ -24,8 +24,9 @@ from ..recipes.evaluation import (
 )
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run
-from ..recipes.setup import resolve_setup
-from ..stl import STLSyntaxError
+from ..recipes.setup import resolve_episode, resolve_setup
+from ..stl import STLSyntaxError, parse
+from ..tasks import make_task
 from ..viz import plot_episode
 from .args import (
     add_device_argument,
@@ -96,8 +97,8 @@ def run_evaluate(args) -> int:
     apply_obs(args)
     cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau,
-                         closed_loop=args.closed_loop, avoid=args.avoid, shield=args.shield, detour=args.detour,
-                         paper=args.paper,
+                         episode_steps=args.episode_steps, closed_loop=args.closed_loop, avoid=args.avoid,
+                         shield=args.shield, detour=args.detour, paper=args.paper,
                          switch_penalty=args.switch_penalty, sticky=args.sticky,
                          eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
                          seed=args.seed, batch=args.batch, dtype=args.dtype,
@@ -186,6 +187,7 @@ def run_plan(args) -> int:
     apply_obs(args)
     cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                      iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
+                     episode_steps=args.episode_steps,
                      avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,
                      switch_penalty=args.switch_penalty, sticky=args.sticky,
                      seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
@@ -199,9 +201,10 @@ def run_plan(args) -> int:
         raise UserError(f"bad formula: {e}") from None
     except PlanningError as e:
         raise UserError(str(e)) from None
-    need, H = res["needed_steps"], res["horizon"]
-    steps = H if need == float("inf") else int(min(need, H))
-    print(f"formula    {res['formula']}   (needs {need} of {H} steps)")
+    need, H, N = res["needed_steps"], res["horizon"], res["episode_steps"]
+    steps = N if need == float("inf") else int(min(need, N))
+    how = f"plans of {H} steps, receding horizon" if N > H else "one plan covers it"
+    print(f"formula    {res['formula']}   (needs {need} of {N} steps; {how})")
     shown = res["plan"][: max(1, steps)]
     print(f"plan       {_runs(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
           f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
@@ -236,6 +239,15 @@ def run_plan(args) -> int:
 def _explain(cfg, *, baseline: bool = False) -> int:
     """``--explain``: the resolved setup, one line per option (value, where it came from)."""
     setup = resolve_setup(cfg, allow_vfs=baseline)
+    try:
+        phi = (parse(cfg.formula, signals=setup.skills.names) if isinstance(cfg, PlanConfig) else
+               make_task(cfg.task, horizon=setup.cfg.horizon, eps_reach=setup.cfg.eps_reach,
+                         eps_avoid=setup.cfg.eps_avoid).formula)
+        setup = resolve_episode(setup, phi)
+    except STLSyntaxError as e:
+        raise UserError(f"bad formula: {e}") from None
+    except PlanningError as e:
+        raise UserError(str(e)) from None
     print(f"env        {setup.env.name} (regions: {', '.join(setup.env.regions)})")
     print(f"skills     {', '.join(setup.skills.names)}; {setup.options.n} options")
     print(setup.explain())

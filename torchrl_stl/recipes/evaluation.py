@@ -24,7 +24,14 @@ from ..envs import VFSWorldModelEnv
 from ..envs.contract import EnvContract
 from ..errors import OptionError
 from ..execute import run_episodes
-from ..modules.planners import ReferenceMSEObjective, check_planner, get_planner, planner_names, reference_trajectory
+from ..modules.planners import (
+    PlanningError,
+    ReferenceMSEObjective,
+    check_planner,
+    get_planner,
+    planner_names,
+    reference_trajectory,
+)
 from ..modules.planners.precision import torch_dtype
 from ..modules.planners.registry import call_factory
 from ..progress import progress_bar
@@ -35,7 +42,7 @@ from ..tasks import ROLES, RoleSTLObjective, make_task
 from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
 from .common import check_output_path
 from .loading import make_skill_env, option_choices
-from .setup import DEFAULT_SETTING, PAPER_SETTING, Setup, resolve_planner, resolve_setting, resolve_setup
+from .setup import DEFAULT_SETTING, PAPER_SETTING, Setup, resolve_episode, resolve_planner, resolve_setting, resolve_setup
 
 __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
            "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
@@ -50,6 +57,7 @@ class PlanningOptions:
     candidates: int | None = None
     iterations: int = 4
     horizon: int | None = None
+    episode_steps: int | None = None
     tau: int | None = None
     closed_loop: bool | None = None
     avoid: str | None = None
@@ -82,7 +90,13 @@ class EvaluateConfig(PlanningOptions):
             setting's (:data:`DEFAULT_SETTING`, or :data:`PAPER_SETTING` with ``paper``).
         candidates: candidate sequences per plan (the paper: 10,000; ``None``: the setting's).
         iterations: CEM / MPPI refits (the candidates are split over them).
-        horizon: high-level steps (``None``: the env's default; ZoneEnv 24 as the paper, ManiSkill 6).
+        horizon: high-level steps one plan covers (``None``: the env's default; ZoneEnv 24 as the paper,
+            ManiSkill 6).
+        episode_steps: high-level steps an episode runs (``None``: ``horizon``, or the formula's horizon
+            where it is longer). Above ``horizon`` the episode runs by receding horizon: every plan
+            covers ``horizon`` steps, scored with the realised prefix on what is due within it
+            (:meth:`~torchrl_stl.stl.Formula.robustness` ``pending``), re-planned after every step
+            (closed loop); the verdict is the plan that reaches the episode's end, on the whole formula.
         tau: low-level steps per skill (``None``: the env's; ZoneEnv 100 as the paper, ManiSkill 50).
         closed_loop: re-plan after every high-level step (``None``: the setting's).
         avoid: how the options avoid (``recipes.loading.AVOID_MODES``): ``"formula"`` (each goal's
@@ -251,7 +265,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         layout = None if outs[0]["layout"] is None else {
             key: torch.cat([out["layout"][key] for out in outs]) for key in outs[0]["layout"]}
         save_trajectories(cfg.trajectories, regions=regions, names=skills.names, roles=roles, tau=cfg.tau,
-                          horizon=cfg.horizon, task=cfg.task, formula=str(run.template.formula),
+                          horizon=cfg.episode_steps, task=cfg.task, formula=str(run.template.formula),
                           env=run.contract.name, position=position, layout=layout)
     return _summary(run, per, times=times, evaluations=evals, wall=wall)
 
@@ -294,9 +308,10 @@ class _Evaluation:
     def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
         """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""
         senv = self.env_for(B, b0, skill_env)
-        stl = RoleSTLObjective(self.template.formula, assign)
-        ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=self.cfg.horizon,
-                          closed_loop=self.cfg.closed_loop).to("cpu")  # scored and recorded on the CPU
+        cfg = self.cfg
+        stl = RoleSTLObjective(self.template.formula, assign, pending=cfg.episode_steps > cfg.horizon)
+        ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=cfg.episode_steps,
+                          plan_horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")  # scored on the CPU
         records, roles = episode_records(ep, template=self.template, assign=assign, objective=stl,
                                          options=self.options, names=self.skills.names, dynamics=self.dynamics,
                                          seed=self.cfg.seed)
@@ -354,6 +369,11 @@ def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Eval
         raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
                           f"the one {contract.name} simulator, built for --batch envs")
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
+    setup = resolve_episode(setup, template.formula)
+    cfg = setup.cfg
+    if baseline and cfg.episode_steps > cfg.horizon:
+        raise PlanningError(f"the vfs baseline plans whole episodes: the formula needs {cfg.episode_steps} steps, "
+                            f"raise --horizon to {cfg.episode_steps}")
     return _Evaluation(cfg, contract, setup.skills, setup.dynamics, setup.options, template, setup.factory,
                        setup.ready, baseline, setup=setup)
 
@@ -365,6 +385,7 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
     return EvaluationResult(**{
         "env": run.contract.name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
+        "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "receding_horizon": cfg.episode_steps > cfg.horizon,
         "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
         "switch_penalty": cfg.switch_penalty, **summarize_records(per),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),

@@ -27,7 +27,7 @@ from ..trajectories import save_trajectories
 from .common import check_output_path
 from .evaluation import PlanningOptions, make_planner
 from .loading import make_skill_env, option_choices
-from .setup import resolve_setup
+from .setup import resolve_episode, resolve_setup
 
 __all__ = ["PlanConfig", "plan_and_run"]
 
@@ -71,7 +71,9 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     cfg, contract, skills, dynamics, options = setup.cfg, setup.env, setup.skills, setup.dynamics, setup.options
     factory, ready, avoid_mode = setup.factory, setup.ready, setup.cfg.avoid
     phi = parse(cfg.formula, signals=skills.names)
-    objective = STLObjective(phi)
+    setup = resolve_episode(setup, phi)
+    cfg = setup.cfg
+    objective = STLObjective(phi, pending=cfg.episode_steps > cfg.horizon)
     choices = option_choices(options, avoid_mode, phi)
     if ready is not None:
         ready.set_objective(objective, choices=choices)
@@ -87,7 +89,8 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         skills, 1, seed=cfg.seed, env=contract, tau=cfg.tau, on_reach=cfg.on_reach, options=options,
         shield=cfg.shield, detour=cfg.detour, device=cfg.device)
     try:
-        ep = run_episodes(senv, episode_planner, horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")
+        ep = run_episodes(senv, episode_planner, horizon=cfg.episode_steps, plan_horizon=cfg.horizon,
+                          closed_loop=cfg.closed_loop).to("cpu")
         rendered = None
         if cfg.render and hasattr(senv.env, "render_rgb"):
             rendered = str(senv.env.render_rgb(cfg.render))
@@ -101,7 +104,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     prob = plan_success_probability(dynamics, objective, ep, seed=cfg.seed)
     if cfg.trajectories:
         save_trajectories(cfg.trajectories, regions=ep.regions, names=skills.names,
-                          roles=torch.full((1, 3), -1, dtype=torch.long), tau=cfg.tau, horizon=cfg.horizon,
+                          roles=torch.full((1, 3), -1, dtype=torch.long), tau=cfg.tau, horizon=cfg.episode_steps,
                           task=str(phi), formula=str(phi), env=contract.name, position=ep.position, layout=ep.layout)
     return {
         "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
@@ -113,7 +116,8 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations, "dtype": cfg.dtype,
-        "env": contract.name, "horizon": cfg.horizon, "tau": cfg.tau, "rendered": rendered,
+        "env": contract.name, "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "tau": cfg.tau,
+        "rendered": rendered,
         "sources": dict(setup.sources),
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
                                                              for i in ep.skills[0].tolist()],

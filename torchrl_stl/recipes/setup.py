@@ -13,13 +13,14 @@ then the execution defaults (the skills' own, else the env's, else the library's
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from torchrl.modules.planners import MPCPlannerBase
 
 from ..envs.contract import DEFAULT_SETTINGS, EnvContract
 from ..envs.registry import contract_of
-from ..modules.planners import check_planner, get_planner
+from ..modules.planners import PlanningError, check_planner, get_planner
 from ..modules.planners.precision import resolve_dtype
 from ..modules.planners.protocol import implements
 from ..modules.planners.registry import name_of
@@ -27,7 +28,8 @@ from ..seeding import derive_seed
 from .common import resolve_device
 from .loading import adopt_skill_env, execution_options, load_assets
 
-__all__ = ["Setup", "resolve_setup", "resolve_setting", "resolve_planner", "DEFAULT_SETTING", "PAPER_SETTING"]
+__all__ = ["Setup", "resolve_setup", "resolve_episode", "resolve_setting", "resolve_planner", "DEFAULT_SETTING",
+           "PAPER_SETTING"]
 
 # The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
 # "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
@@ -189,3 +191,38 @@ def _default_source(key: str, skills, contract: EnvContract) -> str:
     if key in contract.defaults:
         return f"the env's defaults ({contract.name})"
     return "library default" if key in DEFAULT_SETTINGS else "config default"
+
+
+def resolve_episode(setup: Setup, formula) -> Setup:
+    """Fills ``episode_steps`` for ``formula`` (a :class:`~torchrl_stl.stl.Formula`): the high-level
+    steps an episode runs. Left ``None``, the planning horizon, or the formula's horizon where it is
+    longer (then the episode runs by receding horizon: plans of ``horizon`` steps, re-planned after
+    every step, so ``closed_loop`` is switched on unless it was given off).
+
+    Raises:
+        PlanningError: the formula is longer than the given ``episode_steps``; or a receding
+            horizon with ``closed_loop`` given off.
+
+    Returns:
+        The setup with ``cfg.episode_steps`` (and maybe ``cfg.closed_loop``) resolved and their sources.
+    """
+    cfg, sources = setup.cfg, dict(setup.sources)
+    need, H = formula.horizon, cfg.horizon
+    if cfg.episode_steps is None:
+        steps = H if math.isinf(need) or need <= H else int(need)
+        sources["episode_steps"] = ("the formula's horizon (longer than --horizon: receding horizon)" if steps > H
+                                    else "the planning horizon (--horizon)")
+    else:
+        steps = int(cfg.episode_steps)
+        if not math.isinf(need) and need > steps:
+            raise PlanningError(f"the formula needs {need} high-level steps ({formula}), the episode has {steps} "
+                                f"(--episode-steps); raise --episode-steps or shorten the formula's intervals")
+    closed = cfg.closed_loop
+    if steps > H and not closed:
+        if sources.get("closed_loop") == "given":
+            raise PlanningError(f"an episode of {steps} steps with plans of {H} (--horizon) runs by receding horizon, "
+                                f"which re-plans after every step: drop --open-loop, or raise --horizon to {steps}")
+        closed = True
+        sources["closed_loop"] = "receding horizon (the episode is longer than --horizon)"
+    return dataclasses.replace(setup, cfg=dataclasses.replace(cfg, episode_steps=steps, closed_loop=closed),
+                               sources=sources)

@@ -253,6 +253,37 @@ class Formula:
                 stack.extend((c, False) for c in cs if id(c) not in done)
         return done[id(self)]
 
+    def nnf(self) -> "Formula":
+        """The negation normal form: negations pushed down to the predicates (``!(x > c)`` is
+        ``x <= c``, ``!F`` is ``G !``, ``!(a & b)`` is ``!a | !b``, ``a -> b`` is ``!a | b``), with the
+        same robustness on every signal. What the receding-horizon reading (``pending=True`` of
+        :meth:`robustness`) evaluates, where a not-yet-due eventuality must stay optimistic.
+
+        Raises:
+            ValueError: a negated until (the grammar has no release operator to push it through).
+
+        Examples:
+            >>> from torchrl_stl.stl import parse
+            >>> str(parse("!(F[0,2] (a > 0.9) & (b < 0.2 -> G (a > 0.5)))").nnf())
+            'G[0,2] (a <= 0.9) | b < 0.2 & F (a <= 0.5)'
+        """
+        done: dict[tuple[int, bool], Formula] = {}
+        stack: list[tuple[Formula, bool, bool]] = [(self, False, False)]
+        while stack:
+            node, neg, expanded = stack.pop()
+            key = (id(node), neg)
+            if key in done:
+                continue
+            parts = _nnf_parts(node, neg)
+            if not parts:
+                done[key] = _nnf_leaf(node, neg)
+            elif expanded:
+                done[key] = _nnf_build(node, neg, [done[(id(c), n)] for c, n in parts])
+            else:
+                stack.append((node, neg, True))
+                stack.extend((c, n, False) for c, n in parts if (id(c), n) not in done)
+        return done[(id(self), False)]
+
     # ----- equality, hashing, copying -----------------------------------------------------------
     def __eq__(self, other) -> bool:
         if self is other:
@@ -329,6 +360,7 @@ class Formula:
         approx: Approx = "hard",
         temperature: float = 10.0,
         signals: Sequence[str] | None = None,
+        pending: bool = False,
     ) -> "torch.Tensor":
         """Robustness at t = 0.
 
@@ -342,13 +374,21 @@ class Formula:
                 gradients; converge to hard as ``temperature`` grows).
             temperature: inverse temperature of the smooth approximations.
             signals: channel order, needed only if the formula was not bound when built.
+            pending: the receding-horizon reading of a trace that may be shorter than the formula
+                (the realised prefix and a planned suffix): evaluated in negation normal form
+                (:meth:`nnf`), an eventuality (``F``, ``U``) whose window starts after the last sample
+                is not yet due (+inf: it constrains nothing now) instead of violated; one whose
+                window has started must be met within the trace; an invariant (``G``) is checked on
+                the samples there are. On a trace that covers the formula (``T > horizon``) it
+                equals the standard robustness.
 
         Returns:
             ``[*B]`` robustness values.
         """
         from .robustness import evaluate
 
-        return evaluate(self, signal, approx=approx, temperature=temperature, signals=signals, trace=False)
+        return evaluate(self, signal, approx=approx, temperature=temperature, signals=signals, trace=False,
+                        pending=pending)
 
     def robustness_trace(
         self,
@@ -357,11 +397,13 @@ class Formula:
         approx: Approx = "hard",
         temperature: float = 10.0,
         signals: Sequence[str] | None = None,
+        pending: bool = False,
     ) -> "torch.Tensor":
         """Robustness at every t: ``[*B, T]`` for a ``[*B, T, k]`` signal (see :meth:`robustness`)."""
         from .robustness import evaluate
 
-        return evaluate(self, signal, approx=approx, temperature=temperature, signals=signals, trace=True)
+        return evaluate(self, signal, approx=approx, temperature=temperature, signals=signals, trace=True,
+                        pending=pending)
 
     # ----- printing -----------------------------------------------------------------------------
     def _pieces(self) -> list:
@@ -809,3 +851,43 @@ G = _TemporalBuilder("G", lambda c, iv: Always(c, iv), 1)
 """Builds :class:`Always`: ``G(phi)``, ``G(phi, (a, b))`` or ``G[a, b](phi)``."""
 U = _TemporalBuilder("U", lambda a, b, iv: Until(a, b, iv), 2)
 """Builds :class:`Until`: ``U(phi, psi)``, ``U(phi, psi, (a, b))`` or ``U[a, b](phi, psi)``."""
+
+
+# ----- negation normal form (Formula.nnf) --------------------------------------------------------
+_NEGATED_OP = {">": "<=", ">=": "<", "<": ">=", "<=": ">"}
+
+
+def _nnf_parts(node: Formula, neg: bool) -> list[tuple[Formula, bool]]:
+    """The ``(child, negated)`` frames the NNF of ``node`` (negated if ``neg``) is built from."""
+    if isinstance(node, Not):
+        return [(node.child, not neg)]
+    if isinstance(node, Implies):
+        return [(node.lhs, not neg), (node.rhs, neg)]
+    if isinstance(node, Until):
+        if neg:
+            raise ValueError(f"no negation normal form for the negated until !({node}): the grammar has no release "
+                             f"operator; state what must hold instead")
+        return [(node.lhs, False), (node.rhs, False)]
+    return [(c, neg) for c in node.children()]
+
+
+def _nnf_leaf(node: Formula, neg: bool) -> Formula:
+    if not neg:
+        return node
+    if isinstance(node, Const):
+        return Const(not node.value)
+    return replace(node, op=_NEGATED_OP[node.op])
+
+
+def _nnf_build(node: Formula, neg: bool, cs: list[Formula]) -> Formula:
+    if isinstance(node, Not):
+        return cs[0]
+    if isinstance(node, Implies):  # a -> b = !a | b; !(a -> b) = a & !b
+        return And(tuple(cs)) if neg else Or(tuple(cs))
+    if isinstance(node, (And, Or)):
+        flip = {And: Or, Or: And}[type(node)] if neg else type(node)
+        return flip(tuple(cs))
+    if isinstance(node, (Eventually, Always)):
+        flip = {Eventually: Always, Always: Eventually}[type(node)] if neg else type(node)
+        return flip(cs[0], node.interval)
+    return node._with_children(tuple(cs))  # Until (not negated)

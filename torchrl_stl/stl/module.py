@@ -45,6 +45,10 @@ class STLRobustnessModule(TensorDictModuleBase):
             ``[r]`` for every signal, or ``[B, r]`` per row of a signal whose first dim is ``B``
             (e.g. the roles ``i, j, k`` of a task template bound to other colours in each
             episode). ``None``: the signal's channels are the formula's.
+        pending: the receding-horizon reading (:meth:`~torchrl_stl.stl.Formula.robustness`): an
+            eventuality whose window starts after the signal's last sample is not yet due (+inf)
+            rather than violated, so a plan shorter than the formula is scored on what is due
+            within it; equal to the standard robustness on a signal that covers the formula.
         signal_key, robustness_key: the keys read and written.
 
     Examples:
@@ -62,7 +66,7 @@ class STLRobustnessModule(TensorDictModuleBase):
 
     def __init__(self, formula: Formula | str, signals: Sequence[str] | None = None, *, approx: Approx = "hard",
                  temperature: float = 10.0, channels: torch.Tensor | None = None, signal_key: NestedKey = "vfs",
-                 robustness_key: NestedKey = "robustness"):
+                 robustness_key: NestedKey = "robustness", pending: bool = False):
         super().__init__()
         if isinstance(formula, str):
             formula = parse(formula, signals=signals)
@@ -75,6 +79,9 @@ class STLRobustnessModule(TensorDictModuleBase):
         if approx != "hard" and not float(temperature) > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         self.formula, self.approx, self.temperature = formula, approx, float(temperature)
+        self.pending = bool(pending)
+        if self.pending:
+            formula.nnf()  # a formula without a negation normal form is refused here, not at the first plan
         if channels is not None:
             channels = torch.as_tensor(channels)
             if channels.dtype.is_floating_point or channels.dim() not in (1, 2):
@@ -102,7 +109,7 @@ class STLRobustnessModule(TensorDictModuleBase):
         return STLRobustnessModule(self.formula, approx=approx,
                                    temperature=self.temperature if temperature is None else temperature,
                                    channels=self.channels, signal_key=self.in_keys[0],
-                                   robustness_key=self.out_keys[0])
+                                   robustness_key=self.out_keys[0], pending=self.pending)
 
     def bound_signal(self, signal: torch.Tensor) -> torch.Tensor:
         """``signal [*B, T, k]`` with the formula's channels picked (``[*B, T, r]``; itself
@@ -128,7 +135,8 @@ class STLRobustnessModule(TensorDictModuleBase):
 
     def robustness(self, signal: torch.Tensor) -> torch.Tensor:
         """``signal [*B, T, k] -> [*B]``."""
-        return self.formula.robustness(self.bound_signal(signal), approx=self.approx, temperature=self.temperature)
+        return self.formula.robustness(self.bound_signal(signal), approx=self.approx, temperature=self.temperature,
+                                       pending=self.pending)
 
     def forward(self, tensordict: TensorDictBase | torch.Tensor):
         """Writes the robustness of ``tensordict[signal_key]``; a tensor: returns its robustness."""
@@ -143,4 +151,5 @@ class STLRobustnessModule(TensorDictModuleBase):
 
     def __repr__(self) -> str:
         extra = "" if self.approx == "hard" else f", approx={self.approx}, temperature={self.temperature:g}"
+        extra += ", pending=True" if self.pending else ""
         return f"{type(self).__name__}({self.formula}{extra})"

@@ -145,9 +145,20 @@ def soft_min(x: torch.Tensor, dim: int, temperature: float, mode: str) -> torch.
 
 # ----- evaluators -------------------------------------------------------------------------------
 class _Evaluator:
-    def __init__(self, z: torch.Tensor):
+    def __init__(self, z: torch.Tensor, pending: bool = False):
         self.z = z  # [N, T, k]
         self.N, self.T = z.shape[0], z.shape[1]
+        # pending: an eventuality (F, U) whose window starts after the last sample is not yet due:
+        # +inf (in negation normal form, where no negation sits above it), instead of -inf
+        self.pending = pending
+
+    def _not_due(self, out: torch.Tensor, visible: int) -> torch.Tensor:
+        """``out`` with the positions ``t >= visible`` (window starting after the trace) set to
+        +inf where the evaluation is pending."""
+        if self.pending and visible < out.shape[-1]:
+            out = out.clone()
+            out[:, max(visible, 0):] = float("inf")
+        return out
 
     def full(self, L: int, value: float) -> torch.Tensor:
         return self.z.new_full((self.N, L), value)
@@ -178,13 +189,14 @@ class _Evaluator:
             elif not ready:
                 if isinstance(node, (Eventually, Always)):
                     if node.interval.lo > T - 1:  # empty window everywhere: the child is not read
-                        vals.append(self.full(L, float("-inf") if isinstance(node, Eventually) else float("inf")))
+                        due = isinstance(node, Eventually) and not self.pending
+                        vals.append(self.full(L, float("-inf") if due else float("inf")))
                         continue
                     push((node, L, True))
                     push((node.child, self.child_len(L, node.interval.hi), False))
                 elif isinstance(node, Until):
                     if node.interval.lo > T - 1:
-                        vals.append(self.full(L, float("-inf")))
+                        vals.append(self.full(L, float("inf") if self.pending else float("-inf")))
                         continue
                     Tp = self.child_len(L, node.interval.hi)
                     push((node, L, True))
@@ -212,11 +224,14 @@ class _Evaluator:
                 del rhs
             elif isinstance(node, (Eventually, Always)):
                 a, b = node.interval.lo, node.interval.hi
-                vals.append(self.window(vals.pop()[:, a:], None if b is None else b - a + 1, L,
-                                        isinstance(node, Eventually)))
+                child = vals.pop()[:, a:]
+                out = self.window(child, None if b is None else b - a + 1, L, isinstance(node, Eventually))
+                vals.append(self._not_due(out, child.shape[-1]) if isinstance(node, Eventually) else out)
+                del child, out
             else:  # Until
                 r2 = vals.pop()
-                vals[-1] = self.until(vals[-1], r2, node.interval.lo, node.interval.hi, L)
+                visible = r2.shape[-1] - node.interval.lo
+                vals[-1] = self._not_due(self.until(vals[-1], r2, node.interval.lo, node.interval.hi, L), visible)
                 del r2
         (out,) = vals
         return out
@@ -250,8 +265,8 @@ class _HardEvaluator(_Evaluator):
 
 
 class _SmoothEvaluator(_Evaluator):
-    def __init__(self, z, temperature: float, mode: str):
-        super().__init__(z)
+    def __init__(self, z, temperature: float, mode: str, pending: bool = False):
+        super().__init__(z, pending)
         self.tau, self.mode = temperature, mode
 
     def _soft(self, x, largest):
@@ -309,15 +324,19 @@ def evaluate(
     temperature: float = 10.0,
     signals: Sequence[str] | None = None,
     trace: bool = False,
+    pending: bool = False,
 ) -> torch.Tensor:
     """Robustness of ``phi`` on ``signal [*B, T, k]``: ``[*B]`` at t = 0, or ``[*B, T]`` with
-    ``trace=True``. See :meth:`Formula.robustness`."""
+    ``trace=True``. See :meth:`Formula.robustness` (``pending``: the receding-horizon reading of
+    a trace shorter than the formula)."""
     if approx not in _APPROX:
         raise ValueError(f"approx must be one of {_APPROX}, got {approx!r}")
     if approx != "hard" and not (temperature > 0):
         raise ValueError(f"temperature must be > 0, got {temperature}")
     if signals is not None:
         phi = phi.bind(signals)
+    if pending:
+        phi = phi.nnf()
     unbound, orders = phi._channel_orders()
     z = _as_signal(signal)
     if unbound:
@@ -336,7 +355,7 @@ def evaluate(
             )
     batch, T = z.shape[:-2], z.shape[-2]
     zf = z.reshape(-1, T, z.shape[-1])
-    ev = _HardEvaluator(zf) if approx == "hard" else _SmoothEvaluator(zf, float(temperature), approx)
+    ev = _HardEvaluator(zf, pending) if approx == "hard" else _SmoothEvaluator(zf, float(temperature), approx, pending)
     L = T if trace else 1
     out = ev(phi, L)
     return out.reshape(*batch, T) if trace else out.reshape(batch)

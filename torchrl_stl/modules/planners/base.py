@@ -105,7 +105,10 @@ class SkillSequencePlanner(MPCPlannerBase):
     # ----- checks -------------------------------------------------------------------------------
     def _check_horizon(self, steps: int) -> None:
         need = getattr(self.objective, "horizon", 0)
-        # unbounded operators are fine: their windows are clipped at the end of the plan
+        # unbounded operators are fine: their windows are clipped at the end of the plan; a pending
+        # objective (receding horizon) scores what is due within the plan, whatever the formula's length
+        if getattr(self.objective, "pending", False):
+            return
         if need is not None and not math.isinf(need) and need > steps:
             raise PlanningError(
                 f"the objective needs {need} high-level steps ({self.objective}), the plan covers {steps}; "
