@@ -11,8 +11,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from torchrl_stl.stl import Always, And, Const, Eventually, Implies, Not, Or, Predicate, Until, parse
-from torchrl_stl.stl import STLRobustnessModule
+from torchrl_stl.stl import Always, And, Const, Eventually, Implies, Not, Or, Predicate, STLRobustnessModule, Until, parse
 
 from stl_reference import rho as reference_rho
 from stl_reference import window
