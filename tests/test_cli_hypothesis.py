@@ -38,6 +38,8 @@ PLAN_OPTIONS = {
     "--shield": ["0.5", "off"],
     "--sticky": ["0", "0.9"],
     "--switch-penalty": ["0", "0.01"],
+    "--between-samples": ["tighten", "samples"],
+    "--episode-steps": ["3", "6"],
 }
 EVAL_OPTIONS = {**PLAN_OPTIONS, "--eps-reach": ["0.9", "0.8"],
                 "--batch": ["1", "2"]}

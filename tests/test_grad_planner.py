@@ -294,6 +294,7 @@ def test_other_planners_take_any_objective_after_an_stl_one():
 
 def test_cli_lists_grad_and_maps_its_errors(capsys):
     assert PLANNERS["grad"].planner_class is GradientPlanner
-    code = main(["plan", "F[0,9] (red > 0.9)", "--planner", "grad", "--horizon", "3", "--tau", "5"])
+    code = main(["plan", "F[0,9] (red > 0.9)", "--planner", "grad", "--horizon", "3", "--episode-steps", "3",
+                 "--tau", "5"])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("torchrl-stl: error:") and err.count("\n") == 1 and "needs 9" in err

@@ -142,3 +142,36 @@ def test_plan_unbounded_formula(tmp_path, capsys):
     code, out, _ = run(capsys, "plan", "F (red > 0.9) & G (white < 0.5)", "--candidates", "64", "--tau", "5",
                        "--horizon", "6", "--json", str(js))
     assert code == 0 and json.loads(js.read_text())["needed_steps"] == "inf"
+
+
+def test_plan_tightens_for_the_sampling_and_says_so(capsys, tmp_path):
+    js = tmp_path / "p.json"
+    code, out, _ = run(capsys, "plan", "G[0,4] F[0,3] (red > 0.9)", "--candidates", "50", "--tau", "20",
+                       "--json", str(js))
+    data = json.loads(js.read_text())
+    assert code == 0 and data["planned_formula"] == "G[0,3] F[1,3] (red > 0.9)"
+    assert "planned    G[0,3] F[1,3] (red > 0.9)" in out and data["sources"]["between_samples"] == "default setting"
+    code, out, _ = run(capsys, "plan", "G[0,4] F[0,3] (red > 0.9)", "--candidates", "50", "--tau", "20",
+                       "--between-samples", "samples", "--json", str(js))
+    data = json.loads(js.read_text())
+    assert code == 0 and data["planned_formula"] == data["formula"] and "planned " not in out
+
+
+def test_a_negated_until_is_planned_on_the_samples(capsys, tmp_path):
+    js = tmp_path / "p.json"
+    text = "!((white < 0.2) U[0,3] (red > 0.9)) & F[0,3] (black > 0.9)"
+    code, _, _ = run(capsys, "plan", text, "--candidates", "50", "--tau", "20", "--json", str(js))
+    data = json.loads(js.read_text())
+    assert code == 0 and data["planned_formula"] == data["formula"]
+    assert data["sources"]["between_samples"].startswith("a negated until")
+    code, _, err = run(capsys, "plan", text, "--candidates", "50", "--tau", "20", "--horizon", "2")
+    assert code == 2 and "receding horizon" in err and "negation normal form" in err and err.count("\n") == 1
+
+
+def test_evaluate_records_the_planned_formula():
+    res = evaluate(EvaluateConfig(task="G[0,6] (F[0,4] (i > 0.9) & F[0,4] (j > 0.9))", episodes=2, candidates=50,
+                                  horizon=10, tau=20), progress=False)
+    assert res["between_samples"] == "tighten"
+    assert res["planned_formula"] == "G[0,5] (F[1,4] (i > 0.9) & F[1,4] (j > 0.9))"
+    phi1 = evaluate(EvaluateConfig(task="phi1", episodes=2, candidates=50, horizon=6, tau=20), progress=False)
+    assert phi1["planned_formula"] == phi1["formula"]  # the paper's tasks: nothing to tighten

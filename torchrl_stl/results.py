@@ -71,6 +71,11 @@ class EvaluationResult(TypedDict):
     receding_horizon: bool
     """``episode_steps > horizon``: plans of ``horizon`` steps, re-planned after every step; the
     verdict is the plan that reaches the episode's end."""
+    between_samples: str
+    """``"tighten"`` or ``"samples"`` (:class:`~torchrl_stl.recipes.EvaluateConfig`)."""
+    planned_formula: str
+    """The formula the planner scored and the verdict is on (``formula`` tightened for the sampling,
+    or itself)."""
     avoid: str | None
     shield: float | None
     detour: bool
@@ -142,6 +147,9 @@ class PlanResult(TypedDict):
     horizon: int
     episode_steps: int
     """High-level steps the episode ran (above ``horizon``: by receding horizon)."""
+    planned_formula: str
+    """The formula the planner scored and the verdict is on (``formula`` tightened for the sampling,
+    or itself)."""
     tau: int
     rendered: str | None
     sources: dict[str, str]

@@ -197,6 +197,10 @@ def add_option_arguments(p, setting: dict) -> None:
                    help="high-level steps an episode runs (default: --horizon, or the formula's horizon where it is "
                         "longer); above --horizon the episode runs by receding horizon: plans of --horizon steps, "
                         "re-planned after every step")
+    p.add_argument("--between-samples", choices=("tighten", "samples"),
+                   help="tighten (default): plan on the formula tightened so that a plan satisfied on the high-level "
+                        "samples is satisfied between them (every deadline checked at every instant of a window loses "
+                        "one step); samples (--paper): the formula on the samples only")
     p.add_argument("--avoid", choices=AVOID_MODES,
                    help="formula: each goal's option avoids what the formula keeps away from (default with "
                         "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")

@@ -24,7 +24,7 @@ from ..recipes.evaluation import (
 )
 from ..recipes.loading import AVOID_MODES
 from ..recipes.plan import PlanConfig, plan_and_run
-from ..recipes.setup import resolve_episode, resolve_setup
+from ..recipes.setup import resolve_episode, resolve_formula, resolve_setup
 from ..stl import STLSyntaxError, parse
 from ..tasks import make_task
 from ..viz import plot_episode
@@ -98,6 +98,7 @@ def run_evaluate(args) -> int:
     cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
                          iterations=args.iterations, horizon=args.horizon, tau=args.tau,
                          episode_steps=args.episode_steps, closed_loop=args.closed_loop, avoid=args.avoid,
+                         between_samples=args.between_samples,
                          shield=args.shield, detour=args.detour, paper=args.paper,
                          switch_penalty=args.switch_penalty, sticky=args.sticky,
                          eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
@@ -187,7 +188,7 @@ def run_plan(args) -> int:
     apply_obs(args)
     cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
                      iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
-                     episode_steps=args.episode_steps,
+                     episode_steps=args.episode_steps, between_samples=args.between_samples,
                      avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,
                      switch_penalty=args.switch_penalty, sticky=args.sticky,
                      seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
@@ -205,6 +206,8 @@ def run_plan(args) -> int:
     steps = N if need == float("inf") else int(min(need, N))
     how = f"plans of {H} steps, receding horizon" if N > H else "one plan covers it"
     print(f"formula    {res['formula']}   (needs {need} of {N} steps; {how})")
+    if res["planned_formula"] != res["formula"]:
+        print(f"planned    {res['planned_formula']}   (tightened for the sampling: sound between the samples)")
     shown = res["plan"][: max(1, steps)]
     print(f"plan       {_runs(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
           f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
@@ -243,7 +246,7 @@ def _explain(cfg, *, baseline: bool = False) -> int:
         phi = (parse(cfg.formula, signals=setup.skills.names) if isinstance(cfg, PlanConfig) else
                make_task(cfg.task, horizon=setup.cfg.horizon, eps_reach=setup.cfg.eps_reach,
                          eps_avoid=setup.cfg.eps_avoid).formula)
-        setup = resolve_episode(setup, phi)
+        setup, planned = resolve_formula(resolve_episode(setup, phi), phi)
     except STLSyntaxError as e:
         raise UserError(f"bad formula: {e}") from None
     except PlanningError as e:
@@ -251,6 +254,8 @@ def _explain(cfg, *, baseline: bool = False) -> int:
     print(f"env        {setup.env.name} (regions: {', '.join(setup.env.regions)})")
     print(f"skills     {', '.join(setup.skills.names)}; {setup.options.n} options")
     print(setup.explain())
+    if planned is not phi:
+        print(f"planned    {planned}   (tightened for the sampling)")
     return 0
 
 

@@ -22,7 +22,8 @@ _EXPORTS = {
     "SkillTrainConfig": "skill_training", "train_skills": "skill_training",
     "evaluate_skills": "skill_evaluation",
     "DemoConfig": "demo", "run_demo": "demo",
-    "Setup": "setup", "resolve_setup": "setup",
+    "Setup": "setup", "resolve_setup": "setup", "resolve_episode": "setup", "resolve_formula": "setup",
+    "BETWEEN_SAMPLES": "setup", "case_formula": "demo",
     "load_skills": "loading", "load_dynamics": "loading", "make_skill_env": "loading", "option_setup": "loading",
     "option_choices": "loading", "AVOID_MODES": "loading",
 }

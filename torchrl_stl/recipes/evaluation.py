@@ -42,7 +42,16 @@ from ..tasks import ROLES, RoleSTLObjective, make_task
 from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
 from .common import check_output_path
 from .loading import make_skill_env, option_choices
-from .setup import DEFAULT_SETTING, PAPER_SETTING, Setup, resolve_episode, resolve_planner, resolve_setting, resolve_setup
+from .setup import (
+    DEFAULT_SETTING,
+    PAPER_SETTING,
+    Setup,
+    resolve_episode,
+    resolve_formula,
+    resolve_planner,
+    resolve_setting,
+    resolve_setup,
+)
 
 __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
            "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
@@ -60,6 +69,7 @@ class PlanningOptions:
     episode_steps: int | None = None
     tau: int | None = None
     closed_loop: bool | None = None
+    between_samples: str | None = None
     avoid: str | None = None
     shield: float | str | None = None
     detour: bool = True
@@ -99,6 +109,12 @@ class EvaluateConfig(PlanningOptions):
             (closed loop); the verdict is the plan that reaches the episode's end, on the whole formula.
         tau: low-level steps per skill (``None``: the env's; ZoneEnv 100 as the paper, ManiSkill 50).
         closed_loop: re-plan after every high-level step (``None``: the setting's).
+        between_samples: what a plan must satisfy between the high-level samples (``BETWEEN_SAMPLES``):
+            ``"tighten"`` (the default setting's) plans on the formula tightened for the sampling
+            (:meth:`~torchrl_stl.stl.Formula.tighten_for_sampling`: every deadline checked at every
+            instant of a window loses one step), so that a plan satisfied on the samples is satisfied
+            between them; ``"samples"`` (the paper's) on the formula at the samples only. The verdict
+            is the planned formula's.
         avoid: how the options avoid (``recipes.loading.AVOID_MODES``): ``"formula"`` (each goal's
             option avoids the colours the formula keeps away from), ``"search"`` (the planner
             searches every (goal, avoid set) option) or ``"none"`` (reach only: the paper).
@@ -304,12 +320,13 @@ class _Evaluation:
     baseline: bool
     setup: Setup | None = None
     shared_env: object = None
+    planned: object = None  # the formula the planner scores (resolve_formula)
 
     def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
         """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""
         senv = self.env_for(B, b0, skill_env)
         cfg = self.cfg
-        stl = RoleSTLObjective(self.template.formula, assign, pending=cfg.episode_steps > cfg.horizon)
+        stl = RoleSTLObjective(self.planned, assign, pending=cfg.episode_steps > cfg.horizon)
         ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=cfg.episode_steps,
                           plan_horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")  # scored on the CPU
         records, roles = episode_records(ep, template=self.template, assign=assign, objective=stl,
@@ -369,13 +386,13 @@ def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Eval
         raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
                           f"the one {contract.name} simulator, built for --batch envs")
     template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    setup = resolve_episode(setup, template.formula)
+    setup, planned = resolve_formula(resolve_episode(setup, template.formula), template.formula)
     cfg = setup.cfg
     if baseline and cfg.episode_steps > cfg.horizon:
         raise PlanningError(f"the vfs baseline plans whole episodes: the formula needs {cfg.episode_steps} steps, "
                             f"raise --horizon to {cfg.episode_steps}")
     return _Evaluation(cfg, contract, setup.skills, setup.dynamics, setup.options, template, setup.factory,
-                       setup.ready, baseline, setup=setup)
+                       setup.ready, baseline, setup=setup, planned=planned)
 
 
 def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], evaluations: int,
@@ -386,6 +403,7 @@ def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], 
         "env": run.contract.name,
         "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
         "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "receding_horizon": cfg.episode_steps > cfg.horizon,
+        "between_samples": cfg.between_samples, "planned_formula": str(run.planned),
         "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
         "switch_penalty": cfg.switch_penalty, **summarize_records(per),
         "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),

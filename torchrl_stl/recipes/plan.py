@@ -27,7 +27,7 @@ from ..trajectories import save_trajectories
 from .common import check_output_path
 from .evaluation import PlanningOptions, make_planner
 from .loading import make_skill_env, option_choices
-from .setup import resolve_episode, resolve_setup
+from .setup import resolve_episode, resolve_formula, resolve_setup
 
 __all__ = ["PlanConfig", "plan_and_run"]
 
@@ -71,9 +71,9 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     cfg, contract, skills, dynamics, options = setup.cfg, setup.env, setup.skills, setup.dynamics, setup.options
     factory, ready, avoid_mode = setup.factory, setup.ready, setup.cfg.avoid
     phi = parse(cfg.formula, signals=skills.names)
-    setup = resolve_episode(setup, phi)
+    setup, planned = resolve_formula(resolve_episode(setup, phi), phi)
     cfg = setup.cfg
-    objective = STLObjective(phi, pending=cfg.episode_steps > cfg.horizon)
+    objective = STLObjective(planned, pending=cfg.episode_steps > cfg.horizon)
     choices = option_choices(options, avoid_mode, phi)
     if ready is not None:
         ready.set_objective(objective, choices=choices)
@@ -117,6 +117,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations, "dtype": cfg.dtype,
         "env": contract.name, "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "tau": cfg.tau,
+        "planned_formula": str(planned),
         "rendered": rendered,
         "sources": dict(setup.sources),
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]

@@ -28,15 +28,16 @@ from ..seeding import derive_seed
 from .common import resolve_device
 from .loading import adopt_skill_env, execution_options, load_assets
 
-__all__ = ["Setup", "resolve_setup", "resolve_episode", "resolve_setting", "resolve_planner", "DEFAULT_SETTING",
-           "PAPER_SETTING"]
+__all__ = ["Setup", "resolve_setup", "resolve_episode", "resolve_formula", "BETWEEN_SAMPLES", "resolve_setting",
+           "resolve_planner", "DEFAULT_SETTING", "PAPER_SETTING"]
 
 # The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
 # "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
 DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
-                   "sticky": 0.9}
+                   "sticky": 0.9, "between_samples": "tighten"}
 PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
-                 "sticky": 0.0}
+                 "sticky": 0.0, "between_samples": "samples"}
+BETWEEN_SAMPLES = ("tighten", "samples")
 
 
 @dataclass
@@ -226,3 +227,35 @@ def resolve_episode(setup: Setup, formula) -> Setup:
         sources["closed_loop"] = "receding horizon (the episode is longer than --horizon)"
     return dataclasses.replace(setup, cfg=dataclasses.replace(cfg, episode_steps=steps, closed_loop=closed),
                                sources=sources)
+
+
+def resolve_formula(setup: Setup, formula) -> tuple[Setup, object]:
+    """The formula the planner scores for ``formula`` (after :func:`resolve_episode`): tightened so
+    that a plan satisfied on the high-level samples is satisfied between them
+    (:meth:`~torchrl_stl.stl.Formula.tighten_for_sampling`) with ``cfg.between_samples == "tighten"``,
+    itself with ``"samples"`` (the paper's reading: the formula on the samples only). A formula with
+    a negated until has no negation normal form to tighten: it is planned on the samples, and
+    ``between_samples`` says so with its source.
+
+    Raises:
+        PlanningError: an unknown ``between_samples``; or a negated until in an episode that runs by
+            receding horizon (whose reading of a short plan needs the negation normal form).
+
+    Returns:
+        ``(setup, planned formula)``.
+    """
+    cfg, sources = setup.cfg, dict(setup.sources)
+    if cfg.between_samples not in BETWEEN_SAMPLES:
+        raise PlanningError(f"between_samples must be one of {', '.join(BETWEEN_SAMPLES)}, got {cfg.between_samples!r}")
+    try:
+        formula.nnf()
+    except ValueError as e:
+        if cfg.episode_steps is not None and cfg.episode_steps > cfg.horizon:
+            raise PlanningError(f"an episode longer than --horizon runs by receding horizon, which reads the formula in "
+                                f"negation normal form: {e}") from None
+        if cfg.between_samples == "tighten":
+            cfg = dataclasses.replace(cfg, between_samples="samples")
+            sources["between_samples"] = "a negated until: no negation normal form to tighten"
+        return dataclasses.replace(setup, cfg=cfg, sources=sources), formula
+    planned = formula.tighten_for_sampling() if cfg.between_samples == "tighten" else formula
+    return setup, planned

@@ -284,6 +284,55 @@ class Formula:
                 stack.extend((c, n, False) for c, n in parts if (id(c), n) not in done)
         return done[(id(self), False)]
 
+    def tighten_for_sampling(self) -> "Formula":
+        """The formula over the high-level samples whose satisfaction implies the formula's between
+        them, where every interval counts high-level steps and the signal between two samples lies
+        between their values (each predicate's robustness at least the smaller of the two): what a
+        skill guarantees by holding at its goal and by keeping out of its avoid set.
+
+        Built in negation normal form (:meth:`nnf`) by two readings of every sub-formula: *at* a
+        sample (``S``) and *at every instant* from a sample to the next (``D``):
+
+        - ``G[a,b] x`` at a sample: ``G[a,b-1] D(x)`` (``G[a,b] x`` itself for a conjunction of
+          predicates ``x``); ``F[a,b] x``: ``F[a,b] S(x)``; ``x U[a,b] y``: ``D(x) U[a,b] S(y)``.
+        - ``D(p) = G[0,1] p`` for a conjunction of predicates ``p``; ``D(F[a,b] x) = F[a+1,b] S(x)``
+          (the samples in every instant's window: one step of the deadline is lost);
+          ``D(G[a,b] x) = G[a,b] D(x)``; ``D(x U[a,b] y) = D(x) U[a+1,b] S(y)``; ``&`` and ``|``
+          apply ``D`` to each operand (so ``G (p -> F q)`` asks, per step, for ``!p`` at both its
+          samples or for ``q`` within the deadline of the step's every instant).
+
+        ``G G`` and ``F F`` windows are merged. A formula with nothing to tighten (the paper's
+        tasks: reach, avoid, stay, until over conjunctions of predicates) is returned itself.
+
+        Raises:
+            ValueError: a negated until (no negation normal form).
+
+        Examples:
+            >>> from torchrl_stl.stl import parse
+            >>> str(parse("G[0,6] (F[0,3] (b > 0.9))").tighten_for_sampling())
+            'G[0,5] F[1,3] (b > 0.9)'
+            >>> str(parse("F[0,4] (a > 0.9) & G[0,6] (a > 0.9 -> F[0,3] (b > 0.9))").tighten_for_sampling())
+            'F[0,4] (a > 0.9) & G[0,5] (G[0,1] (a <= 0.9) | F[1,3] (b > 0.9))'
+        """
+        root = self.nnf()
+        done: dict[tuple[int, bool], Formula] = {}
+        stack: list[tuple[Formula, bool, bool]] = [(root, False, False)]  # (node, every instant, expanded)
+        while stack:
+            node, every, expanded = stack.pop()
+            key = (id(node), every)
+            if key in done:
+                continue
+            parts = _sampling_parts(node, every)
+            if parts is None:  # a conjunction of predicates: the samples' values bound the instants'
+                done[key] = _windowed(Always, node, 0, 1) if every and not isinstance(node, Const) else node
+            elif expanded:
+                done[key] = _sampling_build(node, every, [done[(id(c), e)] for c, e in parts])
+            else:
+                stack.append((node, every, True))
+                stack.extend((c, e, False) for c, e in parts if (id(c), e) not in done)
+        out = done[(id(root), False)]
+        return self if out == root else out
+
     # ----- equality, hashing, copying -----------------------------------------------------------
     def __eq__(self, other) -> bool:
         if self is other:
@@ -855,6 +904,8 @@ U = _TemporalBuilder("U", lambda a, b, iv: Until(a, b, iv), 2)
 
 # ----- negation normal form (Formula.nnf) --------------------------------------------------------
 _NEGATED_OP = {">": "<=", ">=": "<", "<": ">=", "<=": ">"}
+# "the next sample exists": +inf before the last sample, -inf at it (tighten_for_sampling)
+_NEXT_SAMPLE = Eventually(Const(True), Interval(1, 1))
 
 
 def _nnf_parts(node: Formula, neg: bool) -> list[tuple[Formula, bool]]:
@@ -891,3 +942,69 @@ def _nnf_build(node: Formula, neg: bool, cs: list[Formula]) -> Formula:
         flip = {Eventually: Always, Always: Eventually}[type(node)] if neg else type(node)
         return flip(cs[0], node.interval)
     return node._with_children(tuple(cs))  # Until (not negated)
+
+
+def _pointwise(node: Formula) -> bool:
+    """A conjunction of predicates (negation normal form): holding at two consecutive samples, it
+    holds at every instant between them when each predicate's value lies between the samples'. Not
+    a disjunction: ``a | b`` can hold at both samples (``a`` at one, ``b`` at the other) and at no
+    instant in between."""
+    return not any(isinstance(n, (_Windowed, Until, Or)) for n in node.walk())
+
+
+def _sampling_parts(node: Formula, every: bool) -> list[tuple[Formula, bool]] | None:
+    """The ``(child, read at every instant)`` frames :meth:`Formula.tighten_for_sampling` builds
+    ``node`` (negation normal form; ``every``: the ``D`` reading) from; ``None`` for a pointwise node."""
+    if _pointwise(node):
+        return None
+    if isinstance(node, Always):
+        iv = node.interval
+        return [(node.child, every or iv.hi is None or iv.hi > iv.lo)]
+    if isinstance(node, Eventually):
+        iv = node.interval
+        return [(node.child, every and iv.hi is not None and iv.hi == iv.lo)]
+    if isinstance(node, Until):
+        iv = node.interval
+        at_instant = every and iv.hi is not None and iv.hi == iv.lo  # the witness is an instant, not a sample
+        lhs = node.lhs if _pointwise(node.lhs) and not at_instant else None
+        return [(node.lhs, lhs is None), (node.rhs, at_instant)]
+    return [(c, every) for c in node.children()]  # And, Or
+
+
+def _sampling_build(node: Formula, every: bool, cs: list[Formula]) -> Formula:
+    """``node`` read at a sample (``S``) or at every instant to the next sample (``every``: ``D``) from
+    its children's readings ``cs`` (:meth:`Formula.tighten_for_sampling`)."""
+    iv = getattr(node, "interval", None)
+    lo, hi = (iv.lo, iv.hi) if iv is not None else (0, 0)
+    if isinstance(node, Always):
+        if every:  # every instant from s to s + 1: the windows of s and s + 1 joined
+            return _windowed(Always, cs[0], lo, hi)
+        if hi is None or hi > lo:  # the steps s + a .. s + b - 1, each to its next sample
+            return _windowed(Always, cs[0], lo, None if hi is None else hi - 1)
+        return _windowed(Always, cs[0], lo, hi)
+    if isinstance(node, Eventually):
+        if every and (hi is None or hi > lo):  # a sample in every instant's window
+            return _windowed(Eventually, cs[0], lo + 1, hi)
+        if every:  # F[a,a] at every instant of a step: the child over step s + a, which must end in the trace
+            return _windowed(Eventually, And((cs[0], _NEXT_SAMPLE)), lo, lo)
+        return _windowed(Eventually, cs[0], lo, hi)
+    if isinstance(node, Until):
+        lhs, rhs = cs
+        if not every:
+            return Until(lhs, rhs, Interval(lo, hi))
+        if hi is None or hi > lo:
+            return Until(lhs, rhs, Interval(lo + 1, hi))
+        # U[a,a] at every instant: the lhs over [s, s + a + 1], the rhs at every instant of step s + a
+        return And((_windowed(Always, lhs, 0, lo), _windowed(Eventually, And((rhs, _NEXT_SAMPLE)), lo, lo)))
+    return node._with_children(tuple(cs))
+
+
+def _windowed(kind, child: Formula, lo: int, hi: int | None) -> Formula:
+    """``kind[lo,hi] child`` with ``[0,0]`` dropped and a same-kind child's window merged (exact:
+    the union of the child's windows over the outer one is one window)."""
+    if isinstance(child, kind):
+        c = child.interval
+        lo, hi, child = lo + c.lo, None if hi is None or c.hi is None else hi + c.hi, child.child
+    if lo == 0 and hi == 0:
+        return child
+    return kind(child, Interval(lo, hi))
