@@ -49,6 +49,12 @@ TEMPLATES = {
     "leave_stay_out": ("F[0,{h3}] (i > {r}) & F[{h3},{h2}] G[0,{h3}] (i < {a})", "reach, leave, stay out", True),
     "recurrence": ("G[0,{h2}] F[0,{h3}] (i > {r})", "recurrence (G F)", True),
     "recurrence_two": ("G[0,{h2}] (F[0,{h3}] (i > {r}) & F[0,{h3}] (j > {r}))", "patrol two (G (F & F))", True),
+    # longer than the planning horizon (H): run by receding horizon, the verdict on the whole formula
+    "long_sequence": ("F[0,{h2}] (i > {r}) & F[{H},{Hh2}] (j > {r}) & F[{Lh3},{L}] (k > {r})",
+                      "receding: three deadlines over 2H", True),
+    "long_avoid": ("F[0,{H}] (i > {r}) & F[{H},{L}] (j > {r}) & G[0,{L}] (k < {a})", "receding: two + avoid over 2H",
+                   True),
+    "long_recurrence": ("G[0,{H}] F[0,{h3}] (i > {r})", "receding: recurrence over H + H/3", True),
     "infeasible_both": ("F[0,{H}] (i > {r} & j > {r})", "infeasible: two regions at once", False),
     "infeasible_contradiction": ("F[0,{h2}] (i > {r}) & G[0,{H}] (i < {a})", "infeasible: reach and never", False),
 }
@@ -59,7 +65,7 @@ def template_text(name: str, *, horizon: int, eps_reach: float, eps_avoid: float
     H = horizon
     text = TEMPLATES[name][0]
     return text.format(H=H, h2=H // 2, h3=max(1, H // 3), r=eps_reach, a=eps_avoid, w0=max(1, H // 4),
-                       w1=max(2, H // 4 + 2))
+                       w1=max(2, H // 4 + 2), L=2 * H, Hh2=H + H // 2, Lh3=2 * H - max(1, H // 3))
 
 
 def run_template(name: str, args, out: Path) -> dict:
@@ -88,7 +94,8 @@ def run_template(name: str, args, out: Path) -> dict:
                sum(p["predicted_robustness"] <= 0 for p in res["per_episode"]) / res["episodes"],
            "noc_mean": res["noc_mean"], "success_rate": res["success_rate"],
            "planning_time_s_per_episode": res["planning_time_s_per_episode"], "wall_s": time.perf_counter() - t0,
-           "planner": res["planner"], "horizon": res["config"]["horizon"], "tau": res["config"]["tau"]}
+           "planner": res["planner"], "horizon": res["config"]["horizon"], "tau": res["config"]["tau"],
+           "episode_steps": res["episode_steps"], "planned_formula": res["planned_formula"]}
     slim = [{k: v for k, v in e.items() if k not in ("vfs", "planned_options")} for e in res["per_episode"]]
     path.write_text(json.dumps({**row, "per_episode": slim}) + "\n")
     return row
