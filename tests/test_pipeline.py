@@ -175,3 +175,11 @@ def test_evaluate_records_the_planned_formula():
     assert res["planned_formula"] == "G[0,5] (F[1,4] (i > 0.9) & F[1,4] (j > 0.9))"
     phi1 = evaluate(EvaluateConfig(task="phi1", episodes=2, candidates=50, horizon=6, tau=20), progress=False)
     assert phi1["planned_formula"] == phi1["formula"]  # the paper's tasks: nothing to tighten
+
+
+def test_an_unknown_between_samples_is_refused():
+    from torchrl_stl.modules.planners import PlanningError
+
+    with pytest.raises(PlanningError, match="between_samples must be one of tighten, samples"):
+        evaluate(EvaluateConfig(task="phi1", episodes=1, candidates=4, horizon=3, tau=5, between_samples="sometimes"),
+                 progress=False)
