@@ -207,7 +207,7 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
     if cfg.defaults:
         meta["defaults"] = dict(cfg.defaults)
     if cfg.avoid_prob > 0:
-        layout["avoid"] = "multi-hot appended, then the max of the avoid colours' lidars"
+        layout["avoid"] = "multi-hot appended" + (", then the max of the avoid colours' lidars" if select else "")
     inside = None
     if cfg.inside_value:
         if select is None:
