@@ -122,3 +122,28 @@ def test_shaping_is_the_potential_difference_of_the_goal_signal():
         td = nxt
     with pytest.raises(ValueError, match="shaping"):
         RegionGoalEnv(_line_env(2, seed=0), margin, shaping=-1.0)
+
+
+def test_the_skill_networks_read_the_goal_block_only_where_the_goal_env_has_one():
+    """``make_library`` reads the optional ``observation_blocks`` / ``inside_value`` of a goal env (ZoneEnv's
+    lidars), not ZoneEnv's own attributes; a generic goal env has neither; a checkpoint whose blocks differ
+    from the env's is refused."""
+    import math
+
+    from torchrl_stl.modules import SkillCheckpointError
+    from torchrl_stl.recipes.skill_training import SkillTrainConfig, make_library
+
+    zones = ZoneEnv([4], goal="random", seed=0)
+    lib = make_library(SkillTrainConfig(num_envs=4, hidden=(8, 8), inside_value=True, avoid_prob=0.25), zones)
+    assert lib.meta["observation_layout"]["num_bins"] == 10 and lib.meta["observation_layout"]["agent_dim"] == 5
+    assert lib.inside_threshold == pytest.approx(math.exp(-zones.lidar_gain * zones.zone_radius))
+    assert "lidars" in lib.meta["observation_layout"]["avoid"]
+    line = LINE.make_goal(4, goal="random", max_steps=10, seed=0)
+    generic = make_library(SkillTrainConfig(env_name="line", num_envs=4, hidden=(8, 8), avoid_prob=0.25), line)
+    layout = generic.meta["observation_layout"]
+    assert "num_bins" not in layout and "lidars" not in layout["avoid"] and generic.goal_select is None
+    with pytest.raises(ValueError, match="observation_blocks and inside_value"):
+        make_library(SkillTrainConfig(env_name="line", num_envs=4, hidden=(8, 8), inside_value=True), line)
+    other = ZoneEnv([4], goal="random", seed=0, num_bins=8)
+    with pytest.raises(SkillCheckpointError, match="num_bins 8 != 10"):
+        lib.check_env(other)

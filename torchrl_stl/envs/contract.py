@@ -91,7 +91,10 @@ class EnvContract:
             the goal-conditioned env that ``train-skills`` trains on (``goal``: ``"random"`` per
             episode or a region name; reward 1 on reaching it). ``None``: the generic one,
             :class:`~torchrl_stl.envs.RegionGoalEnv` over :attr:`make_env` (goals, rewards and
-            terminations from the region signal).
+            terminations from the region signal). A goal env may also say how its observation is laid
+            out for the skill networks: ``observation_blocks`` ``(offset, groups, size)``, one block of
+            ``size`` features per region after ``offset`` (the networks then read the goal's block), and
+            ``inside_value``, that block's peak while inside the region (ZoneEnv: its lidars).
         hold_action: ``(env, td) -> [*B, A]`` an action that keeps the robot where it is (a brake),
             for skills that hold at their goal (``on_reach="hold"``); ``env`` is the low-level env.
             ``None``: such options are refused.

@@ -425,6 +425,19 @@ class ZoneEnv(ZoneTaskEnv):
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
 
     @property
+    def observation_blocks(self) -> tuple[int, int, int]:
+        """``(offset, groups, size)``: after the first ``offset`` features, the observation is one
+        block of ``size`` features per region (its lidar), in region order. The optional piece of a
+        goal env that lets skill networks read the goal's block (``SkillLibrary`` ``goal_select``)."""
+        return self.agent_dim, self.num_colors, self.num_bins
+
+    @property
+    def inside_value(self) -> float:
+        """The goal block's peak value while the robot is inside a region (the lidar at the zone's
+        radius): an optional goal-env piece, the skills' ``inside_threshold``."""
+        return math.exp(-self.lidar_gain * self.zone_radius)
+
+    @property
     def contract(self):
         """This env's :class:`~torchrl_stl.envs.EnvContract`: the registered ``"zones"`` one, or for
         other colours the same with these regions."""

@@ -453,8 +453,9 @@ class SkillLibrary(nn.Module):
         if colors is not None and tuple(colors) != self.names:
             problems.append(f"goals {tuple(colors)} != skills {self.names}")
         layout = self.meta.get("observation_layout")
-        if layout and hasattr(env, "num_bins"):
-            here = {"num_bins": env.num_bins, "agent_dim": env.agent_dim}
+        blocks = getattr(env, "observation_blocks", None)  # optional goal-env piece: (offset, groups, size)
+        if layout and blocks is not None:
+            here = {"num_bins": blocks[2], "agent_dim": blocks[0]}
             for key, val in here.items():
                 if key in layout and layout[key] != val:
                     problems.append(f"{key} {val} != {layout[key]}")

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -200,9 +199,10 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
     obs_dim = int(env.observation_spec["observation"].shape[-1])
     layout = {"obs_dim": obs_dim, "colors": list(names), "goal": "one-hot appended, goal order"}
     select = None
-    if hasattr(env, "num_bins"):  # ZoneEnv: the goal colour's lidar is an input of its own
-        layout.update(agent_dim=env.agent_dim, num_bins=env.num_bins)
-        select = (env.agent_dim, env.num_colors, env.num_bins) if cfg.goal_lidar else None
+    blocks = getattr(env, "observation_blocks", None)  # optional goal-env piece: one block per region
+    if blocks is not None:
+        layout.update(agent_dim=blocks[0], num_bins=blocks[2])
+        select = tuple(blocks) if cfg.goal_lidar else None
     meta = {"env_name": cfg.env_name, "env": dict(cfg.env), "observation_layout": layout, "gamma": cfg.gamma}
     if cfg.defaults:
         meta["defaults"] = dict(cfg.defaults)
@@ -210,9 +210,10 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
         layout["avoid"] = "multi-hot appended" + (", then the max of the avoid colours' lidars" if select else "")
     inside = None
     if cfg.inside_value:
-        if select is None:
-            raise ValueError("inside_value needs the goal lidar (goal_lidar=True, env 'zones')")
-        inside = math.exp(-env.lidar_gain * env.zone_radius)
+        if select is None or getattr(env, "inside_value", None) is None:
+            raise ValueError("inside_value needs the goal's observation block (goal_lidar=True) and a goal env with "
+                             "observation_blocks and inside_value (env 'zones')")
+        inside = float(env.inside_value)
     return SkillLibrary(names, obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
                         activation=cfg.activation, goal_select=select, avoid_conditioned=cfg.avoid_prob > 0,
                         inside_threshold=inside, meta=meta)
