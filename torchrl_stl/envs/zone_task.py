@@ -157,6 +157,11 @@ class ZoneTaskEnv(EnvBase):
     position_key = "robot_pos"
     zone_radius = 0.25
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The goal env's region names, in the order of its goal one-hot (the colours)."""
+        return self.colors
+
     def _init_goal(self, goal: str | None, colors: Sequence[str]) -> None:
         check_goal(goal, colors)
         self.colors = tuple(colors)

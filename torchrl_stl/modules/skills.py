@@ -449,9 +449,9 @@ class SkillLibrary(nn.Module):
         problems = []
         if obs_dim != self.obs_dim:
             problems.append(f"observation size {obs_dim} != {self.obs_dim}")
-        colors = getattr(env, "colors", None)
-        if colors is not None and tuple(colors) != self.names:
-            problems.append(f"goals {tuple(colors)} != skills {self.names}")
+        names = getattr(env, "names", None)  # a goal env's region names (RegionGoalEnv, ZoneEnv)
+        if names is not None and tuple(names) != self.names:
+            problems.append(f"goals {tuple(names)} != skills {self.names}")
         layout = self.meta.get("observation_layout")
         blocks = getattr(env, "observation_blocks", None)  # optional goal-env piece: (offset, groups, size)
         if layout and blocks is not None:

@@ -195,7 +195,7 @@ def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
     """The goal-conditioned actor / critic library for ``env`` (ZoneEnv's goal mode, or any env's
     :class:`~torchrl_stl.envs.RegionGoalEnv`: the skills read its ``"observation"`` and a goal
     one-hot over its regions), described for the recipes that load it."""
-    names = tuple(getattr(env, "colors", None) or env.names)
+    names = tuple(env.names)
     obs_dim = int(env.observation_spec["observation"].shape[-1])
     layout = {"obs_dim": obs_dim, "colors": list(names), "goal": "one-hot appended, goal order"}
     select = None
