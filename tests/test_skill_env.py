@@ -6,9 +6,9 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_stl.envs import SkillEnv, ZoneEnv, get_env
+from torchrl_stl.envs import ScriptedZoneController, SkillEnv, ZoneEnv, get_env
 from torchrl_stl.envs.zone_task import disc_margin
-from torchrl_stl.modules import OptionSet, ScriptedZoneController, SkillLibrary
+from torchrl_stl.modules import OptionSet, SkillLibrary
 from torchrl_stl.transforms import VFSTransform
 
 COLORS = ("black", "red", "white", "yellow")

@@ -13,9 +13,8 @@ import os
 import pytest
 import torch
 
-from torchrl_stl.envs import ZoneEnv
+from torchrl_stl.envs import ScriptedZoneController, ZoneEnv
 from torchrl_stl.envs.zone_task import first_clear, goal_outcome
-from torchrl_stl.modules import ScriptedZoneController
 
 
 def _digest(td, keys) -> str:

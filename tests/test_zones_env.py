@@ -9,8 +9,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_stl.envs import ZoneEnv, yaw_rate
-from torchrl_stl.modules import ScriptedZoneController
+from torchrl_stl.envs import ScriptedZoneController, ZoneEnv, yaw_rate
 
 ALPHA = 0.96226005
 TABLE = {0.05: 0.0, 0.08: 0.0, 0.1: 0.033, 0.15: 0.264, 0.2: 0.494, 0.25: 0.644, 0.3: 0.779, 0.4: 0.999,

@@ -23,6 +23,7 @@ from .world_model import VFSWorldModelEnv
 from .zone_task import ZoneTaskEnv
 from .zones import ZONE_COLORS, ZoneConstants, ZoneEnv, pseudo_lidar, yaw_rate
 from .zones_gym import ZonesGymEnv, register_gymnasium
+from .zones_scripted import ScriptedZoneController
 
 register_gymnasium()
 
@@ -30,4 +31,4 @@ __all__ = ["DEFAULT_SETTINGS", "EnvContract", "EnvContractError", "env_names", "
            "is_registered", "register_env", "unregister_env", "contract_of", "RegionGoalEnv",
            "make_region_goal_env", "maniskill_contract", "zones_contract",
            "SkillEnv", "VFSWorldModelEnv", "ZONE_COLORS", "ZoneConstants", "ZoneEnv", "ZonesGymEnv", "ZoneTaskEnv",
-           "pseudo_lidar", "yaw_rate"]
+           "ScriptedZoneController", "pseudo_lidar", "yaw_rate"]

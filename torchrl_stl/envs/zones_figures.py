@@ -105,7 +105,7 @@ def zones_picture(cfg: ZonesPictureConfig) -> dict:
     Raises:
         ValueError: an unknown colour in ``cfg.goals``.
     """
-    from ..modules.scripted import ScriptedZoneController
+    from .zones_scripted import ScriptedZoneController
 
     env = ZoneEnv([], goal=None, max_steps=None, seed=cfg.seed)
     bad = [g for g in cfg.goals if g not in env.colors]

@@ -3,10 +3,9 @@
 from .dynamics import DynamicsCheckpointError, VFSDynamics, VFSDynamicsNet
 from .errors_model import DynamicsErrors
 from .options import OptionSet
-from .scripted import ScriptedZoneController
 from .skills import SkillCheckpointError, SkillLibrary
 from .skills_contract import Skills, SkillsContractError, check_skills
 
 __all__ = ["DynamicsCheckpointError", "DynamicsErrors", "OptionSet", "VFSDynamics", "VFSDynamicsNet",
-           "ScriptedZoneController", "SkillCheckpointError", "SkillLibrary", "Skills", "SkillsContractError",
+           "SkillCheckpointError", "SkillLibrary", "Skills", "SkillsContractError",
            "check_skills"]
