@@ -21,7 +21,7 @@ POLICY_CAMERA = ([-0.06, 0.5, 0.65], [-0.06, 0.0, 0.0])
 POLICY_FOV = 0.9  # its vertical field of view, radians
 # The second camera of ``second_camera=True`` (same field of view): over the far corner, opposite the arm.
 # Over chained pushes the policy camera misses the cube in 12% of the frames of a push, the two together
-# in 0.1% (benchmarks/pixel_second_camera.py).
+# in 0.1% (experiments/probes/pixel_second_camera.py).
 CORNER_CAMERA = ([0.3, 0.22, 0.5], [-0.02, 0.0, 0.0])
 CAMERAS = {"pixels": POLICY_CAMERA, "pixels_corner": CORNER_CAMERA}  # observation key -> (eye, target)
 _SENSORS = {"pixels": "base_camera", "pixels_corner": "corner_camera"}  # observation key -> ManiSkill sensor

@@ -2,7 +2,7 @@
 # The ManiSkill pipeline from pixels, after the pixel skills (torchrl_stl/assets/maniskill/pixel_skills):
 # VFS transitions from pixels, the VFS dynamics trained on them, the paper's phi1-3 rows (100 episodes
 # each, ground-truth task success on the physical traces), then the dynamics' held-out evaluation.
-# Run from the repository root: benchmarks/run_maniskill_pixels.sh [RUNS]  (RUNS: run folders, default runs)
+# Run from the repository root: experiments/maniskill_pixels_tables.sh [RUNS]  (RUNS: run folders, default runs)
 # Every step is resumable or short: after a kill, run it again (collect resumes; finished rows are kept).
 # Costs here (2 cores, lavapipe rendering): collection about 52 min, each row about 26 min.
 set -e

@@ -1,7 +1,7 @@
 """How well a pixel scene head learns where the cube and the discs are, offline, on a distillation
 run's recorded chunks (issue 14): which encoder generalises to layouts it has not seen.
 
-    python benchmarks/pixel_scene_probe.py --data runs/pixel_skills_v3b/data --encoder keypoints \
+    python experiments/probes/pixel_scene_probe.py --data runs/pixel_skills_v3b/data --encoder keypoints \
         --train-chunks 14 --test-chunks 4 --updates 1600 --json docs/bench_pixel_scene_probe.json
 
 Trains a fresh scene-head :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary` (the shipped
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 
 

@@ -1,7 +1,7 @@
 """The learning curve of a ``train-skills`` run: evaluation success (worst skill and each skill)
 and training success against environment steps and wall time, from the run's CSV logs.
 
-    python benchmarks/training_curve.py runs/reach_avoid --csv docs/reach_avoid_training.csv \
+    python experiments/training_curve.py runs/reach_avoid --csv docs/reach_avoid_training.csv \
         --plot docs/reach_avoid_training.png
 """
 

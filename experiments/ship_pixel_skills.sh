@@ -3,10 +3,10 @@
 # skills' protocol: 50 steps, avoid probability 0.5; written into their manifest) and, if every colour
 # reaches 0.9, replaces torchrl_stl/assets/maniskill/pixel_skills with them (a commit).
 # Run from the repository root:
-#   benchmarks/ship_pixel_skills.sh SKILLS_DIR [EVAL_JSON]
+#   experiments/ship_pixel_skills.sh SKILLS_DIR [EVAL_JSON]
 # e.g. the one-camera skills of run v5 (OMP_NUM_THREADS=2 torchrl-stl -v distill-pixels --config
-# configs/maniskill_pixels.json --out runs/pixel_skills_v5):  benchmarks/ship_pixel_skills.sh runs/pixel_skills_v5/skills
-SRC=${1:?usage: benchmarks/ship_pixel_skills.sh SKILLS_DIR [EVAL_JSON]}
+# configs/maniskill_pixels.json --out runs/pixel_skills_v5):  experiments/ship_pixel_skills.sh runs/pixel_skills_v5/skills
+SRC=${1:?usage: experiments/ship_pixel_skills.sh SKILLS_DIR [EVAL_JSON]}
 OUT=${2:-docs/results/ms_eval_pixel_skills.json}
 test -f "$SRC/manifest.json" || { echo "error: no skills in $SRC" >&2; exit 2; }
 OMP_NUM_THREADS=2 .venv/bin/torchrl-stl evaluate-skills --obs pixels --skills "$SRC" --episodes 100 \

@@ -1,7 +1,7 @@
 """How the ManiSkill policy camera was chosen (issue 14): rendering speed per image size, the
 process-parallel rendering speed, and how often the arm hides the cube and the discs per camera pose.
 
-    python benchmarks/pixel_camera.py --json docs/bench_pixel_camera.json
+    python experiments/probes/pixel_camera.py --json docs/bench_pixel_camera.json
 
 * ``speed``: frames/s of one ``ManiSkillZonesEnv(pixels=True)`` stepping random actions, per image size
   (median of ``--repeats``, ``--steps`` each), one thread;
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 
 POSES = {  # eye, target (table frame)

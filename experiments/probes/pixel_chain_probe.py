@@ -10,7 +10,7 @@ action recorded, then three summaries:
 * **which error moves the action**: the teacher's action on the true scene against its action when
   one part of the scene (cube position, height, yaw, velocity, discs) comes from the estimate.
 
-    python benchmarks/pixel_chain_probe.py --skills data/pixel_skills_one_camera --chains 60 \\
+    python experiments/probes/pixel_chain_probe.py --skills data/pixel_skills_one_camera --chains 60 \\
         --json docs/results/bench_pixel_chain_probe.json
 
 ``--members A B ...`` makes the skills an ensemble of scene estimates
@@ -30,12 +30,12 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from torchrl_stl.envs.maniskill import SCENE_DIM, WORKSPACE, scene_of  # noqa: E402
 from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: skill_chains
 from skill_chains import run_chains, with_scene_constants  # noqa: E402
 
 PARTS = {"cube_xy": slice(0, 2), "cube_z": slice(2, 3), "yaw": slice(3, 5), "velocity": slice(5, 7),

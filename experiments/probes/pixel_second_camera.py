@@ -9,7 +9,7 @@ how often the cube covers at least ``--min-pixels`` pixels at 64 x 64, over all 
 frames of a push (the gripper within 7 cm of the cube in the plane), and the median pixel count
 on those.
 
-    python benchmarks/pixel_second_camera.py --layouts 12 --json docs/results/bench_pixel_second_camera.json
+    python experiments/probes/pixel_second_camera.py --layouts 12 --json docs/results/bench_pixel_second_camera.json
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 
 POLICY = "side, high (POLICY_CAMERA)"

@@ -1,5 +1,5 @@
-"""Benchmark tools on synthetic inputs: row_anatomy (the paired count, where the cube left the box) and
-with_scene_constants (a copy of pixel skills with changed constants)."""
+"""Experiment probes (experiments/probes/) on synthetic inputs: row_anatomy (the paired count, where the
+cube left the box) and with_scene_constants (a copy of pixel skills with changed constants)."""
 
 import json
 import subprocess
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "probes"))
 
 import row_anatomy  # noqa: E402
 

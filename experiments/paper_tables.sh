@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The paper's experiments on the shipped assets; each run writes docs/results/<name>.json.
-#   benchmarks/run_experiments.sh table2      # Table II: STLSP (rs, 10,000, open loop) and the VFS baseline
-#   benchmarks/run_experiments.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
-#   benchmarks/run_experiments.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
-#   benchmarks/run_experiments.sh robot       # reach-avoid options vs the paper's setting and a value shield
-#   benchmarks/run_experiments.sh grad        # the default setting with the gradient planner (--planner grad)
-#   benchmarks/run_issue11_extra.sh           # + the default (options + shield 0.5), shield 0.5 on the paper skills
+#   experiments/paper_tables.sh table2      # Table II: STLSP (rs, 10,000, open loop) and the VFS baseline
+#   experiments/paper_tables.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
+#   experiments/paper_tables.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
+#   experiments/paper_tables.sh robot       # reach-avoid options vs the paper's setting and a value shield
+#   experiments/paper_tables.sh grad        # the default setting with the gradient planner (--planner grad)
+#   experiments/ground_truth_extra_rows.sh           # + the default (options + shield 0.5), shield 0.5 on the paper skills
 # table2 / beyond / table1 run the paper's configuration (--paper: its reach skills and dynamics).
 set -euo pipefail
 cd "$(dirname "$0")/.."

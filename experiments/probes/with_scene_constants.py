@@ -1,8 +1,8 @@
 """A copy of saved pixel skills with some scene constants changed (the hold, the edge guard, ...):
 the learned weights and everything else as they were; the manifest records what changed.
 
-    python benchmarks/with_scene_constants.py torchrl_stl/assets/maniskill/pixel_skills runs/pixel_skills_2cam_hold \\
-        backoff=0.08 hold_latch=true
+    python experiments/probes/with_scene_constants.py torchrl_stl/assets/maniskill/pixel_skills \\
+        runs/pixel_skills_2cam_hold backoff=0.08 hold_latch=true
 
 Constants (``PixelSkillLibrary``'s ``scene``): ``backoff`` (m), ``hold_latch`` (true / false),
 ``edge_margin`` (m), ``yaw_samples`` (int), ``clearance`` and ``pass_radius`` (m).
@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 KINDS = {"backoff": float, "edge_margin": float, "clearance": float, "pass_radius": float,
          "yaw_samples": int, "hold_latch": lambda s: {"true": True, "false": False}[s.lower()]}

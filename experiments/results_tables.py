@@ -1,12 +1,12 @@
-"""Markdown tables of docs/results/*.json (written by benchmarks/run_experiments.sh and
-benchmarks/run_maniskill.sh).
+"""Markdown tables of docs/results/*.json (written by experiments/paper_tables.sh and
+experiments/maniskill_tables.sh).
 
-    python benchmarks/results_tables.py > /tmp/tables.md
-    python benchmarks/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
-    python benchmarks/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
-    python benchmarks/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
-    python benchmarks/results_tables.py robot --trajectories runs/trajectories     # the ground-truth table
-    python benchmarks/results_tables.py pixels      # ManiSkill from pixels beside the state-based rows
+    python experiments/results_tables.py > /tmp/tables.md
+    python experiments/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
+    python experiments/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
+    python experiments/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
+    python experiments/results_tables.py robot --trajectories runs/trajectories     # the ground-truth table
+    python experiments/results_tables.py pixels      # ManiSkill from pixels beside the state-based rows
 
 "task success" is the ground truth of `evaluate` (the formula on the physical trace, at the run's
 radius), "agreement" the fraction of episodes whose predicted verdict (plan robustness > 0) equals

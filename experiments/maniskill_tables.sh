@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The paper's manipulation experiment (Section IV.B) end to end on PushCubeToZones-v1, from a trained
 # push skill to Table-II-style numbers. Each stage skips when its output exists (re-run to resume).
-#   benchmarks/run_maniskill.sh [SKILL_RUN]     # default SKILL_RUN=runs/push (torchrl-stl train-skills --env maniskill)
-#   STAGE=data benchmarks/run_maniskill.sh      # only ship skill + dynamics; then run two copies to use 2 cores
+#   experiments/maniskill_tables.sh [SKILL_RUN]     # default SKILL_RUN=runs/push (torchrl-stl train-skills --env maniskill)
+#   STAGE=data experiments/maniskill_tables.sh      # only ship skill + dynamics; then run two copies to use 2 cores
 # Writes runs/ms_data, runs/ms_dyn, docs/results/ms_*.json, docs/case_studies/maniskill_*.png, and ships
 # the skill and the dynamics to torchrl_stl/assets/maniskill/ (with their manifests).
 set -euo pipefail

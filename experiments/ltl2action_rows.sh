@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The LTL2Action baseline's numbers in docs/RESULTS.md (issue 15): in-distribution success written
 # into the shipped asset's manifest, and its Table II rows with and without progression.
-# Usage: benchmarks/run_ltl2action.sh [trajectory folder]   (after copying a run's export to the asset)
+# Usage: experiments/ltl2action_rows.sh [trajectory folder]   (after copying a run's export to the asset)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TRAJ=${1:-runs/l2a_traj}
@@ -20,4 +20,4 @@ for t in phi1 phi2; do  # the same tasks in the until forms of the training samp
   $CLI evaluate --planner ltl2action --task $t --episodes 100 --ltl-phrasing sampler \
       --json docs/results/t2_ltl2action_sampler_$t.json --trajectories "$TRAJ/t2_ltl2action_sampler_$t.pt"
 done
-.venv/bin/python benchmarks/results_tables.py gt "$TRAJ"/*.pt --radius 0.25 0.5
+.venv/bin/python experiments/results_tables.py gt "$TRAJ"/*.pt --radius 0.25 0.5

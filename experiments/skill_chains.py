@@ -1,7 +1,7 @@
 """Skills run one after another, as a plan executes them: the success of the 1st, 2nd and 3rd skill
 of random chains of distinct goals in a SkillEnv (ManiSkill: tau 50, the cube held once in its disc).
 
-    python benchmarks/skill_chains.py --skills torchrl_stl/assets/maniskill/skills --chains 100 \\
+    python experiments/skill_chains.py --skills torchrl_stl/assets/maniskill/skills --chains 100 \\
         --json docs/bench_skill_chains_maniskill.json
 
 ``--scene-noise S`` (ManiSkill state-based skills): the skills act on the scene as a perception

@@ -2,7 +2,7 @@
 (``PixelSkillLibrary.with_members``): the first library's teacher, scene constants and hold, its own
 estimate and each member's; the manifest records where the members came from.
 
-    python benchmarks/ensemble_pixel_skills.py runs/pixel_skills_ens \\
+    python experiments/probes/ensemble_pixel_skills.py runs/pixel_skills_ens \\
         torchrl_stl/assets/maniskill/pixel_skills runs/pixel_skills_2cam_scratch/skills
 
 Two libraries give the mean of their estimates, three or more the coordinate-wise median. The env
@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 
 def main(argv=None) -> int:
