@@ -30,7 +30,7 @@ def test_her_checkpoints_keep_no_env_rng(tmp_path):
     """The env's RNG in the HER checkpoint was dead state: every run, resumed or not, goes on after a
     checkpoint in a fresh scene seeded from the episode count (tests/test_maniskill_avoid.py checks
     that a killed run still resumes bit for bit)."""
-    from torchrl_stl.recipes.train_skills_her import HERTrainConfig, _training_run
+    from torchrl_stl.recipes.her_learner import HERTrainConfig, _training_run
 
     run = _training_run(HERTrainConfig(logger=""), tmp_path, None, None, None, torch.Generator())
     assert set(run.generators) == {"gen"}

@@ -34,7 +34,7 @@ def _cfg(**kw) -> HERTrainConfig:
 
 
 def _library(cfg):
-    from torchrl_stl.recipes.train_skills_her import _setup
+    from torchrl_stl.recipes.her_learner import _setup
 
     env, lib, _, _ = _setup(cfg)
     env.close()

@@ -197,10 +197,11 @@ def test_her_run_killed_between_checkpoints_resumes_bit_identical(tmp_path, monk
     """Killed 3 episodes after the checkpoint at 180 frames (mid-chain, with an update debt and loss
     sums in flight): the resumed run's weights, evaluation history and logs equal the uninterrupted run's."""
     from torchrl_stl.recipes import train_skills_her as H
+    from torchrl_stl.recipes.her_learner import _Learner
     from torchrl_stl.recipes.runlock import LOCK_NAME
 
     whole = H.train_skills_her(_her_cfg(), tmp_path / "whole", progress=False)
-    real, seen = H._Learner.episode, {"after_ck": 0}
+    real, seen = _Learner.episode, {"after_ck": 0}
 
     def killing(self, td, lib):
         if self.state["frames"] >= 180:
@@ -209,13 +210,13 @@ def test_her_run_killed_between_checkpoints_resumes_bit_identical(tmp_path, monk
                 raise _Killed
         return real(self, td, lib)
 
-    monkeypatch.setattr(H._Learner, "episode", killing)
+    monkeypatch.setattr(_Learner, "episode", killing)
     with pytest.raises(_Killed):
         H.train_skills_her(_her_cfg(), tmp_path / "killed", progress=False)
     (tmp_path / "killed" / LOCK_NAME).unlink(missing_ok=True)  # a SIGKILL would leave a stale lock
     ck = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)
     assert 180 <= ck["state"]["frames"] < 270
-    monkeypatch.setattr(H._Learner, "episode", real)
+    monkeypatch.setattr(_Learner, "episode", real)
     resumed = H.train_skills_her(_her_cfg(), tmp_path / "killed", resume=True, progress=False)
 
     def drop_time(row):

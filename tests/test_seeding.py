@@ -117,7 +117,7 @@ def test_ray_collector_worker_seeds_neither_collide_nor_overflow(monkeypatch):
 def test_her_scene_seeds_neither_collide_nor_overflow():
     """The fresh scene after each checkpoint was seeded ``seed + 7919 * episodes``: run 0 after one
     episode had run 7919's first scene."""
-    from torchrl_stl.recipes.train_skills_her import HERTrainConfig, _scene_seed
+    from torchrl_stl.recipes.her_learner import HERTrainConfig, _scene_seed
 
     a = [_scene_seed(HERTrainConfig(seed=0), {"episodes": e}) for e in range(2000)]
     b = [_scene_seed(HERTrainConfig(seed=7919), {"episodes": e}) for e in range(2000)]

@@ -34,19 +34,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from .her_learner import (  # noqa: F401 (the learner's pieces, reachable from the recipe as before)
+from .her_learner import (
     RECIPE,
     HERTrainConfig,
     _check_schedule,
-    _fresh_scene,
-    _Learner,
-    _next_start,
-    _scene_seed,
-    _Schedule,
-    _setup,
-    _training_run,
     load_her_config,
-    play_episode,
     relabel,
     relabel_in_place,
     train_in_process,
