@@ -267,22 +267,7 @@ class Formula:
             >>> str(parse("!(F[0,2] (a > 0.9) & (b < 0.2 -> G (a > 0.5)))").nnf())
             'G[0,2] (a <= 0.9) | b < 0.2 & F (a <= 0.5)'
         """
-        done: dict[tuple[int, bool], Formula] = {}
-        stack: list[tuple[Formula, bool, bool]] = [(self, False, False)]
-        while stack:
-            node, neg, expanded = stack.pop()
-            key = (id(node), neg)
-            if key in done:
-                continue
-            parts = _nnf_parts(node, neg)
-            if not parts:
-                done[key] = _nnf_leaf(node, neg)
-            elif expanded:
-                done[key] = _nnf_build(node, neg, [done[(id(c), n)] for c, n in parts])
-            else:
-                stack.append((node, neg, True))
-                stack.extend((c, n, False) for c, n in parts if (id(c), n) not in done)
-        return done[(id(self), False)]
+        return _rebuild(self, _nnf_parts, _nnf_leaf, _nnf_build)
 
     def tighten_for_sampling(self) -> "Formula":
         """The formula over the high-level samples whose satisfaction implies the formula's between
@@ -315,22 +300,7 @@ class Formula:
             'F[0,4] (a > 0.9) & G[0,5] (G[0,1] (a <= 0.9) | F[1,3] (b > 0.9))'
         """
         root = self.nnf()
-        done: dict[tuple[int, bool], Formula] = {}
-        stack: list[tuple[Formula, bool, bool]] = [(root, False, False)]  # (node, every instant, expanded)
-        while stack:
-            node, every, expanded = stack.pop()
-            key = (id(node), every)
-            if key in done:
-                continue
-            parts = _sampling_parts(node, every)
-            if parts is None:  # a conjunction of predicates: the samples' values bound the instants'
-                done[key] = _windowed(Always, node, 0, 1) if every and not isinstance(node, Const) else node
-            elif expanded:
-                done[key] = _sampling_build(node, every, [done[(id(c), e)] for c, e in parts])
-            else:
-                stack.append((node, every, True))
-                stack.extend((c, e, False) for c, e in parts if (id(c), e) not in done)
-        out = done[(id(root), False)]
+        out = _rebuild(root, _sampling_parts, _sampling_leaf, _sampling_build)
         return self if out == root else out
 
     # ----- equality, hashing, copying -----------------------------------------------------------
@@ -942,6 +912,36 @@ def _nnf_build(node: Formula, neg: bool, cs: list[Formula]) -> Formula:
         flip = {Eventually: Always, Always: Eventually}[type(node)] if neg else type(node)
         return flip(cs[0], node.interval)
     return node._with_children(tuple(cs))  # Until (not negated)
+
+
+def _rebuild(root: Formula, parts, leaf, build) -> Formula:
+    """``root`` rebuilt bottom-up over an explicit stack (formulas of any depth), every node read
+    under a flag (``nnf``: negated; ``tighten_for_sampling``: at every instant), the root under
+    ``False``. ``parts(node, flag)`` gives the ``(child, flag)`` frames the node is built from (empty
+    or ``None``: a leaf, ``leaf(node, flag)``), ``build(node, flag, children)`` the node; each
+    ``(sub-tree, flag)`` is built once."""
+    done: dict[tuple[int, bool], Formula] = {}
+    stack: list[tuple[Formula, bool, bool]] = [(root, False, False)]  # (node, flag, expanded)
+    while stack:
+        node, flag, expanded = stack.pop()
+        key = (id(node), flag)
+        if key in done:
+            continue
+        frames = parts(node, flag)
+        if not frames:
+            done[key] = leaf(node, flag)
+        elif expanded:
+            done[key] = build(node, flag, [done[(id(c), f)] for c, f in frames])
+        else:
+            stack.append((node, flag, True))
+            stack.extend((c, f, False) for c, f in frames if (id(c), f) not in done)
+    return done[(id(root), False)]
+
+
+def _sampling_leaf(node: Formula, every: bool) -> Formula:
+    """A conjunction of predicates: at every instant of a step, at both its samples (the samples'
+    values bound the instants')."""
+    return _windowed(Always, node, 0, 1) if every and not isinstance(node, Const) else node
 
 
 def _pointwise(node: Formula) -> bool:
