@@ -267,7 +267,12 @@ class Formula:
             >>> str(parse("!(F[0,2] (a > 0.9) & (b < 0.2 -> G (a > 0.5)))").nnf())
             'G[0,2] (a <= 0.9) | b < 0.2 & F (a <= 0.5)'
         """
-        return _rebuild(self, _nnf_parts, _nnf_leaf, _nnf_build)
+        cached = self.__dict__.get("_nnf")
+        if cached is None:  # built once per formula: the pending reading asks at every evaluation
+            cached = _rebuild(self, _nnf_parts, _nnf_leaf, _nnf_build)
+            object.__setattr__(self, "_nnf", cached)
+            object.__setattr__(cached, "_nnf", cached)  # a negation normal form is its own
+        return cached
 
     def tighten_for_sampling(self) -> "Formula":
         """The formula over the high-level samples whose satisfaction implies the formula's between
