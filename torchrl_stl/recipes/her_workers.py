@@ -2,7 +2,7 @@
 
 ManiSkill's CPU simulator runs one scene per process at a few hundred steps per second, and in
 the one-process recipe the learner waits for every step. Here ``N`` Ray actors
-(:class:`HERWorker`) each own a scene and play whole episodes (:func:`~.train_skills_her.play_episode`:
+(:class:`HERWorker`) each own a scene and play whole episodes (:func:`~.her_learner.play_episode`:
 the same exploration, chaining and warm-up as one process) with the weights the learner last sent;
 the learner stores them and makes ``updates_per_step`` updates per stored step, as before, while
 the workers play on. So the simulation and the gradient steps overlap, and several simulators
@@ -74,7 +74,7 @@ class HERWorker:
     def play(self, weights: dict, frames: int, steps: int) -> list[dict]:
         """Whole episodes of at least ``steps`` steps in all with ``weights`` (the library's
         ``state_dict``); ``frames`` is the run's frame count (the warm-up). Each record is
-        :func:`~.train_skills_her.play_episode`'s plus ``steps`` and ``success``."""
+        :func:`~.her_learner.play_episode`'s plus ``steps`` and ``success``."""
         if self.env is None:
             raise RuntimeError("HERWorker.play before new_scene")
         self.lib.load_state_dict(weights)
