@@ -75,7 +75,7 @@ test-gpu: $(STAMP) $(MS_STAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -rs -m gpu tests/test_devices.py
 
 bench: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json
+	OMP_NUM_THREADS=1 $(PY) benchmarks/stl_robustness.py --json docs/results/speed/bench_stl_robustness.json
 
 # Mutation testing of the evaluation harness (not part of `make test`; tools/mutation.toml says what is
 # mutated and which tests judge it; docs/mutation.md). About 15 minutes on a quiet 2-core machine.

@@ -2,8 +2,8 @@
 
 On a GPU machine (the default, ``--device cuda``) and, for the baseline beside it, on the CPU:
 
-    python benchmarks/devices.py --json docs/results/bench_devices_cuda.json
-    python benchmarks/devices.py --device cpu --json docs/results/bench_devices_cpu.json
+    python benchmarks/devices.py --json docs/results/speed/bench_devices_cuda.json
+    python benchmarks/devices.py --device cpu --json docs/results/speed/bench_devices_cpu.json
 
 Every number is the median of ``--repeats`` timed runs after a warm-up, with the device synchronised
 before each clock read. ManiSkill runs its GPU simulator (``physx_cuda``, batches of envs) on CUDA and

@@ -5,7 +5,7 @@ adjacency matrices ("dense"), each with the minibatch's distinct trees encoded o
 or every row encoded ("no dedup"); and the GRU ablation. The minibatch holds 2048 rows drawn from
 the 36 training formulas and their progressions (what a training batch holds).
 
-    OMP_NUM_THREADS=1 python benchmarks/ltl2action_encoder.py --json docs/bench_ltl2action_encoder.json
+    OMP_NUM_THREADS=1 python benchmarks/ltl2action_encoder.py --json docs/results/speed/bench_ltl2action_encoder.json
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """ManiSkillZonesEnv speed on the CPU backend (one env, one thread): TorchRL steps/s with random
 actions and reset time, median of repeats; with --pixels also the 128 x 128 RGB camera.
 
-    python benchmarks/maniskill_env.py --json docs/bench_maniskill_env.json
+    python benchmarks/maniskill_env.py --json docs/results/speed/bench_maniskill_env.json
 """
 
 from __future__ import annotations

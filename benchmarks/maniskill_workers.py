@@ -1,7 +1,7 @@
 """ManiSkill over worker processes: push-skill training (TD3 + HER) and VFS collection, 1 process
 against simulator workers. Run it on an otherwise idle machine:
 
-    python benchmarks/maniskill_workers.py --json docs/results/bench_maniskill_workers.json
+    python benchmarks/maniskill_workers.py --json docs/results/scale/bench_maniskill_workers.json
 
 Training: ``train_skills_her`` from scratch with the default config for ``--frames`` steps
 (``--warmup`` of them random), no evaluation until the end (one episode per colour) and no

@@ -11,8 +11,8 @@
    gradient planner converts it to restarts, see ``GradientPlanner``), run interleaved on the
    same start states, and the wall times are reported next to the robustness.
 
-    python benchmarks/planning.py --json docs/bench_planning.json --plot docs/planning_budget.png
-    python benchmarks/planning.py --sections grad --grad-json docs/bench_grad_vs_cem.json
+    python benchmarks/planning.py --json docs/results/speed/bench_planning.json --plot docs/results/speed/planning_budget.png
+    python benchmarks/planning.py --sections grad --grad-json docs/results/speed/bench_grad_vs_cem.json
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Prints two tables and optionally writes JSON:
   1. the paper's formulas, B = 10,000 traces of T = 25 samples, k = 4 channels, one thread;
   2. a bounded until with b = T/2 over T in {25, 100, 1000} and B in {1, 100, 10,000, 100,000}.
 
-    OMP_NUM_THREADS=1 python benchmarks/stl_robustness.py --json docs/bench_stl_robustness.json
+    OMP_NUM_THREADS=1 python benchmarks/stl_robustness.py --json docs/results/speed/bench_stl_robustness.json
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ blocks of 2, 2 actions, 256 x 256 ReLU networks, fused Adam) on the same random 
 step every update, an actor step and a soft update of the targets every second one. GoalTD3's
 extra regression of the library's V is timed apart (TD3Loss has no counterpart).
 
-    OMP_NUM_THREADS=1 python benchmarks/td3_update.py --json docs/bench_td3_update.json
+    OMP_NUM_THREADS=1 python benchmarks/td3_update.py --json docs/results/speed/bench_td3_update.json
 """
 
 from __future__ import annotations

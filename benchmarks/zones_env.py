@@ -2,7 +2,7 @@
 
 Each (B, threads) cell runs in its own process so that its peak resident memory is its own.
 
-    python benchmarks/zones_env.py --json docs/bench_zones_env.json
+    python benchmarks/zones_env.py --json docs/results/speed/bench_zones_env.json
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ mkdir -p runs docs/results
 [ -f runs/ra_fast_data/.done ] || { $CLI collect --skills $FAST --out runs/ra_fast_data --transitions 40000 --seed 0 \
     && touch runs/ra_fast_data/.done; }
 [ -f runs/ra_fast_dyn/dynamics.pt ] || $CLI train-dynamics --data runs/ra_fast_data --out runs/ra_fast_dyn --hidden 256,256
-$CLI evaluate-dynamics --skills $FAST --model runs/ra_fast_dyn --episodes 500 --json docs/results/fast_dynamics.json
+$CLI evaluate-dynamics --skills $FAST --model runs/ra_fast_dyn --episodes 500 --json docs/results/dynamics/fast_dynamics.json
 for t in phi1 phi2 phi3; do
-  $CLI evaluate --task $t --episodes 100 --skills $FAST --dynamics runs/ra_fast_dyn --json docs/results/gt_fast_$t.json
-  $CLI evaluate --task $t --episodes 100 --json docs/results/gt_default_rerun_$t.json
+  $CLI evaluate --task $t --episodes 100 --skills $FAST --dynamics runs/ra_fast_dyn --json docs/results/ground_truth/gt_fast_$t.json
+  $CLI evaluate --task $t --episodes 100 --json docs/results/ground_truth/gt_default_rerun_$t.json
 done

@@ -7,7 +7,7 @@ the verdict must say so), and a check that the reported task success equals the 
 from the saved physical traces. One JSON per template under ``--out``, a summary JSON and a
 Markdown table.
 
-    python experiments/formula_battery.py --env zones --episodes 50 --out docs/results/battery/zones
+    python experiments/formula_battery.py --env zones --episodes 50 --out docs/results/generalisation/battery/zones
     python experiments/formula_battery.py --env zones --only reach,until --episodes 10 --out /tmp/b
 
 Resumable: a template whose JSON is in ``--out`` with the same settings is not run again.

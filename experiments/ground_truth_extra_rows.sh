@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-OUT=docs/results
+OUT=docs/results/ground_truth
 TRAJ=${TRAJ:-runs/trajectories}
 mkdir -p "$OUT" "$TRAJ"
 EP=${EPISODES:-100}

@@ -14,11 +14,11 @@ while pgrep -f "collect --obs pixels --out $R/ms_pixel_data" > /dev/null; do sle
 tl -v collect --obs pixels --out "$R/ms_pixel_data" --transitions 1200 --horizon 6 --resume
 test -f "$R/ms_pixel_dyn/manifest.json" || tl train-dynamics --data "$R/ms_pixel_data" --out "$R/ms_pixel_dyn" --hidden 256,256
 for t in phi1 phi2 phi3; do
-  test -f "docs/results/ms_pixels_$t.json" && continue
+  test -f "docs/results/pixels/ms_pixels_$t.json" && continue
   tl evaluate --obs pixels --dynamics "$R/ms_pixel_dyn" --task "$t" --episodes 100 \
-    --json "docs/results/ms_pixels_$t.json" --trajectories "$R/ms_pixels_$t.pt"
+    --json "docs/results/pixels/ms_pixels_$t.json" --trajectories "$R/ms_pixels_$t.pt"
 done
-test -f docs/results/ms_dynamics_pixels.json || tl evaluate-dynamics --env maniskill \
+test -f docs/results/pixels/ms_dynamics_pixels.json || tl evaluate-dynamics --env maniskill \
   --skills torchrl_stl/assets/maniskill/pixel_skills --model "$R/ms_pixel_dyn" --data "$R/ms_pixel_data" \
-  --episodes 20 --horizon 6 --update-manifest --json docs/results/ms_dynamics_pixels.json
+  --episodes 20 --horizon 6 --update-manifest --json docs/results/pixels/ms_dynamics_pixels.json
 echo "done"

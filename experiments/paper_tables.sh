@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The paper's experiments on the shipped assets; each run writes docs/results/<name>.json.
+# The paper's experiments on the shipped assets; each run writes docs/results/paper_tables/<name>.json
+# (the robot and grad rows: docs/results/ground_truth/<name>.json).
 #   experiments/paper_tables.sh table2      # Table II: STLSP (rs, 10,000, open loop) and the VFS baseline
 #   experiments/paper_tables.sh beyond      # CEM / MPPI open loop, CEM closed loop (small dynamics model)
 #   experiments/paper_tables.sh table1      # Table I: eps_reach x eps_avoid on phi1 (small dynamics model)
@@ -10,8 +11,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-OUT=docs/results
-mkdir -p "$OUT"
+PAPER_OUT=docs/results/paper_tables GT_OUT=docs/results/ground_truth
+mkdir -p "$PAPER_OUT" "$GT_OUT"
+OUT=$PAPER_OUT
 EP=${EPISODES:-100}
 SMALL=torchrl_stl/assets/zones/dynamics_256
 TRAJ=${TRAJ:-runs/trajectories}  # the physical traces (--trajectories; ~2 MB a run, not in the repo)
@@ -37,6 +39,7 @@ case "${1:-all}" in
       run "t1_rs_er${er}_ea${ea}" --paper --task phi1 --planner rs --candidates 10000 --eps-reach $er --eps-avoid $ea --dynamics $SMALL
     done; done ;;&
   robot|all)
+    OUT=$GT_OUT
     for t in phi1 phi2 phi3; do
       # the default setting includes the skills' value shield (0.5) since these rows ran: --shield off
       run "gt_default_${t}" --task $t --shield off                      # reach-avoid options alone
@@ -47,6 +50,7 @@ case "${1:-all}" in
       run "gt_paper_${t}" --paper --task $t --dynamics $SMALL           # the paper's setting (2 x 256 model)
     done ;;&
   grad|all)
+    OUT=$GT_OUT
     for t in phi1 phi2 phi3; do
       run "gt_grad_${t}" --task $t --planner grad                       # the default setting, gradient planner
     done ;;

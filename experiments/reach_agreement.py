@@ -6,7 +6,7 @@ often the robot is inside a zone of its colour, and how often the two agree; for
 skills (which keep moving after reaching) and for the default reach-avoid skills (which hold at
 the goal, value 1 inside).
 
-    python experiments/reach_agreement.py --episodes 500 --json docs/bench_reach_agreement.json
+    python experiments/reach_agreement.py --episodes 500 --json docs/results/skills/bench_reach_agreement.json
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Markdown tables of docs/results/*.json (written by experiments/paper_tables.sh and
-experiments/maniskill_tables.sh).
+"""Markdown tables of docs/results/<topic>/*.json (written by experiments/paper_tables.sh and
+experiments/maniskill_tables.sh); tools/results.py puts them into docs/RESULTS.md.
 
     python experiments/results_tables.py > /tmp/tables.md
     python experiments/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
@@ -32,8 +32,9 @@ PAPER_T1 = {(0.7, 0.3): (0.8, 193.3), (0.7, 0.2): (0.8, 55.9), (0.7, 0.1): (0.7,
 
 
 def load(name):
-    p = RES / f"{name}.json"
-    return json.loads(p.read_text()) if p.exists() else None
+    """The results JSON ``docs/results/<topic>/<name>.json`` (whichever topic holds it), or None."""
+    paths = sorted(RES.glob(f"*/{name}.json"))
+    return json.loads(paths[0].read_text()) if paths else None
 
 
 def fmt_ci(lo, hi, digits=2):
@@ -196,7 +197,7 @@ def ground_truth(paths, radii) -> int:
 
 def main(argv=None) -> int:
     global TRAJ_DIR, RADII
-    ap = argparse.ArgumentParser(description="Markdown tables of docs/results/*.json")
+    ap = argparse.ArgumentParser(description="Markdown tables of docs/results/<topic>/*.json")
     ap.add_argument("mode", nargs="?", default="paper",
                     help="paper (default) | maniskill [PREFIX] | gt FILE... | robot | pixels")
     ap.add_argument("args", nargs="*", help="maniskill: the file prefix (ms_); gt: trajectories files")

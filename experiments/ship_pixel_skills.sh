@@ -7,7 +7,7 @@
 # e.g. the one-camera skills of run v5 (OMP_NUM_THREADS=2 torchrl-stl -v distill-pixels --config
 # configs/maniskill_pixels.json --out runs/pixel_skills_v5):  experiments/ship_pixel_skills.sh runs/pixel_skills_v5/skills
 SRC=${1:?usage: experiments/ship_pixel_skills.sh SKILLS_DIR [EVAL_JSON]}
-OUT=${2:-docs/results/ms_eval_pixel_skills.json}
+OUT=${2:-docs/results/pixels/ms_eval_pixel_skills.json}
 test -f "$SRC/manifest.json" || { echo "error: no skills in $SRC" >&2; exit 2; }
 OMP_NUM_THREADS=2 .venv/bin/torchrl-stl evaluate-skills --obs pixels --skills "$SRC" --episodes 100 \
   --avoid-prob 0.5 --max-steps 50 --json "$OUT" --update-manifest || exit 1

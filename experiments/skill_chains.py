@@ -2,7 +2,7 @@
 of random chains of distinct goals in a SkillEnv (ManiSkill: tau 50, the cube held once in its disc).
 
     python experiments/skill_chains.py --skills torchrl_stl/assets/maniskill/skills --chains 100 \\
-        --json docs/bench_skill_chains_maniskill.json
+        --json docs/results/skills/bench_skill_chains_maniskill.json
 
 ``--scene-noise S`` (ManiSkill state-based skills): the skills act on the scene as a perception
 estimate would give it, the cube's and the discs' positions off by Gaussian errors of std ``S``

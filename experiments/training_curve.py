@@ -1,8 +1,8 @@
 """The learning curve of a ``train-skills`` run: evaluation success (worst skill and each skill)
 and training success against environment steps and wall time, from the run's CSV logs.
 
-    python experiments/training_curve.py runs/reach_avoid --csv docs/reach_avoid_training.csv \
-        --plot docs/reach_avoid_training.png
+    python experiments/training_curve.py runs/reach_avoid --csv docs/results/skills/reach_avoid_training.csv \
+        --plot docs/results/skills/reach_avoid_training.png
 """
 
 from __future__ import annotations

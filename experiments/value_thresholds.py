@@ -2,7 +2,7 @@
 layouts where ``G (V_j < eps)`` is already false at t = 0, and the distance to the zone edge at
 which the value crosses a level (robot placed uniformly in the arena, random heading).
 
-    python experiments/value_thresholds.py --layouts 20000 --json docs/bench_value_thresholds.json
+    python experiments/value_thresholds.py --layouts 20000 --json docs/results/skills/bench_value_thresholds.json
     python experiments/value_thresholds.py --paper          # the paper's reach skills
 """
 

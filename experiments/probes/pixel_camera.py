@@ -1,7 +1,7 @@
 """How the ManiSkill policy camera was chosen (issue 14): rendering speed per image size, the
 process-parallel rendering speed, and how often the arm hides the cube and the discs per camera pose.
 
-    python experiments/probes/pixel_camera.py --json docs/bench_pixel_camera.json
+    python experiments/probes/pixel_camera.py --json docs/results/pixels/bench_pixel_camera.json
 
 * ``speed``: frames/s of one ``ManiSkillZonesEnv(pixels=True)`` stepping random actions, per image size
   (median of ``--repeats``, ``--steps`` each), one thread;

@@ -11,7 +11,7 @@ action recorded, then three summaries:
   one part of the scene (cube position, height, yaw, velocity, discs) comes from the estimate.
 
     python experiments/probes/pixel_chain_probe.py --skills data/pixel_skills_one_camera --chains 60 \\
-        --json docs/results/bench_pixel_chain_probe.json
+        --json docs/results/pixels/bench_pixel_chain_probe.json
 
 ``--members A B ...`` makes the skills an ensemble of scene estimates
 (``PixelSkillLibrary.with_members``: the median of their own and A's, B's, ... estimates) and adds each

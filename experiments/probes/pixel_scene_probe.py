@@ -2,7 +2,7 @@
 run's recorded chunks (issue 14): which encoder generalises to layouts it has not seen.
 
     python experiments/probes/pixel_scene_probe.py --data runs/pixel_skills_v3b/data --encoder keypoints \
-        --train-chunks 14 --test-chunks 4 --updates 1600 --json docs/bench_pixel_scene_probe.json
+        --train-chunks 14 --test-chunks 4 --updates 1600 --json docs/results/pixels/bench_pixel_scene_probe.json
 
 Trains a fresh scene-head :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary` (the shipped
 state-based teacher frozen inside it) with the recipe's own loss (``distill_pixels._update``, the

@@ -9,7 +9,7 @@ how often the cube covers at least ``--min-pixels`` pixels at 64 x 64, over all 
 frames of a push (the gripper within 7 cm of the cube in the plane), and the median pixel count
 on those.
 
-    python experiments/probes/pixel_second_camera.py --layouts 12 --json docs/results/bench_pixel_second_camera.json
+    python experiments/probes/pixel_second_camera.py --layouts 12 --json docs/results/pixels/bench_pixel_second_camera.json
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ cube's trace at every low-level step, the discs and the roles) and reports:
 - options whose cube came to rest inside their goal disc and was then pushed out of it again within
   the same option (the hold released: what ``hold_latch`` prevents).
 
-    python experiments/probes/row_anatomy.py docs/results/ms_pixels_2cam_phi3.json \\
-        --trajectories runs/ms_pixels_2cam_phi3.pt --baseline docs/results/ms_pixels_phi3.json
+    python experiments/probes/row_anatomy.py docs/results/pixels/ms_pixels_2cam_phi3.json \\
+        --trajectories runs/ms_pixels_2cam_phi3.pt --baseline docs/results/pixels/ms_pixels_phi3.json
 """
 
 from __future__ import annotations
