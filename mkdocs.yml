@@ -7,6 +7,8 @@ validation:
   anchors: warn            # a link to a heading that is gone fails the build too
 exclude_docs: |
   hooks/
+  # the fragments tools/results.py makes RESULTS.md of, and the battery's tables
+  results/**/*.md
 
 hooks:
   - docs/hooks/pages.py
