@@ -2,6 +2,7 @@
 experiments/maniskill_tables.sh); tools/results.py puts them into docs/RESULTS.md.
 
     python experiments/results_tables.py > /tmp/tables.md
+    python experiments/results_tables.py table2      # one of them: table2, beyond or table1
     python experiments/results_tables.py maniskill [PREFIX]   # ManiSkill rows (PREFIX ms_ or ms_v1_)
     python experiments/results_tables.py --trajectories /tmp/gt_runs --radius 0.5   # + task success re-scored
     python experiments/results_tables.py gt /tmp/gt_runs/*.pt --radius 0.25 0.5     # task success per file
@@ -195,11 +196,50 @@ def ground_truth(paths, radii) -> int:
     return 0
 
 
+def table2() -> int:
+    """Table II: STLSP (rs) and the VFS baseline, 2 x 1024 dynamics (``t2_stlsp_rs_<task>``, ``t2_vfs_<task>``)."""
+    print(head())
+    for t in ("phi1", "phi2", "phi3"):
+        print(named_row(f"STLSP (rs) {t}", f"t2_stlsp_rs_{t}", PAPER[("rs", t)]))
+        print(named_row(f"VFS baseline {t}", f"t2_vfs_{t}", PAPER[("vfs", t)]))
+    return 0
+
+
+def beyond() -> int:
+    """CEM / MPPI / closed loop with the 2 x 256 dynamics (``small_<planner>_<task>``)."""
+    print(head())
+    for t in ("phi1", "phi2", "phi3"):
+        for name, label in (("small_rs", "rs, open, 10k"), ("small_cem", "cem, open, 10k"),
+                            ("small_mppi", "mppi, open, 10k"), ("small_cem_closed", "cem, closed, 4k/plan")):
+            print(named_row(f"{t} {label}", f"{name}_{t}", PAPER[("rs", t)]))
+    return 0
+
+
+def table1() -> int:
+    """Table I: the eps_reach x eps_avoid sweep on phi1 (``t1_rs_er<r>_ea<a>``)."""
+    print("| eps_reach | eps_avoid | SR | strict SR | NoC | task success | agreement | paper SR / NoC (10 episodes) |\n"
+          "|---:|---:|---:|---:|---:|---:|---:|---|")
+    for er in (0.7, 0.8, 0.9):
+        for ea in (0.3, 0.2, 0.1):
+            d = load(f"t1_rs_er{er}_ea{ea}")
+            ps, pn = PAPER_T1[(er, ea)]
+            if d is None:
+                print(f"| {er} | {ea} | (not run) | | | | | {ps} / {pn} |")
+            else:
+                print(f"| {er} | {ea} | {d['success_rate']:.2f} | {d['strict_success_rate']:.2f} | {d['noc_mean']:.1f} | "
+                      f"{opt(d, 'task_success_rate')} | {opt(d, 'verdict_agreement')} | {ps} / {pn} |")
+    return 0
+
+
+PAPER_TABLES = {"table2": table2, "beyond": beyond, "table1": table1}
+
+
 def main(argv=None) -> int:
     global TRAJ_DIR, RADII
     ap = argparse.ArgumentParser(description="Markdown tables of docs/results/<topic>/*.json")
     ap.add_argument("mode", nargs="?", default="paper",
-                    help="paper (default) | maniskill [PREFIX] | gt FILE... | robot | pixels")
+                    help="paper (default: table2, beyond, table1) | table2 | beyond | table1 | maniskill [PREFIX] | "
+                         "gt FILE... | robot | pixels")
     ap.add_argument("args", nargs="*", help="maniskill: the file prefix (ms_); gt: trajectories files")
     ap.add_argument("--trajectories", metavar="DIR", help="re-score DIR/<name>.pt at each --radius (extra columns)")
     ap.add_argument("--radius", type=float, nargs="+", help="radii for --trajectories (default 0.5) or gt (0.25 0.5)")
@@ -214,29 +254,14 @@ def main(argv=None) -> int:
         return pixels()
     if a.mode == "robot":
         return robot(Path(a.trajectories) if a.trajectories else None)
+    if a.mode in PAPER_TABLES:
+        return PAPER_TABLES[a.mode]()
     print("### Table II (2 x 1024 dynamics, open loop, 10,000 candidates, 100 episodes per row)\n")
-    print(head())
-    for t in ("phi1", "phi2", "phi3"):
-        print(named_row(f"STLSP (rs) {t}", f"t2_stlsp_rs_{t}", PAPER[("rs", t)]))
-        print(named_row(f"VFS baseline {t}", f"t2_vfs_{t}", PAPER[("vfs", t)]))
+    table2()
     print("\n### Beyond the paper (2 x 256 dynamics, 100 episodes per row)\n")
-    print(head())
-    for t in ("phi1", "phi2", "phi3"):
-        for name, label in (("small_rs", "rs, open, 10k"), ("small_cem", "cem, open, 10k"),
-                            ("small_mppi", "mppi, open, 10k"), ("small_cem_closed", "cem, closed, 4k/plan")):
-            print(named_row(f"{t} {label}", f"{name}_{t}", PAPER[("rs", t)]))
+    beyond()
     print("\n### Table I (phi1, random shooting 10k, 2 x 256 dynamics, 100 episodes per cell)\n")
-    print("| eps_reach | eps_avoid | SR | strict SR | NoC | task success | agreement | paper SR / NoC (10 episodes) |\n"
-          "|---:|---:|---:|---:|---:|---:|---:|---|")
-    for er in (0.7, 0.8, 0.9):
-        for ea in (0.3, 0.2, 0.1):
-            d = load(f"t1_rs_er{er}_ea{ea}")
-            ps, pn = PAPER_T1[(er, ea)]
-            if d is None:
-                print(f"| {er} | {ea} | (not run) | | | | | {ps} / {pn} |")
-            else:
-                print(f"| {er} | {ea} | {d['success_rate']:.2f} | {d['strict_success_rate']:.2f} | {d['noc_mean']:.1f} | "
-                      f"{opt(d, 'task_success_rate')} | {opt(d, 'verdict_agreement')} | {ps} / {pn} |")
+    table1()
     return 0
 
 
