@@ -23,7 +23,8 @@ docs/results/<topic>/, each table followed by the command that produced it:
   last one is the row, formatted once per row with Python's format syntax over the row's fields
   (``{a.b}`` for a nested field, ``{$name}`` for the file's name without ``.json``). Format ``ci``
   (``ci1``) writes a ``[lo, hi]`` pair with two (one) decimals, ``s3`` three significant digits (an
-  integer from a thousand on); a field a row lacks is written ``-``.
+  integer from a thousand on), ``?A|B`` the text A where the field is true, else B; a field a row
+  lacks is written ``-``.
 - ``cmd:`` lines give the command; a file's own ``command`` field is used where it records one.
   A table with neither is an error, as is a directive naming a file that does not exist.
 - ``<!-- table: results_tables MODE [ARG] -->`` (with ``cmd:`` lines) is the table that
@@ -33,7 +34,6 @@ docs/results/<topic>/, each table followed by the command that produced it:
 from __future__ import annotations
 
 import argparse
-import difflib
 import importlib.util
 import io
 import json
@@ -84,6 +84,9 @@ class _RowFormatter(string.Formatter):
             digits = 2 if format_spec == "ci" else 1
             lo, hi = value
             return f"[{lo:.{digits}f}, {hi:.{digits}f}]"
+        if format_spec.startswith("?"):
+            yes, _, no = format_spec[1:].partition("|")
+            return yes if value else no
         if format_spec == "s3":
             return f"{value:.0f}" if abs(value) >= 1000 else f"{value:#.3g}".rstrip(".")
         return super().format_field(value, format_spec)
