@@ -17,7 +17,7 @@ docs/results/<topic>/, each table followed by the command that produced it:
     -->
 
 - The first line names the result files (paths relative to docs/results/; a glob takes its matches
-  in name order). ``FILE:KEY`` takes the rows of the list ``KEY`` of the file (``summary.json:rows``),
+  in name order): a row per file, or per entry of a file that holds a list. ``FILE:KEY`` takes the rows of the list ``KEY`` of the file (``summary.json:rows``),
   or one row ``{key, value}`` per entry where ``KEY`` is a mapping.
 - The ``|`` lines are the table: every line but the last is written as it is (the header), the
   last one is the row, formatted once per row with Python's format syntax over the row's fields
@@ -115,7 +115,7 @@ def _rows(spec: str, where: str) -> list[tuple[str, dict]]:
             data = json.loads(path.read_text())
             name = path.name.removesuffix(".json")
             if not key:
-                rows.append((name, data))
+                rows.extend((name, r) for r in data) if isinstance(data, list) else rows.append((name, data))
             elif isinstance(data.get(key), list):
                 rows.extend((name, r) for r in data[key])
             elif isinstance(data.get(key), dict):
