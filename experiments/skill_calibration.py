@@ -3,9 +3,11 @@ gamma ** (steps its deterministic policy then takes to reach), and maps value th
 Works for the ZoneEnv skills and the ManiSkill push skill (the skills' manifest names the env;
 there the distance is the cube's to the goal disc's edge, "facing" = the gripper behind the cube).
 
-    python experiments/skill_calibration.py --json docs/results/skills/bench_skill_calibration.json --plot docs/results/skills/skill_calibration.png
+    python experiments/skill_calibration.py --json docs/results/skills/bench_skill_calibration.json \
+        --plot docs/results/skills/skill_calibration.png
     python experiments/skill_calibration.py --skills torchrl_stl/assets/maniskill/skills --episodes 50 --max-steps 100 \
-        --json docs/results/skills/bench_skill_calibration_maniskill.json --plot docs/results/skills/skill_calibration_maniskill.png
+        --json docs/results/skills/bench_skill_calibration_maniskill.json \
+        --plot docs/results/skills/skill_calibration_maniskill.png
 """
 
 from __future__ import annotations

@@ -17,8 +17,9 @@ docs/results/<topic>/, each table followed by the command that produced it:
     -->
 
 - The first line names the result files (paths relative to docs/results/; a glob takes its matches
-  in name order): a row per file, or per entry of a file that holds a list. ``FILE:KEY`` takes the rows of the list ``KEY`` of the file (``summary.json:rows``),
-  or one row ``{key, value}`` per entry where ``KEY`` is a mapping.
+  in name order): a row per file, or per entry of a file that holds a list. ``FILE:KEY`` takes the
+  rows of the list ``KEY`` of the file (``summary.json:rows``), or one row ``{key, value}`` per
+  entry where ``KEY`` is a mapping.
 - The ``|`` lines are the table: every line but the last is written as it is (the header), the
   last one is the row, formatted once per row with Python's format syntax over the row's fields
   (``{a.b}`` for a nested field, ``{$name}`` for the file's name without ``.json``). Format ``ci``
