@@ -131,3 +131,13 @@ def test_every_link_to_a_result_file_resolves():
         assert (ROOT / path).is_file(), path
     for target in set(re.findall(r"\]\((results/[^)\s]+)\)", text)):
         assert (ROOT / "docs" / target).is_file(), target
+
+
+def test_result_files_stay_small_and_carry_no_binaries():
+    """docs/results/ holds result files, fragments and figures; trajectories and models stay in runs/."""
+    files = [p for p in (ROOT / "docs" / "results").rglob("*") if p.is_file()]
+    assert files
+    for p in files:
+        rel = p.relative_to(ROOT)
+        assert p.suffix in (".json", ".csv", ".png", ".md"), f"{rel}: not a result, fragment or figure"
+        assert p.stat().st_size <= 1 << 20, f"{rel}: over 1 MiB; keep large outputs under runs/ (not in git)"
