@@ -10,7 +10,7 @@ DIST_STAMP := $(VENV)/.installed-distributed
 DOCS_STAMP := $(VENV)/.installed-docs
 EX_STAMP := $(VENV)/.installed-examples
 
-.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed docs examples
+.PHONY: demo lint test test-slow test-gpu bench clean setup maniskill mutation distributed docs examples results
 
 setup: $(STAMP)
 
@@ -51,7 +51,12 @@ $(DOCS_STAMP): $(STAMP)
 	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
+	$(PY) tools/results.py --check
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir build/site
+
+# docs/RESULTS.md from the fragments and result files under docs/results/<topic>/ (tools/results.py)
+results: $(STAMP)
+	$(PY) tools/results.py
 
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/torchrl-stl demo
