@@ -1,111 +1,73 @@
-"""Argument types and the option groups several commands share; the printing helpers."""
+"""Argument types and the options several commands share that are no config fields; the printing helpers.
+
+The options of a recipe's config come from its dataclass (:mod:`torchrl_stl.configs`); these are
+the argparse types of the commands' other options, over the same checks."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
-import math
 import sys
 from pathlib import Path
 
-from ..envs.contract import EnvContractError, env_names, get_env
+from .. import configs
+from ..envs.contract import env_names
 from ..errors import UserError, one_line
-from ..files import read_json_object
-from ..recipes.loading import AVOID_MODES
 
-__all__ = ["count", "number", "widths", "add_env_argument", "add_obs_argument", "apply_obs", "config_errors",
-           "add_execution_arguments", "add_loop_arguments", "add_option_arguments", "record_evaluation", "note",
-           "read_json_config"]
+__all__ = ["count", "number", "widths", "device_name", "env_name", "add_device_argument", "add_env_argument",
+           "add_obs_argument", "apply_obs", "config_errors", "record_evaluation", "note"]
+
+
+def _argparse_type(check, name: str):
+    """A check of :mod:`torchrl_stl.configs` (or of a recipe) as an argparse type: its message kept,
+    ``argument --x: must be ...``."""
+
+    def parse(text: str):
+        try:
+            return check(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(one_line(e)) from None
+
+    parse.__name__ = name
+    return parse
 
 
 def count(minimum: int = 1, maximum: int | None = None):
-    """An argparse type: an integer in ``[minimum, maximum]``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum or (maximum is not None and value > maximum):
-            bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
-            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
-        return value
-
-    return parse
+    """An argparse type: an integer in ``[minimum, maximum]`` (:func:`torchrl_stl.configs.count`)."""
+    return _argparse_type(configs.count(minimum, maximum), "count")
 
 
 def number(low: float | None = None, high: float | None = None, *, open_low: bool = False, open_high: bool = False):
-    """An argparse type: a finite float within the given bounds (closed unless ``open_*``)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        bad = not math.isfinite(value)
-        bad |= low is not None and (value <= low if open_low else value < low)
-        bad |= high is not None and (value >= high if open_high else value > high)
-        if bad:
-            lo = "-inf" if low is None else f"{low:g}"
-            hi = "inf" if high is None else f"{high:g}"
-            raise argparse.ArgumentTypeError(
-                f"must be in {'(' if open_low else '['}{lo}, {hi}{')' if open_high else ']'}, got {text}")
-        return value
-
-    return parse
+    """An argparse type: a finite float within the given bounds (:func:`torchrl_stl.configs.number`)."""
+    return _argparse_type(lambda text: float(configs.number(low, high, open_low=open_low, open_high=open_high)(text)),
+                          "number")
 
 
-def widths(text: str) -> tuple:
-    """An argparse type: comma-separated layer widths, each an integer in ``[1, 100000]`` (e.g. ``256,256``)."""
-    try:
-        values = tuple(int(w) for w in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, e.g. 256,256, got {text!r}") from None
-    bad = [w for w in values if not 1 <= w <= 100_000]
-    if bad:
-        raise argparse.ArgumentTypeError(f"each width must be in [1, 100000], got {bad[0]}")
-    return values
-
-
-def shield(text: str):
-    """An argparse type: a value threshold (a float) or ``"off"``."""
-    if text.strip().lower() == "off":
-        return "off"
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a value threshold in [0, 1] or 'off', got {text!r}") from None
+widths = _argparse_type(configs.widths, "widths")
+"""An argparse type: comma-separated layer widths (:func:`torchrl_stl.configs.widths`)."""
 
 
 def device_name(text: str) -> str:
-    """An argparse type: a device this machine has (:func:`~torchrl_stl.recipes.common.resolve_device`),
-    as its canonical name (``"cpu"``, ``"cuda:0"``, ...)."""
-    from ..recipes.common import resolve_device
+    """An argparse type: a device this machine has (:func:`~torchrl_stl.recipes.common.device_option`)."""
+    from ..recipes.common import device_option
 
-    try:
-        return str(resolve_device(text))
-    except UserError as e:
-        raise argparse.ArgumentTypeError(str(e).removeprefix(f"--device {text}: ")) from None
+    return _argparse_type(device_option, "device_name")(text)
 
 
 def add_device_argument(p, what: str = "the skills, the dynamics, the planner and the env") -> None:
     """``--device``: where ``what`` run (default cpu; checked at parse time)."""
-    from ..recipes.common import DEVICE_CHOICES
+    from ..recipes.common import device_help
 
-    p.add_argument("--device", type=device_name, default="cpu", metavar="DEVICE",
-                   help=f"where {what} run: {DEVICE_CHOICES} (auto: CUDA where there is one; default cpu); "
-                        "ManiSkill on CUDA runs its GPU simulator")
+    p.add_argument("--device", type=device_name, default="cpu", metavar="DEVICE", help=device_help(what))
 
 
 def env_name(text: str) -> str:
     """An ``--env`` value: a registered env name or an entry point ``package.module:attribute``
-    (checked here: an unknown one is a one-line usage error)."""
-    try:
-        get_env(text)
-    except EnvContractError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
+    (:func:`~torchrl_stl.recipes.common.env_option`: an unknown one is a one-line usage error)."""
+    from ..recipes.common import env_option
+
+    return _argparse_type(env_option, "env_name")(text)
 
 
 def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", **kwargs) -> None:
@@ -172,55 +134,6 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
                 raise UserError(f"--obs pixels: --skills {given} read the state features, not pixels")
 
 
-def add_execution_arguments(p) -> None:
-    """``--env``, ``--obs``, ``--horizon``, ``--tau`` and ``--on-reach``: how plans run (defaults: the env's spec)."""
-    add_env_argument(p)
-    add_obs_argument(p)
-    p.add_argument("--horizon", type=count(1, 10_000), help="high-level steps (default: the env's, zones 24, maniskill 6)")
-    p.add_argument("--tau", type=count(1, 100_000),
-                   help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    p.add_argument("--on-reach", choices=["continue", "hold"], help="SkillEnv on_reach (default: the env's)")
-
-
-def add_loop_arguments(p, *, closed_help: str, open_help: str) -> None:
-    """``--closed-loop`` / ``--open-loop`` into ``closed_loop`` (default ``None``)."""
-    loop = p.add_mutually_exclusive_group()
-    loop.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None, help=closed_help)
-    loop.add_argument("--open-loop", dest="closed_loop", action="store_false", help=open_help)
-
-
-def add_option_arguments(p, setting: dict) -> None:
-    """``--closed-loop`` / ``--open-loop``, ``--avoid``, ``--shield``, ``--switch-penalty``, ``--sticky``
-    and ``--paper`` (plan and evaluate); ``setting``: the defaults the help names."""
-    add_loop_arguments(p, closed_help="re-plan after every high-level step", open_help="execute the first plan")
-    p.add_argument("--episode-steps", type=count(1, 100_000), metavar="N",
-                   help="high-level steps an episode runs (default: --horizon, or the formula's horizon where it is "
-                        "longer); above --horizon the episode runs by receding horizon: plans of --horizon steps, "
-                        "re-planned after every step")
-    p.add_argument("--between-samples", choices=("tighten", "samples"),
-                   help="tighten (default): plan on the formula tightened so that a plan satisfied on the high-level "
-                        "samples is satisfied between them (every deadline checked at every instant of a window loses "
-                        "one step); samples (--paper): the formula on the samples only")
-    p.add_argument("--avoid", choices=AVOID_MODES,
-                   help="formula: each goal's option avoids what the formula keeps away from (default with "
-                        "reach-avoid skills); search: the planner picks avoid sets too; none: reach only (the paper)")
-    p.add_argument("--shield", type=shield, metavar="V|off",
-                   help="value shield at execution: retreat while an avoided colour's value exceeds V and the goal's "
-                        "(default: the skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)")
-    p.add_argument("--no-detour", dest="detour", action="store_false",
-                   help="ManiSkill: options with avoid sets push straight to their disc (default: around the "
-                        "avoided discs in the way, by a waypoint)")
-    p.add_argument("--switch-penalty", type=number(0.0, None), metavar="C",
-                   help=f"planner tie-break: score minus C per change of option (default {setting['switch_penalty']}, "
-                        "--paper 0)")
-    p.add_argument("--sticky", type=number(0.0, 1.0, open_high=True), metavar="P",
-                   help=f"half of the first candidates repeat their previous option with probability P per step "
-                        f"(default {setting['sticky']}, --paper 0)")
-    p.add_argument("--paper", action="store_true",
-                   help="the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, "
-                        "open loop, no avoid sets, eps 0.9 / 0.2")
-
-
 def record_evaluation(manifest_path: str | Path, result: dict) -> None:
     """Stores ``result`` (with the command line that produced it) under ``"evaluation"`` in an
     asset's manifest.json, and says so."""
@@ -234,10 +147,3 @@ def record_evaluation(manifest_path: str | Path, result: dict) -> None:
 def note(msg: str) -> None:
     """A recipe's one-line note (resuming, a stale lock taken over, ...) on stderr."""
     print(f"torchrl-stl: {msg}", file=sys.stderr)
-
-
-def read_json_config(path: str | None, what: str) -> dict:
-    """The JSON object in ``--config PATH`` (``{}`` without one); ``UserError`` where it is not one."""
-    if not path:
-        return {}
-    return read_json_object(path, UserError, what=f"config of {what} fields", label=f"--config {path}")

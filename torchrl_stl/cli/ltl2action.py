@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..configs import add_config_arguments, config_from_args
 from ..errors import UserError
 from ..recipes.common import check_output_path, write_json
 from ..recipes.runlock import RunLockError
@@ -24,18 +25,16 @@ def add_train(sub, name: str, help_text: str) -> None:
     p.add_argument("--config", help="JSON file with LTL2ActionConfig fields (e.g. configs/ltl2action.json)")
     p.add_argument("--out", default="runs/ltl2action", help="run folder (checkpoint.pt, history.csv, ltl2action/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--total-frames", type=int)
-    p.add_argument("--seed", type=int)
+    from ..recipes.train_ltl2action import LTL2ActionConfig
+
+    add_config_arguments(p, LTL2ActionConfig)
     p.set_defaults(func=run_train)
 
 
 def run_train(args) -> int:
-    from ..recipes.train_ltl2action import load_config, train_ltl2action
+    from ..recipes.train_ltl2action import LTL2ActionConfig, train_ltl2action
 
-    try:
-        cfg = load_config(args.config, total_frames=args.total_frames, seed=args.seed)
-    except (ValueError, OSError, json.JSONDecodeError) as e:
-        raise UserError(str(e)) from None
+    cfg = config_from_args(LTL2ActionConfig, args, args.config)
     import torch
 
     torch.set_num_threads(cfg.threads)

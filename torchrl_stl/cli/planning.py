@@ -6,85 +6,42 @@ from pathlib import Path
 
 import torch
 
+from ..configs import add_config_arguments, config_from_args
 from ..distributed import require_ray
 from ..envs.contract import get_env
 from ..errors import UserError
 from ..modules.planners import PlanningError
-from ..modules.planners.precision import DTYPES
 from ..recipes.common import check_output_path, write_json
 from ..recipes.demo import DemoConfig, run_demo
-from ..recipes.evaluation import (
-    DEFAULT_SETTING,
-    METRICS_LEGEND,
-    PAPER_SETTING,
-    EvaluateConfig,
-    PlanningOptions,
-    evaluate,
-    planner_choices,
-)
-from ..recipes.loading import AVOID_MODES
+from ..recipes.evaluation import METRICS_LEGEND, EvaluateConfig, evaluate
 from ..recipes.plan import PlanConfig, plan_and_run
 from ..recipes.setup import resolve_episode, resolve_formula, resolve_setup
 from ..stl import STLSyntaxError, parse
 from ..tasks import make_task
 from ..viz import plot_episode
-from .args import (
-    add_device_argument,
-    add_execution_arguments,
-    add_loop_arguments,
-    add_option_arguments,
-    apply_obs,
-    count,
-    note,
-    number,
-)
+from .args import add_obs_argument, apply_obs, count, note
 
 __all__ = ["PARSERS"]
 
-DTYPE_HELP = ("model inference: auto (default; bfloat16 where it measures >= 1.25x faster here, else float32; "
-              "the JSON records which), float32 or bfloat16")
-
-
-def add_planning_arguments(p, *, baseline: bool) -> None:
-    """What ``plan`` and ``evaluate`` share: the planner and its budget, how plans run, the options
-    (``baseline``: ``vfs``, the paper's VFS baseline, is a ``--planner`` choice too)."""
-    names = planner_choices()
-    vfs = " or vfs (the paper's VFS baseline: rs on the MSE to a reference VFS trajectory)" if baseline else ""
-    p.add_argument("--planner", choices=planner_choices(baseline=baseline),
-                   help=f"one of the registered planners ({', '.join(names)}){vfs}; default "
-                        f"{DEFAULT_SETTING['planner']} (--paper: {PAPER_SETTING['planner']})")
-    p.add_argument("--candidates", type=count(1, 10_000_000),
-                   help=f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})")
-    p.add_argument("--iterations", type=count(1, 1000), default=PlanningOptions.iterations)
-    add_execution_arguments(p)
-    add_option_arguments(p, DEFAULT_SETTING)
-    add_device_argument(p)
+def add_planning_arguments(p, cls) -> None:
+    """What ``plan`` and ``evaluate`` share: the config's flags, ``--config``, ``--obs`` and ``--explain``."""
+    p.add_argument("--config", help=f"JSON file with {cls.__name__} fields (the flags given override it)")
+    add_config_arguments(p, cls)
+    add_obs_argument(p)
     p.add_argument("--explain", action="store_true",
                    help="print the resolved setup (every option's value and where it came from) and exit")
+    p.add_argument("--json")
 
 
 # ----- evaluate ---------------------------------------------------------------------------------
 def add_evaluate(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
-    p.add_argument("--task", default="phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
-    p.add_argument("--episodes", type=count(1, 1_000_000), default=100)
-    add_planning_arguments(p, baseline=True)
-    p.add_argument("--eps-reach", type=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
-    p.add_argument("--eps-avoid", type=number(0.0, 1.0),
-                   help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch", type=count(1, 100_000), help="episodes per planning batch (default: the env's)")
-    p.add_argument("--dtype", default=EvaluateConfig.dtype, choices=list(DTYPES), help=DTYPE_HELP)
-    p.add_argument("--skills", help="skills folder (--planner ltl2action: the policy folder, default the shipped one)")
+    add_planning_arguments(p, EvaluateConfig)
     p.add_argument("--ltl-progression", choices=["on", "off"], default="on",
                    help="--planner ltl2action: progress the formula the policy sees (on) or keep the initial one (off)")
     p.add_argument("--ltl-phrasing", choices=["paper", "sampler"], default="paper",
                    help="--planner ltl2action: the tasks as the paper's LTL formulas (F i & G !j, ...) or in the "
                         "until forms the policy was trained on (!j U i, ...; phi3 has none)")
-    p.add_argument("--dynamics")
-    p.add_argument("--json")
-    p.add_argument("--trajectories", metavar="PATH",
-                   help="write the physical traces (torch.save dict: regions, position, layout, roles, ...) here")
     p.add_argument("--workers", type=count(1, 10_000), default=1,
                    help="run the batches on N Ray workers (the distributed extra); the same result as 1, faster")
     p.add_argument("--ray-address", metavar="ADDR",
@@ -95,16 +52,7 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
 def run_evaluate(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
     apply_obs(args)
-    cfg = EvaluateConfig(task=args.task, episodes=args.episodes, planner=args.planner, candidates=args.candidates,
-                         iterations=args.iterations, horizon=args.horizon, tau=args.tau,
-                         episode_steps=args.episode_steps, closed_loop=args.closed_loop, avoid=args.avoid,
-                         between_samples=args.between_samples,
-                         shield=args.shield, detour=args.detour, paper=args.paper,
-                         switch_penalty=args.switch_penalty, sticky=args.sticky,
-                         eps_reach=args.eps_reach, eps_avoid=args.eps_avoid,
-                         seed=args.seed, batch=args.batch, dtype=args.dtype,
-                         on_reach=args.on_reach, env=args.env, skills=args.skills, dynamics=args.dynamics,
-                         trajectories=args.trajectories, device=args.device)
+    cfg = config_from_args(EvaluateConfig, args, args.config)
     torch.set_num_threads(1)
     if args.explain and cfg.planner != "ltl2action":
         return _explain(cfg, baseline=True)
@@ -118,9 +66,9 @@ def run_evaluate(args) -> int:
         raise UserError("--ray-address needs --workers N > 1")
     if args.workers > 1:
         require_ray()  # before any work: which extra to install
-        batch = args.batch or get_env(args.env or "zones").settings["batch"]
-        if -(-args.episodes // batch) < args.workers:
-            note(f"--workers {args.workers}: the {args.episodes} episodes make {-(-args.episodes // batch)} batch(es) "
+        batch = cfg.batch or get_env(cfg.env or "zones").settings["batch"]
+        if -(-cfg.episodes // batch) < args.workers:
+            note(f"--workers {args.workers}: the {cfg.episodes} episodes make {-(-cfg.episodes // batch)} batch(es) "
                  f"of --batch {batch}; a smaller --batch keeps every worker busy")
     try:
         res = evaluate(cfg, workers=args.workers, ray_address=args.ray_address)
@@ -147,8 +95,8 @@ def run_evaluate(args) -> int:
               f"{res['success_probability_mean']:.2f} against task success {res['task_success_rate']:.2f}; Brier "
               f"score {res['brier_score']:.3f} (the predicted verdict's: {1 - res['verdict_agreement']:.3f})")
     print(f"  ({METRICS_LEGEND})")
-    if args.trajectories:
-        print(f"  trajectories {args.trajectories}")
+    if cfg.trajectories:
+        print(f"  trajectories {cfg.trajectories}")
     write_json(args.json, res)
     return 0
 
@@ -156,17 +104,8 @@ def run_evaluate(args) -> int:
 # ----- plan -------------------------------------------------------------------------------------
 def add_plan(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
-    p.add_argument("formula", help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    add_planning_arguments(p, baseline=False)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dtype", default=PlanConfig.dtype, choices=list(DTYPES), help=DTYPE_HELP)
-    p.add_argument("--skills")
-    p.add_argument("--dynamics")
+    add_planning_arguments(p, PlanConfig)
     p.add_argument("--plot", help="write a Fig. 4 style picture here")
-    p.add_argument("--render", help="ManiSkill: write the final camera frame here (PNG)")
-    p.add_argument("--json")
-    p.add_argument("--trajectories", metavar="PATH",
-                   help="write the physical trace (torch.save dict, the format of evaluate --trajectories) here")
     p.set_defaults(func=run_plan)
 
 
@@ -184,15 +123,9 @@ def _runs(labels) -> str:
 def run_plan(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
     check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
-    check_output_path(args.render, option="--render", suffixes=(".png",))
     apply_obs(args)
-    cfg = PlanConfig(formula=args.formula, planner=args.planner, candidates=args.candidates,
-                     iterations=args.iterations, horizon=args.horizon, tau=args.tau, closed_loop=args.closed_loop,
-                     episode_steps=args.episode_steps, between_samples=args.between_samples,
-                     avoid=args.avoid, shield=args.shield, detour=args.detour, paper=args.paper,
-                     switch_penalty=args.switch_penalty, sticky=args.sticky,
-                     seed=args.seed, dtype=args.dtype, on_reach=args.on_reach, env=args.env, skills=args.skills,
-                     dynamics=args.dynamics, render=args.render, trajectories=args.trajectories, device=args.device)
+    cfg = config_from_args(PlanConfig, args, args.config)
+    check_output_path(cfg.render, option="--render", suffixes=(".png",))
     torch.set_num_threads(1)
     if args.explain:
         return _explain(cfg)
@@ -231,8 +164,8 @@ def run_plan(args) -> int:
                                                           f"(EnvContract.position)")
     if res["rendered"]:
         print(f"rendered   {res['rendered']}")
-    if args.trajectories:
-        print(f"trajectory {args.trajectories}")
+    if cfg.trajectories:
+        print(f"trajectory {cfg.trajectories}")
     out = {k: v for k, v in res.items() if k not in ("episode", "skill_names")}
     out["needed_steps"] = "inf" if need == float("inf") else need
     write_json(args.json, out)
@@ -262,19 +195,8 @@ def _explain(cfg, *, baseline: bool = False) -> int:
 # ----- demo -------------------------------------------------------------------------------------
 def add_demo(sub, name: str, help_text: str) -> None:
     d = sub.add_parser(name, help=help_text)
-    d.add_argument("--planner", choices=planner_choices(),
-                   help=f"one of the registered planners ({', '.join(planner_choices())}); default: the default "
-                        f"setting's (cem)")
-    d.add_argument("--candidates", type=count(1, 10_000_000))
-    add_loop_arguments(d, closed_help="re-plan after every high-level step (the default, except with --paper)",
-                       open_help="plan once, as the paper")
-    d.add_argument("--paper", action="store_true", help="the paper's configuration (reach skills, rs 10k, open loop)")
-    d.add_argument("--avoid", choices=AVOID_MODES, help="how the options avoid (see evaluate --help)")
-    d.add_argument("--seed", type=int, default=DemoConfig.seed)
-    d.add_argument("--seeds", type=count(1, 100_000), default=DemoConfig.seeds,
-                   help="layouts per case; > 1 reports each case's ground-truth task success rate")
-    d.add_argument("--out", default=DemoConfig.out, help="output folder (figures, JSON)")
-    d.add_argument("--no-plot", action="store_true")
+    d.add_argument("--config", help="JSON file with DemoConfig fields (the flags given override it)")
+    add_config_arguments(d, DemoConfig)
     d.set_defaults(func=run_demo_command)
 
 
@@ -304,8 +226,7 @@ def _print_case(name: str, words: str, entry: dict, *, first: bool, paper: bool)
 
 
 def run_demo_command(args) -> int:
-    cfg = DemoConfig(planner=args.planner, candidates=args.candidates, closed_loop=args.closed_loop, paper=args.paper,
-                     avoid=args.avoid, seed=args.seed, seeds=args.seeds, out=args.out, plot=not args.no_plot)
+    cfg = config_from_args(DemoConfig, args, args.config)
     printed = []
 
     def on_case(name: str, words: str, entry: dict) -> None:

@@ -6,6 +6,7 @@ import time
 
 import torch
 
+from ..configs import add_config_arguments, config_from_args
 from ..envs.zones_figures import ZonesPictureConfig, plot_value_maps, zones_picture
 from ..errors import UserError
 from ..recipes.common import write_json
@@ -80,18 +81,13 @@ def run_plot_values(args) -> int:
 
 def add_zones_picture(sub, name: str, help_text: str) -> None:
     p = sub.add_parser(name, help=help_text)
-    p.add_argument("--goals", default="red,yellow,black", help="comma-separated colours to visit in order")
-    p.add_argument("--steps-per-goal", type=count(1, 1_000_000), default=100)
-    p.add_argument("--until-reached", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=ZonesPictureConfig.out)
+    add_config_arguments(p, ZonesPictureConfig)
     p.set_defaults(func=run_zones_picture)
 
 
 def run_zones_picture(args) -> int:
     try:
-        res = zones_picture(ZonesPictureConfig(goals=args.goals.split(","), steps_per_goal=args.steps_per_goal,
-                                               until_reached=args.until_reached, seed=args.seed, out=args.out))
+        res = zones_picture(config_from_args(ZonesPictureConfig, args))
     except ValueError as e:
         raise UserError(str(e)) from None
     for v in res["visits"]:

@@ -2,36 +2,24 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import torch
 
+from ..configs import add_config_arguments, config_from_args
 from ..distributed import require_ray
-from ..envs.contract import env_names, get_env
+from ..envs.contract import get_env
 from ..errors import UserError, one_line
+from ..recipes.collection import _CALL_FIELDS as RESUMED_FIELDS  # what a resumed collection keeps of its call
 from ..recipes.collection import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
 from ..recipes.dynamics_training import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
+from ..recipes.her_learner import HERTrainConfig
 from ..recipes.runlock import RunLockError
-from ..recipes.skill_training import load_config, train_skills
-from ..recipes.train_skills_her import load_her_config, train_skills_her
-from .args import (
-    add_device_argument,
-    add_env_argument,
-    add_obs_argument,
-    apply_obs,
-    config_errors,
-    count,
-    device_name,
-    env_name,
-    note,
-    number,
-    read_json_config,
-    record_evaluation,
-    widths,
-)
+from ..recipes.skill_training import SkillTrainConfig, train_skills
+from ..recipes.train_skills_her import train_skills_her
+from .args import add_env_argument, add_obs_argument, apply_obs, config_errors, count, note, record_evaluation
 
 __all__ = ["PARSERS"]
 
@@ -42,47 +30,25 @@ def add_train_skills(sub, name: str, help_text: str) -> None:
     p.add_argument("--config", help="JSON file with SkillTrainConfig fields")
     p.add_argument("--out", default="runs/skills", help="run folder (checkpoint, logs, skills/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--total-frames", type=count(1))
-    p.add_argument("--num-envs", type=count(1, 100_000))
-    p.add_argument("--env", type=env_name, metavar="ENV", dest="env_name",
-                   help=f"low-level env: {' | '.join(env_names())} or package.module:attribute (an EnvContract; "
-                        f"trained on its RegionGoalEnv where it has no goal mode of its own) (default zones)")
     p.add_argument("--algo", choices=["ppo", "her"],
                    help="ppo (default for zones: SkillTrainConfig) or her (default for maniskill: TD3 + hindsight "
                         "relabeling, HERTrainConfig; --num-envs does not apply)")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--logger", help="csv (default), tensorboard, or '' for none")
-    p.add_argument("--early-stop-success", type=number(0.0, 1.0),
-                   help="stop when the worst skill's eval success reaches this twice in a row")
-    p.add_argument("--collector", choices=["single", "ray"],
-                   help="ppo: single (default: one process) or ray (TorchRL's RayCollector; the distributed extra)")
-    p.add_argument("--workers", type=count(1, 10_000),
-                   help="ppo with --collector ray: collection workers (default 2); her: simulator workers that "
-                        "play the episodes while this process learns (default: none, one process)")
-    p.add_argument("--ray-address", metavar="ADDR", help="with --collector ray or her --workers: join this Ray "
-                                                          "cluster (default: a local instance)")
-    p.add_argument("--device", type=device_name, metavar="DEVICE",
-                   help="ppo: where the env, the networks and the updates run: cpu | cuda | cuda:N | auto "
-                        "(default: the config's, else cpu)")
+    add_config_arguments(p, SkillTrainConfig)
+    add_config_arguments(p, HERTrainConfig)  # its flags are SkillTrainConfig's (the same names)
     p.set_defaults(func=run_train_skills)
 
 
 def run_train_skills(args) -> int:
     algo = args.algo or get_env(args.env_name or "zones").skill_algo
-    common = dict(total_frames=args.total_frames, seed=args.seed, logger=args.logger,
-                  early_stop_success=args.early_stop_success, env_name=args.env_name)
-    with config_errors(args.config):
-        if algo == "her":
-            if args.collector or args.device:
-                raise UserError("--collector / --device apply to --algo ppo (her: --workers N plays the episodes "
-                                "on N simulator workers)")
-            if args.ray_address and not args.workers:
-                raise UserError("--ray-address needs --workers N")
-            cfg, run = load_her_config(args.config, workers=args.workers, ray_address=args.ray_address,
-                                       **common), train_skills_her
-        else:
-            cfg, run = load_config(args.config, num_envs=args.num_envs, collector=args.collector, workers=args.workers,
-                                   ray_address=args.ray_address, device=args.device, **common), train_skills
+    if algo == "her":
+        if args.collector or args.device:
+            raise UserError("--collector / --device apply to --algo ppo (her: --workers N plays the episodes "
+                            "on N simulator workers)")
+        if args.ray_address and not args.workers:
+            raise UserError("--ray-address needs --workers N")
+        cfg, run = config_from_args(HERTrainConfig, args, args.config), train_skills_her
+    else:
+        cfg, run = config_from_args(SkillTrainConfig, args, args.config), train_skills
     if getattr(cfg, "collector", "single") == "ray" or (algo == "her" and cfg.workers):
         require_ray()  # before any work: which extra to install
     torch.set_num_threads(cfg.threads)
@@ -104,23 +70,12 @@ def add_collect(sub, name: str, help_text: str) -> None:
     p.add_argument("--out", default="runs/data", help="dataset folder (extended if it exists)")
     p.add_argument("--resume", action="store_true",
                    help="finish the collection interrupted in --out (its own settings; starts fresh if there is none)")
-    p.add_argument("--transitions", type=count(1), help=f"transitions to add (default {CollectConfig.transitions})")
-    p.add_argument("--horizon", type=count(1, 10_000),
-                   help=f"high-level steps per episode (default {CollectConfig.horizon})")
-    p.add_argument("--num-envs", type=count(1, 100_000), help=f"parallel envs = episodes per committed batch "
-                                                f"(default {CollectConfig.num_envs})")
-    p.add_argument("--tau", type=count(1, 100_000),
-                   help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    add_env_argument(p, "whose shipped skills")
+    p.add_argument("--config", help="JSON file with CollectConfig fields (the flags given override it)")
+    add_config_arguments(p, CollectConfig)
     add_obs_argument(p)
-    p.add_argument("--seed", type=int, help=f"base seed (default {CollectConfig.seed})")
-    p.add_argument("--skills", help="skill folder (default: the shipped asset)")
-    p.add_argument("--on-reach", choices=["continue", "hold"],
-                   help="what a skill does at its goal (default: the skills' own, else the env's)")
     p.add_argument("--workers", type=count(1, 10_000), default=1,
                    help="run the batches on N Ray workers (the distributed extra); the same dataset as 1")
     p.add_argument("--ray-address", metavar="ADDR", help="with --workers: join the Ray cluster at ADDR")
-    add_device_argument(p, "the skills and the env")
     p.set_defaults(func=run_collect)
 
 
@@ -130,15 +85,10 @@ def run_collect(args) -> int:
         raise UserError("--ray-address needs --workers N > 1")
     if args.workers > 1:
         require_ray()
-    given = {"transitions": args.transitions, "horizon": args.horizon, "num_envs": args.num_envs,
-             "tau": args.tau, "seed": args.seed, "skills": args.skills, "env": args.env, "on_reach": args.on_reach}
     try:
         prog = interrupted_collection(args.out) if args.resume and Path(args.out).is_dir() else None
-        recorded = prog["config"] if prog else {}
-        fields = {f: v if v is not None else recorded.get(f, getattr(CollectConfig, f)) for f, v in given.items()}
-        if prog and args.num_envs is None:
-            fields["num_envs"] = recorded["num_envs"]
-        cfg = CollectConfig(**fields, device=args.device)
+        recorded = {k: v for k, v in prog["config"].items() if k in RESUMED_FIELDS} if prog else {}
+        cfg = config_from_args(CollectConfig, args, args.config, base=recorded)
         torch.set_num_threads(cfg.threads)
         meta = collect(cfg, args.out, resume=args.resume, note=note, workers=args.workers,
                        ray_address=args.ray_address)
@@ -168,42 +118,12 @@ def add_train_dynamics(sub, name: str, help_text: str) -> None:
     t.add_argument("--out", default="runs/dynamics")
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt (starts fresh if there is none)")
     t.add_argument("--config", help="JSON with DynamicsTrainConfig fields")
-    t.add_argument("--hidden", type=widths, help="comma-separated hidden widths, e.g. 1024,1024")
-    t.add_argument("--ensemble", type=count(1, 1000))
-    t.add_argument("--max-epochs", type=count(1))
-    t.add_argument("--seed", type=int, help="seed of the split, the init and the minibatches (default 0)")
-    t.add_argument("--loss", choices=["mse", "l1"],
-                   help="mse (default: the mean next VFS) or l1 (the median: the likelier of a push's outcomes)")
-    t.add_argument("--error-folds", type=int, metavar="K",
-                   help="measure the held-out errors behind the plans' success probabilities on every transition, "
-                        "with K >= 2 cross-fitted models (K times the training cost); default 0: on the "
-                        "validation split")
-    add_device_argument(t, "the network and the data")
+    add_config_arguments(t, DynamicsTrainConfig)
     t.set_defaults(func=run_train_dynamics)
 
 
-def _dynamics_config(args) -> DynamicsTrainConfig:
-    data = read_json_config(args.config, "DynamicsTrainConfig")
-    if args.hidden:
-        data["hidden"] = args.hidden
-    data.update({key: getattr(args, key) for key in ("ensemble", "max_epochs", "seed", "loss",
-                                                         "error_folds") if getattr(args, key) is not None})
-    if args.device != "cpu" or "device" not in data:
-        data["device"] = args.device
-    if "hidden" in data:
-        data["hidden"] = tuple(data["hidden"])
-    known = {f.name for f in dataclasses.fields(DynamicsTrainConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise UserError(f"unknown DynamicsTrainConfig options {unknown}; known: {sorted(known)}")
-    try:
-        return DynamicsTrainConfig(**data)
-    except TypeError as e:
-        raise UserError(str(e)) from None
-
-
 def run_train_dynamics(args) -> int:
-    cfg = _dynamics_config(args)
+    cfg = config_from_args(DynamicsTrainConfig, args, args.config)
     torch.set_num_threads(cfg.threads)
     try:
         metrics = train_dynamics(cfg, args.data, args.out, resume=args.resume, note=note)
@@ -264,6 +184,8 @@ PARSERS = {"train-skills": add_train_skills, "collect": add_collect, "train-dyna
 
 # ----- distill-pixels ---------------------------------------------------------------------------
 def add_distill_pixels(sub, name: str, help_text: str) -> None:
+    from ..recipes.distill_pixels import DistillConfig
+
     p = sub.add_parser(name, help=help_text,
                        description="Distil the state-based ManiSkill push skills into skills that read only the "
                        "camera image, the gripper's proprioception and the goal (DAgger; ParallelEnv rendering "
@@ -271,24 +193,16 @@ def add_distill_pixels(sub, name: str, help_text: str) -> None:
     p.add_argument("--config", help="JSON file with DistillConfig fields (configs/maniskill_pixels.json)")
     p.add_argument("--out", default="runs/pixel_skills", help="run folder (checkpoint, data, logs, skills/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--teacher", help="state-based reach-avoid skills (default: the shipped ManiSkill ones)")
-    p.add_argument("--chunks", type=count(1), help="chunks of workers x chunk_steps frames")
-    p.add_argument("--workers", type=count(1, 4096),
-                   help="rendering processes (default 2); with --device cuda the envs of the one GPU simulator")
-    p.add_argument("--image-size", type=count(16, 512), help="camera image side, pixels (default 64)")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--device", type=device_name, metavar="DEVICE",
-                   help="where the student, the teacher and the simulator run: cpu (default: the config's, else "
-                        "cpu; ParallelEnv rendering workers) or cuda (ManiSkill's GPU simulator and renderer)")
+    add_config_arguments(p, DistillConfig)
     p.set_defaults(func=run_distill_pixels)
 
 
 def run_distill_pixels(args) -> int:
-    from ..recipes.distill_pixels import distill_pixels, load_distill_config
+    from ..recipes.distill_pixels import DistillConfig, distill_pixels
 
+    cfg = config_from_args(DistillConfig, args, args.config)
     with config_errors(args.config):
-        cfg = load_distill_config(args.config, teacher=args.teacher, chunks=args.chunks, workers=args.workers,
-                                  image_size=args.image_size, seed=args.seed, device=args.device)
+        cfg.validate()
     torch.set_num_threads(cfg.threads)
     try:
         final = distill_pixels(cfg, args.out, resume=args.resume, note=note)

@@ -7,12 +7,13 @@ any env are :func:`torchrl_stl.viz.plot_episode`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
+from ..configs import comma_list, count, option
 from ..viz import COLOR_HEX
 from .zone_drawing import plot_zones
 from .zones import ZONE_COLORS, ZoneEnv
@@ -89,11 +90,12 @@ class ZonesPictureConfig:
         out: PNG path.
     """
 
-    goals: list[str] = field(default_factory=lambda: ["red", "yellow", "black"])
-    steps_per_goal: int = 100
-    until_reached: bool = False
-    seed: int = 0
-    out: str = "docs/zones_scripted.png"
+    goals: list[str] = option(default_factory=lambda: ["red", "yellow", "black"], parse=comma_list,
+                              help="comma-separated colours to visit in order")
+    steps_per_goal: int = option(100, parse=count(1, 1_000_000))
+    until_reached: bool = option(False)
+    seed: int = option(0)
+    out: str = option("docs/zones_scripted.png")
 
 
 def zones_picture(cfg: ZonesPictureConfig) -> dict:

@@ -51,11 +51,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
+from ..configs import count, option
 from ..envs.registry import contract_of
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from ..seeding import derive_seed
-from .common import resolve_device
+from .common import device_help, device_option, env_help, env_option, resolve_device
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
 from .runlock import RunLock
 
@@ -91,16 +92,21 @@ class CollectConfig:
             resume may use another device.
     """
 
-    transitions: int = 40_000
-    horizon: int = 24
-    num_envs: int = 500
-    tau: int | None = None
-    seed: int = 0
-    skills: str | None = None
+    transitions: int = option(40_000, parse=count(1), help="transitions to add (default {default})")
+    horizon: int = option(24, parse=count(1, 10_000), help="high-level steps per episode (default {default})")
+    num_envs: int = option(500, parse=count(1, 100_000),
+                           help="parallel envs = episodes per committed batch (default {default})")
+    tau: int | None = option(None, parse=count(1, 100_000),
+                             help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    seed: int = option(0, help="base seed (default {default})")
+    skills: str | None = option(None, help="skill folder (default: the shipped asset)")
     threads: int = 1
-    on_reach: str | None = None
-    env: str | None = None
-    device: str = "cpu"
+    on_reach: str | None = option(None, choices=("continue", "hold"),
+                                  help="what a skill does at its goal (default: the skills' own, else the env's)")
+    env: str | None = option(None, parse=env_option, metavar="ENV", help=env_help(
+        "whose shipped skills: {names} or package.module:attribute (an EnvContract) (default: the --skills' env, "
+        "else zones)"))
+    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=device_help("the skills and the env"))
 
 
 # ----- small file helpers -----------------------------------------------------------------------

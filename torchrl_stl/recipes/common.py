@@ -11,7 +11,8 @@ import torch
 
 from ..errors import OptionError
 
-__all__ = ["config_from_json", "check_output_path", "write_json", "resolve_device", "DEVICE_CHOICES"]
+__all__ = ["config_from_json", "check_output_path", "write_json", "resolve_device", "DEVICE_CHOICES", "device_option",
+           "device_help", "env_option", "env_help", "shield_option"]
 
 DEVICE_CHOICES = "cpu | cuda | cuda:N | auto"
 
@@ -107,3 +108,59 @@ def resolve_device(name: str | torch.device | None) -> torch.device:
         raise OptionError(f"--device {name}: this machine has {n} CUDA device{'s' if n > 1 else ''} "
                           f"(cuda:0{f' .. cuda:{n - 1}' if n > 1 else ''})")
     return torch.device("cuda", index)
+
+
+# ----- checks of config fields (torchrl_stl.configs.option's parse) ------------------------------
+def device_option(value) -> str:
+    """A config field's check: a device this machine has (:func:`resolve_device`), as its canonical
+    name (``"cpu"``, ``"cuda:0"``, ...)."""
+    try:
+        return str(resolve_device(value))
+    except OptionError as e:
+        raise ValueError(str(e).removeprefix("--device ")) from None
+
+
+def device_help(what: str) -> str:
+    """The help of a ``--device`` flag: where ``what`` run."""
+    return (f"where {what} run: {DEVICE_CHOICES} (auto: CUDA where there is one; default cpu); ManiSkill on CUDA "
+            f"runs its GPU simulator")
+
+
+def env_option(value):
+    """A config field's check: a registered env name or an entry point ``package.module:attribute``
+    (an :class:`~torchrl_stl.envs.EnvContract` given in Python passes as it is)."""
+    from ..envs.contract import EnvContractError, get_env
+
+    if not isinstance(value, str):
+        return value
+    try:
+        get_env(value)
+    except EnvContractError as e:
+        raise ValueError(str(e)) from None
+    return value
+
+
+def env_help(text: str):
+    """The help of an ``--env`` flag: ``text`` with ``{names}`` replaced by the registered envs
+    (listed when the parser is built)."""
+
+    def help_text() -> str:
+        from ..envs.contract import env_names
+
+        return text.replace("{names}", " | ".join(env_names()))
+
+    return help_text
+
+
+def shield_option(value):
+    """A config field's check: a value threshold (a number) or ``"off"``."""
+    if isinstance(value, str):
+        if value.strip().lower() == "off":
+            return "off"
+        try:
+            return float(value)
+        except ValueError:
+            raise ValueError(f"must be a value threshold in [0, 1] or 'off', got {value!r}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"must be a value threshold in [0, 1] or 'off', got {value!r}")
+    return value

@@ -14,10 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from ..configs import count, option
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
 from ..viz import plot_episode
-from .loading import load_skills, resolve
+from .evaluation import planner_choices
+from .loading import AVOID_MODES, load_skills, resolve
 from .plan import PlanConfig, plan_and_run
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]
@@ -68,15 +70,18 @@ class DemoConfig:
         plot: write the figures (of the first layout of each case).
     """
 
-    planner: str | None = None
-    candidates: int | None = None
-    closed_loop: bool | None = None
-    paper: bool = False
-    avoid: str | None = None
-    seed: int = 0
-    seeds: int = 1
-    out: str = "out/demo"
-    plot: bool = True
+    planner: str | None = option(None, choices=lambda: planner_choices(), help=lambda: (
+        f"one of the registered planners ({', '.join(planner_choices())}); default: the default setting's (cem)"))
+    candidates: int | None = option(None, parse=count(1, 10_000_000))
+    closed_loop: bool | None = option(None, flag=("--closed-loop", "--open-loop"), help=(
+        "re-plan after every high-level step (the default, except with --paper)", "plan once, as the paper"))
+    paper: bool = option(False, help="the paper's configuration (reach skills, rs 10k, open loop)")
+    avoid: str | None = option(None, choices=AVOID_MODES, help="how the options avoid (see evaluate --help)")
+    seed: int = option(0)
+    seeds: int = option(1, parse=count(1, 100_000),
+                        help="layouts per case; > 1 reports each case's ground-truth task success rate")
+    out: str = option("out/demo", help="output folder (figures, JSON)")
+    plot: bool = option(True, flag="--no-plot")
 
 
 def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | None = None) -> dict:

@@ -60,6 +60,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import ParallelEnv
 
+from ..configs import count, option
 from ..envs.maniskill import (
     CAMERAS,
     POLICY_CAMERA,
@@ -73,7 +74,7 @@ from ..envs.maniskill.pixel_skills import ENCODERS, PixelSkillLibrary
 from ..progress import progress_bar
 from ..seeding import derive_seed
 from .collection import write_memmap
-from .common import config_from_json, resolve_device
+from .common import config_from_json, device_option, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
@@ -94,12 +95,14 @@ SCENE_SCALE = (0.005, 0.005, 0.02, 0.5, 0.5, 0.1, 0.1)  # then 0.02 per disc coo
 class DistillConfig:
     """Options of :func:`distill_pixels` (``configs/maniskill_pixels.json`` holds the shipped run's)."""
 
-    teacher: str | None = None  # skills folder (default: the shipped ManiSkill reach-avoid skills)
+    teacher: str | None = option(None, help="state-based reach-avoid skills (default: the shipped ManiSkill ones)")
     init: str | None = None  # pixel skills folder whose weights start the student (a continued distillation)
-    image_size: int = 64
-    workers: int = 2  # rendering processes (ParallelEnv); on CUDA the envs of the one GPU simulator
+    image_size: int = option(64, parse=count(16, 512), help="camera image side, pixels (default 64)")
+    workers: int = option(2, parse=count(1, 4096), help=(
+        "rendering processes (default 2); with --device cuda the envs of the one GPU simulator"))
     chunk_steps: int = 250  # steps per worker and chunk
-    chunks: int = 120  # total_frames = chunks * workers * chunk_steps
+    chunks: int = option(120, parse=count(1),  # total_frames = chunks * workers * chunk_steps
+                         help="chunks of workers x chunk_steps frames")
     teacher_chunks: int = 8  # chunks where the teacher acts alone (beta = 1)
     beta_decay: float = 0.9  # beta per chunk after those
     beta_min: float = 0.0
@@ -123,7 +126,7 @@ class DistillConfig:
     kernels: tuple = (5, 3, 3)
     feature: int = 256
     hidden: tuple = (256, 256)
-    seed: int = 0
+    seed: int = option(0)
     threads: int = 2  # learner threads (the command sets them)
     eval_every: int = 20  # chunks between evaluations of the student alone (0: only at the end)
     eval_episodes: int = 10  # per colour
@@ -131,7 +134,9 @@ class DistillConfig:
     early_stop_success: float | None = None
     logger: str = "csv"
     env_name: str = "maniskill"
-    device: str = "cpu"  # "cuda": the student and teacher there, and ManiSkill's GPU simulator and renderer
+    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=(  # "cuda": ManiSkill's GPU simulator
+        "where the student, the teacher and the simulator run: cpu (default: the config's, else cpu; ParallelEnv "
+        "rendering workers) or cuda (ManiSkill's GPU simulator and renderer)"))
 
     @property
     def env(self) -> dict:

@@ -23,13 +23,14 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 
+from ..configs import count, option, widths
 from ..envs.registry import contract_of
 from ..modules.dynamics import VFSDynamics
 from ..modules.errors_model import DynamicsErrors
 from ..modules.options import OptionSet
 from ..progress import progress_bar
 from .collection import CollectConfig, collect, load_dataset
-from .common import resolve_device
+from .common import device_help, device_option, resolve_device
 from .loading import load_dynamics, load_skills
 from .runlock import RunLock
 
@@ -74,22 +75,25 @@ class DynamicsTrainConfig:
             CPU, so only the arithmetic differs between devices; the model is saved on the CPU.
     """
 
-    hidden: tuple = (1024, 1024)
-    ensemble: int = 1
+    hidden: tuple = option((1024, 1024), parse=widths, help="comma-separated hidden widths, e.g. 1024,1024")
+    ensemble: int = option(1, parse=count(1, 1000))
     lr: float = 1e-3
     weight_decay: float = 1e-5
     batch_size: int = 512
-    max_epochs: int = 200
+    max_epochs: int = option(200, parse=count(1))
     patience: int = 15
     val_fraction: float = 0.1
-    seed: int = 0
+    seed: int = option(0, help="seed of the split, the init and the minibatches (default {default})")
     threads: int = 2
     save_dtype: str = "float32"
     checkpoint_every: int = 1
     stop_after_epochs: int | None = None
-    loss: str = "mse"
-    error_folds: int = 0
-    device: str = "cpu"
+    loss: str = option("mse", choices=("mse", "l1"), help=(
+        "mse (default: the mean next VFS) or l1 (the median: the likelier of a push's outcomes)"))
+    error_folds: int = option(0, metavar="K", help=(
+        "measure the held-out errors behind the plans' success probabilities on every transition, with K >= 2 "
+        "cross-fitted models (K times the training cost); default 0: on the validation split"))
+    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=device_help("the network and the data"))
 
 
 CHECKPOINT = "checkpoint.pt"

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..configs import count, number, option
 from ..envs import VFSWorldModelEnv
 from ..envs.contract import EnvContract
 from ..errors import OptionError
@@ -32,7 +33,7 @@ from ..modules.planners import (
     planner_names,
     reference_trajectory,
 )
-from ..modules.planners.precision import torch_dtype
+from ..modules.planners.precision import DTYPES, torch_dtype
 from ..modules.planners.registry import call_factory
 from ..progress import progress_bar
 from ..results import EpisodeRecord, EvaluationResult
@@ -40,9 +41,10 @@ from ..scoring import METRICS_LEGEND, episode_records, summarize_records
 from ..seeding import derive_seed
 from ..tasks import ROLES, RoleSTLObjective, make_task
 from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
-from .common import check_output_path
-from .loading import make_skill_env, option_choices
+from .common import check_output_path, device_help, device_option, env_help, env_option, shield_option
+from .loading import AVOID_MODES, make_skill_env, option_choices
 from .setup import (
+    BETWEEN_SAMPLES,
     DEFAULT_SETTING,
     PAPER_SETTING,
     Setup,
@@ -62,28 +64,57 @@ __all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "pla
 class PlanningOptions:
     """The options ``plan`` and ``evaluate`` share (each is documented on :class:`EvaluateConfig`)."""
 
-    planner: str | None = None
-    candidates: int | None = None
-    iterations: int = 4
-    horizon: int | None = None
-    episode_steps: int | None = None
-    tau: int | None = None
-    closed_loop: bool | None = None
-    between_samples: str | None = None
-    avoid: str | None = None
-    shield: float | str | None = None
-    detour: bool = True
-    switch_penalty: float | None = None
-    sticky: float | None = None
-    paper: bool = False
-    seed: int = 0
-    dtype: str = "auto"
-    on_reach: str | None = None
-    env: str | EnvContract | None = None
-    skills: str | None = None
-    dynamics: str | None = None
-    trajectories: str | None = None
-    device: str = "cpu"
+    planner: str | None = option(None, choices=lambda: planner_choices(), help=lambda: (
+        f"one of the registered planners ({', '.join(planner_choices())}); default {DEFAULT_SETTING['planner']} "
+        f"(--paper: {PAPER_SETTING['planner']})"))
+    candidates: int | None = option(None, parse=count(1, 10_000_000), help=(
+        f"default {DEFAULT_SETTING['candidates']} (--paper: {PAPER_SETTING['candidates']})"))
+    iterations: int = option(4, parse=count(1, 1000))
+    horizon: int | None = option(None, parse=count(1, 10_000),
+                                 help="high-level steps (default: the env's, zones 24, maniskill 6)")
+    episode_steps: int | None = option(None, parse=count(1, 100_000), metavar="N", help=(
+        "high-level steps an episode runs (default: --horizon, or the formula's horizon where it is longer); above "
+        "--horizon the episode runs by receding horizon: plans of --horizon steps, re-planned after every step"))
+    tau: int | None = option(None, parse=count(1, 100_000),
+                             help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
+    closed_loop: bool | None = option(None, flag=("--closed-loop", "--open-loop"),
+                                      help=("re-plan after every high-level step", "execute the first plan"))
+    between_samples: str | None = option(None, choices=BETWEEN_SAMPLES, help=(
+        "tighten (default): plan on the formula tightened so that a plan satisfied on the high-level samples is "
+        "satisfied between them (every deadline checked at every instant of a window loses one step); samples "
+        "(--paper): the formula on the samples only"))
+    avoid: str | None = option(None, choices=AVOID_MODES, help=(
+        "formula: each goal's option avoids what the formula keeps away from (default with reach-avoid skills); "
+        "search: the planner picks avoid sets too; none: reach only (the paper)"))
+    shield: float | str | None = option(None, parse=shield_option, metavar="V|off", help=(
+        "value shield at execution: retreat while an avoided colour's value exceeds V and the goal's (default: the "
+        "skills' own, 0.5 for the default ZoneEnv skills, none for the paper's; off: none)"))
+    detour: bool = option(True, flag="--no-detour", help=(
+        "ManiSkill: options with avoid sets push straight to their disc (default: around the avoided discs in the "
+        "way, by a waypoint)"))
+    switch_penalty: float | None = option(None, parse=number(0.0, None), metavar="C", help=(
+        f"planner tie-break: score minus C per change of option (default {DEFAULT_SETTING['switch_penalty']}, "
+        "--paper 0)"))
+    sticky: float | None = option(None, parse=number(0.0, 1.0, open_high=True), metavar="P", help=(
+        f"half of the first candidates repeat their previous option with probability P per step (default "
+        f"{DEFAULT_SETTING['sticky']}, --paper 0)"))
+    paper: bool = option(False, help=(
+        "the paper's configuration: its reach skills and 2x1024 dynamics, random shooting 10k, open loop, no avoid "
+        "sets, eps 0.9 / 0.2"))
+    seed: int = option(0)
+    dtype: str = option("auto", choices=DTYPES, help=(
+        "model inference: auto (default; bfloat16 where it measures >= 1.25x faster here, else float32; the JSON "
+        "records which), float32 or bfloat16"))
+    on_reach: str | None = option(None, choices=("continue", "hold"), help="SkillEnv on_reach (default: the env's)")
+    env: str | EnvContract | None = option(None, parse=env_option, metavar="ENV", help=env_help(
+        "whose shipped skills and dynamics to use: {names} or package.module:attribute (an EnvContract) (default: "
+        "the --skills' env, else zones)"))
+    skills: str | None = option(None)
+    dynamics: str | None = option(None)
+    trajectories: str | None = option(None, metavar="PATH", help=(
+        "write the physical trace (torch.save dict, the format of evaluate --trajectories) here"))
+    device: str = option("cpu", parse=device_option, metavar="DEVICE",
+                         help=device_help("the skills, the dynamics, the planner and the env"))
 
 
 @dataclass
@@ -152,11 +183,20 @@ class EvaluateConfig(PlanningOptions):
             on CUDA runs its GPU simulator (``physx_cuda``). Results are the same JSON wherever they run.
     """
 
-    task: str = "phi1"
-    episodes: int = 100
-    eps_reach: float | None = None
-    eps_avoid: float | None = None
-    batch: int | None = None
+    planner: str | None = option(None, choices=lambda: planner_choices(baseline=True), help=lambda: (
+        f"one of the registered planners ({', '.join(planner_choices())}) or vfs (the paper's VFS baseline: rs on the "
+        f"MSE to a reference VFS trajectory); default {DEFAULT_SETTING['planner']} (--paper: "
+        f"{PAPER_SETTING['planner']})"))
+    skills: str | None = option(None, help="skills folder (--planner ltl2action: the policy folder, default the "
+                                           "shipped one)")
+    trajectories: str | None = option(None, metavar="PATH", help=(
+        "write the physical traces (torch.save dict: regions, position, layout, roles, ...) here"))
+    task: str = option("phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
+    episodes: int = option(100, parse=count(1, 1_000_000))
+    eps_reach: float | None = option(None, parse=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
+    eps_avoid: float | None = option(None, parse=number(0.0, 1.0),
+                                     help="avoid threshold (default: the env's, zones 0.2, maniskill 0.7)")
+    batch: int | None = option(None, parse=count(1, 100_000), help="episodes per planning batch (default: the env's)")
     chunk_rows: int = 200_000
 
 

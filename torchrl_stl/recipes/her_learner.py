@@ -12,6 +12,7 @@ from typing import Callable
 
 import torch
 
+from ..configs import count, number, option
 from ..data import EpisodeStore
 from ..envs.contract import get_env
 from ..envs.maniskill import CUBE_XY, CUBE_Z, ON_TABLE_Z, ZONE_RADIUS, scene_noise, with_scene_error
@@ -20,7 +21,7 @@ from ..modules.skills import GoalConditioned, SkillLibrary, with_goal_block
 from ..objectives.td3 import GoalTD3
 from ..progress import progress_bar
 from ..seeding import derive_seed
-from .common import config_from_json
+from .common import config_from_json, env_option
 from .training import SkillTrainingRun
 
 __all__ = ["HERTrainConfig", "load_her_config", "relabel", "relabel_in_place", "train_in_process", "play_episode",
@@ -94,7 +95,7 @@ class HERTrainConfig:
         obs_noise_switch: see ``obs_noise``.
     """
 
-    total_frames: int = 400_000
+    total_frames: int = option(400_000, parse=count(1))
     max_steps: int = 50
     gamma: float = 0.95
     lr: float = 1e-3
@@ -115,11 +116,11 @@ class HERTrainConfig:
     capacity: int = 1_000_000
     eval_every: int = 20_000
     eval_episodes: int = 25
-    early_stop_success: float | None = None
+    early_stop_success: float | None = option(None, parse=number(0.0, 1.0))
     checkpoint_every: int = 10_000
-    seed: int = 0
+    seed: int = option(0)
     threads: int = 1
-    logger: str = "csv"
+    logger: str = option("csv")
     avoid_prob: float = 0.0
     workspace: bool = False
     avoid_aggregate: str = "nearest"
@@ -127,11 +128,11 @@ class HERTrainConfig:
     critic_warmup: int = 0
     anchor: float = 0.0
     policy_lr: float | None = None
-    env_name: str = "maniskill"
+    env_name: str = option("maniskill", flag="--env", parse=env_option, metavar="ENV")
     env: dict = field(default_factory=dict)
-    workers: int = 0
+    workers: int = option(0, parse=count(0, 10_000))
     worker_steps: int = 200
-    ray_address: str | None = None
+    ray_address: str | None = option(None, metavar="ADDR")
     obs_noise: float = 0.0
     obs_noise_switch: float = 0.05
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..configs import option
 from ..envs import VFSWorldModelEnv
 from ..execute import run_episodes
 from ..metrics import physical_robustness
@@ -39,8 +40,9 @@ class PlanConfig(PlanningOptions):
     :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig`; ``trajectories`` writes the one episode
     in evaluate's format, E = 1, roles -1)."""
 
-    formula: str = "F[0,2] G[0,5] (red > 0.9)"
-    render: str | None = None  # ManiSkill: write the final camera frame here (PNG)
+    formula: str = option("F[0,2] G[0,5] (red > 0.9)", flag="formula",
+                          help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
+    render: str | None = option(None, help="ManiSkill: write the final camera frame here (PNG)")
 
 
 def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> PlanResult:

@@ -22,12 +22,13 @@ from torchrl.collectors import Collector
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from ..configs import count, number, option
 from ..envs.contract import get_env
 from ..errors import OptionError
 from ..modules.skills import SkillLibrary
 from ..progress import progress_bar
 from ..seeding import derive_seed
-from .common import config_from_json, resolve_device
+from .common import config_from_json, device_option, env_help, env_option, resolve_device
 from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
@@ -93,9 +94,9 @@ class SkillTrainConfig:
             CPU; a run may resume on another device (its last bits then differ).
     """
 
-    num_envs: int = 1024
+    num_envs: int = option(1024, parse=count(1, 100_000))
     rollout: int = 64
-    total_frames: int = 20_000_000
+    total_frames: int = option(20_000_000, parse=count(1))
     max_steps: int = 500
     gamma: float = 0.99
     lmbda: float = 0.95
@@ -113,22 +114,31 @@ class SkillTrainConfig:
     eval_every: int = 10
     eval_episodes: int = 256
     eval_max_steps: int = 500
-    early_stop_success: float | None = None
+    early_stop_success: float | None = option(None, parse=number(0.0, 1.0), help=(
+        "stop when the worst skill's eval success reaches this twice in a row"))
     checkpoint_every: int = 5
-    seed: int = 0
+    seed: int = option(0)
     threads: int = 2
-    logger: str = "csv"
+    logger: str = option("csv", help="csv (default), tensorboard, or '' for none")
     avoid_prob: float = 0.0
     inside_value: bool = False
     init_from: str | None = None
     defaults: dict = field(default_factory=dict)
-    collector: str = "single"
-    workers: int = 2
-    ray_address: str | None = None
-    env_name: str = "zones"
+    collector: str = option("single", choices=("single", "ray"), help=(
+        "ppo: single (default: one process) or ray (TorchRL's RayCollector; the distributed extra)"))
+    workers: int = option(2, parse=count(1, 10_000), help=(
+        "ppo with --collector ray: collection workers (default 2); her: simulator workers that play the episodes "
+        "while this process learns (default: none, one process)"))
+    ray_address: str | None = option(None, metavar="ADDR", help=(
+        "with --collector ray or her --workers: join this Ray cluster (default: a local instance)"))
+    env_name: str = option("zones", flag="--env", parse=env_option, metavar="ENV", help=env_help(
+        "low-level env: {names} or package.module:attribute (an EnvContract; trained on its RegionGoalEnv where it "
+        "has no goal mode of its own) (default zones)"))
     env: dict = field(default_factory=dict)
     shaping: float = 0.0
-    device: str = "cpu"
+    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=(
+        "ppo: where the env, the networks and the updates run: cpu | cuda | cuda:N | auto (default: the config's, "
+        "else cpu)"))
 
 
     def __post_init__(self):

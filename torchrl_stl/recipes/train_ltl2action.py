@@ -23,6 +23,8 @@ from pathlib import Path
 
 import torch
 
+from ..configs import option
+
 __all__ = [
     "LTL2ActionConfig",
     "LTL2ActionPolicy",
@@ -77,7 +79,7 @@ class LTL2ActionConfig:
 
     num_envs: int = 256
     rollout: int = 256
-    total_frames: int = 22_000_000
+    total_frames: int = option(22_000_000)
     max_steps: int = 1000
     gamma: float = 0.998
     lmbda: float = 0.95
@@ -98,7 +100,7 @@ class LTL2ActionConfig:
     eval_formulas: int = 200
     final_eval_formulas: int = 200
     checkpoint_every: int = 2
-    seed: int = 0
+    seed: int = option(0)
     threads: int = 1
     sampler: str = "until"
     env: dict = field(default_factory=dict)
