@@ -71,7 +71,7 @@ def option(default: Any = MISSING, *, default_factory: Callable[[], Any] | Any =
             follows the field's name (``"must be >= 1, got 0"``). Default: from the field's type
             (``int``, ``float``, ``str``, ``bool``; any other type is taken as given).
         choices: the values allowed (or a callable that returns them when checked).
-        metavar: the flag's metavar (default: the choices in braces, as argparse writes them).
+        metavar: the flag's metavar (default: argparse's, the choices in braces where there are some).
         flag: the flag's name where it is not ``--`` and the field's name with dashes (e.g.
             ``"--env"`` for ``env_name``; a bool field whose default is true takes its negation,
             ``"--no-detour"``), a pair ``(on, off)`` of exclusive flags for a bool field, or the
@@ -125,6 +125,7 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
     """A check: a finite number within the given bounds (closed unless ``open_*``)."""
 
     def check(value) -> float:
+        shown = value  # the messages show what was given (a flag's text as typed)
         if isinstance(value, str):
             try:
                 value = float(value)
@@ -138,7 +139,7 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
         if bad:
             lo = "-inf" if low is None else f"{low:g}"
             hi = "inf" if high is None else f"{high:g}"
-            raise ValueError(f"must be in {'(' if open_low else '['}{lo}, {hi}{')' if open_high else ']'}, got {value}")
+            raise ValueError(f"must be in {'(' if open_low else '['}{lo}, {hi}{')' if open_high else ']'}, got {shown}")
         return value
 
     return check
@@ -386,11 +387,10 @@ def add_config_arguments(parser, cls, *, skip: Iterable[str] = ()) -> list[str]:
             parser.add_argument(name, dest=f.name, action="store_false" if default else "store_true", default=None,
                                 help=_help(helps[0], default))
         else:
-            check = _check_of(f)
-            metavar = opt.metavar
-            if metavar is None and opt.choices is not None:
-                metavar = "{" + ",".join(map(str, opt.choices() if callable(opt.choices) else opt.choices)) + "}"
+            check, metavar = _check_of(f), opt.metavar
             kwargs = {"type": _argparse_type(check)} if check is not None else {}
+            if opt.choices is not None:  # checked by the type already; argparse shows them in the usage
+                kwargs["choices"] = list(opt.choices() if callable(opt.choices) else opt.choices)
             if not name.startswith("-"):  # a positional argument (its name is the field's)
                 parser.add_argument(f.name, metavar=metavar, help=_help(helps[0], default), **kwargs)
             else:
