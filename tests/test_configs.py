@@ -42,7 +42,7 @@ class Throwaway:
     rate: float = option(0.5)
     mode: str = option("fast", choices=("fast", "slow"))
     verbose_log: bool = option(False, help="log more")
-    keep: bool = option(True, flag="--no-keep")
+    keep: bool = option(True)  # --no-keep
     name: str | None = option(None, flag="--title")
     loop: bool | None = option(None, flag=("--on", "--off"), help=("switch on", "switch off"))
     hidden: tuple = option((4, 4))

@@ -7,20 +7,22 @@ flag name where it differs from the field's. Adding an option to a command is th
 
     @dataclass
     class MyConfig:
-        episodes: int = option(100, help="episodes to run", parse=count(1, 1_000_000))
+        mode: str = option("fast", choices=("fast", "slow"), help="how to run (default {default})")
 
 :func:`add_config_arguments` adds the flags of a config class to an ``argparse`` parser and
 :func:`config_from_args` builds the config from the parsed flags and a ``--config`` JSON file:
 the flags given override the file, which overrides the field defaults, the same way for every
 command. A value goes through the same check wherever it comes from (a flag, a file,
-:func:`config_from_dict` or :func:`check_config` in Python), and a bad one is a one-line
-:class:`~torchrl_stl.errors.OptionError` that names the field (``episodes must be in [1, 1000000],
-got 0``; from a flag argparse names the flag: ``argument --episodes: must be in ...``). Fields
+:func:`config_from_dict` or :func:`check_config` in Python; a config built directly, ``MyConfig(...)``,
+is checked only by what its class and its recipe check), and a bad one is a one-line
+:class:`~torchrl_stl.errors.OptionError` that names the field (``mode must be one of fast, slow,
+got 'quick'``; from a flag argparse names the flag: ``argument --mode: must be one of ...``). Fields
 declared without :func:`option` are config-file and Python settings only, taken as given;
 ``option(..., cli=False)`` is a checked field without a flag. Checks that need several fields
 stay in the recipes.
 
-This module uses only the standard library (the command line's ``--help`` stays fast).
+This module uses only the standard library and :mod:`torchrl_stl.errors` (the command line's
+``--help`` stays fast).
 """
 
 from __future__ import annotations
@@ -68,13 +70,13 @@ def option(default: Any = MISSING, *, default_factory: Callable[[], Any] | Any =
             with a pair of flags takes a pair of texts.
         parse: the check of a value: called with a flag's text or a value from a file or Python,
             returns the value (e.g. :func:`count`), raises ``ValueError`` with a message that
-            follows the field's name (``"must be >= 1, got 0"``). Default: from the field's type
+            follows the field's name (``"must be one of ..."``). Default: from the field's type
             (``int``, ``float``, ``str``, ``bool``; any other type is taken as given).
         choices: the values allowed (or a callable that returns them when checked).
         metavar: the flag's metavar (default: argparse's, the choices in braces where there are some).
         flag: the flag's name where it is not ``--`` and the field's name with dashes (e.g.
-            ``"--env"`` for ``env_name``; a bool field whose default is true takes its negation,
-            ``"--no-detour"``), a pair ``(on, off)`` of exclusive flags for a bool field, or the
+            ``"--env"`` for ``env_name``; a bool field whose default is true gets its negation,
+            ``--no-`` and its name, by default), a pair ``(on, off)`` of exclusive flags for a bool field, or the
             field's name without dashes for a positional argument.
         cli: ``False``: a checked field with no flag (set in a config file or in Python).
 
@@ -146,7 +148,7 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
 
 
 def widths(value) -> tuple:
-    """A check: layer widths, each an integer in ``[1, 100000]`` (a flag's text: comma-separated, ``256,256``)."""
+    """A check: layer widths, positive integers (a flag's text: comma-separated widths)."""
     if isinstance(value, str):
         try:
             value = tuple(int(w) for w in value.split(","))
@@ -329,7 +331,8 @@ def flag_name(f: dataclasses.Field) -> str | tuple:
     opt = option_of(f)
     if opt is not None and opt.flag:
         return opt.flag
-    return "--" + f.name.replace("_", "-")
+    negated = f.type in ("bool", bool) and f.default is True  # a flag that turns it off
+    return ("--no-" if negated else "--") + f.name.replace("_", "-")
 
 
 def _cli_fields(cls) -> list[dataclasses.Field]:

@@ -21,12 +21,12 @@ def _command() -> str:
 
 # ----- train-ltl2action --------------------------------------------------------------------------
 def add_train(sub, name: str, help_text: str) -> None:
+    from ..recipes.train_ltl2action import LTL2ActionConfig
+
     p = sub.add_parser(name, help=help_text)
     p.add_argument("--config", help="JSON file with LTL2ActionConfig fields (e.g. configs/ltl2action.json)")
     p.add_argument("--out", default="runs/ltl2action", help="run folder (checkpoint.pt, history.csv, ltl2action/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    from ..recipes.train_ltl2action import LTL2ActionConfig
-
     add_config_arguments(p, LTL2ActionConfig)
     p.set_defaults(func=run_train)
 

@@ -23,8 +23,11 @@ from .args import add_obs_argument, apply_obs, count, note
 
 __all__ = ["PARSERS"]
 
+
 def add_planning_arguments(p, cls) -> None:
-    """What ``plan`` and ``evaluate`` share: the config's flags, ``--config``, ``--obs`` and ``--explain``."""
+    """What ``plan`` and ``evaluate`` share: ``--config`` and the flags of config class ``cls``
+    (:class:`~torchrl_stl.recipes.plan.PlanConfig`, :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig`),
+    then ``--obs``, ``--explain`` and ``--json``."""
     p.add_argument("--config", help=f"JSON file with {cls.__name__} fields (the flags given override it)")
     add_config_arguments(p, cls)
     add_obs_argument(p)

@@ -113,7 +113,7 @@ def resolve_device(name: str | torch.device | None) -> torch.device:
 # ----- checks of config fields (torchrl_stl.configs.option's parse) ------------------------------
 def device_option(value) -> str:
     """A config field's check: a device this machine has (:func:`resolve_device`), as its canonical
-    name (``"cpu"``, ``"cuda:0"``, ...)."""
+    name (``"cpu"``, or ``"cuda:N"``)."""
     try:
         return str(resolve_device(value))
     except OptionError as e:
