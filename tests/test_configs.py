@@ -178,6 +178,17 @@ def _config_of(command):
             "collect": CollectConfig, "train-skills": SkillTrainConfig, "distill-pixels": DistillConfig}[command[0]]()
 
 
+def test_env_and_device_from_a_file_are_checked_as_the_flags_are(tmp_path, capsys):
+    (tmp_path / "c.json").write_text(json.dumps({"env": "nope"}))
+    code, err = _cli(capsys, ["evaluate", "--config", tmp_path / "c.json"])
+    assert code == 2 and "c.json: env must name an env (unknown env 'nope'" in err, err
+    code, err = _cli(capsys, ["evaluate", "--env", "nope"])
+    assert code == 2 and "argument --env: must name an env (unknown env 'nope'" in err, err
+    (tmp_path / "c.json").write_text(json.dumps({"device": "mps"}))
+    code, err = _cli(capsys, ["plan", "F[0,2] (red > 0.9)", "--config", tmp_path / "c.json"])
+    assert code == 2 and "c.json: device mps: only cpu | cuda | cuda:N | auto are supported" in err, err
+
+
 def test_check_config_checks_a_config_built_in_python():
     check_config(DynamicsTrainConfig())
     with pytest.raises(OptionError, match=r"^ensemble must be in \[1, 1000\], got 0$"):

@@ -136,7 +136,7 @@ def env_option(value):
     try:
         get_env(value)
     except EnvContractError as e:
-        raise ValueError(str(e)) from None
+        raise ValueError(f"must name an env ({e})") from None
     return value
 
 
