@@ -130,6 +130,15 @@ def test_flags_override_the_file_which_overrides_the_defaults_in_train_ltl2actio
     assert (cfg.seed, cfg.total_frames, cfg.num_envs, cfg.rollout) == (9, 64, 4, LTL2ActionConfig.rollout)
 
 
+def test_plan_explains_the_layers(tmp_path, capsys):
+    """End to end: plan --explain shows the file's values, a flag over the file's, and the defaults."""
+    (tmp_path / "c.json").write_text(json.dumps({"horizon": 5, "tau": 9, "seed": 2}))
+    capsys.readouterr()
+    assert main(["plan", "F[0,2] (red > 0.9)", "--config", str(tmp_path / "c.json"), "--tau", "7", "--explain"]) == 0
+    rows = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines() if line.strip()}
+    assert (rows["horizon"], rows["tau"], rows["seed"], rows["iterations"]) == ("5", "7", "2", "4")
+
+
 def test_base_values_sit_under_the_file():
     args = argparse.Namespace(rounds=None)
     cfg = config_from_args(Throwaway, args, base={"rounds": 4, "rate": 0.1}, mode="slow")
