@@ -69,7 +69,7 @@ def add_plot_values(sub, name: str, help_text: str) -> None:
     p.add_argument("--skills", help="skill folder (default: the shipped asset)")
     p.add_argument("--seed", type=int, default=0, help="layout seed")
     p.add_argument("--resolution", type=count(2, 2000), default=60)
-    p.add_argument("--out", default="docs/value_maps.png")
+    p.add_argument("--out", default="docs/results/skills/value_maps.png")
     p.set_defaults(func=run_plot_values)
 
 

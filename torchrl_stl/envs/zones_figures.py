@@ -41,7 +41,7 @@ def value_grid(skills, zone_pos, *, resolution: int = 60, heading: float = 0.0, 
     return xs, ys, v.reshape(resolution, resolution, skills.k)
 
 
-def plot_value_maps(skills, *, seed: int = 0, resolution: int = 60, out: str = "docs/value_maps.png") -> Path:
+def plot_value_maps(skills, *, seed: int = 0, resolution: int = 60, out: str = "docs/results/skills/value_maps.png") -> Path:
     """The paper's Fig. 5: each skill's value over the arena at heading 0, for one random layout."""
     import matplotlib  # optional: only pictures need it
 
@@ -95,7 +95,7 @@ class ZonesPictureConfig:
     steps_per_goal: int = option(100, parse=count(1, 1_000_000))
     until_reached: bool = option(False)
     seed: int = option(0)
-    out: str = option("docs/zones_scripted.png")
+    out: str = option("docs/results/case_studies/zones_scripted.png")
 
 
 def zones_picture(cfg: ZonesPictureConfig) -> dict:
