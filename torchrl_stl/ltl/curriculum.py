@@ -23,7 +23,7 @@ set) and one token per letter of the alphabet (from 3), and per step a multi-hot
 reach set and one of the avoid set.
 
 Examples:
-    >>> import torch
+    >>> from torchrl_stl.ltl.automaton import zero_or_one
     >>> props = ("black", "red", "white", "yellow")
     >>> len(all_reach_tasks(1, props)), len(all_reach_avoid_tasks(2, props))
     (4, 72)
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .automaton import ReachAvoidStep, zero_or_one
+from .automaton import ReachAvoidStep
 
 __all__ = ["Curriculum", "CurriculumStage", "EPSILON", "NULL", "PAD", "RandomReachAvoid", "ZONES_CURRICULUM",
            "all_reach_avoid_tasks", "all_reach_tasks", "encode_sequences", "zones_curriculum"]

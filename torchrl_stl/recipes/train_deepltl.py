@@ -381,6 +381,38 @@ class _Run:
         }
         save_deepltl(self.out / "deepltl", self.av, self.meta, manifest)
 
+    def ppo_pieces(self):
+        """TorchRL's ``GAE`` and ``ClipPPOLoss`` with the run's settings."""
+        from torchrl.objectives import ClipPPOLoss
+        from torchrl.objectives.value import GAE
+
+        cfg = self.cfg
+        gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=self.critic, average_gae=False,
+                  deactivate_vmap=True)  # the GRU reads packed sequences, which vmap cannot batch
+        gae.set_keys(terminated="done")  # a time-out is terminal (no bootstrapping), as the original
+        # the actor writes the trunk's output, so the value head alone gives the critic's gradients
+        loss_fn = ClipPPOLoss(self.actor, self.av.get_value_head(), clip_epsilon=cfg.clip,
+                              entropy_coeff=cfg.entropy / self.meta["action_dim"], critic_coeff=cfg.critic_coeff,
+                              loss_critic_type="l2", normalize_advantage=cfg.normalize_advantage, clip_value=True)
+        return gae, loss_fn
+
+    def after_batch(self, row: dict, collector) -> bool:
+        """Evaluates, records the row, checkpoints when due; whether the budget is spent."""
+        cfg, st = self.cfg, self.state
+        final = st["batch"] >= self.n_batches
+        if cfg.eval_every and st["batch"] % cfg.eval_every == 0 and not final:
+            ev = self.evaluate(cfg.eval_episodes)
+            row.update(eval_success=ev["success_rate"], eval_violation=ev["violation_rate"],
+                       eval_timeout=ev["timeout_rate"])
+        st["history"].append(row)
+        log.info("batch %d frames %d: %s", st["batch"], st["frames"], row)
+        if final:
+            st["stopped"] = f"budget of {cfg.total_frames} frames reached"
+            st["final_eval"] = self.evaluate(cfg.final_eval_episodes)
+        if st["batch"] % cfg.checkpoint_every == 0 or final:
+            self.save(collector, st.get("final_eval") if final else None)
+        return final
+
     def record(self, data, stats, t_update: float) -> dict:
         """Counts the batch, moves the curriculum, and returns its history row."""
         nxt, st = data["next"], self.state
@@ -427,8 +459,6 @@ def train_deepltl(cfg: DeepLTLConfig, out: str | Path, *, resume: bool = False, 
         ValueError: ``resume`` with a checkpoint of other settings.
     """
     from torchrl.collectors import Collector
-    from torchrl.objectives import ClipPPOLoss
-    from torchrl.objectives.value import GAE
 
     from ..errors import OptionError
     from ..progress import progress_bar
@@ -457,13 +487,7 @@ def train_deepltl(cfg: DeepLTLConfig, out: str | Path, *, resume: bool = False, 
             collector.shutdown()
             return {"frames": st["frames"], "in_distribution_success": st["final_eval"]["success_rate"]}
         st.pop("stopped", None)
-        gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=run.critic, average_gae=False,
-                  deactivate_vmap=True)  # the GRU reads packed sequences, which vmap cannot batch
-        gae.set_keys(terminated="done")  # a time-out is terminal (no bootstrapping), as the original
-        # the actor writes the trunk's output, so the value head alone gives the critic's gradients
-        loss_fn = ClipPPOLoss(run.actor, run.av.get_value_head(), clip_epsilon=cfg.clip,
-                              entropy_coeff=cfg.entropy / run.meta["action_dim"], critic_coeff=cfg.critic_coeff,
-                              loss_critic_type="l2", normalize_advantage=cfg.normalize_advantage, clip_value=True)
+        gae, loss_fn = run.ppo_pieces()
         bar = progress_bar(total=run.n_batches, initial=st["batch"], desc="deepltl", unit="batch",
                            disable=not progress, dynamic_ncols=True, mininterval=10)
         t_start = time.perf_counter() - st["wall_s"]
@@ -474,21 +498,10 @@ def train_deepltl(cfg: DeepLTLConfig, out: str | Path, *, resume: bool = False, 
             stats = ppo_epochs(data.reshape(-1), loss_fn, run.optim, run.av.parameters(), cfg)
             st["wall_s"] = time.perf_counter() - t_start
             row = run.record(data, stats, t_update)
-            final = st["batch"] >= run.n_batches
-            if cfg.eval_every and st["batch"] % cfg.eval_every == 0 and not final:
-                ev = run.evaluate(cfg.eval_episodes)
-                row.update(eval_success=ev["success_rate"], eval_violation=ev["violation_rate"],
-                           eval_timeout=ev["timeout_rate"])
-            st["history"].append(row)
+            final = run.after_batch(row, collector)
             bar.set_postfix(stage=row["next_stage"], train_sr=f"{row['train_success']:.2f}",
                             fps=f"{st['frames'] / max(st['wall_s'], 1e-9):.0f}")
             bar.update(1)
-            log.info("batch %d frames %d: %s", st["batch"], st["frames"], row)
-            if final:
-                st["stopped"] = f"budget of {cfg.total_frames} frames reached"
-                st["final_eval"] = run.evaluate(cfg.final_eval_episodes)
-            if st["batch"] % cfg.checkpoint_every == 0 or final:
-                run.save(collector, st.get("final_eval") if final else None)
             if final:
                 break
         bar.close()

@@ -54,7 +54,8 @@ class ReachAvoidTransform(Transform):
         >>> from torchrl_stl.envs import ZoneEnv
         >>> from torchrl_stl.ltl.curriculum import Curriculum, zones_curriculum
         >>> base = ZoneEnv([4], seed=0)
-        >>> env = TransformedEnv(base, ReachAvoidTransform(base.colors, Curriculum(base.colors, zones_curriculum(base.colors))))
+        >>> curriculum = Curriculum(base.colors, zones_curriculum(base.colors))
+        >>> env = TransformedEnv(base, ReachAvoidTransform(base.colors, curriculum))
         >>> td = env.rollout(3)
         >>> td["next", "ra_sets"].shape, td["next", "reward"].shape
         (torch.Size([4, 3, 8, 2, 8]), torch.Size([4, 3, 1]))
