@@ -413,3 +413,30 @@ def test_shipped_config_is_the_papers_setting():
     assert cfg == DeepLTLConfig()  # the defaults are the paper's
     assert (cfg.num_envs * cfg.rollout, cfg.minibatch, cfg.epochs, cfg.total_frames) == (65536, 2048, 10, 15_000_000)
     assert (cfg.lr, cfg.gamma, cfg.lmbda, cfg.entropy, cfg.clip) == (3e-4, 0.998, 0.95, 0.003, 0.2)
+
+
+def test_sequence_controller_follows_the_automaton_and_chooses_again_on_change():
+    from torchrl_stl.modules.deepltl import SequenceController
+
+    # a critic that prefers sequences whose current step reaches "left" (token 4)
+    critic = TensorDictModule(lambda s: s[..., 0, 0, 4:5].float(), in_keys=["ra_sets"], out_keys=["state_value"])
+    props = ("left", "right")
+    dfas = [DFA.from_formula(parse(t), zero_or_one(props)) for t in ("F left & F right", "!right U left")]
+    ctl = SequenceController(critic, dfas, props, max_len=3)
+    td = TensorDict({"observation": torch.zeros(2, 1), "inside": torch.zeros(2, 2, dtype=torch.bool)}, [2])
+    ctl.reset(td)
+    assert [seq_str(s) for s in ctl.sequences] == ["(reach {left}, avoid {}) (reach {right}, avoid {})",
+                                                   "(reach {left}, avoid {right})"]
+    assert td["ra_len"].tolist() == [2, 1]
+    td["inside"] = torch.tensor([[True, False], [False, True]])  # env 0 reaches left, env 1 violates
+    ctl.update(td)
+    assert [seq_str(s) for s in ctl.sequences[:1]] == ["(reach {right}, avoid {})"] and ctl.sequences[1] is None
+    assert ctl.violated.tolist() == [False, True] and td["ra_len"].tolist() == [1, 0]
+    td["inside"] = torch.tensor([[False, False], [False, False]])
+    ctl.update(td)  # nothing changes
+    assert td["ra_len"].tolist() == [1, 0]
+    td["inside"] = torch.tensor([[False, True], [False, False]])
+    ctl.update(td)
+    assert ctl.accepted.tolist() == [True, False]
+    with pytest.raises(ValueError, match="2 automata for a batch of 3"):
+        ctl.reset(TensorDict({"observation": torch.zeros(3, 1)}, [3]))

@@ -36,3 +36,7 @@ __all__ = ["LTL", "Prop", "Const", "Not", "And", "Or", "Next", "Until", "Eventua
            "not_", "and_", "or_", "next_", "until", "eventually", "always", "simplify", "implies", "parse",
            "LTLSyntaxError", "propositions", "size", "progress", "UntilSampler", "ReachSampler", "SAMPLERS",
            "LTLVocabulary", "FormulaTable", "EDGE_TYPES", "OPERATORS", "finite_trace_holds"]
+
+from .automaton import DFA, NotCoSafeError, ReachAvoidStep, check_cosafe, zero_or_one  # noqa: E402  (DeepLTL)
+
+__all__ += ["DFA", "NotCoSafeError", "ReachAvoidStep", "check_cosafe", "zero_or_one"]

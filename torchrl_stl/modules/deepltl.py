@@ -16,7 +16,8 @@ and is left out.
 
 At test time :func:`choose_sequences` picks, per env, the candidate sequence (from
 :meth:`~torchrl_stl.ltl.automaton.DFA.sequences`) whose value the critic rates highest in the
-env's current state.
+env's current state; :class:`SequenceController` does it over a batch of envs, choosing again
+whenever an env's automaton state changes (as the original's agent).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from torch import nn
 
 from ..ltl.curriculum import PAD, encode_sequences
 
-__all__ = ["DEEPLTL_IN_KEYS", "DeepLTLGaussianHead", "DeepLTLTrunk", "ReachAvoidEncoder", "choose_sequences",
-           "make_deepltl_modules"]
+__all__ = ["DEEPLTL_IN_KEYS", "DeepLTLGaussianHead", "DeepLTLTrunk", "ReachAvoidEncoder", "SequenceController",
+           "choose_sequences", "make_deepltl_modules"]
 
 DEEPLTL_IN_KEYS = ("observation", "ra_sets", "ra_len")
 
@@ -206,3 +207,88 @@ def choose_sequences(critic, tensordict: TensorDictBase, candidates: Sequence[Se
         choice.append(max(range(len(v)), key=v.__getitem__))
         values.append(v)
     return choice, values
+
+
+class SequenceController:
+    """DeepLTL at test time over a batch of envs: one DFA per env, advanced by every step's truth
+    assignment; at the start and whenever an env's automaton state changes, its sequence is chosen
+    again by value (:func:`choose_sequences`) and written into the tensordict the actor reads.
+
+    Args:
+        critic: the value operator.
+        dfas: one :class:`~torchrl_stl.ltl.automaton.DFA` per env (flattened batch order), all over
+            the same alphabet.
+        props: proposition names in the order of the truth-value key's last dim.
+
+    Keyword Args:
+        max_len: the encoding's padded length (the policy's training ``max_len``).
+        inside_key: the ``[*B, P]`` bool truth values of the step just taken.
+
+    Attributes:
+        states: the current automaton state per env.
+        sequences: the chosen sequence per env (``None`` once accepted or dead).
+    """
+
+    def __init__(self, critic, dfas: Sequence, props: Sequence[str], *, max_len: int, inside_key: str = "inside"):
+        if not dfas:
+            raise ValueError("no automaton given")
+        self.critic, self.dfas, self.props = critic, list(dfas), tuple(props)
+        self.alphabet = self.dfas[0].alphabet
+        if any(d.alphabet != self.alphabet for d in self.dfas):
+            raise ValueError("the automata must share one alphabet")
+        self.max_len, self.inside_key = int(max_len), inside_key
+        self.states = [d.initial for d in self.dfas]
+        self.sequences: list = [None] * len(self.dfas)
+
+    @property
+    def accepted(self) -> torch.Tensor:
+        """``[n]`` bool: the env's automaton reached acceptance."""
+        return torch.tensor([s == d.accepting for s, d in zip(self.states, self.dfas)])
+
+    @property
+    def violated(self) -> torch.Tensor:
+        """``[n]`` bool: the env's automaton is in a dead state."""
+        return torch.tensor([s in d.dead for s, d in zip(self.states, self.dfas)])
+
+    def _write(self, td: TensorDictBase, envs: list[int]) -> None:
+        todo = [i for i in envs if self.states[i] != self.dfas[i].accepting and self.states[i] not in self.dfas[i].dead]
+        if todo:
+            cands = [self.dfas[i].sequences(self.states[i]) for i in todo]
+            choice, _ = choose_sequences(self.critic, td.reshape(-1)[todo], cands, self.alphabet, max_len=self.max_len)
+            for i, c, k in zip(todo, cands, choice):
+                self.sequences[i] = c[k]
+        for i in envs:
+            if i not in todo:
+                self.sequences[i] = None
+        seqs = [s if s is not None else () for s in self.sequences]
+        sets, lens = encode_sequences(seqs, self.alphabet, max_len=self.max_len)
+        td.set("ra_sets", sets.reshape(*td.batch_size, *sets.shape[1:]))
+        td.set("ra_len", lens.reshape(td.batch_size))
+
+    def reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Starts every automaton at its initial state and chooses the first sequences (``tensordict`` returned)."""
+        if tensordict.numel() != len(self.dfas):
+            raise ValueError(f"{len(self.dfas)} automata for a batch of {tensordict.numel()} envs")
+        self.states = [d.initial for d in self.dfas]
+        self._write(tensordict, list(range(len(self.dfas))))
+        return tensordict
+
+    def update(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Advances the automata by the step's assignment (``tensordict[inside_key]``, the state
+        after the step) and chooses again where the state changed (``tensordict`` returned)."""
+        inside = tensordict.get(self.inside_key).reshape(len(self.dfas), -1).tolist()
+        changed = []
+        for i, row in enumerate(inside):
+            a = frozenset(p for p, v in zip(self.props, row) if v)
+            new = self.dfas[i].step(self.states[i], a)
+            if new != self.states[i]:
+                self.states[i] = new
+                changed.append(i)
+        if changed:
+            self._write(tensordict, changed)
+        else:
+            seqs = [s if s is not None else () for s in self.sequences]
+            sets, lens = encode_sequences(seqs, self.alphabet, max_len=self.max_len)
+            tensordict.set("ra_sets", sets.reshape(*tensordict.batch_size, *sets.shape[1:]))
+            tensordict.set("ra_len", lens.reshape(tensordict.batch_size))
+        return tensordict
