@@ -12,7 +12,7 @@ alone, as in ZoneEnv):
 * :class:`RandomReachAvoid` ``(depth, num_reach, num_avoid)``: a random depth, per step a random
   number of reach propositions and of avoid propositions (not reached at this or the previous step).
 
-:class:`Curriculum` walks through stages (:data:`ZONES_CURRICULUM`: DeepLTL's zones curriculum, its
+:class:`Curriculum` walks through stages (:func:`zones_curriculum`: DeepLTL's zones curriculum, its
 finite part) and moves on when the success of the tasks that ended in a training batch, aggregated
 by mean or min, reaches the stage's threshold. In an explicit stage, tasks are drawn with
 probabilities ``softmax(-success / temperature)`` of their last known success.
@@ -41,7 +41,7 @@ import torch
 
 from .automaton import ReachAvoidStep
 
-__all__ = ["Curriculum", "CurriculumStage", "EPSILON", "NULL", "PAD", "RandomReachAvoid", "ZONES_CURRICULUM",
+__all__ = ["Curriculum", "CurriculumStage", "EPSILON", "NULL", "PAD", "RandomReachAvoid",
            "all_reach_avoid_tasks", "all_reach_tasks", "encode_sequences", "zones_curriculum"]
 
 PAD, EPSILON, NULL = 0, 1, 2
@@ -251,9 +251,6 @@ def zones_curriculum(props: Sequence[str]) -> list[CurriculumStage]:
         CurriculumStage(sampler=RandomReachAvoid(2, (1, 2), (1, 2)), threshold=0.9),
         CurriculumStage(sampler=RandomReachAvoid((1, 3), (1, 2), (0, 3))),
     ]
-
-
-ZONES_CURRICULUM = zones_curriculum  # the factory by its reference name
 
 
 def encode_sequences(seqs: Sequence[Sequence[ReachAvoidStep]], alphabet: Sequence[frozenset], *,
