@@ -440,3 +440,25 @@ def test_sequence_controller_follows_the_automaton_and_chooses_again_on_change()
     assert ctl.accepted.tolist() == [True, False]
     with pytest.raises(ValueError, match="2 automata for a batch of 3"):
         ctl.reset(TensorDict({"observation": torch.zeros(3, 1)}, [3]))
+
+
+def test_tiny_training_learns_to_follow_the_sequence(tmp_path):
+    """Reach left / reach right on the line world: the policy must read the sequence to pick the side."""
+    from torchrl_stl.recipes.train_deepltl import (
+        DeepLTLConfig,
+        deepltl_in_distribution_success,
+        load_deepltl,
+        train_deepltl,
+    )
+
+    cfg = DeepLTLConfig(num_envs=64, rollout=32, total_frames=64 * 32 * 12, max_steps=30, gamma=0.95, epochs=4,
+                        minibatch=512, lr=3e-3, normalize_advantage=True, eval_every=0, final_eval_episodes=200,
+                        checkpoint_every=6, curriculum="reach")
+    torch.manual_seed(cfg.seed)
+    base = LineEnv()(1)
+    _, untrained, _ = make_deepltl_modules(base.obs_dim, 6, base.action_spec_unbatched)
+    kw = dict(curriculum="reach", episodes=200, seed=7, max_steps=30, base=LineEnv())
+    random = deepltl_in_distribution_success(untrained, **kw)
+    train_deepltl(cfg, tmp_path, progress=False, base=LineEnv())
+    trained = deepltl_in_distribution_success(load_deepltl(tmp_path).actor, **kw)
+    assert trained["success_rate"] >= 0.9 and trained["success_rate"] > random["success_rate"] + 0.3, (trained, random)
