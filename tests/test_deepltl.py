@@ -462,3 +462,19 @@ def test_tiny_training_learns_to_follow_the_sequence(tmp_path):
     train_deepltl(cfg, tmp_path, progress=False, base=LineEnv())
     trained = deepltl_in_distribution_success(load_deepltl(tmp_path).actor, **kw)
     assert trained["success_rate"] >= 0.9 and trained["success_rate"] > random["success_rate"] + 0.3, (trained, random)
+
+
+def test_value_refinement_avoids_transitions_valued_far_below_the_path():
+    """DeepLTL's refinement: a live transition whose best continuation is valued more than the
+    threshold below the path's own value joins the step's avoid set."""
+    dfa = DFA.from_formula(parse("F a & F b"), zero_or_one(PROPS))
+    A = frozenset({frozenset({"a"})})
+
+    def value(seqs):  # only "a, then b" is worth anything
+        return [1.0 if len(s) == 2 and s[0].reach == A else 0.0 for s in seqs]
+
+    plain = sorted(seq_str(s) for s in dfa.sequences())
+    assert plain == ["(reach {a}, avoid {}) (reach {b}, avoid {})", "(reach {b}, avoid {}) (reach {a}, avoid {})"]
+    refined = sorted(seq_str(s) for s in dfa.sequences(value=value, threshold=0.4))
+    assert refined == ["(reach {a}, avoid {b}) (reach {b}, avoid {})", "(reach {b}, avoid {}) (reach {a}, avoid {})"]
+    assert sorted(seq_str(s) for s in dfa.sequences(value=value, threshold=1.0)) == plain

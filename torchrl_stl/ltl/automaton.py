@@ -222,11 +222,18 @@ class DFA:
         return {t: frozenset(v) for t, v in out.items()}
 
     # ----- reach-avoid sequences -----------------------------------------------------------------
-    def sequences(self, state: int | None = None, *, max_sequences: int = 100_000) -> list[tuple[ReachAvoidStep, ...]]:
+    def sequences(self, state: int | None = None, *, value=None, threshold: float = 0.4,
+                  max_sequences: int = 100_000) -> list[tuple[ReachAvoidStep, ...]]:
         """DeepLTL's reach-avoid sequences from ``state`` (see the module docstring).
 
         Args:
             state: the start state (default: the initial state).
+            value: ``None``, or ``value(seqs) -> list of floats``, the policy's value of each
+                sequence in the current observation. With it, as DeepLTL's exhaustive search, each
+                step's avoid set also gets the letters of every other live transition whose best
+                continuation (from its target) is valued more than ``threshold`` below the path's
+                own value from that step.
+            threshold: the value gap of that refinement.
             max_sequences: refuse automata with more simple paths than this.
 
         Returns:
@@ -242,9 +249,12 @@ class DFA:
             return []
         count = [0]
 
+        def as_seq(path):
+            return tuple(ReachAvoidStep(r, a) for r, a, _ in path)
+
         def dfs(s: int, on_path: set) -> list[list]:
             on_path.add(s)
-            neg, paths = set(), []
+            neg, paths, subs = set(), [], {}
             for t, letters in self.transitions(s).items():
                 if t == s:
                     continue
@@ -252,23 +262,36 @@ class DFA:
                     neg |= letters
                     continue
                 if t == self.accepting:
-                    paths.append([[letters, None]])
+                    paths.append([(letters, frozenset(), t)])
                     count[0] += 1
                 else:
                     sub = dfs(t, on_path)
                     if not sub:
                         neg |= letters
-                    paths += [[[letters, None]] + p for p in sub]
+                    else:
+                        subs[t] = (letters, sub)
+                    paths += [[(letters, frozenset(), t)] + p for p in sub]
                 if count[0] > max_sequences:
                     raise NotCoSafeError(f"{self.formula} has more than {max_sequences} reach-avoid sequences")
             on_path.discard(s)
             paths = _prune(paths)
             frozen = frozenset(neg)
             for p in paths:  # the first step's avoid set: this state's negative transitions
-                p[0] = [p[0][0], frozen]
+                p[0] = (p[0][0], frozen, p[0][2])
+            if value is not None and paths and subs:
+                mine = [as_seq(p) for p in paths]
+                alts = [(t, [as_seq(q) for q in sub]) for t, (_, sub) in subs.items()]
+                vals = list(value(mine + [q for _, qs in alts for q in qs]))
+                own, k, best = vals[:len(mine)], len(mine), {}
+                for t, qs in alts:
+                    best[t] = max(vals[k:k + len(qs)])
+                    k += len(qs)
+                for i, p in enumerate(paths):
+                    extra = frozenset().union(*(subs[t][0] for t in subs if t != p[0][2] and own[i] - best[t] > threshold))
+                    p[0] = (p[0][0], p[0][1] | extra, p[0][2])
             return paths
 
-        return [tuple(ReachAvoidStep(r, a) for r, a in p) for p in dfs(state, set())]
+        return [as_seq(p) for p in dfs(state, set())]
 
     def __repr__(self) -> str:
         return f"DFA({self.formula}, states={len(self.states)}, letters={len(self.alphabet)})"

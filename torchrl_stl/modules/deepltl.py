@@ -211,8 +211,9 @@ def choose_sequences(critic, tensordict: TensorDictBase, candidates: Sequence[Se
 
 class SequenceController:
     """DeepLTL at test time over a batch of envs: one DFA per env, advanced by every step's truth
-    assignment; at the start and whenever an env's automaton state changes, its sequence is chosen
-    again by value (:func:`choose_sequences`) and written into the tensordict the actor reads.
+    assignment; at the start and whenever an env's automaton state changes, its sequences are read
+    off the DFA (with the value-based avoid refinement), the one of the highest value is chosen and
+    written into the tensordict the actor reads.
 
     Args:
         critic: the value operator.
@@ -223,20 +224,23 @@ class SequenceController:
     Keyword Args:
         max_len: the encoding's padded length (the policy's training ``max_len``).
         inside_key: the ``[*B, P]`` bool truth values of the step just taken.
+        threshold: the value gap of DeepLTL's avoid refinement (see
+            :meth:`~torchrl_stl.ltl.automaton.DFA.sequences`; ``None``: no refinement).
 
     Attributes:
         states: the current automaton state per env.
         sequences: the chosen sequence per env (``None`` once accepted or dead).
     """
 
-    def __init__(self, critic, dfas: Sequence, props: Sequence[str], *, max_len: int, inside_key: str = "inside"):
+    def __init__(self, critic, dfas: Sequence, props: Sequence[str], *, max_len: int, inside_key: str = "inside",
+                 threshold: float | None = 0.4):
         if not dfas:
             raise ValueError("no automaton given")
         self.critic, self.dfas, self.props = critic, list(dfas), tuple(props)
         self.alphabet = self.dfas[0].alphabet
         if any(d.alphabet != self.alphabet for d in self.dfas):
             raise ValueError("the automata must share one alphabet")
-        self.max_len, self.inside_key = int(max_len), inside_key
+        self.max_len, self.inside_key, self.threshold = int(max_len), inside_key, threshold
         self.states = [d.initial for d in self.dfas]
         self.sequences: list = [None] * len(self.dfas)
 
@@ -250,16 +254,27 @@ class SequenceController:
         """``[n]`` bool: the env's automaton is in a dead state."""
         return torch.tensor([s in d.dead for s, d in zip(self.states, self.dfas)])
 
+    def value_fn(self, td: TensorDictBase, i: int):
+        """``seqs -> values``: the critic's value of sequences in env ``i``'s current state."""
+        row = td.reshape(-1)[i : i + 1]
+
+        def value(seqs):
+            choice, values = choose_sequences(self.critic, row, [list(seqs)], self.alphabet, max_len=self.max_len)
+            return values[0]
+
+        return value
+
     def _write(self, td: TensorDictBase, envs: list[int]) -> None:
-        todo = [i for i in envs if self.states[i] != self.dfas[i].accepting and self.states[i] not in self.dfas[i].dead]
-        if todo:
-            cands = [self.dfas[i].sequences(self.states[i]) for i in todo]
-            choice, _ = choose_sequences(self.critic, td.reshape(-1)[todo], cands, self.alphabet, max_len=self.max_len)
-            for i, c, k in zip(todo, cands, choice):
-                self.sequences[i] = c[k]
         for i in envs:
-            if i not in todo:
+            dfa, s = self.dfas[i], self.states[i]
+            if s == dfa.accepting or s in dfa.dead:
                 self.sequences[i] = None
+                continue
+            value = self.value_fn(td, i)
+            cands = dfa.sequences(s, value=value if self.threshold is not None else None,
+                                  threshold=self.threshold if self.threshold is not None else 0.0)
+            vals = value(cands)
+            self.sequences[i] = cands[max(range(len(cands)), key=vals.__getitem__)]
         seqs = [s if s is not None else () for s in self.sequences]
         sets, lens = encode_sequences(seqs, self.alphabet, max_len=self.max_len)
         td.set("ra_sets", sets.reshape(*td.batch_size, *sets.shape[1:]))
