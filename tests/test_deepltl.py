@@ -280,7 +280,7 @@ def test_transform_samples_from_the_curriculum_and_keeps_the_others_at_partial_r
     assert td["ra_len"].tolist() == [1, 1, 1, 1]
     before = td["ra_sets"].clone()
     td["_reset"] = torch.tensor([[True], [False], [False], [False]])
-    again = env.reset(td)
+    again = env.reset(td, set_state=False)
     assert torch.equal(again["ra_sets"][1:], before[1:])
     assert all(env.transform.tasks[i] in cur.stages[0].tasks for i in again["ra_task"].tolist())
 
