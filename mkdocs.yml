@@ -29,6 +29,7 @@ nav:
       - ZoneEnv: zones-env.md
       - ManiSkill3 notes: maniskill-notes.md
       - LTL2Action baseline: ltl2action.md
+      - DeepLTL baseline: deepltl.md
       - Mutation testing: mutation.md
   - Results: RESULTS.md
   - API reference:
@@ -44,6 +45,7 @@ nav:
       - torchrl_stl.metrics: api/metrics.md
       - torchrl_stl.execute: api/execute.md
       - torchrl_stl.viz: api/viz.md
+      - torchrl_stl.configs: api/configs.md
       - torchrl_stl.errors: api/errors.md
 
 markdown_extensions:
