@@ -359,7 +359,7 @@ def test_plan_trajectories_round_trip(tmp_path, capsys):
                                      ["plan", "F[0,3] (red > 0.9)"]])
 @pytest.mark.parametrize("where", ["missing", "folder"])
 def test_trajectories_into_a_bad_path_fails_before_the_run(tmp_path, capsys, monkeypatch, command, where):
-    import torchrl_stl.recipes.loading as loading
+    import torchrl_stl.setup.loading as loading
 
     def started(*a, **k):
         raise AssertionError("the run started before the output path was checked")

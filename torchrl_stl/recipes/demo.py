@@ -16,8 +16,8 @@ from typing import Callable
 
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
+from ..setup import load_skills, resolve
 from ..viz import plot_episode
-from .loading import load_skills, resolve
 from .plan import PlanConfig, plan_and_run
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]

@@ -18,44 +18,18 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
-import torch
-
-from ..envs import VFSWorldModelEnv
 from ..envs.contract import EnvContract
-from ..errors import OptionError
-from ..execute import run_episodes
-from ..modules.planners import (
-    PlanningError,
-    ReferenceMSEObjective,
-    check_planner,
-    get_planner,
-    planner_names,
-    reference_trajectory,
-)
-from ..modules.planners.precision import torch_dtype
-from ..modules.planners.registry import call_factory
+from ..modules.planners.factory import DEFAULT_SETTING, PAPER_SETTING, make_planner, planner_choices
 from ..progress import progress_bar
-from ..results import EpisodeRecord, EvaluationResult
-from ..scoring import METRICS_LEGEND, episode_records, summarize_records
-from ..seeding import derive_seed
-from ..tasks import ROLES, RoleSTLObjective, make_task
+from ..results import EvaluationResult
+from ..scoring import METRICS_LEGEND
+from ..setup.evaluation import draw_batches, finish_evaluation, prepare_evaluation, worker_batch, worker_evaluation
 from ..trajectories import TRAJECTORY_KEYS, load_trajectories, save_trajectories, trajectories_task_success
 from .common import check_output_path
-from .loading import make_skill_env, option_choices
-from .setup import (
-    DEFAULT_SETTING,
-    PAPER_SETTING,
-    Setup,
-    resolve_episode,
-    resolve_formula,
-    resolve_planner,
-    resolve_setting,
-    resolve_setup,
-)
 
-__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "resolve_planner",
-           "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
-           "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success", "METRICS_LEGEND"]
+__all__ = ["EvaluateConfig", "PlanningOptions", "evaluate", "make_planner", "planner_choices", "DEFAULT_SETTING",
+           "PAPER_SETTING", "TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success",
+           "METRICS_LEGEND"]
 
 
 @dataclass
@@ -160,52 +134,6 @@ class EvaluateConfig(PlanningOptions):
     chunk_rows: int = 200_000
 
 
-def planner_choices(*, baseline: bool = False) -> list[str]:
-    """The ``--planner`` choices: the registered planner names
-    (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
-    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) with ``baseline``."""
-    return planner_names() + (["vfs", "ltl2action"] if baseline else [])
-
-
-def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
-                 dtype: torch.dtype | None = None, chunk_size: int = 10_000, choices: torch.Tensor | None = None,
-                 switch_penalty: float = 0.0, sticky: float = 0.0, batch: int | None = None):
-    """A planner from a registered name or a factory, searching over ``choices``.
-
-    Args:
-        planner: a registered name (``rs``, ``cem``, ``mppi``, ``exhaustive``, or one added with
-            :func:`~torchrl_stl.modules.planners.register_planner`; ``vfs`` is ``rs``), or a factory
-            ``(env, objective, **options) -> planner`` (a planner class whose ``__init__`` takes them
-            too), called with the options below that its signature names (all with ``**kwargs``).
-        env: the model env.
-        objective: ``traj [B, N, T, k] -> [B, N]``.
-        candidates: passed as ``num_candidates``.
-        horizon, iterations, seed, dtype, chunk_size, choices, switch_penalty, sticky: the planner
-            options (see :class:`~torchrl_stl.modules.planners.SkillSequencePlanner`).
-        batch: episodes planned at once (for factories that want it).
-
-    Returns:
-        The planner (checked against :class:`~torchrl_stl.modules.planners.Planner`).
-    """
-    if isinstance(planner, str):
-        factory = get_planner("rs" if planner == "vfs" else planner)
-    elif callable(planner):
-        factory = planner
-    else:
-        raise TypeError(f"planner must be a registered name or a factory, got {type(planner).__name__}")
-    out = call_factory(factory, env, objective, horizon=horizon, num_candidates=candidates, iterations=iterations,
-                       seed=seed, dtype=dtype, chunk_size=chunk_size, choices=choices,
-                       switch_penalty=switch_penalty, sticky=sticky, batch=batch)
-    check_planner(out)
-    return out
-
-
-def _reference_for(template, assign, horizon, k, level):
-    refs = torch.stack([reference_trajectory([int(a[ROLES.index(r)]) for r in template.reach], horizon, k,
-                                             level=level) for a in assign])
-    return ReferenceMSEObjective(refs)
-
-
 def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, skill_env=None,
              progress: bool = True, workers: int = 1, ray_address: str | None = None) -> EvaluationResult:
     """Runs the evaluation; returns the summary (and per-episode records under ``"per_episode"``).
@@ -249,9 +177,10 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
                             and skill_env is None):
         raise ValueError("workers > 1 builds everything in the workers: give the planner by name and the skills / "
                          "dynamics as paths in the config (no objects, no skill_env)")
-    run = _prepare(cfg, planner, skills, dynamics, skill_env)
-    cfg, skills = run.cfg, run.skills
-    batches = _draw_batches(cfg, skills.k)
+    check_output_path(cfg.trajectories, option="--trajectories")  # before the long run
+    run = prepare_evaluation(cfg, planner, skills, dynamics, skill_env)
+    cfg = run.cfg
+    batches = draw_batches(cfg, run.skills.k)
     bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
                        unit="episode", disable=not progress)
     t_start = time.perf_counter()
@@ -259,7 +188,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         from ..distributed import map_ordered, ray_session
 
         with ray_session(workers, ray_address):
-            outs = map_ordered(_worker_state, _worker_batch, batches, workers=workers,
+            outs = map_ordered(worker_evaluation, worker_batch, batches, workers=workers,
                                state_args=(dataclasses.replace(cfg, trajectories=None),),
                                on_result=lambda i, _: bar.update(batches[i][1]))
     else:
@@ -271,143 +200,6 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
         finally:  # the simulator is closed on an error too
             run.close()
     bar.close()
-    wall = time.perf_counter() - t_start
-    per = [r for out in outs for r in out["records"]]
-    times = [t for out in outs for t in out["plan_time_s"]]
-    evals = sum(out["evaluations"] for out in outs)
-    if cfg.trajectories:
-        regions, roles = (torch.cat([out[key] for out in outs]) for key in ("regions", "roles"))
-        position = None if outs[0]["position"] is None else torch.cat([out["position"] for out in outs])
-        layout = None if outs[0]["layout"] is None else {
-            key: torch.cat([out["layout"][key] for out in outs]) for key in outs[0]["layout"]}
-        save_trajectories(cfg.trajectories, regions=regions, names=skills.names, roles=roles, tau=cfg.tau,
-                          horizon=cfg.episode_steps, task=cfg.task, formula=str(run.template.formula),
-                          env=run.contract.name, position=position, layout=layout)
-    return _summary(run, per, times=times, evaluations=evals, wall=wall)
+    return finish_evaluation(run, outs, wall=time.perf_counter() - t_start)
 
 
-def _draw_batches(cfg: EvaluateConfig, k: int) -> list[tuple[int, int, torch.Tensor]]:
-    """``(first episode, size, role colours [B, 3])`` of every batch, drawn in order from ``cfg.seed``."""
-    g = torch.Generator().manual_seed(cfg.seed)
-    out = []
-    for b0 in range(0, cfg.episodes, cfg.batch):
-        B = min(cfg.batch, cfg.episodes - b0)
-        out.append((b0, B, torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])))
-    return out
-
-
-def _worker_state(cfg: EvaluateConfig) -> "_Evaluation":
-    """A worker's evaluation, resolved again from the driver's resolved config (``workers > 1``)."""
-    return _prepare(cfg, None, None, None, None)
-
-
-def _worker_batch(run: "_Evaluation", item) -> dict:
-    return run.batch(*item)
-
-
-@dataclass
-class _Evaluation:
-    """What :func:`evaluate` resolves once: the config, the assets, the task and how to plan."""
-
-    cfg: EvaluateConfig
-    contract: EnvContract
-    skills: object
-    dynamics: object
-    options: object
-    template: object
-    factory: object
-    ready: object
-    baseline: bool
-    setup: Setup | None = None
-    shared_env: object = None
-    planned: object = None  # the formula the planner scores (resolve_formula)
-
-    def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
-        """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""
-        senv = self.env_for(B, b0, skill_env)
-        cfg = self.cfg
-        stl = RoleSTLObjective(self.planned, assign, pending=cfg.episode_steps > cfg.horizon)
-        ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=cfg.episode_steps,
-                          plan_horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")  # scored on the CPU
-        records, roles = episode_records(ep, template=self.template, assign=assign, objective=stl,
-                                         options=self.options, names=self.skills.names, dynamics=self.dynamics,
-                                         seed=self.cfg.seed)
-        return {"records": records, "regions": ep.regions, "position": ep.position, "layout": ep.layout,
-                "roles": roles, "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
-
-    def close(self) -> None:
-        if self.shared_env is not None:
-            self.shared_env.env.close()
-            self.shared_env = None
-
-    def env_for(self, B: int, b0: int, skill_env=None):
-        """The high-level env of the batch starting at episode ``b0``: the given one, a fresh one, or
-        the one simulator every batch shares (:attr:`~torchrl_stl.envs.EnvContract.one_simulator`)."""
-        cfg = self.cfg
-        if skill_env is not None:
-            return skill_env
-        kw = dict(env=self.contract, tau=cfg.tau, on_reach=cfg.on_reach, options=self.options, shield=cfg.shield,
-                  detour=cfg.detour, device=cfg.device)
-        if not self.contract.one_simulator:
-            return make_skill_env(self.skills, B, seed=derive_seed(cfg.seed, "episodes", b0), **kw)
-        if self.shared_env is None:
-            self.shared_env = make_skill_env(self.skills, B, seed=derive_seed(cfg.seed, "episodes", 0), **kw)
-        self.shared_env.set_seed(derive_seed(cfg.seed, "episodes", b0))  # each batch its own layouts, whoever runs it
-        return self.shared_env
-
-    def planner_for(self, assign: torch.Tensor, stl, B: int, b0: int):
-        """The batch's planner: the ready one retargeted, or a new one from the factory."""
-        cfg, k = self.cfg, self.skills.k
-        objective = _reference_for(self.template, assign, cfg.horizon, k, cfg.eps_reach) if self.baseline else stl
-        choices = option_choices(self.options, cfg.avoid, self.template.formula, assignment=assign)
-        if self.ready is not None:
-            self.ready.set_objective(objective, choices=choices)
-            return self.ready
-        return make_planner(self.factory, VFSWorldModelEnv(self.dynamics, device=cfg.device), objective,
-                            candidates=cfg.candidates,
-                            horizon=cfg.horizon, iterations=cfg.iterations,
-                            seed=derive_seed(cfg.seed, "planner", b0),
-                            dtype=torch_dtype(cfg.dtype),
-                            switch_penalty=cfg.switch_penalty, sticky=cfg.sticky,
-                            chunk_size=max(1, cfg.chunk_rows // B), choices=choices, batch=B)
-
-
-def _prepare(cfg: EvaluateConfig, planner, skills, dynamics, skill_env) -> _Evaluation:
-    """Resolves the config once (:func:`~torchrl_stl.recipes.setup.resolve_setup`) and the task."""
-    check_output_path(cfg.trajectories, option="--trajectories")  # before the long run
-    name = cfg.planner if planner is None else planner
-    baseline = isinstance(name, str) and name == "vfs"
-    setup = resolve_setup(cfg, planner=planner, skills=skills, dynamics=dynamics, skill_env=skill_env,
-                          allow_vfs=True, adopt=("tau", "on_reach", "batch", "shield"))
-    cfg, contract = setup.cfg, setup.env
-    if skill_env is not None and cfg.episodes % cfg.batch:
-        raise ValueError(f"episodes = {cfg.episodes} is not a multiple of the given skill_env's batch {cfg.batch}")
-    if contract.one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
-        raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
-                          f"the one {contract.name} simulator, built for --batch envs")
-    template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
-    setup, planned = resolve_formula(resolve_episode(setup, template.formula), template.formula)
-    cfg = setup.cfg
-    if baseline and cfg.episode_steps > cfg.horizon:
-        raise PlanningError(f"the vfs baseline plans whole episodes: the formula needs {cfg.episode_steps} steps, "
-                            f"raise --horizon to {cfg.episode_steps}")
-    return _Evaluation(cfg, contract, setup.skills, setup.dynamics, setup.options, template, setup.factory,
-                       setup.ready, baseline, setup=setup, planned=planned)
-
-
-def _summary(run: _Evaluation, per: list[EpisodeRecord], *, times: list[float], evaluations: int,
-             wall: float) -> EvaluationResult:
-    """The evaluation's summary (what ``--json`` writes) from the per-episode records."""
-    cfg, n = run.cfg, len(per)
-    return EvaluationResult(**{
-        "env": run.contract.name,
-        "task": cfg.task, "formula": str(run.template.formula), "planner": cfg.planner, "closed_loop": cfg.closed_loop,
-        "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "receding_horizon": cfg.episode_steps > cfg.horizon,
-        "between_samples": cfg.between_samples, "planned_formula": str(run.planned),
-        "avoid": cfg.avoid, "shield": cfg.shield, "detour": cfg.detour, "paper": cfg.paper,
-        "switch_penalty": cfg.switch_penalty, **summarize_records(per),
-        "planning_time_s_per_episode": sum(times) / n, "planning_calls": len(times),
-        "evaluations_per_episode": evaluations / n, "wall_s": wall,
-        "config": dataclasses.asdict(cfg), "sources": dict(run.setup.sources) if run.setup else {},
-        "per_episode": per,
-    })

@@ -19,15 +19,15 @@ from ..envs import VFSWorldModelEnv
 from ..execute import run_episodes
 from ..metrics import physical_robustness
 from ..modules.planners import STLObjective
+from ..modules.planners.factory import make_planner
 from ..modules.planners.precision import torch_dtype
 from ..results import PlanResult
 from ..scoring import plan_success_probability
+from ..setup import make_skill_env, option_choices, resolve_episode, resolve_formula, resolve_setup
 from ..stl import parse
 from ..trajectories import save_trajectories
 from .common import check_output_path
-from .evaluation import PlanningOptions, make_planner
-from .loading import make_skill_env, option_choices
-from .setup import resolve_episode, resolve_formula, resolve_setup
+from .evaluation import PlanningOptions
 
 __all__ = ["PlanConfig", "plan_and_run"]
 

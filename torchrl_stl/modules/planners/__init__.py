@@ -7,14 +7,16 @@ or the VFS baseline's reference MSE).
 
 The seam: anything implementing :class:`Planner` (``plan(vfs, *, prefix=None, horizon=None) -> Plan``
 and ``reset()``) can execute episodes (:func:`~torchrl_stl.execute.run_episodes`) and run in the
-recipes; :func:`register_planner` makes a factory of one available by name (``make_planner``, the
-CLI's ``--planner``).
+recipes; :func:`register_planner` makes a factory of one available by name (:func:`make_planner`, the
+CLI's ``--planner``). :mod:`.factory` turns a config's planner fields into a planner (the setting a run
+starts from, a name, a factory or a ready object).
 """
 
 from .base import Plan, PlanningError, SkillSequencePlanner
 from .cem import CategoricalCEMPlanner
 from .chance import ChancePlanner
 from .exhaustive import ExhaustivePlanner, all_sequences
+from .factory import DEFAULT_SETTING, PAPER_SETTING, make_planner, planner_choices, resolve_planner, resolve_setting
 from .gradient import GradientPlanner
 from .mppi import CategoricalMPPIPlanner
 from .objectives import ReferenceMSEObjective, STLObjective, reference_trajectory
@@ -27,5 +29,6 @@ __all__ = [
     "all_sequences", "Plan", "Planner",
     "PlanningError", "PLANNERS", "RandomShootingPlanner", "ReferenceMSEObjective", "RetargetablePlanner",
     "STLObjective", "SkillSequencePlanner", "check_planner", "get_planner", "planner_factory", "planner_names",
-    "reference_trajectory", "register_planner",
+    "reference_trajectory", "register_planner", "make_planner", "planner_choices", "resolve_planner",
+    "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
 ]

@@ -1,0 +1,104 @@
+"""Planners from a config: the planning setting a run starts from, the planner a recipe plans with
+(a registered name, a factory or a ready object) and a planner built from a name or a factory for one
+batch of episodes (:func:`make_planner`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torchrl.modules.planners import MPCPlannerBase
+
+from ...devices import resolve_device
+from .precision import resolve_dtype
+from .protocol import check_planner, implements
+from .registry import call_factory, get_planner, name_of, planner_names
+
+__all__ = ["make_planner", "planner_choices", "resolve_planner", "resolve_setting", "DEFAULT_SETTING",
+           "PAPER_SETTING"]
+
+# The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
+# "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
+DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
+                   "sticky": 0.9, "between_samples": "tighten"}
+PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
+                 "sticky": 0.0, "between_samples": "samples"}
+
+
+def planner_choices(*, baseline: bool = False) -> list[str]:
+    """The ``--planner`` choices: the registered planner names
+    (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
+    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) with ``baseline``."""
+    return planner_names() + (["vfs", "ltl2action"] if baseline else [])
+
+
+def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
+                 dtype: torch.dtype | None = None, chunk_size: int = 10_000, choices: torch.Tensor | None = None,
+                 switch_penalty: float = 0.0, sticky: float = 0.0, batch: int | None = None):
+    """A planner from a registered name or a factory, searching over ``choices``.
+
+    Args:
+        planner: a registered name (``rs``, ``cem``, ``mppi``, ``exhaustive``, or one added with
+            :func:`~torchrl_stl.modules.planners.register_planner`; ``vfs`` is ``rs``), or a factory
+            ``(env, objective, **options) -> planner`` (a planner class whose ``__init__`` takes them
+            too), called with the options below that its signature names (all with ``**kwargs``).
+        env: the model env.
+        objective: ``traj [B, N, T, k] -> [B, N]``.
+        candidates: passed as ``num_candidates``.
+        horizon, iterations, seed, dtype, chunk_size, choices, switch_penalty, sticky: the planner
+            options (see :class:`~torchrl_stl.modules.planners.SkillSequencePlanner`).
+        batch: episodes planned at once (for factories that want it).
+
+    Returns:
+        The planner (checked against :class:`~torchrl_stl.modules.planners.Planner`).
+    """
+    if isinstance(planner, str):
+        factory = get_planner("rs" if planner == "vfs" else planner)
+    elif callable(planner):
+        factory = planner
+    else:
+        raise TypeError(f"planner must be a registered name or a factory, got {type(planner).__name__}")
+    out = call_factory(factory, env, objective, horizon=horizon, num_candidates=candidates, iterations=iterations,
+                       seed=seed, dtype=dtype, chunk_size=chunk_size, choices=choices,
+                       switch_penalty=switch_penalty, sticky=sticky, batch=batch)
+    check_planner(out)
+    return out
+
+
+def resolve_setting(cfg):
+    """``cfg`` with its ``None`` planner / candidates / closed_loop / avoid filled from
+    :data:`DEFAULT_SETTING` (or :data:`PAPER_SETTING` with ``cfg.paper``)."""
+    setting = PAPER_SETTING if cfg.paper else DEFAULT_SETTING
+    return dataclasses.replace(cfg, **{key: val for key, val in setting.items() if getattr(cfg, key) is None})
+
+
+def resolve_planner(cfg, planner=None, *, allow_vfs: bool = False):
+    """What a recipe plans with: ``cfg`` resolved (:func:`resolve_setting`, device, dtype) with
+    its ``planner`` field naming it, and either a factory (name or callable) or a ready planner object.
+
+    Args:
+        cfg: a :class:`~torchrl_stl.recipes.evaluation.PlanningOptions` config.
+        planner: ``None`` (``cfg.planner``); a registered name (replaces ``cfg.planner``); a
+            factory (a callable or a planner class, see :func:`make_planner`),
+            named by its registered name or its ``__name__``; or a ready planner object (a
+            :class:`~torchrl_stl.modules.planners.RetargetablePlanner`), named by its class.
+        allow_vfs: ``"vfs"`` (the paper's VFS baseline, evaluate only) is a known name.
+
+    Returns:
+        ``(cfg, factory, ready)``: exactly one of ``factory`` and ``ready`` is not ``None``.
+    """
+    device = resolve_device(cfg.device)
+    # "auto": the faster one on this device, recorded
+    cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype, device.type), device=str(device))
+    if planner is None or isinstance(planner, str):
+        cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
+        if cfg.planner != "vfs" or not allow_vfs:
+            get_planner(cfg.planner)  # unknown names fail before the assets load
+        return cfg, cfg.planner, None
+    if not isinstance(planner, type) and (implements(planner, "plan") or isinstance(planner, MPCPlannerBase)):
+        check_planner(planner, need_set_objective=True)
+        return resolve_setting(dataclasses.replace(cfg, planner=type(planner).__name__)), None, planner
+    if callable(planner):
+        label = name_of(planner) or getattr(planner, "__name__", type(planner).__name__)
+        return resolve_setting(dataclasses.replace(cfg, planner=label)), planner, None
+    raise TypeError(f"planner must be a registered name, a factory or a planner object, got {type(planner).__name__}")
