@@ -196,8 +196,8 @@ def _her_logs(run) -> dict:
 def test_her_run_killed_between_checkpoints_resumes_bit_identical(tmp_path, monkeypatch):
     """Killed 3 episodes after the checkpoint at 180 frames (mid-chain, with an update debt and loss
     sums in flight): the resumed run's weights, evaluation history and logs equal the uninterrupted run's."""
+    from torchrl_stl.envs.maniskill.her import HERLearner as _Learner
     from torchrl_stl.recipes import train_skills_her as H
-    from torchrl_stl.recipes.her_learner import _Learner
     from torchrl_stl.recipes.runlock import LOCK_NAME
 
     whole = H.train_skills_her(_her_cfg(), tmp_path / "whole", progress=False)

@@ -117,7 +117,8 @@ def test_ray_collector_worker_seeds_neither_collide_nor_overflow(monkeypatch):
 def test_her_scene_seeds_neither_collide_nor_overflow():
     """The fresh scene after each checkpoint was seeded ``seed + 7919 * episodes``: run 0 after one
     episode had run 7919's first scene."""
-    from torchrl_stl.recipes.her_learner import HERTrainConfig, _scene_seed
+    from torchrl_stl.envs.maniskill.her import scene_seed as _scene_seed
+    from torchrl_stl.recipes.her_learner import HERTrainConfig
 
     a = [_scene_seed(HERTrainConfig(seed=0), {"episodes": e}) for e in range(2000)]
     b = [_scene_seed(HERTrainConfig(seed=7919), {"episodes": e}) for e in range(2000)]
@@ -135,7 +136,7 @@ def test_her_worker_scene_and_exploration_seeds_are_all_distinct(monkeypatch):
     from torchrl_stl.recipes.train_skills_her import HERTrainConfig
 
     scenes = []
-    monkeypatch.setattr(W, "_fresh_scene", lambda cfg, env, seed: scenes.append(seed) or object())
+    monkeypatch.setattr(W, "fresh_scene", lambda cfg, env, seed: scenes.append(seed) or object())
     lib = SkillLibrary(("a", "b"), 6, action_dim=2, hidden=(4,))
     seen = []
     for seed, index, episodes in itertools.product((0, 1, 104_729, 2**63 - 1), (0, 1, 2), (0, 3, 40)):

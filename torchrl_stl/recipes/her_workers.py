@@ -2,7 +2,7 @@
 
 ManiSkill's CPU simulator runs one scene per process at a few hundred steps per second, and in
 the one-process recipe the learner waits for every step. Here ``N`` Ray actors
-(:class:`HERWorker`) each own a scene and play whole episodes (:func:`~.her_learner.play_episode`:
+(:class:`HERWorker`) each own a scene and play whole episodes (:func:`~torchrl_stl.envs.maniskill.her.play_episode`:
 the same exploration, chaining and warm-up as one process) with the weights the learner last sent;
 the learner stores them and makes ``updates_per_step`` updates per stored step, as before, while
 the workers play on. So the simulation and the gradient steps overlap, and several simulators
@@ -25,19 +25,10 @@ from pathlib import Path
 
 import torch
 
+from ..envs.maniskill.her import HERLearner, HERSchedule, fresh_scene, next_start, play_episode, scene_seed
 from ..modules.skills import SkillLibrary
 from ..seeding import derive_seed
-from .her_learner import (
-    HERTrainConfig,
-    _fresh_scene,
-    _Learner,
-    _next_start,
-    _scene_seed,
-    _Schedule,
-    _setup,
-    _training_run,
-    play_episode,
-)
+from .her_learner import HERTrainConfig, _setup, _training_run
 
 __all__ = ["HERWorker", "train_with_workers"]
 
@@ -66,21 +57,21 @@ class HERWorker:
     def new_scene(self, episodes: int) -> None:
         """A fresh simulator and exploration RNG, seeded from the run's episode count and this
         worker's index (children of the run's seed: :func:`~torchrl_stl.seeding.derive_seed`)."""
-        scene = _scene_seed(self.cfg, {"episodes": episodes})
-        self.env = _fresh_scene(self.cfg, self.env, derive_seed(scene, "worker", self.index))
+        scene = scene_seed(self.cfg, {"episodes": episodes})
+        self.env = fresh_scene(self.cfg, self.env, derive_seed(scene, "worker", self.index))
         self.gen = torch.Generator().manual_seed(derive_seed(scene, "worker-explore", self.index))
         self.last, self.chain = None, 0
 
     def play(self, weights: dict, frames: int, steps: int) -> list[dict]:
         """Whole episodes of at least ``steps`` steps in all with ``weights`` (the library's
         ``state_dict``); ``frames`` is the run's frame count (the warm-up). Each record is
-        :func:`~.her_learner.play_episode`'s plus ``steps`` and ``success``."""
+        :func:`~torchrl_stl.envs.maniskill.her.play_episode`'s plus ``steps`` and ``success``."""
         if self.env is None:
             raise RuntimeError("HERWorker.play before new_scene")
         self.lib.load_state_dict(weights)
         out, n = [], 0
         while n < steps:
-            td, self.chain = _next_start(self.cfg, self.env, self.last, self.chain, self.gen)
+            td, self.chain = next_start(self.cfg, self.env, self.last, self.chain, self.gen)
             self.last, record, k, success = play_episode(self.cfg, self.env, td, self.lib, self.gen, frames=frames + n)
             out.append({**record, "steps": k, "success": success})
             n += k
@@ -152,7 +143,7 @@ class _Pool:
             self.ray.kill(w)
 
 
-def _ingest(learner: _Learner, schedule: _Schedule, episodes: list[dict]) -> None:
+def _ingest(learner: HERLearner, schedule: HERSchedule, episodes: list[dict]) -> None:
     """Stores a call's episodes, with the updates their steps pay for, and counts them."""
     for rec in episodes:
         learner.store_episode(rec)
@@ -172,13 +163,13 @@ def train_with_workers(cfg: HERTrainConfig, out: str | Path, ck: dict | None, *,
     run = _training_run(cfg, out, lib, td3, store, gen)
     run.resume(ck)
     state = run.state
-    learner = _Learner(cfg, env, td3, store, gen, state)
+    learner = HERLearner(cfg, env, td3, store, gen, state)
     env.close()  # the learner only learns; evaluations build their own env
     with ray_session(cfg.workers, cfg.ray_address) as ray:
         pool = _Pool(ray, cfg, lib)
         try:
             pool.new_scenes(state["episodes"])
-            schedule = _Schedule(cfg, run, learner, progress=progress)
+            schedule = HERSchedule(cfg, run, learner, progress=progress)
             pool.start(state["frames"])
             while state["frames"] < cfg.total_frames and schedule.stopped is None:
                 episodes = pool.next(state["frames"])

@@ -34,15 +34,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from .her_learner import (
-    RECIPE,
-    HERTrainConfig,
-    _check_schedule,
-    load_her_config,
-    relabel,
-    relabel_in_place,
-    train_in_process,
-)
+from ..envs.maniskill.her import relabel, relabel_in_place
+from .her_learner import RECIPE, HERTrainConfig, _check_schedule, load_her_config, train_in_process
 from .her_workers import train_with_workers
 from .training import run_folder
 
