@@ -91,14 +91,14 @@ def test_tiny_distillation_raises_agreement(tmp_path):
     assert final["frames"] == 90 and (tmp_path / "run" / "skills" / "manifest.json").exists()
     from tensordict import TensorDict
 
-    from torchrl_stl.recipes.distill_pixels import _agreement
+    from torchrl_stl.envs.maniskill.dagger import agreement
     from torchrl_stl.recipes.loading import load_library
 
     lib = load_library(tmp_path / "run" / "skills")
     # the first row was measured with the untrained student on the first chunk; the trained one
     # matches the teacher's labels of those frames far better
     first = TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000"))
-    after = _agreement(lib, first)
+    after = agreement(lib, first)
     assert after["action_mse"] < 0.7 * hist[0]["action_mse"] and after["value_mae"] < 0.5 * hist[0]["value_mae"]
     assert lib.manifest["inputs"] == ["pixels", "proprio", "goal", "avoid"]
     assert lib.manifest["observation"] == "pixels" and lib.meta["env"] == {"pixels": True, "image_size": 32}
@@ -109,14 +109,15 @@ def test_tiny_scene_distillation_learns_where_things_are(tmp_path):
     closer than the untrained one did, and acts through its frozen teacher."""
     from tensordict import TensorDict
 
-    from torchrl_stl.recipes.distill_pixels import DistillConfig, _agreement, distill_pixels
+    from torchrl_stl.envs.maniskill.dagger import agreement
+    from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
     from torchrl_stl.recipes.loading import load_library, load_skills
 
     cfg = dict(TINY, head="scene", encoder="keypoints", channels=(8, 16, 16), lr=3e-3)
     distill_pixels(DistillConfig(**cfg), tmp_path / "run", progress=False)
     hist = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["state"]["history"]
     lib = load_library(tmp_path / "run" / "skills")
-    after = _agreement(lib, TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000")))
+    after = agreement(lib, TensorDict.load_memmap(str(tmp_path / "run" / "data" / "c00000")))
     assert after["cube_err_cm"] < 0.6 * hist[0]["cube_err_cm"], (after, hist[0])
     assert after["disc_err_cm"] < 0.6 * hist[0]["disc_err_cm"], (after, hist[0])
     teacher = load_skills(env="maniskill")
@@ -292,7 +293,7 @@ def test_shipped_pixel_dynamics_meet_their_manifest(tmp_path):  # about 2 min: 4
 def test_policy_camera_projection_matches_maniskills_camera():
     """policy_camera_pixels against the camera matrices ManiSkill reports for the policy camera."""
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv, policy_camera_pixels
-    from torchrl_stl.recipes.distill_pixels import keypoint_targets
+    from torchrl_stl.envs.maniskill.dagger import keypoint_targets
 
     env = ManiSkillZonesEnv(1, goal="random", seed=0, pixels=True, image_size=64, max_episode_steps=0)
     try:

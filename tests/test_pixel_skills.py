@@ -108,7 +108,7 @@ def test_vfs_transform_reads_the_obs_keys(lib):
 
 
 def test_random_shift_translates_each_image_within_the_bound():
-    from torchrl_stl.recipes.distill_pixels import random_shift
+    from torchrl_stl.envs.maniskill.dagger import random_shift
 
     g = torch.Generator().manual_seed(0)
     img = torch.randint(0, 256, (6, 20, 20, 3), dtype=torch.uint8, generator=g)

@@ -5,7 +5,7 @@ run's recorded chunks (issue 14): which encoder generalises to layouts it has no
         --train-chunks 14 --test-chunks 4 --updates 1600 --json docs/bench_pixel_scene_probe.json
 
 Trains a fresh scene-head :class:`~torchrl_stl.envs.maniskill.pixel_skills.PixelSkillLibrary` (the shipped
-state-based teacher frozen inside it) with the recipe's own loss (``distill_pixels._update``, the
+state-based teacher frozen inside it) with the recipe's own loss (``dagger.distill_update``, the
 settings of ``configs/maniskill_pixels.json``) on the first ``--train-chunks`` chunks, and reports
 every ``--every`` updates the median planar errors of the estimated cube and disc centres on the next
 ``--test-chunks`` chunks (other layouts: every chunk draws its own) and on the training frames; at the
@@ -55,8 +55,9 @@ def main() -> None:
     torch.set_num_threads(2)
 
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
+    from torchrl_stl.envs.maniskill.dagger import agreement, distill_update
     from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
-    from torchrl_stl.recipes.distill_pixels import _agreement, _update, load_distill_config
+    from torchrl_stl.recipes.distill_pixels import load_distill_config
     from torchrl_stl.recipes.loading import load_skills
 
     folder = Path(args.data)
@@ -75,9 +76,9 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     rows, t0 = [], time.perf_counter()
     for u in range(1, args.updates + 1):
-        _update(student, opt, train[torch.randint(0, train.shape[0], (cfg.batch,), generator=gen)], cfg)
+        distill_update(student, opt, train[torch.randint(0, train.shape[0], (cfg.batch,), generator=gen)], cfg)
         if u % args.every == 0 or u == args.updates:
-            te, tr = _agreement(student, test), _agreement(student, train[::14])
+            te, tr = agreement(student, test), agreement(student, train[::14])
             rows.append({"updates": u, "wall_s": time.perf_counter() - t0, "test": te,
                          "train_cube_err_cm": tr["cube_err_cm"], "train_disc_err_cm": tr["disc_err_cm"]})
             print(f"{u} updates ({rows[-1]['wall_s']:.0f} s): held-out cube {te['cube_err_cm']:.2f} cm, "

@@ -42,7 +42,7 @@ def probe(layouts: int, steps: int, seed: int, min_pixels: int) -> dict:
     from mani_skill.utils import sapien_utils
 
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
-    from torchrl_stl.recipes.distill_pixels import DAggerPolicy
+    from torchrl_stl.envs.maniskill.dagger import DAggerPolicy
     from torchrl_stl.recipes.loading import load_skills
 
     teacher = load_skills(env="maniskill")
