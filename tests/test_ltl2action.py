@@ -312,7 +312,8 @@ def test_sampler_phrasing_is_the_until_form_and_untimed_success_scores_the_paper
     import torch
 
     from torchrl_stl.ltl import finite_trace_holds, parse
-    from torchrl_stl.recipes.evaluate_ltl2action import _score, ltl_task
+    from torchrl_stl.ltl.baseline import ltl_task
+    from torchrl_stl.ltl.baseline import score_ltl_episodes as _score
     from torchrl_stl.tasks import make_task
 
     roles = {"i": "red", "j": "black", "k": "white"}
