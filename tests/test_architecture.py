@@ -8,6 +8,10 @@ import torchrl_stl
 
 ROOT = Path(torchrl_stl.__file__).parent
 MAX_RECIPE_FUNCTION_LINES = 80
+MAX_RECIPE_FILE_LINES = 210
+# Recipe files other branches are still splitting into library calls: drop each name once its split is
+# merged (then the check covers every recipe file).
+RECIPE_FILES_BEING_SPLIT = {"collection.py", "dynamics_training.py", "train_ltl2action.py", "training.py", "runlock.py"}
 
 
 def _module_name(path: Path) -> str:
@@ -89,6 +93,33 @@ def test_only_the_cli_imports_the_cli():
                     raise AssertionError(f"{name} imports the CLI")
 
 
+def _imports_of(path: Path, package: str) -> bool:
+    """Whether ``path`` imports ``torchrl_stl.<package>`` anywhere (also inside functions)."""
+    name = _module_name(path)
+    base = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            mod = ".".join(base[: len(base) - node.level + 1] + ([node.module] if node.module else [])) if node.level \
+                else node.module or ""
+            targets = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        else:
+            continue
+        if any(t == f"torchrl_stl.{package}" or t.startswith(f"torchrl_stl.{package}.") for t in targets):
+            return True
+    return False
+
+
+def test_the_library_never_imports_the_recipes():
+    """recipes -> setup -> library: no module below the recipes (nor the setup layer) imports them,
+    not even inside a function."""
+    assert _imports_of(ROOT / "recipes" / "plan.py", "setup")  # the finder sees relative imports
+    below = [p for p in ROOT.rglob("*.py") if not _module_name(p).startswith(("torchrl_stl.recipes", "torchrl_stl.cli"))
+             and _module_name(p) != "torchrl_stl.__main__"]
+    assert [p.name for p in below if _imports_of(p, "recipes")] == []
+
+
 def test_recipe_functions_are_short():
     long = []
     for path in sorted((ROOT / "recipes").glob("*.py")):
@@ -98,6 +129,16 @@ def test_recipe_functions_are_short():
                 if n > MAX_RECIPE_FUNCTION_LINES:
                     long.append(f"{path.name}:{node.lineno} {node.name} ({n} lines)")
     assert not long, f"recipe functions over {MAX_RECIPE_FUNCTION_LINES} lines: {long}"
+
+
+def test_recipe_files_are_short():
+    """A recipe reads like a CleanRL script: its loop on one screen, the rest in named library calls."""
+    long = []
+    for path in sorted((ROOT / "recipes").glob("*.py")):
+        n = len(path.read_text().splitlines())
+        if path.name not in RECIPE_FILES_BEING_SPLIT and n > MAX_RECIPE_FILE_LINES:
+            long.append(f"{path.name} ({n} lines)")
+    assert not long, f"recipe files over {MAX_RECIPE_FILE_LINES} lines: {long}"
 
 
 def test_recipes_neither_print_nor_set_threads():

@@ -82,6 +82,7 @@ def _ray_worker_seeds(monkeypatch, seed: int, workers: int) -> list[int]:
     import torchrl.collectors.distributed as dist
 
     import torchrl_stl.distributed
+    from torchrl_stl.collectors import make_collector
     from torchrl_stl.recipes import skill_training as T
 
     made = {}
@@ -97,7 +98,7 @@ def _ray_worker_seeds(monkeypatch, seed: int, workers: int) -> list[int]:
     monkeypatch.setattr(torchrl_stl.distributed, "ray_session", lambda *a, **k: contextlib.nullcontext())
     cfg = T.SkillTrainConfig(num_envs=2 * workers, rollout=4, minibatch=4, collector="ray", workers=workers, seed=seed)
     with contextlib.ExitStack() as stack:
-        T._make_collector(cfg, None, None, 8 * workers, 8 * workers, stack)
+        make_collector(cfg, None, None, 8 * workers, 8 * workers, stack)
     makers = made["makers"]
     assert all(isinstance(m, functools.partial) for m in makers)
     return [m.keywords["seed"] for m in makers]

@@ -24,7 +24,7 @@ from ..errors import UserError
 from ..files import load_torch_file, read_json_object
 from ..networks import ACTIVATIONS, with_goal_block
 
-__all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block",
+__all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block", "make_library",
            "with_goal_block", "observation_of"]
 
 _ACTIVATIONS = ACTIVATIONS
@@ -461,3 +461,32 @@ class SkillLibrary(nn.Module):
                     problems.append(f"{key} {val} != {layout[key]}")
         if problems:
             raise SkillCheckpointError("skill checkpoint does not fit this env: " + "; ".join(problems))
+
+
+def make_library(cfg, env) -> SkillLibrary:
+    """The goal-conditioned actor / critic library for ``env`` (ZoneEnv's goal mode, or any env's
+    :class:`~torchrl_stl.envs.RegionGoalEnv`: the skills read its ``"observation"`` and a goal
+    one-hot over its regions), described for the recipes that load it; ``cfg`` is a
+    :class:`~torchrl_stl.recipes.skill_training.SkillTrainConfig`."""
+    names = tuple(env.names)
+    obs_dim = int(env.observation_spec["observation"].shape[-1])
+    layout = {"obs_dim": obs_dim, "colors": list(names), "goal": "one-hot appended, goal order"}
+    select = None
+    blocks = getattr(env, "observation_blocks", None)  # optional goal-env piece: one block per region
+    if blocks is not None:
+        layout.update(agent_dim=blocks[0], num_bins=blocks[2])
+        select = tuple(blocks) if cfg.goal_lidar else None
+    meta = {"env_name": cfg.env_name, "env": dict(cfg.env), "observation_layout": layout, "gamma": cfg.gamma}
+    if cfg.defaults:
+        meta["defaults"] = dict(cfg.defaults)
+    if cfg.avoid_prob > 0:
+        layout["avoid"] = "multi-hot appended" + (", then the max of the avoid colours' lidars" if select else "")
+    inside = None
+    if cfg.inside_value:
+        if select is None or getattr(env, "inside_value", None) is None:
+            raise ValueError("inside_value needs the goal's observation block (goal_lidar=True) and a goal env with "
+                             "observation_blocks and inside_value (env 'zones')")
+        inside = float(env.inside_value)
+    return SkillLibrary(names, obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
+                        activation=cfg.activation, goal_select=select, avoid_conditioned=cfg.avoid_prob > 0,
+                        inside_threshold=inside, meta=meta)

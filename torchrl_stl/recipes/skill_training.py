@@ -1,37 +1,29 @@
-"""Recipe: train the ZoneEnv goal-reaching skills with TorchRL's PPO pieces.
+"""Recipe: train the ZoneEnv goal-reaching skills with TorchRL's PPO pieces (``torchrl-stl train-skills``).
 
-One goal-conditioned actor/critic (the SkillLibrary) on a batched ZoneEnv with a random goal
-colour per episode; sparse reward 1 on entering a zone of the goal colour (terminal), time-out
-as truncation (bootstrapped by GAE). Checkpoints every few batches and resumes after a kill.
-
-    torchrl-stl train-skills --out runs/skills            # full run
-    torchrl-stl train-skills --out runs/skills --resume   # continue after an interruption
+One goal-conditioned actor/critic (the SkillLibrary) on a batched ZoneEnv with a random goal colour per
+episode; sparse reward 1 on entering a zone of the goal colour (terminal), time-out as truncation
+(bootstrapped by GAE). Checkpoints every few batches; ``--resume`` continues after a kill. The pieces:
+:mod:`torchrl_stl.objectives.ppo`, :mod:`torchrl_stl.collectors`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import torch
-from torchrl.collectors import Collector
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
 
-from ..envs.contract import get_env
-from ..errors import OptionError
-from ..modules.skills import SkillLibrary
-from ..progress import progress_bar
-from ..seeding import derive_seed
+from ..collectors import collector_for_the_rest, make_goal_env
+from ..modules.skills import make_library
+from ..objectives.ppo import PPOSchedule, anneal_lr, check_ppo_settings, ppo_epochs, ppo_loss
+from ..setup import load_skills
 from .common import config_from_json, resolve_device
-from .loading import load_skills
 from .training import SkillTrainingRun, run_folder
 
-__all__ = ["SkillTrainConfig", "train_skills", "load_config", "check_ppo_settings"]
+__all__ = ["SkillTrainConfig", "train_skills", "load_config", "check_ppo_settings", "ppo_epochs", "make_library"]
 
 RECIPE = "torchrl_stl.recipes.skill_training"
 
@@ -146,77 +138,8 @@ class SkillTrainConfig:
 
 
 def load_config(path: str | None, **overrides) -> SkillTrainConfig:
-    """A config from a JSON file (any subset of fields) plus keyword overrides
-    (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
+    """A config from a JSON file plus keyword overrides (:func:`~torchrl_stl.recipes.common.config_from_json`)."""
     return config_from_json(SkillTrainConfig, path, **overrides)
-
-
-def _count(name: str, value, low: int, what: str = "") -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise OptionError(f"{name} must be an integer >= {low}{what}, got {value!r}")
-
-
-def check_ppo_settings(cfg, *, checkpoint_unit: str = "batches") -> None:
-    """Refuses, in one line and before any work, PPO settings no run can train with: a minibatch
-    larger than a batch (``num_envs * rollout``: no update would run), no epoch, or
-    ``checkpoint_every`` / ``eval_every`` out of range (``checkpoint_every = 0`` divided by zero
-    after the first batch). :func:`train_skills` and
-    :func:`~torchrl_stl.recipes.train_ltl2action.train_ltl2action` call it.
-
-    Args:
-        cfg: a config with ``num_envs``, ``rollout``, ``minibatch``, ``epochs``, ``checkpoint_every``
-            and ``eval_every`` (:class:`SkillTrainConfig`, ``LTL2ActionConfig``).
-        checkpoint_unit: what ``checkpoint_every`` counts, for the message.
-
-    Raises:
-        OptionError: the first setting out of range.
-    """
-    for name in ("num_envs", "rollout", "epochs", "minibatch"):
-        _count(name, getattr(cfg, name), 1)
-    _count("checkpoint_every", cfg.checkpoint_every, 1, f" ({checkpoint_unit} between checkpoints)")
-    _count("eval_every", cfg.eval_every, 0, " (0: evaluate only at the end)")
-    frames = cfg.num_envs * cfg.rollout
-    if cfg.minibatch > frames:
-        raise OptionError(f"minibatch = {cfg.minibatch} is larger than a batch (num_envs * rollout = {cfg.num_envs} * "
-                          f"{cfg.rollout} = {frames} frames), so no PPO update would run; use minibatch <= {frames} "
-                          f"or more num_envs / rollout")
-
-
-def _goal_env_options(cfg: SkillTrainConfig) -> dict:
-    """What the goal env is built with beyond the env's own options: the avoid sets, and the
-    shaping of a RegionGoalEnv (only where it is asked for: the built-in goal modes have none)."""
-    out = dict(avoid="random", avoid_prob=cfg.avoid_prob) if cfg.avoid_prob > 0 else {}
-    if cfg.shaping:
-        out.update(shaping=cfg.shaping, gamma=cfg.gamma)
-    return out
-
-
-def make_library(cfg: SkillTrainConfig, env) -> SkillLibrary:
-    """The goal-conditioned actor / critic library for ``env`` (ZoneEnv's goal mode, or any env's
-    :class:`~torchrl_stl.envs.RegionGoalEnv`: the skills read its ``"observation"`` and a goal
-    one-hot over its regions), described for the recipes that load it."""
-    names = tuple(env.names)
-    obs_dim = int(env.observation_spec["observation"].shape[-1])
-    layout = {"obs_dim": obs_dim, "colors": list(names), "goal": "one-hot appended, goal order"}
-    select = None
-    blocks = getattr(env, "observation_blocks", None)  # optional goal-env piece: one block per region
-    if blocks is not None:
-        layout.update(agent_dim=blocks[0], num_bins=blocks[2])
-        select = tuple(blocks) if cfg.goal_lidar else None
-    meta = {"env_name": cfg.env_name, "env": dict(cfg.env), "observation_layout": layout, "gamma": cfg.gamma}
-    if cfg.defaults:
-        meta["defaults"] = dict(cfg.defaults)
-    if cfg.avoid_prob > 0:
-        layout["avoid"] = "multi-hot appended" + (", then the max of the avoid colours' lidars" if select else "")
-    inside = None
-    if cfg.inside_value:
-        if select is None or getattr(env, "inside_value", None) is None:
-            raise ValueError("inside_value needs the goal's observation block (goal_lidar=True) and a goal env with "
-                             "observation_blocks and inside_value (env 'zones')")
-        inside = float(env.inside_value)
-    return SkillLibrary(names, obs_dim, action_dim=env.action_spec.shape[-1], hidden=cfg.hidden,
-                        activation=cfg.activation, goal_select=select, avoid_conditioned=cfg.avoid_prob > 0,
-                        inside_threshold=inside, meta=meta)
 
 
 def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False, progress: bool = True,
@@ -238,14 +161,11 @@ def train_skills(cfg: SkillTrainConfig, out: str | Path, *, resume: bool = False
 
 def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, progress: bool) -> dict:
     torch.manual_seed(cfg.seed)
-    device = cfg.device  # resolved by train_skills
-    avoid = _goal_env_options(cfg)
-    env = get_env(cfg.env_name).make_goal(cfg.num_envs, goal="random", max_steps=cfg.max_steps, seed=cfg.seed,
-                        device=device, **cfg.env, **avoid)
+    env = make_goal_env(cfg, cfg.device)  # the device resolved by train_skills
     lib = make_library(cfg, env)
     if cfg.init_from and ck is None:
         lib.init_from(load_skills(cfg.init_from))
-    lib.to(device)  # drawn (and warm-started) on the CPU, then moved: the same start on every device
+    lib.to(cfg.device)  # drawn (and warm-started) on the CPU, then moved: the same start on every device
     actor, critic = lib.make_actor(env.action_spec_unbatched), lib.make_critic()
     optim = torch.optim.Adam(lib.parameters(), lr=cfg.lr, eps=1e-5)
     frames_per_batch = cfg.num_envs * cfg.rollout
@@ -254,143 +174,37 @@ def _train_skills(cfg: SkillTrainConfig, out: str | Path, ck: dict | None, *, pr
                            state={"batch": 0, "frames": 0, "wall_s": 0.0, "history": []},
                            recipe=RECIPE, command="torchrl-stl train-skills",
                            eval_kwargs={"max_steps": cfg.eval_max_steps, "avoid_prob": cfg.avoid_prob})
-    done_batches = ck["state"]["batch"] if ck is not None else 0
-    collector = None
     with contextlib.ExitStack() as stack:
-        if n_batches > done_batches:
-            # built before the RNGs are restored: its first reset draws from them, as in the uninterrupted run
-            collector = _make_collector(cfg, env, actor, frames_per_batch, (n_batches - done_batches) * frames_per_batch,
-                                        stack)
-            if cfg.collector == "single":
-                run.parts["carrier"] = _Carrier(collector)
-        return _ppo_loop(cfg, run, ck, lib, env, collector, actor, critic, optim, n_batches, progress)
+        collector = collector_for_the_rest(cfg, env, actor, stack, done=ck["state"]["batch"] if ck is not None else 0,
+                                           batches=n_batches, parts=run.parts)
+        return _ppo_loop(cfg, run, ck, lib, collector, actor, critic, optim, n_batches, progress)
 
 
-def _make_collector(cfg: SkillTrainConfig, env, actor, frames_per_batch: int, total: int, stack):
-    """TorchRL's ``Collector`` over ``env``, or a ``RayCollector`` over ``cfg.workers`` envs of
-    ``num_envs / workers`` each (its Ray session entered on ``stack``; worker ``w``'s env seeded
-    ``derive_seed(cfg.seed, "ray-worker", w)``)."""
-    if cfg.collector == "single":
-        return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total,
-                         auto_register_policy_transforms=False)
-    from torchrl.collectors.distributed import RayCollector
-
-    from ..distributed import ray_session
-
-    stack.enter_context(ray_session(cfg.workers, cfg.ray_address))
-    per = cfg.num_envs // cfg.workers
-    avoid = _goal_env_options(cfg)
-    makers = [functools.partial(get_env(cfg.env_name).make_goal, per, goal="random", max_steps=cfg.max_steps,
-                                seed=derive_seed(cfg.seed, "ray-worker", w), **cfg.env, **avoid)
-              for w in range(cfg.workers)]
-    collector = RayCollector(makers, actor, frames_per_batch=frames_per_batch, total_frames=total, sync=True,
-                             remote_configs={"num_cpus": 1}, collector_kwargs={"auto_register_policy_transforms": False})
-    stack.callback(collector.shutdown)
-    return collector
-
-
-def _ppo_loop(cfg: SkillTrainConfig, run: SkillTrainingRun, ck, lib, env, collector, actor, critic, optim,
-              n_batches: int, progress: bool) -> dict:
+def _ppo_loop(cfg: SkillTrainConfig, run: SkillTrainingRun, ck, lib, collector, actor, critic, optim, n_batches: int,
+              progress: bool) -> dict:
     """Resumes ``run`` from ``ck`` and trains to ``n_batches`` (or finalises a finished run)."""
     run.resume(ck)
     state = run.state
     if collector is None:  # nothing left to train (e.g. resumed with a smaller budget): finalise
-        metrics = run.evaluate(10_000 + state["batch"])
-        state["stopped"] = state.get("stopped") or run.budget_reached()
-        run.save(state["stopped"], metrics=metrics, frames=state["frames"], batches=state["batch"])
-        return {**metrics, "frames": state["frames"], "wall_s": state["wall_s"]}
+        return PPOSchedule.finalise(run)
     state.pop("stopped", None)  # a larger budget continues a finished run
     remote = cfg.collector == "ray"
     if remote:
         collector.update_policy_weights_(actor)  # the workers hold a copy from before the resume
-    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
-    loss_fn = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_coeff=cfg.entropy,
-                          critic_coeff=cfg.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
-    bar = progress_bar(total=n_batches, initial=state["batch"], desc="skills", unit="batch", disable=not progress,
-               dynamic_ncols=True)
-    run.start_clock()
+    gae, loss_fn = ppo_loss(cfg, actor, critic)
+    schedule = PPOSchedule(cfg, run, n_batches, progress=progress)
     for data in collector:
-        if cfg.anneal_lr:
-            for group in optim.param_groups:
-                group["lr"] = cfg.lr * (1 - state["batch"] / n_batches)
+        anneal_lr(optim, cfg, state["batch"], n_batches)
         with torch.no_grad():
             gae(data)
         stats = ppo_epochs(data.reshape(-1), loss_fn, optim, lib.parameters(), cfg)
         if remote:
             collector.update_policy_weights_(actor)  # the next batch is collected with the new weights
-        state["batch"] += 1
-        state["frames"] += data.numel()
-        row = {"batch": state["batch"], "frames": state["frames"], "wall_s": run.tick(), **_batch_row(data, stats)}
-        final = state["batch"] == n_batches
-        if (cfg.eval_every and state["batch"] % cfg.eval_every == 0) or final:
-            previous = run.last_eval()
-            row.update(run.evaluate(10_000 + state["batch"]))
-            stop = run.early_stop(previous, row)
-            if stop:
-                state["stopped"], final = stop, True
-        state["history"].append(row)
-        run.log(row, state["frames"])
-        bar.set_postfix(train_sr=f"{row['train_success']:.2f}",
-                        eval_min=f"{run.last_eval().get('eval_success_min', float('nan')):.2f}",
-                        fps=f"{state['frames'] / max(state['wall_s'], 1e-9):.0f}")
-        bar.update(1)
-        if final:
-            state["stopped"] = state.get("stopped") or run.budget_reached()
-        if state["batch"] % cfg.checkpoint_every == 0 or final:
-            run.save(state.get("stopped") or "in progress", frames=state["frames"], batches=state["batch"])
-        if final:
+        if schedule.batch_done(data, stats):
             break
-    bar.close()
+    schedule.close()
     if not remote:
         collector.shutdown()
     return state["history"][-1]
 
 
-class _Carrier:
-    """The collector's running env state (ZoneEnv keeps all of it in the tensordict) as a checkpoint
-    part, so that a resumed run continues every episode where it was, bit for bit. A checkpoint
-    without it (an older run) resumes from the collector's fresh reset."""
-
-    optional = True
-
-    def __init__(self, collector):
-        self.collector = collector
-
-    def state_dict(self) -> dict:
-        return {"carrier": self.collector._carrier.clone()}
-
-    def load_state_dict(self, sd: dict) -> None:
-        saved = sd.get("carrier")
-        if saved is not None:
-            carrier = self.collector._carrier
-            if saved.batch_size != carrier.batch_size:
-                raise ValueError(f"the checkpoint's env batch {tuple(saved.batch_size)} is not this run's "
-                                 f"{tuple(carrier.batch_size)}")
-            carrier.update(saved)
-
-
-def ppo_epochs(flat, loss_fn, optim, params, cfg: SkillTrainConfig):
-    """``cfg.epochs`` passes of clipped PPO over a flat batch in shuffled minibatches; the mean losses."""
-    params = list(params)
-    stats = []
-    for _ in range(cfg.epochs):
-        perm = torch.randperm(flat.shape[0])
-        for i in range(0, flat.shape[0] - cfg.minibatch + 1, cfg.minibatch):
-            losses = loss_fn(flat[perm[i : i + cfg.minibatch]])
-            total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-            optim.zero_grad(set_to_none=True)
-            total.backward()
-            torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-            optim.step()
-            stats.append(losses.detach())
-    return torch.stack(stats).mean()
-
-
-def _batch_row(data, stats) -> dict:
-    """A batch's training numbers: the fraction of its ended episodes that reached (biased high
-    early on), how many ended, and the mean losses."""
-    ended = int(data["next", "done"].sum())
-    reached = float((data["next", "terminated"] & (data["next", "reward"] > 0)).sum())
-    return {"train_success": reached / max(ended, 1), "episodes_ended": ended,
-            "loss_objective": float(stats["loss_objective"]), "loss_critic": float(stats["loss_critic"]),
-            "entropy": float(stats.get("entropy", torch.tensor(0.0)))}
