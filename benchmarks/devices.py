@@ -24,8 +24,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from torchrl_stl.devices import resolve_device  # noqa: E402
 from torchrl_stl.errors import UserError  # noqa: E402
-from torchrl_stl.recipes.common import resolve_device  # noqa: E402
 
 
 def _sync(device: torch.device) -> None:
@@ -73,7 +73,7 @@ def plan_latency(device: torch.device, settings, repeats: int) -> list[dict]:
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.envs import VFSWorldModelEnv
     from torchrl_stl.modules import SkillLibrary, VFSDynamics
-    from torchrl_stl.recipes.evaluation import make_planner
+    from torchrl_stl.modules.planners import make_planner
     from torchrl_stl.tasks import RoleSTLObjective, make_task
 
     skills = SkillLibrary.load(default_skills_path("zones"))

@@ -29,9 +29,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchrl_stl.envs import VFSWorldModelEnv, ZoneEnv  # noqa: E402
-from torchrl_stl.modules.planners import PLANNERS  # noqa: E402
-from torchrl_stl.recipes.evaluation import DEFAULT_SETTING  # noqa: E402
-from torchrl_stl.recipes.loading import load_dynamics, load_skills, option_choices, option_setup, resolve  # noqa: E402
+from torchrl_stl.modules.planners import DEFAULT_SETTING, PLANNERS  # noqa: E402
+from torchrl_stl.setup import load_dynamics, load_skills, option_choices, option_setup, resolve  # noqa: E402
 from torchrl_stl.tasks import RoleSTLObjective, make_task  # noqa: E402
 
 

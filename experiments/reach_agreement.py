@@ -18,7 +18,7 @@ import torch
 
 from torchrl_stl.assets import default_skills_path
 from torchrl_stl.modules import SkillLibrary
-from torchrl_stl.recipes.loading import make_skill_env
+from torchrl_stl.setup import make_skill_env
 
 
 @torch.no_grad()

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchrl_stl.envs import ZoneEnv  # noqa: E402
 from torchrl_stl.envs.registry import spec_of  # noqa: E402
-from torchrl_stl.recipes.loading import load_skills  # noqa: E402
+from torchrl_stl.setup import load_skills  # noqa: E402
 
 
 @torch.no_grad()

@@ -21,8 +21,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
 from torchrl_stl.recipes.skill_evaluation import wilson_interval  # noqa: E402
+from torchrl_stl.setup import load_skills, make_skill_env  # noqa: E402
 
 
 class SeenThroughNoise:

@@ -120,6 +120,28 @@ def test_the_library_never_imports_the_recipes():
     assert [p.name for p in below if _imports_of(p, "recipes")] == []
 
 
+def test_names_that_moved_below_the_recipes_stay_importable_where_they_were():
+    """The setup layer, the planner factory and the library pieces the recipes were split into are the
+    same objects under their old names (``torchrl_stl.recipes`` exports, ``recipes.loading``, ``recipes.setup``)."""
+    import importlib
+
+    import torchrl_stl.recipes as R
+    from torchrl_stl import setup
+    from torchrl_stl.modules import planners
+
+    moved = {"loading": (setup, ["load_skills", "load_dynamics", "make_skill_env", "option_setup", "option_choices",
+                                 "AVOID_MODES", "resolve", "resolve_defaults", "library_kind", "load_library"]),
+             "setup": (setup, ["Setup", "resolve_setup", "resolve_episode", "resolve_formula", "BETWEEN_SAMPLES"]),
+             "evaluation": (planners, ["make_planner", "planner_choices", "DEFAULT_SETTING", "PAPER_SETTING"])}
+    for module, (home, names) in moved.items():
+        old = importlib.import_module(f"torchrl_stl.recipes.{module}")
+        for name in names:
+            assert getattr(old, name) is getattr(home, name), f"recipes.{module}.{name}"
+            if name in R.__all__:
+                assert getattr(R, name) is getattr(home, name), f"recipes.{name}"
+    assert importlib.import_module("torchrl_stl.recipes.setup").resolve_planner is planners.resolve_planner
+
+
 def test_recipe_functions_are_short():
     long = []
     for path in sorted((ROOT / "recipes").glob("*.py")):

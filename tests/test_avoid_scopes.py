@@ -8,7 +8,7 @@ import torch
 
 from torchrl_stl.envs import ZoneEnv
 from torchrl_stl.modules import OptionSet
-from torchrl_stl.recipes.loading import option_choices
+from torchrl_stl.setup import option_choices
 from torchrl_stl.stl import parse
 from torchrl_stl.tasks import _MAX_SCOPED_NODES, ROLES, avoid_scopes, implied_avoid, make_task
 

@@ -10,9 +10,9 @@ import json
 import pytest
 import torch
 
+from torchrl_stl.devices import resolve_device
 from torchrl_stl.errors import OptionError
 from torchrl_stl.execute import EpisodeBatch
-from torchrl_stl.recipes.common import resolve_device
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(),
                                 reason="no CUDA device here: the gpu tests run on a machine with one")
@@ -106,8 +106,7 @@ def _planned_under_watch(planner: str, device: str):
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.envs import VFSWorldModelEnv
     from torchrl_stl.modules import SkillLibrary, VFSDynamics
-    from torchrl_stl.modules.planners import STLObjective
-    from torchrl_stl.recipes.evaluation import make_planner
+    from torchrl_stl.modules.planners import STLObjective, make_planner
     from torchrl_stl.stl import parse
 
     skills = SkillLibrary.load(default_skills_path("zones"))

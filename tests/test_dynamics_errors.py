@@ -145,7 +145,7 @@ def test_a_damaged_errors_file_is_a_one_line_error(two_valued_model, tmp_path, d
 def test_evaluate_reports_the_plans_success_probability_against_the_ground_truth(tmp_path):
     """On ZoneEnv with a tiny model given held-out errors: every episode gets a probability in
     [0, 1] and the summary its mean and Brier score, which equals the records' own."""
-    from torchrl_stl.recipes.loading import load_dynamics
+    from torchrl_stl.setup import load_dynamics
 
     model = load_dynamics(None)
     k, n = model.k, model.n_actions
@@ -232,8 +232,8 @@ def test_evaluate_dynamics_save_errors_attaches_fresh_errors_and_plan_reports_th
     (weights untouched); ``plan`` with that model then prints the plan's chance."""
     import shutil
 
+    from torchrl_stl.assets import default_dynamics_path
     from torchrl_stl.cli import main
-    from torchrl_stl.recipes.loading import default_dynamics_path
 
     shutil.copytree(default_dynamics_path("zones"), tmp_path / "m")
     weights = (tmp_path / "m" / "dynamics.pt").read_bytes()
@@ -304,8 +304,8 @@ def test_the_chance_planner_needs_held_out_errors_and_a_small_search(tmp_path):
 def test_cli_chance_planner_without_errors_is_one_line_exit_2(tmp_path, capsys):
     import shutil
 
+    from torchrl_stl.assets import default_dynamics_path
     from torchrl_stl.cli import main
-    from torchrl_stl.recipes.loading import default_dynamics_path
 
     shutil.copytree(default_dynamics_path("zones"), tmp_path / "m")
     (tmp_path / "m" / ERRORS_FILE).unlink()

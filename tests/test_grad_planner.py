@@ -20,10 +20,11 @@ from torchrl_stl.modules.planners import (
     RandomShootingPlanner,
     ReferenceMSEObjective,
     STLObjective,
+    make_planner,
     planner_names,
 )
 from torchrl_stl.objectives import STLRobustnessLoss
-from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate, make_planner
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
 from torchrl_stl.stl import STLRobustnessModule, parse
 from torchrl_stl.tasks import ROLES, RoleSTLObjective, make_task
 

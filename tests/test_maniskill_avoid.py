@@ -142,7 +142,7 @@ def test_skill_env_hands_the_policy_the_detoured_observation(monkeypatch):
     from torchrl_stl.envs import SkillEnv
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
     from torchrl_stl.modules.options import OptionSet
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     skills = load_skills("torchrl_stl/assets/maniskill/reach_avoid")
     low = ManiSkillZonesEnv(1, goal=None, seed=3)

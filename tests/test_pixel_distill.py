@@ -57,7 +57,7 @@ def test_skill_env_hands_pixel_skills_only_their_keys():
     from torchrl.envs.utils import check_env_specs
 
     from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
-    from torchrl_stl.recipes.loading import default_options, make_skill_env
+    from torchrl_stl.setup import default_options, make_skill_env
 
     torch.manual_seed(0)
     lib = PixelSkillLibrary(NAMES, image_size=32, channels=(8,), kernels=(3,), feature=8, hidden=(8,),
@@ -92,7 +92,7 @@ def test_tiny_distillation_raises_agreement(tmp_path):
     from tensordict import TensorDict
 
     from torchrl_stl.envs.maniskill.dagger import agreement
-    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.setup import load_library
 
     lib = load_library(tmp_path / "run" / "skills")
     # the first row was measured with the untrained student on the first chunk; the trained one
@@ -111,7 +111,7 @@ def test_tiny_scene_distillation_learns_where_things_are(tmp_path):
 
     from torchrl_stl.envs.maniskill.dagger import agreement
     from torchrl_stl.recipes.distill_pixels import DistillConfig, distill_pixels
-    from torchrl_stl.recipes.loading import load_library, load_skills
+    from torchrl_stl.setup import load_library, load_skills
 
     cfg = dict(TINY, head="scene", encoder="keypoints", channels=(8, 16, 16), lr=3e-3)
     distill_pixels(DistillConfig(**cfg), tmp_path / "run", progress=False)
@@ -131,7 +131,7 @@ def test_a_continued_distillation_starts_from_the_init_weights_with_the_configs_
     teacher saved inside the init), and its meta records where it started and that run's cost."""
     from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import DistillConfig, _setup
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     teacher = load_skills(env="maniskill")
     with torch.no_grad():
@@ -211,7 +211,7 @@ def test_the_back_off_hold_clears_the_cube_without_moving_it():  # about 5 s: 20
 
     from torchrl_stl.assets import asset_path
     from torchrl_stl.envs.maniskill import TCP_START_XY, ManiSkillZonesEnv
-    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.setup import load_library
 
     if not (asset_path("maniskill", "pixel_skills") / "manifest.json").exists():
         pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
@@ -242,8 +242,8 @@ def test_shipped_pixel_skill_meets_its_manifest():  # about 40 s: 8 episodes per
     placements near what their manifest claims (100 episodes per colour there; 8 here, wide margins)."""
     from torchrl_stl.assets import asset_path
     from torchrl_stl.envs.maniskill.pixel_skills import PRIVILEGED_KEYS
-    from torchrl_stl.recipes.loading import load_library
     from torchrl_stl.recipes.skill_evaluation import evaluate_skills
+    from torchrl_stl.setup import load_library
 
     if not (asset_path("maniskill", "pixel_skills") / "manifest.json").exists():
         pytest.skip("no pixel skill is shipped in this checkout yet (torchrl-stl distill-pixels makes one)")
@@ -271,7 +271,7 @@ def test_shipped_pixel_dynamics_meet_their_manifest(tmp_path):  # about 2 min: 4
     from torchrl_stl.modules import VFSDynamics
     from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
     from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, _episodes_to_transitions, evaluate_dynamics
-    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.setup import load_library
 
     path = asset_path("maniskill", "dynamics_pixels")
     if not (path / "manifest.json").exists():

@@ -73,7 +73,7 @@ def test_save_load_round_trip_and_manifest(lib, tmp_path):
 
     man = json.loads((path / "manifest.json").read_text())
     assert man["kind"] == PIXEL_KIND and man["observation"] == "pixels" and man["inputs"] == lib.in_keys
-    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.setup import load_library
 
     again = load_library(path)
     assert isinstance(again, PixelSkillLibrary)

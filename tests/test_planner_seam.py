@@ -18,11 +18,12 @@ from torchrl_stl.modules.planners import (
     RandomShootingPlanner,
     STLObjective,
     check_planner,
+    make_planner,
     planner_names,
     register_planner,
 )
-from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate, make_planner
-from torchrl_stl.recipes.loading import load_dynamics, load_skills, make_skill_env, option_setup
+from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
+from torchrl_stl.setup import load_dynamics, load_skills, make_skill_env, option_setup
 
 from mocks import SyntheticDynamics
 

@@ -2,10 +2,10 @@
 declared in torchrl_stl.results, where users read what a result holds)."""
 
 from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
-from torchrl_stl.recipes.loading import load_skills
 from torchrl_stl.recipes.plan import PlanConfig, plan_and_run
 from torchrl_stl.recipes.skill_evaluation import evaluate_skills
 from torchrl_stl.results import Confusion, EpisodeRecord, EvaluationResult, PlanResult, SkillEvaluation, SkillRecord
+from torchrl_stl.setup import load_skills
 
 
 def keys(td) -> set:

@@ -243,7 +243,7 @@ def test_a_triggered_retreat_lasts_retreat_steps():
 def test_holding_at_the_goal_skips_the_policy_with_the_same_trajectory(monkeypatch, batch, shield):
     """The brake-only shortcut (every env holds at its goal: the policy's action is not computed)
     against the full computation of every low-level action, on the shipped reach-avoid skills."""
-    from torchrl_stl.recipes.loading import default_options, load_skills, make_skill_env
+    from torchrl_stl.setup import default_options, load_skills, make_skill_env
 
     skills = load_skills()
     options = default_options(skills)
@@ -280,7 +280,7 @@ def test_holding_at_the_goal_skips_the_policy_with_the_same_trajectory(monkeypat
 def test_at_the_goal_a_running_retreat_counts_down_as_in_the_full_rule():
     """Holding at its goal, the option brakes; a retreat armed before still counts down one step per
     low-level step there (what the shield's rule does when it cannot fire), in both paths."""
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     skills = load_skills()  # reach-avoid skills with an inside threshold
     opts = OptionSet.reach_avoid(COLORS)
@@ -304,7 +304,7 @@ def test_at_the_goal_a_running_retreat_counts_down_as_in_the_full_rule():
 
 
 def test_no_brake_shortcut_inside_an_avoided_zone_or_away_from_the_goal():
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     skills = load_skills()  # reach-avoid skills with an inside threshold
     opts = OptionSet.reach_avoid(COLORS)

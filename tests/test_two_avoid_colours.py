@@ -11,7 +11,7 @@ import torch
 
 from torchrl_stl.modules import OptionSet, SkillLibrary
 from torchrl_stl.recipes.evaluation import EvaluateConfig, evaluate
-from torchrl_stl.recipes.loading import option_choices
+from torchrl_stl.setup import option_choices
 from torchrl_stl.tasks import ROLES, avoid_scopes, make_task
 
 COLORS = ("black", "red", "white", "yellow")

@@ -74,7 +74,7 @@ def visibility(name: str, episodes: int) -> dict:
     from mani_skill.utils import sapien_utils
 
     from torchrl_stl.envs.maniskill import ZONE_COLORS, ManiSkillZonesEnv
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     skills = load_skills(env="maniskill", paper=True)  # the reach-only push skill
     eye, at = POSES[name]

@@ -33,7 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from torchrl_stl.envs.maniskill import SCENE_DIM, WORKSPACE, scene_of  # noqa: E402
-from torchrl_stl.recipes.loading import load_skills, make_skill_env  # noqa: E402
+from torchrl_stl.setup import load_skills, make_skill_env  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: skill_chains
 from skill_chains import run_chains, with_scene_constants  # noqa: E402

@@ -58,7 +58,7 @@ def main() -> None:
     from torchrl_stl.envs.maniskill.dagger import agreement, distill_update
     from torchrl_stl.envs.maniskill.pixel_skills import PixelSkillLibrary
     from torchrl_stl.recipes.distill_pixels import load_distill_config
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     folder = Path(args.data)
     train = _chunks(folder, 0, args.train_chunks)

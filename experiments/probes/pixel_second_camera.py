@@ -43,7 +43,7 @@ def probe(layouts: int, steps: int, seed: int, min_pixels: int) -> dict:
 
     from torchrl_stl.envs.maniskill import ManiSkillZonesEnv
     from torchrl_stl.envs.maniskill.dagger import DAggerPolicy
-    from torchrl_stl.recipes.loading import load_skills
+    from torchrl_stl.setup import load_skills
 
     teacher = load_skills(env="maniskill")
     env = ManiSkillZonesEnv(1, goal="random", avoid="random", relay=True, workspace=True, seed=seed,

@@ -157,7 +157,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
             used only for the name ``vfs``.
         skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.
         dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` instead of ``cfg.dynamics``.
-        skill_env: a high-level env (:func:`~torchrl_stl.recipes.loading.make_skill_env`) used for
+        skill_env: a high-level env (:func:`~torchrl_stl.setup.make_skill_env`) used for
             every batch instead of a fresh one per batch: its batch size is the batch (``cfg.episodes``
             must be a multiple), its ``tau`` / ``on_reach`` fill or must match the config's, its
             options must be those planned over; layouts come from its own generator. It is not closed.

@@ -57,7 +57,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
             ``set_objective(objective, choices=...)`` is called with the formula's objective).
         skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.
         dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` instead of ``cfg.dynamics``.
-        skill_env: a high-level env of batch size 1 (:func:`~torchrl_stl.recipes.loading.make_skill_env`)
+        skill_env: a high-level env of batch size 1 (:func:`~torchrl_stl.setup.make_skill_env`)
             instead of a fresh one seeded with ``cfg.seed``; its ``tau`` / ``on_reach`` fill or must
             match the config's. It is not closed.
 

@@ -2,7 +2,7 @@
 place of names and folders, resolved once into what its loop runs.
 
 :mod:`.loading` loads the shipped (or given) skills and dynamics with user-facing errors and builds
-the high-level env and the options the skills execute; :mod:`.resolve` turns a ``plan`` /
+the high-level env and the options the skills execute; :mod:`.resolution` turns a ``plan`` /
 ``evaluate`` config into a :class:`Setup` (every default filled in, with where it came from). The
 recipes (:mod:`torchrl_stl.recipes`) call it; it imports only the library below it.
 """
@@ -24,7 +24,7 @@ from .loading import (
     resolve,
     resolve_defaults,
 )
-from .resolve import BETWEEN_SAMPLES, Setup, resolve_episode, resolve_formula, resolve_setup
+from .resolution import BETWEEN_SAMPLES, Setup, resolve_episode, resolve_formula, resolve_setup
 
 __all__ = ["AVOID_MODES", "BETWEEN_SAMPLES", "Setup", "adopt_skill_env", "check_skill_env_options", "default_options",
            "execution_options", "library_kind", "load_assets", "load_dynamics", "load_library", "load_skills",

@@ -28,7 +28,7 @@ from ..seeding import derive_seed
 from ..tasks import ROLES, RoleSTLObjective, make_task
 from ..trajectories import save_trajectories
 from .loading import make_skill_env, option_choices
-from .resolve import Setup, resolve_episode, resolve_formula, resolve_setup
+from .resolution import Setup, resolve_episode, resolve_formula, resolve_setup
 
 __all__ = ["Evaluation", "prepare_evaluation", "draw_batches", "worker_evaluation", "worker_batch",
            "evaluation_summary", "finish_evaluation", "reference_objective"]
