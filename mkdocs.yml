@@ -36,6 +36,7 @@ nav:
       - torchrl_stl.modules.planners: api/planners.md
       - torchrl_stl.transforms: api/transforms.md
       - torchrl_stl.objectives: api/objectives.md
+      - torchrl_stl.setup: api/setup.md
       - torchrl_stl.recipes: api/recipes.md
       - torchrl_stl.ltl: api/ltl.md
       - torchrl_stl.data: api/data.md
