@@ -59,7 +59,7 @@ def ppo_loss(cfg, actor, critic):
 
 
 def anneal_lr(optim, cfg, batch: int, n_batches: int) -> None:
-    """Sets the learning rate of every group of ``optim`` to ``cfg.lr`` annealed linearly to 0 over
+    """Sets the learning rate of every group of ``optim`` to ``cfg.lr`` annealed linearly to zero over
     ``n_batches`` (at ``batch`` done), where ``cfg.anneal_lr``."""
     if cfg.anneal_lr:
         for group in optim.param_groups:
