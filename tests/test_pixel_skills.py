@@ -73,7 +73,7 @@ def test_save_load_round_trip_and_manifest(lib, tmp_path):
 
     man = json.loads((path / "manifest.json").read_text())
     assert man["kind"] == PIXEL_KIND and man["observation"] == "pixels" and man["inputs"] == lib.in_keys
-    from torchrl_stl.recipes.loading import load_library
+    from torchrl_stl.setup import load_library
 
     again = load_library(path)
     assert isinstance(again, PixelSkillLibrary)
@@ -108,7 +108,7 @@ def test_vfs_transform_reads_the_obs_keys(lib):
 
 
 def test_random_shift_translates_each_image_within_the_bound():
-    from torchrl_stl.recipes.distill_pixels import random_shift
+    from torchrl_stl.envs.maniskill.dagger import random_shift
 
     g = torch.Generator().manual_seed(0)
     img = torch.randint(0, 256, (6, 20, 20, 3), dtype=torch.uint8, generator=g)

@@ -17,9 +17,9 @@ from typing import Callable
 from ..configs import count, option
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
+from ..modules.planners import planner_choices
+from ..setup import AVOID_MODES, load_skills, resolve
 from ..viz import plot_episode
-from .evaluation import planner_choices
-from .loading import AVOID_MODES, load_skills, resolve
 from .plan import PlanConfig, plan_and_run
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]

@@ -20,15 +20,15 @@ from ..envs import VFSWorldModelEnv
 from ..execute import run_episodes
 from ..metrics import physical_robustness
 from ..modules.planners import STLObjective
+from ..modules.planners.factory import make_planner
 from ..modules.planners.precision import torch_dtype
 from ..results import PlanResult
 from ..scoring import plan_success_probability
+from ..setup import make_skill_env, option_choices, resolve_episode, resolve_formula, resolve_setup
 from ..stl import parse
 from ..trajectories import save_trajectories
 from .common import check_output_path
-from .evaluation import PlanningOptions, make_planner
-from .loading import make_skill_env, option_choices
-from .setup import resolve_episode, resolve_formula, resolve_setup
+from .evaluation import PlanningOptions
 
 __all__ = ["PlanConfig", "plan_and_run"]
 
@@ -59,7 +59,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
             ``set_objective(objective, choices=...)`` is called with the formula's objective).
         skills: a :class:`~torchrl_stl.modules.SkillLibrary` instead of ``cfg.skills``.
         dynamics: a :class:`~torchrl_stl.modules.VFSDynamics` instead of ``cfg.dynamics``.
-        skill_env: a high-level env of batch size 1 (:func:`~torchrl_stl.recipes.loading.make_skill_env`)
+        skill_env: a high-level env of batch size 1 (:func:`~torchrl_stl.setup.make_skill_env`)
             instead of a fresh one seeded with ``cfg.seed``; its ``tau`` / ``on_reach`` fill or must
             match the config's. It is not closed.
 
