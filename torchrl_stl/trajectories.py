@@ -9,6 +9,7 @@ from typing import Sequence
 import torch
 
 from .metrics import physical_robustness
+from .runs import atomic_save
 from .stl import parse
 from .tasks import ROLES
 
@@ -50,8 +51,7 @@ def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequenc
             "tau": int(tau), "horizon": int(horizon), "task": str(task), "formula": str(formula), "env": str(env),
             "position": None if position is None else cpu(position).float(),
             "layout": None if layout is None else {key: cpu(v) for key, v in layout.items()}}
-    torch.save(data, path)
-    return Path(path)
+    return atomic_save(data, path)
 
 
 def load_trajectories(path: str | Path) -> dict:

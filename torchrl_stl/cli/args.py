@@ -224,10 +224,12 @@ def add_option_arguments(p, setting: dict) -> None:
 def record_evaluation(manifest_path: str | Path, result: dict) -> None:
     """Stores ``result`` (with the command line that produced it) under ``"evaluation"`` in an
     asset's manifest.json, and says so."""
+    from ..runs import atomic_write_json
+
     path = Path(manifest_path)
     man = json.loads(path.read_text())
     man["evaluation"] = {**result, "command": "torchrl-stl " + " ".join(sys.argv[1:])}
-    path.write_text(json.dumps(man, indent=2) + "\n")
+    atomic_write_json(path, man)
     print(f"manifest updated: {path}")
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Sequence
@@ -13,9 +12,9 @@ from torch import nn
 
 from ..errors import UserError
 from ..files import load_torch_file, read_json_object
+from ..runs import atomic_save, git_commit, write_manifest
 from .errors_model import ERRORS_FILE, DynamicsErrors
 from .options import OptionSet
-from .skills import git_commit
 
 __all__ = ["VFSDynamics", "VFSDynamicsNet", "DynamicsCheckpointError"]
 
@@ -196,7 +195,7 @@ class VFSDynamics(TensorDictModule):
         d.mkdir(parents=True, exist_ok=True)
         state = {k: (v.to("cpu", dtype) if dtype is not None and v.is_floating_point() else v.cpu())
                  for k, v in self.net.state_dict().items()}
-        torch.save({"config": self.config(), "state_dict": state}, d / "dynamics.pt")
+        atomic_save({"config": self.config(), "state_dict": state}, d / "dynamics.pt")
         man = {"kind": "torchrl_stl.VFSDynamics", **self.config(), "git_commit": git_commit()}
         man.update(manifest or {})
         man["stored_dtype"] = str(dtype or torch.float32)
@@ -206,7 +205,7 @@ class VFSDynamics(TensorDictModule):
         elif (d / ERRORS_FILE).exists():
             (d / ERRORS_FILE).unlink()  # a stale pool of another model
             man.pop("errors", None)
-        (d / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+        write_manifest(d / "manifest.json", man, artifacts=["dynamics.pt", ERRORS_FILE])
         return d
 
     @classmethod

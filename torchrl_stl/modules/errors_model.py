@@ -19,6 +19,8 @@ the chance of a long plan tends to be understated.
 
 Examples:
     >>> import torch
+
+from ..runs import atomic_save
     >>> from torchrl_stl.modules import VFSDynamics
     >>> f = VFSDynamics(2, hidden=(8,))
     >>> vfs, act = torch.rand(40, 2), torch.eye(2)[torch.randint(2, (40,))]
@@ -33,6 +35,8 @@ import math
 from pathlib import Path
 
 import torch
+
+from ..runs import atomic_save
 
 __all__ = ["DynamicsErrors", "ERRORS_FILE"]
 
@@ -164,11 +168,7 @@ class DynamicsErrors:
                    share=state.get("share", 0.25))
 
     def save(self, directory: str | Path) -> Path:
-        path = Path(directory) / ERRORS_FILE
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(self.state_dict(), tmp)
-        tmp.replace(path)
-        return path
+        return atomic_save(self.state_dict(), Path(directory) / ERRORS_FILE)
 
     def summary(self) -> dict:
         """What a manifest records of the pool."""

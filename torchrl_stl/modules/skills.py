@@ -8,8 +8,6 @@ observation is the vector ``[V(obs, e_1), ..., V(obs, e_k)]`` clamped to ``[0, 1
 
 from __future__ import annotations
 
-import json
-import subprocess
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -23,6 +21,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from ..errors import UserError
 from ..files import load_torch_file, read_json_object
 from ..networks import ACTIVATIONS, with_goal_block
+from ..runs import atomic_save, git_commit, write_manifest
 
 __all__ = ["SkillLibrary", "GoalConditioned", "SkillCheckpointError", "git_commit", "nearest_block",
            "with_goal_block", "observation_of"]
@@ -34,25 +33,15 @@ class SkillCheckpointError(UserError, ValueError):
     """A missing, corrupt or incompatible skill checkpoint."""
 
 
-def git_commit() -> str | None:
-    """The current git commit of the package's checkout, if any."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def write_library(directory: Path, kind: str, lib, state: dict, manifest: dict | None, **fields) -> Path:
     """Writes a skill library's ``skills.pt`` (``config`` and ``state``) and ``manifest.json``
     (``kind``, ``k``, the config, ``fields``, ``meta``, the git commit, then ``manifest``); the
     weights are saved on the CPU, wherever the library runs."""
     state = {key: v.cpu() for key, v in state.items()}
-    torch.save({"config": lib.config(), "state_dict": state}, directory / "skills.pt")
+    atomic_save({"config": lib.config(), "state_dict": state}, directory / "skills.pt")
     man = {"kind": kind, "k": lib.k, **lib.config(), **fields, "meta": lib.meta, "git_commit": git_commit()}
     man.update(manifest or {})
-    (directory / "manifest.json").write_text(json.dumps(man, indent=2, default=str) + "\n")
+    write_manifest(directory / "manifest.json", man, artifacts=["skills.pt"])
     return directory
 
 

@@ -10,6 +10,7 @@ from typing import Sequence
 import torch
 
 from ..errors import OptionError
+from ..runs import atomic_write_json
 
 __all__ = ["config_from_json", "check_output_path", "write_json", "resolve_device", "DEVICE_CHOICES"]
 
@@ -70,10 +71,11 @@ def check_output_path(path: str | None, *, option: str, suffixes: Sequence[str] 
 
 
 def write_json(path: str | Path | None, payload: dict) -> None:
-    """Writes ``payload`` as indented JSON to ``path`` (its folder created); ``None`` writes nothing."""
+    """Writes ``payload`` as indented JSON to ``path`` atomically (its folder created); ``None`` writes
+    nothing."""
     if path:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(payload, indent=2) + "\n")
+        atomic_write_json(path, payload)
 
 
 def resolve_device(name: str | torch.device | None) -> torch.device:

@@ -8,7 +8,6 @@ start arrow; below it the realised and predicted VFS).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Callable
 
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
+from ..runs import atomic_write_json
 from ..viz import plot_episode
 from .loading import load_skills, resolve
 from .plan import PlanConfig, plan_and_run
@@ -129,5 +129,5 @@ def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | Non
         if on_case is not None:
             on_case(name, words, entry)
         summary[name] = entry
-    (out / "demo.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write_json(out / "demo.json", summary, default=str)
     return summary

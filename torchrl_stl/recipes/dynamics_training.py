@@ -10,10 +10,8 @@ per-skill mean-change baseline (Z_t+1 = clamp(Z_t + mean change of that skill)).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
-import os
 import tempfile
 import time
 from dataclasses import dataclass
@@ -25,13 +23,20 @@ from tensordict import TensorDict
 
 from ..envs.registry import contract_of
 from ..modules.dynamics import VFSDynamics
-from ..modules.errors_model import DynamicsErrors
-from ..modules.options import OptionSet
+from ..modules.dynamics_fit import (
+    DynamicsFit,
+    MeanChangeBaseline,
+    cross_fitted_errors,
+    evaluate_dynamics,
+    held_out_errors,
+)
+from ..modules.dynamics_fit import episodes_to_transitions as _episodes_to_transitions
+from ..modules.errors_model import ERRORS_FILE, DynamicsErrors
 from ..progress import progress_bar
+from ..runs import CHECKPOINT, RunFolder, atomic_write_json, write_manifest
 from .collection import CollectConfig, collect, load_dataset
 from .common import resolve_device
 from .loading import load_dynamics, load_skills
-from .runlock import RunLock
 
 __all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT",
            "evaluate_dynamics_on_fresh_episodes"]
@@ -92,7 +97,6 @@ class DynamicsTrainConfig:
     device: str = "cpu"
 
 
-CHECKPOINT = "checkpoint.pt"
 _CHECKPOINT_FORMAT = "torchrl_stl.train_dynamics/1"
 # what a resumed run must share with the checkpoint (the budget, threads and checkpointing may change)
 _RESUME_FIELDS = ("hidden", "ensemble", "lr", "weight_decay", "batch_size", "val_fraction", "seed", "save_dtype",
@@ -100,51 +104,24 @@ _RESUME_FIELDS = ("hidden", "ensemble", "lr", "weight_decay", "batch_size", "val
 LOSSES = ("mse", "l1")
 
 
-class MeanChangeBaseline:
-    """``Z_t+1 = clamp(Z_t + mean change under action s)``, fitted on training transitions
-    (``n_actions``: the skills, or the options, the data was collected with)."""
-
-    def __init__(self, vfs, skill, next_vfs, n_actions: int):
-        delta = next_vfs - vfs
-        self.mean = torch.stack([delta[skill == i].mean(0) if (skill == i).any() else torch.zeros(vfs.shape[-1])
-                                 for i in range(n_actions)])
-
-    def __call__(self, vfs, skill_onehot):
-        return (vfs + skill_onehot.float() @ self.mean).clamp(0, 1)
-
-
-def _split(eps: TensorDict, val_fraction: float, seed: int):
-    n = eps.shape[0]
-    perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed))
-    n_val = max(1, int(round(n * val_fraction)))
-    return perm[n_val:], perm[:n_val]
+def _check_config(cfg: DynamicsTrainConfig) -> DynamicsTrainConfig:
+    """``cfg`` with its device resolved; raises ValueError on settings no run can train with."""
+    if cfg.max_epochs < 1 or cfg.batch_size < 1 or cfg.checkpoint_every < 1 or cfg.patience < 1:
+        raise ValueError("max_epochs, batch_size, patience and checkpoint_every must be positive")
+    if not 0.0 < cfg.val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
+    if cfg.save_dtype not in ("float32", "bfloat16"):
+        raise ValueError(f"save_dtype must be float32 or bfloat16, got {cfg.save_dtype!r}")
+    if cfg.loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {cfg.loss!r}")
+    if cfg.error_folds == 1 or cfg.error_folds < 0:
+        raise ValueError(f"error_folds must be 0 (the validation split) or at least 2, got {cfg.error_folds}")
+    return dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
 
 
-def _episodes_to_transitions(eps: TensorDict, k: int):
-    vfs, skill = eps["vfs"], eps["skill"]
-    return vfs[:, :-1].reshape(-1, k), skill.reshape(-1), vfs[:, 1:].reshape(-1, k)
-
-
-def _data_identity(eps: TensorDict, meta: dict) -> dict:
-    """What a checkpoint records of its dataset: counts, skills, and a digest of the episodes."""
-    h = hashlib.sha1()
-    for key in ("vfs", "skill"):
-        h.update(eps[key].contiguous().numpy().tobytes())
-    return {"episodes": int(eps.shape[0]), "k": meta["k"], "skill_names": list(meta["skill_names"]),
-            "digest": h.hexdigest()}
-
-
-def _save_checkpoint(path: Path, payload: dict) -> None:
-    """``torch.save`` to a temp file, then ``os.replace``: a kill never leaves half a checkpoint."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(payload, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def _load_checkpoint(path: Path, cfg: DynamicsTrainConfig, data_id: dict) -> dict:
+def _checked_checkpoint(run: RunFolder, cfg: DynamicsTrainConfig, data_id: dict) -> dict:
+    """The run's checkpoint, checked to be train-dynamics' with ``cfg``'s settings and data."""
+    path = run.checkpoint_path
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
@@ -152,12 +129,7 @@ def _load_checkpoint(path: Path, cfg: DynamicsTrainConfig, data_id: dict) -> dic
                          f"--resume") from None
     if not isinstance(ck, dict) or ck.get("format") != _CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a train-dynamics checkpoint; remove it or train without --resume")
-    saved = ck["config"]
-    diff = [f"{f}={getattr(cfg, f)!r} (checkpoint {saved.get(f)!r})" for f in _RESUME_FIELDS
-            if (tuple(saved.get(f)) if f == "hidden" else saved.get(f)) != getattr(cfg, f)]
-    if diff:
-        raise ValueError(f"--resume: {path} was trained with other settings: {', '.join(diff)}; resume with its "
-                         f"settings or train into another --out")
+    run.mismatch_error(ValueError, ck["config"], dataclasses.asdict(cfg), _RESUME_FIELDS)
     if ck["data"] != data_id:
         was, now = ck["data"], data_id
         what = (f"{was['episodes']} episodes, now {now['episodes']}" if was["episodes"] != now["episodes"]
@@ -197,27 +169,16 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
         RunLockError: another live run is writing ``out``.
     """
     note = note or log.warning
-    if cfg.max_epochs < 1 or cfg.batch_size < 1 or cfg.checkpoint_every < 1 or cfg.patience < 1:
-        raise ValueError("max_epochs, batch_size, patience and checkpoint_every must be positive")
-    if not 0.0 < cfg.val_fraction < 1.0:
-        raise ValueError(f"val_fraction must be in (0, 1), got {cfg.val_fraction}")
-    if cfg.save_dtype not in ("float32", "bfloat16"):
-        raise ValueError(f"save_dtype must be float32 or bfloat16, got {cfg.save_dtype!r}")
-    if cfg.loss not in LOSSES:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {cfg.loss!r}")
-    if cfg.error_folds == 1 or cfg.error_folds < 0:
-        raise ValueError(f"error_folds must be 0 (the validation split) or at least 2, got {cfg.error_folds}")
-    cfg = dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: not a folder")
+    cfg = _check_config(cfg)
+    run = RunFolder(out, command="train-dynamics", note=note, error=ValueError)
+    run.check()
     _, eps, meta = load_dataset(data)  # before taking the lock: a missing dataset creates no folder
-    with RunLock(out, command="train-dynamics", note=note):
+    with run:
         torch.manual_seed(cfg.seed)
-        t = _Training(cfg, eps, meta, out)
-        t.resume_or_start(resume, note)
+        t = DynamicsFit(cfg, eps, meta)
+        _resume_or_start(run, t, resume)
         bar = progress_bar(total=cfg.max_epochs, initial=min(t.state["epoch"], cfg.max_epochs), desc="dynamics",
-                   unit="epoch", disable=not progress)
+                           unit="epoch", disable=not progress)
         t0, wall0 = time.perf_counter(), t.state["wall_s"]
         paused = False
         while t.state["epoch"] < cfg.max_epochs and not t.patience_out():
@@ -229,208 +190,60 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
             bar.set_postfix(train=f"{row[f'train_{cfg.loss}']:.5f}", val=f"{row[f'val_{cfg.loss}']:.5f}")
             t.state["wall_s"] = wall0 + time.perf_counter() - t0
             if t.state["epoch"] % cfg.checkpoint_every == 0:
-                t.save_checkpoint()
+                _save_checkpoint(run, t)
         bar.close()
         t.state["wall_s"] = wall0 + time.perf_counter() - t0
-        t.save_checkpoint()  # the last weights (not the best): a larger budget continues from here
+        _save_checkpoint(run, t)  # the last weights (not the best): a larger budget continues from here
         if paused:
-            log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], t.ckpt_path)
+            log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], run.checkpoint_path)
             return {"paused": True, "epochs_run": t.state["epoch"], "best_epoch": t.state["best_epoch"],
-                    f"val_one_step_{cfg.loss}": t.state["best"], "checkpoint": str(t.ckpt_path)}
+                    f"val_one_step_{cfg.loss}": t.state["best"], "checkpoint": str(run.checkpoint_path)}
         errors = None
         if cfg.error_folds:
-            errors = _cross_fitted_errors(cfg, eps, meta, out, epochs=max(1, t.state["best_epoch"]))
-        return t.save_best(data, errors=errors)
+            errors = cross_fitted_errors(cfg, eps, meta, epochs=max(1, t.state["best_epoch"]))
+        return _save_best(t, Path(out), data, errors=errors)
 
 
-def _cross_fitted_errors(cfg: DynamicsTrainConfig, eps: TensorDict, meta: dict, out: Path, *,
-                         epochs: int) -> DynamicsErrors:
-    """Every transition's one-step error under a model that never saw its episode: ``K`` models,
-    each trained ``epochs`` epochs on the other folds at the configured learning rate (no early stopping
-    and no learning-rate schedule: its fold is what it is measured on, so the fold steers nothing)."""
-    K, n = cfg.error_folds, eps.shape[0]
-    if n < K:
-        raise ValueError(f"error_folds = {K} needs at least {K} episodes, the data has {n}")
-    folds = torch.randperm(n, generator=torch.Generator().manual_seed(cfg.seed + 1)).chunk(K)
-    parts = []
-    for i, fold in enumerate(folds):
-        rest = torch.cat([f for j, f in enumerate(folds) if j != i])
-        torch.manual_seed(cfg.seed + 100 + i)
-        t = _Training(cfg, eps, meta, out)
-        t.set_data(eps[rest], eps[fold])
-        for _ in range(epochs):
-            t.epoch(schedule=False)
-        t.model.to("cpu")
-        t.model.net.eval()
-        parts.append(DynamicsErrors.from_transitions(t.model, t.x_va.cpu(), t.a_va.cpu(), t.y_va.cpu()))
-    return DynamicsErrors(torch.cat([p.pred for p in parts]), torch.cat([p.goal for p in parts]),
-                          torch.cat([p.error for p in parts]))
+def _resume_or_start(run: RunFolder, t: DynamicsFit, resume: bool) -> None:
+    """Loads the checkpoint into ``t`` with ``resume`` (saying so), or notes why training starts fresh."""
+    cfg = t.cfg
+    ck = run.resume_or_fresh(resume, lambda path: _checked_checkpoint(run, cfg, t.data_id))
+    if ck is None:
+        return
+    t.load_state_dict(ck)
+    state, threads = t.state, ck["config"].get("threads")
+    run.note(f"resuming the training in {run.path} after epoch {state['epoch']} (best held-out MSE "
+             f"{state['best']:.6g} at epoch {state['best_epoch']})"
+             + (f"; threads changed from {threads} to {cfg.threads}: the last bits may differ from an "
+                f"uninterrupted run" if threads != cfg.threads else ""))
 
 
-class _Training:
-    """The state of one :func:`train_dynamics` run: data split, model, optimiser, checkpoint."""
-
-    def __init__(self, cfg: DynamicsTrainConfig, eps: TensorDict, meta: dict, out: Path):
-        self.cfg, self.meta, self.out, self.ckpt_path = cfg, meta, out, out / CHECKPOINT
-        k = self.k = meta["k"]
-        options = OptionSet.from_config(meta["options"]) if meta.get("options") else None
-        self.n_actions = options.n if options is not None else k
-        tr_idx, va_idx = _split(eps, cfg.val_fraction, cfg.seed)
-        if options is not None and not options.has_avoid:
-            options = None  # the paper's skills: the model reads the skill one-hot itself
-        self.model = VFSDynamics(k, cfg.hidden, ensemble=cfg.ensemble, names=meta["skill_names"], options=options)
-        self.model.to(cfg.device)  # resolved by train_dynamics
-        self.set_data(eps[tr_idx], eps[va_idx])
-        self.net = self.model.net
-        self.opt = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, factor=0.5,
-                                                                patience=max(2, cfg.patience // 3))
-        self.g = torch.Generator().manual_seed(cfg.seed)
-        self.data_id = _data_identity(eps, meta)
-        self.state = {"epoch": 0, "best": float("inf"), "best_epoch": -1, "best_state": None, "history": [],
-                      "wall_s": 0.0}
-
-    def set_data(self, train: TensorDict, val: TensorDict) -> None:
-        """The training and held-out episodes, as transitions on the training device."""
-        k, n, dev = self.k, self.n_actions, self.cfg.device
-        self.x_tr, s_tr, self.y_tr = _episodes_to_transitions(train, k)
-        self.x_va, s_va, self.y_va = _episodes_to_transitions(val, k)
-        self.a_tr = torch.nn.functional.one_hot(s_tr, n).float().to(dev)
-        self.a_va = torch.nn.functional.one_hot(s_va, n).float().to(dev)
-        self.x_tr, self.y_tr, self.x_va, self.y_va = (x.to(dev) for x in (self.x_tr, self.y_tr, self.x_va, self.y_va))
-
-    def resume_or_start(self, resume: bool, note: Callable[[str], None]) -> None:
-        """Loads the checkpoint with ``resume`` (saying so), or notes why training starts fresh."""
-        cfg, out = self.cfg, self.out
-        if resume and self.ckpt_path.exists():
-            ck = _load_checkpoint(self.ckpt_path, cfg, self.data_id)
-            self.net.load_state_dict(ck["model"])
-            self.opt.load_state_dict(ck["optim"])
-            self.sched.load_state_dict(ck["sched"])
-            self.state = state = ck["state"]
-            torch.set_rng_state(ck["rng"]["torch"])
-            self.g.set_state(ck["rng"]["minibatch"])
-            threads = ck["config"].get("threads")
-            note(f"resuming the training in {out} after epoch {state['epoch']} (best held-out MSE "
-                 f"{state['best']:.6g} at epoch {state['best_epoch']})"
-                 + (f"; threads changed from {threads} to {cfg.threads}: the last bits may differ from an "
-                    f"uninterrupted run" if threads != cfg.threads else ""))
-        elif resume:
-            note(f"--resume: no checkpoint in {out}; starting fresh")
-        elif self.ckpt_path.exists():
-            note(f"{out} holds a checkpoint; training from scratch (pass --resume to continue it)")
-
-    def patience_out(self) -> bool:
-        state = self.state
-        return bool(state["history"]) and state["epoch"] - state["best_epoch"] >= self.cfg.patience
-
-    def save_checkpoint(self) -> None:
-        _save_checkpoint(self.ckpt_path, {
-            "format": _CHECKPOINT_FORMAT, "model": self.net.state_dict(), "optim": self.opt.state_dict(),
-            "sched": self.sched.state_dict(), "state": self.state,
-            "rng": {"torch": torch.get_rng_state(), "minibatch": self.g.get_state()},
-            "config": dataclasses.asdict(self.cfg), "data": self.data_id})
-
-    def epoch(self, *, schedule: bool = True) -> dict:
-        """One pass over the training transitions, then the held-out MSE; returns the history row.
-        ``schedule``: let the held-out score step the learning-rate schedule."""
-        cfg, net, E, state = self.cfg, self.net, self.cfg.ensemble, self.state
-        x_tr, a_tr, y_tr = self.x_tr, self.a_tr, self.y_tr
-        net.train()
-        perm = torch.randperm(x_tr.shape[0], generator=self.g).to(x_tr.device)  # drawn on the CPU
-        tot = 0.0
-        for i in range(0, x_tr.shape[0], cfg.batch_size):
-            idx = perm[i : i + cfg.batch_size]
-            if E == 1:
-                loss = self._error(net.predict_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean()
-            else:  # every member on the same minibatch (no bootstrap; they differ by their initial weights)
-                loss = self._error(net.members_raw(x_tr[idx], a_tr[idx]) - y_tr[idx]).sum(-1).mean() * E
-            self.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            self.opt.step()
-            tot += float(loss.detach()) * idx.numel()
-        net.eval()
-        with torch.no_grad():
-            val = float(self._error(net(self.x_va, self.a_va) - self.y_va).mean())
-        if schedule:
-            self.sched.step(val)
-        state["epoch"] += 1
-        row = {"epoch": state["epoch"], f"train_{cfg.loss}": tot / x_tr.shape[0] / self.k / max(E, 1),
-               f"val_{cfg.loss}": val}
-        state["history"].append(row)
-        if val < state["best"] - 1e-7:
-            state["best"], state["best_epoch"] = val, state["epoch"]
-            state["best_state"] = {key: v.clone() for key, v in net.state_dict().items()}
-        return row
-
-    def _error(self, diff: torch.Tensor) -> torch.Tensor:
-        """The training loss per element: squared (``mse``) or absolute (``l1``) error."""
-        return diff.abs() if self.cfg.loss == "l1" else diff**2
-
-    def save_best(self, data, *, errors: DynamicsErrors | None = None) -> dict:
-        """Saves the best model (manifest, history) to the run folder; returns its metrics."""
-        cfg, state, meta, out = self.cfg, self.state, self.meta, self.out
-        if state["best_state"] is None:
-            raise ValueError(f"the held-out MSE was never finite in {state['epoch']} epochs (NaN or inf in {data}?)")
-        self.net.load_state_dict(state["best_state"])
-        self.model.to("cpu")  # saved (and shipped) on the CPU
-        self.x_va, self.y_va, self.a_va = self.x_va.cpu(), self.y_va.cpu(), self.a_va.cpu()
-        with torch.no_grad():  # the best epoch's held-out MSE, whichever loss picked it
-            val_mse = float(((self.net(self.x_va, self.a_va) - self.y_va) ** 2).mean())
-        metrics = {"val_one_step_mse": val_mse, "val_persistence_mse": float(((self.x_va - self.y_va) ** 2).mean()),
-                   "best_epoch": state["best_epoch"], "epochs_run": len(state["history"]),
-                   "train_transitions": int(self.x_tr.shape[0]), "val_transitions": int(self.x_va.shape[0]),
-                   "train_wall_s": state["wall_s"]}
-        if cfg.loss != "mse":
-            metrics[f"val_one_step_{cfg.loss}"] = state["best"]
-        dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.save_dtype]
-        if errors is None:
-            errors = DynamicsErrors.from_transitions(self.model, self.x_va, self.a_va, self.y_va)
-            source = "held-out episodes of the training data (the validation split, which also picked the best epoch)"
-        else:
-            source = (f"held-out episodes, cross-fitted: {cfg.error_folds} models trained {state['best_epoch']} epochs "
-                      f"on all but one fold, each measured on its fold")
-        self.model.errors = errors
-        self.model.save(out, dtype=dtype, manifest={
-            "errors": {"source": source},
-            "recipe": "torchrl_stl.recipes.dynamics_training", "command": "torchrl-stl train-dynamics",
-            "training_config": dataclasses.asdict(cfg), "data": {"path": str(data), **{key: meta.get(key) for key in (
-                "transitions", "episodes", "horizon", "tau", "skill_names")}},
-            "val_episode_indices_seed": cfg.seed, "metrics": metrics,
-        })
-        hist = out / "history.json"
-        hist.with_name(hist.name + ".tmp").write_text(json.dumps(state["history"]) + "\n")
-        hist.with_name(hist.name + ".tmp").replace(hist)
-        return metrics
+def _save_checkpoint(run: RunFolder, t: DynamicsFit) -> None:
+    run.save_checkpoint({"format": _CHECKPOINT_FORMAT, **t.state_dict(), "config": dataclasses.asdict(t.cfg),
+                         "data": t.data_id})
 
 
-@torch.no_grad()
-def evaluate_dynamics(model, eps: TensorDict, *, baseline: MeanChangeBaseline, horizon: int = 24) -> dict:
-    """One-step and open-loop ``horizon``-step MSE of ``model`` on the episodes ``eps`` against the
-    persistence and mean-change baselines."""
-    k = model.k
-    vfs, skill = eps["vfs"], eps["skill"]  # [N, H+1, k], [N, H]
-    n, H = skill.shape
-    horizon = min(horizon, H)
-    a = torch.nn.functional.one_hot(skill, getattr(model, "n_actions", k)).float()
-    x, y = vfs[:, :-1], vfs[:, 1:]
-    net = model.net if hasattr(model, "net") else model
-    one = {"model_mse": float(((net(x, a) - y) ** 2).mean()),
-           "persistence_mse": float(((x - y) ** 2).mean()),
-           "mean_change_mse": float(((baseline(x, a) - y) ** 2).mean())}
-    zm = zb = vfs[:, 0]
-    err_m, err_b = [], []
-    for t in range(horizon):
-        zm, zb = net(zm, a[:, t]), baseline(zb, a[:, t])
-        err_m.append(((zm - vfs[:, t + 1]) ** 2).mean(-1))
-        err_b.append(((zb - vfs[:, t + 1]) ** 2).mean(-1))
-    persist = ((vfs[:, :1] - vfs[:, 1 : horizon + 1]) ** 2).mean(-1)
-    open_loop = {"model_mse": float(torch.stack(err_m, 1).mean()),
-                 "persistence_mse": float(persist.mean()),
-                 "mean_change_mse": float(torch.stack(err_b, 1).mean()),
-                 "model_mse_by_step": [float(e.mean()) for e in err_m],
-                 "persistence_mse_by_step": [float(e) for e in persist.mean(0)]}
-    return {"one_step": one, f"open_loop_{horizon}": open_loop, "episodes": n, "horizon": horizon}
+def _save_best(t: DynamicsFit, out: Path, data, *, errors: DynamicsErrors | None = None) -> dict:
+    """Saves the best model (manifest, history) to the run folder; returns its metrics."""
+    cfg, state, meta = t.cfg, t.state, t.meta
+    metrics = t.best_model(data)
+    dtype = {"float32": None, "bfloat16": torch.bfloat16}[cfg.save_dtype]
+    if errors is None:
+        errors = DynamicsErrors.from_transitions(t.model, t.x_va, t.a_va, t.y_va)
+        source = "held-out episodes of the training data (the validation split, which also picked the best epoch)"
+    else:
+        source = (f"held-out episodes, cross-fitted: {cfg.error_folds} models trained {state['best_epoch']} epochs "
+                  f"on all but one fold, each measured on its fold")
+    t.model.errors = errors
+    t.model.save(out, dtype=dtype, manifest={
+        "errors": {"source": source},
+        "recipe": "torchrl_stl.recipes.dynamics_training", "command": "torchrl-stl train-dynamics",
+        "training_config": dataclasses.asdict(cfg), "data": {"path": str(data), **{key: meta.get(key) for key in (
+            "transitions", "episodes", "horizon", "tau", "skill_names")}},
+        "val_episode_indices_seed": cfg.seed, "metrics": metrics,
+    })
+    atomic_write_json(out / "history.json", state["history"], indent=None)
+    return metrics
 
 
 def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str | None = None, data=None,
@@ -482,15 +295,11 @@ def save_held_out_errors(model: VFSDynamics, eps: TensorDict, *, source: str) ->
     """Measures ``model``'s one-step errors on the episodes ``eps`` (which it must not have been
     trained on) and writes them beside it (``errors.pt``; the manifest's ``"errors"`` says from
     what), leaving its weights as they are. Returns them."""
-    x, s, y = _episodes_to_transitions(eps, model.k)
-    errors = DynamicsErrors.from_transitions(model, x, torch.nn.functional.one_hot(s, model.n_actions).float(), y)
+    errors = held_out_errors(model, eps)
     folder = Path(model.manifest_path).parent
     errors.save(folder)
     model.errors = errors
     manifest = json.loads(Path(model.manifest_path).read_text())
     manifest["errors"] = {"source": source, **errors.summary()}
-    tmp = Path(model.manifest_path).with_name("manifest.json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
-    tmp.replace(model.manifest_path)
-    model.manifest = manifest
+    model.manifest = write_manifest(model.manifest_path, manifest, artifacts=["dynamics.pt", ERRORS_FILE])
     return errors

@@ -21,14 +21,12 @@ from torchrl.record.loggers import get_logger
 from ..errors import OptionError
 from ..files import load_torch_file
 from ..modules.skills import SkillCheckpointError
-from .runlock import RunLock
+from ..runs import CHECKPOINT, RunFolder, atomic_save, atomic_write_text, resume_mismatch
 from .skill_evaluation import evaluate_skills
 
 __all__ = ["SkillTrainingRun", "CHECKPOINT", "checked_checkpoint", "run_folder"]
 
 log = logging.getLogger(__name__)
-
-CHECKPOINT = "checkpoint.pt"
 
 # what a resumed run must share with its checkpoint: the networks' shapes and the env (the budget,
 # evaluation and logging may change)
@@ -104,7 +102,7 @@ class SkillTrainingRun:
             keep = [ln for ln in lines if not _step_of(ln) > step]
             if len(keep) != len(lines):
                 dropped += len(lines) - len(keep)
-                path.write_text("".join(ln + "\n" for ln in keep))
+                atomic_write_text(path, "".join(ln + "\n" for ln in keep))
         if dropped:
             log.info("dropped %d log rows written after the checkpoint", dropped)
         return dropped
@@ -119,12 +117,10 @@ class SkillTrainingRun:
         return self.state["wall_s"]
 
     def save_checkpoint(self) -> None:
-        """Writes ``checkpoint.pt`` atomically (a temp file, then a rename)."""
-        tmp = self.ckpt_path.with_suffix(".tmp")
+        """Writes ``checkpoint.pt`` atomically (:func:`~torchrl_stl.runs.atomic_save`)."""
         rng = {"torch": torch.get_rng_state(), **{name: g.get_state() for name, g in self.generators.items()}}
-        torch.save({"parts": {name: part.state_dict() for name, part in self.parts.items()}, "state": self.state,
-                    "rng": rng, "config": dataclasses.asdict(self.cfg), "recipe": self.recipe}, tmp)
-        tmp.replace(self.ckpt_path)
+        atomic_save({"parts": {name: part.state_dict() for name, part in self.parts.items()}, "state": self.state,
+                     "rng": rng, "config": dataclasses.asdict(self.cfg), "recipe": self.recipe}, self.ckpt_path)
 
     def save_library(self, stopped: str, *, metrics: dict | None = None, **counts) -> None:
         """Saves the library to ``skills/`` with a manifest: the recipe, config, ``counts`` (e.g.
@@ -216,12 +212,7 @@ def checked_checkpoint(path: Path, cfg, recipe: str) -> dict:
             f"--resume: {path} is a {ALGO_OF_RECIPE.get(theirs, theirs)} run (env {saved.get('env_name')!r}), "
             f"not {ALGO_OF_RECIPE.get(recipe, recipe)} (env {now.get('env_name')!r}); resume it with its "
             f"--env / --algo or train into another --out")
-
-    def norm(v):
-        return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
-
-    diff = [f"{f}={norm(now[f])!r} (checkpoint {norm(saved.get(f))!r})" for f in _RESUME_FIELDS
-            if f in now and norm(saved.get(f)) != norm(now[f])]
+    diff = resume_mismatch(saved, now, _RESUME_FIELDS)
     if diff:
         raise SkillCheckpointError(f"--resume: {path} was trained with other settings: {', '.join(diff)}; "
                                    f"resume with its settings or train into another --out")
@@ -231,7 +222,7 @@ def checked_checkpoint(path: Path, cfg, recipe: str) -> dict:
 @contextlib.contextmanager
 def run_folder(out: str | Path, cfg, *, recipe: str, command: str, resume: bool,
                note: Callable[[str], None] | None = None) -> Iterator[dict | None]:
-    """A skill-training run folder, locked while the run writes it (:class:`~.runlock.RunLock`).
+    """A skill-training run folder, locked while the run writes it (:class:`~torchrl_stl.runs.RunFolder`).
 
     Yields the checked checkpoint to resume from (:func:`checked_checkpoint`), or ``None``: without
     ``resume``, or with ``resume`` and no checkpoint, which ``note`` says in one line (default: logged
@@ -242,17 +233,5 @@ def run_folder(out: str | Path, cfg, *, recipe: str, command: str, resume: bool,
         RunLockError: another live run is writing ``out``.
         SkillCheckpointError: see :func:`checked_checkpoint`.
     """
-    note = note or log.warning
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OptionError(f"--out {out}: not a folder")
-    with RunLock(out, command=command, note=note):
-        path = out / CHECKPOINT
-        ck = None
-        if resume and path.exists():
-            ck = checked_checkpoint(path, cfg, recipe)
-        elif resume:
-            note(f"--resume: no checkpoint in {out}; starting fresh")
-        elif path.exists():
-            note(f"{out} holds a checkpoint; training from scratch (pass --resume to continue it)")
-        yield ck
+    with RunFolder(out, command=command, note=note or log.warning, error=OptionError) as run:
+        yield run.resume_or_fresh(resume, lambda path: checked_checkpoint(path, cfg, recipe))
