@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from torchrl_stl.cli import main
+from torchrl_stl.data import collected as D
 from torchrl_stl.recipes import collection as C
 from torchrl_stl.recipes import dynamics_training as TD
 from torchrl_stl.recipes.runlock import LOCK_NAME, RunLock, RunLockError
@@ -133,7 +134,7 @@ def test_collect_killed_inside_the_final_write(tmp_path, monkeypatch, uninterrup
     out = tmp_path / "d"
     C.collect(CFG, out, progress=False)
     if kill_at == "episodes_write":  # transitions already swapped in (longer than meta says), episodes half-built
-        real = C._write_buffer
+        real = D.write_buffer
 
         def write(path, data):
             if path.name == "episodes":
@@ -142,16 +143,16 @@ def test_collect_killed_inside_the_final_write(tmp_path, monkeypatch, uninterrup
                 raise Killed
             real(path, data)
 
-        monkeypatch.setattr(C, "_write_buffer", write)
+        monkeypatch.setattr(D, "write_buffer", write)
     else:  # meta.json written, the marker and the parts not yet removed
-        real = C._write_json_atomic
+        real = D.write_json
 
         def write_json(path, payload):
             real(path, payload)
             if path.name == "meta.json":
                 raise Killed
 
-        monkeypatch.setattr(C, "_write_json_atomic", write_json)
+        monkeypatch.setattr(D, "write_json", write_json)
     with pytest.raises(Killed):
         C.collect(CFG, out, progress=False)
     monkeypatch.undo()
@@ -418,6 +419,7 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
 _SIGKILL_AFTER = """
 import os, signal, sys
 import torch
+from torchrl_stl.data import collected as D
 from torchrl_stl.recipes import collection as C
 from torchrl_stl.recipes import dynamics_training as TD
 what, n, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
