@@ -27,9 +27,9 @@ line. Where ``flock`` is not available the holder's PID decides: a PID that no l
 host makes the lock stale.
 
 Example:
-    >>> import tempfile, pathlib
+    >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as d, RunFolder(d, command="demo") as run:
-    ...     atomic_write_json(run.path / "result.json", {"ok": True})
+    ...     _ = atomic_write_json(run.path / "result.json", {"ok": True})
     ...     sorted(p.name for p in run.path.iterdir())
     ['result.json', 'run.lock']
 """
