@@ -9,9 +9,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
+from torchrl_stl.data.collected import write_buffer as _write_buffer
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules import DynamicsCheckpointError, VFSDynamics
-from torchrl_stl.data.collected import write_buffer as _write_buffer
 from torchrl_stl.recipes.dynamics_training import (
     DynamicsTrainConfig,
     MeanChangeBaseline,
