@@ -96,15 +96,15 @@ def test_collect_killed_after_two_batches_resumes_to_the_same_dataset(tmp_path, 
     with pytest.raises(Killed):
         C.collect(CFG, out, progress=False)
     monkeypatch.undo()
-    prog = json.loads((out / C.PROGRESS).read_text())
+    prog = json.loads((out / D.PROGRESS).read_text())
     assert prog["batches_done"] == 2 and prog["episodes_done"] == 8 and prog["batches"] == 4
-    assert sorted(p.name for p in (out / C.PARTS).iterdir()) == ["b00000", "b00001"]
+    assert sorted(p.name for p in (out / D.PARTS).iterdir()) == ["b00000", "b00001"]
     assert not (out / "meta.json").exists() and not (out / LOCK_NAME).exists()
     with pytest.raises(FileNotFoundError, match="--resume"):
         C.load_dataset(out)
     with pytest.raises(ValueError, match="interrupted collection"):  # no silent restart over committed work
         C.collect(CFG, out, progress=False)
-    (out / C.PARTS / "b00002.tmp").mkdir()  # a kill while writing batch 2
+    (out / D.PARTS / "b00002.tmp").mkdir()  # a kill while writing batch 2
     notes = []
     meta = C.collect(CFG, out, resume=True, progress=False, note=notes.append)
     assert any("removed" in n and "uncommitted" in n for n in notes)
@@ -165,7 +165,7 @@ def test_collect_killed_inside_the_final_write(tmp_path, monkeypatch, uninterrup
     assert ("episodes.tmp_scratch/" if kill_at == "episodes_write" else "progress.json, parts/") in cleaned[0]
     assert _same_dataset(out, uninterrupted / "two")
     assert len(json.loads((out / "meta.json").read_text())["calls"]) == 2  # the call is counted once
-    assert not (out / C.PARTS).exists() and not (out / C.PROGRESS).exists()
+    assert not (out / D.PARTS).exists() and not (out / D.PROGRESS).exists()
     assert not any(p.name.endswith((".tmp", ".tmp_scratch", ".old")) for p in out.iterdir())
 
 
@@ -381,10 +381,10 @@ def test_collect_error_paths_are_one_line(tmp_path, capsys):
     capsys.readouterr()
     _one_line_error(capsys, main(["collect", "--out", str(out), "--transitions", "8", "--horizon", "2", "--tau", "5"]),
                     "horizon 3")
-    (out / C.PROGRESS).write_text("{not json")
+    (out / D.PROGRESS).write_text("{not json")
     _one_line_error(capsys, main(["collect", "--resume", "--out", str(out)]), "not valid JSON")
     _one_line_error(capsys, main(["collect", "--out", str(out), *CLI_CFG]), "not valid JSON")
-    (out / C.PROGRESS).write_text("[]")
+    (out / D.PROGRESS).write_text("[]")
     _one_line_error(capsys, main(["collect", "--out", str(out), *CLI_CFG]), "not a commit marker")
 
 
@@ -410,7 +410,7 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
     # an interrupted collection is not a dataset yet
     half = tmp_path / "half"
     half.mkdir()
-    (half / C.PROGRESS).write_text(json.dumps({"config": {"horizon": 3}, "batches_done": 1, "episodes_done": 4,
+    (half / D.PROGRESS).write_text(json.dumps({"config": {"horizon": 3}, "batches_done": 1, "episodes_done": 4,
                                                "episodes": 16}))
     _one_line_error(capsys, main(["train-dynamics", "--data", str(half), *m]), "interrupted", "--resume")
 
@@ -419,7 +419,6 @@ def test_train_dynamics_error_paths_are_one_line(tmp_path, capsys, dataset):
 _SIGKILL_AFTER = """
 import os, signal, sys
 import torch
-from torchrl_stl.data import collected as D
 from torchrl_stl.recipes import collection as C
 from torchrl_stl.recipes import dynamics_training as TD
 what, n, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
@@ -452,7 +451,7 @@ def test_sigkilled_runs_resume_to_the_same_results(tmp_path, uninterrupted, data
     out = tmp_path / "d"
     p = subprocess.run([sys.executable, "-c", _SIGKILL_AFTER, "collect", "3", str(out)], env=env)
     assert p.returncode == -9 and (out / LOCK_NAME).exists()
-    assert json.loads((out / C.PROGRESS).read_text())["batches_done"] == 3
+    assert json.loads((out / D.PROGRESS).read_text())["batches_done"] == 3
     notes = []
     C.collect(CFG, out, resume=True, progress=False, note=notes.append)
     assert any("stale lock" in n for n in notes) and _same_dataset(out, uninterrupted / "one")

@@ -30,6 +30,7 @@ write (temp and scratch folders, uncommitted parts) are removed with a one-line 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -39,6 +40,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
+from ..modules.options import OptionSet
 from ..runs import (
     TEMP_SUFFIX,
     atomic_folder,
@@ -52,7 +54,7 @@ from ..runs import (
 
 __all__ = ["PROGRESS", "PARTS", "BUFFERS", "write_memmap", "open_buffer", "write_buffer", "buffer_dir",
            "read_progress", "load_dataset", "done_text", "clean_leftovers", "commit_batch", "finalize",
-           "write_json", "random_option_episodes"]
+           "write_json", "random_option_episodes", "open_call", "interrupted_collection", "CALL_FIELDS"]
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +62,8 @@ PROGRESS = "progress.json"
 PARTS = "parts"
 BUFFERS = ("transitions", "episodes")
 SCRATCH_SUFFIX = TEMP_SUFFIX + "_scratch"  # a buffer's memmaps while it is built
+# the fields of a call that a resumed call must share (``threads`` may differ)
+CALL_FIELDS = ("transitions", "horizon", "num_envs", "tau", "seed", "skills", "on_reach", "env")
 
 
 def write_json(path: Path, payload: dict) -> None:
@@ -189,6 +193,23 @@ def done_text(prog: dict) -> str:
             f"{prog['episodes_done'] * H} of {prog['episodes'] * H} transitions")
 
 
+def interrupted_collection(directory: str | Path) -> dict | None:
+    """The commit marker of an interrupted :func:`~torchrl_stl.recipes.collection.collect` call in ``directory``, if any.
+
+    Args:
+        directory: a dataset folder.
+
+    Returns:
+        ``None``, or the contents of ``progress.json``: ``config`` (the call's resolved
+        :class:`~torchrl_stl.recipes.CollectConfig` fields), ``batches``, ``batches_done``, ``episodes``,
+        ``episodes_done`` and the seeds.
+
+    Raises:
+        ValueError: the marker is unreadable.
+    """
+    return read_progress(Path(directory))
+
+
 # ----- recovery ---------------------------------------------------------------------------------
 def clean_leftovers(out: Path, prog: dict | None, note: Callable[[str], None], removed: list[str]) -> None:
     """Removes what a killed write left in ``out`` and restores a buffer that a killed swap left
@@ -240,6 +261,89 @@ def _clean_parts(out: Path, prog: dict | None, removed: list[str]) -> None:
         removed.append(f"{len(stray)} uncommitted batch{'es' if len(stray) != 1 else ''} in {PARTS}/")
     if prog is None:
         remove_path(parts)
+
+
+# ----- calls ------------------------------------------------------------------------------------
+def open_call(out: Path, cfg, meta: dict, skills, options, *, resume: bool, existed: bool,
+               note: Callable[[str], None]) -> dict | None:
+    """The commit marker of the call to run: the interrupted one (with ``resume``) or a new one
+    (written to ``progress.json``); ``None`` when ``resume`` finds a complete dataset and nothing
+    interrupted. Cleans what killed writes left first.
+
+    Args:
+        out: the dataset folder (locked by the caller).
+        cfg: the call's resolved :class:`~torchrl_stl.recipes.CollectConfig`.
+        meta: the dataset's ``meta.json`` (``{"calls": []}`` for a new one).
+        skills, options: what the call collects with.
+        resume: finish the interrupted call.
+        existed: whether ``out`` held anything before the call (for the note).
+        note: receives the one-line notes.
+
+    Raises:
+        ValueError: an interrupted call without ``resume``; ``resume`` with other settings, skills
+            or options than the interrupted call's; data of other skills, options, horizon or tau.
+    """
+    prog = read_progress(out)
+    finished = []
+    if prog is not None and prog.get("call", 0) < len(meta["calls"]):
+        prog = None  # killed after meta.json was written: that call is complete, only its marker is left
+        (out / PROGRESS).unlink()
+        finished.append(PROGRESS)
+        if (out / PARTS).exists():
+            remove_path(out / PARTS)
+            finished.append(f"{PARTS}/")
+    clean_leftovers(out, prog, note, finished)
+    if prog is not None and not resume:
+        raise ValueError(f"{out} holds an interrupted collection ({done_text(prog)}); finish it with "
+                         f"`torchrl-stl collect --resume --out {out}`, or collect into another folder")
+    if resume and prog is None:
+        if "k" in meta:
+            note(f"--resume: {out} holds a complete dataset ({meta['transitions']} transitions, "
+                 f"{len(meta['calls'])} call(s)) and no interrupted collection; nothing to collect "
+                 f"(run without --resume to add more)")
+            return None
+        note(f"--resume: no collection to resume in {out}{' (empty)' if not existed else ''}; starting fresh")
+    if "k" in meta:
+        _check_compatible(out, meta, skills, options, cfg)
+    if prog is not None:
+        _same_call(cfg, prog)
+        if prog["skill_names"] != list(skills.names) or OptionSet.from_config(prog["options"]) != options:
+            raise ValueError(f"--resume: the interrupted collection in {out} used other skills or options")
+        prog["sessions"] += 1
+        left = prog["episodes"] - prog["episodes_done"]
+        note(f"resuming the collection in {out}: {done_text(prog)}; "
+             + (f"collecting the remaining {left} episodes" if left else "writing the dataset"))
+        return prog
+    n_eps = -(-cfg.transitions // cfg.horizon)
+    call = len(meta["calls"])
+    prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": cfg.env,
+            "skill_names": list(skills.names), "options": options.config(),
+            "seed": cfg.seed, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
+            "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
+            "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
+    write_json(out / PROGRESS, prog)
+    return prog
+
+
+def _same_call(cfg, prog: dict) -> None:
+    recorded = prog["config"]
+    diff = [f"{f}={getattr(cfg, f)!r} (recorded {recorded.get(f)!r})" for f in CALL_FIELDS
+            if recorded.get(f) != getattr(cfg, f)]
+    if diff:
+        raise ValueError(f"--resume: the interrupted collection in its folder was started with other settings: "
+                         f"{', '.join(diff)}; resume with its own settings (leave these options out) or collect "
+                         f"into another folder")
+
+
+def _check_compatible(out: Path, meta: dict, skills, options, cfg) -> None:
+    k = skills.k
+    if meta["k"] != k or meta["skill_names"] != list(skills.names):
+        raise ValueError(f"{out} holds data for skills {meta['skill_names']}, not {list(skills.names)}")
+    if meta.get("options") and OptionSet.from_config(meta["options"]) != options:
+        raise ValueError(f"{out} holds data over other options than these skills' ({options})")
+    if meta["horizon"] != cfg.horizon or meta["tau"] != cfg.tau:
+        raise ValueError(f"{out} holds data with horizon {meta['horizon']} and tau {meta['tau']}; "
+                         f"extend with the same values")
 
 
 # ----- commits ----------------------------------------------------------------------------------

@@ -27,24 +27,19 @@ from typing import Callable
 import torch
 from tensordict import TensorDict
 
+from ..data.collected import commit_batch as _commit_batch
 from ..data.collected import (
-    PARTS,
-    PROGRESS,
-    clean_leftovers,
-    done_text,
     finalize,
+    interrupted_collection,
     load_dataset,
     open_buffer,
+    open_call,
     random_option_episodes,
-    read_progress,
-    write_json,
     write_memmap,
 )
-from ..data.collected import commit_batch as _commit_batch
 from ..envs.registry import contract_of
-from ..modules.options import OptionSet
 from ..progress import progress_bar
-from ..runs import RunFolder, remove_path
+from ..runs import RunFolder
 from ..seeding import derive_seed
 from .common import resolve_device
 from .loading import default_options, load_skills, make_skill_env, resolve_defaults
@@ -52,10 +47,6 @@ from .loading import default_options, load_skills, make_skill_env, resolve_defau
 __all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection", "write_memmap"]
 
 log = logging.getLogger(__name__)
-
-# the fields of a call that a resumed call must share (``threads`` may differ)
-_CALL_FIELDS = ("transitions", "horizon", "num_envs", "tau", "seed", "skills", "on_reach", "env")
-
 
 @dataclass
 class CollectConfig:
@@ -88,23 +79,6 @@ class CollectConfig:
     on_reach: str | None = None
     env: str | None = None
     device: str = "cpu"
-
-
-def interrupted_collection(directory: str | Path) -> dict | None:
-    """The commit marker of an interrupted :func:`collect` call in ``directory``, if any.
-
-    Args:
-        directory: a dataset folder.
-
-    Returns:
-        ``None``, or the contents of ``progress.json``: ``config`` (the call's resolved
-        :class:`CollectConfig` fields), ``batches``, ``batches_done``, ``episodes``,
-        ``episodes_done`` and the seeds.
-
-    Raises:
-        ValueError: the marker is unreadable.
-    """
-    return read_progress(Path(directory))
 
 
 # ----- the recipe -------------------------------------------------------------------------------
@@ -159,7 +133,7 @@ def collect(cfg: CollectConfig, out: str | Path, *, skills=None, resume: bool = 
                                   device=str(device))  # ManiSkill's CPU backend: one env; its GPU one: N
         options = default_options(skills)
         meta = json.loads((out / "meta.json").read_text()) if (out / "meta.json").exists() else {"calls": []}
-        prog = _open_call(out, cfg, meta, skills, options, resume=resume, existed=existed, note=note)
+        prog = open_call(out, cfg, meta, skills, options, resume=resume, existed=existed, note=note)
         if prog is None:  # nothing to do
             return {**meta, "this_run": {"added_transitions": 0, "wall_s": 0.0, "resumed": False,
                                          "nothing_to_do": True}}
@@ -171,74 +145,6 @@ def collect(cfg: CollectConfig, out: str | Path, *, skills=None, resume: bool = 
         this_run["wall_s"] = time.perf_counter() - t0
         log.info("collected %d transitions in %.1f s", this_run["added_transitions"], this_run["wall_s"])
         return {**meta, "this_run": this_run}
-
-
-def _open_call(out: Path, cfg: CollectConfig, meta: dict, skills, options, *, resume: bool, existed: bool,
-               note: Callable[[str], None]) -> dict | None:
-    """The commit marker of the call to run: the interrupted one (with ``resume``) or a new one
-    (written to ``progress.json``); ``None`` when ``resume`` finds a complete dataset and nothing
-    interrupted. Cleans what killed writes left first."""
-    prog = read_progress(out)
-    finished = []
-    if prog is not None and prog.get("call", 0) < len(meta["calls"]):
-        prog = None  # killed after meta.json was written: that call is complete, only its marker is left
-        (out / PROGRESS).unlink()
-        finished.append(PROGRESS)
-        if (out / PARTS).exists():
-            remove_path(out / PARTS)
-            finished.append(f"{PARTS}/")
-    clean_leftovers(out, prog, note, finished)
-    if prog is not None and not resume:
-        raise ValueError(f"{out} holds an interrupted collection ({done_text(prog)}); finish it with "
-                         f"`torchrl-stl collect --resume --out {out}`, or collect into another folder")
-    if resume and prog is None:
-        if "k" in meta:
-            note(f"--resume: {out} holds a complete dataset ({meta['transitions']} transitions, "
-                 f"{len(meta['calls'])} call(s)) and no interrupted collection; nothing to collect "
-                 f"(run without --resume to add more)")
-            return None
-        note(f"--resume: no collection to resume in {out}{' (empty)' if not existed else ''}; starting fresh")
-    if "k" in meta:
-        _check_compatible(out, meta, skills, options, cfg)
-    if prog is not None:
-        _same_call(cfg, prog)
-        if prog["skill_names"] != list(skills.names) or OptionSet.from_config(prog["options"]) != options:
-            raise ValueError(f"--resume: the interrupted collection in {out} used other skills or options")
-        prog["sessions"] += 1
-        left = prog["episodes"] - prog["episodes_done"]
-        note(f"resuming the collection in {out}: {done_text(prog)}; "
-             + (f"collecting the remaining {left} episodes" if left else "writing the dataset"))
-        return prog
-    n_eps = -(-cfg.transitions // cfg.horizon)
-    call = len(meta["calls"])
-    prog = {"call": call, "config": dataclasses.asdict(cfg), "env_name": cfg.env,
-            "skill_names": list(skills.names), "options": options.config(),
-            "seed": cfg.seed, "episodes": n_eps, "batches": -(-n_eps // cfg.num_envs),
-            "base_episodes": meta.get("episodes", 0), "base_transitions": meta.get("transitions", 0),
-            "batches_done": 0, "episodes_done": 0, "wall_s": 0.0, "sessions": 1}
-    write_json(out / PROGRESS, prog)
-    return prog
-
-
-def _same_call(cfg: CollectConfig, prog: dict) -> None:
-    recorded = prog["config"]
-    diff = [f"{f}={getattr(cfg, f)!r} (recorded {recorded.get(f)!r})" for f in _CALL_FIELDS
-            if recorded.get(f) != getattr(cfg, f)]
-    if diff:
-        raise ValueError(f"--resume: the interrupted collection in its folder was started with other settings: "
-                         f"{', '.join(diff)}; resume with its own settings (leave these options out) or collect "
-                         f"into another folder")
-
-
-def _check_compatible(out: Path, meta: dict, skills, options, cfg: CollectConfig) -> None:
-    k = skills.k
-    if meta["k"] != k or meta["skill_names"] != list(skills.names):
-        raise ValueError(f"{out} holds data for skills {meta['skill_names']}, not {list(skills.names)}")
-    if meta.get("options") and OptionSet.from_config(meta["options"]) != options:
-        raise ValueError(f"{out} holds data over other options than these skills' ({options})")
-    if meta["horizon"] != cfg.horizon or meta["tau"] != cfg.tau:
-        raise ValueError(f"{out} holds data with horizon {meta['horizon']} and tau {meta['tau']}; "
-                         f"extend with the same values")
 
 
 def _env_for_batch(env, skills, options, cfg: CollectConfig, B: int, seed: int, contract):
