@@ -187,7 +187,7 @@ def test_evaluate_dynamics_takes_the_model_of_the_skills_env(monkeypatch, capsys
     than --env: one line."""
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.cli import main
-    from torchrl_stl.recipes import dynamics_training as TD
+    from torchrl_stl.recipes import dynamics_evaluation as TD
 
     seen = {}
 

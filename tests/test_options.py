@@ -203,7 +203,7 @@ def test_shipped_option_dynamics_meet_their_manifest(tmp_path):
     assert man["data"]["transitions"] >= 40_000
     # its held-out errors (the plans' success probabilities): as large as on these fresh episodes
     from torchrl_stl.modules import DynamicsErrors
-    from torchrl_stl.recipes.dynamics_training import _episodes_to_transitions
+    from torchrl_stl.modules.dynamics_fit import episodes_to_transitions as _episodes_to_transitions
 
     x, s, y = _episodes_to_transitions(fresh, 4)
     now = DynamicsErrors.from_transitions(model, x, torch.nn.functional.one_hot(s, 32).float(), y).summary()

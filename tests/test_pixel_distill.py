@@ -268,8 +268,9 @@ def test_shipped_pixel_dynamics_meet_their_manifest(tmp_path):  # about 2 min: 4
     than persistence, and within twice the one-step error their manifest claims."""
     from torchrl_stl.assets import asset_path
     from torchrl_stl.modules import VFSDynamics
+    from torchrl_stl.modules.dynamics_fit import episodes_to_transitions as _episodes_to_transitions
     from torchrl_stl.recipes.collection import CollectConfig, collect, load_dataset
-    from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, _episodes_to_transitions, evaluate_dynamics
+    from torchrl_stl.recipes.dynamics_training import MeanChangeBaseline, evaluate_dynamics
     from torchrl_stl.recipes.loading import load_library
 
     path = asset_path("maniskill", "dynamics_pixels")

@@ -1,42 +1,37 @@
-"""Recipes: train and evaluate the VFS dynamics (``torchrl-stl train-dynamics`` / ``evaluate-dynamics``).
+"""Recipe: train the VFS dynamics (``torchrl-stl train-dynamics``).
 
-Training: MSE on the transitions of a collected dataset, split by *episode* into train and
-held-out sets, Adam, early stopping on the held-out one-step MSE, the best model saved with a
-manifest. Evaluation (on episodes the model never saw): one-step MSE and the MSE of open-loop
-multi-step predictions (the planner's use), next to the persistence baseline (Z_t+1 = Z_t) and a
-per-skill mean-change baseline (Z_t+1 = clamp(Z_t + mean change of that skill)).
+MSE on the transitions of a collected dataset, split by *episode* into train and held-out sets,
+Adam, early stopping on the held-out one-step MSE, the best model saved with a manifest (the
+fitting itself: :class:`~torchrl_stl.modules.dynamics_fit.DynamicsFit`). Evaluation (on episodes
+the model never saw, ``evaluate-dynamics``: :mod:`~torchrl_stl.recipes.dynamics_evaluation`):
+one-step MSE and the MSE of open-loop multi-step predictions (the planner's use), next to the
+persistence baseline (Z_t+1 = Z_t) and a per-skill mean-change baseline (Z_t+1 = clamp(Z_t + mean
+change of that skill)).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import torch
-from tensordict import TensorDict
 
-from ..envs.registry import contract_of
-from ..modules.dynamics import VFSDynamics
 from ..modules.dynamics_fit import (
     DynamicsFit,
     MeanChangeBaseline,
     cross_fitted_errors,
     evaluate_dynamics,
-    held_out_errors,
 )
-from ..modules.dynamics_fit import episodes_to_transitions as _episodes_to_transitions
-from ..modules.errors_model import ERRORS_FILE, DynamicsErrors
+from ..modules.errors_model import DynamicsErrors
 from ..progress import progress_bar
-from ..runs import CHECKPOINT, RunFolder, atomic_write_json, write_manifest
-from .collection import CollectConfig, collect, load_dataset
+from ..runs import CHECKPOINT, RunFolder, atomic_write_json
+from .collection import load_dataset
 from .common import resolve_device
-from .loading import load_dynamics, load_skills
+from .dynamics_evaluation import evaluate_dynamics_on_fresh_episodes
 
 __all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT",
            "evaluate_dynamics_on_fresh_episodes"]
@@ -244,62 +239,3 @@ def _save_best(t: DynamicsFit, out: Path, data, *, errors: DynamicsErrors | None
     })
     atomic_write_json(out / "history.json", state["history"], indent=None)
     return metrics
-
-
-def evaluate_dynamics_on_fresh_episodes(model: str | Path | None = None, *, env: str | None = None, data=None,
-                                        episodes: int = 500, horizon: int = 24, seed: int = 987,
-                                        skills: str | None = None, save_errors: bool = False):
-    """``torchrl-stl evaluate-dynamics``: :func:`evaluate_dynamics` on freshly collected episodes.
-
-    Args:
-        model: the dynamics folder (``None``: the shipped asset of the skills' env).
-        env: whose shipped assets to use (``None``: zones, or with ``skills`` their env; an error if
-            ``skills`` were trained for another).
-        data: a dataset folder whose episodes fit the mean-change baseline (``None``: as many more
-            fresh episodes).
-        episodes: fresh held-out episodes to collect and score (with the model's ``tau``).
-        horizon: high-level steps per episode, and of the open-loop test.
-        seed: the collection's seed.
-        skills: the skill folder (``None``: the shipped asset).
-        save_errors: also keep the model's one-step errors on the fresh episodes in its folder
-            (:func:`save_held_out_errors`): they give its plans' success probabilities.
-
-    Returns:
-        ``(model, result)``: the loaded :class:`~torchrl_stl.modules.VFSDynamics` and the result of
-        :func:`evaluate_dynamics`.
-
-    Raises:
-        DynamicsCheckpointError, FileNotFoundError, ValueError: a bad model or dataset.
-    """
-    lib = load_skills(skills, env=env)  # skills of another env than --env: an error
-    model = load_dynamics(model, skills=lib)  # default: the shipped model of the skills' env, checked against them
-    env = contract_of(lib, env).name
-    data_tau = model.manifest.get("data", {}).get("tau")  # score on the tau the model was trained for
-    if data:
-        _, fit_eps, _ = load_dataset(data)
-    with tempfile.TemporaryDirectory() as tmp:
-        collect(CollectConfig(transitions=(episodes + (0 if data else episodes)) * horizon, horizon=horizon, seed=seed,
-                              skills=skills, tau=data_tau, env=env), tmp, progress=False)
-        _, fresh, _ = load_dataset(tmp)
-    if not data:
-        fit_eps, fresh = fresh[episodes:], fresh[:episodes]
-    fit = MeanChangeBaseline(*_episodes_to_transitions(fit_eps, model.k), model.n_actions)
-    res = evaluate_dynamics(model, fresh[:episodes], baseline=fit, horizon=horizon)
-    if save_errors:
-        save_held_out_errors(model, fresh[:episodes], source=f"{episodes} fresh episodes of {horizon} options "
-                                                              f"(evaluate-dynamics, seed {seed})")
-    return model, res
-
-
-def save_held_out_errors(model: VFSDynamics, eps: TensorDict, *, source: str) -> DynamicsErrors:
-    """Measures ``model``'s one-step errors on the episodes ``eps`` (which it must not have been
-    trained on) and writes them beside it (``errors.pt``; the manifest's ``"errors"`` says from
-    what), leaving its weights as they are. Returns them."""
-    errors = held_out_errors(model, eps)
-    folder = Path(model.manifest_path).parent
-    errors.save(folder)
-    model.errors = errors
-    manifest = json.loads(Path(model.manifest_path).read_text())
-    manifest["errors"] = {"source": source, **errors.summary()}
-    model.manifest = write_manifest(model.manifest_path, manifest, artifacts=["dynamics.pt", ERRORS_FILE])
-    return errors
