@@ -59,7 +59,7 @@ except ImportError:  # pragma: no cover - Windows
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save",
            "atomic_folder", "swap_folder", "readable_folder", "remove_path", "temp_path", "old_path",
            "TEMP_SUFFIX", "OLD_SUFFIX", "RunLock", "RunLockError", "LOCK_NAME", "pid_alive", "RunFolder",
-           "CHECKPOINT", "resume_mismatch", "write_manifest", "sha256_of", "git_commit", "package_version"]
+           "CHECKPOINT", "resume_mismatch", "trim_csv_logs", "write_manifest", "sha256_of", "git_commit", "package_version"]
 
 TEMP_SUFFIX = ".tmp"  # what a write in progress is called: ``<name>.tmp`` beside ``<name>``
 OLD_SUFFIX = ".old"  # where a swapped-out folder waits until its replacement is in place
@@ -499,6 +499,40 @@ class RunFolder:
         from .progress import progress_bar
 
         return progress_bar(**kwargs)
+
+
+def _step_of(line: str) -> float:
+    """The step of a CSV log row ``step,value`` (``-inf`` for anything else, which is kept)."""
+    try:
+        return float(line.split(",", 1)[0])
+    except ValueError:
+        return float("-inf")
+
+
+def trim_csv_logs(folder: str | Path, step: float) -> int:
+    """Drops the rows past ``step`` from the CSV logs (``step,value`` rows) in ``folder``.
+
+    A run killed after its checkpoint has logged steps that its resumed run logs again; trimming
+    them when it resumes makes the logs read as one run's. Each file is rewritten atomically.
+
+    Args:
+        folder: the logs' folder (e.g. a TorchRL CSV logger's ``scalars``); missing: nothing to do.
+        step: the checkpoint's step; rows with a larger step go, anything else stays.
+
+    Returns:
+        How many rows it dropped.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    dropped = 0
+    for path in sorted(folder.glob("*.csv")):
+        lines = path.read_text().splitlines()
+        keep = [ln for ln in lines if not _step_of(ln) > step]
+        if len(keep) != len(lines):
+            dropped += len(lines) - len(keep)
+            atomic_write_text(path, "".join(ln + "\n" for ln in keep))
+    return dropped
 
 
 # ----- manifests --------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from torchrl.record.loggers import get_logger
 from ..errors import OptionError
 from ..files import load_torch_file
 from ..modules.skills import SkillCheckpointError
-from ..runs import CHECKPOINT, RunFolder, atomic_save, atomic_write_text, resume_mismatch
+from ..runs import CHECKPOINT, RunFolder, atomic_save, resume_mismatch, trim_csv_logs
 from .skill_evaluation import evaluate_skills
 
 __all__ = ["SkillTrainingRun", "CHECKPOINT", "checked_checkpoint", "run_folder"]
@@ -88,21 +88,13 @@ class SkillTrainingRun:
             return True
         return False
 
-
     def trim_logs(self, step: int) -> int:
         """Drops the CSV log rows past ``step`` (written after the checkpoint by a run that was then
         killed), so a resumed run's logs read as one run's; returns how many rows it dropped."""
         exp = getattr(self.logger, "experiment", None)
-        folder = Path(getattr(exp, "log_dir", "")) / "scalars"
-        if self.logger is None or not folder.is_dir():
+        if self.logger is None:
             return 0
-        dropped = 0
-        for path in sorted(folder.glob("*.csv")):
-            lines = path.read_text().splitlines()
-            keep = [ln for ln in lines if not _step_of(ln) > step]
-            if len(keep) != len(lines):
-                dropped += len(lines) - len(keep)
-                atomic_write_text(path, "".join(ln + "\n" for ln in keep))
+        dropped = trim_csv_logs(Path(getattr(exp, "log_dir", "")) / "scalars", step)
         if dropped:
             log.info("dropped %d log rows written after the checkpoint", dropped)
         return dropped
@@ -173,14 +165,6 @@ class SkillTrainingRun:
 
     def budget_reached(self) -> str:
         return f"budget of {self.cfg.total_frames} frames reached"
-
-
-def _step_of(line: str) -> float:
-    """The step of a CSV log row ``step,value`` (``-inf`` for anything else, which is kept)."""
-    try:
-        return float(line.split(",", 1)[0])
-    except ValueError:
-        return float("-inf")
 
 
 ALGO_OF_RECIPE = {"torchrl_stl.recipes.skill_training": "ppo", "torchrl_stl.recipes.train_skills_her": "her"}
