@@ -39,6 +39,8 @@ nav:
       - torchrl_stl.recipes: api/recipes.md
       - torchrl_stl.ltl: api/ltl.md
       - torchrl_stl.data: api/data.md
+      - torchrl_stl.runs: api/runs.md
+      - torchrl_stl.baselines: api/baselines.md
       - torchrl_stl.metrics: api/metrics.md
       - torchrl_stl.execute: api/execute.md
       - torchrl_stl.viz: api/viz.md

@@ -18,11 +18,11 @@ folder also holds
   the call's resolved config, its seeds, the size of the dataset before it (``base_episodes``,
   ``base_transitions``) and ``batches_done``, the number of committed batches;
 * ``parts/b00000/``, ``parts/b00001/``, ...: one memory-mapped TensorDict of episodes per batch
-  (written as ``bNNNNN.tmp/``, renamed into place, then counted in ``progress.json``);
+  (written under a temp name, :func:`~torchrl_stl.runs.atomic_folder`, then counted in ``progress.json``);
 * ``run.lock``: the :class:`~torchrl_stl.runs.RunLock` of the running process.
 
 When every batch is in, the parts are appended to the two buffers (:func:`finalize`: each buffer
-written to ``<name>.tmp/``, swapped in through ``<name>.old/``, :func:`~torchrl_stl.runs.swap_folder`),
+written under a temp name and swapped in through ``<name>.old/``, :func:`~torchrl_stl.runs.swap_folder`),
 ``meta.json`` is replaced, and ``progress.json`` and ``parts/`` are removed. Leftovers of a killed
 write (temp and scratch folders, uncommitted parts) are removed with a one-line note
 (:func:`clean_leftovers`).
@@ -73,7 +73,8 @@ def write_json(path: Path, payload: dict) -> None:
 
 def write_memmap(data: TensorDict, final: Path) -> None:
     """Writes ``data`` as a memory-mapped TensorDict at ``final``, replacing what is there: under
-    ``final.tmp`` first, then renamed into place (a killed write leaves no half folder at ``final``)."""
+    a temp name first, then renamed into place (:func:`~torchrl_stl.runs.atomic_folder`: a killed write
+    leaves no half folder at ``final``)."""
     with atomic_folder(final) as tmp:
         data.memmap(prefix=str(tmp))
 
@@ -114,7 +115,7 @@ def open_buffer(path: Path, batch_size: int = 256):
 def write_buffer(path: Path, data: TensorDict) -> None:
     """Writes ``data`` as a dumped memmap replay buffer at ``path``, replacing what is there.
 
-    The buffer is built in ``<name>.tmp_scratch/``, dumped to ``<name>.tmp/``, then swapped in
+    The buffer is built in ``<name>.tmp_scratch/``, dumped under its temp name, then swapped in
     (the previous one moves to ``<name>.old/`` until the new one is in place), so a kill at any
     point leaves either the previous or the new buffer readable (:func:`buffer_dir`).
     """
