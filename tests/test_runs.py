@@ -75,6 +75,12 @@ def test_a_failing_payload_leaves_the_old_file(tmp_path):
     assert path.read_text() == "[1]\n" and os.listdir(tmp_path) == ["f.json"]
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/null"), reason="no /dev/null")
+def test_a_device_is_written_in_place():
+    atomic_write_json("/dev/null", {"a": 1})
+    assert not os.path.isfile("/dev/null") and not os.path.exists("/dev/null.tmp")
+
+
 def test_json_is_indented_with_a_final_newline(tmp_path):
     path = atomic_write_json(tmp_path / "a.json", {"a": [1, 2], "p": Path("x")}, default=str)
     assert path.read_text() == json.dumps({"a": [1, 2], "p": "x"}, indent=2) + "\n"

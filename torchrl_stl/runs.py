@@ -99,7 +99,8 @@ def atomic_write(path: str | Path) -> Iterator[Path]:
 
     The block writes ``<name>.tmp`` (the path yielded); when it returns, the file is flushed to disk
     and renamed over ``path``. When the block raises, the temp file is removed and ``path`` is
-    left as it was.
+    left as it was. A ``path`` that is not a regular file (``/dev/stdout``, a pipe) cannot be
+    replaced: the block writes to it directly.
 
     Args:
         path: the file to write (its folder must exist).
@@ -116,6 +117,9 @@ def atomic_write(path: str | Path) -> Iterator[Path]:
         'hello'
     """
     path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        yield path  # a device or a pipe: nothing to replace
+        return
     tmp = temp_path(path)
     try:
         yield tmp

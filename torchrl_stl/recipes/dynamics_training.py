@@ -20,6 +20,7 @@ from typing import Callable
 
 import torch
 
+from ..errors import OptionError
 from ..modules.dynamics_fit import (
     DynamicsFit,
     MeanChangeBaseline,
@@ -117,12 +118,8 @@ def _check_config(cfg: DynamicsTrainConfig) -> DynamicsTrainConfig:
 def _checked_checkpoint(run: RunFolder, cfg: DynamicsTrainConfig, data_id: dict) -> dict:
     """The run's checkpoint, checked to be train-dynamics' with ``cfg``'s settings and data."""
     path = run.checkpoint_path
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
-        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}); remove it or train without "
-                         f"--resume") from None
-    if not isinstance(ck, dict) or ck.get("format") != _CHECKPOINT_FORMAT:
+    ck = run.load_checkpoint(OptionError, what="checkpoint")
+    if ck.get("format") != _CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a train-dynamics checkpoint; remove it or train without --resume")
     run.mismatch_error(ValueError, ck["config"], dataclasses.asdict(cfg), _RESUME_FIELDS)
     if ck["data"] != data_id:
