@@ -9,6 +9,7 @@ baselines (:func:`evaluate_dynamics`, :class:`MeanChangeBaseline`).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import torch
@@ -19,7 +20,9 @@ from .errors_model import DynamicsErrors
 from .options import OptionSet
 
 __all__ = ["DynamicsFit", "MeanChangeBaseline", "split_episodes", "episodes_to_transitions", "data_identity",
-           "cross_fitted_errors", "evaluate_dynamics", "held_out_errors"]
+           "cross_fitted_errors", "evaluate_dynamics", "held_out_errors", "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = "torchrl_stl.train_dynamics/1"
 
 
 class MeanChangeBaseline:
@@ -102,9 +105,27 @@ class DynamicsFit:
 
     # ----- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """The network, optimiser, schedule, loop state and RNG states (torch's, the minibatches')."""
-        return {"model": self.net.state_dict(), "optim": self.opt.state_dict(), "sched": self.sched.state_dict(),
-                "state": self.state, "rng": {"torch": torch.get_rng_state(), "minibatch": self.g.get_state()}}
+        """The checkpoint: the network, optimiser, schedule, loop state, RNG states (torch's, the
+        minibatches'), the config and the data's identity (:func:`data_identity`)."""
+        return {"format": CHECKPOINT_FORMAT, "model": self.net.state_dict(), "optim": self.opt.state_dict(),
+                "sched": self.sched.state_dict(), "state": self.state,
+                "rng": {"torch": torch.get_rng_state(), "minibatch": self.g.get_state()},
+                "config": dataclasses.asdict(self.cfg), "data": self.data_id}
+
+    @staticmethod
+    def check_format(ck: dict, path) -> None:
+        """Raises ValueError unless ``ck`` (read from ``path``) is a dynamics-training checkpoint."""
+        if ck.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: not a train-dynamics checkpoint; remove it or train without --resume")
+
+    def check_data(self, ck: dict, path) -> None:
+        """Raises ValueError unless the checkpoint ``ck`` (read from ``path``) was trained on this data."""
+        if ck["data"] != self.data_id:
+            was, now = ck["data"], self.data_id
+            what = (f"{was['episodes']} episodes, now {now['episodes']}" if was["episodes"] != now["episodes"]
+                    else "other skills" if was["skill_names"] != now["skill_names"] else "other episodes")
+            raise ValueError(f"--resume: {path} was trained on other data ({what}); resume on the same --data or "
+                             f"train into another --out")
 
     def load_state_dict(self, ck: dict) -> None:
         """Restores what :meth:`state_dict` gave (and the global torch RNG)."""

@@ -93,7 +93,6 @@ class DynamicsTrainConfig:
     device: str = "cpu"
 
 
-_CHECKPOINT_FORMAT = "torchrl_stl.train_dynamics/1"
 # what a resumed run must share with the checkpoint (the budget, threads and checkpointing may change)
 _RESUME_FIELDS = ("hidden", "ensemble", "lr", "weight_decay", "batch_size", "val_fraction", "seed", "save_dtype",
                   "loss")
@@ -115,19 +114,12 @@ def _check_config(cfg: DynamicsTrainConfig) -> DynamicsTrainConfig:
     return dataclasses.replace(cfg, hidden=tuple(cfg.hidden), device=str(resolve_device(cfg.device)))
 
 
-def _checked_checkpoint(run: RunFolder, cfg: DynamicsTrainConfig, data_id: dict) -> dict:
-    """The run's checkpoint, checked to be train-dynamics' with ``cfg``'s settings and data."""
-    path = run.checkpoint_path
+def _checked_checkpoint(run: RunFolder, t: DynamicsFit) -> dict:
+    """The run's checkpoint, checked to be train-dynamics' with ``t``'s settings and data."""
     ck = run.load_checkpoint(OptionError, what="checkpoint")
-    if ck.get("format") != _CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a train-dynamics checkpoint; remove it or train without --resume")
-    run.mismatch_error(ValueError, ck["config"], dataclasses.asdict(cfg), _RESUME_FIELDS)
-    if ck["data"] != data_id:
-        was, now = ck["data"], data_id
-        what = (f"{was['episodes']} episodes, now {now['episodes']}" if was["episodes"] != now["episodes"]
-                else "other skills" if was["skill_names"] != now["skill_names"] else "other episodes")
-        raise ValueError(f"--resume: {path} was trained on other data ({what}); resume on the same --data or "
-                         f"train into another --out")
+    t.check_format(ck, run.checkpoint_path)
+    run.mismatch_error(ValueError, ck["config"], dataclasses.asdict(t.cfg), _RESUME_FIELDS)
+    t.check_data(ck, run.checkpoint_path)
     return ck
 
 
@@ -182,10 +174,10 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
             bar.set_postfix(train=f"{row[f'train_{cfg.loss}']:.5f}", val=f"{row[f'val_{cfg.loss}']:.5f}")
             t.state["wall_s"] = wall0 + time.perf_counter() - t0
             if t.state["epoch"] % cfg.checkpoint_every == 0:
-                _save_checkpoint(run, t)
+                run.save_checkpoint(t.state_dict())
         bar.close()
         t.state["wall_s"] = wall0 + time.perf_counter() - t0
-        _save_checkpoint(run, t)  # the last weights (not the best): a larger budget continues from here
+        run.save_checkpoint(t.state_dict())  # the last weights (not the best): a larger budget continues from here
         if paused:
             log.info("paused after epoch %d (stop_after_epochs); checkpoint %s", t.state["epoch"], run.checkpoint_path)
             return {"paused": True, "epochs_run": t.state["epoch"], "best_epoch": t.state["best_epoch"],
@@ -199,7 +191,7 @@ def train_dynamics(cfg: DynamicsTrainConfig, data: str | Path, out: str | Path, 
 def _resume_or_start(run: RunFolder, t: DynamicsFit, resume: bool) -> None:
     """Loads the checkpoint into ``t`` with ``resume`` (saying so), or notes why training starts fresh."""
     cfg = t.cfg
-    ck = run.resume_or_fresh(resume, lambda path: _checked_checkpoint(run, cfg, t.data_id))
+    ck = run.resume_or_fresh(resume, lambda path: _checked_checkpoint(run, t))
     if ck is None:
         return
     t.load_state_dict(ck)
@@ -208,11 +200,6 @@ def _resume_or_start(run: RunFolder, t: DynamicsFit, resume: bool) -> None:
              f"{state['best']:.6g} at epoch {state['best_epoch']})"
              + (f"; threads changed from {threads} to {cfg.threads}: the last bits may differ from an "
                 f"uninterrupted run" if threads != cfg.threads else ""))
-
-
-def _save_checkpoint(run: RunFolder, t: DynamicsFit) -> None:
-    run.save_checkpoint({"format": _CHECKPOINT_FORMAT, **t.state_dict(), "config": dataclasses.asdict(t.cfg),
-                         "data": t.data_id})
 
 
 def _save_best(t: DynamicsFit, out: Path, data, *, errors: DynamicsErrors | None = None) -> dict:
