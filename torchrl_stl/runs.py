@@ -406,7 +406,8 @@ def resume_mismatch(saved: Mapping[str, Any], now: Mapping[str, Any], fields: It
         fields: the fields to compare (lists and tuples of the same items are equal).
 
     Returns:
-        ``["hidden=(8, 8) (checkpoint (16, 16))", ...]``; empty when everything matches.
+        One ``"<field>=<now> (checkpoint <saved>)"`` per differing field; empty when everything
+        matches.
     """
     return [f"{f}={_norm(now[f])!r} (checkpoint {_norm(saved.get(f))!r})" for f in fields
             if f in now and _norm(saved.get(f)) != _norm(now[f])]
