@@ -236,7 +236,8 @@ def test_the_shipped_configs_pass_their_checks():
     from torchrl_stl.recipes.skill_training import SkillTrainConfig
     from torchrl_stl.recipes.train_deepltl import DeepLTLConfig
 
-    classes = {"deepltl": DeepLTLConfig, "ltl2action": LTL2ActionConfig, "maniskill_pixels": DistillConfig, "maniskill_push": HERTrainConfig,
+    classes = {"deepltl": DeepLTLConfig,
+               "ltl2action": LTL2ActionConfig, "maniskill_pixels": DistillConfig, "maniskill_push": HERTrainConfig,
                "zones_reach": SkillTrainConfig}
     files = sorted((ROOT / "configs").glob("*.json"))
     assert files

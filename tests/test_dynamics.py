@@ -9,9 +9,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
+from torchrl_stl.data.collected import write_buffer as _write_buffer
 from torchrl_stl.envs import VFSWorldModelEnv
 from torchrl_stl.modules import DynamicsCheckpointError, VFSDynamics
-from torchrl_stl.recipes.collection import _write_buffer
 from torchrl_stl.recipes.dynamics_training import (
     DynamicsTrainConfig,
     MeanChangeBaseline,
@@ -187,7 +187,7 @@ def test_evaluate_dynamics_takes_the_model_of_the_skills_env(monkeypatch, capsys
     than --env: one line."""
     from torchrl_stl.assets import default_dynamics_path, default_skills_path
     from torchrl_stl.cli import main
-    from torchrl_stl.recipes import dynamics_training as TD
+    from torchrl_stl.recipes import dynamics_evaluation as TD
 
     seen = {}
 

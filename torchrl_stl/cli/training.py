@@ -8,10 +8,10 @@ from pathlib import Path
 import torch
 
 from ..configs import add_config_arguments, config_from_args
+from ..data.collected import CALL_FIELDS as RESUMED_FIELDS  # what a resumed collection keeps of its call
 from ..distributed import require_ray
 from ..envs.contract import get_env
 from ..errors import UserError, one_line
-from ..recipes.collection import _CALL_FIELDS as RESUMED_FIELDS  # what a resumed collection keeps of its call
 from ..recipes.collection import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
 from ..recipes.dynamics_training import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics

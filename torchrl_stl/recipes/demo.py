@@ -8,7 +8,6 @@ start arrow; below it the realised and predicted VFS).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from ..configs import count, option
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
 from ..modules.planners import planner_choices
+from ..runs import atomic_write_json
 from ..setup import AVOID_MODES, load_skills, resolve
 from ..viz import plot_episode
 from .plan import PlanConfig, plan_and_run
@@ -134,5 +134,5 @@ def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | Non
         if on_case is not None:
             on_case(name, words, entry)
         summary[name] = entry
-    (out / "demo.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write_json(out / "demo.json", summary, default=str)
     return summary
