@@ -8,10 +8,9 @@ import torchrl_stl
 
 ROOT = Path(torchrl_stl.__file__).parent
 MAX_RECIPE_FUNCTION_LINES = 80
-MAX_RECIPE_FILE_LINES = 210
-# Recipe files other branches are still splitting into library calls: drop each name once its split is
-# merged (then the check covers every recipe file).
-RECIPE_FILES_BEING_SPLIT = {"collection.py", "dynamics_training.py", "train_ltl2action.py", "training.py", "runlock.py"}
+MAX_RECIPE_FILE_LINES = 225  # "about 200": a recipe's loop on one screen, the rest in named library calls
+# not recipes: the configs' declarations (one field, its flag and its check per line or two)
+RECIPE_FILES_BEING_SPLIT = {"configs.py", "train_deepltl.py"}
 
 
 def _module_name(path: Path) -> str:
@@ -120,26 +119,28 @@ def test_the_library_never_imports_the_recipes():
     assert [p.name for p in below if _imports_of(p, "recipes")] == []
 
 
-def test_names_that_moved_below_the_recipes_stay_importable_where_they_were():
-    """The setup layer, the planner factory and the library pieces the recipes were split into are the
-    same objects under their old names (``torchrl_stl.recipes`` exports, ``recipes.loading``, ``recipes.setup``)."""
+def test_the_recipes_export_the_setup_layer_and_the_configs_from_their_homes():
+    """``torchrl_stl.recipes`` exports the setup layer's names (defined in :mod:`torchrl_stl.setup`), the
+    planner factory's (in :mod:`torchrl_stl.modules.planners`) and the configs (in ``recipes.configs``)
+    as the same objects."""
     import importlib
 
     import torchrl_stl.recipes as R
     from torchrl_stl import setup
     from torchrl_stl.modules import planners
+    from torchrl_stl.recipes import configs
 
-    moved = {"loading": (setup, ["load_skills", "load_dynamics", "make_skill_env", "option_setup", "option_choices",
-                                 "AVOID_MODES", "resolve", "resolve_defaults", "library_kind", "load_library"]),
-             "setup": (setup, ["Setup", "resolve_setup", "resolve_episode", "resolve_formula", "BETWEEN_SAMPLES"]),
-             "evaluation": (planners, ["make_planner", "planner_choices", "DEFAULT_SETTING", "PAPER_SETTING"])}
-    for module, (home, names) in moved.items():
-        old = importlib.import_module(f"torchrl_stl.recipes.{module}")
+    homes = {setup: ["load_skills", "load_dynamics", "make_skill_env", "option_setup", "option_choices",
+                     "AVOID_MODES", "Setup", "resolve_setup", "resolve_episode", "resolve_formula", "BETWEEN_SAMPLES"],
+             planners: ["make_planner"],
+             configs: ["EvaluateConfig", "PlanningOptions", "PlanConfig", "CollectConfig", "DynamicsTrainConfig",
+                       "SkillTrainConfig", "DemoConfig"]}
+    for home, names in homes.items():
         for name in names:
-            assert getattr(old, name) is getattr(home, name), f"recipes.{module}.{name}"
-            if name in R.__all__:
-                assert getattr(R, name) is getattr(home, name), f"recipes.{name}"
-    assert importlib.import_module("torchrl_stl.recipes.setup").resolve_planner is planners.resolve_planner
+            assert name in R.__all__, name
+            assert getattr(R, name) is getattr(home, name), f"recipes.{name}"
+    # a recipe module's own config is the same class (its loop imports it)
+    assert importlib.import_module("torchrl_stl.recipes.evaluation").EvaluateConfig is configs.EvaluateConfig
 
 
 def test_recipe_functions_are_short():

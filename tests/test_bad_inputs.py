@@ -264,7 +264,7 @@ def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, assets):
 
 
 def test_train_skills_refuses_a_locked_run_folder(tmp_path, capsys):
-    from torchrl_stl.recipes.runlock import RunLock
+    from torchrl_stl.runs import RunLock
 
     _tiny_skill_config((8, 8))(tmp_path)
     with RunLock(tmp_path / "run", command="another train-skills"):

@@ -43,7 +43,7 @@ def test_site_builds_strict_with_the_pages(site):
     envs = (site / "api" / "envs" / "index.html").read_text()
     assert 'id="torchrl_stl.envs.EnvContract"' in envs
     for page in ("stl", "modules", "planners", "transforms", "objectives", "recipes", "ltl", "data", "metrics",
-                 "execute", "viz", "errors"):
+                 "execute", "viz", "errors", "setup", "runs", "configs", "baselines"):
         assert (site / "api" / page / "index.html").exists(), page
 
 
@@ -52,7 +52,11 @@ def test_recipes_page_lists_the_lazy_exports(site):
 
     page = (site / "api" / "recipes" / "index.html").read_text()
     for name in recipes.__all__:
-        assert f'id="torchrl_stl.recipes.{recipes._EXPORTS[name]}.{name}"' in page, name
+        home = recipes._EXPORTS[name]
+        if home.startswith(".."):  # a name of a layer below (torchrl_stl.setup): a link to its page
+            assert f'href="../{home[2:]}/"' in page and f"<code>{name}</code>" in page, name
+        else:
+            assert f'id="torchrl_stl.recipes.{home}.{name}"' in page, name
 
 
 def test_sphinx_roles_become_links(site):

@@ -87,8 +87,8 @@ class _Killed(BaseException):
 @pytest.mark.slow
 def test_a_killed_worker_run_resumes_into_the_uninterrupted_one(tmp_path, monkeypatch, ray_local):
     from torchrl_stl.recipes import her_workers as W
-    from torchrl_stl.recipes.runlock import LOCK_NAME
     from torchrl_stl.recipes.train_skills_her import train_skills_her
+    from torchrl_stl.runs import LOCK_NAME
 
     cfg = _cfg(total_frames=360)
     whole = train_skills_her(cfg, tmp_path / "whole", progress=False)

@@ -23,7 +23,7 @@ from torchrl_stl.cli import main
 from torchrl_stl.data import collected as D
 from torchrl_stl.recipes import collection as C
 from torchrl_stl.recipes import dynamics_training as TD
-from torchrl_stl.recipes.runlock import LOCK_NAME, RunLock, RunLockError
+from torchrl_stl.runs import LOCK_NAME, RunLock, RunLockError
 
 CFG = C.CollectConfig(transitions=48, horizon=3, num_envs=4, tau=5)  # 16 episodes in 4 batches
 CLI_CFG = ["--transitions", "48", "--horizon", "3", "--num-envs", "4", "--tau", "5"]
@@ -319,7 +319,7 @@ def test_train_dynamics_resume_refuses_other_settings_or_data(tmp_path, dataset,
 # ----- the lock -----------------------------------------------------------------------------------
 _HOLDER = """
 import sys, time
-from torchrl_stl.recipes.runlock import RunLock
+from torchrl_stl.runs import RunLock
 lock = RunLock(sys.argv[1], command="holder").acquire()
 print("held", flush=True)
 time.sleep(120)

@@ -198,7 +198,7 @@ def test_her_run_killed_between_checkpoints_resumes_bit_identical(tmp_path, monk
     sums in flight): the resumed run's weights, evaluation history and logs equal the uninterrupted run's."""
     from torchrl_stl.envs.maniskill.her import HERLearner as _Learner
     from torchrl_stl.recipes import train_skills_her as H
-    from torchrl_stl.recipes.runlock import LOCK_NAME
+    from torchrl_stl.runs import LOCK_NAME
 
     whole = H.train_skills_her(_her_cfg(), tmp_path / "whole", progress=False)
     real, seen = _Learner.episode, {"after_ck": 0}

@@ -111,7 +111,7 @@ class EvaluationResult(TypedDict):
     config: dict[str, Any]
     """The resolved :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig` (every default filled in)."""
     sources: dict[str, str]
-    """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
+    """Where each resolved config value came from (:attr:`~torchrl_stl.setup.Setup.sources`)."""
     per_episode: list[EpisodeRecord]
 
 
@@ -153,7 +153,7 @@ class PlanResult(TypedDict):
     tau: int
     rendered: str | None
     sources: dict[str, str]
-    """Where each resolved config value came from (:attr:`~torchrl_stl.recipes.setup.Setup.sources`)."""
+    """Where each resolved config value came from (:attr:`~torchrl_stl.setup.Setup.sources`)."""
     episode: Any
     """The :class:`~torchrl_stl.execute.EpisodeBatch` (tensors: VFS, trace, options)."""
     skill_names: tuple[str, ...]

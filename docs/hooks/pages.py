@@ -1,8 +1,8 @@
 """MkDocs hooks of the documentation site (``hooks:`` in mkdocs.yml).
 
 - ``<!-- lazy-exports: torchrl_stl.recipes -->`` in a page becomes one mkdocstrings block per name of
-  that package's ``_EXPORTS`` (the names its ``__init__`` imports on first use), read from the source
-  file, so the page lists what the package exports today.
+  that package's ``_EXPORTS`` (the names its ``__init__`` imports on first use; ``..x`` names the
+  sibling package ``x``), read from the source file, so the page lists what the package exports today.
 - A relative link to a file of the repository outside ``docs/`` (``[the benchmark](../benchmarks/x.py)``,
   or a link of README.md included in the home page) has no page on the site: it becomes its text
   followed by the repository path as code (``the benchmark (`benchmarks/x.py`)``), so the text stays
@@ -39,9 +39,17 @@ def _lazy_exports(root: Path, module: str) -> str:
     if not exports:
         raise ValueError(f"{init}: no _EXPORTS dict for the lazy-exports block")
     blocks = []
+    parent = module.rsplit(".", 1)[0]
+    siblings: dict[str, list[str]] = {}
     for name, submodule in exports.items():
+        if submodule.startswith(".."):  # the sibling package torchrl_stl.x: documented on its own page
+            siblings.setdefault(submodule[2:], []).append(name)
+            continue
         blocks.append(f"::: {module}.{submodule}.{name}\n    options:\n      heading_level: 2\n"
                       f"      show_root_full_path: false\n")
+    for sibling, names in siblings.items():
+        blocks.append(f"Also exported here, from [{parent}.{sibling}]({sibling}.md): "
+                      + ", ".join(f"`{n}`" for n in names) + ".\n")
     return "\n".join(blocks)
 
 

@@ -74,7 +74,7 @@ def add_env_argument(p, help: str = "whose shipped skills and dynamics to use", 
     """``--env NAME|package.module:attribute`` (a registered env, :func:`~torchrl_stl.envs.register_env`,
     or an entry point naming an :class:`~torchrl_stl.envs.EnvContract`), default ``None``: the env of
     the given ``--skills``, else zones. Given with ``--skills``, it must be the skills' env
-    (:func:`~torchrl_stl.recipes.loading.load_skills`)."""
+    (:func:`~torchrl_stl.setup.load_skills`)."""
     kwargs.setdefault("default", None)
     p.add_argument("--env", type=env_name, metavar="ENV",
                    help=f"{help}: {' | '.join(env_names())} or package.module:attribute (an EnvContract) "
@@ -110,7 +110,7 @@ def apply_obs(args, *, dynamics: bool = True) -> None:
         return
     from ..assets import PIXEL_ASSETS, asset_path
     from ..envs.maniskill.pixel_skills import PIXEL_KIND
-    from ..recipes.loading import library_kind
+    from ..setup import library_kind
 
     shipping = list(PIXEL_ASSETS)
     env = args.env if args.env is not None else shipping[0]

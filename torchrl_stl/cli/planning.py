@@ -15,7 +15,7 @@ from ..recipes.common import check_output_path, write_json
 from ..recipes.demo import DemoConfig, run_demo
 from ..recipes.evaluation import METRICS_LEGEND, EvaluateConfig, evaluate
 from ..recipes.plan import PlanConfig, plan_and_run
-from ..recipes.setup import resolve_episode, resolve_formula, resolve_setup
+from ..setup import resolve_episode, resolve_formula, resolve_setup
 from ..stl import STLSyntaxError, parse
 from ..tasks import make_task
 from ..viz import plot_episode

@@ -10,8 +10,8 @@ from ..configs import add_config_arguments, config_from_args
 from ..envs.zones_figures import ZonesPictureConfig, plot_value_maps, zones_picture
 from ..errors import UserError
 from ..recipes.common import write_json
-from ..recipes.loading import load_skills, resolve
 from ..recipes.skill_evaluation import evaluate_skills
+from ..setup import load_skills, resolve
 from .args import add_device_argument, add_env_argument, add_obs_argument, apply_obs, count, number, record_evaluation
 
 __all__ = ["PARSERS"]

@@ -16,9 +16,9 @@ from ..recipes.collection import CollectConfig, collect, interrupted_collection
 from ..recipes.common import write_json
 from ..recipes.dynamics_training import DynamicsTrainConfig, evaluate_dynamics_on_fresh_episodes, train_dynamics
 from ..recipes.her_learner import HERTrainConfig
-from ..recipes.runlock import RunLockError
 from ..recipes.skill_training import SkillTrainConfig, train_skills
 from ..recipes.train_skills_her import train_skills_her
+from ..runs import RunLockError
 from .args import add_env_argument, add_obs_argument, apply_obs, config_errors, count, note, record_evaluation
 
 __all__ = ["PARSERS"]

@@ -10,22 +10,23 @@ from __future__ import annotations
 
 import importlib
 
-# public name -> the recipe module that defines it (no module is named like a function it exports,
+# public name -> the recipe module that defines it (``..x``: torchrl_stl.x) (no module is named like a function it exports,
 # so ``torchrl_stl.recipes.collect`` is always the function)
 _EXPORTS = {
-    "CollectConfig": "collection", "collect": "collection", "load_dataset": "collection",
-    "DynamicsTrainConfig": "dynamics_training", "train_dynamics": "dynamics_training",
+    "CollectConfig": "configs", "collect": "collection", "load_dataset": "collection",
+    "DynamicsTrainConfig": "configs", "train_dynamics": "dynamics_training",
     "evaluate_dynamics_on_fresh_episodes": "dynamics_training",
-    "EvaluateConfig": "evaluation", "PlanningOptions": "evaluation", "evaluate": "evaluation",
+    "EvaluateConfig": "configs", "PlanningOptions": "configs", "evaluate": "evaluation",
     "make_planner": "evaluation", "load_trajectories": "evaluation", "trajectories_task_success": "evaluation",
-    "PlanConfig": "plan", "plan_and_run": "plan",
-    "SkillTrainConfig": "skill_training", "train_skills": "skill_training",
+    "PlanConfig": "configs", "plan_and_run": "plan",
+    "SkillTrainConfig": "configs", "train_skills": "skill_training",
     "evaluate_skills": "skill_evaluation",
-    "DemoConfig": "demo", "run_demo": "demo",
-    "Setup": "setup", "resolve_setup": "setup", "resolve_episode": "setup", "resolve_formula": "setup",
-    "BETWEEN_SAMPLES": "setup", "case_formula": "demo",
-    "load_skills": "loading", "load_dynamics": "loading", "make_skill_env": "loading", "option_setup": "loading",
-    "option_choices": "loading", "AVOID_MODES": "loading",
+    "DemoConfig": "configs", "run_demo": "demo",
+    "case_formula": "demo",
+    # the setup layer below the recipes (torchrl_stl.setup), exported here too
+    "Setup": "..setup", "resolve_setup": "..setup", "resolve_episode": "..setup", "resolve_formula": "..setup",
+    "BETWEEN_SAMPLES": "..setup", "load_skills": "..setup", "load_dynamics": "..setup", "make_skill_env": "..setup",
+    "option_setup": "..setup", "option_choices": "..setup", "AVOID_MODES": "..setup",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -33,7 +34,8 @@ __all__ = sorted(_EXPORTS)
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        module = _EXPORTS[name]
+        value = getattr(importlib.import_module(module if module.startswith(".") else f".{module}", __name__), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

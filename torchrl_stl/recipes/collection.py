@@ -20,14 +20,12 @@ import dataclasses
 import json
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import torch
 from tensordict import TensorDict
 
-from ..configs import count, option
 from ..data.collected import commit_batch as _commit_batch
 from ..data.collected import (
     finalize,
@@ -42,49 +40,13 @@ from ..envs.registry import contract_of
 from ..progress import progress_bar
 from ..runs import RunFolder
 from ..seeding import derive_seed
-from .common import device_help, device_option, env_help, env_option, resolve_device
-from .loading import default_options, load_skills, make_skill_env, resolve_defaults
+from ..setup import default_options, load_skills, make_skill_env, resolve_defaults
+from .common import resolve_device
+from .configs import CollectConfig
 
 __all__ = ["CollectConfig", "collect", "load_dataset", "open_buffer", "interrupted_collection", "write_memmap"]
 
 log = logging.getLogger(__name__)
-
-@dataclass
-class CollectConfig:
-    """Options of data collection.
-
-    Attributes:
-        transitions: high-level transitions to add (the paper: 40,000).
-        horizon: high-level steps per episode.
-        num_envs: parallel envs (ManiSkill's CPU backend: episodes run one at a time); also the
-            episodes of one committed batch.
-        tau: low-level steps per skill execution (``None``: the env's default).
-        on_reach: SkillEnv ``on_reach`` (``None``: the env's default).
-        seed: base seed (batch b of call c into a folder uses ``derive_seed(seed, "collect", c, b)``).
-        skills: skill folder (default: the shipped asset).
-        threads: torch threads.
-        env: whose shipped skills to use when ``skills`` is not given (``None``: zones); with
-            ``skills``, the env they must have been trained for (``None``: theirs).
-        device: where the skills and the env run (``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"``;
-            ManiSkill on CUDA: its GPU simulator); the dataset is written on the CPU either way, and a
-            resume may use another device.
-    """
-
-    transitions: int = option(40_000, parse=count(1), help="transitions to add (default {default})")
-    horizon: int = option(24, parse=count(1, 10_000), help="high-level steps per episode (default {default})")
-    num_envs: int = option(500, parse=count(1, 100_000),
-                           help="parallel envs = episodes per committed batch (default {default})")
-    tau: int | None = option(None, parse=count(1, 100_000),
-                             help="low-level steps per skill (default: the env's, zones 100, maniskill 50)")
-    seed: int = option(0, help="base seed (default {default})")
-    skills: str | None = option(None, help="skill folder (default: the shipped asset)")
-    threads: int = 1
-    on_reach: str | None = option(None, choices=("continue", "hold"),
-                                  help="what a skill does at its goal (default: the skills' own, else the env's)")
-    env: str | None = option(None, parse=env_option, metavar="ENV", help=env_help(
-        "whose shipped skills: {names} or package.module:attribute (an EnvContract) (default: the --skills' env, "
-        "else zones)"))
-    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=device_help("the skills and the env"))
 
 
 # ----- the recipe -------------------------------------------------------------------------------

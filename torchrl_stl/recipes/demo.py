@@ -9,17 +9,15 @@ start arrow; below it the realised and predicted VFS).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..configs import count, option
 from ..envs.contract import get_env
 from ..metrics import wilson_interval
-from ..modules.planners import planner_choices
 from ..runs import atomic_write_json
-from ..setup import AVOID_MODES, load_skills, resolve
+from ..setup import load_skills, resolve
 from ..viz import plot_episode
+from .configs import DemoConfig
 from .plan import PlanConfig, plan_and_run
 
 __all__ = ["DemoConfig", "run_demo", "CASE_STUDIES", "case_formula"]
@@ -48,40 +46,6 @@ def case_formula(name: str, *, eps_reach: float, eps_avoid: float) -> str:
         'F[0,2] G[0,5] (red > 0.9)'
     """
     return CASE_STUDIES[name][1].format(er=eps_reach, ea=eps_avoid)
-
-
-@dataclass
-class DemoConfig:
-    """Options of the demo.
-
-    Attributes:
-        planner: a registered planner name (``cem``, ``mppi``, ``rs``, ... see
-            :func:`~torchrl_stl.modules.planners.register_planner`; ``None``: the default setting's,
-            see :data:`~torchrl_stl.recipes.evaluation.DEFAULT_SETTING`).
-        candidates: candidate sequences per plan (``None``: the setting's).
-        closed_loop: re-plan after every high-level step (``None``: closed loop, which did better on
-            these tight time windows, docs/RESULTS.md; with ``paper`` open loop).
-        paper: the paper's configuration (its reach skills and dynamics, random shooting, open loop).
-        avoid: how the options avoid (``formula``, ``search``, ``none``; ``None``: the setting's).
-        seed: layout seed of the first case (case n, repeat r uses ``seed + n + 100 * r``).
-        seeds: layouts per case; with more than one, the demo reports each case's ground-truth
-            task success rate (the formula on the physical trace) over them.
-        out: folder for the figures and ``demo.json``.
-        plot: write the figures (of the first layout of each case).
-    """
-
-    planner: str | None = option(None, choices=lambda: planner_choices(), help=lambda: (
-        f"one of the registered planners ({', '.join(planner_choices())}); default: the default setting's (cem)"))
-    candidates: int | None = option(None, parse=count(1, 10_000_000))
-    closed_loop: bool | None = option(None, flag=("--closed-loop", "--open-loop"), help=(
-        "re-plan after every high-level step (the default, except with --paper)", "plan once, as the paper"))
-    paper: bool = option(False, help="the paper's configuration (reach skills, rs 10k, open loop)")
-    avoid: str | None = option(None, choices=AVOID_MODES, help="how the options avoid (see evaluate --help)")
-    seed: int = option(0)
-    seeds: int = option(1, parse=count(1, 100_000),
-                        help="layouts per case; > 1 reports each case's ground-truth task success rate")
-    out: str = option("out/demo", help="output folder (figures, JSON)")
-    plot: bool = option(True, flag="--no-plot")
 
 
 def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | None = None) -> dict:

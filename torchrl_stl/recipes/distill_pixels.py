@@ -12,118 +12,25 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import torch
 from tensordict import TensorDict
 
-from ..configs import count, option
 from ..envs.maniskill import (
     dagger,
 )
-from ..envs.maniskill.pixel_skills import ENCODERS
 from ..progress import progress_bar
 from ..setup import load_skills
 from .collection import write_memmap
-from .common import config_from_json, device_option, resolve_device
+from .common import config_from_json, resolve_device
+from .configs import DistillConfig
 from .training import SkillTrainingRun, run_folder
 
 __all__ = ["DistillConfig", "load_distill_config", "distill_pixels", "RECIPE"]
 
 RECIPE = "torchrl_stl.recipes.distill_pixels"
-HEADS = ("direct", "scene")
-
-
-@dataclass
-class DistillConfig:
-    """Options of :func:`distill_pixels` (``configs/maniskill_pixels.json`` holds the shipped run's)."""
-
-    teacher: str | None = option(None, help="state-based reach-avoid skills (default: the shipped ManiSkill ones)")
-    init: str | None = None  # pixel skills folder whose weights start the student (a continued distillation)
-    image_size: int = option(64, parse=count(16, 512), help="camera image side, pixels (default 64)")
-    workers: int = option(2, parse=count(1, 4096), help=(
-        "rendering processes (default 2); with --device cuda the envs of the one GPU simulator"))
-    chunk_steps: int = 250  # steps per worker and chunk
-    chunks: int = option(120, parse=count(1),  # total_frames = chunks * workers * chunk_steps
-                         help="chunks of workers x chunk_steps frames")
-    teacher_chunks: int = 8  # chunks where the teacher acts alone (beta = 1)
-    beta_decay: float = 0.9  # beta per chunk after those
-    beta_min: float = 0.0
-    max_steps: int = 100  # episode length (relay: several pushes per episode)
-    avoid_prob: float = 0.5
-    workspace: bool = True
-    updates_per_chunk: int = 150
-    batch: int = 128
-    lr: float = 3e-4
-    head: str = "direct"  # "direct": learn actions and values outright; "scene": estimate the scene
-    coords: bool = False  # CoordConv inputs (encoder "conv")
-    encoder: str = "conv"  # "conv": convolutions and a linear layer; "keypoints": spatial-softmax keypoints (head "scene")
-    action_weight: float = 1.0
-    value_weight: float = 1.0
-    scene_weight: float = 1.0  # head="scene" only
-    keypoint_weight: float = 0.0  # encoder="keypoints": cross-entropy of each heat map against its object's place
-    hold_backoff: float = 0.0  # head="scene": metres the hold backs the gripper off the cube (PixelSkillLibrary.hold_action)
-    second_camera: bool = False  # encoder="keypoints": also read the corner camera's image (pixels_corner)
-    shift: int = 4  # random-shift augmentation of the training images, pixels (0: none)
-    channels: tuple = (32, 64, 64)
-    kernels: tuple = (5, 3, 3)
-    feature: int = 256
-    hidden: tuple = (256, 256)
-    seed: int = option(0)
-    threads: int = 2  # learner threads (the command sets them)
-    eval_every: int = 20  # chunks between evaluations of the student alone (0: only at the end)
-    eval_episodes: int = 10  # per colour
-    eval_max_steps: int = 50
-    early_stop_success: float | None = None
-    logger: str = "csv"
-    env_name: str = "maniskill"
-    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=(  # "cuda": ManiSkill's GPU simulator
-        "where the student, the teacher and the simulator run: cpu (default: the config's, else cpu; ParallelEnv "
-        "rendering workers) or cuda (ManiSkill's GPU simulator and renderer)"))
-
-    @property
-    def env(self) -> dict:
-        """The low-level env config of the student (its skills' ``meta["env"]``)."""
-        extra = {"second_camera": True} if self.second_camera else {}
-        return {"pixels": True, "image_size": int(self.image_size), **extra}
-
-    @property
-    def frames_per_chunk(self) -> int:
-        return self.workers * self.chunk_steps
-
-    @property
-    def total_frames(self) -> int:
-        return self.chunks * self.frames_per_chunk
-
-    def validate(self) -> None:
-        for name in ("image_size", "workers", "chunk_steps", "chunks", "max_steps", "updates_per_chunk", "batch",
-                     "threads", "eval_episodes", "eval_max_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("beta_decay", "beta_min", "avoid_prob"):
-            if not 0.0 <= float(getattr(self, name)) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.image_size < 16:
-            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
-        for name in ("action_weight", "value_weight", "scene_weight", "keypoint_weight", "hold_backoff"):
-            if float(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.head not in HEADS:
-            raise ValueError(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
-        if self.encoder == "keypoints" and self.head != "scene":
-            raise ValueError("encoder 'keypoints' feeds the scene head: set head to 'scene'")
-        if self.second_camera and self.encoder != "keypoints":
-            raise ValueError("second_camera feeds the keypoint scene head: set encoder to 'keypoints' (and head to 'scene')")
-
-    def beta(self, chunk: int) -> float:
-        """Probability that the teacher acts in chunk ``chunk``."""
-        if chunk < self.teacher_chunks:
-            return 1.0
-        return max(self.beta_min, self.beta_decay ** (chunk - self.teacher_chunks + 1))
 
 
 def load_distill_config(path: str | None, **overrides) -> DistillConfig:

@@ -19,8 +19,8 @@ from ..modules.dynamics import VFSDynamics
 from ..modules.dynamics_fit import MeanChangeBaseline, episodes_to_transitions, evaluate_dynamics, held_out_errors
 from ..modules.errors_model import ERRORS_FILE, DynamicsErrors
 from ..runs import write_manifest
+from ..setup import load_dynamics, load_skills
 from .collection import CollectConfig, collect, load_dataset
-from .loading import load_dynamics, load_skills
 
 __all__ = ["evaluate_dynamics_on_fresh_episodes", "save_held_out_errors"]
 

@@ -14,13 +14,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import torch
 
-from ..configs import count, option, widths
 from ..errors import OptionError
 from ..modules.dynamics_fit import (
     DynamicsFit,
@@ -32,69 +30,14 @@ from ..modules.errors_model import DynamicsErrors
 from ..progress import progress_bar
 from ..runs import CHECKPOINT, RunFolder, atomic_write_json
 from .collection import load_dataset
-from .common import device_help, device_option, resolve_device
+from .common import resolve_device
+from .configs import DynamicsTrainConfig
 from .dynamics_evaluation import evaluate_dynamics_on_fresh_episodes
 
 __all__ = ["DynamicsTrainConfig", "train_dynamics", "evaluate_dynamics", "MeanChangeBaseline", "CHECKPOINT",
            "evaluate_dynamics_on_fresh_episodes"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class DynamicsTrainConfig:
-    """Options of dynamics training.
-
-    Attributes:
-        hidden: hidden widths (the paper: 1024, 1024).
-        ensemble: ensemble members.
-        lr: Adam learning rate.
-        weight_decay: AdamW weight decay.
-        batch_size: minibatch size.
-        max_epochs: epoch budget.
-        patience: epochs without held-out improvement before stopping.
-        val_fraction: fraction of episodes held out.
-        seed: seed of the split, the init and the minibatches.
-        threads: torch threads (a resumed run is bit-identical only with the same number).
-        save_dtype: dtype of the saved weights (``"float32"`` or ``"bfloat16"``).
-        checkpoint_every: epochs between writes of ``checkpoint.pt`` (and always at the end).
-        stop_after_epochs: pause once this many epochs are done (checkpoint written, no model
-            saved; ``--resume`` continues), e.g. to train in time slices; ``None``: never.
-        loss: ``"mse"`` (the paper's: the model predicts the mean next VFS) or ``"l1"`` (the median).
-            Where a skill's outcome is two-valued (the cube reaches the disc, V = 1, or not) the
-            mean lies between them, below a reach threshold of 0.9 however often the push succeeds;
-            the median is the likelier outcome. The held-out score that picks the best epoch is the
-            same loss; ``val_one_step_mse`` is reported either way.
-        error_folds: how the held-out one-step errors saved with the model
-            (:class:`~torchrl_stl.modules.DynamicsErrors`: the plans' success probabilities) are
-            measured. ``0``: on the validation split (few transitions on a small dataset); ``K >= 2``:
-            cross-fitted, ``K`` more models of the same settings, each trained for the best epoch's
-            number of epochs on all episodes but one of ``K`` folds, measured on that fold, so every
-            transition gives one error (``K`` times the training cost).
-        device: where the network and the data sit while training (``"cpu"``, ``"cuda"``,
-            ``"cuda:N"``, ``"auto"``); the initial weights and the minibatch order are drawn on the
-            CPU, so only the arithmetic differs between devices; the model is saved on the CPU.
-    """
-
-    hidden: tuple = option((1024, 1024), parse=widths, help="comma-separated hidden widths, e.g. 1024,1024")
-    ensemble: int = option(1, parse=count(1, 1000))
-    lr: float = 1e-3
-    weight_decay: float = 1e-5
-    batch_size: int = 512
-    max_epochs: int = option(200, parse=count(1))
-    patience: int = 15
-    val_fraction: float = 0.1
-    seed: int = option(0, help="seed of the split, the init and the minibatches (default {default})")
-    threads: int = 2
-    save_dtype: str = "float32"
-    checkpoint_every: int = 1
-    stop_after_epochs: int | None = None
-    loss: str = option("mse", choices=("mse", "l1"), help=(
-        "mse (default: the mean next VFS) or l1 (the median: the likelier of a push's outcomes)"))
-    error_folds: int = option(0, metavar="K", help=(
-        "measure the held-out errors behind the plans' success probabilities on every transition, with K >= 2 "
-        "cross-fitted models (K times the training cost); default 0: on the validation split"))
-    device: str = option("cpu", parse=device_option, metavar="DEVICE", help=device_help("the network and the data"))
 
 
 # what a resumed run must share with the checkpoint (the budget, threads and checkpointing may change)

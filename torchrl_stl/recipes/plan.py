@@ -11,11 +11,8 @@ the verdict on the VFS it reports the ground truth: the formula on the physical 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
-from ..configs import option
 from ..envs import VFSWorldModelEnv
 from ..execute import run_episodes
 from ..metrics import physical_robustness
@@ -28,21 +25,9 @@ from ..setup import make_skill_env, option_choices, resolve_episode, resolve_for
 from ..stl import parse
 from ..trajectories import save_trajectories
 from .common import check_output_path
-from .evaluation import PlanningOptions
+from .configs import PlanConfig
 
 __all__ = ["PlanConfig", "plan_and_run"]
-
-
-@dataclass
-class PlanConfig(PlanningOptions):
-    """Options of ``plan``: the formula, a ManiSkill render path, and the options it shares with
-    ``evaluate`` (:class:`~torchrl_stl.recipes.evaluation.PlanningOptions`, documented on
-    :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig`; ``trajectories`` writes the one episode
-    in evaluate's format, E = 1, roles -1)."""
-
-    formula: str = option("F[0,2] G[0,5] (red > 0.9)", flag="formula",
-                          help='e.g. "F[0,3] (red > 0.9 & F[0,3] (black > 0.9))"')
-    render: str | None = option(None, help="ManiSkill: write the final camera frame here (PNG)")
 
 
 def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, skill_env=None) -> PlanResult:

@@ -462,7 +462,7 @@ def train_deepltl(cfg: DeepLTLConfig, out: str | Path, *, resume: bool = False, 
 
     from ..errors import OptionError
     from ..progress import progress_bar
-    from .runlock import RunLock
+    from ..runs import RunLock
     from .skill_training import check_ppo_settings, ppo_epochs
 
     check_ppo_settings(cfg)

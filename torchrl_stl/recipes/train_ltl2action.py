@@ -17,7 +17,6 @@ import csv
 import dataclasses
 import logging
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -32,9 +31,9 @@ from ..baselines.ltl2action import (
     make_ltl_env,
     save_ltl2action,
 )
-from ..configs import option
 from ..errors import OptionError
 from ..runs import RunFolder, atomic_write
+from .configs import LTL2ActionConfig
 
 __all__ = [
     "LTL2ActionConfig",
@@ -49,71 +48,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-@dataclass
-class LTL2ActionConfig:
-    """LTL2Action training configuration (defaults: the original's PPO setting).
-
-    Attributes:
-        num_envs: parallel ZoneEnvs (``frames_per_batch = num_envs * rollout``; the original:
-            16 processes x 4096 = 65,536 frames per update).
-        rollout: steps per env per batch.
-        total_frames: environment steps (the original: about 22 M).
-        max_steps: episode time limit (the original: 1000), treated as terminal.
-        gamma: discount (0.998).
-        lmbda: GAE lambda (0.95).
-        lr: Adam learning rate (3e-4, constant).
-        epochs: PPO epochs per batch (10).
-        minibatch: PPO minibatch size (2048; at most a batch, ``num_envs * rollout``).
-        clip: PPO clip epsilon, also for the value (0.2).
-        entropy: entropy bonus coefficient (0.003).
-        critic_coeff: value loss weight (0.5).
-        max_grad_norm: gradient clipping (0.5).
-        normalize_advantage: normalise advantages per minibatch (the original: no).
-        max_std: upper bound of the policy's std (``None``: the original's unbounded softplus; see
-            :class:`~torchrl_stl.modules.ltl2action.GaussianHead`).
-        encoder: ``"rgcn"`` (the original's default) or ``"gru"`` (the ablation).
-        impl: the RGCN implementation (``"scatter"`` or ``"dense"``; same function).
-        max_nodes: padding length of the formula trees.
-        max_props: proposition slots of the fixed vocabulary (13, as the original's 22 columns).
-        eval_every: batches between in-distribution evaluations (0: only at the end).
-        eval_formulas: fresh sampler formulas (one episode each) per evaluation.
-        final_eval_formulas: formulas of the evaluation written into the manifest.
-        checkpoint_every: batches between checkpoints (and policy exports; ``>= 1``, and always at the end).
-        seed: seed of env, sampler and networks.
-        threads: torch intra-op threads.
-        sampler: the task sampler (:data:`~torchrl_stl.ltl.SAMPLERS`): ``"until"`` (the original's
-            ``!a U b`` / ``!c U (d & (!a U b))``) or ``"reach"`` (``F p``, one proposition).
-        env: extra ZoneEnv keyword arguments (``num_bins``, ``yaw_model``, ...).
-    """
-
-    num_envs: int = 256
-    rollout: int = 256
-    total_frames: int = option(22_000_000)
-    max_steps: int = 1000
-    gamma: float = 0.998
-    lmbda: float = 0.95
-    lr: float = 3e-4
-    epochs: int = 10
-    minibatch: int = 2048
-    clip: float = 0.2
-    entropy: float = 0.003
-    critic_coeff: float = 0.5
-    max_grad_norm: float = 0.5
-    normalize_advantage: bool = False
-    max_std: float | None = None
-    encoder: str = "rgcn"
-    impl: str = "scatter"
-    max_nodes: int = 32
-    max_props: int = 13
-    eval_every: int = 10
-    eval_formulas: int = 200
-    final_eval_formulas: int = 200
-    checkpoint_every: int = 2
-    seed: int = option(0)
-    threads: int = 1
-    sampler: str = "until"
-    env: dict = field(default_factory=dict)
 
 
 def load_config(path: str | None, **overrides) -> LTL2ActionConfig:
