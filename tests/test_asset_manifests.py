@@ -41,9 +41,6 @@ def test_recorded_sha256_matches_the_files(manifest):
         assert _sha256(path) == digest, f"{_id(manifest)}/{name}: the file differs from its manifest's sha256"
 
 
-@pytest.mark.xfail(reason="the shipped manifests do not list sha256 yet (written by the run folders' manifest "
-                          "writer for new runs; the shipped assets need it added and loading to check it)",
-                   strict=False)
 @pytest.mark.parametrize("manifest", MANIFESTS, ids=_id)
 def test_every_artifact_is_listed_with_its_sha256(manifest):
     recorded = json.loads(manifest.read_text()).get("sha256", {})

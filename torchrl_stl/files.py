@@ -7,12 +7,13 @@ subclass with a message that names the file and what is wrong with it, never a t
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
 from .errors import UserError, one_line
 
-__all__ = ["read_json_object", "load_torch_file"]
+__all__ = ["read_json_object", "load_torch_file", "sha256_of", "check_sha256"]
 
 
 def read_json_object(path: str | Path, error: type[UserError] = UserError, *, what: str = "manifest",
@@ -65,3 +66,33 @@ def load_torch_file(path: str | Path, error: type[UserError] = UserError, *, wha
         missing = [k for k in keys if not isinstance(data, dict) or k not in data]
         raise error(f"{one_line(p)}: not a {what} (missing {', '.join(map(repr, missing)) or 'its fields'})")
     return data
+
+
+def sha256_of(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, as hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_sha256(folder: str | Path, manifest: dict, error: type[UserError] = UserError) -> None:
+    """Checks the files a manifest lists under ``"sha256"`` (file name -> SHA-256 hex, as
+    :func:`torchrl_stl.runs.write_manifest` writes it) against their bytes. A manifest without
+    ``"sha256"`` (an asset saved before manifests carried it) is not checked.
+
+    Raises:
+        error: a listed file is missing, or its bytes differ from the recorded SHA-256 (the message
+            names the file: it was changed after it was saved, or is corrupt).
+    """
+    recorded = manifest.get("sha256") or {}
+    if not isinstance(recorded, dict):
+        raise error(f"{one_line(Path(folder) / 'manifest.json')}: its sha256 is not a mapping of file names to digests")
+    for name, digest in recorded.items():
+        path = Path(folder) / str(name)
+        if not path.is_file():
+            raise error(f"{one_line(path)}: missing, though its manifest lists it (with its SHA-256)")
+        if sha256_of(path) != digest:
+            raise error(f"{one_line(path)}: its bytes differ from the SHA-256 its manifest records (changed "
+                        f"after it was saved, or corrupt); restore the file or save the asset again")

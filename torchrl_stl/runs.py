@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import hashlib
 import json
 import os
 import shutil
@@ -49,7 +48,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from .errors import OptionError, UserError
-from .files import load_torch_file
+from .files import load_torch_file, sha256_of
 
 try:  # POSIX
     import fcntl
@@ -541,15 +540,6 @@ def trim_csv_logs(folder: str | Path, step: float) -> int:
 
 
 # ----- manifests --------------------------------------------------------------------------------
-def sha256_of(path: str | Path) -> str:
-    """The SHA-256 of a file's bytes, as hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def git_commit() -> str | None:
     """The current git commit of the package's checkout, if any."""
     try:

@@ -10,12 +10,12 @@ trains and checkpoints: the env, the networks, Adam, the counters and the RNGs.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import torch
 
+from ..files import check_sha256, read_json_object
 from ..runs import atomic_save, write_manifest
 
 __all__ = ["LTL2ActionPolicy", "LTL2ActionTraining", "in_distribution_success", "load_ltl2action", "make_ltl_env",
@@ -150,6 +150,8 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
     path = folder / POLICY_FILE
     if not path.is_file():
         raise ValueError(f"{folder}: no LTL2Action policy ({POLICY_FILE} missing)")
+    man_path = folder / MANIFEST_FILE
+    manifest = read_json_object(man_path, ValueError, what="policy manifest") if man_path.is_file() else {}
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
         av = _build(ck["meta"])
@@ -157,9 +159,8 @@ def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
     except Exception as e:  # a corrupt or foreign file: one line
         raise ValueError(f"{path}: not an LTL2Action policy of this version ({type(e).__name__}: "
                          f"{str(e).splitlines()[0] if str(e) else ''})") from None
+    check_sha256(folder, manifest, ValueError)  # a readable file, but not the one saved
     av.eval()
-    man_path = folder / MANIFEST_FILE
-    manifest = json.loads(man_path.read_text()) if man_path.is_file() else {}
     return LTL2ActionPolicy(av, ck["meta"], manifest)
 
 

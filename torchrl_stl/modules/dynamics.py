@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from ..errors import UserError
-from ..files import load_torch_file, read_json_object
+from ..files import check_sha256, load_torch_file, read_json_object
 from ..runs import atomic_save, git_commit, write_manifest
 from .errors_model import ERRORS_FILE, DynamicsErrors
 from .options import OptionSet
@@ -222,6 +222,7 @@ class VFSDynamics(TensorDictModule):
         manifest = read_json_object(d / "manifest.json", DynamicsCheckpointError, what="dynamics manifest")
         data = load_torch_file(d / "dynamics.pt", DynamicsCheckpointError, what="dynamics checkpoint",
                                keys=("config", "state_dict"), map_location=map_location)
+        check_sha256(d, manifest, DynamicsCheckpointError)  # a readable file, but not the one saved
         try:
             model = cls._from_saved(d, data, manifest, k=k, names=names, keys=keys)
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:

@@ -19,7 +19,7 @@ from torchrl.envs import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from ..errors import UserError
-from ..files import load_torch_file, read_json_object
+from ..files import check_sha256, load_torch_file, read_json_object
 from ..networks import ACTIVATIONS, with_goal_block
 from ..runs import atomic_save, git_commit, write_manifest
 
@@ -59,6 +59,7 @@ def read_library(directory: str | Path, *, map_location="cpu"):
     manifest = read_json_object(man, SkillCheckpointError, what="skill manifest")
     data = load_torch_file(ckpt, SkillCheckpointError, what="skill checkpoint", keys=("config", "state_dict"),
                            map_location=map_location)
+    check_sha256(d, manifest, SkillCheckpointError)  # a readable file, but not the one saved
     return ckpt, man, manifest, data
 
 

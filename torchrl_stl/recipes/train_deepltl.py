@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+
+from ..files import check_sha256, read_json_object
+from ..runs import atomic_save, atomic_write, write_manifest
 
 __all__ = ["CURRICULA", "DeepLTLConfig", "DeepLTLPolicy", "deepltl_in_distribution_success", "load_deepltl",
            "load_deepltl_config", "make_deepltl_env", "save_deepltl", "train_deepltl"]
@@ -240,15 +242,10 @@ def _build(meta: dict):
 
 def save_deepltl(folder: str | Path, actor_value, meta: dict, manifest: dict) -> Path:
     """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``."""
-    from ..modules.skills import git_commit
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / (POLICY_FILE + ".tmp")
-    torch.save({"state_dict": actor_value.state_dict(), "meta": meta}, tmp)
-    tmp.replace(folder / POLICY_FILE)
-    man = {**manifest, "git_commit": git_commit(), "meta": meta}
-    (folder / MANIFEST_FILE).write_text(json.dumps(man, indent=2) + "\n")
+    atomic_save({"state_dict": actor_value.state_dict(), "meta": meta}, folder / POLICY_FILE)
+    write_manifest(folder / MANIFEST_FILE, {**manifest, "meta": meta}, artifacts=[POLICY_FILE], default=None)
     return folder
 
 
@@ -264,6 +261,8 @@ def load_deepltl(folder: str | Path) -> DeepLTLPolicy:
     path = folder / POLICY_FILE
     if not path.is_file():
         raise ValueError(f"{folder}: no DeepLTL policy ({POLICY_FILE} missing)")
+    man_path = folder / MANIFEST_FILE
+    manifest = read_json_object(man_path, ValueError, what="policy manifest") if man_path.is_file() else {}
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
         av = _build(ck["meta"])
@@ -271,9 +270,8 @@ def load_deepltl(folder: str | Path) -> DeepLTLPolicy:
     except Exception as e:  # a corrupt or foreign file: one line
         raise ValueError(f"{path}: not a DeepLTL policy of this version ({type(e).__name__}: "
                          f"{str(e).splitlines()[0] if str(e) else ''})") from None
+    check_sha256(folder, manifest, ValueError)  # a readable file, but not the one saved
     av.eval()
-    man_path = folder / MANIFEST_FILE
-    manifest = json.loads(man_path.read_text()) if man_path.is_file() else {}
     return DeepLTLPolicy(av, ck["meta"], manifest)
 
 
@@ -357,15 +355,13 @@ class _Run:
 
     def save(self, collector, final_eval: dict | None) -> None:
         """Checkpoint, history.csv and the exported policy with its manifest."""
-        tmp = self.ckpt.with_suffix(".tmp")
-        torch.save({"model": self.av.state_dict(), "optim": self.optim.state_dict(), "state": self.state,
+        atomic_save({"model": self.av.state_dict(), "optim": self.optim.state_dict(), "state": self.state,
                     "rng": {"torch": torch.get_rng_state(), "env": self.low.rng.get_state(),
                             "sampler": self.transform.rng.get_state()},
                     "curriculum": self.curriculum.state_dict(), "tasks": list(self.transform.tasks),
-                    "carrier": _carrier(collector).clone(), "config": dataclasses.asdict(self.cfg)}, tmp)
-        tmp.replace(self.ckpt)
+                    "carrier": _carrier(collector).clone(), "config": dataclasses.asdict(self.cfg)}, self.ckpt)
         rows = self.state["history"]
-        with open(self.out / "history.csv", "w", newline="") as fh:
+        with atomic_write(self.out / "history.csv") as tmp, open(tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
             w.writeheader()
             w.writerows(rows)
