@@ -72,11 +72,13 @@ def test_plan_with_changed_skills_is_one_line_exit_2(tmp_path, capsys):
     assert "robustness" not in out
 
 
-def test_a_listed_file_that_is_gone_is_refused(tmp_path):
+def test_a_listed_file_that_is_gone_is_left_to_its_loader(tmp_path):
+    """An optional file (a dynamics model's errors.pt) may be removed on purpose; a required one is
+    refused by its loader, which names it."""
     (tmp_path / "a.pt").write_bytes(b"x")
-    man = {"sha256": {"a.pt": _sha(tmp_path / "a.pt"), "b.pt": "0" * 64}}
-    with pytest.raises(ValueError, match=r"b\.pt: missing, though its manifest lists it"):
-        check_sha256(tmp_path, man, ValueError)
+    check_sha256(tmp_path, {"sha256": {"a.pt": _sha(tmp_path / "a.pt"), "b.pt": "0" * 64}}, ValueError)
+    with pytest.raises(ValueError, match=r"a\.pt: its bytes differ"):
+        check_sha256(tmp_path, {"sha256": {"a.pt": "0" * 64}}, ValueError)
 
 
 def test_unlisted_files_and_manifests_without_digests_are_not_checked(tmp_path):

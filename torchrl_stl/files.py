@@ -82,17 +82,18 @@ def check_sha256(folder: str | Path, manifest: dict, error: type[UserError] = Us
     :func:`torchrl_stl.runs.write_manifest` writes it) against their bytes. A manifest without
     ``"sha256"`` (an asset saved before manifests carried it) is not checked.
 
+    A listed file that is not there is left to its loader (a required one is refused there, an
+    optional one such as a dynamics model's ``errors.pt`` may have been removed on purpose).
+
     Raises:
-        error: a listed file is missing, or its bytes differ from the recorded SHA-256 (the message
-            names the file: it was changed after it was saved, or is corrupt).
+        error: a listed file's bytes differ from the recorded SHA-256 (the message names the file:
+            it was changed after it was saved, or is corrupt).
     """
     recorded = manifest.get("sha256") or {}
     if not isinstance(recorded, dict):
         raise error(f"{one_line(Path(folder) / 'manifest.json')}: its sha256 is not a mapping of file names to digests")
     for name, digest in recorded.items():
         path = Path(folder) / str(name)
-        if not path.is_file():
-            raise error(f"{one_line(path)}: missing, though its manifest lists it (with its SHA-256)")
-        if sha256_of(path) != digest:
+        if path.is_file() and sha256_of(path) != digest:  # (an optional file removed: its loader decides)
             raise error(f"{one_line(path)}: its bytes differ from the SHA-256 its manifest records (changed "
                         f"after it was saved, or corrupt); restore the file or save the asset again")

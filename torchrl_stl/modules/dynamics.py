@@ -222,7 +222,6 @@ class VFSDynamics(TensorDictModule):
         manifest = read_json_object(d / "manifest.json", DynamicsCheckpointError, what="dynamics manifest")
         data = load_torch_file(d / "dynamics.pt", DynamicsCheckpointError, what="dynamics checkpoint",
                                keys=("config", "state_dict"), map_location=map_location)
-        check_sha256(d, manifest, DynamicsCheckpointError)  # a readable file, but not the one saved
         try:
             model = cls._from_saved(d, data, manifest, k=k, names=names, keys=keys)
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
@@ -232,6 +231,7 @@ class VFSDynamics(TensorDictModule):
                                           f"{str(e).splitlines()[0] if str(e) else e!r})") from None
         if (d / ERRORS_FILE).exists():
             model.errors = _load_errors(d / ERRORS_FILE, model.k)
+        check_sha256(d, manifest, DynamicsCheckpointError)  # readable files, but not the ones saved
         return model
 
     @classmethod
