@@ -36,6 +36,8 @@ COMMANDS = {
     "plan": ("planning", "plan a skill sequence for a formula and run it (ZoneEnv or ManiSkill)"),
     "train-ltl2action": ("ltl2action", "train the LTL2Action baseline (PPO, a formula-conditioned policy)"),
     "evaluate-ltl2action": ("ltl2action", "in-distribution success of an LTL2Action policy (fresh training formulas)"),
+    "train-deepltl": ("deepltl", "train the DeepLTL baseline (PPO, a policy conditioned on reach-avoid sequences)"),
+    "evaluate-deepltl": ("deepltl", "in-distribution success of a DeepLTL policy (fresh curriculum tasks)"),
 }
 
 

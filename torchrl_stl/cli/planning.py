@@ -45,6 +45,9 @@ def add_evaluate(sub, name: str, help_text: str) -> None:
     p.add_argument("--ltl-phrasing", choices=["paper", "sampler"], default="paper",
                    help="--planner ltl2action: the tasks as the paper's LTL formulas (F i & G !j, ...) or in the "
                         "until forms the policy was trained on (!j U i, ...; phi3 has none)")
+    p.add_argument("--policy-folder", metavar="DIR",
+                   help="--planner deepltl: the policy (or run) folder of train-deepltl (default: the shipped one; "
+                        "--skills names it too)")
     p.add_argument("--workers", type=count(1, 10_000), default=1,
                    help="run the batches on N Ray workers (the distributed extra); the same result as 1, faster")
     p.add_argument("--ray-address", metavar="ADDR",
@@ -57,10 +60,16 @@ def run_evaluate(args) -> int:
     apply_obs(args)
     cfg = config_from_args(EvaluateConfig, args, args.config)
     torch.set_num_threads(1)
-    if args.explain and cfg.planner != "ltl2action":
+    if args.policy_folder is not None and cfg.planner != "deepltl":
+        raise UserError("--policy-folder names the policy of --planner deepltl")
+    if args.explain and cfg.planner not in ("ltl2action", "deepltl"):
         return _explain(cfg, baseline=True)
-    if cfg.planner == "ltl2action" and args.workers > 1:
-        raise UserError("--workers runs the planners' batches; --planner ltl2action runs in one process")
+    if cfg.planner in ("ltl2action", "deepltl") and args.workers > 1:
+        raise UserError(f"--workers runs the planners' batches; --planner {cfg.planner} runs in one process")
+    if cfg.planner == "deepltl":
+        from .deepltl import run_evaluate_deepltl
+
+        return run_evaluate_deepltl(cfg, args)
     if cfg.planner == "ltl2action":
         from .ltl2action import run_evaluate_ltl2action
 

@@ -149,6 +149,10 @@ class ZoneEnv(ZoneTaskEnv):
         yaw_model: ``"table"`` (measured yaw-rate table) or ``"linear"`` (``w = 3 a1``).
         magnetometer: append ``(-0.5 sin th, -0.5 cos th)`` to the agent state.
         lidar_gain: exponential lidar gain.
+        zone_radius: the zones' radius (the ``"inside"`` test and the contract's region signal);
+            below half the zones' separation, so that at most one colour holds at a time.
+        wall_termination: touching a wall ends the episode (``terminated``) with the reward minus
+            one, as in DeepLTL's zones (docs/deepltl.md); default: the walls only stop the robot.
         device: torch device of the state.
         seed: seed of the layout sampler.
 
@@ -199,6 +203,8 @@ class ZoneEnv(ZoneTaskEnv):
         yaw_model: Literal["table", "linear"] = "table",
         magnetometer: bool = False,
         lidar_gain: float = 1.0,
+        zone_radius: float = C.zone_radius,
+        wall_termination: bool = False,
         device: torch.device | str = "cpu",
         seed: int | None = None,
     ):
@@ -215,6 +221,10 @@ class ZoneEnv(ZoneTaskEnv):
         self.goal_reward, self.stay_reward = goal_reward, float(stay_reward)
         self._init_avoid(avoid, avoid_prob, goal)
         self.yaw_model, self.magnetometer, self.lidar_gain = yaw_model, bool(magnetometer), float(lidar_gain)
+        if not 0.0 < zone_radius < C.zone_sep / 2:
+            raise ValueError(f"zone_radius must be in (0, {C.zone_sep / 2}) (zones of two colours must not overlap), "
+                             f"got {zone_radius!r}")
+        self.zone_radius, self.wall_termination = float(zone_radius), bool(wall_termination)
         self.agent_dim = 7 if magnetometer else 5
         self.obs_dim = self.agent_dim + self.num_colors * self.num_bins
         self._obs_scale = torch.tensor(C.obs_scale, device=self.device)
@@ -369,7 +379,7 @@ class ZoneEnv(ZoneTaskEnv):
         dist = (zones - pos[..., None, None, :]).norm(dim=-1).amin(-1)
         return {
             "observation": torch.cat([agent, lidar.flatten(-2)], -1),
-            "inside": dist <= C.zone_radius,
+            "inside": dist <= self.zone_radius,
         }
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -420,6 +430,10 @@ class ZoneEnv(ZoneTaskEnv):
         else:
             reached = torch.zeros((*steps.shape, 1), dtype=torch.bool, device=self.device)
             reward = torch.zeros((*steps.shape, 1), device=self.device)
+        if self.wall_termination:  # DeepLTL's walls: the episode ends with -1
+            crashed = (hit_hi | hit_lo).any(-1, keepdim=True)
+            reward = torch.where(crashed, -1.0, reward)
+            reached = reached | crashed
         time_out = torch.zeros_like(reached) if self.max_steps is None else (steps >= self.max_steps)[..., None]
         state.update(self._outcome(reached, reward, time_out))
         return TensorDict(state, batch_size=tensordict.batch_size, device=self.device)
@@ -444,7 +458,9 @@ class ZoneEnv(ZoneTaskEnv):
         from .contract import get_env
 
         registered = get_env("zones")
-        return registered if registered.regions == tuple(self.colors) else zones_contract(colors=self.colors)
+        if registered.regions == tuple(self.colors) and self.zone_radius == C.zone_radius:
+            return registered
+        return zones_contract(colors=self.colors, radius=self.zone_radius)
 
     def brake_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """An action that stops the robot where it is (``[*B, 2]``).
@@ -516,7 +532,7 @@ def zones_contract(*, colors=ZONE_COLORS, radius: float = ZoneConstants.zone_rad
         "zones", tuple(colors), make_env=_make_zones, make_goal_env=_make_zones_goal,
         region_signal=DiscSignal("robot_pos", radius), hold_action=brake_with_env, retreat_action=retreat_with_env,
         position="robot_pos", layout=zone_layout,
-        draw=partial(draw_zones, arena=2.4, zone_radius=ZoneConstants.zone_radius),
+        draw=partial(draw_zones, arena=2.4, zone_radius=radius),
         defaults={"tau": 100, "horizon": 24, "batch": 100, "on_reach": "continue", "shield": None,
                   "skill_max_steps": 500, "eps_reach": 0.9, "eps_avoid": 0.2},
-        picture={"arena": 2.4, "zone_radius": ZoneConstants.zone_radius, "heading": True})
+        picture={"arena": 2.4, "zone_radius": radius, "heading": True})

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import torch
 
+from ..configs import count, number, option
+
 __all__ = ["CURRICULA", "DeepLTLConfig", "DeepLTLPolicy", "deepltl_in_distribution_success", "load_deepltl",
            "load_deepltl_config", "make_deepltl_env", "save_deepltl", "train_deepltl"]
 
@@ -85,29 +87,29 @@ class DeepLTLConfig:
         env: extra ZoneEnv keyword arguments (``num_bins``, ``lidar_gain``, ...).
     """
 
-    num_envs: int = 16
-    rollout: int = 4096
-    total_frames: int = 15_000_000
-    max_steps: int = 1000
-    gamma: float = 0.998
-    lmbda: float = 0.95
-    lr: float = 3e-4
+    num_envs: int = option(16, parse=count(1, 100_000), help="parallel ZoneEnvs (default {default})")
+    rollout: int = option(4096, parse=count(1, 10_000_000), help="steps per env per batch (default {default})")
+    total_frames: int = option(15_000_000, parse=count(1), help="environment steps (default {default})")
+    max_steps: int = option(1000, parse=count(1), help="episode time limit, treated as terminal (default {default})")
+    gamma: float = option(0.998, parse=number(0.0, 1.0))
+    lmbda: float = option(0.95, parse=number(0.0, 1.0))
+    lr: float = option(3e-4, parse=number(0.0, 1.0))
     adam_eps: float = 1e-8
-    epochs: int = 10
-    minibatch: int = 2048
-    clip: float = 0.2
-    entropy: float = 0.003
-    critic_coeff: float = 0.5
-    max_grad_norm: float = 0.5
-    normalize_advantage: bool = False
-    max_len: int = 8
-    curriculum: str = "zones"
-    eval_every: int = 10
-    eval_episodes: int = 200
-    final_eval_episodes: int = 200
-    checkpoint_every: int = 2
-    seed: int = 0
-    threads: int = 1
+    epochs: int = option(10, parse=count(1, 1000))
+    minibatch: int = option(2048, parse=count(1))
+    clip: float = option(0.2, parse=number(0.0, 10.0))
+    entropy: float = option(0.003, parse=number(0.0, 10.0))
+    critic_coeff: float = option(0.5, parse=number(0.0, 100.0))
+    max_grad_norm: float = option(0.5, parse=number(0.0, 1e6))
+    normalize_advantage: bool = option(False, help="normalise advantages per minibatch (the original: no)")
+    max_len: int = option(8, parse=count(1, 64), help="padded length of the sequences (default {default})")
+    curriculum: str = option("zones", choices=tuple(CURRICULA), help="the curriculum (default {default})")
+    eval_every: int = option(10, parse=count(0), help="batches between in-distribution evaluations (0: at the end)")
+    eval_episodes: int = option(200, parse=count(1))
+    final_eval_episodes: int = option(200, parse=count(1))
+    checkpoint_every: int = option(2, parse=count(1), help="batches between checkpoints (default {default})")
+    seed: int = option(0)
+    threads: int = option(1, parse=count(1, 1024), help="torch intra-op threads (default {default})")
     env: dict = field(default_factory=dict)
 
 

@@ -5,7 +5,9 @@ At every (partial) reset each env draws a sequence from the sampler (in training
 colours the robot is inside, ZoneEnv's ``"inside"``) is checked against the current step of the
 sequence, avoid first: an avoided assignment gives reward -1 and ends the episode
 (``terminated``); a reached one drops the step, and reward +1 and termination when it was the last;
-the reward is 0 otherwise (the env's own reward is replaced, as DeepLTL's ``SequenceWrapper``).
+the reward is 0 otherwise (the env's own reward is replaced, as DeepLTL's ``SequenceWrapper``,
+except an env step that itself ends the episode with a negative reward, such as ZoneEnv's
+``wall_termination``: it keeps that reward, as DeepLTL's walls).
 
 The remaining sequence is kept in the tensordict, so a step is a pure function of it:
 
@@ -163,7 +165,10 @@ class ReachAvoidTransform(Transform):
         next_tensordict.set("ra_len", new_lens)
         next_tensordict.set("ra_task", tensordict.get("ra_task"))
         reward = next_tensordict.get("reward")
-        next_tensordict.set("reward", (success.to(reward.dtype) - violated.to(reward.dtype))[..., None])
+        new_reward = (success.to(reward.dtype) - violated.to(reward.dtype))[..., None]
+        # an env step that itself ends the episode with a penalty (ZoneEnv's wall_termination) keeps it
+        penalty = next_tensordict.get("terminated") & (reward < 0) & ~success[..., None]
+        next_tensordict.set("reward", torch.where(penalty, reward, new_reward))
         decided = (success | violated)[..., None]
         next_tensordict.set("terminated", next_tensordict.get("terminated") | decided)
         next_tensordict.set("done", next_tensordict.get("done") | decided)

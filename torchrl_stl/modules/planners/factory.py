@@ -28,8 +28,9 @@ PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "a
 def planner_choices(*, baseline: bool = False) -> list[str]:
     """The ``--planner`` choices: the registered planner names
     (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
-    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) with ``baseline``."""
-    return planner_names() + (["vfs", "ltl2action"] if baseline else [])
+    ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) and ``deepltl``
+    (:mod:`~torchrl_stl.recipes.evaluate_deepltl`) with ``baseline``."""
+    return planner_names() + (["vfs", "ltl2action", "deepltl"] if baseline else [])
 
 
 def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,

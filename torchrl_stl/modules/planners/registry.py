@@ -27,9 +27,9 @@ PLANNERS: dict[str, Callable] = {}
 FACTORY_KEYWORDS = ("horizon", "num_candidates", "iterations", "seed", "dtype", "chunk_size", "choices",
                     "switch_penalty", "sticky", "batch")
 
-# "vfs" (rs on another objective) and "ltl2action" (a learned policy) are baselines of the evaluate
-# recipe, not planners.
-_RESERVED = ("vfs", "ltl2action")
+# "vfs" (rs on another objective), "ltl2action" and "deepltl" (learned policies) are baselines of the
+# evaluate recipe, not planners.
+_RESERVED = ("vfs", "ltl2action", "deepltl")
 
 
 def register_planner(name: str, factory: Callable, *, replace: bool = False) -> Callable:
