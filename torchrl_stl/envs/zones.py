@@ -153,13 +153,18 @@ class ZoneEnv(ZoneTaskEnv):
             below half the zones' separation, so that at most one colour holds at a time.
         wall_termination: touching a wall ends the episode (``terminated``) with the reward minus
             one, as in DeepLTL's zones (docs/deepltl.md); default: the walls only stop the robot.
+        wall: the robot centre's limit on each axis (the walls' inner face minus the robot's
+            radius; DeepLTL's zones have their walls farther out than the original's arena).
+        wall_sensor: append DeepLTL's wall sensor to the observation: per wall (``+x``, ``-y``,
+            ``-x``, ``+y``) ``exp(-d)`` of the robot centre's distance ``d`` to that wall's limit.
         device: torch device of the state.
         seed: seed of the layout sampler.
 
     Keys (``B`` = batch dims, ``C`` colours, ``Z`` zones per colour, ``N`` bins):
         * ``"observation"`` ``[*B, 5 + C*N]`` float: body-frame acceleration (x, y) / 3, body-frame
           velocity (x, y) / 1.5, yaw rate / 3 (plus the magnetometer pair if enabled), then one
-          lidar of N bins per colour in colour order (45 values by default).
+          lidar of N bins per colour in colour order (45 values by default), then the wall sensor
+          if enabled.
         * ``"goal"`` ``[*B, C]`` one-hot float (goal-conditioned modes only).
         * ``"avoid"`` ``[*B, C]`` multi-hot float (``avoid="random"`` only; never the goal).
         * ``"inside"`` ``[*B, C]`` bool: robot centre within ``zone_radius`` of a zone of the colour.
@@ -205,6 +210,8 @@ class ZoneEnv(ZoneTaskEnv):
         lidar_gain: float = 1.0,
         zone_radius: float = C.zone_radius,
         wall_termination: bool = False,
+        wall: float = C.wall,
+        wall_sensor: bool = False,
         device: torch.device | str = "cpu",
         seed: int | None = None,
     ):
@@ -225,8 +232,11 @@ class ZoneEnv(ZoneTaskEnv):
             raise ValueError(f"zone_radius must be in (0, {C.zone_sep / 2}) (zones of two colours must not overlap), "
                              f"got {zone_radius!r}")
         self.zone_radius, self.wall_termination = float(zone_radius), bool(wall_termination)
+        if not wall > C.robot_init:
+            raise ValueError(f"wall must be beyond the robot's start region ({C.robot_init}), got {wall!r}")
+        self.wall, self.wall_sensor = float(wall), bool(wall_sensor)
         self.agent_dim = 7 if magnetometer else 5
-        self.obs_dim = self.agent_dim + self.num_colors * self.num_bins
+        self.obs_dim = self.agent_dim + self.num_colors * self.num_bins + (4 if self.wall_sensor else 0)
         self._obs_scale = torch.tensor(C.obs_scale, device=self.device)
         self._make_specs()
         self._set_seed(seed)
@@ -236,7 +246,7 @@ class ZoneEnv(ZoneTaskEnv):
         B, dev = self.batch_size, self.device
         nc, nz = self.num_colors, self.zones_per_color
         state = Composite(
-            robot_pos=Bounded(-C.wall, C.wall, shape=(*B, 2), dtype=torch.float32, device=dev),
+            robot_pos=Bounded(-self.wall, self.wall, shape=(*B, 2), dtype=torch.float32, device=dev),
             robot_heading=Bounded(0.0, 2 * math.pi, shape=B, dtype=torch.float32, device=dev),
             robot_vel=Unbounded(shape=(*B, 2), dtype=torch.float32, device=dev),
             zone_pos=Bounded(-C.zone_init, C.zone_init, shape=(*B, nc, nz, 2), dtype=torch.float32, device=dev),
@@ -377,8 +387,12 @@ class ZoneEnv(ZoneTaskEnv):
             agent = torch.cat([agent, -0.5 * torch.sin(heading)[..., None], -0.5 * torch.cos(heading)[..., None]], -1)
         lidar = pseudo_lidar(pos, heading, zones, self.num_bins, self.lidar_gain)
         dist = (zones - pos[..., None, None, :]).norm(dim=-1).amin(-1)
+        parts = [agent, lidar.flatten(-2)]
+        if self.wall_sensor:  # DeepLTL's order: x to +wall, y to -wall, x to -wall, y to +wall
+            x, y, w = pos[..., 0], pos[..., 1], self.wall
+            parts.append(torch.exp(-torch.stack([(x - w).abs(), (y + w).abs(), (x + w).abs(), (y - w).abs()], -1)))
         return {
-            "observation": torch.cat([agent, lidar.flatten(-2)], -1),
+            "observation": torch.cat(parts, -1),
             "inside": dist <= self.zone_radius,
         }
 
@@ -393,8 +407,8 @@ class ZoneEnv(ZoneTaskEnv):
         new_vel = C.alpha * vel + C.beta * acc
         new_pos = pos + C.gamma * vel + C.delta * acc
         # walls: clamp the position and zero the outward velocity component
-        hit_hi, hit_lo = new_pos >= C.wall, new_pos <= -C.wall
-        new_pos = new_pos.clamp(-C.wall, C.wall)
+        hit_hi, hit_lo = new_pos >= self.wall, new_pos <= -self.wall
+        new_pos = new_pos.clamp(-self.wall, self.wall)
         new_vel = torch.where((hit_hi & (new_vel > 0)) | (hit_lo & (new_vel < 0)), 0.0, new_vel)
         new_theta = torch.remainder(theta + C.dt * w, 2 * math.pi)
         c, s = torch.cos(new_theta), torch.sin(new_theta)
