@@ -98,9 +98,10 @@ def test_evaluate_errors(capsys, tmp_path, tiny_run):
     _error(capsys, ["evaluate-deepltl", "--policy", tiny_run, "--episodes", "0"])
 
 
-def test_train_errors(capsys, tmp_path):
-    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "a", "--resume"])
-    assert "no checkpoint" in err
+def test_train_errors(capsys, tmp_path, tiny_run):
+    err = _error(capsys, ["train-deepltl", "--out", tiny_run, "--resume", "--num-envs", "2", "--rollout", "64",
+                          "--minibatch", "64", "--epochs", "1", "--lr", "0.001"])
+    assert "trained with other settings" in err and "lr=" in err
     err = _error(capsys, ["train-deepltl", "--out", tmp_path / "a", "--curriculum", "nope"])
     assert "--curriculum" in err
     err = _error(capsys, ["train-deepltl", "--out", tmp_path / "a", "--num-envs", "2", "--rollout", "4",
@@ -352,3 +353,42 @@ def test_the_finite_tasks_and_the_faithfulness_driver(tmp_path, capsys):
     capsys.readouterr()
     assert deepltl_faithfulness.main(["--policy", str(other), "--out", str(out)]) == 2
     assert "not DeepLTL's colours" in capsys.readouterr().err
+
+
+class _OraclePolicy:
+    """Drives to the current step's first reach colour (ZoneEnv's scripted controller, reading the
+    tokens the sequence controller writes): what the harness's plumbing must turn into successes."""
+
+    def __init__(self, colors):
+        from tensordict.nn import TensorDictModule, TensorDictSequential
+
+        from torchrl_stl.envs.zones_scripted import ScriptedZoneController
+        from torchrl_stl.ltl import zero_or_one
+
+        self.props, self.alphabet = tuple(colors), zero_or_one(colors)
+        self.meta = {"props": list(colors), "alphabet": [sorted(a) for a in self.alphabet], "max_len": 8, "env": {}}
+        self.manifest = {"frames": 0, "status": "scripted (test)"}
+
+        def goal(ra_sets):  # the colour letters' tokens (3 + 1 ...) of the current step's reach set
+            reach = ra_sets[..., 0, 0, 4:].float()
+            return torch.nn.functional.one_hot(reach.argmax(-1), len(colors)).float()
+
+        self.actor = TensorDictSequential(TensorDictModule(goal, ["ra_sets"], ["goal"]),
+                                          ScriptedZoneController(len(colors), 10, 5))
+        self.critic = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 1), ["observation"], ["state_value"])
+
+
+def test_the_harness_turns_a_policy_that_follows_its_sequences_into_successes():
+    from torchrl_stl.envs.zones import ZONE_COLORS
+    from torchrl_stl.recipes.evaluate_deepltl import evaluate_deepltl
+    from torchrl_stl.recipes.evaluation import EvaluateConfig
+
+    cfg = EvaluateConfig(task="phi3", episodes=4, batch=4, horizon=12, tau=100, seed=3)
+    res = evaluate_deepltl(cfg, policy=_OraclePolicy(ZONE_COLORS), progress=False)
+    assert res["followed_success_rate"] >= 0.75, res["per_episode"]
+    for rec in res["per_episode"]:
+        # the automaton's verdict on the run and the finite-trace semantics on the recorded trace agree
+        assert rec["followed_success"] == rec["untimed_success"], rec
+        assert rec["success"] == rec["untimed_success"]  # phi3: the three reaches in order, no avoid
+        assert (rec["steps_to_success"] is not None) == rec["followed_success"]
+    assert 0 < res["steps_to_success_mean"] <= 1200

@@ -27,7 +27,7 @@ def add_train(sub, name: str, help_text: str) -> None:
     p.add_argument("--config", help="JSON file with DeepLTLConfig fields (e.g. configs/deepltl.json); the flags "
                                     "given override it")
     p.add_argument("--out", default="runs/deepltl", help="run folder (checkpoint.pt, history.csv, deepltl/)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt (starts fresh if there is none)")
     add_config_arguments(p, DeepLTLConfig)
     p.set_defaults(func=run_train)
 
@@ -38,8 +38,6 @@ def run_train(args) -> int:
     cfg = config_from_args(DeepLTLConfig, args, args.config)
     if not isinstance(cfg.env, dict):
         raise UserError(f"env must be a JSON object of ZoneEnv options, got {cfg.env!r}")
-    if args.resume and not (Path(args.out) / "checkpoint.pt").is_file():
-        raise UserError(f"--resume: no checkpoint in {args.out} (run without --resume to start)")
     import torch
 
     torch.set_num_threads(cfg.threads)
@@ -83,6 +81,7 @@ def _load(folder: str | None):
 
 
 def run_evaluate(args) -> int:
+    from ..recipes.evaluate_deepltl import default_policy_path
     from ..recipes.train_deepltl import MANIFEST_FILE, deepltl_in_distribution_success
 
     check_output_path(args.json, option="--json")
@@ -97,7 +96,7 @@ def run_evaluate(args) -> int:
           f"{res['seed']})")
     write_json(args.json, res)
     if args.update_manifest:
-        folder = Path(args.policy or "")
+        folder = Path(args.policy or default_policy_path())
         inner = folder / "deepltl" / MANIFEST_FILE
         man_path = inner if inner.exists() else folder / MANIFEST_FILE
         man = json.loads(man_path.read_text()) if man_path.exists() else {}
