@@ -146,7 +146,7 @@ def adopt_skill_env(cfg, skill_env, *, keys=("tau", "on_reach")):
     """
     base = getattr(skill_env, "base_env", skill_env)
     if not isinstance(base, SkillEnv) or "vfs" not in skill_env.observation_spec.keys():
-        raise TypeError("skill_env must be a SkillEnv with a VFSTransform (recipes.loading.make_skill_env), "
+        raise TypeError("skill_env must be a SkillEnv with a VFSTransform (torchrl_stl.setup.make_skill_env), "
                         f"got {type(skill_env).__name__}")
     if len(skill_env.batch_size) != 1:
         raise ValueError(f"skill_env must have one batch dimension, got batch size {tuple(skill_env.batch_size)}")
@@ -184,7 +184,7 @@ def check_skill_env_options(skill_env, options) -> None:
     base = getattr(skill_env, "base_env", skill_env)
     if base.options != options:
         raise ValueError(f"the given skill_env executes {base.options.n} other options than the recipe plans over "
-                         f"({options.n}); build it with options=recipes.loading.option_setup(...)[0]")
+                         f"({options.n}); build it with options=torchrl_stl.setup.option_setup(...)[0]")
 
 
 def resolve(value, skills, key: str, env=None):
