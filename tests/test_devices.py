@@ -1,6 +1,6 @@
 """``--device``: how a device name resolves, and (marker ``gpu``, skipped without CUDA) the pipeline
 on a CUDA device: plans whose model calls stay on the GPU, an evaluation, dynamics and skill
-training, and ManiSkill's GPU simulator. The error paths are in tests/test_bad_inputs.py."""
+training, and ManiSkill's GPU simulator. The error paths are in tests/cli/test_bad_inputs.py."""
 
 from __future__ import annotations
 

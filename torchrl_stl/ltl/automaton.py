@@ -15,7 +15,7 @@ which makes the automaton a DFA:
   reached over the alphabet is *dead* (rejecting, as DeepLTL's non-accepting bottom components).
 
 A finite word is accepted iff its run visits ``True``, iff the formula holds on it under the
-finite-trace semantics of :func:`~torchrl_stl.ltl.finite_trace_holds` (``tests/test_deepltl.py``
+finite-trace semantics of :func:`~torchrl_stl.ltl.finite_trace_holds` (``tests/baselines/test_deepltl.py``
 checks this on every short word).
 
 :meth:`DFA.sequences` lists DeepLTL's reach-avoid sequences from a state: every simple path to

@@ -10,7 +10,7 @@ Two ways to build a tree:
 * the constructors (:func:`and_`, :func:`or_`, :func:`not_`, :func:`next_`, :func:`eventually`,
   :func:`always`, :func:`until`) simplify as they build (constants, double negation, flattening,
   duplicates, ``p & !p``, syntactic implication between operands, ``F F f``, ...). Every rule is an
-  equivalence of LTL on infinite words (``tests/test_ltl.py`` checks each against the semantics on
+  equivalence of LTL on infinite words (``tests/ltl/test_ltl.py`` checks each against the semantics on
   every small lasso word). :func:`simplify` rebuilds a tree with them; :func:`parse` uses them too.
 
 Examples:

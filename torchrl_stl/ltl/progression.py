@@ -6,7 +6,7 @@ uses): ``prog(p) = True`` iff ``p`` holds, ``prog(X f) = f``, ``prog(F f) = F f 
 ``prog(G f) = G f & prog(f)``, ``prog(a U b) = prog(b) | (prog(a) & a U b)``, and the Boolean
 operators pass through. The result is built with the simplifying constructors, so a formula that
 is decided becomes ``True`` or ``False``. For every word ``w``: ``sigma w |= f`` iff
-``w |= progress(f, sigma)`` (``tests/test_ltl.py`` checks it on every small lasso word).
+``w |= progress(f, sigma)`` (``tests/ltl/test_ltl.py`` checks it on every small lasso word).
 
 Examples:
     >>> from torchrl_stl.ltl import parse

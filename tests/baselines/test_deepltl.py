@@ -37,7 +37,7 @@ FORMULAS = [
     "!a U (b & (!c U a))", "a U (b U c)", "F (a | b) & (!c U a)", "(a | X b) U c", "F (a & (!b U c)) & F b",
     "!(a | b) U c", "a & X !a", "F a | (F b & X c)", "!b U ((a | c) & (!b U a))", "F (a & b)", "(F c) & (!c U (a & F b))",
 ]
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def words(alphabet, max_len):

@@ -19,7 +19,7 @@ from torchrl_stl.transforms.ltl_progression import LTLProgressionTransform
 from mocks import LineEnv
 
 COLORS = ("black", "red", "white", "yellow")
-ASSET = Path(__file__).resolve().parents[1] / "torchrl_stl" / "assets" / "zones" / "ltl2action"
+ASSET = Path(__file__).resolve().parents[2] / "torchrl_stl" / "assets" / "zones" / "ltl2action"
 
 
 def line_env(n=4, sampler=None, **kw):

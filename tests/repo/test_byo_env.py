@@ -9,7 +9,7 @@ import torch
 
 from torchrl_stl.envs import unregister_env
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "byo-env.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "byo-env.md"
 
 
 def _blocks() -> list[str]:

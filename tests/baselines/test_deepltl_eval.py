@@ -15,7 +15,7 @@ import torch
 
 from torchrl_stl.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # the keys of evaluate --planner ltl2action's JSON that mean the same for DeepLTL
 SHARED_KEYS = {"env", "task", "formula", "ltl_formula", "planner", "deterministic", "policy_frames", "policy_status",

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # ----- item 7 -------------------------------------------------------------------------------------
@@ -28,7 +28,7 @@ def test_the_deprecated_mppi_alias_is_gone():
 
 def test_her_checkpoints_keep_no_env_rng(tmp_path):
     """The env's RNG in the HER checkpoint was dead state: every run, resumed or not, goes on after a
-    checkpoint in a fresh scene seeded from the episode count (tests/test_maniskill_avoid.py checks
+    checkpoint in a fresh scene seeded from the episode count (tests/envs/test_maniskill_avoid.py checks
     that a killed run still resumes bit for bit)."""
     from torchrl_stl.recipes.her_learner import HERTrainConfig, _training_run
 

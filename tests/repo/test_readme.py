@@ -9,7 +9,7 @@ import pytest
 from torchrl_stl.cli import main
 from torchrl_stl.modules.planners import PLANNERS
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 TIMINGS = ("planning_time_s_per_episode", "wall_s", "sources")  # sources: where each value came from (here a
 # given skill_env, there the CLI's options), not what was run
 

@@ -63,7 +63,7 @@ def _init_config(init: str, **fields):
 
 # name -> (setup(d) or None, argv (with {d} {zs} {ms} {zd}), fragment of the one line)
 CASES = {
-    # ----- formula and signal files (more in tests/test_formula_errors.py) -----
+    # ----- formula and signal files (more in tests/cli/test_formula_errors.py) -----
     "formula-syntax": (None, ["formula", "F[0,2] (red > 0.9"], "expected ')'"),
     "formula-inf-threshold": (None, ["formula", "red > 1e999"], "is not a finite number"),
     "formula-huge-bound": (None, ["formula", "F[0,1" + "0" * 40 + "] (red > 0)"], "too large"),

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "probes"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "experiments" / "probes"))
 
 import row_anatomy  # noqa: E402
 

@@ -171,3 +171,13 @@ def test_recipes_neither_print_nor_set_threads():
                 f = node.func
                 name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else ""
                 assert name not in ("print", "set_num_threads"), f"{path.name}:{node.lineno} calls {name}"
+
+
+def test_the_tests_mirror_the_package():
+    """tests/<name>/ holds the tests of the subpackage torchrl_stl.<name> (tests/repo/: the repository's
+    docs, examples and shape); the tests of the top-level modules (torchrl_stl/<module>.py) sit in tests/."""
+    tests = Path(__file__).resolve().parents[1]
+    folders = sorted(p.name for p in tests.iterdir() if p.is_dir() and any(p.glob("test_*.py")))
+    assert folders and "repo" in folders
+    packages = {p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file()}
+    assert [f for f in folders if f != "repo" and f not in packages] == []

@@ -15,7 +15,7 @@ pytestmark = requires_vulkan()
 
 NAMES = ("red", "green", "yellow", "blue")
 # the one-camera pixel skills (the shipped ones before the second camera), kept in the repository
-ONE_CAMERA = Path(__file__).resolve().parents[1] / "data" / "pixel_skills_one_camera"
+ONE_CAMERA = Path(__file__).resolve().parents[2] / "data" / "pixel_skills_one_camera"
 TINY = dict(workers=1, chunk_steps=30, chunks=3, teacher_chunks=3, updates_per_chunk=40, batch=32, eval_every=0,
             eval_episodes=1, eval_max_steps=3, max_steps=40, channels=(8, 16), kernels=(5, 3), feature=32,
             hidden=(64,), image_size=32, lr=1e-3, logger="")
