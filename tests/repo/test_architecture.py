@@ -10,7 +10,7 @@ ROOT = Path(torchrl_stl.__file__).parent
 MAX_RECIPE_FUNCTION_LINES = 80
 MAX_RECIPE_FILE_LINES = 225  # "about 200": a recipe's loop on one screen, the rest in named library calls
 # not recipes: the configs' declarations (one field, its flag and its check per line or two)
-RECIPE_FILES_BEING_SPLIT = {"configs.py", "train_deepltl.py"}
+RECIPE_FILES_BEING_SPLIT = {"configs.py"}
 
 
 def _module_name(path: Path) -> str:

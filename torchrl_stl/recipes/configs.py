@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..baselines.deepltl import CURRICULA
 from ..configs import count, number, option, widths
 from ..envs.contract import EnvContract
 from ..envs.maniskill.pixel_skills import ENCODERS
@@ -28,7 +29,7 @@ from .common import (
 )
 
 __all__ = ["PlanningOptions", "EvaluateConfig", "PlanConfig", "DemoConfig", "CollectConfig", "DynamicsTrainConfig",
-           "SkillTrainConfig", "HERTrainConfig", "DistillConfig", "LTL2ActionConfig", "HEADS"]
+           "SkillTrainConfig", "HERTrainConfig", "DistillConfig", "LTL2ActionConfig", "DeepLTLConfig", "HEADS"]
 
 HEADS = ("direct", "scene")  # distill-pixels: what the student's head predicts (DistillConfig.head)
 
@@ -707,3 +708,62 @@ class LTL2ActionConfig:
     sampler: str = "until"
     env: dict = field(default_factory=dict)
 
+
+@dataclass
+class DeepLTLConfig:
+    """DeepLTL training configuration (defaults: the original's zones setting).
+
+    Attributes:
+        num_envs: parallel ZoneEnvs (``frames_per_batch = num_envs * rollout``; the original: 16
+            processes x 4096 steps = 65,536 frames per update).
+        rollout: steps per env per batch.
+        total_frames: environment steps (the original: 15 M).
+        max_steps: episode time limit (the original: 1000), treated as terminal.
+        gamma: discount (0.998).
+        lmbda: GAE lambda (0.95).
+        lr: Adam learning rate (3e-4, constant).
+        adam_eps: Adam epsilon.
+        epochs: PPO epochs per batch (10).
+        minibatch: PPO minibatch size (2048; at most a batch).
+        clip: PPO clip epsilon, also for the value (0.2).
+        entropy: entropy bonus coefficient on the entropy averaged over the action dims, as the
+            original (0.003; TorchRL's loss sums over the dims, so it is given ``entropy / action_dim``).
+        critic_coeff: value loss weight (0.5).
+        max_grad_norm: gradient clipping (0.5).
+        normalize_advantage: normalise advantages per minibatch (the original: no).
+        max_len: padded length of the sequences.
+        curriculum: the curriculum (:data:`CURRICULA`): ``"zones"`` (DeepLTL's, its finite part) or
+            ``"reach"`` (one stage of single reach tasks; tests, smoke runs).
+        eval_every: batches between in-distribution evaluations (0: only at the end).
+        eval_episodes: episodes (each a fresh task of the last stage and layout) per evaluation.
+        final_eval_episodes: episodes of the evaluation written into the manifest.
+        checkpoint_every: batches between checkpoints (and policy exports; ``>= 1``, and always at the end).
+        seed: seed of env, curriculum and networks.
+        threads: torch intra-op threads (set by the caller).
+        env: extra ZoneEnv keyword arguments (``num_bins``, ``lidar_gain``, ...).
+    """
+
+    num_envs: int = option(16, parse=count(1, 100_000), help="parallel ZoneEnvs (default {default})")
+    rollout: int = option(4096, parse=count(1, 10_000_000), help="steps per env per batch (default {default})")
+    total_frames: int = option(15_000_000, parse=count(1), help="environment steps (default {default})")
+    max_steps: int = option(1000, parse=count(1), help="episode time limit, treated as terminal (default {default})")
+    gamma: float = option(0.998, parse=number(0.0, 1.0))
+    lmbda: float = option(0.95, parse=number(0.0, 1.0))
+    lr: float = option(3e-4, parse=number(0.0, 1.0))
+    adam_eps: float = 1e-8
+    epochs: int = option(10, parse=count(1, 1000))
+    minibatch: int = option(2048, parse=count(1))
+    clip: float = option(0.2, parse=number(0.0, 10.0))
+    entropy: float = option(0.003, parse=number(0.0, 10.0))
+    critic_coeff: float = option(0.5, parse=number(0.0, 100.0))
+    max_grad_norm: float = option(0.5, parse=number(0.0, 1e6))
+    normalize_advantage: bool = option(False, help="normalise advantages per minibatch (the original: no)")
+    max_len: int = option(8, parse=count(1, 64), help="padded length of the sequences (default {default})")
+    curriculum: str = option("zones", choices=tuple(CURRICULA), help="the curriculum (default {default})")
+    eval_every: int = option(10, parse=count(0), help="batches between in-distribution evaluations (0: at the end)")
+    eval_episodes: int = option(200, parse=count(1))
+    final_eval_episodes: int = option(200, parse=count(1))
+    checkpoint_every: int = option(2, parse=count(1), help="batches between checkpoints (default {default})")
+    seed: int = option(0)
+    threads: int = option(1, parse=count(1, 1024), help="torch intra-op threads (default {default})")
+    env: dict = field(default_factory=dict)
