@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from torchrl_stl.ltl.deepltl_faithful import (
+from torchrl_stl.baselines.deepltl_faithful import (
     DEEPLTL_COLORS,
     DEEPLTL_FINITE_TASKS,
     DEEPLTL_MAX_STEPS,

@@ -190,8 +190,8 @@ def _trace(steps: int, marks: dict, colors) -> torch.Tensor:
 
 
 def test_timed_and_untimed_success_on_hand_made_traces():
+    from torchrl_stl.baselines.deepltl_harness import bind_roles, deepltl_reading, score_deepltl_episodes
     from torchrl_stl.ltl import parse
-    from torchrl_stl.ltl.deepltl_eval import bind_roles, deepltl_reading, score_deepltl_episodes
     from torchrl_stl.tasks import make_task
 
     colors = ("black", "red", "white", "yellow")
@@ -234,8 +234,8 @@ def test_timed_and_untimed_success_on_hand_made_traces():
 
 
 def test_untimed_readings():
+    from torchrl_stl.baselines.deepltl_harness import deepltl_reading, untimed_ltl_text
     from torchrl_stl.ltl import NotCoSafeError
-    from torchrl_stl.ltl.deepltl_eval import deepltl_reading, untimed_ltl_text
     from torchrl_stl.stl import parse
     from torchrl_stl.tasks import make_task
 
@@ -253,8 +253,8 @@ def test_untimed_readings():
 
 # ----- DeepLTL's own setting -----------------------------------------------------------------------------
 def test_faithful_zone_env_constants():
+    from torchrl_stl.baselines.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_MAX_STEPS, DEEPLTL_ZONE_ENV
     from torchrl_stl.envs import ZoneEnv
-    from torchrl_stl.ltl.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_MAX_STEPS, DEEPLTL_ZONE_ENV
     from torchrl_stl.recipes.train_deepltl import load_deepltl_config
 
     assert DEEPLTL_ZONE_ENV["zone_radius"] == 0.4 and DEEPLTL_ZONE_ENV["lidar_gain"] == 0.5
@@ -316,8 +316,8 @@ def test_the_transform_keeps_the_wall_penalty():
 
 
 def test_the_finite_tasks_and_the_faithfulness_driver(tmp_path, capsys):
+    from torchrl_stl.baselines.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_FINITE_TASKS, DEEPLTL_ZONE_ENV
     from torchrl_stl.ltl import DFA, parse, zero_or_one
-    from torchrl_stl.ltl.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_FINITE_TASKS, DEEPLTL_ZONE_ENV
 
     assert len(DEEPLTL_FINITE_TASKS) == 6
     for formula, original, reported, steps in DEEPLTL_FINITE_TASKS.values():

@@ -311,9 +311,9 @@ def test_sampler_phrasing_is_the_until_form_and_untimed_success_scores_the_paper
     ``F i & G !j``: a trace that reaches i and then enters j satisfies the first and not the second."""
     import torch
 
+    from torchrl_stl.baselines.ltl2action_harness import ltl_task
+    from torchrl_stl.baselines.ltl2action_harness import score_ltl_episodes as _score
     from torchrl_stl.ltl import finite_trace_holds, parse
-    from torchrl_stl.ltl.baseline import ltl_task
-    from torchrl_stl.ltl.baseline import score_ltl_episodes as _score
     from torchrl_stl.tasks import make_task
 
     roles = {"i": "red", "j": "black", "k": "white"}

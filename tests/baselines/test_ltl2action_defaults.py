@@ -78,7 +78,7 @@ def test_the_summary_counts_each_rate_from_its_own_per_episode_key():
     strict SR, task success and untimed success all differ, each rate of the summary is the mean of
     its own key (a summary that counted the task success from the SR successes would pass a test on
     episodes where the two agree)."""
-    from torchrl_stl.ltl.baseline import ltl2action_summary as _summary
+    from torchrl_stl.baselines.ltl2action_harness import ltl2action_summary as _summary
     from torchrl_stl.recipes.skill_evaluation import wilson_interval
 
     keys = ("success", "strict_success", "task_success", "untimed_success")

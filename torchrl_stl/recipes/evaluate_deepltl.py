@@ -1,7 +1,7 @@
 """Recipe: the DeepLTL baseline in the evaluate harness (``torchrl-stl evaluate --planner deepltl``).
 
 DeepLTL follows co-safe LTL without deadlines, so each STL task is given to it as its untimed
-co-safe reading (:func:`~torchrl_stl.ltl.deepltl_eval.deepltl_reading`): ``phi1`` and ``phi2`` in
+co-safe reading (:func:`~torchrl_stl.baselines.deepltl_harness.deepltl_reading`): ``phi1`` and ``phi2`` in
 the until forms LTL2Action's rows use (``!j U i``, ``!k U (i & (!k U j))``), ``phi3`` and the other
 templates over the roles i, j, k (the formula battery's) and the case studies ``phi_a``, ``phi_b``,
 ``phi_c`` (over colours) as their own untimed reading; a reading outside the co-safe fragment
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from ..ltl.deepltl_eval import bind_roles, deepltl_reading, deepltl_summary, drive_deepltl, score_deepltl_episodes
+from ..baselines.deepltl_harness import bind_roles, deepltl_reading, deepltl_summary, drive_deepltl, score_deepltl_episodes
 
 __all__ = ["evaluate_deepltl", "default_policy_path", "deepltl_task_template"]
 
@@ -63,14 +63,14 @@ def evaluate_deepltl(cfg, *, policy=None, policy_folder: str | None = None, dete
         cfg: an :class:`~torchrl_stl.recipes.evaluation.EvaluateConfig` (``task``, ``episodes``,
             ``horizon``, ``tau``, ``seed``, ``batch``, ``eps_reach``, ``eps_avoid``, ``trajectories``;
             ``skills`` may name the policy folder). Planner options do not apply.
-        policy: a loaded :class:`~torchrl_stl.recipes.train_deepltl.DeepLTLPolicy` instead.
+        policy: a loaded :class:`~torchrl_stl.baselines.deepltl.DeepLTLPolicy` instead.
         policy_folder: the policy (or run) folder; default ``cfg.skills``, else the shipped asset.
         deterministic: act with the Gaussian's mean (the original's setting in its zones).
         progress: show a progress bar.
         threshold: the value gap of DeepLTL's avoid refinement (``None``: none).
 
     Returns:
-        The summary (:func:`~torchrl_stl.ltl.deepltl_eval.deepltl_summary`) with ``per_episode`` records.
+        The summary (:func:`~torchrl_stl.baselines.deepltl_harness.deepltl_summary`) with ``per_episode`` records.
 
     Raises:
         ValueError: one line: no policy (none shipped yet, or the folder holds none), a task
@@ -78,6 +78,7 @@ def evaluate_deepltl(cfg, *, policy=None, policy_folder: str | None = None, dete
     """
     from torchrl.envs.utils import ExplorationType
 
+    from ..baselines.deepltl import load_deepltl
     from ..envs import ZoneEnv
     from ..progress import progress_bar
     from ..seeding import derive_seed
@@ -85,7 +86,6 @@ def evaluate_deepltl(cfg, *, policy=None, policy_folder: str | None = None, dete
     from ..trajectories import save_trajectories
     from .common import check_output_path
     from .evaluate_ltl2action import _settings
-    from .train_deepltl import load_deepltl
 
     check_output_path(cfg.trajectories, option="--trajectories")
     if policy is None:

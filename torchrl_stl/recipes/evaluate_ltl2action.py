@@ -30,7 +30,7 @@ from typing import Literal
 
 import torch
 
-from ..ltl.baseline import (
+from ..baselines.ltl2action_harness import (
     LTL_TASKS,
     PHRASINGS,
     SAMPLER_TASKS,

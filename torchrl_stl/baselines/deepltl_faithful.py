@@ -46,7 +46,7 @@ def finite_task_success(policy, formula, *, episodes: int = 500, seed: int = 1, 
     ``wall_termination``) or ``max_steps`` pass.
 
     Args:
-        policy: a :class:`~torchrl_stl.recipes.train_deepltl.DeepLTLPolicy`.
+        policy: a :class:`~torchrl_stl.baselines.deepltl.DeepLTLPolicy`.
         formula: a co-safe :class:`~torchrl_stl.ltl.LTL` formula (or its text) over the policy's propositions.
         episodes: episodes; seed: seed of the layouts; batch: episodes run at once.
         max_steps: the time limit; deterministic: act with the Gaussian's mean.
@@ -61,11 +61,11 @@ def finite_task_success(policy, formula, *, episodes: int = 500, seed: int = 1, 
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     from ..envs import ZoneEnv
+    from ..ltl.automaton import DFA
+    from ..ltl.formula import parse
     from ..metrics import mean_ci, wilson_interval
     from ..modules.deepltl import SequenceController
     from ..seeding import derive_seed
-    from .automaton import DFA
-    from .formula import parse
 
     formula = parse(formula) if isinstance(formula, str) else formula
     env_kwargs = dict(policy.meta.get("env", {}) if env_kwargs is None else env_kwargs)

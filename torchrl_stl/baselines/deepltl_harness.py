@@ -3,7 +3,7 @@ the policy following the reach-avoid sequences of its automaton over a batch of 
 (:func:`drive_deepltl`), their scoring with the evaluate harness's metrics plus the untimed success
 and the steps to success (:func:`score_deepltl_episodes`) and the summary (:func:`deepltl_summary`).
 The recipe is :mod:`~torchrl_stl.recipes.evaluate_deepltl`; the LTL2Action counterpart is
-:mod:`~torchrl_stl.ltl.baseline`, whose readings of ``phi1`` to ``phi3`` are reused.
+:mod:`~torchrl_stl.baselines.ltl2action_harness`, whose readings of ``phi1`` to ``phi3`` are reused.
 
 DeepLTL has no deadlines: the policy follows the untimed reading of the task, and the episode is
 scored on the timed STL task (the ground truth on the physical trace) and on the untimed LTL
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .baseline import LTL_TASKS, SAMPLER_TASKS
+from .ltl2action_harness import LTL_TASKS, SAMPLER_TASKS
 
 __all__ = ["COSAFE_FRAGMENT", "DeepLTLTask", "untimed_ltl_text", "deepltl_reading", "bind_roles", "drive_deepltl",
            "score_deepltl_episodes", "deepltl_summary"]
@@ -75,7 +75,7 @@ class DeepLTLTask:
         followed: the co-safe LTL text the policy follows (over the roles ``i, j, k`` or colours).
         untimed: the untimed LTL text the untimed success is scored on.
         source: where the reading comes from: ``"ltl2action"`` (the sampler phrasing of ``phi1``
-            to ``phi3``, :data:`~torchrl_stl.ltl.baseline.SAMPLER_TASKS`) or ``"untimed"`` (the
+            to ``phi3``, :data:`~torchrl_stl.baselines.ltl2action_harness.SAMPLER_TASKS`) or ``"untimed"`` (the
             formula's own untimed reading, :func:`untimed_ltl_text`).
     """
 
@@ -89,7 +89,7 @@ def deepltl_reading(task: str, formula, *, over_roles: bool = True) -> DeepLTLTa
 
     ``phi1`` to ``phi3`` (by name, or a template whose untimed reading is theirs) are followed in
     the until forms of LTL2Action's sampler and scored on their LTL formulas
-    (:data:`~torchrl_stl.ltl.baseline.LTL_TASKS`); any other formula is followed and scored as its
+    (:data:`~torchrl_stl.baselines.ltl2action_harness.LTL_TASKS`); any other formula is followed and scored as its
     own untimed reading, which must be co-safe.
 
     Args:
@@ -111,8 +111,8 @@ def deepltl_reading(task: str, formula, *, over_roles: bool = True) -> DeepLTLTa
         >>> deepltl_reading("custom", parse("F[0,12] (i > 0.9 & F[0,12] (j > 0.9))")).followed
         'F (i & F j)'
     """
-    from .automaton import NotCoSafeError, check_cosafe
-    from .formula import parse
+    from ..ltl.automaton import NotCoSafeError, check_cosafe
+    from ..ltl.formula import parse
 
     if task in LTL_TASKS:
         return DeepLTLTask(SAMPLER_TASKS[task], LTL_TASKS[task], "ltl2action")
@@ -131,7 +131,7 @@ def deepltl_reading(task: str, formula, *, over_roles: bool = True) -> DeepLTLTa
 
 def bind_roles(text: str, colors: dict[str, str]):
     """The LTL formula of ``text`` with the roles ``i, j, k`` replaced by colours (``colors``)."""
-    from .formula import parse
+    from ..ltl.formula import parse
 
     return parse(re.sub(r"\b([ijk])\b", lambda m: colors.get(m.group(1), m.group(1)), text))
 
@@ -146,7 +146,7 @@ def drive_deepltl(env, policy, formulas, steps: int, mode, contract, *, threshol
 
     Args:
         env: the ZoneEnv ``[B]`` (no goal, no time limit) the policy was trained in.
-        policy: a :class:`~torchrl_stl.recipes.train_deepltl.DeepLTLPolicy`.
+        policy: a :class:`~torchrl_stl.baselines.deepltl.DeepLTLPolicy`.
         formulas: ``B`` co-safe :class:`~torchrl_stl.ltl.LTL` formulas over the policy's propositions.
         steps: low-level steps.
         mode: the exploration type (``DETERMINISTIC``: the Gaussian's mean).
@@ -160,9 +160,9 @@ def drive_deepltl(env, policy, formulas, steps: int, mode, contract, *, threshol
     """
     from torchrl.envs.utils import set_exploration_type, step_mdp
 
+    from ..ltl.automaton import DFA
+    from ..ltl.curriculum import encode_sequences
     from ..modules.deepltl import SequenceController
-    from .automaton import DFA
-    from .curriculum import encode_sequences
 
     alphabet, max_len = policy.alphabet, int(policy.meta["max_len"])
     cache: dict[str, DFA] = {}
@@ -220,12 +220,12 @@ def score_deepltl_episodes(template, followed, untimed, assign, regions, accepte
         over_roles: whether ``template`` binds roles (else its reach / avoid are colour names).
     """
     from ..metrics import episode_metrics, physical_robustness
-    from .baseline import score_ltl_episodes
+    from .ltl2action_harness import score_ltl_episodes
 
     if over_roles:
         recs, roles = score_ltl_episodes(template, followed, assign, regions, colors=colors, tau=tau, untimed=untimed)
     else:
-        from .finite import finite_trace_holds
+        from ..ltl.finite import finite_trace_holds
 
         B = assign.shape[0]
         truth = regions > 0
@@ -249,7 +249,7 @@ def deepltl_summary(per: list, *, cfg, template, reading: DeepLTLTask, determini
                     horizon: int, tau: int, wall_s: float, threshold, env_kwargs: dict) -> dict:
     """The result dict of :func:`~torchrl_stl.recipes.evaluate_deepltl.evaluate_deepltl` from its
     per-episode records: the keys of LTL2Action's rows where they mean the same
-    (:func:`~torchrl_stl.ltl.baseline.ltl2action_summary`), plus DeepLTL's own success
+    (:func:`~torchrl_stl.baselines.ltl2action_harness.ltl2action_summary`), plus DeepLTL's own success
     (``followed_success_rate``), the steps to success and the wall time per episode."""
     from ..metrics import mean_ci, wilson_interval
 
