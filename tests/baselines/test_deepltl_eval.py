@@ -116,6 +116,32 @@ def test_train_errors(capsys, tmp_path, tiny_run):
     assert "zone_radius" in err
 
 
+def test_train_refuses_a_damaged_checkpoint_and_a_file_as_out_in_one_line(capsys, tmp_path):
+    tiny = ["--num-envs", "2", "--rollout", "4", "--minibatch", "8", "--epochs", "1"]
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "checkpoint.pt").write_bytes(b"PK\x03\x04 half a zip")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "cut", "--resume", *tiny])
+    assert "checkpoint.pt: not a readable train-deepltl checkpoint" in err
+    (tmp_path / "other").mkdir()
+    torch.save({"model": {}, "optim": {}, "state": {}, "rng": {}}, tmp_path / "other" / "checkpoint.pt")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "other", "--resume", *tiny])
+    assert "not a train-deepltl checkpoint (missing 'curriculum', 'tasks', 'carrier')" in err
+    (tmp_path / "f").write_text("x")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "f", *tiny])
+    assert "not a folder" in err
+
+
+def test_train_notes_a_checkpoint_it_does_not_resume(capsys, caplog, tmp_path, tiny_run):
+    import shutil
+
+    shutil.copytree(tiny_run, tmp_path / "run")
+    code, _, err = _cli(capsys, ["train-deepltl", "--out", tmp_path / "run", "--num-envs", "2", "--rollout", "64",
+                                 "--total-frames", "128", "--minibatch", "64", "--epochs", "1", "--eval-every", "0",
+                                 "--final-eval-episodes", "1"])
+    assert code == 0, err
+    assert "holds a checkpoint; training from scratch (pass --resume to continue it)" in caplog.text
+
+
 def test_train_flags_derive_from_the_config():
     from torchrl_stl.cli import build_parser
     from torchrl_stl.recipes.train_deepltl import DeepLTLConfig
