@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_stl.baselines.deepltl import load_deepltl
 from torchrl_stl.baselines.deepltl_faithful import (
     DEEPLTL_COLORS,
     DEEPLTL_FINITE_TASKS,
@@ -26,7 +27,6 @@ from torchrl_stl.baselines.deepltl_faithful import (
     DEEPLTL_ZONE_ENV,
     finite_task_success,
 )
-from torchrl_stl.recipes.train_deepltl import load_deepltl
 
 TOLERANCE = 0.05
 
