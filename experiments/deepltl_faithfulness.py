@@ -19,14 +19,14 @@ from pathlib import Path
 
 import torch
 
-from torchrl_stl.ltl.deepltl_faithful import (
+from torchrl_stl.baselines.deepltl import load_deepltl
+from torchrl_stl.baselines.deepltl_faithful import (
     DEEPLTL_COLORS,
     DEEPLTL_FINITE_TASKS,
     DEEPLTL_MAX_STEPS,
     DEEPLTL_ZONE_ENV,
     finite_task_success,
 )
-from torchrl_stl.recipes.train_deepltl import load_deepltl
 
 TOLERANCE = 0.05
 

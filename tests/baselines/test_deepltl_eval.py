@@ -116,6 +116,32 @@ def test_train_errors(capsys, tmp_path, tiny_run):
     assert "zone_radius" in err
 
 
+def test_train_refuses_a_damaged_checkpoint_and_a_file_as_out_in_one_line(capsys, tmp_path):
+    tiny = ["--num-envs", "2", "--rollout", "4", "--minibatch", "8", "--epochs", "1"]
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "checkpoint.pt").write_bytes(b"PK\x03\x04 half a zip")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "cut", "--resume", *tiny])
+    assert "checkpoint.pt: not a readable train-deepltl checkpoint" in err
+    (tmp_path / "other").mkdir()
+    torch.save({"model": {}, "optim": {}, "state": {}, "rng": {}}, tmp_path / "other" / "checkpoint.pt")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "other", "--resume", *tiny])
+    assert "not a train-deepltl checkpoint (missing 'curriculum', 'tasks', 'carrier')" in err
+    (tmp_path / "f").write_text("x")
+    err = _error(capsys, ["train-deepltl", "--out", tmp_path / "f", *tiny])
+    assert "not a folder" in err
+
+
+def test_train_notes_a_checkpoint_it_does_not_resume(capsys, caplog, tmp_path, tiny_run):
+    import shutil
+
+    shutil.copytree(tiny_run, tmp_path / "run")
+    code, _, err = _cli(capsys, ["train-deepltl", "--out", tmp_path / "run", "--num-envs", "2", "--rollout", "64",
+                                 "--total-frames", "128", "--minibatch", "64", "--epochs", "1", "--eval-every", "0",
+                                 "--final-eval-episodes", "1"])
+    assert code == 0, err
+    assert "holds a checkpoint; training from scratch (pass --resume to continue it)" in caplog.text
+
+
 def test_train_flags_derive_from_the_config():
     from torchrl_stl.cli import build_parser
     from torchrl_stl.recipes.train_deepltl import DeepLTLConfig
@@ -190,8 +216,8 @@ def _trace(steps: int, marks: dict, colors) -> torch.Tensor:
 
 
 def test_timed_and_untimed_success_on_hand_made_traces():
+    from torchrl_stl.baselines.deepltl_harness import bind_roles, deepltl_reading, score_deepltl_episodes
     from torchrl_stl.ltl import parse
-    from torchrl_stl.ltl.deepltl_eval import bind_roles, deepltl_reading, score_deepltl_episodes
     from torchrl_stl.tasks import make_task
 
     colors = ("black", "red", "white", "yellow")
@@ -234,8 +260,8 @@ def test_timed_and_untimed_success_on_hand_made_traces():
 
 
 def test_untimed_readings():
+    from torchrl_stl.baselines.deepltl_harness import deepltl_reading, untimed_ltl_text
     from torchrl_stl.ltl import NotCoSafeError
-    from torchrl_stl.ltl.deepltl_eval import deepltl_reading, untimed_ltl_text
     from torchrl_stl.stl import parse
     from torchrl_stl.tasks import make_task
 
@@ -253,8 +279,8 @@ def test_untimed_readings():
 
 # ----- DeepLTL's own setting -----------------------------------------------------------------------------
 def test_faithful_zone_env_constants():
+    from torchrl_stl.baselines.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_MAX_STEPS, DEEPLTL_ZONE_ENV
     from torchrl_stl.envs import ZoneEnv
-    from torchrl_stl.ltl.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_MAX_STEPS, DEEPLTL_ZONE_ENV
     from torchrl_stl.recipes.train_deepltl import load_deepltl_config
 
     assert DEEPLTL_ZONE_ENV["zone_radius"] == 0.4 and DEEPLTL_ZONE_ENV["lidar_gain"] == 0.5
@@ -316,8 +342,8 @@ def test_the_transform_keeps_the_wall_penalty():
 
 
 def test_the_finite_tasks_and_the_faithfulness_driver(tmp_path, capsys):
+    from torchrl_stl.baselines.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_FINITE_TASKS, DEEPLTL_ZONE_ENV
     from torchrl_stl.ltl import DFA, parse, zero_or_one
-    from torchrl_stl.ltl.deepltl_faithful import DEEPLTL_COLORS, DEEPLTL_FINITE_TASKS, DEEPLTL_ZONE_ENV
 
     assert len(DEEPLTL_FINITE_TASKS) == 6
     for formula, original, reported, steps in DEEPLTL_FINITE_TASKS.values():
