@@ -40,7 +40,7 @@ def untimed_ltl_text(formula) -> str:
     Examples:
         >>> from torchrl_stl.stl import parse
         >>> untimed_ltl_text(parse("(j < 0.2) U[0,24] (i > 0.9 & F[0,12] (k > 0.9))"))
-        '((!j) U ((i) & (F (k))))'
+        '((!j) U (((i) & ((F (k))))))'
     """
     from ..stl.ast import Always, And, Const, Eventually, Implies, Not, Or, Predicate, Until
 
