@@ -9,6 +9,7 @@
 - :mod:`~torchrl_stl.baselines.deepltl_harness`: DeepLTL on the STL tasks (their co-safe readings,
   the driving of episodes through the automaton, their scoring and summary).
 - :mod:`~torchrl_stl.baselines.deepltl_faithful`: DeepLTL's own zones setting and finite tasks.
+- :mod:`~torchrl_stl.baselines.policy_files`: how both store a policy (weights, meta, manifest with its SHA-256).
 
 LTL itself (formulas, progression, automata, curricula, samplers, the graph encoding) is
 :mod:`torchrl_stl.ltl`.

@@ -16,13 +16,11 @@ from pathlib import Path
 
 import torch
 
-from ..files import check_sha256, read_json_object
-from ..runs import atomic_save, write_manifest
+from .policy_files import MANIFEST_FILE, POLICY_FILE, load_policy, save_policy
 
 __all__ = ["CURRICULA", "DeepLTLPolicy", "DeepLTLTraining", "deepltl_in_distribution_success", "load_deepltl",
            "make_curriculum", "make_deepltl_env", "save_deepltl", "POLICY_FILE", "MANIFEST_FILE"]
 
-POLICY_FILE, MANIFEST_FILE = "policy.pt", "manifest.json"
 
 
 def _reach_curriculum(props):
@@ -171,38 +169,20 @@ def _build(meta: dict):
 
 
 def save_deepltl(folder: str | Path, actor_value, meta: dict, manifest: dict) -> Path:
-    """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    atomic_save({"state_dict": actor_value.state_dict(), "meta": meta}, folder / POLICY_FILE)
-    write_manifest(folder / MANIFEST_FILE, {**manifest, "meta": meta}, artifacts=[POLICY_FILE], default=None)
-    return folder
+    """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``, atomically
+    (:func:`~torchrl_stl.baselines.policy_files.save_policy`)."""
+    return save_policy(folder, actor_value, meta, manifest)
 
 
 def load_deepltl(folder: str | Path) -> DeepLTLPolicy:
     """Loads a policy folder written by :func:`save_deepltl` (or a run folder holding ``deepltl/``).
 
     Raises:
-        ValueError: one line, if the folder has no policy or the file does not match its networks.
+        ValueError: one line, if the folder has no policy, the file does not match its networks,
+            or its bytes differ from its manifest's SHA-256.
     """
-    folder = Path(folder)
-    if (folder / "deepltl" / POLICY_FILE).exists() and not (folder / POLICY_FILE).exists():
-        folder = folder / "deepltl"
-    path = folder / POLICY_FILE
-    if not path.is_file():
-        raise ValueError(f"{folder}: no DeepLTL policy ({POLICY_FILE} missing)")
-    man_path = folder / MANIFEST_FILE
-    manifest = read_json_object(man_path, ValueError, what="policy manifest") if man_path.is_file() else {}
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-        av = _build(ck["meta"])
-        av.load_state_dict(ck["state_dict"])
-    except Exception as e:  # a corrupt or foreign file: one line
-        raise ValueError(f"{path}: not a DeepLTL policy of this version ({type(e).__name__}: "
-                         f"{str(e).splitlines()[0] if str(e) else ''})") from None
-    check_sha256(folder, manifest, ValueError)  # a readable file, but not the one saved
-    av.eval()
-    return DeepLTLPolicy(av, ck["meta"], manifest)
+    av, meta, manifest = load_policy(folder, _build, run_subfolder="deepltl", name="a DeepLTL")
+    return DeepLTLPolicy(av, meta, manifest)
 
 
 class DeepLTLTraining:

@@ -15,13 +15,11 @@ from pathlib import Path
 
 import torch
 
-from ..files import check_sha256, read_json_object
-from ..runs import atomic_save, write_manifest
+from .policy_files import MANIFEST_FILE, POLICY_FILE, load_policy, save_policy
 
 __all__ = ["LTL2ActionPolicy", "LTL2ActionTraining", "in_distribution_success", "load_ltl2action", "make_ltl_env",
            "save_ltl2action", "POLICY_FILE", "MANIFEST_FILE"]
 
-POLICY_FILE, MANIFEST_FILE = "policy.pt", "manifest.json"
 
 
 def make_ltl_env(num_envs: int, *, sampler=True, max_steps: int | None = 1000, seed: int = 0, max_nodes: int = 32,
@@ -130,38 +128,20 @@ def _build(meta: dict):
 
 
 def save_ltl2action(folder: str | Path, actor_value, meta: dict, manifest: dict) -> Path:
-    """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``, atomically."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    atomic_save({"state_dict": actor_value.state_dict(), "meta": meta}, folder / POLICY_FILE)
-    write_manifest(folder / MANIFEST_FILE, {**manifest, "meta": meta}, artifacts=[POLICY_FILE], default=None)
-    return folder
+    """Writes ``policy.pt`` (weights and ``meta``) and ``manifest.json`` into ``folder``, atomically
+    (:func:`~torchrl_stl.baselines.policy_files.save_policy`)."""
+    return save_policy(folder, actor_value, meta, manifest)
 
 
 def load_ltl2action(folder: str | Path) -> LTL2ActionPolicy:
     """Loads a policy folder written by :func:`save_ltl2action` (or a run folder holding ``ltl2action/``).
 
     Raises:
-        ValueError: one line, if the folder has no policy or the file does not match its networks.
+        ValueError: one line, if the folder has no policy, the file does not match its networks,
+            or its bytes differ from its manifest's SHA-256.
     """
-    folder = Path(folder)
-    if (folder / "ltl2action" / POLICY_FILE).exists() and not (folder / POLICY_FILE).exists():
-        folder = folder / "ltl2action"
-    path = folder / POLICY_FILE
-    if not path.is_file():
-        raise ValueError(f"{folder}: no LTL2Action policy ({POLICY_FILE} missing)")
-    man_path = folder / MANIFEST_FILE
-    manifest = read_json_object(man_path, ValueError, what="policy manifest") if man_path.is_file() else {}
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-        av = _build(ck["meta"])
-        av.load_state_dict(ck["state_dict"])
-    except Exception as e:  # a corrupt or foreign file: one line
-        raise ValueError(f"{path}: not an LTL2Action policy of this version ({type(e).__name__}: "
-                         f"{str(e).splitlines()[0] if str(e) else ''})") from None
-    check_sha256(folder, manifest, ValueError)  # a readable file, but not the one saved
-    av.eval()
-    return LTL2ActionPolicy(av, ck["meta"], manifest)
+    av, meta, manifest = load_policy(folder, _build, run_subfolder="ltl2action", name="an LTL2Action")
+    return LTL2ActionPolicy(av, meta, manifest)
 
 
 class LTL2ActionTraining:
