@@ -228,3 +228,15 @@ def test_the_manifest_digests_match_the_files(tmp_path):
 def test_a_given_git_commit_is_kept(tmp_path):
     man = write_manifest(tmp_path / "m.json", {"git_commit": "abc"})
     assert man["git_commit"] == "abc" and json.loads((tmp_path / "m.json").read_text())["sha256"] == {}
+
+
+def test_atomic_write_csv_takes_every_key_and_leaves_missing_cells_empty(tmp_path):
+    import csv
+
+    from torchrl_stl.runs import atomic_write_csv
+
+    path = atomic_write_csv(tmp_path / "history.csv", [{"b": 1, "a": 2}, {"a": 3, "eval": 0.5}])
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows == [["a", "b", "eval"], ["2", "1", ""], ["3", "", "0.5"]]
+    assert os.listdir(tmp_path) == ["history.csv"]

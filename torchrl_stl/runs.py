@@ -55,7 +55,7 @@ try:  # POSIX
 except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save",
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_csv", "atomic_save",
            "atomic_folder", "swap_folder", "readable_folder", "remove_path", "temp_path", "old_path",
            "TEMP_SUFFIX", "OLD_SUFFIX", "RunLock", "RunLockError", "LOCK_NAME", "pid_alive", "RunFolder",
            "CHECKPOINT", "resume_mismatch", "trim_csv_logs", "write_manifest", "sha256_of", "git_commit", "package_version"]
@@ -139,6 +139,18 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Writes ``text`` (UTF-8) to ``path`` atomically (:func:`atomic_write`); returns the path."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
+    """Writes ``rows`` as a CSV table to ``path`` atomically: a column per key of any row (sorted), a
+    row missing a key leaves its cell empty (a training history whose later rows add evaluations)."""
+    import csv
+
+    with atomic_write(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
+        writer.writeheader()
+        writer.writerows(rows)
+    return Path(path)
 
 
 def atomic_write_json(path: str | Path, payload: Any, *, indent: int | None = 2, default=None) -> Path:

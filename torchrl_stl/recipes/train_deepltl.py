@@ -17,7 +17,6 @@ to ``OUT/deepltl/`` at every checkpoint.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import logging
 import time
@@ -37,7 +36,7 @@ from ..baselines.deepltl import (
     save_deepltl,
 )
 from ..errors import OptionError
-from ..runs import RunFolder, atomic_write
+from ..runs import RunFolder, atomic_write_csv
 from .configs import DeepLTLConfig
 
 __all__ = ["CURRICULA", "DeepLTLConfig", "DeepLTLPolicy", "MANIFEST_FILE", "POLICY_FILE",
@@ -88,11 +87,7 @@ def _resume(run: RunFolder, t: DeepLTLTraining, resume: bool) -> None:
 def _save(run: RunFolder, t: DeepLTLTraining, command: str, final_eval: dict | None) -> None:
     """Checkpoint, history.csv and the exported policy with its manifest."""
     run.save_checkpoint({**t.state_dict(), "config": dataclasses.asdict(t.cfg)})
-    rows = t.state["history"]
-    with atomic_write(run.path / "history.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
-        w.writeheader()
-        w.writerows(rows)
+    atomic_write_csv(run.path / "history.csv", t.state["history"])
     manifest = {"recipe": "torchrl_stl.recipes.train_deepltl", "command": command,
                 "training_config": dataclasses.asdict(t.cfg), **t.summary(final_eval)}
     save_deepltl(run.path / "deepltl", t.av, t.meta, manifest)

@@ -13,7 +13,6 @@ a kill; the policy is written with its manifest to ``OUT/ltl2action/`` at every 
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import logging
 import time
@@ -32,7 +31,7 @@ from ..baselines.ltl2action import (
     save_ltl2action,
 )
 from ..errors import OptionError
-from ..runs import RunFolder, atomic_write
+from ..runs import RunFolder, atomic_write_csv
 from .configs import LTL2ActionConfig
 
 __all__ = [
@@ -86,11 +85,7 @@ def _resume(run: RunFolder, t: LTL2ActionTraining, resume: bool) -> None:
 def _save(run: RunFolder, t: LTL2ActionTraining, command: str, final_eval: dict | None) -> None:
     """Checkpoint, history.csv and the exported policy with its manifest."""
     run.save_checkpoint({**t.state_dict(), "config": dataclasses.asdict(t.cfg)})
-    rows = t.state["history"]
-    with atomic_write(run.path / "history.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
-        w.writeheader()
-        w.writerows(rows)
+    atomic_write_csv(run.path / "history.csv", t.state["history"])
     manifest = {"recipe": "torchrl_stl.recipes.train_ltl2action", "command": command,
                 "training_config": dataclasses.asdict(t.cfg), **t.summary(final_eval)}
     save_ltl2action(run.path / "ltl2action", t.av, t.meta, manifest)
