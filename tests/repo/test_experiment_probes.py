@@ -110,3 +110,16 @@ def test_ensemble_pixel_skills_saves_the_median_estimator_and_refuses_unfit_fold
         run = subprocess.run([sys.executable, str(script), str(tmp_path / "x"), *map(str, folders)],
                              capture_output=True, text=True)
         assert run.returncode == 2 and run.stderr.count("\n") == 1 and words in run.stderr, run.stderr
+
+
+def test_a_config_goes_down_the_layers_once(tmp_path):
+    """config_path follows evaluate(): no call goes back up a layer (library -> setup -> recipes -> cli),
+    and the recipe hands its config to the setup layer without the recipe modules being re-entered
+    (only its output check, recipes.common, is called from it)."""
+    script = Path(__file__).resolve().parents[2] / "experiments" / "probes" / "config_path.py"
+    out = tmp_path / "path.json"
+    subprocess.run([sys.executable, str(script), "--json", str(out)], check=True, capture_output=True, timeout=600)
+    got = json.loads(out.read_text())
+    assert got["stops"] > 100 and got["files"] > 10  # the tracer saw the run
+    assert got["upward_calls"] == 0, got["upward"]
+    assert got["recipe_modules_entered"] == {"torchrl_stl.recipes.common": 1}, got["recipe_modules_entered"]
