@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -136,6 +137,10 @@ def test_every_link_to_a_result_file_resolves():
 def test_result_files_stay_small_and_carry_no_binaries():
     """docs/results/ holds result files, fragments and figures; trajectories and models stay in runs/."""
     files = [p for p in (ROOT / "docs" / "results").rglob("*") if p.is_file()]
+    listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "docs/results"],
+                            cwd=ROOT, capture_output=True, text=True)
+    if listed.returncode == 0:  # what git would commit (a run's scratch file that .gitignore keeps out is not)
+        files = [ROOT / line for line in listed.stdout.splitlines() if (ROOT / line).is_file()]
     assert files
     for p in files:
         rel = p.relative_to(ROOT)
