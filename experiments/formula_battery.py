@@ -90,7 +90,8 @@ def run_template(name: str, args, out: Path) -> dict:
     row = {"key": key, "template": name, "what": TEMPLATES[name][1], "formula": text, "feasible": feasible,
            "episodes": res["episodes"], "task_success_rate": res["task_success_rate"],
            "task_success_rate_ci95": res["task_success_rate_ci95"], "recomputed_task_success_rate": recomputed,
-           "verdict_agreement": res["verdict_agreement"], "predicted_infeasible_rate":
+           "verdict_agreement": res["verdict_agreement"], "sample_verdict_agreement": res["sample_verdict_agreement"],
+           "predicted_infeasible_rate":
                sum(p["predicted_robustness"] <= 0 for p in res["per_episode"]) / res["episodes"],
            "noc_mean": res["noc_mean"], "success_rate": res["success_rate"],
            "planning_time_s_per_episode": res["planning_time_s_per_episode"], "wall_s": time.perf_counter() - t0,

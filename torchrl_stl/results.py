@@ -41,6 +41,10 @@ class EpisodeRecord(TypedDict):
     infeasible: bool
     """The planner found no plan that satisfies the formula on its model (predicted robustness <= 0):
     its verdict is "violated" before the episode runs."""
+    predicted_sample_robustness: float
+    """The same plan's predicted robustness under the formula as written, read on the high-level
+    samples only (equal to ``predicted_robustness`` where the planner scored that formula; it differs
+    where it scored the formula tightened for the sampling)."""
     task_success: bool
     """Ground truth: the formula on the physical trace (reach = inside, avoid = outside, bounds x tau)."""
     physical_robustness: float
@@ -100,6 +104,9 @@ class EvaluationResult(TypedDict):
     verdict_confusion: Confusion
     realised_verdict_agreement: float
     realised_verdict_confusion: Confusion
+    sample_verdict_agreement: float | None
+    """Share of episodes where the plan's verdict under the formula as written, on the samples
+    (``predicted_sample_robustness > 0``), equals the task success."""
     success_probability_mean: float | None
     """Mean of the plans' success probabilities (``None`` where the dynamics have no held-out errors)."""
     brier_score: float | None

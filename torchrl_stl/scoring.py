@@ -16,7 +16,7 @@ METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; 
 
 
 def episode_records(ep, *, template, assign: torch.Tensor, objective, options, names, dynamics=None,
-                    seed: int = 0) -> tuple[list[dict], torch.Tensor]:
+                    seed: int = 0, sample_objective=None) -> tuple[list[dict], torch.Tensor]:
     """The per-episode records of a batch of executed episodes, and its ``[B, 3]`` role bindings.
 
     Args:
@@ -28,6 +28,10 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
         names: the skills' names, in the VFS order.
         dynamics: the dynamics model (its held-out errors give each plan's chance), or ``None``.
         seed: seed of the chance's samples.
+        sample_objective: the formula as written, on the samples only, where ``objective`` scores
+            another one (the formula tightened for the sampling): the plan's predicted robustness
+            under it is each record's ``predicted_sample_robustness`` (else the same as
+            ``predicted_robustness``).
 
     Returns:
         ``(records, roles)``: one dict per episode (the keys of
@@ -41,6 +45,7 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
     m = episode_metrics(ep.inside, reach, avoid)
     realised = objective(ep.vfs[:, None])[:, 0]
     predicted = objective(ep.predicted_vfs[:, None])[:, 0]
+    sample = predicted if sample_objective is None else sample_objective(ep.predicted_vfs[:, None])[:, 0]
     roles = assign.clone()
     roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
     physical = physical_robustness(template.formula, ep.regions, tau=ep.tau, roles=roles)
@@ -49,6 +54,7 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
              "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
              "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
              "predicted_robustness": float(predicted[i]), "infeasible": bool(predicted[i] <= 0),
+             "predicted_sample_robustness": float(sample[i]),
              "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
              "skills": [options.label(s) for s in ep.skills[i].tolist()],
              "success_probability": None if prob is None else float(prob[i]),
@@ -113,5 +119,9 @@ def summarize_records(per: list[dict]) -> dict:
         "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
         "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
         "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
+        # the verdict of the formula as written on the predicted samples (where the plan was scored on
+        # the formula tightened for the sampling); None where a record has no such reading (baselines)
+        "sample_verdict_agreement": (verdict_agreement([p["predicted_sample_robustness"] for p in per], task_ok)
+                                     if all("predicted_sample_robustness" in p for p in per) else None),
         **_probability_summary([p["success_probability"] for p in per], task_ok),
     }

@@ -74,11 +74,14 @@ class Evaluation:
         senv = self.env_for(B, b0, skill_env)
         cfg = self.cfg
         stl = RoleSTLObjective(self.planned, assign, pending=cfg.episode_steps > cfg.horizon)
+        source = self.template.formula
+        sample = None if self.planned is None or str(self.planned) == str(source) else \
+            RoleSTLObjective(source, assign, pending=cfg.episode_steps > cfg.horizon)
         ep = run_episodes(senv, self.planner_for(assign, stl, B, b0), horizon=cfg.episode_steps,
                           plan_horizon=cfg.horizon, closed_loop=cfg.closed_loop).to("cpu")  # scored on the CPU
         records, roles = episode_records(ep, template=self.template, assign=assign, objective=stl,
                                          options=self.options, names=self.skills.names, dynamics=self.dynamics,
-                                         seed=self.cfg.seed)
+                                         seed=self.cfg.seed, sample_objective=sample)
         return {"records": records, "regions": ep.regions, "position": ep.position, "layout": ep.layout,
                 "roles": roles, "plan_time_s": list(ep.plan_time_s), "evaluations": ep.evaluations * B}
 
