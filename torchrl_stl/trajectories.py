@@ -13,7 +13,8 @@ from .runs import atomic_save
 from .stl import parse
 from .tasks import ROLES
 
-__all__ = ["TRAJECTORY_KEYS", "save_trajectories", "load_trajectories", "trajectories_task_success"]
+__all__ = ["TRAJECTORY_KEYS", "save_trajectories", "save_batched_trajectories", "load_trajectories",
+           "trajectories_task_success"]
 
 # The keys of a --trajectories file (torch.save of a dict); "position" and "layout" may be None.
 TRAJECTORY_KEYS = ("regions", "names", "roles", "tau", "horizon", "task", "formula", "env", "position", "layout")
@@ -89,3 +90,12 @@ def trajectories_task_success(data: dict) -> dict:
     ok = rho > 0
     return {"task_success": ok, "physical_robustness": rho,
             "task_success_rate": float(ok.double().mean()) if ok.numel() else float("nan")}
+
+
+def save_batched_trajectories(path, kept: dict, **fields):
+    """:func:`save_trajectories` of traces collected batch by batch: ``kept`` maps ``regions``,
+    ``position``, ``roles`` to lists of per-batch tensors and ``layout`` to a list of per-batch
+    dicts of tensors, each joined along the episodes; ``fields`` as :func:`save_trajectories`'s."""
+    layout = {key: torch.cat([lay[key] for lay in kept["layout"]]) for key in kept["layout"][0]}
+    return save_trajectories(path, regions=torch.cat(kept["regions"]), roles=torch.cat(kept["roles"]),
+                             position=torch.cat(kept["position"]), layout=layout, **fields)

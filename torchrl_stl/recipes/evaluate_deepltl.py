@@ -83,7 +83,7 @@ def evaluate_deepltl(cfg, *, policy=None, policy_folder: str | None = None, dete
     from ..progress import progress_bar
     from ..seeding import derive_seed
     from ..tasks import ROLES
-    from ..trajectories import save_trajectories
+    from ..trajectories import save_batched_trajectories
     from .common import check_output_path
     from .evaluate_ltl2action import _settings
 
@@ -127,11 +127,8 @@ def evaluate_deepltl(cfg, *, policy=None, policy_folder: str | None = None, dete
         bar.update(B)
     bar.close()
     if cfg.trajectories:
-        layout = {key: torch.cat([lay[key] for lay in kept["layout"]]) for key in kept["layout"][0]}
-        save_trajectories(cfg.trajectories, regions=torch.cat(kept["regions"]), names=colors,
-                          roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, task=cfg.task,
-                          formula=str(template.formula), env=contract.name, position=torch.cat(kept["position"]),
-                          layout=layout)
+        save_batched_trajectories(cfg.trajectories, kept, names=colors, tau=tau, horizon=horizon, task=cfg.task,
+                                  formula=str(template.formula), env=contract.name)
     return deepltl_summary(per, cfg=cfg, template=template, reading=reading, deterministic=deterministic,
                            manifest=policy.manifest, horizon=horizon, tau=tau, wall_s=time.perf_counter() - t_start,
                            threshold=threshold, env_kwargs=env_kwargs)

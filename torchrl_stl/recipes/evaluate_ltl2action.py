@@ -76,7 +76,7 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
     from ..progress import progress_bar
     from ..seeding import derive_seed
     from ..tasks import ROLES, make_task
-    from ..trajectories import save_trajectories
+    from ..trajectories import save_batched_trajectories
     from .common import check_output_path
     from .train_ltl2action import load_ltl2action, make_ltl_env
 
@@ -119,11 +119,8 @@ def evaluate_ltl2action(cfg, *, policy=None, progression: Literal["on", "off"] =
         bar.update(B)
     bar.close()
     if cfg.trajectories:
-        layout = {key: torch.cat([lay[key] for lay in kept["layout"]]) for key in kept["layout"][0]}
-        save_trajectories(cfg.trajectories, regions=torch.cat(kept["regions"]), names=colors,
-                          roles=torch.cat(kept["roles"]), tau=tau, horizon=horizon, task=cfg.task,
-                          formula=str(template.formula), env=contract.name, position=torch.cat(kept["position"]),
-                          layout=layout)
+        save_batched_trajectories(cfg.trajectories, kept, names=colors, tau=tau, horizon=horizon, task=cfg.task,
+                                  formula=str(template.formula), env=contract.name)
     return ltl2action_summary(per, cfg=cfg, template=template, progression=progression, deterministic=deterministic,
                               phrasing=phrasing, manifest=policy.manifest, horizon=horizon, tau=tau,
                               wall_s=time.perf_counter() - t_start)
