@@ -1,8 +1,9 @@
 """A battery of formula templates beyond the paper's, each evaluated with the default ``evaluate``.
 
 For every template (over the roles ``i, j, k``, bound per episode to distinct random regions): the
-ground-truth task success with its 95% interval, the agreement of the planner's verdict with it,
-NoC, planning time, whether the template is infeasible by construction (then success must be 0 and
+ground-truth task success with its 95% interval, the agreement of the planner's verdict with it
+(and of the chance verdict, the plan's success probability above one half, where the dynamics carry
+held-out errors), NoC, planning time, whether the template is infeasible by construction (then success must be 0 and
 the verdict must say so), and a check that the reported task success equals the one recomputed
 from the saved physical traces. One JSON per template under ``--out``, a summary JSON and a
 Markdown table.
@@ -91,6 +92,8 @@ def run_template(name: str, args, out: Path) -> dict:
            "episodes": res["episodes"], "task_success_rate": res["task_success_rate"],
            "task_success_rate_ci95": res["task_success_rate_ci95"], "recomputed_task_success_rate": recomputed,
            "verdict_agreement": res["verdict_agreement"], "sample_verdict_agreement": res["sample_verdict_agreement"],
+           "chance_verdict_agreement": res["chance_verdict_agreement"],
+           "success_probability_mean": res["success_probability_mean"],
            "predicted_infeasible_rate":
                sum(p["predicted_robustness"] <= 0 for p in res["per_episode"]) / res["episodes"],
            "noc_mean": res["noc_mean"], "success_rate": res["success_rate"],
@@ -102,15 +105,19 @@ def run_template(name: str, args, out: Path) -> dict:
     return row
 
 
+def _rate(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
 def table(rows: list[dict]) -> str:
     """The Markdown table of the battery's rows."""
-    lines = ["| template | what | task success [95% CI] | verdict agreement | NoC | plan s / episode |",
-             "|---|---|---|---:|---:|---:|"]
+    lines = ["| template | what | task success [95% CI] | verdict agreement | chance verdict agreement | NoC | "
+             "plan s / episode |", "|---|---|---|---:|---:|---:|---:|"]
     for r in rows:
         lo, hi = r["task_success_rate_ci95"]
         mark = "" if r["feasible"] else " (infeasible)"
         lines.append(f"| {r['template']}{mark} | {r['what']} | {r['task_success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
-                     f"{r['verdict_agreement']:.2f} | {r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
+                     f"{r['verdict_agreement']:.2f} | {_rate(r.get('chance_verdict_agreement'))} | {r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
     return "\n".join(lines)
 
 

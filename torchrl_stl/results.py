@@ -111,6 +111,9 @@ class EvaluationResult(TypedDict):
     """Mean of the plans' success probabilities (``None`` where the dynamics have no held-out errors)."""
     brier_score: float | None
     """Mean squared gap between each plan's success probability and its task success."""
+    chance_verdict_agreement: float | None
+    """Share of episodes where the chance verdict (satisfied: the plan's success probability is
+    above one half) equals the task success (``None`` where a plan has no success probability)."""
     planning_time_s_per_episode: float
     planning_calls: int
     evaluations_per_episode: float

@@ -76,12 +76,14 @@ def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, see
 
 def _probability_summary(prob: list, task_ok: torch.Tensor) -> dict:
     """The plans' success probabilities against the ground truth: their mean (to set beside the
-    task success rate) and Brier score (the 0/1 verdict's is ``1 - verdict_agreement``)."""
-    if any(p is None for p in prob):
-        return {"success_probability_mean": None, "brier_score": None}
+    task success rate), Brier score (the 0/1 verdict's is ``1 - verdict_agreement``) and the
+    agreement of the chance verdict (satisfied where the chance is above one half)."""
+    if not prob or any(p is None for p in prob):
+        return {"success_probability_mean": None, "brier_score": None, "chance_verdict_agreement": None}
     p = torch.tensor(prob, dtype=torch.float64)
     return {"success_probability_mean": float(p.mean()),
-            "brier_score": float(((p - task_ok.double()) ** 2).mean())}
+            "brier_score": float(((p - task_ok.double()) ** 2).mean()),
+            "chance_verdict_agreement": verdict_agreement(p - 0.5, task_ok)}
 
 
 def summarize_records(per: list[dict]) -> dict:

@@ -162,11 +162,23 @@ def test_evaluate_reports_the_plans_success_probability_against_the_ground_truth
     ok = [float(e["task_success"]) for e in res["per_episode"]]
     assert res["brier_score"] == pytest.approx(sum((p - o) ** 2 for p, o in zip(probs, ok)) / 4)
     assert res["success_probability_mean"] == pytest.approx(sum(probs) / 4)
+    assert res["chance_verdict_agreement"] == sum((p > 0.5) == bool(o) for p, o in zip(probs, ok)) / 4
     assert all(len(e["vfs"]) == 4 and len(e["planned_options"]) == 3 for e in res["per_episode"])
     model.errors = None
     plain = evaluate(EvaluateConfig(task="phi1", episodes=2, horizon=3, tau=4, candidates=8, batch=2),
                      dynamics=model, progress=False)
     assert plain["brier_score"] is None and plain["per_episode"][0]["success_probability"] is None
+    assert plain["chance_verdict_agreement"] is None
+
+
+def test_the_chance_verdict_is_satisfied_above_one_half():
+    """A chance of exactly 1/2 is no majority: its verdict is "violated"."""
+    from torchrl_stl.scoring import summarize_records
+
+    base = {"success": True, "strict_success": True, "noc": 0, "realised_robustness": 0.1, "predicted_robustness": 0.2}
+    recs = [{**base, "task_success": t, "success_probability": p}
+            for p, t in ((0.9, True), (0.5, True), (0.2, False), (0.7, False))]
+    assert summarize_records(recs)["chance_verdict_agreement"] == 0.5
 
 
 def test_cross_fitted_errors_cover_every_transition_and_match_the_chance(tmp_path):

@@ -105,7 +105,8 @@ def run_evaluate(args) -> int:
     if res["success_probability_mean"] is not None:
         print(f"  success probability of the plans (the model's held-out errors): mean "
               f"{res['success_probability_mean']:.2f} against task success {res['task_success_rate']:.2f}; Brier "
-              f"score {res['brier_score']:.3f} (the predicted verdict's: {1 - res['verdict_agreement']:.3f})")
+              f"score {res['brier_score']:.3f} (the predicted verdict's: {1 - res['verdict_agreement']:.3f}); "
+              f"verdict (chance > 1/2) = task success: {res['chance_verdict_agreement']:.2f}")
     print(f"  ({METRICS_LEGEND})")
     if cfg.trajectories:
         print(f"  trajectories {cfg.trajectories}")
