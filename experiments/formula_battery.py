@@ -117,7 +117,8 @@ def table(rows: list[dict]) -> str:
         lo, hi = r["task_success_rate_ci95"]
         mark = "" if r["feasible"] else " (infeasible)"
         lines.append(f"| {r['template']}{mark} | {r['what']} | {r['task_success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
-                     f"{r['verdict_agreement']:.2f} | {_rate(r.get('chance_verdict_agreement'))} | {r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
+                     f"{r['verdict_agreement']:.2f} | {_rate(r.get('chance_verdict_agreement'))} | "
+                     f"{r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
     return "\n".join(lines)
 
 

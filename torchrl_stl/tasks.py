@@ -11,10 +11,12 @@ from dataclasses import dataclass
 
 import torch
 
+from .errors import OptionError
 from .stl import Formula, Predicate, STLRobustnessModule, parse
 from .stl.ast import Always, And, Const, Eventually, Implies, Not, Or, Until
 
-__all__ = ["TaskTemplate", "make_task", "RoleSTLObjective", "TASK_NAMES", "ROLES", "implied_avoid", "AvoidScopes",
+__all__ = ["TaskTemplate", "make_task", "region_task", "resolve_task", "RoleSTLObjective", "TASK_NAMES", "ROLES",
+           "implied_avoid", "AvoidScopes",
            "avoid_scopes"]
 
 ROLES = ("i", "j", "k")
@@ -301,6 +303,76 @@ def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid
     reach = tuple(dict.fromkeys(reach))
     avoid = tuple(r for r in dict.fromkeys(avoid) if r not in reach)
     return TaskTemplate("custom", phi, reach, avoid)
+
+
+def region_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
+                eps_avoid: float = 0.2) -> tuple[TaskTemplate, torch.Tensor]:
+    """A formula over the env's region names as a template with a fixed binding: the regions it
+    names become the roles ``i, j, k`` in order of first appearance, bound to the same regions in
+    every episode.
+
+    Args:
+        text: the formula over ``names``.
+        names: the env's region names (the skills' goals).
+        horizon, eps_reach, eps_avoid: as :func:`make_task` (unused by a formula without names of phi1-3).
+
+    Returns:
+        ``(template, assignment [3])``: the role template and each role's region index (roles the
+        formula does not use hold the other regions, in order).
+
+    Raises:
+        STLSyntaxError: ``text`` is not a formula over ``names``.
+        OptionError: it names more regions than there are roles.
+
+    Examples:
+        >>> t, a = region_task("F[0,5] (red > 0.9) & G[0,5] (blue < 0.5)", ("blue", "red", "green"))
+        >>> str(t.formula), a.tolist()
+        ('F[0,5] (i > 0.9) & G[0,5] (j < 0.5)', [1, 0, 2])
+    """
+    names = tuple(names)
+    phi = parse(text, signals=names)
+    used = list(dict.fromkeys(n.channel for n in phi.walk() if isinstance(n, Predicate)))
+    if len(used) > len(ROLES):
+        raise OptionError(f"the formula names {len(used)} regions ({', '.join(used)}); a task binds at most "
+                         f"{len(ROLES)} (the roles {', '.join(ROLES)})")
+    role_text = str(phi)
+    for n, name in enumerate(used):  # through placeholders, so that a region named like a role stays apart
+        role_text = _replace_channel(role_text, name, f"__region{n}__")
+    for n, role in enumerate(ROLES[: len(used)]):
+        role_text = role_text.replace(f"__region{n}__", role)
+    rest = [c for c in range(len(names)) if names[c] not in used]
+    index = [names.index(u) for u in used] + rest
+    index += [0] * (len(ROLES) - len(index))
+    template = make_task(role_text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
+    return template, torch.tensor(index[: len(ROLES)], dtype=torch.long)
+
+
+def resolve_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
+                 eps_avoid: float = 0.2) -> tuple[TaskTemplate, torch.Tensor | None]:
+    """The task an evaluation runs: ``phi1`` to ``phi3`` or a template over the roles
+    (:func:`make_task`; every episode binds the roles to random distinct regions), else a formula
+    over the region ``names`` (:func:`region_task`; the same regions in every episode).
+
+    Returns:
+        ``(template, assignment)``: ``assignment`` is ``None`` for a role template, else the fixed
+        ``[3]`` region index of each role.
+
+    Raises:
+        STLSyntaxError: neither (the message names both sets of channels).
+        OptionError: a formula over more regions than roles.
+    """
+    from .stl import STLSyntaxError
+
+    try:
+        return make_task(text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid), None
+    except STLSyntaxError as role_error:
+        try:
+            return region_task(text, names, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
+        except STLSyntaxError as e:
+            if "unknown channel" in role_error.reason and "unknown channel" in e.reason:
+                raise STLSyntaxError(f"{e.reason} (or the roles {', '.join(ROLES)} of a template)", line=e.line,
+                                     col=e.col, text=e.text, expected=e.expected) from None
+            raise role_error from None
 
 
 class RoleSTLObjective(STLRobustnessModule):

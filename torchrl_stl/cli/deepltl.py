@@ -10,7 +10,7 @@ from pathlib import Path
 from ..configs import add_config_arguments, config_from_args
 from ..errors import UserError
 from ..recipes.common import check_output_path, write_json
-from ..runs import RunLockError
+from ..runs import RunLockError, atomic_write_json
 
 __all__ = ["PARSERS", "run_evaluate_deepltl", "print_summary"]
 
@@ -102,7 +102,7 @@ def run_evaluate(args) -> int:
         man = json.loads(man_path.read_text()) if man_path.exists() else {}
         man["in_distribution_success"] = res["success_rate"]
         man["in_distribution_eval"] = res
-        man_path.write_text(json.dumps(man, indent=2) + "\n")
+        atomic_write_json(man_path, man)
         print(f"manifest updated: {man_path}")
     return 0
 

@@ -17,7 +17,7 @@ from ..recipes.evaluation import METRICS_LEGEND, EvaluateConfig, evaluate
 from ..recipes.plan import PlanConfig, plan_and_run
 from ..setup import resolve_episode, resolve_formula, resolve_setup
 from ..stl import STLSyntaxError, parse
-from ..tasks import make_task
+from ..tasks import resolve_task
 from ..viz import plot_episode
 from .args import add_obs_argument, apply_obs, count, note
 
@@ -190,8 +190,8 @@ def _explain(cfg, *, baseline: bool = False) -> int:
     setup = resolve_setup(cfg, allow_vfs=baseline)
     try:
         phi = (parse(cfg.formula, signals=setup.skills.names) if isinstance(cfg, PlanConfig) else
-               make_task(cfg.task, horizon=setup.cfg.horizon, eps_reach=setup.cfg.eps_reach,
-                         eps_avoid=setup.cfg.eps_avoid).formula)
+               resolve_task(cfg.task, setup.skills.names, horizon=setup.cfg.horizon, eps_reach=setup.cfg.eps_reach,
+                            eps_avoid=setup.cfg.eps_avoid)[0].formula)
         setup, planned = resolve_formula(resolve_episode(setup, phi), phi)
     except STLSyntaxError as e:
         raise UserError(f"bad formula: {e}") from None

@@ -22,7 +22,7 @@ _EXPORTS = {
     "SkillTrainConfig": "configs", "train_skills": "skill_training",
     "evaluate_skills": "skill_evaluation",
     "DemoConfig": "configs", "run_demo": "demo",
-    "case_formula": "demo",
+    "case_formula": "demo", "CASE_STUDIES": "demo",
     # the setup layer below the recipes (torchrl_stl.setup), exported here too
     "Setup": "..setup", "resolve_setup": "..setup", "resolve_episode": "..setup", "resolve_formula": "..setup",
     "BETWEEN_SAMPLES": "..setup", "load_skills": "..setup", "load_dynamics": "..setup", "make_skill_env": "..setup",

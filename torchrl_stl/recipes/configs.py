@@ -165,7 +165,8 @@ class EvaluateConfig(PlanningOptions):
                                            "shipped one)")
     trajectories: str | None = option(None, metavar="PATH", help=(
         "write the physical traces (torch.save dict: regions, position, layout, roles, ...) here"))
-    task: str = option("phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k")
+    task: str = option("phi1", help="phi1 | phi2 | phi3 | a template over roles i, j, k (random regions per episode) | "
+                                    "a formula over the region names (the same regions every episode)")
     episodes: int = option(100, parse=count(1, 1_000_000))
     eps_reach: float | None = option(None, parse=number(0.0, 1.0), help="reach threshold (default: the env's, 0.9)")
     eps_avoid: float | None = option(None, parse=number(0.0, 1.0),

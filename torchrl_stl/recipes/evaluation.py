@@ -77,7 +77,7 @@ def evaluate(cfg: EvaluateConfig, *, planner=None, skills=None, dynamics=None, s
     check_output_path(cfg.trajectories, option="--trajectories")  # before the long run
     run = prepare_evaluation(cfg, planner, skills, dynamics, skill_env)
     cfg = run.cfg
-    batches = draw_batches(cfg, run.skills.k)
+    batches = draw_batches(cfg, run.skills.k, run.fixed_assignment)
     bar = progress_bar(total=cfg.episodes, desc=f"{cfg.task} {cfg.planner}{' closed' if cfg.closed_loop else ''}",
                        unit="episode", disable=not progress)
     t_start = time.perf_counter()

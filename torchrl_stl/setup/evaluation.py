@@ -25,7 +25,7 @@ from ..modules.planners.precision import torch_dtype
 from ..results import EpisodeRecord, EvaluationResult
 from ..scoring import episode_records, summarize_records
 from ..seeding import derive_seed
-from ..tasks import ROLES, RoleSTLObjective, make_task
+from ..tasks import ROLES, RoleSTLObjective, resolve_task
 from ..trajectories import save_trajectories
 from .loading import make_skill_env, option_choices
 from .resolution import Setup, resolve_episode, resolve_formula, resolve_setup
@@ -40,13 +40,15 @@ def reference_objective(template, assign, horizon, k, level):
     return ReferenceMSEObjective(refs)
 
 
-def draw_batches(cfg, k: int) -> list[tuple[int, int, torch.Tensor]]:
-    """``(first episode, size, role colours [B, 3])`` of every batch, drawn in order from ``cfg.seed``."""
+def draw_batches(cfg, k: int, fixed: torch.Tensor | None = None) -> list[tuple[int, int, torch.Tensor]]:
+    """``(first episode, size, role colours [B, 3])`` of every batch, drawn in order from ``cfg.seed``
+    (``fixed [3]``: the same colours in every episode, a formula over the region names)."""
     g = torch.Generator().manual_seed(cfg.seed)
     out = []
     for b0 in range(0, cfg.episodes, cfg.batch):
         B = min(cfg.batch, cfg.episodes - b0)
-        out.append((b0, B, torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])))
+        drawn = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])
+        out.append((b0, B, drawn if fixed is None else fixed.reshape(1, -1).expand(B, -1).clone()))
     return out
 
 
@@ -68,6 +70,7 @@ class Evaluation:
     setup: Setup | None = None
     shared_env: object = None
     planned: object = None  # the formula the planner scores (resolve_formula)
+    fixed_assignment: torch.Tensor | None = None  # [3]: a formula over the region names binds the same regions
 
     def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
         """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""
@@ -135,14 +138,15 @@ def prepare_evaluation(cfg, planner, skills, dynamics, skill_env) -> Evaluation:
     if contract.one_simulator and skill_env is None and cfg.batch > 1 and cfg.episodes % cfg.batch:
         raise OptionError(f"--episodes {cfg.episodes} is not a multiple of --batch {cfg.batch}: every batch runs on "
                           f"the one {contract.name} simulator, built for --batch envs")
-    template = make_task(cfg.task, horizon=cfg.horizon, eps_reach=cfg.eps_reach, eps_avoid=cfg.eps_avoid)
+    template, fixed = resolve_task(cfg.task, setup.skills.names, horizon=cfg.horizon, eps_reach=cfg.eps_reach,
+                                   eps_avoid=cfg.eps_avoid)
     setup, planned = resolve_formula(resolve_episode(setup, template.formula), template.formula)
     cfg = setup.cfg
     if baseline and cfg.episode_steps > cfg.horizon:
         raise PlanningError(f"the vfs baseline plans whole episodes: the formula needs {cfg.episode_steps} steps, "
                             f"raise --horizon to {cfg.episode_steps}")
     return Evaluation(cfg, contract, setup.skills, setup.dynamics, setup.options, template, setup.factory,
-                       setup.ready, baseline, setup=setup, planned=planned)
+                       setup.ready, baseline, setup=setup, planned=planned, fixed_assignment=fixed)
 
 
 def worker_evaluation(cfg) -> "Evaluation":
