@@ -63,15 +63,22 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
 
 
 def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, seed: int = 0) -> torch.Tensor | None:
-    """``[B]`` the first plans' success probabilities under the dynamics' held-out errors
-    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them (or a
-    receding-horizon episode, whose verdict plan is made mid-episode)."""
+    """``[B]`` the verdict plans' success probabilities under the dynamics' held-out errors
+    (:class:`~torchrl_stl.modules.DynamicsErrors`), or ``None`` for a model without them.
+
+    The verdict plan is the first one, or under a receding horizon the one made at
+    ``ep.verdict_step`` from the realised prefix: its sampled trajectories start from the realised
+    VFS at that step and are scored joined to the realised prefix, on the whole formula."""
     errors = getattr(dynamics, "errors", None)
-    # a receding-horizon verdict plan starts mid-episode, from the realised prefix: no chance from the start
-    if errors is None or ep.planned_skills is None or getattr(ep, "verdict_step", 0):
+    if errors is None or ep.planned_skills is None:
         return None
-    return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
-                                      seed=seed)
+    s = int(getattr(ep, "verdict_step", 0))
+    if s == 0:
+        return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
+                                          seed=seed)
+    traj = errors.rollouts(dynamics, ep.vfs[:, s], ep.planned_skills[:, s:], samples=samples, seed=seed)
+    prefix = ep.vfs[:, :s].to(traj)[:, None].expand(-1, traj.shape[1], -1, -1)
+    return (objective(torch.cat([prefix, traj], 2)) > 0).float().mean(-1).cpu()
 
 
 def _probability_summary(prob: list, task_ok: torch.Tensor) -> dict:

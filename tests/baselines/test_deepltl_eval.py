@@ -418,3 +418,26 @@ def test_the_harness_turns_a_policy_that_follows_its_sequences_into_successes():
         assert rec["success"] == rec["untimed_success"]  # phi3: the three reaches in order, no avoid
         assert (rec["steps_to_success"] is not None) == rec["followed_success"]
     assert 0 < res["steps_to_success_mean"] <= 1200
+
+
+# ----- the shipped asset ------------------------------------------------------------------------
+ASSET = Path(__file__).resolve().parents[2] / "torchrl_stl" / "assets" / "zones" / "deepltl"
+
+
+@pytest.mark.skipif(not (ASSET / "policy.pt").exists(), reason="no shipped DeepLTL asset")
+def test_shipped_asset_meets_its_manifest_on_a_small_sample():
+    """The shipped policy was trained to the budget by the recipe, and its manifest's in-distribution
+    success is inside the 99% interval of a fresh sample of 60 tasks (another seed)."""
+    from torchrl_stl.baselines import deepltl_in_distribution_success, load_deepltl
+    from torchrl_stl.metrics import wilson_interval
+
+    man = json.loads((ASSET / "manifest.json").read_text())
+    assert man["recipe"] == "torchrl_stl.recipes.train_deepltl" and "command" in man
+    assert man["frames"] >= man["training_config"]["total_frames"] and man["status"].startswith("budget")
+    policy = load_deepltl(ASSET)
+    n = 60
+    res = deepltl_in_distribution_success(policy.actor, curriculum=policy.meta.get("curriculum", "zones"), episodes=n,
+                                          seed=4242, max_len=policy.meta["max_len"],
+                                          env_kwargs=policy.meta.get("env", {}))
+    lo, hi = wilson_interval(round(res["success_rate"] * n), n, z=2.576)
+    assert lo <= man["in_distribution_success"] <= hi, (res, man["in_distribution_success"])

@@ -340,3 +340,39 @@ def test_the_nearest_window_is_the_exact_nearest_set():
             got = torch.stack([(keys[int(a) : int(a) + m] - x).abs().max() for a, x in zip(lo, q)])
             want = (keys[None] - q[:, None]).abs().sort(1).values[:, m - 1]  # the m-th nearest distance
             assert torch.allclose(got, want), (m, got - want)
+
+
+def test_a_receding_verdict_plans_chance_is_scored_joined_to_the_realised_prefix():
+    """Under a receding horizon the verdict plan starts at ``verdict_step`` from the realised VFS:
+    with zero held-out errors its chance is 1 or 0 as the realised prefix joined with the model's
+    mean rollout satisfies the whole formula or not (rolled out here by hand)."""
+    from types import SimpleNamespace
+
+    from torchrl_stl.modules import VFSDynamics
+    from torchrl_stl.scoring import plan_success_probability
+    from torchrl_stl.stl import STLRobustnessModule
+
+    torch.manual_seed(0)
+    f = VFSDynamics(2, hidden=(8,))
+    g = torch.Generator().manual_seed(1)
+    vfs, act = torch.rand(40, 2, generator=g), torch.eye(2)[torch.randint(2, (40,), generator=g)]
+    with torch.no_grad():
+        errs = DynamicsErrors.from_transitions(f, vfs, act, f.net(vfs, act))  # the model's own predictions
+    f.errors = errs
+    assert float(errs.error.abs().max()) == 0.0
+    B, T, s = 6, 5, 3
+    realised = torch.rand(B, T + 1, 2, generator=g)
+    skills = torch.randint(2, (B, T), generator=g)
+    ep = SimpleNamespace(vfs=realised, planned_skills=skills, verdict_step=s)
+    # a formula whose first part is decided on the prefix, its last on the plan
+    objective = STLRobustnessModule("F[0,2] (a > 0.5) & F[4,5] (b > 0.4)", signals=("a", "b"))
+    chance = plan_success_probability(f, objective, ep, samples=8)
+    with torch.no_grad():
+        v, traj = realised[:, s], [realised[:, s]]
+        for t in range(s, T):
+            v = f.net(v, torch.eye(2)[skills[:, t]]).clamp(0, 1)
+            traj.append(v)
+    joined = torch.cat([realised[:, :s], torch.stack(traj, 1)], 1)
+    expected = (objective(joined) > 0).float()
+    assert chance.shape == (B,) and torch.equal(chance, expected)
+    assert 0 < float(expected.sum()) < B  # both outcomes occur, so the check can fail either way
