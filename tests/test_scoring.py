@@ -46,3 +46,20 @@ def test_an_infeasible_formula_is_said_plainly(capsys):
     assert main(["plan", "F[0,3] (red > 0.9 & white > 0.9)", "--horizon", "3", "--tau", "20"]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("infeasible")]
     assert len(lines) == 1 and "best predicted robustness -" in lines[0]
+
+
+def test_plan_says_marginal_where_the_mean_misses_but_the_sampled_trajectories_mostly_satisfy():
+    from torchrl_stl.cli.planning import verdict_lines
+
+    base = {"realised_robustness": 0.1, "satisfied": True}
+    marginal = verdict_lines({**base, "predicted_robustness": -0.012, "success_probability": 0.85})
+    assert marginal[0].startswith("marginal") and "-0.012" in marginal[0] and "85%" in marginal[0]
+    assert not any(ln.startswith("infeasible") for ln in marginal) and marginal[-1].startswith("chance     0.85")
+    for chance in (0.5, 0.1, None):  # no majority, or no errors to sample: infeasible, as the mean says
+        lines = verdict_lines({**base, "predicted_robustness": -0.012, "success_probability": chance})
+        assert lines[0].startswith("infeasible") and not any(ln.startswith("marginal") for ln in lines)
+    doubtful = verdict_lines({**base, "predicted_robustness": 0.05, "success_probability": 0.3})
+    assert doubtful[0].startswith("doubtful") and "30%" in doubtful[0]
+    for chance in (0.5, 0.9, None):
+        sure = verdict_lines({**base, "predicted_robustness": 0.05, "success_probability": chance})
+        assert sure[0].startswith("robustness") and len(sure) == (1 if chance is None else 2)

@@ -133,6 +133,35 @@ def _runs(labels) -> str:
     return " -> ".join(f"{label} (x{n})" if n > 1 else label for label, n in runs)
 
 
+def verdict_lines(res: dict) -> list[str]:
+    """``plan``'s lines on the verdict: infeasible (no plan satisfies the formula on the model, and
+    no held-out errors say otherwise), marginal (the mean prediction misses, the sampled
+    trajectories mostly satisfy it) or doubtful (the other way round), the robustness and the chance.
+
+    Examples:
+        >>> verdict_lines({"predicted_robustness": -0.01, "realised_robustness": 0.1, "satisfied": True,
+        ...                "success_probability": 0.8})[0][:65]
+        'marginal   the mean prediction misses the formula (best predicted'
+    """
+    rho, chance = res["predicted_robustness"], res["success_probability"]
+    lines = []
+    if rho <= 0 and chance is not None and chance > 0.5:
+        lines.append(f"marginal   the mean prediction misses the formula (best predicted robustness {rho:+.3f}), but "
+                     f"{100 * chance:.0f}% of the plan's sampled trajectories satisfy it: likely satisfied")
+    elif rho <= 0:
+        lines.append(f"infeasible no plan found satisfies the formula on the model: best predicted robustness "
+                     f"{rho:+.3f} (executed anyway)")
+    elif chance is not None and chance < 0.5:
+        lines.append(f"doubtful   the mean prediction satisfies the formula (predicted robustness {rho:+.3f}), but only "
+                     f"{100 * chance:.0f}% of the plan's sampled trajectories do: likely violated")
+    lines.append(f"robustness predicted {rho:+.3f}, realised {res['realised_robustness']:+.3f}: "
+                 f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
+    if chance is not None:
+        lines.append(f"chance     {chance:.2f} that the plan satisfies the formula (sampled with the model's held-out "
+                     f"errors)")
+    return lines
+
+
 def run_plan(args) -> int:
     check_output_path(args.json, option="--json")  # before the run
     check_output_path(args.plot, option="--plot", suffixes=(".png", ".pdf", ".svg", ".jpg", ".jpeg"))
@@ -157,14 +186,8 @@ def run_plan(args) -> int:
     shown = res["plan"][: max(1, steps)]
     print(f"plan       {_runs(shown)}{' ...' if len(shown) < len(res['plan']) else ''}  "
           f"({res['planner']}, {'closed' if res['closed_loop'] else 'open'} loop, {res['planning_time_s']:.2f} s)")
-    if res["predicted_robustness"] <= 0:
-        print(f"infeasible no plan found satisfies the formula on the model: best predicted robustness "
-              f"{res['predicted_robustness']:+.3f} (executed anyway)")
-    print(f"robustness predicted {res['predicted_robustness']:+.3f}, realised {res['realised_robustness']:+.3f}: "
-          f"{'SATISFIED' if res['satisfied'] else 'violated'} on the real VFS trajectory")
-    if res["success_probability"] is not None:
-        print(f"chance     {res['success_probability']:.2f} that the plan satisfies the formula (sampled with the "
-              f"model's held-out errors)")
+    for line in verdict_lines(res):
+        print(line)
     print(f"task       {'SUCCESS' if res['task_success'] else 'failed'}: the formula on the physical trace "
           f"(robustness {res['physical_robustness']:+.3f}; reach = the region holds, avoid = it does not, "
           f"bounds x tau = {res['tau']})")
