@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The DeepLTL baseline's rows in the evaluate harness (issue 36): its in-distribution success, then
+# The DeepLTL baseline's rows in the evaluate harness (issue 36): its in-distribution success (written into
+# the policy's manifest), then
 # phi1-3 (each JSON holds the timed and the untimed success), the case studies and the formula
 # battery (experiments/formula_battery.py's templates), all scored as evaluate --planner ltl2action's
 # rows, into docs/results/baselines/deepltl/. A task outside the co-safe fragment is refused with one
@@ -25,7 +26,7 @@ row() {  # row NAME TASK: one evaluate --planner deepltl row, or the refusal's l
   rm -f "$OUT/$name.err"
 }
 
-$CLI evaluate-deepltl --policy "$POLICY" --episodes 200 --json "$OUT/in_distribution.json"
+$CLI evaluate-deepltl --policy "$POLICY" --episodes 200 --update-manifest --json "$OUT/in_distribution.json"
 for t in phi1 phi2 phi3; do row "t2_deepltl_$t" "$t"; done
 for c in phi_a phi_b phi_c; do row "case_$c" "$c"; done
 # the battery's templates at evaluate's default horizon and thresholds (ZoneEnv's)
