@@ -114,6 +114,32 @@ def baseline_row(method: str, task: str, path: Path) -> dict | None:
             "followed_formula": d.get("followed_formula", d.get("ltl_formula"))}
 
 
+def battery_rows(stlsp_summary: Path, deepltl_dir: Path) -> list[dict]:
+    """The formula battery side by side: STLSP's row of each template (its battery summary) and
+    DeepLTL's (``battery_<template>.json``), or the one-line reason DeepLTL refused it."""
+    rows = []
+    for r in json.loads(stlsp_summary.read_text())["rows"]:
+        name = r["template"]
+        row = {"template": name, "what": r["what"], "feasible": r["feasible"],
+               "stlsp_task_success_rate": r["task_success_rate"],
+               "stlsp_task_success_rate_ci95": r["task_success_rate_ci95"], "stlsp_episodes": r["episodes"]}
+        done, refused = deepltl_dir / f"battery_{name}.json", deepltl_dir / f"battery_{name}.refused.txt"
+        if done.exists():
+            d = json.loads(done.read_text())
+            row.update(deepltl_task_success_rate=d["task_success_rate"],
+                       deepltl_task_success_rate_ci95=d["task_success_rate_ci95"],
+                       deepltl_untimed_success_rate=d["untimed_success_rate"], deepltl_episodes=d["episodes"],
+                       deepltl_followed=d["followed_formula"], deepltl="runs")
+        elif refused.exists():
+            reason = refused.read_text().strip().splitlines()[-1]
+            row.update(deepltl="refused: outside the co-safe fragment" if "co-safe" in reason else "refused",
+                       deepltl_reason=reason.removeprefix("torchrl-stl: error: "))
+        else:
+            continue
+        rows.append(row)
+    return rows
+
+
 def _manifest(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
@@ -151,6 +177,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", help="comma-separated tasks (default: " + ", ".join(TASKS) + ")")
     p.add_argument("--stlsp-dir", default=str(RESULTS / "stlsp"), help="where the STLSP rows are kept")
+    p.add_argument("--battery", default=str(ROOT / "docs" / "results" / "generalisation" / "battery" / "zones_final"
+                                            / "summary.json"), help="STLSP's battery summary to set beside DeepLTL's rows")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     tasks = args.only.split(",") if args.only else list(TASKS)
@@ -173,7 +201,8 @@ def main(argv=None) -> int:
                 rows.append(b)
         print(f"{task}: " + ", ".join(f"{r['method']} {r['task_success_rate']:.2f}" for r in rows if r["task"] == task),
               flush=True)
-    out = {"tasks": rows, "methods": methods(), "episodes": args.episodes, "seed": args.seed,
+    battery = (battery_rows(Path(args.battery), RESULTS / "deepltl") if Path(args.battery).exists() else [])
+    out = {"tasks": rows, "methods": methods(), "battery": battery, "episodes": args.episodes, "seed": args.seed,
            "command": STLSP_COMMAND}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
