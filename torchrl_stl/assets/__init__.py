@@ -13,6 +13,10 @@ configs/maniskill_push_avoid.json``, warm-started from the push skill), with the
 dynamics ``assets/maniskill/dynamics_reach_avoid/``.
 ``assets/maniskill/skills/`` and ``assets/maniskill/dynamics/``: the reach-only push skill (``torchrl-stl
 train-skills --env maniskill``) and its dynamics (``--paper``).
+``assets/zones/ltl2action/`` and ``assets/zones/deepltl/``: the two learned baselines' policies
+(``torchrl-stl train-ltl2action`` / ``train-deepltl``, each to its frame budget);
+``assets/zones/deepltl_faithful/``: DeepLTL trained in its own zones setting
+(``configs/deepltl_faithful.json``), for its faithfulness check.
 """
 
 from __future__ import annotations
