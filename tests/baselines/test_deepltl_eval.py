@@ -421,16 +421,19 @@ def test_the_harness_turns_a_policy_that_follows_its_sequences_into_successes():
 
 
 # ----- the shipped asset ------------------------------------------------------------------------
-ASSET = Path(__file__).resolve().parents[2] / "torchrl_stl" / "assets" / "zones" / "deepltl"
+ASSETS = Path(__file__).resolve().parents[2] / "torchrl_stl" / "assets" / "zones"
 
 
-@pytest.mark.skipif(not (ASSET / "policy.pt").exists(), reason="no shipped DeepLTL asset")
-def test_shipped_asset_meets_its_manifest_on_a_small_sample():
-    """The shipped policy was trained to the budget by the recipe, and its manifest's in-distribution
-    success is inside the 99% interval of a fresh sample of 60 tasks (another seed)."""
+@pytest.mark.parametrize("name", ["deepltl", "deepltl_faithful"])
+def test_shipped_asset_meets_its_manifest_on_a_small_sample(name):
+    """The shipped policies were trained to the budget by the recipe, and each manifest's
+    in-distribution success is inside the 99% interval of a fresh sample of 60 tasks (another seed)."""
     from torchrl_stl.baselines import deepltl_in_distribution_success, load_deepltl
     from torchrl_stl.metrics import wilson_interval
 
+    ASSET = ASSETS / name
+    if not (ASSET / "policy.pt").exists():
+        pytest.skip(f"no shipped {name} asset")
     man = json.loads((ASSET / "manifest.json").read_text())
     assert man["recipe"] == "torchrl_stl.recipes.train_deepltl" and "command" in man
     assert man["frames"] >= man["training_config"]["total_frames"] and man["status"].startswith("budget")
