@@ -24,9 +24,10 @@ from pathlib import Path
 import torch
 
 from torchrl_stl.assets import default_dynamics_path, default_skills_path
-from torchrl_stl.baselines.deepltl_harness import bind_roles, deepltl_reading
+from torchrl_stl.baselines.deepltl_harness import bind_roles, deepltl_reading, untimed_ltl_text
 from torchrl_stl.envs import get_env
-from torchrl_stl.ltl import TRUE, progress
+from torchrl_stl.errors import OptionError
+from torchrl_stl.ltl import TRUE, NotCoSafeError, progress
 from torchrl_stl.metrics import wilson_interval
 from torchrl_stl.recipes import CASE_STUDIES, EvaluateConfig, case_formula, evaluate, load_skills, load_trajectories
 from torchrl_stl.stl import parse
@@ -78,23 +79,27 @@ def stlsp_row(task: str, episodes: int, seed: int, path: Path) -> dict:
     roles = torch.as_tensor(traj["roles"], dtype=torch.long)
     over_roles = bool((roles >= 0).any())
     formula = parse(traj["formula"], signals=ROLES if over_roles else tuple(names))
-    reading = deepltl_reading(task, formula, over_roles=over_roles)
+    try:
+        reading = deepltl_reading(task, formula, over_roles=over_roles)
+        followed_text, untimed_text = reading.followed, reading.untimed
+    except NotCoSafeError:  # no co-safe reading (F G): no steps to success, the untimed formula all the same
+        followed_text, untimed_text = None, untimed_ltl_text(formula)
     truth = torch.as_tensor(traj["regions"]) > 0
     steps, untimed_ok = [], []
     for e in range(truth.shape[0]):
         colors = {r: names[int(roles[e, i])] for i, r in enumerate(ROLES) if over_roles and int(roles[e, i]) >= 0}
-        followed, untimed = bind_roles(reading.followed, colors), bind_roles(reading.untimed, colors)
-        steps.append(steps_to_reading(followed, truth[e], names))
-        untimed_ok.append(untimed_holds(untimed, truth[e], names))
+        if followed_text is not None:
+            steps.append(steps_to_reading(bind_roles(followed_text, colors), truth[e], names))
+        untimed_ok.append(untimed_holds(bind_roles(untimed_text, colors), truth[e], names))
     reached = [s for s in steps if s is not None]
-    n = len(steps)
+    n = len(untimed_ok)
     row = {"key": key, "method": "STLSP", "task": task, "formula": res["formula"], "episodes": res["episodes"],
            "task_success_rate": res["task_success_rate"], "task_success_rate_ci95": res["task_success_rate_ci95"],
            "untimed_success_rate": sum(untimed_ok) / n,
            "untimed_success_rate_ci95": list(wilson_interval(sum(untimed_ok), n)),
            "noc_mean": res["noc_mean"], "steps_to_success_mean": sum(reached) / len(reached) if reached else None,
            "wall_s_per_episode": wall / n, "verdict_agreement": res["verdict_agreement"],
-           "followed_formula": reading.followed, "command": STLSP_COMMAND}
+           "followed_formula": followed_text, "untimed_formula": untimed_text, "command": STLSP_COMMAND}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(row, indent=1) + "\n")
     return row
@@ -188,10 +193,13 @@ def main(argv=None) -> int:
               else "baseline_comparison: --episodes must be >= 1", file=sys.stderr)
         return 2
     torch.set_num_threads(1)
-    rows = []
+    rows, not_run = [], []
     for task in tasks:
-        r = stlsp_row(task, args.episodes, args.seed, Path(args.stlsp_dir) / f"{task}.json")
-        rows.append({k: v for k, v in r.items() if k != "key"})
+        try:
+            r = stlsp_row(task, args.episodes, args.seed, Path(args.stlsp_dir) / f"{task}.json")
+            rows.append({k: v for k, v in r.items() if k != "key"})
+        except OptionError as e:  # evaluate binds at most three regions (phi_b names four)
+            not_run.append({"method": "STLSP", "task": task, "reason": str(e)})
         name = f"t2_deepltl_{task}" if task.startswith("phi") and task[3:].isdigit() else f"case_{task}"
         for method, path in (("DeepLTL", RESULTS / "deepltl" / f"{name}.json"),
                              ("LTL2Action (its sampler's phrasing)", RESULTS / f"t2_ltl2action_sampler_{task}.json"),
@@ -199,11 +207,11 @@ def main(argv=None) -> int:
             b = baseline_row(method, task, path)
             if b is not None:
                 rows.append(b)
-        print(f"{task}: " + ", ".join(f"{r['method']} {r['task_success_rate']:.2f}" for r in rows if r["task"] == task),
-              flush=True)
+        print(f"{task}: " + ", ".join(f"{r['method']} {r.get('task_success_rate', float('nan')):.2f}" for r in rows
+                                      if r["task"] == task), flush=True)
     battery = (battery_rows(Path(args.battery), RESULTS / "deepltl") if Path(args.battery).exists() else [])
-    out = {"tasks": rows, "methods": methods(), "battery": battery, "episodes": args.episodes, "seed": args.seed,
-           "command": STLSP_COMMAND}
+    out = {"tasks": rows, "not_run": not_run, "methods": methods(), "battery": battery, "episodes": args.episodes,
+           "seed": args.seed, "command": STLSP_COMMAND}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
     return 0

@@ -34,14 +34,21 @@ def verdicts(path: Path) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("battery", help="a folder of experiments/formula_battery.py (its summary.json names the templates)")
+    p.add_argument("battery", help="a folder of experiments/formula_battery.py (its summary.json names the templates; "
+                                   "without one, the templates done so far)")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     folder = Path(args.battery)
-    if not (folder / "summary.json").is_file():
-        print(f"chance_verdict: {folder} has no summary.json (run experiments/formula_battery.py)", file=sys.stderr)
+    if (folder / "summary.json").is_file():  # the battery's order
+        names = [r["template"] for r in json.loads((folder / "summary.json").read_text())["rows"]]
+    else:  # a battery still running: the templates done so far, in the battery's order
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from formula_battery import TEMPLATES
+
+        names = [n for n in TEMPLATES if (folder / f"{n}.json").is_file()]
+    if not names:
+        print(f"chance_verdict: {folder} has no template rows (run experiments/formula_battery.py)", file=sys.stderr)
         return 2
-    names = [r["template"] for r in json.loads((folder / "summary.json").read_text())["rows"]]
     rows = [verdicts(folder / f"{n}.json") for n in names]
     cmd = f"python experiments/chance_verdict.py {args.battery} --out {args.out}"
     Path(args.out).write_text(json.dumps({"rows": rows, "command": cmd}, indent=1) + "\n")
