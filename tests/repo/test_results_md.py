@@ -135,7 +135,8 @@ def test_every_link_to_a_result_file_resolves():
 
 
 def test_result_files_stay_small_and_carry_no_binaries():
-    """docs/results/ holds result files, fragments and figures; trajectories and models stay in runs/."""
+    """docs/results/ holds result files, fragments and figures (and the one-line refusals and lists of
+    the experiment scripts, as text); trajectories and models stay in runs/."""
     files = [p for p in (ROOT / "docs" / "results").rglob("*") if p.is_file()]
     listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "docs/results"],
                             cwd=ROOT, capture_output=True, text=True)
@@ -144,5 +145,5 @@ def test_result_files_stay_small_and_carry_no_binaries():
     assert files
     for p in files:
         rel = p.relative_to(ROOT)
-        assert p.suffix in (".json", ".csv", ".png", ".md"), f"{rel}: not a result, fragment or figure"
+        assert p.suffix in (".json", ".csv", ".png", ".md", ".txt"), f"{rel}: not a result, fragment or figure"
         assert p.stat().st_size <= 1 << 20, f"{rel}: over 1 MiB; keep large outputs under runs/ (not in git)"
