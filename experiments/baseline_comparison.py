@@ -23,11 +23,11 @@ from pathlib import Path
 
 import torch
 
-from torchrl_stl.assets import default_dynamics_path, default_skills_path
+from torchrl_stl.assets import asset_path, default_dynamics_path, default_skills_path
 from torchrl_stl.baselines.deepltl_harness import bind_roles, deepltl_reading, untimed_ltl_text
 from torchrl_stl.envs import get_env
 from torchrl_stl.errors import OptionError
-from torchrl_stl.ltl import TRUE, NotCoSafeError, progress
+from torchrl_stl.ltl import TRUE, NotCoSafeError, finite_trace_holds, progress
 from torchrl_stl.metrics import wilson_interval
 from torchrl_stl.recipes import CASE_STUDIES, EvaluateConfig, case_formula, evaluate, load_skills, load_trajectories
 from torchrl_stl.stl import parse
@@ -48,12 +48,6 @@ def steps_to_reading(reading, truth: torch.Tensor, names) -> int | None:
         if f == TRUE:
             return t
     return None
-
-
-def untimed_holds(untimed, truth: torch.Tensor, names) -> bool:
-    from torchrl_stl.ltl import finite_trace_holds
-
-    return bool(finite_trace_holds(untimed, truth[None], tuple(names))[0])
 
 
 def stlsp_row(task: str, episodes: int, seed: int, path: Path) -> dict:
@@ -90,7 +84,7 @@ def stlsp_row(task: str, episodes: int, seed: int, path: Path) -> dict:
         colors = {r: names[int(roles[e, i])] for i, r in enumerate(ROLES) if over_roles and int(roles[e, i]) >= 0}
         if followed_text is not None:
             steps.append(steps_to_reading(bind_roles(followed_text, colors), truth[e], names))
-        untimed_ok.append(untimed_holds(bind_roles(untimed_text, colors), truth[e], names))
+        untimed_ok.append(bool(finite_trace_holds(bind_roles(untimed_text, colors), truth[e][None], tuple(names))[0]))
     reached = [s for s in steps if s is not None]
     n = len(untimed_ok)
     row = {"key": key, "method": "STLSP", "task": task, "formula": res["formula"], "episodes": res["episodes"],
@@ -156,8 +150,8 @@ def methods() -> list[dict]:
     dyn = _manifest(default_dynamics_path() / "manifest.json")
     data = dyn.get("data", {})
     data_frames = int(data.get("transitions", 0)) * int(data.get("tau", 0))
-    deepltl = _manifest(ROOT / "torchrl_stl" / "assets" / "zones" / "deepltl" / "manifest.json")
-    l2a = _manifest(ROOT / "torchrl_stl" / "assets" / "zones" / "ltl2action" / "manifest.json")
+    deepltl = _manifest(asset_path("zones", "deepltl", "manifest.json"))
+    l2a = _manifest(asset_path("zones", "ltl2action", "manifest.json"))
     return [
         {"method": "STLSP", "frames": skills.get("frames", 0) + data_frames,
          "what_frames": f"skills {skills.get('frames', 0):,} (PPO) + VFS data {data_frames:,} "

@@ -13,6 +13,8 @@ import json
 import sys
 from pathlib import Path
 
+from torchrl_stl.metrics import verdict_agreement
+
 
 def verdicts(path: Path) -> dict:
     """One template's row: task success, both verdicts' agreement (the chance's ``None`` where an
@@ -20,13 +22,12 @@ def verdicts(path: Path) -> dict:
     d = json.loads(path.read_text())
     per = d["per_episode"]
     ok = [bool(e["task_success"]) for e in per]
-    robust = [(e["predicted_robustness"] > 0) == o for e, o in zip(per, ok)]
     probs = [e.get("success_probability") for e in per]
     has = all(p is not None for p in probs)
-    chance = [(p > 0.5) == o for p, o in zip(probs, ok)] if has else None
     return {"template": d["template"], "feasible": d["feasible"], "episodes": len(per),
-            "task_success_rate": sum(ok) / len(per), "verdict_agreement": sum(robust) / len(per),
-            "chance_verdict_agreement": sum(chance) / len(per) if has else None,
+            "task_success_rate": sum(ok) / len(per),
+            "verdict_agreement": verdict_agreement([e["predicted_robustness"] for e in per], ok),
+            "chance_verdict_agreement": verdict_agreement([p - 0.5 for p in probs], ok) if has else None,
             "success_probability_mean": sum(probs) / len(per) if has else None,
             "episodes_where_they_differ": sum((e["predicted_robustness"] > 0) != (p > 0.5)
                                               for e, p in zip(per, probs)) if has else None}

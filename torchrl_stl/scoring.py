@@ -72,10 +72,7 @@ def plan_success_probability(dynamics, objective, ep, *, samples: int = 200, see
     errors = getattr(dynamics, "errors", None)
     if errors is None or ep.planned_skills is None:
         return None
-    s = int(getattr(ep, "verdict_step", 0))
-    if s == 0:
-        return errors.success_probability(dynamics, objective, ep.vfs[:, 0], ep.planned_skills, samples=samples,
-                                          seed=seed)
+    s = int(getattr(ep, "verdict_step", 0))  # 0: the first plan, no prefix
     traj = errors.rollouts(dynamics, ep.vfs[:, s], ep.planned_skills[:, s:], samples=samples, seed=seed)
     prefix = ep.vfs[:, :s].to(traj)[:, None].expand(-1, traj.shape[1], -1, -1)
     return (objective(torch.cat([prefix, traj], 2)) > 0).float().mean(-1).cpu()

@@ -12,12 +12,11 @@ from dataclasses import dataclass
 import torch
 
 from .errors import OptionError
-from .stl import Formula, Predicate, STLRobustnessModule, parse
+from .stl import Formula, Predicate, STLRobustnessModule, STLSyntaxError, parse
 from .stl.ast import Always, And, Const, Eventually, Implies, Not, Or, Until
 
 __all__ = ["TaskTemplate", "make_task", "region_task", "resolve_task", "RoleSTLObjective", "TASK_NAMES", "ROLES",
-           "implied_avoid", "AvoidScopes",
-           "avoid_scopes"]
+           "implied_avoid", "AvoidScopes", "avoid_scopes"]
 
 ROLES = ("i", "j", "k")
 TASK_NAMES = ("phi1", "phi2", "phi3")
@@ -361,8 +360,6 @@ def resolve_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
         STLSyntaxError: neither (the message names both sets of channels).
         OptionError: a formula over more regions than roles.
     """
-    from .stl import STLSyntaxError
-
     try:
         return make_task(text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid), None
     except STLSyntaxError as role_error:

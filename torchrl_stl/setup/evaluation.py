@@ -47,8 +47,10 @@ def draw_batches(cfg, k: int, fixed: torch.Tensor | None = None) -> list[tuple[i
     out = []
     for b0 in range(0, cfg.episodes, cfg.batch):
         B = min(cfg.batch, cfg.episodes - b0)
-        drawn = torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])
-        out.append((b0, B, drawn if fixed is None else fixed.reshape(1, -1).expand(B, -1).clone()))
+        if fixed is not None:
+            out.append((b0, B, fixed.reshape(1, -1).expand(B, -1).clone()))
+        else:
+            out.append((b0, B, torch.stack([torch.randperm(k, generator=g)[: len(ROLES)] for _ in range(B)])))
     return out
 
 
