@@ -1,9 +1,10 @@
 """A battery of formula templates beyond the paper's, each evaluated with the default ``evaluate``.
 
 For every template (over the roles ``i, j, k``, bound per episode to distinct random regions): the
-ground-truth task success with its 95% interval, the agreement of the planner's verdict with it
-(and of the chance verdict, the plan's success probability above one half, where the dynamics carry
-held-out errors), NoC, planning time, whether the template is infeasible by construction (then success must be 0 and
+ground-truth task success with its 95% interval, the agreement of the verdict with it (the chance
+verdict, the plan's success probability above one half, where the dynamics carry held-out errors;
+else the robustness verdict) and of the robustness verdict (the mean prediction's robustness), NoC,
+planning time, whether the template is infeasible by construction (then success must be 0 and
 the verdict must say so), and a check that the reported task success equals the one recomputed
 from the saved physical traces. One JSON per template under ``--out``, a summary JSON and a
 Markdown table.
@@ -91,7 +92,9 @@ def run_template(name: str, args, out: Path) -> dict:
     row = {"key": key, "template": name, "what": TEMPLATES[name][1], "formula": text, "feasible": feasible,
            "episodes": res["episodes"], "task_success_rate": res["task_success_rate"],
            "task_success_rate_ci95": res["task_success_rate_ci95"], "recomputed_task_success_rate": recomputed,
-           "verdict_agreement": res["verdict_agreement"], "sample_verdict_agreement": res["sample_verdict_agreement"],
+           "verdict": res["verdict"], "verdict_agreement": res["verdict_agreement"],
+           "robustness_verdict_agreement": res["robustness_verdict_agreement"],
+           "sample_verdict_agreement": res["sample_verdict_agreement"],
            "chance_verdict_agreement": res["chance_verdict_agreement"],
            "success_probability_mean": res["success_probability_mean"],
            "predicted_infeasible_rate":
@@ -111,14 +114,16 @@ def _rate(x) -> str:
 
 def table(rows: list[dict]) -> str:
     """The Markdown table of the battery's rows."""
-    lines = ["| template | what | task success [95% CI] | verdict agreement | chance verdict agreement | NoC | "
-             "plan s / episode |", "|---|---|---|---:|---:|---:|---:|"]
+    lines = ["| template | what | planner | task success [95% CI] | verdict agreement (verdict) | robustness verdict "
+             "agreement | NoC | plan s / episode |", "|---|---|---|---|---:|---:|---:|---:|"]
     for r in rows:
         lo, hi = r["task_success_rate_ci95"]
         mark = "" if r["feasible"] else " (infeasible)"
-        lines.append(f"| {r['template']}{mark} | {r['what']} | {r['task_success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
-                     f"{r['verdict_agreement']:.2f} | {_rate(r.get('chance_verdict_agreement'))} | "
-                     f"{r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
+        # rows written before the verdict was the chance one: their verdict_agreement is the robustness verdict's
+        rob = r.get("robustness_verdict_agreement", r["verdict_agreement"])
+        lines.append(f"| {r['template']}{mark} | {r['what']} | {r['planner']} | {r['task_success_rate']:.2f} "
+                     f"[{lo:.2f}, {hi:.2f}] | {r['verdict_agreement']:.2f} ({r.get('verdict', 'robustness')}) | "
+                     f"{_rate(rob)} | {r['noc_mean']:.1f} | {r['planning_time_s_per_episode']:.2f} |")
     return "\n".join(lines)
 
 
@@ -146,7 +151,8 @@ def main(argv=None) -> int:
         row = run_template(name, args, out)
         rows.append(row)
         print(f"{name:26s} task {row['task_success_rate']:.2f} agree {row['verdict_agreement']:.2f} "
-              f"recomputed {row['recomputed_task_success_rate']:.2f} ({row['wall_s']:.0f} s)", flush=True)
+              f"({row.get('verdict', 'robustness')}) recomputed {row['recomputed_task_success_rate']:.2f} "
+              f"({row['wall_s']:.0f} s)", flush=True)
     summary = {"env": args.env, "episodes": args.episodes, "seed": args.seed,
                "rows": [{k: v for k, v in r.items() if k != "key"} for r in rows]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

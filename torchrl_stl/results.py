@@ -54,6 +54,9 @@ class EpisodeRecord(TypedDict):
     success_probability: float | None
     """The first plan's success probability under the dynamics' held-out errors (``None``: the
     model has none; :class:`~torchrl_stl.modules.DynamicsErrors`)."""
+    verdict_satisfied: bool
+    """The verdict: the plan's success probability is above one half (or, where it has none, its
+    predicted robustness is positive)."""
     vfs: list[list[float]]
     """The realised VFS at every high-level step, ``[H + 1][k]`` (the start first)."""
     planned_options: list[int]
@@ -99,9 +102,15 @@ class EvaluationResult(TypedDict):
     """Share of episodes whose planner found no satisfying plan (:attr:`EpisodeRecord.infeasible`)."""
     task_success_rate: float
     task_success_rate_ci95: list[float]
+    verdict: str
+    """Which verdict :attr:`verdict_agreement` counts: ``"chance"`` (the plan's success probability
+    above one half, where every plan has one) or ``"robustness"`` (its predicted robustness above 0)."""
     verdict_agreement: float
-    """Share of episodes whose predicted verdict equals the task success."""
+    """Share of episodes whose verdict (:attr:`verdict`) equals the task success."""
     verdict_confusion: Confusion
+    robustness_verdict_agreement: float
+    """Share of episodes whose robustness verdict (predicted robustness > 0) equals the task success."""
+    robustness_verdict_confusion: Confusion
     realised_verdict_agreement: float
     realised_verdict_confusion: Confusion
     sample_verdict_agreement: float | None

@@ -58,6 +58,7 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
              "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
              "skills": [options.label(s) for s in ep.skills[i].tolist()],
              "success_probability": None if prob is None else float(prob[i]),
+             "verdict_satisfied": bool(predicted[i] > 0) if prob is None else bool(prob[i] > 0.5),
              "vfs": [[round(float(v), 4) for v in row] for row in ep.vfs[i]],
              "planned_options": ep.planned_skills[i].tolist()} for i in range(B)], roles
 
@@ -96,6 +97,12 @@ def summarize_records(per: list[dict]) -> dict:
     Every rate is counted from the records themselves: ``task_success_rate`` from each episode's
     ground truth (``task_success``), ``success_rate`` from SR, never one from the other.
 
+    The verdict (``verdict``, ``verdict_agreement``, ``verdict_confusion``) is the chance verdict
+    (satisfied where the plan's success probability under the dynamics' held-out errors is above
+    one half) where every record has a success probability, else the robustness verdict (satisfied
+    where the mean prediction's robustness is positive); the robustness verdict's agreement is
+    ``robustness_verdict_agreement`` either way.
+
     Examples:
         >>> recs = [{"success": True, "strict_success": True, "noc": 0, "realised_robustness": 0.1,
         ...          "predicted_robustness": 0.2, "task_success": False, "success_probability": None}] * 2
@@ -113,6 +120,8 @@ def summarize_records(per: list[dict]) -> dict:
     n_ok = int(task_ok.sum())
     predicted_rho = [p["predicted_robustness"] for p in per]
     realised_rho = [p["realised_robustness"] for p in per]
+    chance = bool(per) and all(p.get("success_probability") is not None for p in per)
+    verdict_scores = [p["success_probability"] - 0.5 for p in per] if chance else predicted_rho
     return {
         "episodes": n, "success_rate": succ / n, "success_rate_ci95": list(wilson_interval(succ, n)),
         "strict_success_rate": strict / n, "strict_success_rate_ci95": list(wilson_interval(strict, n)),
@@ -121,8 +130,12 @@ def summarize_records(per: list[dict]) -> dict:
         "realised_satisfaction_rate": sum(p["realised_robustness"] > 0 for p in per) / n,
         "predicted_infeasible_rate": sum(p["predicted_robustness"] <= 0 for p in per) / n,
         "task_success_rate": n_ok / n, "task_success_rate_ci95": list(wilson_interval(n_ok, n)),
-        "verdict_agreement": verdict_agreement(predicted_rho, task_ok),
-        "verdict_confusion": verdict_confusion(predicted_rho, task_ok),
+        # the verdict: the plan's chance above one half where every plan has one, else its predicted robustness
+        "verdict": "chance" if chance else "robustness",
+        "verdict_agreement": verdict_agreement(verdict_scores, task_ok),
+        "verdict_confusion": verdict_confusion(verdict_scores, task_ok),
+        "robustness_verdict_agreement": verdict_agreement(predicted_rho, task_ok),
+        "robustness_verdict_confusion": verdict_confusion(predicted_rho, task_ok),
         "realised_verdict_agreement": verdict_agreement(realised_rho, task_ok),
         "realised_verdict_confusion": verdict_confusion(realised_rho, task_ok),
         # the verdict of the formula as written on the predicted samples (where the plan was scored on

@@ -163,12 +163,18 @@ def test_evaluate_reports_the_plans_success_probability_against_the_ground_truth
     assert res["brier_score"] == pytest.approx(sum((p - o) ** 2 for p, o in zip(probs, ok)) / 4)
     assert res["success_probability_mean"] == pytest.approx(sum(probs) / 4)
     assert res["chance_verdict_agreement"] == sum((p > 0.5) == bool(o) for p, o in zip(probs, ok)) / 4
+    # the verdict is the chance one; the mean prediction's is reported beside it
+    assert res["verdict"] == "chance" and res["verdict_agreement"] == res["chance_verdict_agreement"]
+    pred = [e["predicted_robustness"] for e in res["per_episode"]]
+    assert res["robustness_verdict_agreement"] == sum((r > 0) == bool(o) for r, o in zip(pred, ok)) / 4
+    assert [e["verdict_satisfied"] for e in res["per_episode"]] == [p > 0.5 for p in probs]
     assert all(len(e["vfs"]) == 4 and len(e["planned_options"]) == 3 for e in res["per_episode"])
     model.errors = None
     plain = evaluate(EvaluateConfig(task="phi1", episodes=2, horizon=3, tau=4, candidates=8, batch=2),
                      dynamics=model, progress=False)
     assert plain["brier_score"] is None and plain["per_episode"][0]["success_probability"] is None
     assert plain["chance_verdict_agreement"] is None
+    assert plain["verdict"] == "robustness" and plain["verdict_agreement"] == plain["robustness_verdict_agreement"]
 
 
 def test_the_chance_verdict_is_satisfied_above_one_half():
@@ -178,7 +184,71 @@ def test_the_chance_verdict_is_satisfied_above_one_half():
     base = {"success": True, "strict_success": True, "noc": 0, "realised_robustness": 0.1, "predicted_robustness": 0.2}
     recs = [{**base, "task_success": t, "success_probability": p}
             for p, t in ((0.9, True), (0.5, True), (0.2, False), (0.7, False))]
-    assert summarize_records(recs)["chance_verdict_agreement"] == 0.5
+    s = summarize_records(recs)
+    assert s["chance_verdict_agreement"] == 0.5
+    assert s["verdict"] == "chance" and s["verdict_agreement"] == 0.5
+    assert s["verdict_confusion"] == {"satisfied_success": 1, "satisfied_failure": 1, "violated_success": 1,
+                                      "violated_failure": 1}
+    assert s["robustness_verdict_agreement"] == 0.5  # rho 0.2 everywhere: "satisfied", right where it held
+    plain = summarize_records([{**r, "success_probability": None} for r in recs])
+    assert plain["verdict"] == "robustness" and plain["verdict_agreement"] == plain["robustness_verdict_agreement"]
+
+
+def _random_pool(k=4, n=64, seed=0, **kw):
+    g = torch.Generator().manual_seed(seed)
+    return DynamicsErrors(torch.rand(n, k, generator=g), torch.arange(n) % k, 0.2 * torch.randn(n, k, generator=g),
+                          **kw)
+
+
+def test_tree_rollouts_are_every_sequence_s_rollouts_in_all_sequences_order():
+    """With a pool that leaves one error per prediction (``neighbours=1, share=0``: the nearest
+    entry), both samplers are deterministic: the tree's trajectory of every sequence must equal
+    the sequence's own rollout."""
+    from torchrl_stl.modules.planners import all_sequences
+
+    torch.manual_seed(0)
+    model = VFSDynamics(4, hidden=(16,))
+    pool = _random_pool(neighbours=1, share=0.0)
+    z0 = torch.rand(2, 4)
+    options = torch.tensor([[0, 2, 3], [1, 1, 0]])  # per row; repeated options are allowed
+    tree = pool.tree_rollouts(model, z0, options, 3, samples=2)
+    assert tree.shape == (2, 27, 2, 4, 4)
+    seqs = all_sequences(3, 3)
+    for b in range(2):
+        plans = options[b][seqs]  # [27, 3] action indices
+        own = pool.rollouts(model, z0[b].expand(27, 4), plans, samples=2)
+        assert torch.allclose(tree[b], own, atol=1e-6)
+
+
+def test_tree_rollouts_share_the_draws_of_a_common_beginning_and_match_the_closed_form(two_valued_model):
+    model = VFSDynamics.load(two_valued_model)
+    z0 = torch.full((1, 4), 0.2)
+    tree = model.errors.tree_rollouts(model, z0, torch.tensor([[0, 1]]), 2, samples=4000, seed=3)  # [1, 4, S, 3, 4]
+    # sequences (0, 0) and (0, 1) share their first step's draws, (1, *) have their own
+    assert torch.equal(tree[0, 0, :, 1], tree[0, 1, :, 1]) and not torch.equal(tree[0, 0, :, 1], tree[0, 2, :, 1])
+    obj = STLObjective(parse("F[0,2] (a > 0.9) & F[0,2] (b > 0.9)", signals=NAMES))
+    chance = (obj(tree[0]) > 0).float().mean(-1)  # per sequence: (0,0), (0,1), (1,0), (1,1)
+    assert chance.tolist()[0] == 0.0 and chance.tolist()[3] == 0.0  # one region never pushed
+    assert chance[1] == pytest.approx(0.7**2, abs=0.04) and chance[2] == pytest.approx(0.7**2, abs=0.04)
+
+
+def test_the_default_planner_is_the_chance_planner_where_the_model_has_errors_and_the_search_is_small():
+    """``planner="auto"`` (the default): chance where every sequence can be scored and the model has
+    held-out errors (the shipped ZoneEnv dynamics have), else CEM; a named planner is kept."""
+    from torchrl_stl.modules.planners import choose_planner
+    from torchrl_stl.setup import load_dynamics, resolve_setup
+
+    short = resolve_setup(EvaluateConfig(task="phi1", horizon=3))
+    assert short.cfg.planner == short.factory == "chance"
+    assert short.sources["planner"].startswith("auto: chance") and "64 sequences" in short.sources["planner"]
+    assert resolve_setup(EvaluateConfig(task="phi1")).cfg.planner == "cem"  # 4 ** 24 sequences
+    given = resolve_setup(EvaluateConfig(task="phi1", horizon=3, planner="cem"))
+    assert given.cfg.planner == "cem" and given.sources["planner"] == "given"
+    bare = load_dynamics(None)
+    bare.errors = None
+    assert resolve_setup(EvaluateConfig(task="phi1", horizon=3), dynamics=bare).cfg.planner == "cem"
+    assert choose_planner(bare, 4, 3)[1].startswith("auto: cem (the dynamics have no held-out errors")
+    assert resolve_setup(EvaluateConfig(task="phi1", horizon=3, paper=True)).cfg.planner == "rs"
 
 
 def test_cross_fitted_errors_cover_every_transition_and_match_the_chance(tmp_path):

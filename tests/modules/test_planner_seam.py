@@ -124,15 +124,16 @@ def test_evaluate_json_is_the_cli_json(tmp_path, capsys):
     cli = json.loads(js.read_text())
     cfg = EvaluateConfig(task="phi2", episodes=3, candidates=16, horizon=3, tau=5, batch=2, seed=2)
     skills = load_skills()
-    for kwargs in ({}, {"planner": "cem"}, {"planner": PLANNERS["cem"], "skills": skills,
-                                            "dynamics": load_dynamics(skills=skills)}):
+    # the default (auto) at 3 steps is the chance planner: the shipped dynamics carry held-out errors
+    for kwargs in ({}, {"planner": "chance"}, {"planner": PLANNERS["chance"], "skills": skills,
+                                               "dynamics": load_dynamics(skills=skills)}):
         res = json.loads(json.dumps(evaluate(cfg, progress=False, **kwargs)))
-        assert res["planner"] == "cem"
+        assert res["planner"] == "chance"
         # where a value came from differs only where the call gives what the CLI left to the default
         skip = TIMINGS if not kwargs else (*TIMINGS, "sources")
         assert {k: v for k, v in res.items() if k not in skip} == {k: v for k, v in cli.items() if k not in skip}
         if kwargs:
-            assert res["sources"]["planner"] == "given" and cli["sources"]["planner"] == "default setting"
+            assert res["sources"]["planner"] == "given" and cli["sources"]["planner"].startswith("auto: chance")
             assert {k: v for k, v in res["sources"].items() if k != "planner"} == \
                 {k: v for k, v in cli["sources"].items() if k != "planner"}
 

@@ -99,14 +99,14 @@ def run_evaluate(args) -> int:
           f"   planning {res['planning_time_s_per_episode']:.2f} s / episode")
     tlo, thi = res["task_success_rate_ci95"]
     print(f"  task success {res['task_success_rate']:.3f} [{tlo:.3f}, {thi:.3f}] (formula on the env's region signal, "
-          f"env {res['env']})   verdict (rho > 0) = task success: predicted "
-          f"{res['verdict_agreement']:.2f}, "
-          f"realised VFS {res['realised_verdict_agreement']:.2f}")
+          f"env {res['env']})   verdict ({'chance > 1/2' if res['verdict'] == 'chance' else 'rho > 0'}) = task "
+          f"success: {res['verdict_agreement']:.2f}; robustness verdict (rho > 0): predicted "
+          f"{res['robustness_verdict_agreement']:.2f}, realised VFS {res['realised_verdict_agreement']:.2f}")
     if res["success_probability_mean"] is not None:
         print(f"  success probability of the plans (the model's held-out errors): mean "
               f"{res['success_probability_mean']:.2f} against task success {res['task_success_rate']:.2f}; Brier "
-              f"score {res['brier_score']:.3f} (the predicted verdict's: {1 - res['verdict_agreement']:.3f}); "
-              f"verdict (chance > 1/2) = task success: {res['chance_verdict_agreement']:.2f}")
+              f"score {res['brier_score']:.3f} (the robustness verdict's: "
+              f"{1 - res['robustness_verdict_agreement']:.3f})")
     print(f"  ({METRICS_LEGEND})")
     if cfg.trajectories:
         print(f"  trajectories {cfg.trajectories}")

@@ -149,6 +149,38 @@ class DynamicsErrors:
         return torch.stack(traj, 1).reshape(B, samples, H + 1, self.k)
 
     @torch.no_grad()
+    def tree_rollouts(self, model, vfs0: torch.Tensor, options: torch.Tensor, horizon: int, *, samples: int = 200,
+                      seed: int = 0) -> torch.Tensor:
+        """``samples`` sampled VFS trajectories of *every* sequence of ``horizon`` options out of
+        ``options [B, m]`` (action indices, per row), grown as a tree: sequences that share their
+        first ``t`` options share their first ``t`` sampled steps (``samples`` per node), so the
+        model is called ``m + m**2 + ... + m**H`` times per sample instead of ``H * m**H``, and
+        sequences are compared on common draws. Returns ``[B, m**H, samples, H + 1, k]``, the
+        sequences in the order of :func:`~torchrl_stl.modules.planners.all_sequences` (the first
+        option the most significant digit)."""
+        if vfs0.shape[-1] != self.k:
+            raise ValueError(f"vfs0 has {vfs0.shape[-1]} entries, the errors were measured on k = {self.k}")
+        net = model.net
+        dev = next(net.parameters()).device
+        B, m = options.shape
+        H, S, k = int(horizon), int(samples), self.k
+        g = torch.Generator().manual_seed(int(seed))
+        goals = self.goals_of(model).to(dev)
+        eye = torch.eye(net.n_actions, device=dev)
+        opts = options.to(dev)
+        v = vfs0.float().to(dev)[:, None, None].expand(B, 1, S, k)  # [B, nodes, S, k]
+        levels = [v]
+        for _ in range(H):
+            n = v.shape[1]
+            a = opts[:, None, :, None].expand(B, n, m, S).reshape(-1)
+            flat = v[:, :, None].expand(B, n, m, S, k).reshape(-1, k)
+            pred = net(flat, eye[a])
+            v = (pred + self._draw(pred, goals[a], g)).clamp(0.0, 1.0).reshape(B, n * m, S, k)
+            levels.append(v)
+        leaves = m**H
+        return torch.stack([lv.repeat_interleave(leaves // lv.shape[1], dim=1) for lv in levels], 3)
+
+    @torch.no_grad()
     def success_probability(self, model, objective, vfs0: torch.Tensor, skills: torch.Tensor, *,
                             samples: int = 200, seed: int = 0) -> torch.Tensor:
         """``[B]``: the share of ``samples`` sampled trajectories of each plan with

@@ -7,7 +7,9 @@ and dtype, and the config with every default filled in, together with where each
 (:attr:`Setup.sources`, printed by ``--explain``). The loops below it read the setup, never the
 config's ``None`` fields again. The order of resolution is fixed: the planner setting (default or
 the paper's), a given high-level env, the assets, the env, the options (avoid mode and shield),
-then the execution defaults (the skills' own, else the env's, else the library's).
+then the execution defaults (the skills' own, else the env's, else the library's), and last the
+default planner (``"auto"``: :func:`~torchrl_stl.modules.planners.factory.choose_planner`, from
+the dynamics, the options and the horizon).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 from ..envs.contract import DEFAULT_SETTINGS, EnvContract
 from ..envs.registry import contract_of
 from ..modules.planners import PlanningError
-from ..modules.planners.factory import resolve_planner
+from ..modules.planners.factory import AUTO, choose_planner, resolve_planner
 from ..seeding import derive_seed
 from .loading import adopt_skill_env, execution_options, load_assets
 
@@ -131,6 +133,11 @@ def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=No
     cfg = dataclasses.replace(cfg, **fill)
     for key in fill:
         sources[key] = _default_source(key, skills, contract)
+    if factory == AUTO:  # the default planner, now that the dynamics and the options are known
+        n_choices = options.n if cfg.avoid == "search" else options.k
+        factory, why = choose_planner(dynamics, n_choices, cfg.horizon)
+        cfg = dataclasses.replace(cfg, planner=factory)
+        sources["planner"] = why
     return Setup(cfg=cfg, env=contract, skills=skills, dynamics=dynamics, options=options, factory=factory,
                  ready=ready, skill_env=skill_env, sources=sources)
 

@@ -16,7 +16,16 @@ from .base import Plan, PlanningError, SkillSequencePlanner
 from .cem import CategoricalCEMPlanner
 from .chance import ChancePlanner
 from .exhaustive import ExhaustivePlanner, all_sequences
-from .factory import DEFAULT_SETTING, PAPER_SETTING, make_planner, planner_choices, resolve_planner, resolve_setting
+from .factory import (
+                      AUTO,
+                      DEFAULT_SETTING,
+                      PAPER_SETTING,
+                      choose_planner,
+                      make_planner,
+                      planner_choices,
+                      resolve_planner,
+                      resolve_setting,
+)
 from .gradient import GradientPlanner
 from .mppi import CategoricalMPPIPlanner
 from .objectives import ReferenceMSEObjective, STLObjective, reference_trajectory
@@ -30,5 +39,5 @@ __all__ = [
     "PlanningError", "PLANNERS", "RandomShootingPlanner", "ReferenceMSEObjective", "RetargetablePlanner",
     "STLObjective", "SkillSequencePlanner", "check_planner", "get_planner", "planner_factory", "planner_names",
     "reference_trajectory", "register_planner", "make_planner", "planner_choices", "resolve_planner",
-    "resolve_setting", "DEFAULT_SETTING", "PAPER_SETTING",
+    "resolve_setting", "choose_planner", "AUTO", "DEFAULT_SETTING", "PAPER_SETTING",
 ]

@@ -7,9 +7,12 @@ sure option that ends at 0.88 beats, on the mean, one that reaches 1 four times 
 every sequence (as :class:`~torchrl_stl.modules.planners.ExhaustivePlanner` does) by its chance
 under the dynamics' held-out errors (:class:`~torchrl_stl.modules.DynamicsErrors`), in two rounds
 so that noise does not pick the winner: all sequences with ``screen_samples`` sampled trajectories
-each, then the ``finalists`` best again with ``samples``; among the finalists within one standard
-error of the best chance the one whose mean trajectory is most robust wins (the plan reports that
-robustness, as every planner does; :attr:`ChancePlanner.last_chance` holds the chance).
+each (grown as a tree, sequences with a common beginning sharing its draws), then the
+``finalists`` best again with ``samples``; among the finalists within one standard error of the
+best chance the one whose mean trajectory is most robust wins (the plan reports that
+robustness, as every planner does; :attr:`ChancePlanner.last_chance` holds the chance). It is
+the default planner (``"auto"``, :func:`~torchrl_stl.modules.planners.choose_planner`) wherever
+the dynamics carry held-out errors and every sequence can be scored.
 """
 
 from __future__ import annotations
@@ -68,11 +71,31 @@ class ChancePlanner(ExhaustivePlanner):
             out[:, i : i + n] = (score > 0).float().reshape(B, n, samples).mean(-1)
         return out
 
+    def screen(self, z0: torch.Tensor, H: int, prefix: torch.Tensor | None, samples: int) -> torch.Tensor:
+        """``[B, k ** H]``: :meth:`chance` of every sequence (in the order of
+        :func:`~torchrl_stl.modules.planners.all_sequences`), the sampled trajectories grown as a
+        tree (:meth:`~torchrl_stl.modules.DynamicsErrors.tree_rollouts`: sequences with a common
+        beginning share its draws)."""
+        B, k = z0.shape
+        options = self.to_actions(torch.arange(self.k, device=z0.device).expand(B, 1, -1))[:, 0]  # [B, m]
+        self._calls += 1
+        traj = self.dynamics.errors.tree_rollouts(self.dynamics, z0, options, H, samples=samples,
+                                                  seed=derive_seed(self.seed, "screen", self._calls))
+        traj = traj.to(z0.device)
+        N = traj.shape[1]
+        out = torch.empty(B, N, device=z0.device)
+        per = max(1, self.chunk_size // max(1, samples))  # sequences scored at once
+        for i in range(0, N, per):
+            n = min(per, N - i)
+            score = self.objective(self._with_prefix(traj[:, i : i + n].reshape(B, n * samples, H + 1, k), prefix))
+            out[:, i : i + n] = (score > 0).float().reshape(B, n, samples).mean(-1)
+        return out
+
     def search(self, z0, H, prefix):
         B = z0.shape[0]
         seqs = all_sequences(self.k, H, device=z0.device).expand(B, -1, -1)
         robust = self.score(z0, seqs, prefix)
-        chance = self.chance(z0, seqs, prefix, self.screen_samples)
+        chance = self.screen(z0, H, prefix, self.screen_samples)
         m = min(self.finalists, seqs.shape[1])
         top = (chance + 1e-3 * torch.sigmoid(robust)).topk(m, dim=1).indices  # [B, m]
         final_seqs = seqs.gather(1, top[..., None].expand(-1, -1, H))

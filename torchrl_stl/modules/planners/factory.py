@@ -14,12 +14,17 @@ from .precision import resolve_dtype
 from .protocol import check_planner, implements
 from .registry import call_factory, get_planner, name_of, planner_names
 
-__all__ = ["make_planner", "planner_choices", "resolve_planner", "resolve_setting", "DEFAULT_SETTING",
-           "PAPER_SETTING"]
+__all__ = ["make_planner", "planner_choices", "resolve_planner", "resolve_setting", "choose_planner", "AUTO",
+           "DEFAULT_SETTING", "PAPER_SETTING"]
+
+AUTO = "auto"  # the default planner: chosen once the dynamics and the options are known (choose_planner)
+# the most sequences the auto choice searches exhaustively with the chance planner (its max_sequences)
+CHANCE_MAX_SEQUENCES = 20_000
 
 # The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
-# "The robot does what the formula says") and the paper's (random shooting 10k, open loop, reach only).
-DEFAULT_SETTING = {"planner": "cem", "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
+# "The robot does what the formula says", "Any formula the user writes") and the paper's (random
+# shooting 10k, open loop, reach only).
+DEFAULT_SETTING = {"planner": AUTO, "candidates": 4000, "closed_loop": False, "avoid": None, "switch_penalty": 1e-3,
                    "sticky": 0.9, "between_samples": "tighten"}
 PAPER_SETTING = {"planner": "rs", "candidates": 10_000, "closed_loop": False, "avoid": "none", "switch_penalty": 0.0,
                  "sticky": 0.0, "between_samples": "samples"}
@@ -30,7 +35,33 @@ def planner_choices(*, baseline: bool = False) -> list[str]:
     (:func:`~torchrl_stl.modules.planners.register_planner`), and the baselines ``vfs`` and
     ``ltl2action`` (:mod:`~torchrl_stl.recipes.evaluate_ltl2action`) and ``deepltl``
     (:mod:`~torchrl_stl.recipes.evaluate_deepltl`) with ``baseline``."""
-    return planner_names() + (["vfs", "ltl2action", "deepltl"] if baseline else [])
+    return [AUTO] + planner_names() + (["vfs", "ltl2action", "deepltl"] if baseline else [])
+
+
+def choose_planner(dynamics, n_choices: int, horizon: int) -> tuple[str, str]:
+    """What the default planner (``"auto"``) is for a setup: ``(name, why)``.
+
+    ``"chance"`` (:class:`~torchrl_stl.modules.planners.ChancePlanner`: every sequence scored by
+    its chance of satisfying the formula under the model's held-out errors) where the dynamics
+    carry held-out errors and the ``n_choices ** horizon`` sequences are few enough to score them
+    all (at most 20,000: ManiSkill's 4 goals over 6 steps are 4,096); else ``"cem"`` (the
+    categorical CEM on the mean prediction's robustness: ZoneEnv's 24 steps are too many to score
+    every sequence). The chance planner is the better one where an option's outcome is two-valued
+    (a push lands or misses): the plan most robust on the mean prediction is then not the likeliest.
+
+    Examples:
+        >>> from torchrl_stl.modules import VFSDynamics
+        >>> choose_planner(VFSDynamics(4, hidden=(8,)), 4, 6)[0]  # no held-out errors
+        'cem'
+    """
+    if getattr(dynamics, "errors", None) is None:
+        return "cem", "auto: cem (the dynamics have no held-out errors for the chance planner)"
+    n = int(n_choices) ** int(horizon)
+    if n > CHANCE_MAX_SEQUENCES:
+        return "cem", (f"auto: cem ({n_choices} options over {horizon} steps are too many sequences for the chance "
+                       f"planner's exhaustive search)")
+    return "chance", (f"auto: chance (dynamics with held-out errors; {n_choices} options over {horizon} steps are "
+                      f"{n:,} sequences, all scored)")
 
 
 def make_planner(planner, env, objective, *, candidates: int, horizon: int, iterations: int = 4, seed: int = 0,
@@ -93,7 +124,7 @@ def resolve_planner(cfg, planner=None, *, allow_vfs: bool = False):
     cfg = dataclasses.replace(cfg, dtype=resolve_dtype(cfg.dtype, device.type), device=str(device))
     if planner is None or isinstance(planner, str):
         cfg = resolve_setting(cfg if planner is None else dataclasses.replace(cfg, planner=planner))
-        if cfg.planner != "vfs" or not allow_vfs:
+        if cfg.planner != AUTO and (cfg.planner != "vfs" or not allow_vfs):
             get_planner(cfg.planner)  # unknown names fail before the assets load
         return cfg, cfg.planner, None
     if not isinstance(planner, type) and (implements(planner, "plan") or isinstance(planner, MPCPlannerBase)):
