@@ -151,6 +151,9 @@ class PlanResult(TypedDict):
     predicted_robustness: float
     success_probability: float | None
     """The plan's success probability under the dynamics' held-out errors (``None``: none saved)."""
+    verdict_satisfied: bool
+    """The verdict: the success probability is above one half (without one: the predicted
+    robustness is positive)."""
     realised_robustness: float
     satisfied: bool
     """The formula holds on the realised VFS trajectory."""

@@ -218,6 +218,11 @@ def test_tree_rollouts_are_every_sequence_s_rollouts_in_all_sequences_order():
         plans = options[b][seqs]  # [27, 3] action indices
         own = pool.rollouts(model, z0[b].expand(27, 4), plans, samples=2)
         assert torch.allclose(tree[b], own, atol=1e-6)
+    # the model called on a few rows at a time, and the trajectories read out in slices: the same
+    levels = pool.tree_levels(model, z0, options, 3, samples=2, chunk_rows=7)
+    assert [tuple(lv.shape) for lv in levels] == [(2, 3**t, 2, 4) for t in range(4)]
+    parts = [pool.tree_trajectories(levels, i, min(i + 10, 27)) for i in range(0, 27, 10)]
+    assert torch.allclose(torch.cat(parts, 1), tree, atol=1e-6)
 
 
 def test_tree_rollouts_share_the_draws_of_a_common_beginning_and_match_the_closed_form(two_valued_model):

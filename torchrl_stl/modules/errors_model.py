@@ -149,15 +149,21 @@ class DynamicsErrors:
         return torch.stack(traj, 1).reshape(B, samples, H + 1, self.k)
 
     @torch.no_grad()
-    def tree_rollouts(self, model, vfs0: torch.Tensor, options: torch.Tensor, horizon: int, *, samples: int = 200,
-                      seed: int = 0) -> torch.Tensor:
+    def tree_levels(self, model, vfs0: torch.Tensor, options: torch.Tensor, horizon: int, *, samples: int = 200,
+                    seed: int = 0, chunk_rows: int = 2**17) -> list[torch.Tensor]:
         """``samples`` sampled VFS trajectories of *every* sequence of ``horizon`` options out of
         ``options [B, m]`` (action indices, per row), grown as a tree: sequences that share their
         first ``t`` options share their first ``t`` sampled steps (``samples`` per node), so the
         model is called ``m + m**2 + ... + m**H`` times per sample instead of ``H * m**H``, and
-        sequences are compared on common draws. Returns ``[B, m**H, samples, H + 1, k]``, the
-        sequences in the order of :func:`~torchrl_stl.modules.planners.all_sequences` (the first
-        option the most significant digit)."""
+        sequences are compared on common draws.
+
+        Returns:
+            The sampled states at every depth ``t = 0 .. H``: ``[B, m**t, samples, k]`` (depth 0 the
+            start); node ``n``'s children are ``n * m + c`` for the options ``c`` in order.
+            :meth:`tree_trajectories` reads the sequences' trajectories out of them.
+
+        The model sees at most ``chunk_rows`` rows at once (bounds the memory of a large tree).
+        """
         if vfs0.shape[-1] != self.k:
             raise ValueError(f"vfs0 has {vfs0.shape[-1]} entries, the errors were measured on k = {self.k}")
         net = model.net
@@ -174,11 +180,30 @@ class DynamicsErrors:
             n = v.shape[1]
             a = opts[:, None, :, None].expand(B, n, m, S).reshape(-1)
             flat = v[:, :, None].expand(B, n, m, S, k).reshape(-1, k)
-            pred = net(flat, eye[a])
-            v = (pred + self._draw(pred, goals[a], g)).clamp(0.0, 1.0).reshape(B, n * m, S, k)
+            nxt = torch.empty_like(flat)
+            for i in range(0, flat.shape[0], int(chunk_rows)):
+                rows = slice(i, i + int(chunk_rows))
+                pred = net(flat[rows], eye[a[rows]])
+                nxt[rows] = (pred + self._draw(pred, goals[a[rows]], g)).clamp(0.0, 1.0)
+            v = nxt.reshape(B, n * m, S, k)
             levels.append(v)
-        leaves = m**H
-        return torch.stack([lv.repeat_interleave(leaves // lv.shape[1], dim=1) for lv in levels], 3)
+        return levels
+
+    @staticmethod
+    def tree_trajectories(levels: list[torch.Tensor], start: int = 0, stop: int | None = None) -> torch.Tensor:
+        """The sampled trajectories of the sequences ``start .. stop - 1`` (in the order of
+        :func:`~torchrl_stl.modules.planners.all_sequences`: the first option the most significant
+        digit) of a tree (:meth:`tree_levels`): ``[B, stop - start, samples, H + 1, k]``."""
+        leaves = levels[-1].shape[1]
+        stop = leaves if stop is None else int(stop)
+        idx = torch.arange(int(start), stop, device=levels[0].device)
+        return torch.stack([lv[:, idx // (leaves // lv.shape[1])] for lv in levels], 3)
+
+    def tree_rollouts(self, model, vfs0: torch.Tensor, options: torch.Tensor, horizon: int, *, samples: int = 200,
+                      seed: int = 0) -> torch.Tensor:
+        """All of a tree's trajectories (:meth:`tree_levels`, :meth:`tree_trajectories`):
+        ``[B, m**H, samples, H + 1, k]``."""
+        return self.tree_trajectories(self.tree_levels(model, vfs0, options, horizon, samples=samples, seed=seed))
 
     @torch.no_grad()
     def success_probability(self, model, objective, vfs0: torch.Tensor, skills: torch.Tensor, *,

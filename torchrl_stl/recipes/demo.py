@@ -90,7 +90,7 @@ def run_demo(cfg: DemoConfig, *, on_case: Callable[[str, str, dict], None] | Non
         ok = sum(x["task_success"] for x in runs)
         entry.update(seeds=cfg.seeds, task_success_rate=ok / cfg.seeds,
                      task_success_rate_ci95=list(wilson_interval(ok, cfg.seeds)),
-                     verdict_agreement=sum((x["predicted_robustness"] > 0) == x["task_success"] for x in runs) / cfg.seeds,
+                     verdict_agreement=sum(x["verdict_satisfied"] == x["task_success"] for x in runs) / cfg.seeds,
                      per_seed=[{"seed": cfg.seed + n + 100 * r, "task_success": x["task_success"],
                                 "predicted_robustness": x["predicted_robustness"],
                                 "success_probability": x["success_probability"], "plan": x["plan"]}

@@ -96,9 +96,10 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
     return {
         "formula": str(phi), "planner": cfg.planner, "closed_loop": cfg.closed_loop, "seed": cfg.seed,
         "plan": [options.label(i) for i in ep.skills[0].tolist()], "avoid": avoid_mode, "shield": cfg.shield,
-        "detour": cfg.detour, "paper": cfg.paper,
-        "needed_steps": phi.horizon, "predicted_robustness": float(ep.predicted_robustness[0]),
+        "detour": cfg.detour, "paper": cfg.paper, "needed_steps": phi.horizon,
+        "predicted_robustness": float(ep.predicted_robustness[0]),
         "success_probability": None if prob is None else float(prob[0]),
+        "verdict_satisfied": bool(ep.predicted_robustness[0] > 0) if prob is None else bool(prob[0] > 0.5),
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},

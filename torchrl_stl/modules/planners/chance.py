@@ -79,15 +79,16 @@ class ChancePlanner(ExhaustivePlanner):
         B, k = z0.shape
         options = self.to_actions(torch.arange(self.k, device=z0.device).expand(B, 1, -1))[:, 0]  # [B, m]
         self._calls += 1
-        traj = self.dynamics.errors.tree_rollouts(self.dynamics, z0, options, H, samples=samples,
-                                                  seed=derive_seed(self.seed, "screen", self._calls))
-        traj = traj.to(z0.device)
-        N = traj.shape[1]
+        errors = self.dynamics.errors
+        levels = errors.tree_levels(self.dynamics, z0, options, H, samples=samples,
+                                    seed=derive_seed(self.seed, "screen", self._calls))
+        N = levels[-1].shape[1]
         out = torch.empty(B, N, device=z0.device)
-        per = max(1, self.chunk_size // max(1, samples))  # sequences scored at once
+        per = max(1, self.chunk_size // max(1, samples * B))  # sequences scored at once, for every row
         for i in range(0, N, per):
             n = min(per, N - i)
-            score = self.objective(self._with_prefix(traj[:, i : i + n].reshape(B, n * samples, H + 1, k), prefix))
+            traj = errors.tree_trajectories(levels, i, i + n).to(z0.device)  # [B, n, samples, H + 1, k]
+            score = self.objective(self._with_prefix(traj.reshape(B, n * samples, H + 1, k), prefix))
             out[:, i : i + n] = (score > 0).float().reshape(B, n, samples).mean(-1)
         return out
 

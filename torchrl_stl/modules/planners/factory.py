@@ -18,8 +18,9 @@ __all__ = ["make_planner", "planner_choices", "resolve_planner", "resolve_settin
            "DEFAULT_SETTING", "PAPER_SETTING"]
 
 AUTO = "auto"  # the default planner: chosen once the dynamics and the options are known (choose_planner)
-# the most sequences the auto choice searches exhaustively with the chance planner (its max_sequences)
-CHANCE_MAX_SEQUENCES = 20_000
+# the most sequences the auto choice scores with the chance planner: 4,096 sequences cost about
+# 4,096 x 33 + 32 x 1,024 = 168k sampled trajectories per plan, ten times CEM's 4 x 4,000 rollouts
+AUTO_CHANCE_SEQUENCES = 4096
 
 # The settings of ``plan`` / ``evaluate`` for the fields left None: the measured best (docs/RESULTS.md,
 # "The robot does what the formula says", "Any formula the user writes") and the paper's (random
@@ -44,9 +45,9 @@ def choose_planner(dynamics, n_choices: int, horizon: int) -> tuple[str, str]:
     ``"chance"`` (:class:`~torchrl_stl.modules.planners.ChancePlanner`: every sequence scored by
     its chance of satisfying the formula under the model's held-out errors) where the dynamics
     carry held-out errors and the ``n_choices ** horizon`` sequences are few enough to score them
-    all (at most 20,000: ManiSkill's 4 goals over 6 steps are 4,096); else ``"cem"`` (the
-    categorical CEM on the mean prediction's robustness: ZoneEnv's 24 steps are too many to score
-    every sequence). The chance planner is the better one where an option's outcome is two-valued
+    all per episode at about ten times CEM's cost (at most 4,096: ManiSkill's 4 goals over 6 steps);
+    else ``"cem"`` (the categorical CEM on the mean prediction's robustness: ZoneEnv's 4 goals over
+    24 steps are far too many sequences). ``--planner chance`` scores up to 20,000. The chance planner is the better one where an option's outcome is two-valued
     (a push lands or misses): the plan most robust on the mean prediction is then not the likeliest.
 
     Examples:
@@ -57,9 +58,9 @@ def choose_planner(dynamics, n_choices: int, horizon: int) -> tuple[str, str]:
     if getattr(dynamics, "errors", None) is None:
         return "cem", "auto: cem (the dynamics have no held-out errors for the chance planner)"
     n = int(n_choices) ** int(horizon)
-    if n > CHANCE_MAX_SEQUENCES:
-        return "cem", (f"auto: cem ({n_choices} options over {horizon} steps are too many sequences for the chance "
-                       f"planner's exhaustive search)")
+    if n > AUTO_CHANCE_SEQUENCES:
+        return "cem", (f"auto: cem ({n_choices} options over {horizon} steps are {n:,} sequences, more than the "
+                       f"{AUTO_CHANCE_SEQUENCES:,} the chance planner scores by default)")
     return "chance", (f"auto: chance (dynamics with held-out errors; {n_choices} options over {horizon} steps are "
                       f"{n:,} sequences, all scored)")
 
