@@ -105,9 +105,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},
         "planning_time_s": sum(ep.plan_time_s), "evaluations": ep.evaluations, "dtype": cfg.dtype,
         "env": contract.name, "horizon": cfg.horizon, "episode_steps": cfg.episode_steps, "tau": cfg.tau,
-        "planned_formula": str(planned),
-        "rendered": rendered,
-        "sources": dict(setup.sources),
+        "planned_formula": str(planned), "rendered": rendered, "sources": dict(setup.sources),
         "episode": ep, "skill_names": skills.names, "goals": [skills.names[int(options.goals[i])]
                                                              for i in ep.skills[0].tolist()],
     }

@@ -47,8 +47,9 @@ def choose_planner(dynamics, n_choices: int, horizon: int) -> tuple[str, str]:
     carry held-out errors and the ``n_choices ** horizon`` sequences are few enough to score them
     all per episode at about ten times CEM's cost (at most 4,096: ManiSkill's 4 goals over 6 steps);
     else ``"cem"`` (the categorical CEM on the mean prediction's robustness: ZoneEnv's 4 goals over
-    24 steps are far too many sequences). ``--planner chance`` scores up to 20,000. The chance planner is the better one where an option's outcome is two-valued
-    (a push lands or misses): the plan most robust on the mean prediction is then not the likeliest.
+    24 steps are far too many sequences). ``--planner chance`` scores up to 20,000. The chance
+    planner is the better one where an option's outcome is two-valued (a push lands or misses):
+    the plan most robust on the mean prediction is then not the likeliest.
 
     Examples:
         >>> from torchrl_stl.modules import VFSDynamics
