@@ -256,6 +256,77 @@ def test_the_default_planner_is_the_chance_planner_where_the_model_has_errors_an
     assert resolve_setup(EvaluateConfig(task="phi1", horizon=3, paper=True)).cfg.planner == "rs"
 
 
+def test_auto_keeps_cem_for_a_given_budget_and_explicit_chance_fails_before_any_env():
+    """A sampling budget given (``candidates`` / ``iterations``) keeps the planner that reads it;
+    ``planner="chance"`` without held-out errors, or over too many sequences, is refused while the
+    setup resolves (before a simulator or a worker is started)."""
+    from torchrl_stl.modules.planners import PlanningError
+    from torchrl_stl.setup import load_dynamics, resolve_setup
+
+    given = resolve_setup(EvaluateConfig(task="phi1", horizon=3, candidates=500))
+    assert given.cfg.planner == "cem" and given.sources["planner"] == "auto: cem (--candidates given: a sampling planner's budget)"
+    assert resolve_setup(EvaluateConfig(task="phi1", horizon=3, iterations=2)).cfg.planner == "cem"
+    bare = load_dynamics(None)
+    bare.errors = None
+    with pytest.raises(PlanningError, match="held-out errors"):
+        resolve_setup(EvaluateConfig(task="phi1", horizon=3, planner="chance"), dynamics=bare)
+    with pytest.raises(PlanningError, match=r"4 options over 24 steps are 281,474,976,710,656, more than 20,000"):
+        resolve_setup(EvaluateConfig(task="phi1", planner="chance"))
+
+
+def test_make_planner_auto_is_the_choice_for_the_model_env():
+    from torchrl_stl.envs import VFSWorldModelEnv
+    from torchrl_stl.modules.planners import CategoricalCEMPlanner, ChancePlanner, make_planner
+
+    obj = STLObjective(parse("F[0,2] (a > 0.9)", signals=NAMES))
+    model = VFSDynamics(4, hidden=(8,))
+    assert isinstance(make_planner("auto", VFSWorldModelEnv(model), obj, candidates=8, horizon=2, batch=1),
+                      CategoricalCEMPlanner)  # no held-out errors
+    model.errors = DynamicsErrors(torch.rand(8, 4), torch.arange(8) % 4, torch.zeros(8, 4))
+    env = VFSWorldModelEnv(model)
+    assert isinstance(make_planner("auto", env, obj, candidates=8, horizon=2, batch=1), ChancePlanner)  # 16
+    assert isinstance(make_planner("auto", env, obj, candidates=8, horizon=7, batch=1), CategoricalCEMPlanner)
+    assert isinstance(make_planner("auto", env, obj, candidates=8, horizon=6, batch=1, choices=torch.tensor([0, 2])),
+                      ChancePlanner)  # 2 ** 6 sequences
+
+
+def test_the_chance_planner_s_screen_is_every_sequence_s_chance():
+    """With a deterministic pool (one error per prediction) each sampled trajectory is the same, so
+    the screen's tree and the finalists' per-sequence sampling must give every sequence the same
+    chance (0 or 1), over per-row choices and after a realised prefix. The objective reads the
+    prefix's first sample and the last two predicted ones, its threshold the per-row median, so
+    about half the sequences of each row satisfy it and a wrong option or prefix shows."""
+    from torchrl_stl.envs import VFSWorldModelEnv
+    from torchrl_stl.modules.planners import ChancePlanner, all_sequences
+
+    torch.manual_seed(1)
+    model = VFSDynamics(4, hidden=(16,))
+    model.errors = _random_pool(neighbours=1, share=0.0)
+    choices = torch.tensor([[0, 2, 3], [1, 0, 2]])
+    z0 = torch.rand(2, 4)
+    prefix = torch.cat([torch.rand(2, 1, 4), z0[:, None]], 1)  # one realised sample, then the current VFS
+    seqs = all_sequences(3, 2)
+
+    def raw(traj):  # [B, N, T, k] -> [B, N]
+        return traj[..., -1, 0] - traj[..., -2, 3] + traj[..., 0, 1]
+
+    own = torch.stack([model.errors.rollouts(model, z0[b].expand(9, 4), choices[b][seqs], samples=1)[:, 0]
+                       for b in range(2)])  # [2, 9, 3, 4]: every sequence's (deterministic) trajectory
+    full = torch.cat([prefix[:, None, :1].expand(2, 9, 1, 4), own], 2)
+    threshold = raw(full).median(1, keepdim=True).values
+
+    def objective(traj):
+        return raw(traj) - threshold
+
+    planner = ChancePlanner(VFSWorldModelEnv(model), objective, horizon=2, choices=choices, screen_samples=3,
+                            samples=3)
+    screened = planner.screen(z0, 2, prefix, 3)
+    expected = (raw(full) - threshold > 0).float()
+    assert screened.shape == (2, 9) and torch.equal(screened, expected)
+    assert torch.equal(planner.chance(z0, seqs.expand(2, -1, -1), prefix, 3), expected)
+    assert 3 <= int(expected.sum(1).min()) and int(expected.sum(1).max()) <= 6  # the check can fail
+
+
 def test_cross_fitted_errors_cover_every_transition_and_match_the_chance(tmp_path):
     _two_valued_dataset(tmp_path / "data", n_eps=1000, H=4, p=0.7)
     cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1, error_folds=3)
@@ -400,6 +471,9 @@ def test_cli_chance_planner_without_errors_is_one_line_exit_2(tmp_path, capsys):
                  "--horizon", "2", "--tau", "4"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.count("\n") == 0 and "held-out errors" in err
+    code = main(["evaluate", "--task", "phi1", "--planner", "chance", "--episodes", "2"])  # 4 ** 24 sequences
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "more than 20,000; use cem" in err
 
 
 def test_the_nearest_window_is_the_exact_nearest_set():

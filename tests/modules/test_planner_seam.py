@@ -116,13 +116,13 @@ def test_ready_planner_object_is_retargeted_per_batch():
 
 
 def test_evaluate_json_is_the_cli_json(tmp_path, capsys):
-    argv = ["evaluate", "--task", "phi2", "--episodes", "3", "--candidates", "16", "--horizon", "3", "--tau", "5",
-            "--batch", "2", "--seed", "2"]
+    argv = ["evaluate", "--task", "phi2", "--episodes", "3", "--horizon", "3", "--tau", "5", "--batch", "2",
+            "--seed", "2"]
     js = tmp_path / "cli.json"
     assert main([*argv, "--json", str(js)]) == 0
     capsys.readouterr()
     cli = json.loads(js.read_text())
-    cfg = EvaluateConfig(task="phi2", episodes=3, candidates=16, horizon=3, tau=5, batch=2, seed=2)
+    cfg = EvaluateConfig(task="phi2", episodes=3, horizon=3, tau=5, batch=2, seed=2)
     skills = load_skills()
     # the default (auto) at 3 steps is the chance planner: the shipped dynamics carry held-out errors
     for kwargs in ({}, {"planner": "chance"}, {"planner": PLANNERS["chance"], "skills": skills,

@@ -192,8 +192,9 @@ def test_default_setting_and_paper_setting(capsys, tmp_path):
     assert code == 0
     assert res["avoid"] == "formula" and res["shield"] == 0.5 and not res["paper"]
     assert res["config"]["eps_avoid"] == 0.9 and res["config"]["on_reach"] == "hold"
-    # 3 steps of 4 goals: the default planner scores every sequence by its chance (auto)
-    assert res["planner"] == "chance" and res["config"]["candidates"] == 8
+    # a sampling budget given (--candidates 8): the default planner (auto) is the one that reads it
+    assert res["planner"] == "cem" and res["config"]["candidates"] == 8
+    assert res["sources"]["planner"].startswith("auto: cem (--candidates given")
     for p in res["per_episode"]:  # every option avoids j (but the one whose goal is j itself)
         j = p["colors"]["j"]
         assert all(s == j or s.endswith("!{" + j + "}") for s in p["skills"]), p

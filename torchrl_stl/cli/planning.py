@@ -151,7 +151,7 @@ def verdict_lines(res: dict) -> list[str]:
     elif rho <= 0:
         lines.append(f"infeasible no plan found satisfies the formula on the model: best predicted robustness "
                      f"{rho:+.3f} (executed anyway)")
-    elif chance is not None and chance < 0.5:
+    elif chance is not None and chance <= 0.5:
         lines.append(f"doubtful   the mean prediction satisfies the formula (predicted robustness {rho:+.3f}), but only "
                      f"{100 * chance:.0f}% of the plan's sampled trajectories do: likely violated")
     lines.append(f"robustness predicted {rho:+.3f}, realised {res['realised_robustness']:+.3f}: "

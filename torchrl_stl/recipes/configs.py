@@ -208,7 +208,8 @@ class DemoConfig:
     """
 
     planner: str | None = option(None, choices=lambda: planner_choices(), help=lambda: (
-        f"one of the registered planners ({', '.join(planner_choices())}); default: the default setting's (cem)"))
+        f"one of the registered planners ({', '.join(planner_choices())}); default: the default setting's "
+        f"({DEFAULT_SETTING['planner']}: chosen per setup)"))
     candidates: int | None = option(None, parse=count(1, 10_000_000))
     closed_loop: bool | None = option(None, flag=("--closed-loop", "--open-loop"), help=(
         "re-plan after every high-level step (the default, except with --paper)", "plan once, as the paper"))

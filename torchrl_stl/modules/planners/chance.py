@@ -26,6 +26,9 @@ from .exhaustive import ExhaustivePlanner, all_sequences
 __all__ = ["ChancePlanner"]
 
 
+CHANCE_MAX_SEQUENCES = 20_000  # the most sequences the chance planner scores unless told more
+
+
 class ChancePlanner(ExhaustivePlanner):
     """Exhaustive search for the sequence most likely to satisfy the objective.
 
@@ -33,8 +36,9 @@ class ChancePlanner(ExhaustivePlanner):
         screen_samples: sampled trajectories per sequence in the first round.
         finalists: sequences scored again in the second round.
         samples: sampled trajectories per finalist.
-        seed: the sampled trajectories' seed (each chunk of them draws from its own child of it,
-            :func:`~torchrl_stl.seeding.derive_seed`); any integer in ``[0, 2**64 - 1]``.
+        seed: the sampled trajectories' seed (the screen's tree and each chunk of the finalists'
+            trajectories draw from their own child of it, :func:`~torchrl_stl.seeding.derive_seed`);
+            any integer in ``[0, 2**64 - 1]``.
         max_sequences, and the rest: as :class:`~torchrl_stl.modules.planners.ExhaustivePlanner`.
 
     Raises:
@@ -42,7 +46,7 @@ class ChancePlanner(ExhaustivePlanner):
     """
 
     def __init__(self, env, objective, *, horizon: int = 6, screen_samples: int = 32, finalists: int = 32,
-                 samples: int = 1024, max_sequences: int = 20_000, seed: int = 0, **kwargs):
+                 samples: int = 1024, max_sequences: int = CHANCE_MAX_SEQUENCES, seed: int = 0, **kwargs):
         super().__init__(env, objective, horizon=horizon, max_sequences=max_sequences, seed=seed, **kwargs)
         self.dynamics = env.dynamics
         if getattr(self.dynamics, "errors", None) is None:

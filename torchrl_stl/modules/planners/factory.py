@@ -72,8 +72,10 @@ def make_planner(planner, env, objective, *, candidates: int, horizon: int, iter
     """A planner from a registered name or a factory, searching over ``choices``.
 
     Args:
-        planner: a registered name (``rs``, ``cem``, ``mppi``, ``exhaustive``, or one added with
-            :func:`~torchrl_stl.modules.planners.register_planner`; ``vfs`` is ``rs``), or a factory
+        planner: a registered name (``rs``, ``cem``, ``mppi``, ``exhaustive``, ``grad``, ``chance``, or
+            one added with :func:`~torchrl_stl.modules.planners.register_planner`; ``vfs`` is ``rs``;
+            ``"auto"`` is :func:`choose_planner`'s choice for ``env.dynamics`` over the ``choices``
+            (every action where ``None``) and ``horizon``), or a factory
             ``(env, objective, **options) -> planner`` (a planner class whose ``__init__`` takes them
             too), called with the options below that its signature names (all with ``**kwargs``).
         env: the model env.
@@ -86,6 +88,9 @@ def make_planner(planner, env, objective, *, candidates: int, horizon: int, iter
     Returns:
         The planner (checked against :class:`~torchrl_stl.modules.planners.Planner`).
     """
+    if planner == AUTO:  # chosen here from the model env's dynamics and the choices' count
+        n_choices = int(choices.shape[-1]) if choices is not None else int(env.action_spec.shape[-1])
+        planner = choose_planner(env.dynamics, n_choices, horizon)[0]
     if isinstance(planner, str):
         factory = get_planner("rs" if planner == "vfs" else planner)
     elif callable(planner):
