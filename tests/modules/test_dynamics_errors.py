@@ -264,7 +264,8 @@ def test_auto_keeps_cem_for_a_given_budget_and_explicit_chance_fails_before_any_
     from torchrl_stl.setup import load_dynamics, resolve_setup
 
     given = resolve_setup(EvaluateConfig(task="phi1", horizon=3, candidates=500))
-    assert given.cfg.planner == "cem" and given.sources["planner"] == "auto: cem (--candidates given: a sampling planner's budget)"
+    assert given.cfg.planner == "cem"
+    assert given.sources["planner"] == "auto: cem (--candidates given: a sampling planner's budget)"
     assert resolve_setup(EvaluateConfig(task="phi1", horizon=3, iterations=2)).cfg.planner == "cem"
     bare = load_dynamics(None)
     bare.errors = None
