@@ -31,7 +31,7 @@ from torchrl_stl.ltl import TRUE, NotCoSafeError, finite_trace_holds, progress
 from torchrl_stl.metrics import wilson_interval
 from torchrl_stl.recipes import CASE_STUDIES, EvaluateConfig, case_formula, evaluate, load_skills, load_trajectories
 from torchrl_stl.stl import parse
-from torchrl_stl.tasks import ROLES
+from torchrl_stl.tasks import role_names
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results" / "baselines"
@@ -72,7 +72,8 @@ def stlsp_row(task: str, episodes: int, seed: int, path: Path) -> dict:
     names = list(traj["names"])
     roles = torch.as_tensor(traj["roles"], dtype=torch.long)
     over_roles = bool((roles >= 0).any())
-    formula = parse(traj["formula"], signals=ROLES if over_roles else tuple(names))
+    slots = role_names(roles.shape[1])  # i, j, k (and l, ... where the formula names more regions)
+    formula = parse(traj["formula"], signals=slots if over_roles else tuple(names))
     try:
         reading = deepltl_reading(task, formula, over_roles=over_roles)
         followed_text, untimed_text = reading.followed, reading.untimed
@@ -81,7 +82,7 @@ def stlsp_row(task: str, episodes: int, seed: int, path: Path) -> dict:
     truth = torch.as_tensor(traj["regions"]) > 0
     steps, untimed_ok = [], []
     for e in range(truth.shape[0]):
-        colors = {r: names[int(roles[e, i])] for i, r in enumerate(ROLES) if over_roles and int(roles[e, i]) >= 0}
+        colors = {r: names[int(roles[e, i])] for i, r in enumerate(slots) if over_roles and int(roles[e, i]) >= 0}
         if followed_text is not None:
             steps.append(steps_to_reading(bind_roles(followed_text, colors), truth[e], names))
         untimed_ok.append(bool(finite_trace_holds(bind_roles(untimed_text, colors), truth[e][None], tuple(names))[0]))
@@ -192,7 +193,7 @@ def main(argv=None) -> int:
         try:
             r = stlsp_row(task, args.episodes, args.seed, Path(args.stlsp_dir) / f"{task}.json")
             rows.append({k: v for k, v in r.items() if k != "key"})
-        except OptionError as e:  # evaluate binds at most three regions (phi_b names four)
+        except OptionError as e:  # a task evaluate cannot run, said why
             not_run.append({"method": "STLSP", "task": task, "reason": str(e)})
         name = f"t2_deepltl_{task}" if task.startswith("phi") and task[3:].isdigit() else f"case_{task}"
         for method, path in (("DeepLTL", RESULTS / "deepltl" / f"{name}.json"),

@@ -58,8 +58,9 @@ def test_plan_says_marginal_where_the_mean_misses_but_the_sampled_trajectories_m
     for chance in (0.5, 0.1, None):  # no majority, or no errors to sample: infeasible, as the mean says
         lines = verdict_lines({**base, "predicted_robustness": -0.012, "success_probability": chance})
         assert lines[0].startswith("infeasible") and not any(ln.startswith("marginal") for ln in lines)
-    doubtful = verdict_lines({**base, "predicted_robustness": 0.05, "success_probability": 0.3})
-    assert doubtful[0].startswith("doubtful") and "30%" in doubtful[0]
-    for chance in (0.5, 0.9, None):
+    for chance in (0.3, 0.5):  # the chance verdict (chance > 1/2) says violated, at one half too
+        doubtful = verdict_lines({**base, "predicted_robustness": 0.05, "success_probability": chance})
+        assert doubtful[0].startswith("doubtful") and f"{100 * chance:.0f}%" in doubtful[0]
+    for chance in (0.51, 0.9, None):
         sure = verdict_lines({**base, "predicted_robustness": 0.05, "success_probability": chance})
         assert sure[0].startswith("robustness") and len(sure) == (1 if chance is None else 2)

@@ -17,7 +17,7 @@ from typing import Sequence
 import torch
 
 from .stl.ast import Formula, Interval, Predicate
-from .tasks import ROLES, RoleSTLObjective
+from .tasks import ROLES, RoleSTLObjective, role_names
 
 __all__ = ["visited_in_order", "steps_inside", "episode_metrics", "mean_ci", "wilson_interval", "region_trace",
            "physical_formula", "physical_robustness", "task_success", "verdict_agreement", "verdict_confusion"]
@@ -150,7 +150,7 @@ def physical_robustness(formula: Formula, regions: torch.Tensor, *, tau: int, ro
             (:attr:`~torchrl_stl.execute.EpisodeBatch.regions`): bool, or floating and positive
             where a region holds (:func:`region_trace`).
         tau: low-level steps per high-level step.
-        roles: ``[E, 3]`` region index bound to roles ``i, j, k`` per episode (as
+        roles: ``[E, W]`` region index bound to the roles of ``role_names(W)`` (``i, j, k``, ...) per episode (as
             :class:`~torchrl_stl.tasks.RoleSTLObjective`; ``-1`` for roles the template does not read).
         signals: the region names in ``regions`` order, for an unbound formula.
 
@@ -171,10 +171,11 @@ def physical_robustness(formula: Formula, regions: torch.Tensor, *, tau: int, ro
         return phys.robustness(sig, signals=signals)
     roles = torch.as_tensor(roles, dtype=torch.long)
     E, C = sig.shape[0], sig.shape[-1]
-    if roles.shape != (E, len(ROLES)):
-        raise ValueError(f"roles must be [E, {len(ROLES)}] = [{E}, {len(ROLES)}], got {tuple(roles.shape)}")
-    for r in phys.bind(ROLES).channels:
-        col = roles[:, ROLES.index(r)]
+    if roles.dim() != 2 or roles.shape[0] != E or roles.shape[1] < len(ROLES):
+        raise ValueError(f"roles must be [E, W] = [{E}, W] with W >= {len(ROLES)}, got {tuple(roles.shape)}")
+    names = role_names(roles.shape[1])
+    for r in phys.bind(names).channels:
+        col = roles[:, names.index(r)]
         if (col < 0).any() or (col >= C).any():
             raise ValueError(f"role {r!r} is read by the formula but bound to a region outside 0..{C - 1} "
                              f"in some episode")

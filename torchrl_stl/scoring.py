@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 
 from .metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion, wilson_interval
-from .tasks import ROLES
+from .tasks import role_names
 
 __all__ = ["METRICS_LEGEND", "episode_records", "summarize_records", "plan_success_probability"]
 
@@ -17,12 +17,12 @@ METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; 
 
 def episode_records(ep, *, template, assign: torch.Tensor, objective, options, names, dynamics=None,
                     seed: int = 0, sample_objective=None) -> tuple[list[dict], torch.Tensor]:
-    """The per-episode records of a batch of executed episodes, and its ``[B, 3]`` role bindings.
+    """The per-episode records of a batch of executed episodes, and its ``[B, W]`` role bindings.
 
     Args:
         ep: the :class:`~torchrl_stl.execute.EpisodeBatch` (on the CPU).
         template: the :class:`~torchrl_stl.tasks.TaskTemplate` (its formula over roles ``i, j, k``).
-        assign: ``[B, 3]`` region index bound to each role, per episode.
+        assign: ``[B, W]`` region index bound to each role of ``role_names(W)``, per episode.
         objective: the batch's :class:`~torchrl_stl.tasks.RoleSTLObjective` (the verdicts on the VFS).
         options: the executed :class:`~torchrl_stl.modules.OptionSet` (labels of the options).
         names: the skills' names, in the VFS order.
@@ -38,19 +38,19 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
         :class:`~torchrl_stl.results.EpisodeRecord`), and ``assign`` with ``-1`` for the roles the
         formula does not read.
     """
-    B = assign.shape[0]
-    reach = torch.tensor([[ROLES.index(r) for r in template.reach]] * B, dtype=torch.long)
-    avoid = torch.tensor([[ROLES.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
+    B, roles_of = assign.shape[0], role_names(assign.shape[1])
+    reach = torch.tensor([[roles_of.index(r) for r in template.reach]] * B, dtype=torch.long)
+    avoid = torch.tensor([[roles_of.index(r) for r in template.avoid]] * B, dtype=torch.long).reshape(B, -1)
     reach, avoid = assign.gather(1, reach), assign.gather(1, avoid) if avoid.numel() else avoid
     m = episode_metrics(ep.inside, reach, avoid)
     realised = objective(ep.vfs[:, None])[:, 0]
     predicted = objective(ep.predicted_vfs[:, None])[:, 0]
     sample = predicted if sample_objective is None else sample_objective(ep.predicted_vfs[:, None])[:, 0]
     roles = assign.clone()
-    roles[:, [j for j, r in enumerate(ROLES) if r not in template.roles]] = -1
+    roles[:, [j for j, r in enumerate(roles_of) if r not in template.roles]] = -1
     physical = physical_robustness(template.formula, ep.regions, tau=ep.tau, roles=roles)
     prob = plan_success_probability(dynamics, objective, ep, seed=seed) if dynamics is not None else None
-    return [{"colors": {r: names[int(assign[i, j])] for j, r in enumerate(ROLES)},
+    return [{"colors": {r: names[int(assign[i, j])] for j, r in enumerate(roles_of)},
              "success": bool(m["success"][i]), "strict_success": bool(m["strict_success"][i]),
              "noc": int(m["noc"][i]), "realised_robustness": float(realised[i]),
              "predicted_robustness": float(predicted[i]), "infeasible": bool(predicted[i] <= 0),

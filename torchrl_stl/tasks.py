@@ -7,18 +7,36 @@ batch row's channels before scoring, so one formula serves every binding.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 
-from .errors import OptionError
 from .stl import Formula, Predicate, STLRobustnessModule, STLSyntaxError, parse
 from .stl.ast import Always, And, Const, Eventually, Implies, Not, Or, Until
 
 __all__ = ["TaskTemplate", "make_task", "region_task", "resolve_task", "RoleSTLObjective", "TASK_NAMES", "ROLES",
-           "implied_avoid", "AvoidScopes", "avoid_scopes"]
+           "role_names", "implied_avoid", "AvoidScopes", "avoid_scopes"]
 
-ROLES = ("i", "j", "k")
+ROLES = ("i", "j", "k")  # the roles of a template; a formula over more regions adds l, m, ... (role_names)
+_MORE_ROLES = "lmnopqrstuvwxyz"
+
+
+def role_names(n: int) -> tuple[str, ...]:
+    """The roles an assignment of ``n`` columns binds, in column order: ``i, j, k`` (:data:`ROLES`),
+    then ``l, m, ...`` (``r18``, ``r19``, ... past ``z``) for a formula over more than three regions
+    (:func:`region_task`). Fewer than three columns is an error: every assignment has at least
+    :data:`ROLES`'s.
+
+    Examples:
+        >>> role_names(3), role_names(5)
+        (('i', 'j', 'k'), ('i', 'j', 'k', 'l', 'm'))
+    """
+    n = int(n)
+    if n < len(ROLES):
+        raise ValueError(f"an assignment binds at least the {len(ROLES)} roles {', '.join(ROLES)}, got {n} columns")
+    extra = [_MORE_ROLES[m] if m < len(_MORE_ROLES) else f"r{m + len(ROLES)}" for m in range(n - len(ROLES))]
+    return ROLES + tuple(extra)
 TASK_NAMES = ("phi1", "phi2", "phi3")
 
 
@@ -33,7 +51,15 @@ class TaskTemplate:
 
     @property
     def roles(self) -> tuple[str, ...]:
-        return tuple(r for r in ROLES if r in self.formula.channels)
+        """The roles the formula reads, in column order of its assignment (:func:`role_names`)."""
+        return tuple(r for r in role_names(self.width) if r in self.formula.channels)
+
+    @property
+    def width(self) -> int:
+        """The columns of an assignment of this template: 3 (``i, j, k``), or more for a formula
+        over more than three regions (:func:`region_task`)."""
+        names = role_names(len(ROLES) + len(self.formula.channels))
+        return max([len(ROLES), *(names.index(c) + 1 for c in self.formula.channels if c in names)])
 
     def instantiate(self, colors: tuple[str, ...], binding: dict[str, int]) -> Formula:
         """The formula over colour names for one binding ``{role: colour index}``."""
@@ -277,8 +303,10 @@ def _replace_channel(text: str, name: str, new: str) -> str:
     return re.sub(rf"\b{name}\b", new, text)
 
 
-def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid: float = 0.2) -> TaskTemplate:
-    """``phi1`` / ``phi2`` / ``phi3`` of the paper, or a custom template over roles i, j, k.
+def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid: float = 0.2,
+              roles: Sequence[str] = ROLES) -> TaskTemplate:
+    """``phi1`` / ``phi2`` / ``phi3`` of the paper, or a custom template over roles i, j, k
+    (``roles``: over more, :func:`role_names`; :func:`region_task` passes them).
 
     Time bounds (the paper leaves them open): ``t1 = T // 2`` for phi2, ``t1 = T // 3`` and
     ``t2 = 2T // 3`` for phi3. For a custom template, roles in ``>`` predicates are reached (in
@@ -294,7 +322,7 @@ def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid
     if name in texts:
         text, reach, avoid = texts[name]
         return TaskTemplate(name, parse(text, signals=ROLES), reach, avoid)
-    phi = parse(name, signals=ROLES)
+    phi = parse(name, signals=tuple(roles))
     reach, avoid = [], []
     for node in phi.walk():
         if isinstance(node, Predicate):
@@ -307,8 +335,8 @@ def make_task(name: str, *, horizon: int = 24, eps_reach: float = 0.9, eps_avoid
 def region_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
                 eps_avoid: float = 0.2) -> tuple[TaskTemplate, torch.Tensor]:
     """A formula over the env's region names as a template with a fixed binding: the regions it
-    names become the roles ``i, j, k`` in order of first appearance, bound to the same regions in
-    every episode.
+    names become the roles ``i, j, k`` (and ``l, m, ...`` where it names more than three:
+    :func:`role_names`) in order of first appearance, bound to the same regions in every episode.
 
     Args:
         text: the formula over ``names``.
@@ -316,12 +344,12 @@ def region_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
         horizon, eps_reach, eps_avoid: as :func:`make_task` (unused by a formula without names of phi1-3).
 
     Returns:
-        ``(template, assignment [3])``: the role template and each role's region index (roles the
-        formula does not use hold the other regions, in order).
+        ``(template, assignment [W])``: the role template and each role's region index (roles the
+        formula does not use hold the other regions, in order); ``W`` is 3, or the number of
+        regions the formula names where that is more.
 
     Raises:
         STLSyntaxError: ``text`` is not a formula over ``names``.
-        OptionError: it names more regions than there are roles.
 
     Examples:
         >>> t, a = region_task("F[0,5] (red > 0.9) & G[0,5] (blue < 0.5)", ("blue", "red", "green"))
@@ -331,19 +359,17 @@ def region_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
     names = tuple(names)
     phi = parse(text, signals=names)
     used = list(dict.fromkeys(n.channel for n in phi.walk() if isinstance(n, Predicate)))
-    if len(used) > len(ROLES):
-        raise OptionError(f"the formula names {len(used)} regions ({', '.join(used)}); a task binds at most "
-                         f"{len(ROLES)} (the roles {', '.join(ROLES)})")
+    roles = role_names(max(len(ROLES), len(used)))
     role_text = str(phi)
     for n, name in enumerate(used):  # through placeholders, so that a region named like a role stays apart
         role_text = _replace_channel(role_text, name, f"__region{n}__")
-    for n, role in enumerate(ROLES[: len(used)]):
+    for n, role in enumerate(roles[: len(used)]):
         role_text = role_text.replace(f"__region{n}__", role)
     rest = [c for c in range(len(names)) if names[c] not in used]
     index = [names.index(u) for u in used] + rest
-    index += [0] * (len(ROLES) - len(index))
-    template = make_task(role_text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid)
-    return template, torch.tensor(index[: len(ROLES)], dtype=torch.long)
+    index += [0] * (len(roles) - len(index))
+    template = make_task(role_text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid, roles=roles)
+    return template, torch.tensor(index[: len(roles)], dtype=torch.long)
 
 
 def resolve_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
@@ -354,11 +380,10 @@ def resolve_task(text: str, names, *, horizon: int = 24, eps_reach: float = 0.9,
 
     Returns:
         ``(template, assignment)``: ``assignment`` is ``None`` for a role template, else the fixed
-        ``[3]`` region index of each role.
+        ``[W]`` region index of each role (``W = template.width``).
 
     Raises:
         STLSyntaxError: neither (the message names both sets of channels).
-        OptionError: a formula over more regions than roles.
     """
     try:
         return make_task(text, horizon=horizon, eps_reach=eps_reach, eps_avoid=eps_avoid), None
@@ -378,8 +403,9 @@ class RoleSTLObjective(STLRobustnessModule):
     ``channels=assignment``.
 
     Args:
-        formula: formula over the roles ``i, j, k``.
-        assignment: ``[B, 3]`` channel index of each role (unused roles may hold anything).
+        formula: formula over the roles ``i, j, k`` (or more: :func:`role_names`).
+        assignment: ``[B, W]`` channel index of each role of ``role_names(W)``, ``W >= 3`` (unused
+            roles may hold anything).
 
     Keyword Args:
         approx, temperature, pending: as in :class:`~torchrl_stl.stl.STLRobustnessModule`.
@@ -387,12 +413,13 @@ class RoleSTLObjective(STLRobustnessModule):
 
     def __init__(self, formula: Formula, assignment: torch.Tensor, *, approx: str = "hard", temperature: float = 10.0,
                  pending: bool = False):
-        if assignment.dim() != 2 or assignment.shape[1] != len(ROLES):
-            raise ValueError(f"assignment must be [B, {len(ROLES)}], got {tuple(assignment.shape)}")
-        super().__init__(formula.bind(ROLES), approx=approx, temperature=temperature, channels=assignment,
+        if assignment.dim() != 2 or assignment.shape[1] < len(ROLES):
+            raise ValueError(f"assignment must be [B, W] with W >= {len(ROLES)}, got {tuple(assignment.shape)}")
+        super().__init__(formula.bind(role_names(assignment.shape[1])), approx=approx, temperature=temperature,
+                         channels=assignment,
                          pending=pending)
 
     @property
     def assignment(self) -> torch.Tensor:
-        """``[B, 3]`` channel index of each role."""
+        """``[B, W]`` channel index of each role."""
         return self.channels

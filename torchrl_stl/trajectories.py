@@ -11,7 +11,7 @@ import torch
 from .metrics import physical_robustness
 from .runs import atomic_save
 from .stl import parse
-from .tasks import ROLES
+from .tasks import role_names
 
 __all__ = ["TRAJECTORY_KEYS", "save_trajectories", "save_batched_trajectories", "load_trajectories",
            "trajectories_task_success"]
@@ -29,7 +29,8 @@ def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequenc
         regions: ``[E, H * tau + 1, k]`` the region signal, start included
             (:attr:`~torchrl_stl.execute.EpisodeBatch.regions`).
         names: the ``k`` region (skill) names.
-        roles: ``[E, 3]`` region index bound to roles ``i, j, k`` (``-1``: the role is not used).
+        roles: ``[E, W]`` region index bound to the roles ``i, j, k`` (and ``l, m, ...`` where
+            ``W > 3``: :func:`~torchrl_stl.tasks.role_names`; ``-1``: the role is not used).
         tau, horizon: low-level steps per skill, high-level steps.
         task, formula: the task name and the formula (template) text.
         env: the env's name.
@@ -43,8 +44,8 @@ def save_trajectories(path: str | Path, *, regions: torch.Tensor, names: Sequenc
     if regions.shape != (E, horizon * tau + 1, len(names)):
         raise ValueError(f"regions must be [E, H * tau + 1, k] = [{E}, {horizon * tau + 1}, {len(names)}], "
                          f"got {tuple(regions.shape)}")
-    if roles.shape != (E, 3):
-        raise ValueError(f"roles {tuple(roles.shape)} do not match E = {E}")
+    if roles.dim() != 2 or roles.shape[0] != E or roles.shape[1] < 3:
+        raise ValueError(f"roles {tuple(roles.shape)} must be [E, W] = [{E}, W] with W >= 3")
     def cpu(x):
         return None if x is None else x.detach().cpu()
 
@@ -82,7 +83,7 @@ def trajectories_task_success(data: dict) -> dict:
     """
     roles = torch.as_tensor(data["roles"], dtype=torch.long)
     if (roles >= 0).any():  # a role template
-        phi = parse(data["formula"], signals=ROLES)
+        phi = parse(data["formula"], signals=role_names(roles.shape[1]))
         rho = physical_robustness(phi, data["regions"], tau=int(data["tau"]), roles=roles)
     else:
         phi = parse(data["formula"], signals=tuple(data["names"]))

@@ -130,10 +130,14 @@ def deepltl_reading(task: str, formula, *, over_roles: bool = True) -> DeepLTLTa
 
 
 def bind_roles(text: str, colors: dict[str, str]):
-    """The LTL formula of ``text`` with the roles ``i, j, k`` replaced by colours (``colors``)."""
+    """The LTL formula of ``text`` with its roles (``i, j, k``, and ``l, ...`` for a formula over
+    more regions) replaced by colours (``colors``: role -> colour)."""
     from ..ltl.formula import parse
 
-    return parse(re.sub(r"\b([ijk])\b", lambda m: colors.get(m.group(1), m.group(1)), text))
+    if not colors:
+        return parse(text)
+    roles = "|".join(re.escape(r) for r in sorted(colors, key=len, reverse=True))
+    return parse(re.sub(rf"\b({roles})\b", lambda m: colors[m.group(1)], text))
 
 
 def drive_deepltl(env, policy, formulas, steps: int, mode, contract, *, threshold: float | None = 0.4):

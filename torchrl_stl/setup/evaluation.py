@@ -25,7 +25,7 @@ from ..modules.planners.precision import torch_dtype
 from ..results import EpisodeRecord, EvaluationResult
 from ..scoring import episode_records, summarize_records
 from ..seeding import derive_seed
-from ..tasks import ROLES, RoleSTLObjective, resolve_task
+from ..tasks import ROLES, RoleSTLObjective, resolve_task, role_names
 from ..trajectories import save_trajectories
 from .loading import make_skill_env, option_choices
 from .resolution import Setup, resolve_episode, resolve_formula, resolve_setup
@@ -35,14 +35,15 @@ __all__ = ["Evaluation", "prepare_evaluation", "draw_batches", "worker_evaluatio
 
 
 def reference_objective(template, assign, horizon, k, level):
-    refs = torch.stack([reference_trajectory([int(a[ROLES.index(r)]) for r in template.reach], horizon, k,
+    names = role_names(assign.shape[-1])
+    refs = torch.stack([reference_trajectory([int(a[names.index(r)]) for r in template.reach], horizon, k,
                                              level=level) for a in assign])
     return ReferenceMSEObjective(refs)
 
 
 def draw_batches(cfg, k: int, fixed: torch.Tensor | None = None) -> list[tuple[int, int, torch.Tensor]]:
-    """``(first episode, size, role colours [B, 3])`` of every batch, drawn in order from ``cfg.seed``
-    (``fixed [3]``: the same colours in every episode, a formula over the region names)."""
+    """``(first episode, size, role colours [B, W])`` of every batch, drawn in order from ``cfg.seed``
+    (``W = 3``; ``fixed [W]``: the same colours in every episode, a formula over the region names)."""
     g = torch.Generator().manual_seed(cfg.seed)
     out = []
     for b0 in range(0, cfg.episodes, cfg.batch):
@@ -72,7 +73,7 @@ class Evaluation:
     setup: Setup | None = None
     shared_env: object = None
     planned: object = None  # the formula the planner scores (resolve_formula)
-    fixed_assignment: torch.Tensor | None = None  # [3]: a formula over the region names binds the same regions
+    fixed_assignment: torch.Tensor | None = None  # [W]: a formula over the region names binds the same regions
 
     def batch(self, b0: int, B: int, assign: torch.Tensor, skill_env=None) -> dict:
         """Runs and scores the batch of episodes ``b0 .. b0 + B - 1`` with role colours ``assign``."""

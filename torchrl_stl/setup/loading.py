@@ -16,7 +16,7 @@ from ..errors import OptionError
 from ..modules.dynamics import DynamicsCheckpointError, VFSDynamics
 from ..modules.options import OptionSet
 from ..modules.skills import SkillCheckpointError, SkillLibrary
-from ..tasks import ROLES
+from ..tasks import role_names
 from ..transforms import VFSTransform
 
 __all__ = ["load_skills", "load_dynamics", "load_assets", "make_skill_env", "resolve", "resolve_defaults",
@@ -281,11 +281,12 @@ def option_choices(options, mode: str, formula, *, assignment=None):
     indices, or ``None`` (every option) for ``"search"``.
 
     ``"formula"``: :meth:`OptionSet.for_formula` (each goal with the avoid set the formula scopes
-    to it; ``assignment [B, 3]`` binds a role formula's ``i, j, k`` to colours); ``"none"``: every
+    to it; ``assignment [B, W]`` binds a role formula's ``i, j, k, ...`` to colours); ``"none"``: every
     goal, nothing avoided (one row per assignment)."""
     if mode == "search":
         return None
     if mode == "formula":
-        return options.for_formula(formula, channels=None if assignment is None else ROLES, assignment=assignment)
+        channels = None if assignment is None else role_names(torch.as_tensor(assignment).shape[-1])
+        return options.for_formula(formula, channels=channels, assignment=assignment)
     rows = 1 if assignment is None else len(assignment)
     return torch.stack([torch.tensor([options.index(g) for g in range(options.k)])] * rows)
