@@ -1,6 +1,7 @@
 """A battery of formula templates beyond the paper's, each evaluated with the default ``evaluate``.
 
-For every template (over the roles ``i, j, k``, bound per episode to distinct random regions): the
+For every template (over the roles ``i, j, k``, bound per episode to distinct random regions; two
+over the env's four region names, the same in every episode): the
 ground-truth task success with its 95% interval, the agreement of the verdict with it (the chance
 verdict, the plan's success probability above one half, where the dynamics carry held-out errors;
 else the robustness verdict) and of the robustness verdict (the mean prediction's robustness), NoC,
@@ -57,25 +58,35 @@ TEMPLATES = {
     "long_avoid": ("F[0,{H}] (i > {r}) & F[{H},{L}] (j > {r}) & G[0,{L}] (k < {a})", "receding: two + avoid over 2H",
                    True),
     "long_recurrence": ("G[0,{H}] F[0,{h3}] (i > {r})", "receding: recurrence over H + H/3", True),
+    # over the env's first four region names ({R0} .. {R3}), the same regions in every episode: four roles
+    "every_region": ("F[0,{H}] ({R0} > {r}) & F[0,{H}] ({R1} > {r}) & F[0,{H}] ({R2} > {r}) & F[0,{H}] ({R3} > {r})",
+                     "all four regions, any order", True),
+    "three_avoid_fourth": ("F[0,{H}] ({R0} > {r}) & F[0,{H}] ({R1} > {r}) & F[0,{H}] ({R2} > {r}) & "
+                           "G[0,{H}] ({R3} < {a})", "three regions, avoid the fourth", True),
     "infeasible_both": ("F[0,{H}] (i > {r} & j > {r})", "infeasible: two regions at once", False),
     "infeasible_contradiction": ("F[0,{h2}] (i > {r}) & G[0,{H}] (i < {a})", "infeasible: reach and never", False),
 }
 
 
-def template_text(name: str, *, horizon: int, eps_reach: float, eps_avoid: float) -> str:
-    """The template ``name`` for an episode of ``horizon`` high-level steps."""
+def template_text(name: str, *, horizon: int, eps_reach: float, eps_avoid: float, regions=()) -> str:
+    """The template ``name`` for an episode of ``horizon`` high-level steps (``regions``: the env's
+    region names, for the templates over them)."""
     H = horizon
     text = TEMPLATES[name][0]
+    names = {f"R{n}": r for n, r in enumerate(regions)}
+    if "{R" in text and len(names) < 4:
+        raise ValueError(f"{name} names four regions, the env has {len(names)}")
     return text.format(H=H, h2=H // 2, h3=max(1, H // 3), r=eps_reach, a=eps_avoid, w0=max(1, H // 4),
-                       w1=max(2, H // 4 + 2), L=2 * H, Hh2=H + H // 2, Lh3=2 * H - max(1, H // 3))
+                       w1=max(2, H // 4 + 2), L=2 * H, Hh2=H + H // 2, Lh3=2 * H - max(1, H // 3), **names)
 
 
 def run_template(name: str, args, out: Path) -> dict:
     contract = get_env(args.env)
-    settings = contract.defaults_for(load_skills(env=args.env))  # the shipped skills' thresholds, as evaluate's
+    skills = load_skills(env=args.env)
+    settings = contract.defaults_for(skills)  # the shipped skills' thresholds, as evaluate's
     horizon = args.horizon or settings["horizon"]
     text = template_text(name, horizon=horizon, eps_reach=args.eps_reach or settings["eps_reach"],
-                         eps_avoid=args.eps_avoid or settings["eps_avoid"])
+                         eps_avoid=args.eps_avoid or settings["eps_avoid"], regions=skills.names)
     path = out / f"{name}.json"
     key = {"env": args.env, "episodes": args.episodes, "seed": args.seed, "formula": text}
     if path.exists():
