@@ -36,10 +36,11 @@ def _row(path: Path) -> dict:
 
 
 def compare(before: Path, after: Path) -> list[dict]:
-    """One row per template both folders hold (in the order of ``after``'s summary, else by name)."""
-    summary = after / "summary.json"
-    names = ([r["template"] for r in json.loads(summary.read_text())["rows"]] if summary.exists()
-             else sorted(p.stem for p in after.glob("*.json") if not p.stem.startswith(("summary", "verdicts", "compare"))))
+    """One row per template both folders hold (in the order of ``after``'s summary, the others by name)."""
+    summary = after / "summary.json"  # its order first (a run with --only lists only its own templates)
+    names = [r["template"] for r in json.loads(summary.read_text())["rows"]] if summary.exists() else []
+    names += sorted(p.stem for p in after.glob("*.json")
+                    if p.stem not in names and not p.stem.startswith(("summary", "verdicts", "compare")))
     rows = []
     for name in names:
         if not (before / f"{name}.json").exists() or not (after / f"{name}.json").exists():

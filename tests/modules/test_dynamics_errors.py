@@ -328,6 +328,43 @@ def test_the_chance_planner_s_screen_is_every_sequence_s_chance():
     assert 3 <= int(expected.sum(1).min()) and int(expected.sum(1).max()) <= 6  # the check can fail
 
 
+def test_the_chance_planner_breaks_ties_by_fewer_switches_then_robustness():
+    """Deterministic trajectories: every chance is 0 or 1, so the sequences that satisfy the
+    objective tie. The plan must be, among them, one with the fewest switches, and among those the
+    most robust on the mean prediction, also where the second round takes only two finalists
+    (the screen's ties must already prefer the plain sequences)."""
+    from torchrl_stl.envs import VFSWorldModelEnv
+    from torchrl_stl.modules.planners import ChancePlanner, all_sequences
+
+    torch.manual_seed(3)
+    model = VFSDynamics(4, hidden=(16,))
+    model.errors = _random_pool(neighbours=1, share=0.0)
+    choices = torch.tensor([[0, 2, 3], [1, 0, 2]])
+    z0 = torch.rand(2, 4)
+    seqs = all_sequences(3, 3)
+    own = torch.stack([model.errors.rollouts(model, z0[b].expand(27, 4), choices[b][seqs], samples=1)[:, 0]
+                       for b in range(2)])  # [2, 27, 4, 4]
+    threshold = own[..., -1, 0].median(1, keepdim=True).values
+
+    def objective(traj):
+        return traj[..., -1, 0] - threshold
+
+    for finalists in (32, 2):
+        planner = ChancePlanner(VFSWorldModelEnv(model), objective, horizon=3, choices=choices, screen_samples=2,
+                                samples=2, finalists=finalists)
+        plan = planner.plan(z0)
+        robust = planner.score(z0, seqs.expand(2, -1, -1), None)
+        switches = (seqs[:, 1:] != seqs[:, :-1]).sum(-1)
+        for b in range(2):
+            ok = own[b, :, -1, 0] - threshold[b] > 0
+            assert 1 <= int(ok.sum()) < 27
+            fewest = int(switches[ok].min())
+            pool = ok & (switches == fewest)
+            want = int(robust[b].masked_fill(~pool, float("-inf")).argmax())
+            assert plan.skills[b].tolist() == choices[b][seqs[want]].tolist(), (finalists, b)
+            assert float(planner.last_chance[b]) == 1.0
+
+
 def test_cross_fitted_errors_cover_every_transition_and_match_the_chance(tmp_path):
     _two_valued_dataset(tmp_path / "data", n_eps=1000, H=4, p=0.7)
     cfg = DynamicsTrainConfig(hidden=(64, 64), max_epochs=40, patience=40, lr=3e-3, threads=1, error_folds=3)

@@ -32,6 +32,13 @@ CHANCE_MAX_SEQUENCES = 20_000  # the most sequences the chance planner scores un
 class ChancePlanner(ExhaustivePlanner):
     """Exhaustive search for the sequence most likely to satisfy the objective.
 
+    Two rounds: every sequence's chance from ``screen_samples`` sampled trajectories (grown as a
+    tree, :meth:`screen`), then the ``finalists`` best (ties going to fewer switches, then to the
+    mean prediction's robustness) again from ``samples`` each. The plan is the finalist with the
+    highest chance; finalists within one standard error and one sample of it are ties, which go
+    to the fewest switches (new journeys, whose risk the one-step errors understate), then to the
+    robustness.
+
     Keyword Args:
         screen_samples: sampled trajectories per sequence in the first round.
         finalists: sequences scored again in the second round.
@@ -101,16 +108,23 @@ class ChancePlanner(ExhaustivePlanner):
         seqs = all_sequences(self.k, H, device=z0.device).expand(B, -1, -1)
         robust = self.score(z0, seqs, prefix)
         chance = self.screen(z0, H, prefix, self.screen_samples)
+        switches = self.switches(seqs)  # [B, N]: new journeys within the sequence
         m = min(self.finalists, seqs.shape[1])
-        top = (chance + 1e-3 * torch.sigmoid(robust)).topk(m, dim=1).indices  # [B, m]
+        # the screen's ties (its chances are multiples of 1 / screen_samples) go to the fewer journeys,
+        # then to the mean's robustness, so that the plain plans reach the second round
+        key = chance - 1e-3 * switches / max(1, H) + 1e-4 * torch.sigmoid(robust)
+        top = key.topk(m, dim=1).indices  # [B, m]
         final_seqs = seqs.gather(1, top[..., None].expand(-1, -1, H))
         final = self.chance(z0, final_seqs, prefix, self.samples)
-        # statistical ties (within a standard error of the best chance) go to the mean's robustness
+        # statistical ties (within a standard error of the best chance, and one sample) go to the fewest
+        # journeys, then to the mean's robustness: each journey is a push or drive whose risk the
+        # one-step errors understate (they are drawn independently of the steps before)
         lead = final.max(1, keepdim=True).values
-        se = (lead * (1 - lead) / self.samples).sqrt()
-        tied = final >= lead - se
+        tol = (lead * (1 - lead) / self.samples).sqrt() + 1.0 / self.samples
+        tied = final >= lead - tol
         final_robust = robust.gather(1, top)
-        best = final_robust.masked_fill(~tied, float("-inf")).argmax(1)
+        plain = final_robust - 1e3 * switches.gather(1, top)  # fewest switches first, robustness among them
+        best = plain.masked_fill(~tied, float("-inf")).argmax(1)
         rows = torch.arange(B, device=z0.device)
         self.last_chance = final[rows, best]
         evaluations = seqs.shape[1] * (1 + self.screen_samples) + m * self.samples
