@@ -165,7 +165,7 @@ def main(argv=None) -> int:
               f"({row.get('verdict', 'robustness')}) recomputed {row['recomputed_task_success_rate']:.2f} "
               f"({row['wall_s']:.0f} s)", flush=True)
     summary = {"env": args.env, "episodes": args.episodes, "seed": args.seed,
-               "rows": [{k: v for k, v in r.items() if k != "key"} for r in rows]}
+               "rows": [{k: v for k, v in r.items() if k not in ("key", "per_episode")} for r in rows]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "table.md").write_text(table(rows) + "\n")
     print(table(rows))
