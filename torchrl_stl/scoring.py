@@ -8,11 +8,19 @@ import torch
 from .metrics import episode_metrics, mean_ci, physical_robustness, verdict_agreement, verdict_confusion, wilson_interval
 from .tasks import role_names
 
-__all__ = ["METRICS_LEGEND", "episode_records", "summarize_records", "plan_success_probability"]
+__all__ = ["METRICS_LEGEND", "episode_records", "summarize_records", "plan_success_probability", "verdict_satisfied"]
 
 METRICS_LEGEND = ("SR = reach regions entered in order, avoid contacts allowed; strict SR = SR with NoC 0; NoC = steps "
                   "in avoid regions; task success = the formula on the physical trace (reach: the region holds, "
                   "avoid: it does not)")
+
+
+def verdict_satisfied(predicted_robustness: float, success_probability: float | None) -> bool:
+    """The verdict on one plan: its success probability above one half, or, where it has none (the
+    dynamics carry no held-out errors), its predicted robustness above 0."""
+    if success_probability is None:
+        return float(predicted_robustness) > 0
+    return float(success_probability) > 0.5
 
 
 def episode_records(ep, *, template, assign: torch.Tensor, objective, options, names, dynamics=None,
@@ -58,7 +66,7 @@ def episode_records(ep, *, template, assign: torch.Tensor, objective, options, n
              "task_success": bool(physical[i] > 0), "physical_robustness": float(physical[i]),
              "skills": [options.label(s) for s in ep.skills[i].tolist()],
              "success_probability": None if prob is None else float(prob[i]),
-             "verdict_satisfied": bool(predicted[i] > 0) if prob is None else bool(prob[i] > 0.5),
+             "verdict_satisfied": verdict_satisfied(predicted[i], None if prob is None else prob[i]),
              "vfs": [[round(float(v), 4) for v in row] for row in ep.vfs[i]],
              "planned_options": ep.planned_skills[i].tolist()} for i in range(B)], roles
 

@@ -20,6 +20,7 @@ __all__ = ["TaskTemplate", "make_task", "region_task", "resolve_task", "RoleSTLO
 
 ROLES = ("i", "j", "k")  # the roles of a template; a formula over more regions adds l, m, ... (role_names)
 _MORE_ROLES = "lmnopqrstuvwxyz"
+TASK_NAMES = ("phi1", "phi2", "phi3")
 
 
 def role_names(n: int) -> tuple[str, ...]:
@@ -37,7 +38,6 @@ def role_names(n: int) -> tuple[str, ...]:
         raise ValueError(f"an assignment binds at least the {len(ROLES)} roles {', '.join(ROLES)}, got {n} columns")
     extra = [_MORE_ROLES[m] if m < len(_MORE_ROLES) else f"r{m + len(ROLES)}" for m in range(n - len(ROLES))]
     return ROLES + tuple(extra)
-TASK_NAMES = ("phi1", "phi2", "phi3")
 
 
 @dataclass(frozen=True)

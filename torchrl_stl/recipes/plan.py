@@ -20,7 +20,7 @@ from ..modules.planners import STLObjective
 from ..modules.planners.factory import make_planner
 from ..modules.planners.precision import torch_dtype
 from ..results import PlanResult
-from ..scoring import plan_success_probability
+from ..scoring import plan_success_probability, verdict_satisfied
 from ..setup import make_skill_env, option_choices, resolve_episode, resolve_formula, resolve_setup
 from ..stl import parse
 from ..trajectories import save_trajectories
@@ -99,7 +99,7 @@ def plan_and_run(cfg: PlanConfig, *, planner=None, skills=None, dynamics=None, s
         "detour": cfg.detour, "paper": cfg.paper, "needed_steps": phi.horizon,
         "predicted_robustness": float(ep.predicted_robustness[0]),
         "success_probability": None if prob is None else float(prob[0]),
-        "verdict_satisfied": bool(ep.predicted_robustness[0] > 0) if prob is None else bool(prob[0] > 0.5),
+        "verdict_satisfied": verdict_satisfied(ep.predicted_robustness[0], None if prob is None else prob[0]),
         "realised_robustness": realised, "satisfied": realised > 0,
         "physical_robustness": physical, "task_success": physical > 0,
         "first_visit_step": first_visit, "steps_inside": {n: int(inside[:, c].sum()) for c, n in enumerate(skills.names)},

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from ..envs.contract import DEFAULT_SETTINGS, EnvContract
 from ..envs.registry import contract_of
 from ..modules.planners import PlanningError
-from ..modules.planners.chance import CHANCE_MAX_SEQUENCES
+from ..modules.planners.chance import check_chance_setup
 from ..modules.planners.factory import AUTO, choose_planner, resolve_planner
 from ..seeding import derive_seed
 from .loading import adopt_skill_env, execution_options, load_assets
@@ -144,13 +144,7 @@ def resolve_setup(cfg, *, planner=None, skills=None, dynamics=None, skill_env=No
         cfg = dataclasses.replace(cfg, planner=factory)
         sources["planner"] = why
     elif factory == "chance":  # the chance planner's needs, checked before any env is built
-        if getattr(dynamics, "errors", None) is None:
-            raise PlanningError("--planner chance needs dynamics with held-out errors (errors.pt beside the model: "
-                                "train-dynamics saves them, evaluate-dynamics --save-errors adds them)")
-        if n_choices ** cfg.horizon > CHANCE_MAX_SEQUENCES:
-            raise PlanningError(f"--planner chance scores every sequence: {n_choices} options over {cfg.horizon} "
-                                f"steps are {n_choices ** cfg.horizon:,}, more than {CHANCE_MAX_SEQUENCES:,}; "
-                                f"use cem (or a shorter --horizon)")
+        check_chance_setup(dynamics, n_choices, cfg.horizon)
     return Setup(cfg=cfg, env=contract, skills=skills, dynamics=dynamics, options=options, factory=factory,
                  ready=ready, skill_env=skill_env, sources=sources)
 

@@ -23,10 +23,24 @@ from ...seeding import derive_seed
 from .base import PlanningError
 from .exhaustive import ExhaustivePlanner, all_sequences
 
-__all__ = ["ChancePlanner"]
+__all__ = ["ChancePlanner", "check_chance_setup"]
 
 
 CHANCE_MAX_SEQUENCES = 20_000  # the most sequences the chance planner scores unless told more
+_NEEDS_ERRORS = ("needs dynamics with held-out errors (errors.pt beside the model: train-dynamics saves them, "
+                 "evaluate-dynamics --save-errors adds them)")
+
+
+def check_chance_setup(dynamics, n_choices: int, horizon: int) -> None:
+    """Raises ``PlanningError`` (one line) where :class:`ChancePlanner` cannot plan a setup: the
+    dynamics carry no held-out errors, or ``n_choices ** horizon`` is above
+    :data:`CHANCE_MAX_SEQUENCES`; checked while a setup resolves, before any env is built."""
+    if getattr(dynamics, "errors", None) is None:
+        raise PlanningError(f"--planner chance {_NEEDS_ERRORS}")
+    n = int(n_choices) ** int(horizon)
+    if n > CHANCE_MAX_SEQUENCES:
+        raise PlanningError(f"--planner chance scores every sequence: {n_choices} options over {horizon} steps are "
+                            f"{n:,}, more than {CHANCE_MAX_SEQUENCES:,}; use cem (or a shorter --horizon)")
 
 
 class ChancePlanner(ExhaustivePlanner):
@@ -57,8 +71,7 @@ class ChancePlanner(ExhaustivePlanner):
         super().__init__(env, objective, horizon=horizon, max_sequences=max_sequences, seed=seed, **kwargs)
         self.dynamics = env.dynamics
         if getattr(self.dynamics, "errors", None) is None:
-            raise PlanningError("the chance planner needs dynamics with held-out errors (errors.pt beside the model: "
-                                "train-dynamics saves them, evaluate-dynamics --save-errors adds them)")
+            raise PlanningError(f"the chance planner {_NEEDS_ERRORS}")
         self.screen_samples, self.finalists, self.samples = int(screen_samples), int(finalists), int(samples)
         self.seed = int(seed)
         self._calls = 0
